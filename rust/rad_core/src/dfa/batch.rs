@@ -1,0 +1,449 @@
+//! Padded struct-of-arrays batches of canonical DFAs, stepped in place.
+//!
+//! # Buffer contract
+//! A batch of `B` DFAs with capacity `S = max_states` states over `K` tokens is three
+//! caller-owned buffers:
+//! - `transitions: [B * S * K]` `u8`, row-major: DFA `b`, state `q`, token `a`;
+//! - `accepting: [B * S]` `bool`;
+//! - `n_states: [B]` `i64`.
+//!
+//! Row `b` holds a DFA in canonical form (start 0) in its first `n_states[b]` states; padding
+//! states are non-accepting self-loops. Functions here write only into these buffers and
+//! allocate nothing per DFA; large batches run in parallel with one [`Scratch`] per thread.
+
+use rayon::prelude::*;
+
+use super::minimize::{self, Scratch};
+use super::sampler::{SampleScratch, Sampler};
+use super::Dfa;
+use crate::error::{Error, Result};
+use crate::rng;
+
+/// Batches of at least this many DFAs are split across threads.
+pub const PAR_THRESHOLD: usize = 8192;
+/// Rows per parallel work item.
+const PAR_CHUNK: usize = 1024;
+
+/// The shape of a padded batch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shape {
+    /// Number of DFAs `B`.
+    pub batch: usize,
+    /// State capacity `S` of every row, at most 256.
+    pub max_states: usize,
+    /// Alphabet size `K`.
+    pub n_tokens: usize,
+}
+
+impl Shape {
+    /// Checks the capacity bounds.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if `max_states` is not in `1..=256` or `n_tokens` is 0.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=256).contains(&self.max_states) {
+            return Err(Error::invalid(
+                "max_states",
+                format!(
+                    "must be in 1..=256 (states are stored as uint8), got {}",
+                    self.max_states
+                ),
+            ));
+        }
+        if self.n_tokens == 0 || self.n_tokens > super::dense::MAX_TOKENS {
+            return Err(Error::invalid(
+                "n_tokens",
+                format!("must be positive, got {}", self.n_tokens),
+            ));
+        }
+        Ok(())
+    }
+
+    fn row(&self) -> usize {
+        self.max_states * self.n_tokens
+    }
+}
+
+/// A mutable view of a padded batch.
+#[derive(Debug)]
+pub struct BatchMut<'a> {
+    /// Its shape.
+    pub shape: Shape,
+    /// `[B * S * K]` transitions.
+    pub transitions: &'a mut [u8],
+    /// `[B * S]` acceptance.
+    pub accepting: &'a mut [bool],
+    /// `[B]` state counts.
+    pub n_states: &'a mut [i64],
+}
+
+/// One DFA of a batch, borrowed mutably.
+struct RowMut<'r> {
+    transitions: &'r mut [u8],
+    accepting: &'r mut [bool],
+    n_states: &'r mut i64,
+}
+
+impl<'a> BatchMut<'a> {
+    /// Wraps three buffers after checking that their lengths match `shape`.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming the buffer whose length is wrong.
+    pub fn new(
+        shape: Shape,
+        transitions: &'a mut [u8],
+        accepting: &'a mut [bool],
+        n_states: &'a mut [i64],
+    ) -> Result<Self> {
+        shape.validate()?;
+        let want = |arg: &'static str, got: usize, want: usize| {
+            if got == want {
+                Ok(())
+            } else {
+                Err(Error::invalid(
+                    arg,
+                    format!("expected {want} entries, got {got}"),
+                ))
+            }
+        };
+        want("transitions", transitions.len(), shape.batch * shape.row())?;
+        want("accepting", accepting.len(), shape.batch * shape.max_states)?;
+        want("n_states", n_states.len(), shape.batch)?;
+        Ok(Self {
+            shape,
+            transitions,
+            accepting,
+            n_states,
+        })
+    }
+
+    /// Checks every row: `1 <= n_states <= S` and every used transition stays below `n_states`.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming the first bad row.
+    pub fn validate_rows(&self) -> Result<()> {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        for b in 0..self.shape.batch {
+            let n = self.n_states[b];
+            if n < 1 || n as usize > s {
+                return Err(Error::invalid(
+                    "n_states",
+                    format!("row {b} has n_states {n}, outside 1..={s}"),
+                ));
+            }
+            let used = &self.transitions[b * s * k..(b * s + n as usize) * k];
+            if let Some(i) = used.iter().position(|&t| i64::from(t) >= n) {
+                return Err(Error::invalid(
+                    "transitions",
+                    format!(
+                        "row {b}: state {} on token {} goes to {}, outside 0..{n}",
+                        i / k,
+                        i % k,
+                        used[i]
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn rows(&mut self) -> impl IndexedParallelIterator<Item = RowMut<'_>> {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        self.transitions
+            .par_chunks_mut(s * k)
+            .zip(self.accepting.par_chunks_mut(s))
+            .zip(self.n_states.par_iter_mut())
+            .map(|((transitions, accepting), n_states)| RowMut {
+                transitions,
+                accepting,
+                n_states,
+            })
+    }
+
+    fn for_each_row<T: Default + Send>(
+        &mut self,
+        op: impl Fn(usize, &mut RowMut<'_>, &mut T) + Send + Sync,
+    ) {
+        let shape = self.shape;
+        if shape.batch >= PAR_THRESHOLD {
+            self.rows()
+                .enumerate()
+                .with_min_len(PAR_CHUNK)
+                .for_each_init(T::default, |t, (b, mut row)| {
+                    op(b, &mut row, t);
+                });
+        } else {
+            let mut t = T::default();
+            let (s, k) = (shape.max_states, shape.n_tokens);
+            for (b, ((transitions, accepting), n_states)) in self
+                .transitions
+                .chunks_mut(s * k)
+                .zip(self.accepting.chunks_mut(s))
+                .zip(self.n_states.iter_mut())
+                .enumerate()
+            {
+                op(
+                    b,
+                    &mut RowMut {
+                        transitions,
+                        accepting,
+                        n_states,
+                    },
+                    &mut t,
+                );
+            }
+        }
+    }
+
+    /// Progresses every DFA by its token (`tokens[b] < 0` leaves row `b` unchanged), in place.
+    ///
+    /// Rows must be canonical; they stay canonical, since progression only prunes and renumbers.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] for a token `>= n_tokens` or a wrong number of tokens; the batch is
+    /// then unchanged.
+    pub fn advance(&mut self, tokens: &[i64]) -> Result<()> {
+        let k = self.shape.n_tokens;
+        if tokens.len() != self.shape.batch {
+            return Err(Error::invalid(
+                "tokens",
+                format!(
+                    "expected {} tokens (one per DFA), got {}",
+                    self.shape.batch,
+                    tokens.len()
+                ),
+            ));
+        }
+        if let Some(b) = tokens.iter().position(|&a| a >= k as i64) {
+            return Err(Error::invalid(
+                "tokens",
+                format!(
+                    "token {} for row {b} is outside 0..{k} (negative means no token)",
+                    tokens[b]
+                ),
+            ));
+        }
+        let s = self.shape.max_states;
+        self.for_each_row(|b, row, scratch: &mut RowScratch| {
+            if tokens[b] >= 0 {
+                advance_row(row, tokens[b] as usize, s, k, scratch);
+            }
+        });
+        Ok(())
+    }
+
+    /// Minimises every row into canonical form, in place (rows may be any DFA started at 0).
+    pub fn canonicalize(&mut self) {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        self.for_each_row(|_, row, scratch: &mut RowScratch| {
+            let n = *row.n_states as usize;
+            let t = &*row.transitions;
+            let acc = &*row.accepting;
+            let m = minimize::canonical(
+                n,
+                k,
+                0,
+                |q, a| t[q * k + a] as usize,
+                |q| acc[q],
+                &mut scratch.min,
+            );
+            write_quotient(row, m, s, k, scratch);
+        });
+    }
+
+    /// Fills row `b` with a sample drawn from stream `offset + b` of `seed`.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if the sampler's alphabet or largest size does not fit the batch.
+    pub fn sample(&mut self, sampler: &Sampler, seed: u64, offset: u64) -> Result<()> {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        if sampler.n_tokens() != k {
+            return Err(Error::invalid(
+                "n_tokens",
+                format!(
+                    "the sampler has {} tokens, the batch {k}",
+                    sampler.n_tokens()
+                ),
+            ));
+        }
+        if sampler.max_states() > s {
+            return Err(Error::invalid(
+                "max_states",
+                format!(
+                    "the sampler draws up to {} states, the batch holds {s}",
+                    sampler.max_states()
+                ),
+            ));
+        }
+        self.for_each_row(|b, row, scratch: &mut SampleScratch| {
+            let d = sampler.sample(&mut rng::stream(seed, offset + b as u64), scratch);
+            write_row(&d, row, s, k);
+        });
+        Ok(())
+    }
+
+    /// Writes `dfa` in canonical form into row `b`.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if the alphabet differs or the canonical form has more than `S` states.
+    pub fn set(&mut self, b: usize, dfa: &Dfa) -> Result<()> {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        check_fits(dfa, s, k)?;
+        let mut row = RowMut {
+            transitions: &mut self.transitions[b * s * k..(b + 1) * s * k],
+            accepting: &mut self.accepting[b * s..(b + 1) * s],
+            n_states: &mut self.n_states[b],
+        };
+        write_row(dfa, &mut row, s, k);
+        Ok(())
+    }
+}
+
+/// Checks that a canonical `dfa` fits a row of capacity `s` over `k` tokens.
+///
+/// # Errors
+/// [`Error::Invalid`] naming the bound.
+pub fn check_fits(dfa: &Dfa, s: usize, k: usize) -> Result<()> {
+    if dfa.n_tokens() != k {
+        return Err(Error::invalid(
+            "dfas",
+            format!("a DFA has {} tokens, the batch {k}", dfa.n_tokens()),
+        ));
+    }
+    if dfa.n_states() > s {
+        return Err(Error::invalid(
+            "max_states",
+            format!(
+                "a DFA has {} states, more than max_states = {s}",
+                dfa.n_states()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Reads row `b` of a batch back as a [`Dfa`].
+///
+/// # Errors
+/// [`Error::Invalid`] if the row is malformed.
+pub fn get(
+    shape: Shape,
+    transitions: &[u8],
+    accepting: &[bool],
+    n_states: &[i64],
+    b: usize,
+) -> Result<Dfa> {
+    let (s, k) = (shape.max_states, shape.n_tokens);
+    let n = n_states[b];
+    if n < 1 || n as usize > s {
+        return Err(Error::invalid(
+            "n_states",
+            format!("row {b} has n_states {n}, outside 1..={s}"),
+        ));
+    }
+    let n = n as usize;
+    let t = transitions[b * s * k..(b * s + n) * k]
+        .iter()
+        .map(|&x| u32::from(x))
+        .collect();
+    Dfa::new(k, t, accepting[b * s..b * s + n].to_vec(), 0)
+}
+
+#[derive(Default)]
+struct RowScratch {
+    min: Scratch,
+    table: Vec<u8>,
+    accepting: Vec<bool>,
+}
+
+fn advance_row(row: &mut RowMut<'_>, token: usize, s: usize, k: usize, scratch: &mut RowScratch) {
+    let start = row.transitions[token] as usize;
+    if start == 0 {
+        return; // A stutter: the canonical form is unchanged.
+    }
+    let n = *row.n_states as usize;
+    let t = &*row.transitions;
+    let m = minimize::renumber(n, k, start, |q, a| t[q * k + a] as usize, &mut scratch.min);
+    write_quotient(row, m, s, k, scratch);
+}
+
+/// Rewrites a row from `scratch.min` (`rep`, `map`) into `m` states plus padding.
+fn write_quotient(row: &mut RowMut<'_>, m: usize, s: usize, k: usize, scratch: &mut RowScratch) {
+    let min = &scratch.min;
+    scratch.table.clear();
+    scratch.accepting.clear();
+    for &rep in &min.rep[..m] {
+        let rep = rep as usize;
+        scratch.accepting.push(row.accepting[rep]);
+        for a in 0..k {
+            scratch
+                .table
+                .push(min.map[row.transitions[rep * k + a] as usize] as u8);
+        }
+    }
+    row.transitions[..m * k].copy_from_slice(&scratch.table);
+    row.accepting[..m].copy_from_slice(&scratch.accepting);
+    pad(row, m, s, k);
+}
+
+fn pad(row: &mut RowMut<'_>, m: usize, s: usize, k: usize) {
+    for q in m..s {
+        row.transitions[q * k..(q + 1) * k].fill(q as u8);
+    }
+    row.accepting[m..].fill(false);
+    *row.n_states = m as i64;
+}
+
+fn write_row(dfa: &Dfa, row: &mut RowMut<'_>, s: usize, k: usize) {
+    for (dst, &src) in row.transitions.iter_mut().zip(dfa.transitions()) {
+        *dst = src as u8;
+    }
+    row.accepting[..dfa.n_states()].copy_from_slice(dfa.accepting());
+    pad(row, dfa.n_states(), s, k);
+}
+
+/// The ternary reward of a canonical row of `n` states whose state 0 accepts or not.
+#[inline]
+#[must_use]
+pub fn row_reward(n_states: i64, start_accepting: bool, binary: bool) -> i32 {
+    match (n_states, start_accepting) {
+        (1, true) => 1,
+        (1, false) if !binary => -1,
+        _ => 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dfa::sampler::{Generator, Kind};
+
+    #[test]
+    fn batch_advance_matches_dfa_advance() {
+        let g = Sampler::Generated(Generator::new(Kind::Rad, 10));
+        let shape = Shape {
+            batch: 64,
+            max_states: 10,
+            n_tokens: 10,
+        };
+        let (mut t, mut acc, mut n) = (vec![0u8; 6400], vec![false; 640], vec![0i64; 64]);
+        let mut batch = BatchMut::new(shape, &mut t, &mut acc, &mut n).unwrap();
+        batch.sample(&g, 11, 0).unwrap();
+        batch.validate_rows().unwrap();
+        let before: Vec<Dfa> = (0..64)
+            .map(|b| get(shape, batch.transitions, batch.accepting, batch.n_states, b).unwrap())
+            .collect();
+        let tokens: Vec<i64> = (0..64).map(|b| (b % 11) as i64 - 1).collect();
+        batch.advance(&tokens).unwrap();
+        for b in 0..64 {
+            let want = if tokens[b] < 0 {
+                before[b].clone()
+            } else {
+                before[b].advance(&[tokens[b]]).unwrap()
+            };
+            let got = get(shape, batch.transitions, batch.accepting, batch.n_states, b).unwrap();
+            assert_eq!(got, want, "row {b}");
+        }
+        assert!(batch.advance(&vec![10; 64]).is_err());
+    }
+}

@@ -1,0 +1,505 @@
+//! Task samplers: Reach, ReachAvoid, RAD (the paper's Algorithm 1), Parity,
+//! ReachAvoidRedemption, and uniform draws from a fixed list.
+//!
+//! Every sampler draws from an explicit [`Rng`], so a seed fixes its output; batches seed DFA `i`
+//! with [`rng::stream`](crate::rng::stream)`(seed, i)`. Every output is in canonical form.
+//!
+//! # Differences from the paper and from dfax
+//! RAD follows dfax's `RADSampler` (the authors' newest code), which is Algorithm 1 with:
+//! the size `n` of the unmutated chain drawn from `min_size..=max_size` with `P(n) ∝ pⁿ`
+//! (Algorithm 1 says "uniform"; dfax's default `p = 0.5` is a truncated geometric law); an avoid
+//! token on each step with probability ½; every other token stutters with probability
+//! `prob_stutter`, else goes forward or to the rejecting state (½ each); `m ~ U{0..=max_mutations}`
+//! mutations, each redirecting a uniform (state, token) to a uniform state, then making accepting
+//! states sinks and minimising, and kept only if the result has more than one state. The RNG is
+//! ours (xoshiro256++), not JAX's threefry, so individual samples differ from dfax's while the
+//! distribution is the same. Because minimisation can merge states, `min_size` bounds the chain
+//! that is drawn, not the output: outputs have between 2 and `max_size` states.
+
+use rand::RngExt;
+
+use super::minimize::Scratch;
+use super::Dfa;
+use crate::error::{Error, Result};
+use crate::rng::Rng;
+
+/// The largest `max_size` a sampler accepts.
+pub const MAX_SAMPLER_SIZE: usize = 4096;
+
+/// A family of generated task DFAs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// A chain of `n − 1` steps to an accepting sink; at each step a random token moves on and
+    /// every other token stutters with probability `prob_stutter`, else also moves on (dfax
+    /// `ReachSampler`).
+    Reach,
+    /// Reach plus an avoid token per step leading to a rejecting sink; other tokens stutter, or
+    /// go forward or to the rejecting sink (dfax `ReachAvoidSampler`).
+    ReachAvoid,
+    /// ReachAvoidDerived: mutated Reach/ReachAvoid chains (paper Algorithm 1, dfax `RADSampler`).
+    Rad,
+    /// `L` levels (`2L + 1` states): a reach token moves on; an "odd" token enters a recovery
+    /// mode that the same token leaves (cDFA `ParitySampler`, one conjunct).
+    Parity,
+    /// `L` levels (`2L + 1` states): a reach token moves on; an avoid token enters a recovery mode
+    /// left by a third, redemption token (cDFA `ReachAvoidFixSampler`, one conjunct).
+    ReachAvoidRedemption,
+}
+
+impl Kind {
+    /// The snake-case name used by the Python API.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Reach => "reach",
+            Kind::ReachAvoid => "reach_avoid",
+            Kind::Rad => "rad",
+            Kind::Parity => "parity",
+            Kind::ReachAvoidRedemption => "reach_avoid_redemption",
+        }
+    }
+
+    /// Parses [`Kind::name`].
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] for an unknown name.
+    pub fn from_name(name: &str) -> Result<Self> {
+        [
+            Kind::Reach,
+            Kind::ReachAvoid,
+            Kind::Rad,
+            Kind::Parity,
+            Kind::ReachAvoidRedemption,
+        ]
+        .into_iter()
+        .find(|k| k.name() == name)
+        .ok_or_else(|| {
+            Error::invalid(
+                "kind",
+                format!(
+                    "unknown sampler {name:?}; expected one of reach, reach_avoid, rad, \
+                         parity, reach_avoid_redemption"
+                ),
+            )
+        })
+    }
+
+    fn min_tokens(self) -> usize {
+        match self {
+            Kind::Reach => 1,
+            Kind::ReachAvoid | Kind::Rad | Kind::Parity => 2,
+            Kind::ReachAvoidRedemption => 3,
+        }
+    }
+
+    fn smallest_size(self) -> usize {
+        match self {
+            Kind::Reach => 2,
+            _ => 3,
+        }
+    }
+}
+
+/// Parameters of a generated sampler; [`Generator::new`] fills the dfax defaults per kind.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Generator {
+    /// The family.
+    pub kind: Kind,
+    /// Size of the alphabet.
+    pub n_tokens: usize,
+    /// Smallest number of states of the generating chain.
+    pub min_size: usize,
+    /// Largest number of states (of the chain, and of every output).
+    pub max_size: usize,
+    /// `Some(p)`: `P(n) ∝ pⁿ` on `min_size..=max_size`; `None`: uniform.
+    pub p: Option<f64>,
+    /// Probability that a non-reach, non-avoid token leaves the state unchanged.
+    pub prob_stutter: f64,
+    /// RAD only: the number of mutations is uniform on `0..=max_mutations`.
+    pub max_mutations: usize,
+}
+
+impl Generator {
+    /// A sampler of `kind` over `n_tokens` tokens with the dfax defaults: Reach 2–10 states,
+    /// ReachAvoid 3–10, RAD 3–10 with `p = 0.5` and up to 5 mutations, Parity and
+    /// ReachAvoidRedemption 3–10 (1–4 levels); stutter 0.9.
+    #[must_use]
+    pub fn new(kind: Kind, n_tokens: usize) -> Self {
+        Self {
+            kind,
+            n_tokens,
+            min_size: kind.smallest_size(),
+            max_size: 10,
+            p: if kind == Kind::Rad { Some(0.5) } else { None },
+            prob_stutter: 0.9,
+            max_mutations: 5,
+        }
+    }
+
+    /// Checks every parameter.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming the parameter and its bound.
+    pub fn validate(&self) -> Result<()> {
+        let k = self.kind;
+        if self.n_tokens < k.min_tokens() || self.n_tokens > super::dense::MAX_TOKENS {
+            return Err(Error::invalid(
+                "n_tokens",
+                format!(
+                    "{} needs at least {} tokens, got {}",
+                    k.name(),
+                    k.min_tokens(),
+                    self.n_tokens
+                ),
+            ));
+        }
+        if self.min_size < k.smallest_size() {
+            return Err(Error::invalid(
+                "min_size",
+                format!(
+                    "{} needs min_size >= {}, got {}",
+                    k.name(),
+                    k.smallest_size(),
+                    self.min_size
+                ),
+            ));
+        }
+        if self.max_size < self.min_size || self.max_size > MAX_SAMPLER_SIZE {
+            return Err(Error::invalid(
+                "max_size",
+                format!(
+                    "must be in min_size..={MAX_SAMPLER_SIZE} ({}), got {}",
+                    self.min_size, self.max_size
+                ),
+            ));
+        }
+        if matches!(k, Kind::Parity | Kind::ReachAvoidRedemption)
+            && self.levels().0 > self.levels().1
+        {
+            return Err(Error::invalid(
+                "max_size",
+                format!(
+                    "{} DFAs have 2L+1 states; no odd size lies in {}..={}",
+                    k.name(),
+                    self.min_size,
+                    self.max_size
+                ),
+            ));
+        }
+        if let Some(p) = self.p {
+            if !(p > 0.0 && p.is_finite()) {
+                return Err(Error::invalid(
+                    "p",
+                    format!("must be a positive number, got {p}"),
+                ));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.prob_stutter) {
+            return Err(Error::invalid(
+                "prob_stutter",
+                format!("must be in [0, 1], got {}", self.prob_stutter),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Parity/RAR: the range of levels `L` with `min_size <= 2L + 1 <= max_size`.
+    fn levels(&self) -> (usize, usize) {
+        (
+            self.min_size.saturating_sub(1).div_ceil(2).max(1),
+            (self.max_size - 1) / 2,
+        )
+    }
+
+    fn sample_in(&self, rng: &mut Rng, lo: usize, hi: usize) -> usize {
+        match self.p {
+            None => rng.random_range(lo..=hi),
+            Some(p) => {
+                // P(n) ∝ pⁿ, computed relative to p^lo to stay finite.
+                let total: f64 = (0..=hi - lo).map(|j| p.powi(j as i32)).sum();
+                let mut u = rng.random::<f64>() * total;
+                for j in 0..=hi - lo {
+                    u -= p.powi(j as i32);
+                    if u < 0.0 {
+                        return lo + j;
+                    }
+                }
+                hi
+            }
+        }
+    }
+
+    /// Draws one DFA in canonical form, reusing `scratch`.
+    ///
+    /// The parameters must have passed [`Generator::validate`].
+    pub fn sample(&self, rng: &mut Rng, scratch: &mut SampleScratch) -> Dfa {
+        let k = self.n_tokens;
+        let s = scratch;
+        let n = match self.kind {
+            Kind::Parity | Kind::ReachAvoidRedemption => {
+                let (lo, hi) = self.levels();
+                2 * self.sample_in(rng, lo, hi) + 1
+            }
+            _ => self.sample_in(rng, self.min_size, self.max_size),
+        };
+        s.table.clear();
+        s.table.resize(n * k, 0);
+        s.accepting.clear();
+        s.accepting.resize(n, false);
+        s.perm.clear();
+        s.perm.extend(0..k as u32);
+        let table = &mut s.table;
+        let mut set = |q: usize, a: u32, t: usize| table[q * k + a as usize] = t as u32;
+        match self.kind {
+            Kind::Reach => {
+                let success = n - 1;
+                for i in 0..success {
+                    shuffle(&mut s.perm, rng);
+                    set(i, s.perm[0], i + 1);
+                    for &a in &s.perm[1..] {
+                        let stay = rng.random_bool(self.prob_stutter);
+                        set(i, a, if stay { i } else { i + 1 });
+                    }
+                }
+                for a in 0..k as u32 {
+                    set(success, a, success);
+                }
+                s.accepting[success] = true;
+            }
+            Kind::ReachAvoid | Kind::Rad => {
+                let (success, fail) = (n - 2, n - 1);
+                for i in 0..success {
+                    shuffle(&mut s.perm, rng);
+                    set(i, s.perm[0], i + 1);
+                    let avoid = self.kind == Kind::ReachAvoid || rng.random_bool(0.5);
+                    set(i, s.perm[1], if avoid { fail } else { i });
+                    for &a in &s.perm[2..] {
+                        let t = if rng.random_bool(self.prob_stutter) {
+                            i
+                        } else if rng.random_bool(0.5) {
+                            i + 1
+                        } else {
+                            fail
+                        };
+                        set(i, a, t);
+                    }
+                }
+                for a in 0..k as u32 {
+                    set(success, a, success);
+                    set(fail, a, fail);
+                }
+                s.accepting[success] = true;
+            }
+            Kind::Parity | Kind::ReachAvoidRedemption => {
+                // State 2i: level i; 2i + 1: level i in recovery; 2L: done.
+                let done = n - 1;
+                for q in 0..n {
+                    for a in 0..k as u32 {
+                        set(q, a, q);
+                    }
+                }
+                for i in 0..done / 2 {
+                    shuffle(&mut s.perm, rng);
+                    let (normal, recovery) = (2 * i, 2 * i + 1);
+                    let next = if 2 * i + 2 == done { done } else { 2 * i + 2 };
+                    set(normal, s.perm[0], next);
+                    set(normal, s.perm[1], recovery);
+                    let leave = if self.kind == Kind::Parity {
+                        s.perm[1]
+                    } else {
+                        s.perm[2]
+                    };
+                    set(recovery, leave, normal);
+                }
+                s.accepting[done] = true;
+            }
+        }
+        let chain = Dfa::from_parts(
+            k,
+            std::mem::take(&mut s.table),
+            std::mem::take(&mut s.accepting),
+            0,
+        );
+        let mut candidate = Dfa::placeholder(k);
+        chain.minimize_into(0, &mut s.min, &mut candidate);
+        if self.kind == Kind::Rad {
+            let n_mut = rng.random_range(0..=self.max_mutations);
+            let mut mutant = chain;
+            let mut out = Dfa::placeholder(k);
+            for _ in 0..n_mut {
+                let m = candidate.n_states();
+                mutant.clone_from(&candidate);
+                let (q, a, t) = (
+                    rng.random_range(0..m),
+                    rng.random_range(0..k),
+                    rng.random_range(0..m),
+                );
+                mutant.set_transition(q, a, t);
+                mutant.make_accepting_sinks();
+                mutant.minimize_into(0, &mut s.min, &mut out);
+                if out.n_states() > 1 {
+                    std::mem::swap(&mut candidate, &mut out);
+                }
+            }
+            (s.table, s.accepting) = mutant.into_parts();
+        } else {
+            (s.table, s.accepting) = chain.into_parts();
+        }
+        candidate
+    }
+}
+
+/// Fisher–Yates with our own draws, so the order is fixed by the seed alone.
+fn shuffle(v: &mut [u32], rng: &mut Rng) {
+    for i in (1..v.len()).rev() {
+        let j = rng.random_range(0..=i);
+        v.swap(i, j);
+    }
+}
+
+/// Buffers reused across [`Generator::sample`] calls.
+#[derive(Debug, Default, Clone)]
+pub struct SampleScratch {
+    table: Vec<u32>,
+    accepting: Vec<bool>,
+    perm: Vec<u32>,
+    min: Scratch,
+}
+
+/// Any source of task DFAs: a generated family or a fixed list.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Sampler {
+    /// One of the generated families.
+    Generated(Generator),
+    /// Uniform draws from a non-empty list (stored in canonical form).
+    List(Vec<Dfa>),
+}
+
+impl Sampler {
+    /// A sampler drawing uniformly from `dfas`, canonicalised.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if the list is empty or mixes alphabets.
+    pub fn list(dfas: &[Dfa]) -> Result<Self> {
+        let first = dfas
+            .first()
+            .ok_or_else(|| Error::invalid("dfas", "the list is empty"))?;
+        if let Some(i) = dfas.iter().position(|d| d.n_tokens() != first.n_tokens()) {
+            return Err(Error::invalid(
+                "dfas",
+                format!(
+                    "DFA {i} has {} tokens, DFA 0 has {}",
+                    dfas[i].n_tokens(),
+                    first.n_tokens()
+                ),
+            ));
+        }
+        Ok(Sampler::List(dfas.iter().map(Dfa::minimize).collect()))
+    }
+
+    /// Size of the alphabet of every sample.
+    #[must_use]
+    pub fn n_tokens(&self) -> usize {
+        match self {
+            Sampler::Generated(g) => g.n_tokens,
+            Sampler::List(l) => l[0].n_tokens(),
+        }
+    }
+
+    /// The largest number of states a sample can have.
+    #[must_use]
+    pub fn max_states(&self) -> usize {
+        match self {
+            Sampler::Generated(g) => g.max_size,
+            Sampler::List(l) => l.iter().map(Dfa::n_states).max().unwrap_or(1),
+        }
+    }
+
+    /// Draws one canonical DFA.
+    pub fn sample(&self, rng: &mut Rng, scratch: &mut SampleScratch) -> Dfa {
+        match self {
+            Sampler::Generated(g) => g.sample(rng, scratch),
+            Sampler::List(l) => l[rng.random_range(0..l.len())].clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng;
+
+    #[test]
+    fn samples_are_canonical_and_bounded() {
+        for kind in [
+            Kind::Reach,
+            Kind::ReachAvoid,
+            Kind::Rad,
+            Kind::Parity,
+            Kind::ReachAvoidRedemption,
+        ] {
+            let g = Generator::new(kind, 10);
+            g.validate().unwrap();
+            let mut s = SampleScratch::default();
+            for i in 0..300 {
+                let d = g.sample(&mut rng::stream(7, i), &mut s);
+                assert!(d.is_canonical(), "{kind:?} sample {i} not canonical");
+                assert!(d.accepting_are_sinks());
+                assert!(
+                    d.n_states() >= 2 && d.n_states() <= g.max_size,
+                    "{kind:?}: {}",
+                    d.n_states()
+                );
+                assert!(
+                    !d.is_rejecting(),
+                    "{kind:?} sample {i} has an empty language"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn same_seed_same_sample() {
+        let g = Generator::new(Kind::Rad, 10);
+        let mut s = SampleScratch::default();
+        let a = g.sample(&mut rng::stream(3, 5), &mut s);
+        let b = g.sample(&mut rng::stream(3, 5), &mut SampleScratch::default());
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn parity_and_rar_have_odd_sizes() {
+        for kind in [Kind::Parity, Kind::ReachAvoidRedemption] {
+            let mut g = Generator::new(kind, 12);
+            g.min_size = 11;
+            g.max_size = 20;
+            g.validate().unwrap();
+            let mut s = SampleScratch::default();
+            for i in 0..50 {
+                let n = g.sample(&mut rng::stream(1, i), &mut s).n_states();
+                assert!([11, 13, 15, 17, 19].contains(&n), "{kind:?}: {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn validate_names_the_parameter() {
+        let mut g = Generator::new(Kind::ReachAvoidRedemption, 2);
+        assert!(matches!(
+            g.validate(),
+            Err(Error::Invalid {
+                arg: "n_tokens",
+                ..
+            })
+        ));
+        g.n_tokens = 5;
+        g.max_size = 2;
+        assert!(matches!(
+            g.validate(),
+            Err(Error::Invalid {
+                arg: "max_size",
+                ..
+            })
+        ));
+    }
+}

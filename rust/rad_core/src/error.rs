@@ -1,0 +1,57 @@
+//! The one error type of `rad_core`: every fallible function returns [`Result<T>`].
+
+/// Why an operation of `rad_core` refused its input.
+///
+/// Each variant names the argument at fault and the bound it broke, so that the Python binding
+/// can turn it into a `ValueError` whose message a user can act on.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Error {
+    /// An argument is out of its allowed range or has the wrong shape.
+    #[error("{arg}: {msg}")]
+    Invalid {
+        /// The argument's name as the Python user sees it.
+        arg: &'static str,
+        /// What is wrong and what was expected.
+        msg: String,
+    },
+    /// An accepting state has a transition that leaves it.
+    #[error(
+        "accepting: state {state} is accepting but token {token} leads to state {target}; \
+         accepting states must be sinks (pass sink_accepting=True to make them so)"
+    )]
+    AcceptingNotSink {
+        /// The offending accepting state.
+        state: usize,
+        /// A token whose transition leaves it.
+        token: usize,
+        /// Where that transition goes.
+        target: usize,
+    },
+    /// Two DFAs over different alphabets were combined.
+    #[error("other: n_tokens differ ({left} vs {right}); both DFAs need the same alphabet")]
+    AlphabetMismatch {
+        /// `n_tokens` of the left operand.
+        left: usize,
+        /// `n_tokens` of the right operand.
+        right: usize,
+    },
+    /// A product grew past its state bound.
+    #[error("max_states: the reachable product has more than {bound} states")]
+    TooLarge {
+        /// The bound that was exceeded.
+        bound: usize,
+    },
+}
+
+impl Error {
+    /// Shorthand for [`Error::Invalid`].
+    pub fn invalid(arg: &'static str, msg: impl Into<String>) -> Self {
+        Error::Invalid {
+            arg,
+            msg: msg.into(),
+        }
+    }
+}
+
+/// `Result` with [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;
