@@ -1,1 +1,26 @@
+//! `rad_envs._core`: the thin pyo3 binding of `rad_core`. It converts, validates, releases the
+//! GIL and maps errors; the logic lives in the core crate.
 
+mod batch;
+mod convert;
+mod dfa;
+mod error;
+mod sampler;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("DEFAULT_MAX_PRODUCT_STATES", rad_core::dfa::ops::DEFAULT_MAX_PRODUCT_STATES)?;
+    m.add_class::<dfa::PyDfa>()?;
+    m.add_class::<sampler::PySampler>()?;
+    m.add_function(wrap_pyfunction!(batch::batch_validate, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_advance, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_canonicalize, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_from_dfas, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_get, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_featurize, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::batch_featurize_conjunctions, m)?)?;
+    Ok(())
+}

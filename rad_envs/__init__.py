@@ -1,0 +1,35 @@
+"""rad_envs: fast DFA tasks, environments and RAD embeddings for automata-conditioned RL.
+
+The core is written in Rust (``rad_envs._core``); this package is its Python face:
+
+- :class:`DFA`: canonical minimisation, progression, products, bisimilarity, shortest words;
+- samplers of task DFAs (:class:`RADSampler` and the paper's other task classes);
+- :class:`DFABatch`: padded batches of DFAs stepped and featurised in Rust.
+
+Adapters for other libraries live in subpackages named after them and are never imported here.
+"""
+
+from rad_envs._core import DFA, __version__
+from rad_envs.batch import DFABatch
+from rad_envs.samplers import (
+    ListSampler,
+    ParitySampler,
+    RADSampler,
+    ReachAvoidRedemptionSampler,
+    ReachAvoidSampler,
+    ReachSampler,
+    Sampler,
+)
+
+__all__ = [
+    "DFA",
+    "DFABatch",
+    "ListSampler",
+    "ParitySampler",
+    "RADSampler",
+    "ReachAvoidRedemptionSampler",
+    "ReachAvoidSampler",
+    "ReachSampler",
+    "Sampler",
+    "__version__",
+]

@@ -1,0 +1,104 @@
+//! `rad_envs._core.Sampler`: the binding of [`rad_core::dfa::sampler::Sampler`].
+
+use numpy::{PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use rad_core::dfa::sampler::{Generator, Kind, SampleScratch, Sampler};
+use rad_core::rng;
+
+use crate::batch::batch_view;
+use crate::dfa::PyDfa;
+use crate::error::ToPyResult;
+
+/// A seeded source of canonical task DFAs (use the classes of ``rad_envs.samplers``).
+#[pyclass(name = "Sampler", module = "rad_envs._core", frozen)]
+pub struct PySampler {
+    pub(crate) inner: Sampler,
+}
+
+pub fn seed_of(seed: i64) -> PyResult<u64> {
+    u64::try_from(seed).map_err(|_| PyValueError::new_err(format!("seed: must be >= 0, got {seed}")))
+}
+
+#[pymethods]
+impl PySampler {
+    #[new]
+    #[pyo3(signature = (kind, n_tokens, min_size, max_size, p, prob_stutter, max_mutations))]
+    fn new(
+        kind: &str,
+        n_tokens: usize,
+        min_size: usize,
+        max_size: usize,
+        p: Option<f64>,
+        prob_stutter: f64,
+        max_mutations: usize,
+    ) -> PyResult<Self> {
+        let g = Generator {
+            kind: Kind::from_name(kind).py()?,
+            n_tokens,
+            min_size,
+            max_size,
+            p,
+            prob_stutter,
+            max_mutations,
+        };
+        g.validate().py()?;
+        Ok(Self { inner: Sampler::Generated(g) })
+    }
+
+    /// A sampler drawing uniformly from a list of DFAs.
+    #[staticmethod]
+    fn from_list(dfas: Vec<Bound<'_, PyAny>>) -> PyResult<Self> {
+        let mut list = Vec::with_capacity(dfas.len());
+        for (i, d) in dfas.iter().enumerate() {
+            let d = d.cast::<PyDfa>().map_err(|_| {
+                PyTypeError::new_err(format!("dfas: item {i} is not a DFA"))
+            })?;
+            list.push(d.get().canon().clone());
+        }
+        Ok(Self { inner: Sampler::list(&list).py()? })
+    }
+
+    /// The family name (``"list"`` for a list sampler).
+    #[getter]
+    fn kind(&self) -> &'static str {
+        match &self.inner {
+            Sampler::Generated(g) => g.kind.name(),
+            Sampler::List(_) => "list",
+        }
+    }
+
+    /// Size of the alphabet.
+    #[getter]
+    fn n_tokens(&self) -> usize {
+        self.inner.n_tokens()
+    }
+
+    /// The largest number of states a sample can have.
+    #[getter]
+    fn max_states(&self) -> usize {
+        self.inner.max_states()
+    }
+
+    /// One DFA drawn from stream 0 of ``seed``.
+    fn sample(&self, seed: i64) -> PyResult<PyDfa> {
+        let d = self.inner.sample(&mut rng::stream(seed_of(seed)?, 0), &mut SampleScratch::default());
+        Ok(PyDfa::canonical(d))
+    }
+
+    /// Fills a padded batch in place: row ``b`` from stream ``offset + b`` of ``seed``.
+    #[pyo3(signature = (seed, transitions, accepting, n_states, offset = 0))]
+    fn sample_into(
+        &self,
+        py: Python<'_>,
+        seed: i64,
+        mut transitions: PyReadwriteArray3<'_, u8>,
+        mut accepting: PyReadwriteArray2<'_, bool>,
+        mut n_states: PyReadwriteArray1<'_, i64>,
+        offset: u64,
+    ) -> PyResult<()> {
+        let seed = seed_of(seed)?;
+        let mut batch = batch_view(&mut transitions, &mut accepting, &mut n_states)?;
+        py.detach(|| batch.sample(&self.inner, seed, offset)).py()
+    }
+}
