@@ -7,6 +7,7 @@
 //! 3. [`error`]: the error type every fallible function returns.
 
 pub mod dfa;
+pub mod env;
 pub mod error;
 pub mod rng;
 

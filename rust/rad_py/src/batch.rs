@@ -13,7 +13,11 @@ use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
 
 fn shape_of(t: &[usize], a: &[usize], n: &[usize]) -> PyResult<Shape> {
-    let shape = Shape { batch: t[0], max_states: t[1], n_tokens: t[2] };
+    let shape = Shape {
+        batch: t[0],
+        max_states: t[1],
+        n_tokens: t[2],
+    };
     if a != [t[0], t[1]] || n != [t[0]] {
         return Err(PyValueError::new_err(format!(
             "accepting / n_states: shapes {a:?} / {n:?} do not match transitions {t:?} \
@@ -24,7 +28,10 @@ fn shape_of(t: &[usize], a: &[usize], n: &[usize]) -> PyResult<Shape> {
     Ok(shape)
 }
 
-fn contiguous<'a, T>(r: Result<&'a mut [T], numpy::AsSliceError>, name: &str) -> PyResult<&'a mut [T]> {
+fn contiguous<'a, T>(
+    r: Result<&'a mut [T], numpy::AsSliceError>,
+    name: &str,
+) -> PyResult<&'a mut [T]> {
     r.map_err(|_| PyValueError::new_err(format!("{name}: must be C-contiguous")))
 }
 
@@ -48,7 +55,9 @@ pub fn batch_validate(
     mut accepting: PyReadwriteArray2<'_, bool>,
     mut n_states: PyReadwriteArray1<'_, i64>,
 ) -> PyResult<()> {
-    batch_view(&mut transitions, &mut accepting, &mut n_states)?.validate_rows().py()
+    batch_view(&mut transitions, &mut accepting, &mut n_states)?
+        .validate_rows()
+        .py()
 }
 
 /// Progresses every row by its token in place (negative tokens leave a row unchanged).
@@ -60,7 +69,9 @@ pub fn batch_advance(
     mut n_states: PyReadwriteArray1<'_, i64>,
     tokens: PyReadonlyArray1<'_, i64>,
 ) -> PyResult<()> {
-    let tokens = tokens.as_slice().map_err(|_| PyValueError::new_err("tokens: must be C-contiguous"))?;
+    let tokens = tokens
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("tokens: must be C-contiguous"))?;
     let mut b = batch_view(&mut transitions, &mut accepting, &mut n_states)?;
     b.validate_rows().py()?;
     py.detach(|| b.advance(tokens)).py()
@@ -88,7 +99,11 @@ pub fn batch_from_dfas<'py>(
     max_states: usize,
     n_tokens: usize,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    let shape = Shape { batch: dfas.len(), max_states, n_tokens };
+    let shape = Shape {
+        batch: dfas.len(),
+        max_states,
+        n_tokens,
+    };
     shape.validate().py()?;
     let (s, k) = (max_states, n_tokens);
     let mut t = vec![0u8; dfas.len() * s * k];
@@ -122,11 +137,20 @@ pub fn batch_get(
 ) -> PyResult<PyDfa> {
     let shape = shape_of(transitions.shape(), accepting.shape(), n_states.shape())?;
     if b >= shape.batch {
-        return Err(PyValueError::new_err(format!("b: {b} is outside 0..{}", shape.batch)));
+        return Err(PyValueError::new_err(format!(
+            "b: {b} is outside 0..{}",
+            shape.batch
+        )));
     }
-    let t = transitions.as_slice().map_err(|_| PyValueError::new_err("transitions: must be C-contiguous"))?;
-    let a = accepting.as_slice().map_err(|_| PyValueError::new_err("accepting: must be C-contiguous"))?;
-    let n = n_states.as_slice().map_err(|_| PyValueError::new_err("n_states: must be C-contiguous"))?;
+    let t = transitions
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("transitions: must be C-contiguous"))?;
+    let a = accepting
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("accepting: must be C-contiguous"))?;
+    let n = n_states
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("n_states: must be C-contiguous"))?;
     Ok(PyDfa::raw(batch::get(shape, t, a, n, b).py()?))
 }
 
@@ -143,16 +167,30 @@ pub fn batch_featurize<'py>(
 ) -> PyResult<Features<'py>> {
     let view = batch_view(&mut transitions, &mut accepting, &mut n_states)?;
     view.validate_rows().py()?;
-    let Shape { batch: b, max_states: s, n_tokens: k } = view.shape;
+    let Shape {
+        batch: b,
+        max_states: s,
+        n_tokens: k,
+    } = view.shape;
     let mut nf = vec![0f32; b * s * graph::NODE_FEATURES];
     let mut et = vec![0f32; b * s * s * k];
     let mut em = vec![false; b * s * s];
     py.detach(|| {
-        graph::featurize(view.shape, view.transitions, view.accepting, view.n_states, &mut nf, &mut et, &mut em)
+        graph::featurize(
+            view.shape,
+            view.transitions,
+            view.accepting,
+            view.n_states,
+            &mut nf,
+            &mut et,
+            &mut em,
+        )
     })
     .py()?;
     Ok((
-        nf.into_pyarray(py).reshape([b, s, graph::NODE_FEATURES])?.into_any(),
+        nf.into_pyarray(py)
+            .reshape([b, s, graph::NODE_FEATURES])?
+            .into_any(),
         et.into_pyarray(py).reshape([b, s, s, k])?.into_any(),
         em.into_pyarray(py).reshape([b, s, s])?.into_any(),
     ))
@@ -171,10 +209,17 @@ pub fn batch_featurize_conjunctions<'py>(
     group: PyReadonlyArray1<'py, i64>,
     n_groups: usize,
     max_nodes: usize,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+) -> PyResult<(
+    Bound<'py, PyAny>,
+    Bound<'py, PyAny>,
+    Bound<'py, PyAny>,
+    Bound<'py, PyAny>,
+)> {
     let view = batch_view(&mut transitions, &mut accepting, &mut n_states)?;
     view.validate_rows().py()?;
-    let group = group.as_slice().map_err(|_| PyValueError::new_err("group: must be C-contiguous"))?;
+    let group = group
+        .as_slice()
+        .map_err(|_| PyValueError::new_err("group: must be C-contiguous"))?;
     let (g, nn, k) = (n_groups, max_nodes, view.shape.n_tokens);
     let mut nf = vec![0f32; g * nn * graph::CONJ_NODE_FEATURES];
     let mut et = vec![0f32; g * nn * nn * k];
@@ -195,7 +240,9 @@ pub fn batch_featurize_conjunctions<'py>(
     )
     .py()?;
     Ok((
-        nf.into_pyarray(py).reshape([g, nn, graph::CONJ_NODE_FEATURES])?.into_any(),
+        nf.into_pyarray(py)
+            .reshape([g, nn, graph::CONJ_NODE_FEATURES])?
+            .into_any(),
         et.into_pyarray(py).reshape([g, nn, nn, k])?.into_any(),
         em.into_pyarray(py).reshape([g, nn, nn])?.into_any(),
         counts.into_pyarray(py).into_any(),

@@ -9,9 +9,9 @@ use pyo3::types::{PyBool, PyDict};
 pub fn int_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<i64>, Vec<usize>)> {
     let py = obj.py();
     let np = py.import("numpy")?;
-    let arr = np.call_method1("asarray", (obj,)).map_err(|e| {
-        PyTypeError::new_err(format!("{name}: cannot be read as an array ({e})"))
-    })?;
+    let arr = np
+        .call_method1("asarray", (obj,))
+        .map_err(|e| PyTypeError::new_err(format!("{name}: cannot be read as an array ({e})")))?;
     let kind: String = arr.getattr("dtype")?.getattr("kind")?.extract()?;
     let size: usize = arr.getattr("size")?.extract()?;
     if !(kind == "i" || kind == "u" || (size == 0 && kind == "f")) {
@@ -22,9 +22,15 @@ pub fn int_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<i64>, Vec<
     }
     if kind == "u" {
         // uint64 values above i64::MAX would wrap: bound them first.
-        let max: u64 = if size == 0 { 0 } else { arr.call_method0("max")?.extract()? };
+        let max: u64 = if size == 0 {
+            0
+        } else {
+            arr.call_method0("max")?.extract()?
+        };
         if max > i64::MAX as u64 {
-            return Err(PyValueError::new_err(format!("{name}: value {max} is too large")));
+            return Err(PyValueError::new_err(format!(
+                "{name}: value {max} is too large"
+            )));
         }
     }
     let arr = arr.call_method1("astype", ("int64",))?;
@@ -60,11 +66,13 @@ pub fn bool_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<bool>, Ve
 /// A Python `int` (not a bool) as `i64`.
 pub fn int(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<i64> {
     if obj.is_instance_of::<PyBool>() {
-        return Err(PyTypeError::new_err(format!("{name}: expected an int, got a bool")));
+        return Err(PyTypeError::new_err(format!(
+            "{name}: expected an int, got a bool"
+        )));
     }
-    let idx = obj
-        .call_method0("__index__")
-        .map_err(|_| PyTypeError::new_err(format!("{name}: expected an int, got {}", type_name(obj))))?;
+    let idx = obj.call_method0("__index__").map_err(|_| {
+        PyTypeError::new_err(format!("{name}: expected an int, got {}", type_name(obj)))
+    })?;
     idx.extract::<i64>()
         .map_err(|_| PyValueError::new_err(format!("{name}: {idx} does not fit in 64 bits")))
 }
@@ -85,7 +93,9 @@ pub fn word(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<i64>> {
 
 /// The type name of `obj`, for messages.
 pub fn type_name(obj: &Bound<'_, PyAny>) -> String {
-    obj.get_type().name().map_or_else(|_| "?".into(), |n| n.to_string())
+    obj.get_type()
+        .name()
+        .map_or_else(|_| "?".into(), |n| n.to_string())
 }
 
 /// Marks a numpy array read-only.

@@ -38,12 +38,20 @@ pub struct PyDfa {
 impl PyDfa {
     /// Wraps a DFA known to be in canonical form.
     pub fn canonical(dfa: Dfa) -> Self {
-        Self { dfa, canon: OnceLock::new(), is_canon: true }
+        Self {
+            dfa,
+            canon: OnceLock::new(),
+            is_canon: true,
+        }
     }
 
     /// Wraps any DFA.
     pub fn raw(dfa: Dfa) -> Self {
-        Self { dfa, canon: OnceLock::new(), is_canon: false }
+        Self {
+            dfa,
+            canon: OnceLock::new(),
+            is_canon: false,
+        }
     }
 
     /// The canonical form (computed once).
@@ -57,10 +65,16 @@ impl PyDfa {
 
     fn combine(&self, other: &Bound<'_, PyAny>, op: BoolOp, max_states: usize) -> PyResult<Self> {
         let other = other.cast::<PyDfa>().map_err(|_| {
-            PyTypeError::new_err(format!("other: expected a DFA, got {}", convert::type_name(other)))
+            PyTypeError::new_err(format!(
+                "other: expected a DFA, got {}",
+                convert::type_name(other)
+            ))
         })?;
         let (l, r) = (self.canon(), other.get().canon());
-        let d = other.py().detach(|| ops::product(l, r, op, max_states)).py()?;
+        let d = other
+            .py()
+            .detach(|| ops::product(l, r, op, max_states))
+            .py()?;
         Ok(Self::canonical(d))
     }
 }
@@ -81,7 +95,9 @@ pub fn build(
     }
     let (n, k) = (shape[0], shape[1]);
     if k == 0 {
-        return Err(PyValueError::new_err("transitions: the alphabet is empty (n_tokens = 0)"));
+        return Err(PyValueError::new_err(
+            "transitions: the alphabet is empty (n_tokens = 0)",
+        ));
     }
     let (acc, acc_shape) = convert::bool_array(accepting, "accepting")?;
     if acc_shape.len() != 1 || acc_shape[0] != n {
@@ -89,7 +105,11 @@ pub fn build(
             "accepting: expected a mask of n_states = {n} booleans, got shape {acc_shape:?}"
         )));
     }
-    if let Some((i, v)) = t.iter().enumerate().find(|(_, &v)| v < 0 || v as u64 >= n as u64) {
+    if let Some((i, v)) = t
+        .iter()
+        .enumerate()
+        .find(|(_, &v)| v < 0 || v as u64 >= n as u64)
+    {
         return Err(PyValueError::new_err(format!(
             "transitions: state {} on token {} goes to {v}, outside 0..{n}",
             i / k,
@@ -98,7 +118,9 @@ pub fn build(
     }
     let start = convert::int(start, "start")?;
     if start < 0 || start as u64 >= n as u64 {
-        return Err(PyValueError::new_err(format!("start: {start} is outside 0..{n}")));
+        return Err(PyValueError::new_err(format!(
+            "start: {start} is outside 0..{n}"
+        )));
     }
     let t = t.into_iter().map(|v| v as u32).collect();
     let mut dfa = Dfa::new(k, t, acc, start as usize).py()?;
@@ -144,14 +166,27 @@ impl PyDfa {
     ) -> PyResult<Self> {
         let zero = 0i64.into_pyobject(py)?.into_any();
         let start = start.unwrap_or(&zero);
-        Ok(Self::raw(build(transitions, accepting, start, sink_accepting, true)?))
+        Ok(Self::raw(build(
+            transitions,
+            accepting,
+            start,
+            sink_accepting,
+            true,
+        )?))
     }
 
     /// The transition table, ``int64 [n_states, n_tokens]`` (read-only).
     #[getter]
     fn transitions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let t: Vec<i64> = self.dfa.transitions().iter().map(|&x| i64::from(x)).collect();
-        let arr = t.into_pyarray(py).reshape([self.dfa.n_states(), self.dfa.n_tokens()])?;
+        let t: Vec<i64> = self
+            .dfa
+            .transitions()
+            .iter()
+            .map(|&x| i64::from(x))
+            .collect();
+        let arr = t
+            .into_pyarray(py)
+            .reshape([self.dfa.n_states(), self.dfa.n_tokens()])?;
         readonly(arr.into_any())
     }
 
@@ -249,7 +284,11 @@ impl PyDfa {
 
     /// A shortest word accepted by exactly one of the two DFAs, or ``None`` if they are
     /// bisimilar. Among shortest words, the least in token order.
-    fn shortest_distinguishing_word(&self, py: Python<'_>, other: PyRef<'_, PyDfa>) -> PyResult<Py<PyAny>> {
+    fn shortest_distinguishing_word(
+        &self,
+        py: Python<'_>,
+        other: PyRef<'_, PyDfa>,
+    ) -> PyResult<Py<PyAny>> {
         let w = ops::shortest_distinguishing_word(&self.dfa, &other.dfa).py()?;
         word_list(py, w)
     }
@@ -296,7 +335,12 @@ impl PyDfa {
         let eq = self.canon() == other.get().canon();
         match op {
             CompareOp::Eq => eq.into_pyobject(py).unwrap().to_owned().into_any().unbind(),
-            CompareOp::Ne => (!eq).into_pyobject(py).unwrap().to_owned().into_any().unbind(),
+            CompareOp::Ne => (!eq)
+                .into_pyobject(py)
+                .unwrap()
+                .to_owned()
+                .into_any()
+                .unbind(),
             _ => py.NotImplemented(),
         }
     }
@@ -308,8 +352,14 @@ impl PyDfa {
     }
 
     fn __repr__(&self) -> String {
-        let acc: Vec<usize> =
-            self.dfa.accepting().iter().enumerate().filter(|(_, &a)| a).map(|(i, _)| i).collect();
+        let acc: Vec<usize> = self
+            .dfa
+            .accepting()
+            .iter()
+            .enumerate()
+            .filter(|(_, &a)| a)
+            .map(|(i, _)| i)
+            .collect();
         format!(
             "DFA(n_states={}, n_tokens={}, start={}, accepting={acc:?})",
             self.dfa.n_states(),
@@ -337,11 +387,18 @@ impl PyDfa {
     #[pyo3(signature = (data, *, sink_accepting = false))]
     fn from_dict(data: &Bound<'_, PyAny>, sink_accepting: bool) -> PyResult<Self> {
         let get = |key: &str| {
-            data.get_item(key).map_err(|_| PyValueError::new_err(format!("data: missing key {key:?}")))
+            data.get_item(key)
+                .map_err(|_| PyValueError::new_err(format!("data: missing key {key:?}")))
         };
         let start = get("start")?;
         // Dicts written by to_dict of a complement or xor have non-sink accepting states.
-        let dfa = build(&get("transitions")?, &get("accepting")?, &start, sink_accepting, false)?;
+        let dfa = build(
+            &get("transitions")?,
+            &get("accepting")?,
+            &start,
+            sink_accepting,
+            false,
+        )?;
         Ok(Self::raw(dfa))
     }
 
@@ -351,7 +408,11 @@ impl PyDfa {
         let d = &self.dfa;
         let mut s = String::from("digraph DFA {\n  rankdir=LR;\n  __start [shape=point];\n");
         for q in 0..d.n_states() {
-            let shape = if d.accepting()[q] { "doublecircle" } else { "circle" };
+            let shape = if d.accepting()[q] {
+                "doublecircle"
+            } else {
+                "circle"
+            };
             s.push_str(&format!("  {q} [shape={shape}];\n"));
         }
         s.push_str(&format!("  __start -> {};\n", d.start()));
@@ -373,7 +434,9 @@ impl PyDfa {
         s
     }
 
-    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
         let py = slf.py();
         let from_dict = py.get_type::<PyDfa>().getattr("from_dict")?;
         let args = PyTuple::new(py, [slf.get().to_dict(py)?])?;
@@ -382,7 +445,9 @@ impl PyDfa {
 
     /// The equivalent ``dfa.DFA`` of the ``dfa`` library (PyPI ``dfa``), inputs ``0..n_tokens-1``.
     fn to_dfa<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
-        slf.py().import("rad_envs._interop")?.call_method1("to_dfa", (slf,))
+        slf.py()
+            .import("rad_envs._interop")?
+            .call_method1("to_dfa", (slf,))
     }
 
     /// Builds a DFA from a ``dfa.DFA``; ``tokens`` fixes the order of its inputs (sorted by
@@ -398,6 +463,7 @@ impl PyDfa {
         let kwargs = PyDict::new(py);
         kwargs.set_item("tokens", tokens)?;
         kwargs.set_item("sink_accepting", sink_accepting)?;
-        py.import("rad_envs._interop")?.call_method("from_dfa", (obj,), Some(&kwargs))
+        py.import("rad_envs._interop")?
+            .call_method("from_dfa", (obj,), Some(&kwargs))
     }
 }

@@ -12,7 +12,10 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    m.add("DEFAULT_MAX_PRODUCT_STATES", rad_core::dfa::ops::DEFAULT_MAX_PRODUCT_STATES)?;
+    m.add(
+        "DEFAULT_MAX_PRODUCT_STATES",
+        rad_core::dfa::ops::DEFAULT_MAX_PRODUCT_STATES,
+    )?;
     m.add_class::<dfa::PyDfa>()?;
     m.add_class::<sampler::PySampler>()?;
     m.add_function(wrap_pyfunction!(batch::batch_validate, m)?)?;

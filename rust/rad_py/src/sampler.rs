@@ -17,7 +17,8 @@ pub struct PySampler {
 }
 
 pub fn seed_of(seed: i64) -> PyResult<u64> {
-    u64::try_from(seed).map_err(|_| PyValueError::new_err(format!("seed: must be >= 0, got {seed}")))
+    u64::try_from(seed)
+        .map_err(|_| PyValueError::new_err(format!("seed: must be >= 0, got {seed}")))
 }
 
 #[pymethods]
@@ -43,7 +44,9 @@ impl PySampler {
             max_mutations,
         };
         g.validate().py()?;
-        Ok(Self { inner: Sampler::Generated(g) })
+        Ok(Self {
+            inner: Sampler::Generated(g),
+        })
     }
 
     /// A sampler drawing uniformly from a list of DFAs.
@@ -51,12 +54,14 @@ impl PySampler {
     fn from_list(dfas: Vec<Bound<'_, PyAny>>) -> PyResult<Self> {
         let mut list = Vec::with_capacity(dfas.len());
         for (i, d) in dfas.iter().enumerate() {
-            let d = d.cast::<PyDfa>().map_err(|_| {
-                PyTypeError::new_err(format!("dfas: item {i} is not a DFA"))
-            })?;
+            let d = d
+                .cast::<PyDfa>()
+                .map_err(|_| PyTypeError::new_err(format!("dfas: item {i} is not a DFA")))?;
             list.push(d.get().canon().clone());
         }
-        Ok(Self { inner: Sampler::list(&list).py()? })
+        Ok(Self {
+            inner: Sampler::list(&list).py()?,
+        })
     }
 
     /// The family name (``"list"`` for a list sampler).
@@ -82,7 +87,10 @@ impl PySampler {
 
     /// One DFA drawn from stream 0 of ``seed``.
     fn sample(&self, seed: i64) -> PyResult<PyDfa> {
-        let d = self.inner.sample(&mut rng::stream(seed_of(seed)?, 0), &mut SampleScratch::default());
+        let d = self.inner.sample(
+            &mut rng::stream(seed_of(seed)?, 0),
+            &mut SampleScratch::default(),
+        );
         Ok(PyDfa::canonical(d))
     }
 

@@ -349,8 +349,9 @@ pub fn get(
     Dfa::new(k, t, accepting[b * s..b * s + n].to_vec(), 0)
 }
 
-#[derive(Default)]
-struct RowScratch {
+/// Scratch for progressing one row at a time (one per thread).
+#[derive(Default, Debug, Clone)]
+pub struct RowScratch {
     min: Scratch,
     table: Vec<u8>,
     accepting: Vec<bool>,
@@ -400,6 +401,124 @@ fn write_row(dfa: &Dfa, row: &mut RowMut<'_>, s: usize, k: usize) {
     }
     row.accepting[..dfa.n_states()].copy_from_slice(dfa.accepting());
     pad(row, dfa.n_states(), s, k);
+}
+
+/// An owned padded batch: the task storage of the environments.
+///
+/// Environments keep their current tasks here, progress one row per label, and copy rows into
+/// their observation buffers.
+#[derive(Clone, Debug)]
+pub struct DfaBatch {
+    shape: Shape,
+    transitions: Vec<u8>,
+    accepting: Vec<bool>,
+    n_states: Vec<i64>,
+}
+
+impl DfaBatch {
+    /// `batch` one-state rejecting DFAs.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if the shape's capacity is out of bounds.
+    pub fn new(shape: Shape) -> Result<Self> {
+        shape.validate()?;
+        let mut b = Self {
+            shape,
+            transitions: vec![0; shape.batch * shape.row()],
+            accepting: vec![false; shape.batch * shape.max_states],
+            n_states: vec![1; shape.batch],
+        };
+        for i in 0..shape.batch {
+            b.set_trivial(i, false);
+        }
+        Ok(b)
+    }
+
+    /// Its shape.
+    #[must_use]
+    pub fn shape(&self) -> Shape {
+        self.shape
+    }
+
+    fn row(&mut self, b: usize) -> RowMut<'_> {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        RowMut {
+            transitions: &mut self.transitions[b * s * k..(b + 1) * s * k],
+            accepting: &mut self.accepting[b * s..(b + 1) * s],
+            n_states: &mut self.n_states[b],
+        }
+    }
+
+    /// Row `b` becomes A⊤ (`accepting`) or A⊥.
+    pub fn set_trivial(&mut self, b: usize, accepting: bool) {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        let mut row = self.row(b);
+        pad(&mut row, 0, s, k);
+        row.accepting[0] = accepting;
+        *row.n_states = 1;
+    }
+
+    /// Row `b` becomes `dfa`, which must be canonical and fit ([`check_fits`]).
+    pub fn set_canonical(&mut self, b: usize, dfa: &Dfa) {
+        debug_assert!(check_fits(dfa, self.shape.max_states, self.shape.n_tokens).is_ok());
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        write_row(dfa, &mut self.row(b), s, k);
+    }
+
+    /// Progresses row `b` by `token` (canonical in, canonical out); returns whether it changed.
+    ///
+    /// # Panics
+    /// If `token >= n_tokens`.
+    pub fn advance_row(&mut self, b: usize, token: usize, scratch: &mut RowScratch) -> bool {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        let mut row = self.row(b);
+        let changed = row.transitions[token] != 0;
+        advance_row(&mut row, token, s, k, scratch);
+        changed
+    }
+
+    /// The reward of row `b` ([`row_reward`]).
+    #[must_use]
+    pub fn reward(&self, b: usize, binary: bool) -> i32 {
+        row_reward(
+            self.n_states[b],
+            self.accepting[b * self.shape.max_states],
+            binary,
+        )
+    }
+
+    /// The number of states of row `b`.
+    #[must_use]
+    pub fn n_states(&self, b: usize) -> i64 {
+        self.n_states[b]
+    }
+
+    /// Copies row `b` into observation slices of one row's size.
+    pub fn copy_row(
+        &self,
+        b: usize,
+        transitions: &mut [u8],
+        accepting: &mut [bool],
+        n_states: &mut i64,
+    ) {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        transitions.copy_from_slice(&self.transitions[b * s * k..(b + 1) * s * k]);
+        accepting.copy_from_slice(&self.accepting[b * s..(b + 1) * s]);
+        *n_states = self.n_states[b];
+    }
+
+    /// Row `b` as a [`Dfa`].
+    #[must_use]
+    pub fn get(&self, b: usize) -> Dfa {
+        get(
+            self.shape,
+            &self.transitions,
+            &self.accepting,
+            &self.n_states,
+            b,
+        )
+        .expect("rows of a DfaBatch are valid")
+    }
 }
 
 /// The ternary reward of a canonical row of `n` states whose state 0 accepts or not.

@@ -1,0 +1,24 @@
+"""Gymnasium spaces of rad_envs observations; nothing else constructs them.
+
+The task part of every observation is a canonical DFA in padded arrays, the layout of
+:class:`rad_envs.DFABatch`: ``transitions uint8 [S, K]``, ``accepting bool [S]`` and
+``n_states int64 []``, with an optional leading shape (one DFA per agent, for example).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+
+def task_space(max_states: int, n_tokens: int, lead: tuple[int, ...] = ()) -> spaces.Dict:
+    """The space of a canonical DFA padded to ``max_states`` states (``lead``: leading dims)."""
+    return spaces.Dict(
+        {
+            "transitions": spaces.Box(
+                0, max_states - 1, (*lead, max_states, n_tokens), dtype=np.uint8
+            ),
+            "accepting": spaces.Box(False, True, (*lead, max_states), dtype=np.bool_),
+            "n_states": spaces.Box(1, max_states, lead, dtype=np.int64),
+        }
+    )
