@@ -11,6 +11,7 @@ Adapters for other libraries live in subpackages named after them and are never 
 
 from rad_envs._core import DFA, __version__
 from rad_envs.batch import DFABatch
+from rad_envs.registration import register_envs
 from rad_envs.samplers import (
     ListSampler,
     ParitySampler,
@@ -20,6 +21,8 @@ from rad_envs.samplers import (
     ReachSampler,
     Sampler,
 )
+
+register_envs()
 
 __all__ = [
     "DFA",

@@ -1,4 +1,4 @@
-"""Conversion to and from the ``dfa`` library (PyPI ``dfa``), used by ``DFA.to_dfa``/``from_dfa``."""
+"""Conversion to and from the ``dfa`` library (PyPI ``dfa``): ``DFA.to_dfa``/``from_dfa``."""
 
 from __future__ import annotations
 

@@ -30,7 +30,9 @@ class DFABatch:
         >>> batch.advance(np.array([0, 1, -1, 2]))  # -1: no token for that row
     """
 
-    def __init__(self, transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray) -> None:
+    def __init__(
+        self, transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray
+    ) -> None:
         """Wraps three arrays (dtypes uint8 / bool / int64) after checking every row."""
         self.transitions = _checked(transitions, np.uint8, 3, "transitions")
         self.accepting = _checked(accepting, np.bool_, 2, "accepting")
@@ -100,7 +102,7 @@ class DFABatch:
         return DFABatch(self.transitions.copy(), self.accepting.copy(), self.n_states.copy())
 
     def advance(self, tokens: np.ndarray | Sequence[int]) -> None:
-        """Progresses row ``b`` by ``tokens[b]`` in place; a negative token leaves the row as it is."""
+        """Progresses row ``b`` by ``tokens[b]`` in place; a negative token leaves it unchanged."""
         tokens = np.ascontiguousarray(tokens)
         if tokens.dtype.kind not in "iu":
             raise TypeError(f"tokens: expected integers, got dtype {tokens.dtype}")
@@ -131,7 +133,10 @@ class DFABatch:
         return _core.batch_featurize(self.transitions, self.accepting, self.n_states)
 
     def featurize_conjunctions(
-        self, group: np.ndarray | Sequence[int], n_groups: int | None = None, max_nodes: int | None = None
+        self,
+        group: np.ndarray | Sequence[int],
+        n_groups: int | None = None,
+        max_nodes: int | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Graphs of conjunctions (paper Remark 3.3): row ``b`` belongs to conjunction ``group[b]``.
 

@@ -45,7 +45,7 @@ class Sampler:
         return self._core.sample(seed)
 
     def sample_batch(self, n: int, seed: int, max_states: int | None = None) -> DFABatch:
-        """Draws ``n`` DFAs into a padded batch of capacity ``max_states`` (default: the most a sample can have).
+        """Draws ``n`` DFAs into a padded batch of ``max_states`` states (default: the largest).
 
         Row ``i`` depends on ``seed`` and ``i`` only.
         """
@@ -84,9 +84,7 @@ class _Generated(Sampler):
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
                 raise ValueError(f"{name}: expected a non-negative int, got {value!r}")
         super().__init__(
-            _core.Sampler(
-                self._kind, n_tokens, min_size, max_size, p, prob_stutter, max_mutations
-            )
+            _core.Sampler(self._kind, n_tokens, min_size, max_size, p, prob_stutter, max_mutations)
         )
 
     def __repr__(self) -> str:

@@ -1,0 +1,1 @@
+"""Gymnasium environments of rad_envs (single envs and native vector envs)."""
