@@ -18,7 +18,7 @@ def task_space(max_states: int, n_tokens: int, lead: tuple[int, ...] = ()) -> sp
             "transitions": spaces.Box(
                 0, max_states - 1, (*lead, max_states, n_tokens), dtype=np.uint8
             ),
-            "accepting": spaces.Box(False, True, (*lead, max_states), dtype=np.bool_),
+            "accepting": spaces.Box(0, 1, (*lead, max_states), dtype=np.bool_),
             "n_states": spaces.Box(1, max_states, lead, dtype=np.int64),
         }
     )
