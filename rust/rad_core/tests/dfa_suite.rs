@@ -7,7 +7,11 @@ use toml::{Table, Value};
 const CASES: &str = include_str!("../../../tests/data/dfa_cases.toml");
 
 fn ints(v: &Value) -> Vec<i64> {
-    v.as_array().unwrap().iter().map(|x| x.as_integer().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_integer().unwrap())
+        .collect()
 }
 
 fn words(v: &Value) -> Vec<Vec<i64>> {
@@ -15,7 +19,11 @@ fn words(v: &Value) -> Vec<Vec<i64>> {
 }
 
 fn bools(v: &Value) -> Vec<bool> {
-    v.as_array().unwrap().iter().map(|x| x.as_bool().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_bool().unwrap())
+        .collect()
 }
 
 fn table(v: &Value) -> (usize, Vec<u32>) {
@@ -49,15 +57,26 @@ fn corpus_cases() {
         let m = d.minimize();
         let (_, want) = table(&c["canonical_transitions"]);
         assert_eq!(m.transitions(), &want[..], "{name}: canonical table");
-        assert_eq!(m.accepting(), &bools(&c["canonical_accepting"])[..], "{name}");
+        assert_eq!(
+            m.accepting(),
+            &bools(&c["canonical_accepting"])[..],
+            "{name}"
+        );
         for w in words(&c["accepts"]) {
             assert!(d.accepts(&w).unwrap(), "{name}: should accept {w:?}");
-            assert!(m.accepts(&w).unwrap(), "{name}: minimal should accept {w:?}");
+            assert!(
+                m.accepts(&w).unwrap(),
+                "{name}: minimal should accept {w:?}"
+            );
         }
         for w in words(&c["rejects"]) {
             assert!(!d.accepts(&w).unwrap(), "{name}: should reject {w:?}");
         }
-        assert_eq!(i64::from(d.reward(false)), c["reward"].as_integer().unwrap(), "{name}");
+        assert_eq!(
+            i64::from(d.reward(false)),
+            c["reward"].as_integer().unwrap(),
+            "{name}"
+        );
         assert_eq!(
             ops::shortest_accepting_word(&d),
             optional_word(&c["shortest_accepting_word"]),

@@ -94,6 +94,11 @@ pub fn build(
         )));
     }
     let (n, k) = (shape[0], shape[1]);
+    if n == 0 {
+        return Err(PyValueError::new_err(
+            "transitions: a DFA needs at least one state",
+        ));
+    }
     if k == 0 {
         return Err(PyValueError::new_err(
             "transitions: the alphabet is empty (n_tokens = 0)",

@@ -1,0 +1,251 @@
+"""rad_envs.DFA against the shared corpus, the pure-Python reference and the ``dfa`` library."""
+
+import pickle
+import tomllib
+from pathlib import Path
+
+import dfa as dfalib
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from reference import RefDFA
+
+from rad_envs import DFA
+
+CORPUS = tomllib.loads((Path(__file__).parent / "data" / "dfa_cases.toml").read_text())
+
+
+def optional_word(v):
+    return None if v == "none" else v
+
+
+@pytest.mark.parametrize("case", CORPUS["case"], ids=lambda c: c["name"])
+def test_dfa_corpus_case(case):
+    d = DFA(case["transitions"], case["accepting"], case["start"])
+    ref = RefDFA.of(case["transitions"], case["accepting"], case["start"])
+    for m in (d.minimize(), ref.minimize()):
+        assert np.asarray(m.transitions).tolist() == case["canonical_transitions"]
+        assert np.asarray(m.accepting).tolist() == case["canonical_accepting"]
+    for w in case["accepts"]:
+        assert d.accepts(w) and ref.accepts(w)
+    for w in case["rejects"]:
+        assert not d.accepts(w) and not ref.accepts(w)
+    assert d.reward() == ref.reward() == case["reward"]
+    want = optional_word(case["shortest_accepting_word"])
+    assert d.shortest_accepting_word() == ref.shortest_accepting_word() == want
+
+
+@pytest.mark.parametrize("pair", CORPUS["pair"], ids=lambda p: p["name"])
+def test_dfa_corpus_pair(pair):
+    left = DFA(**pair["left"])
+    right = DFA(**pair["right"])
+    assert left.is_bisimilar(right) == (left == right) == pair["bisimilar"]
+    assert (hash(left) == hash(right)) or not pair["bisimilar"]
+    want = optional_word(pair["distinguishing_word"])
+    assert left.shortest_distinguishing_word(right) == want
+    ref_l, ref_r = RefDFA.of(**pair["left"]), RefDFA.of(**pair["right"])
+    assert ref_l.shortest_distinguishing_word(ref_r) == want
+
+
+@st.composite
+def dfas(draw, n_tokens=None, max_states=6, sinks=True):
+    n = draw(st.integers(1, max_states))
+    k = n_tokens or draw(st.integers(1, 4))
+    table = draw(
+        st.lists(st.lists(st.integers(0, n - 1), min_size=k, max_size=k), min_size=n, max_size=n)
+    )
+    accepting = draw(st.lists(st.booleans(), min_size=n, max_size=n))
+    start = draw(st.integers(0, n - 1))
+    if sinks:
+        table = [[q] * k if accepting[q] else row for q, row in enumerate(table)]
+    return table, accepting, start
+
+
+@st.composite
+def pairs(draw, sinks=True):
+    k = draw(st.integers(1, 3))
+    left = draw(dfas(n_tokens=k, sinks=sinks))
+    if draw(st.booleans()):
+        # A relabelled copy with the states permuted, so that bisimilar pairs are common.
+        t, acc, start = left
+        perm = draw(st.permutations(range(len(acc))))
+        inv = {p: i for i, p in enumerate(perm)}
+        right = (
+            [[perm[t[inv[q]][a]] for a in range(k)] for q in range(len(acc))],
+            [acc[inv[q]] for q in range(len(acc))],
+            perm[start],
+        )
+    else:
+        right = draw(dfas(n_tokens=k, sinks=sinks))
+    return left, right
+
+
+words = st.lists(st.integers(0, 3), max_size=8)
+
+
+def make(spec, sinks=True):
+    t, acc, start = spec
+    d = (
+        DFA(t, acc, start)
+        if sinks
+        else DFA.from_dict({"transitions": t, "accepting": acc, "start": start})
+    )
+    return d, RefDFA.of(t, acc, start)
+
+
+@given(dfas())
+def test_dfa_minimize_matches_reference(spec):
+    d, ref = make(spec)
+    m, rm = d.minimize(), ref.minimize()
+    assert m.transitions.tolist() == [list(r) for r in rm.transitions]
+    assert m.accepting.tolist() == list(rm.accepting)
+    assert m.is_canonical() and m == d
+    assert d.reward() == ref.reward() and d.reward(binary=True) == ref.reward(binary=True)
+    assert d.is_accepting() == ref.is_accepting() and d.is_rejecting() == ref.is_rejecting()
+
+
+@given(dfas(), words, words)
+def test_dfa_advance_matches_reference(spec, w1, w2):
+    d, ref = make(spec)
+    k = d.n_tokens
+    w1, w2 = [a % k for a in w1], [a % k for a in w2]
+    a = d.advance(w1)
+    ra = ref.advance(w1)
+    assert a.transitions.tolist() == [list(r) for r in ra.transitions]
+    assert a.advance(w2) == d.advance(w1 + w2)
+    if w1:
+        assert d.advance(w1[0]) == d.advance([w1[0]])
+    assert d.accepts(w1) == ref.accepts(w1)
+
+
+@given(pairs(sinks=False))
+def test_dfa_bisimilarity_matches_reference(pair):
+    (d, ref), (e, ref_e) = make(pair[0], sinks=False), make(pair[1], sinks=False)
+    same = ref.same_language(ref_e)
+    assert d.is_bisimilar(e) == (d == e) == same
+    if same:
+        assert hash(d) == hash(e)
+    w = d.shortest_distinguishing_word(e)
+    rw = ref.shortest_distinguishing_word(ref_e)
+    assert (w is None) == (rw is None)
+    if w is not None:
+        assert len(w) == len(rw) and d.accepts(w) != e.accepts(w)
+
+
+@given(pairs(sinks=False), st.sampled_from(["and", "or", "xor", "minus"]))
+def test_dfa_products_match_reference(pair, op):
+    (d, ref), (e, ref_e) = make(pair[0], sinks=False), make(pair[1], sinks=False)
+    p = d.product(e, op)
+    want = ref.product(ref_e, op)
+    assert p.is_bisimilar(
+        DFA.from_dict({"transitions": want.transitions, "accepting": want.accepting, "start": 0})
+    )
+    assert p == {"and": d & e, "or": d | e, "xor": d ^ e, "minus": d - e}[op]
+    assert (~d).shortest_distinguishing_word(d) == []  # a complement disagrees everywhere
+
+
+def to_lib(d: DFA):
+    return dfalib.DFA(
+        start=d.start,
+        inputs=range(d.n_tokens),
+        label=lambda s, acc=d.accepting.tolist(): acc[s],
+        transition=lambda s, a, t=d.transitions.tolist(): t[s][a],
+    )
+
+
+@given(pairs(sinks=False))
+def test_dfa_operations_agree_with_dfa_library(pair):
+    (d, _), (e, _) = make(pair[0], sinks=False), make(pair[1], sinks=False)
+    ld, le = to_lib(d), to_lib(e)
+    # The dfa library's == is language equivalence: an independent second oracle.
+    assert (ld == le) == (d == e)
+    for ours, theirs in [(d & e, ld & le), (d | e, ld | le), (d ^ e, ld ^ le), (~d, ~ld)]:
+        assert to_lib(ours) == theirs
+    assert to_lib(d.minimize()) == ld
+    if d.n_tokens > 0:
+        assert to_lib(d.advance(0)) == ld.advance([0])
+
+
+@given(dfas())
+def test_dfa_shortest_accepting_word_matches_reference(spec):
+    d, ref = make(spec)
+    w = d.shortest_accepting_word()
+    assert w == ref.shortest_accepting_word()
+    assert (w is None) == d.is_rejecting()
+
+
+@given(dfas(sinks=False))
+def test_dfa_round_trips(spec):
+    d, _ = make(spec, sinks=False)
+    for back in (
+        pickle.loads(pickle.dumps(d)),
+        DFA.from_dict(d.to_dict()),
+        DFA.from_dfa(d.to_dfa(), sink_accepting=False) if d.accepting_are_sinks else d,
+    ):
+        assert back == d
+    assert pickle.loads(pickle.dumps(d)).transitions.tolist() == d.transitions.tolist()
+
+
+def test_dfa_from_dfa_library_object():
+    lib = dfalib.DFA(
+        start="idle",
+        inputs={"b", "a"},
+        label=lambda s: s == "done",
+        transition=lambda s, c: "done" if s == "done" or (s == "idle" and c == "a") else s,
+    )
+    d = DFA.from_dfa(lib)
+    assert d.accepts([0]) and not d.accepts([1])
+    assert DFA.from_dfa(lib, tokens=["b", "a"]).accepts([1])
+    with pytest.raises(ValueError, match="tokens"):
+        DFA.from_dfa(lib, tokens=["a"])
+    with pytest.raises(TypeError, match="obj"):
+        DFA.from_dfa(object())
+
+
+def test_dfa_attributes_are_read_only_numpy():
+    d = DFA([[1, 0], [1, 1]], [False, True])
+    assert d.transitions.dtype == np.int64 and d.transitions.shape == (2, 2)
+    assert d.accepting.dtype == np.bool_
+    with pytest.raises(ValueError):
+        d.transitions[0, 0] = 1
+    with pytest.raises(ValueError):
+        d.accepting[0] = True
+    assert (d.start, d.n_states, d.n_tokens) == (0, 2, 2)
+
+
+def test_dfa_sink_accepting_option():
+    with pytest.raises(
+        ValueError, match="accepting: state 1 is accepting but token 0 leads to state 0"
+    ):
+        DFA([[1], [0]], [False, True])
+    d = DFA([[1], [0]], [False, True], sink_accepting=True)
+    assert d.accepting_are_sinks and d.accepts([0, 0])
+    g = DFA.from_dict({"transitions": [[1], [0]], "accepting": [False, True], "start": 0})
+    assert not g.accepting_are_sinks and not g.accepts([0, 0])
+    assert g.sink_accepting() == d
+
+
+def test_dfa_to_dot_lists_states_and_edges():
+    dot = DFA([[1, 0], [1, 1]], [False, True]).to_dot()
+    assert (
+        "1 [shape=doublecircle]" in dot
+        and '0 -> 1 [label="0"]' in dot
+        and '0 -> 0 [label="1"]' in dot
+    )
+
+
+def test_dfa_product_bound():
+    chain = DFA([[1, 0], [1, 1]], [False, True])
+    other = DFA([[0, 1], [1, 1]], [False, True])
+    assert (chain & other).n_states == 4
+    with pytest.raises(
+        ValueError, match="max_states: the reachable product has more than 2 states"
+    ):
+        chain.product(other, "and", max_states=2)
+    with pytest.raises(ValueError, match="op"):
+        chain.product(other, "nand")
+    with pytest.raises(ValueError, match="n_tokens differ"):
+        chain & DFA([[0]], [True])
+    with pytest.raises(TypeError, match="expected a DFA"):
+        chain & 3
