@@ -146,11 +146,12 @@ def test_dfa_products_match_reference(pair, op):
 
 
 def to_lib(d: DFA):
+    acc, table = d.accepting.tolist(), d.transitions.tolist()
     return dfalib.DFA(
         start=d.start,
         inputs=range(d.n_tokens),
-        label=lambda s, acc=d.accepting.tolist(): acc[s],
-        transition=lambda s, a, t=d.transitions.tolist(): t[s][a],
+        label=lambda s: acc[s],
+        transition=lambda s, a: table[s][a],
     )
 
 
