@@ -52,7 +52,7 @@ test-rust: ## Rust unit, property and doc tests (no Python needed)
 
 .PHONY: test-python
 test-python: build ## pytest over tests/ and the package doctests
-	$(PY) -m pytest -q tests --doctest-modules rad_envs
+	$(PY) -m pytest -q tests --doctest-modules rad_envs --doctest-glob=README.md README.md
 
 .PHONY: test
 test: venv lint test-rust test-python ## Set up and run every check CI runs
