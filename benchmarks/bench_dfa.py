@@ -19,10 +19,9 @@ from pathlib import Path
 
 os.environ.setdefault("RAYON_NUM_THREADS", "1")
 
-import dfa as dfalib  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rad_envs import DFABatch, RADSampler  # noqa: E402
+from rad_envs import RADSampler  # noqa: E402
 
 ANCHOR = Path(os.environ.get("RAD_ANCHOR_VENV", "/root/.cache/rad_envs/venv-anchor")) / "bin/python"
 
@@ -86,7 +85,9 @@ def anchor(sizes):
         return {}
     script = Path(__file__).parent / "anchor" / "bench_dfax.py"
     cmd = [str(ANCHOR), str(script), "--json", "--sizes", *map(str, sizes)]
-    res = subprocess.run(cmd, capture_output=True, text=True, check=True, env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    res = subprocess.run(
+        cmd, capture_output=True, text=True, check=True, env={**os.environ, "JAX_PLATFORMS": "cpu"}
+    )
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -105,7 +106,8 @@ def main():
     for key, value in us.items():
         j, lb = jx.get(key), lib.get(key)
         ratio = f"{value / j:,.0f}×" if j else "–"
-        print(f"| {key} | {value:,.0f} | {j and f'{j:,.0f}' or '–'} | {lb and f'{lb:,.0f}' or '–'} | {ratio} |")
+        cells = [f"{value:,.0f}", f"{j:,.0f}" if j else "–", f"{lb:,.0f}" if lb else "–", ratio]
+        print(f"| {key} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,10 @@ def rate(fn, items_per_call, min_seconds=2.0):
             return calls * items_per_call / elapsed
 
 
+def advance_minimize(d, a):
+    return d.advance(jnp.array([a])).minimize()
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--json", action="store_true")
@@ -36,20 +40,17 @@ def main():
     key = jax.random.PRNGKey(0)
     results = {"sample_single": rate(lambda: sample(key), 1)}
 
-    def advance_minimize(d, a):
-        return d.advance(jnp.array([a])).minimize()
-
+    batch_sample = jax.jit(jax.vmap(sampler.sample))
+    step = jax.jit(jax.vmap(advance_minimize))
+    minimize = jax.jit(jax.vmap(lambda d: d.minimize()))
+    graph = jax.jit(jax.vmap(lambda d: d.to_graph()))
     for n in args.sizes:
         keys = jax.random.split(key, n)
-        batch_sample = jax.jit(jax.vmap(sampler.sample))
         results[f"sample_batch_{n}"] = rate(lambda keys=keys: batch_sample(keys), n)
         dfas = batch_sample(keys)
         tokens = jnp.arange(n) % sampler.n_tokens
-        step = jax.jit(jax.vmap(advance_minimize))
         results[f"advance_minimize_{n}"] = rate(lambda d=dfas, t=tokens: step(d, t), n)
-        minimize = jax.jit(jax.vmap(lambda d: d.minimize()))
         results[f"minimize_{n}"] = rate(lambda d=dfas: minimize(d), n)
-        graph = jax.jit(jax.vmap(lambda d: d.to_graph()))
         results[f"featurize_{n}"] = rate(lambda d=dfas: graph(d), n)
     one = sample(key)
     single_step = jax.jit(advance_minimize)
