@@ -5,6 +5,7 @@ mod batch;
 mod convert;
 mod dfa;
 mod error;
+mod letter;
 mod sampler;
 
 use pyo3::prelude::*;
@@ -18,6 +19,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add_class::<dfa::PyDfa>()?;
     m.add_class::<sampler::PySampler>()?;
+    m.add_class::<letter::PyLetterVec>()?;
     m.add_function(wrap_pyfunction!(batch::batch_validate, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_advance, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_canonicalize, m)?)?;
