@@ -89,6 +89,14 @@ def _int(name: str, value: Any) -> int:
         raise TypeError(f"{name}: expected an int, got {type(value).__name__}") from None
 
 
+def check_seed(seed: Any) -> None:
+    """Raises ``ValueError`` for a negative seed (before Gymnasium's own, less clear, error)."""
+    seeds = np.ravel(np.asarray(seed, dtype=object)) if seed is not None else ()
+    for s in seeds:
+        if isinstance(s, int | np.integer) and not isinstance(s, bool) and s < 0:
+            raise ValueError(f"seed: must be >= 0, got {s}")
+
+
 def make_core(
     num_envs: int,
     *,
@@ -115,6 +123,8 @@ def make_core(
     ints = {k: _int(k, v) for k, v in ints.items()}
     if max_states is not None:
         max_states = _int("max_states", max_states)
+    if not 1 <= ints["n_letters"] <= len(LETTERS):
+        raise ValueError(f"n_letters: must be in 1..={len(LETTERS)}, got {ints['n_letters']}")
     task_sampler = resolve_sampler(sampler, ints["n_letters"])
     n = ints.pop("num_envs")
     return _core.LetterVec(
@@ -342,6 +352,7 @@ class LetterEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, Any], dict[str, Any]]:
         """Starts an episode: a new task (and, unless the map is fixed, a new map)."""
+        check_seed(seed)
         super().reset(seed=seed)
         if seed is None and not self._seeded:
             seed = int(self.np_random.integers(2**63))

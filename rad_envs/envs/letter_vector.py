@@ -11,6 +11,7 @@ from gymnasium.vector.utils import batch_space
 
 from rad_envs.envs.letter import (
     ACTIONS,
+    check_seed,
     make_core,
     observation_space,
     render_ansi,
@@ -155,7 +156,8 @@ class LetterVectorEnv(VectorEnv):
             TypeError: If ``reset_mask`` is not a boolean numpy array.
             ValueError: If ``reset_mask`` has the wrong shape or selects no env.
         """
-        super().reset(seed=seed if isinstance(seed, int | np.integer) else None)
+        check_seed(seed)
+        super().reset(seed=int(seed) if isinstance(seed, int | np.integer) else None)
         mask = None
         if options is not None and "reset_mask" in options:
             mask = options["reset_mask"]
