@@ -58,6 +58,17 @@ fn fresh<'py, T: Element>(py: Python<'py>, shape: &[usize]) -> Bound<'py, PyArra
     PyArray::zeros(py, Dim(shape.to_vec()), false)
 }
 
+/// A fresh uninitialised byte array for an output the core overwrites entirely (the grid and
+/// the task table: most of the bytes of a step). Zeroing them first would double the memory
+/// traffic of a step.
+fn fresh_for_core<'py>(py: Python<'py>, shape: &[usize]) -> Bound<'py, PyArrayDyn<u8>> {
+    // SAFETY: `u8` has no invalid bit patterns and no destructor. The array reaches Python only
+    // after `LetterVec::reset`/`step` returned `Ok`, and those write every element of the
+    // `grid` and `transitions` buffers (the buffer contract of `rad_core::env::letter`); on an
+    // error it is dropped unread.
+    unsafe { PyArray::new(py, Dim(shape.to_vec()), false) }
+}
+
 /// A mutable slice of a C-contiguous numpy array of exactly `shape`, or a clear error naming it.
 fn slice_of<'a, T: Element>(
     arr: &'a mut PyReadwriteArrayDyn<'_, T>,
@@ -319,8 +330,8 @@ impl PyLetterVec {
         let mask = mask_of(mask, n)?;
         let sh = self.obs_shapes();
         let arrs = (
-            fresh::<u8>(py, &sh[0]),
-            fresh::<u8>(py, &sh[1]),
+            fresh_for_core(py, &sh[0]),
+            fresh_for_core(py, &sh[1]),
             fresh::<bool>(py, &sh[2]),
             fresh::<i64>(py, &sh[3]),
         );
@@ -387,8 +398,8 @@ impl PyLetterVec {
         let n = self.inner.num_envs();
         let sh = self.obs_shapes();
         let obs = (
-            fresh::<u8>(py, &sh[0]),
-            fresh::<u8>(py, &sh[1]),
+            fresh_for_core(py, &sh[0]),
+            fresh_for_core(py, &sh[1]),
             fresh::<bool>(py, &sh[2]),
             fresh::<i64>(py, &sh[3]),
         );

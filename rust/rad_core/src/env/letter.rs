@@ -439,6 +439,8 @@ struct Geo {
     /// `shift[a * g + r] = (r − a + g/2) mod g`: where world row `r` appears when the agent is
     /// on row `a` (the same table serves columns).
     shift: Vec<u8>,
+    /// The bitboard form, on grids of at most 64 cells.
+    board: Option<Board>,
 }
 
 impl Geo {
@@ -467,22 +469,24 @@ impl Geo {
             row: (0..gg).map(|c| (c / g) as u8).collect(),
             col: (0..gg).map(|c| (c % g) as u8).collect(),
             shift,
+            board: Board::new(g),
         }
     }
 }
 
-/// One map: the letter on each cell and the cell of each letter instance (letter-major).
+/// One map: the letter on each cell and the `(row, col)` of each letter instance
+/// (letter-major), which is what drawing the view needs.
 #[derive(Clone, Debug, Default, PartialEq)]
 struct MapRow {
     cells: Vec<i8>,
-    inst: Vec<u16>,
+    inst: Vec<[u8; 2]>,
 }
 
 impl MapRow {
     fn new(geo: &Geo, m: usize) -> Self {
         Self {
             cells: vec![-1; geo.gg],
-            inst: vec![0; m],
+            inst: vec![[0; 2]; m],
         }
     }
 }
@@ -496,8 +500,12 @@ struct MapScratch {
 
 /// Draws maps until one is valid (at most `max_attempts`); returns whether one was found.
 ///
-/// One draw: a partial Fisher–Yates shuffle of the cells other than 0; instance `j` (letter
-/// `j / repeats`) goes on the `j`-th shuffled cell.
+/// Validity depends only on which cells hold letters, so that set is drawn first, uniformly
+/// among the sets of `m` cells other than 0, until it is valid; then the letter instances are
+/// dealt onto it in a uniform random order (instance `j` is letter `j / repeats`). The result is
+/// uniform over valid maps, like LTL2Action's rejection sampling of whole maps. On grids of at
+/// most 64 cells a set is a [`Board`] checked by flood fill; larger grids use a depth-first
+/// search.
 fn generate_map(
     rng: &mut Rng,
     geo: &Geo,
@@ -507,23 +515,132 @@ fn generate_map(
     max_attempts: usize,
 ) -> bool {
     let m = map.inst.len();
-    for _ in 0..max_attempts {
-        s.perm.clear();
-        s.perm.extend(1..geo.gg as u16);
-        for j in 0..m {
-            let k = rng.random_range(j..s.perm.len());
-            s.perm.swap(j, k);
-        }
-        map.cells.fill(-1);
-        for (j, &cell) in s.perm[..m].iter().enumerate() {
-            map.cells[cell as usize] = (j / repeats) as i8;
-            map.inst[j] = cell;
-        }
-        if is_valid(&map.cells, geo, s) {
-            return true;
-        }
+    let found = match &geo.board {
+        Some(board) => board.draw_valid(rng, m, max_attempts, &mut s.perm),
+        None => (0..max_attempts).any(|_| {
+            s.perm.clear();
+            s.perm.extend(1..geo.gg as u16);
+            for j in 0..m {
+                let k = rng.random_range(j..s.perm.len());
+                s.perm.swap(j, k);
+            }
+            map.cells.fill(-1);
+            for &cell in &s.perm[..m] {
+                map.cells[cell as usize] = 0;
+            }
+            is_valid(&map.cells, geo, s)
+        }),
+    };
+    if !found {
+        return false;
     }
-    false
+    let cells = &mut s.perm[..m];
+    for j in (1..m).rev() {
+        cells.swap(j, rng.random_range(0..=j));
+    }
+    map.cells.fill(-1);
+    for (j, &cell) in cells.iter().enumerate() {
+        map.cells[cell as usize] = (j / repeats) as i8;
+        map.inst[j] = [geo.row[cell as usize], geo.col[cell as usize]];
+    }
+    true
+}
+
+/// A torus of at most 64 cells as a bitboard: bit `r * g + c` is cell `(r, c)`.
+#[derive(Clone, Debug)]
+struct Board {
+    g: u32,
+    gg: u32,
+    all: u64,
+    col0: u64,
+    col_last: u64,
+}
+
+impl Board {
+    fn new(g: usize) -> Option<Self> {
+        let gg = g * g;
+        if gg > 64 {
+            return None;
+        }
+        let col0 = (0..g).fold(0u64, |b, r| b | 1 << (r * g));
+        Some(Self {
+            g: g as u32,
+            gg: gg as u32,
+            all: if gg == 64 { u64::MAX } else { (1 << gg) - 1 },
+            col0,
+            col_last: col0 << (g - 1),
+        })
+    }
+
+    /// The cells one move away from a cell of `s`, with wrap-around.
+    #[inline]
+    fn neighbours(&self, s: u64) -> u64 {
+        let (g, gg, all) = (self.g, self.gg, self.all);
+        let up = (s >> g | s << (gg - g)) & all;
+        let down = (s << g | s >> (gg - g)) & all;
+        let left = (s & !self.col0) >> 1 | (s & self.col0) << (g - 1);
+        let right = (s & !self.col_last) << 1 | (s & self.col_last) >> (g - 1);
+        up | down | left | right
+    }
+
+    /// Whether, with letters on `letters`, every cell is reached from cell 0 through
+    /// letter-free cells (flood fill of the letter-free region, then one step onto letters).
+    #[inline]
+    fn is_valid(&self, letters: u64) -> bool {
+        let free = self.all & !letters;
+        let mut reach = 1u64;
+        loop {
+            let next = reach | (self.neighbours(reach) & free);
+            if next == reach {
+                break;
+            }
+            reach = next;
+        }
+        (reach | self.neighbours(reach)) == self.all
+    }
+
+    /// Draws uniform `m`-sets of cells other than 0 until one is valid (at most `max_attempts`)
+    /// and leaves it in `cells` (ascending).
+    fn draw_valid(
+        &self,
+        rng: &mut Rng,
+        m: usize,
+        max_attempts: usize,
+        cells: &mut Vec<u16>,
+    ) -> bool {
+        let n = self.gg as usize - 1;
+        let candidates = self.all & !1;
+        // A random word has exactly `m` of the `n` candidate bits with probability C(n, m) / 2^n;
+        // when that is not too small, redrawing words is much cheaper than shuffling.
+        let ln_choose: f64 = (0..m).map(|i| ((n - i) as f64 / (i + 1) as f64).ln()).sum();
+        let by_words = ln_choose - n as f64 * std::f64::consts::LN_2 > (1.0f64 / 32.0).ln();
+        for _ in 0..max_attempts {
+            let letters = if by_words {
+                loop {
+                    let w = rng.random::<u64>() & candidates;
+                    if w.count_ones() as usize == m {
+                        break w;
+                    }
+                }
+            } else {
+                cells.clear();
+                cells.extend(1..self.gg as u16);
+                let mut w = 0u64;
+                for j in 0..m {
+                    let k = rng.random_range(j..cells.len());
+                    cells.swap(j, k);
+                    w |= 1 << cells[j];
+                }
+                w
+            };
+            if self.is_valid(letters) {
+                cells.clear();
+                cells.extend((0..self.gg as u16).filter(|&c| letters >> c & 1 == 1));
+                return true;
+            }
+        }
+        false
+    }
 }
 
 /// Whether every cell is reached from cell 0 by a search that expands only letter-free cells.
@@ -570,8 +687,8 @@ struct Chunk {
     rng: Vec<Rng>,
     /// `[len * G²]` letter per cell.
     cells: Vec<i8>,
-    /// `[len * n_letters * repeats]` cell of each letter instance.
-    inst: Vec<u16>,
+    /// `[len * n_letters * repeats]` `(row, col)` of each letter instance.
+    inst: Vec<[u8; 2]>,
     pos: Vec<u16>,
     t: Vec<u32>,
     ret: Vec<f32>,
@@ -598,7 +715,7 @@ impl Chunk {
         Ok(Self {
             rng: vec![rng::stream(0, 0); len],
             cells: vec![-1; len * geo.gg],
-            inst: vec![0; len * m],
+            inst: vec![[0; 2]; len * m],
             pos: vec![0; len],
             t: vec![0; len],
             ret: vec![0.0; len],
@@ -696,13 +813,14 @@ impl Chunk {
         let sc = &geo.shift[geo.col[p] as usize * g..][..g];
         let reps = ctx.cfg.repeats;
         let m = ctx.cfg.n_letters * reps;
-        for (k, &cell) in self.inst[j * m..(j + 1) * m].iter().enumerate() {
-            let cell = cell as usize;
-            let (vr, vc) = (
-                sr[geo.row[cell] as usize] as usize,
-                sc[geo.col[cell] as usize] as usize,
-            );
-            grid[(k / reps) * gg + vr * g + vc] = 1;
+        // Instances are letter-major: chunk `l` of `reps` cells holds letter `l`.
+        for (plane, cells) in grid
+            .chunks_exact_mut(gg)
+            .zip(self.inst[j * m..(j + 1) * m].chunks_exact(reps))
+        {
+            for &[r, c] in cells {
+                plane[sr[r as usize] as usize * g + sc[c as usize] as usize] = 1;
+            }
         }
         let h = g / 2;
         grid[ctx.cfg.n_letters * gg + h * g + h] = 1;
@@ -1223,6 +1341,37 @@ mod tests {
         assert!(!is_valid_map(3, &cells));
         cells[1] = -1;
         assert!(is_valid_map(3, &cells));
+    }
+
+    #[test]
+    fn bitboard_validity_matches_the_search() {
+        let mut r = rng::stream(1, 2);
+        for g in [3, 5, 7] {
+            let geo = Geo::new(g);
+            let board = geo.board.clone().unwrap();
+            let mut scratch = MapScratch::default();
+            let (mut valid, mut invalid) = (0, 0);
+            for _ in 0..3000 {
+                let m = r.random_range(1..g * g);
+                let mut cells = vec![-1i8; g * g];
+                let mut letters = 0u64;
+                for (c, cell) in cells.iter_mut().enumerate().skip(1) {
+                    if r.random_range(0..g * g) < m {
+                        *cell = 0;
+                        letters |= 1 << c;
+                    }
+                }
+                let want = is_valid(&cells, &geo, &mut scratch);
+                assert_eq!(board.is_valid(letters), want, "g={g} {cells:?}");
+                if want {
+                    valid += 1;
+                } else {
+                    invalid += 1;
+                }
+            }
+            assert!(valid > 100 && invalid > 100, "g={g}: {valid} / {invalid}");
+        }
+        assert!(Geo::new(9).board.is_none());
     }
 
     #[test]
