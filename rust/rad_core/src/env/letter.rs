@@ -782,7 +782,7 @@ impl Chunk {
         let geo = ctx.geo;
         let pos = geo.nbr[self.pos[j] as usize * N_ACTIONS + action];
         self.pos[j] = pos;
-        self.t[j] += 1;
+        self.t[j] = self.t[j].saturating_add(1); // an ended env stepped forever must not overflow
         let letter = self.cells[j * geo.gg + pos as usize];
         let (mut reward, mut changed) = (0.0, false);
         if letter >= 0 {
