@@ -276,8 +276,8 @@ impl<'a> BatchMut<'a> {
             ));
         }
         self.for_each_row(|b, row, scratch: &mut SampleScratch| {
-            let d = sampler.sample(&mut rng::stream(seed, offset + b as u64), scratch);
-            write_row(&d, row, s, k);
+            let d = sampler.sample_into(&mut rng::stream(seed, offset + b as u64), scratch);
+            write_row(d, row, s, k);
         });
         Ok(())
     }

@@ -105,9 +105,16 @@ impl Dfa {
         }
     }
 
-    /// The table and acceptance vectors, to reuse their allocations.
-    pub(crate) fn into_parts(self) -> (Vec<u32>, Vec<bool>) {
-        (self.transitions, self.accepting)
+    /// Makes this an `n_states` × `n_tokens` DFA starting at 0 with an all-zero table and no
+    /// accepting state, reusing the buffers, and hands them out to be filled (samplers).
+    pub(crate) fn reset(&mut self, n_tokens: usize, n_states: usize) -> (&mut [u32], &mut [bool]) {
+        self.n_tokens = n_tokens;
+        self.start = 0;
+        self.transitions.clear();
+        self.transitions.resize(n_states * n_tokens, 0);
+        self.accepting.clear();
+        self.accepting.resize(n_states, false);
+        (&mut self.transitions, &mut self.accepting)
     }
 
     /// An empty DFA to be filled by the `*_into` functions, which reuse its buffers.

@@ -229,10 +229,18 @@ impl Generator {
         }
     }
 
-    /// Draws one DFA in canonical form, reusing `scratch`.
+    /// Draws one DFA in canonical form (a clone of [`Generator::sample_into`]'s result).
     ///
     /// The parameters must have passed [`Generator::validate`].
     pub fn sample(&self, rng: &mut Rng, scratch: &mut SampleScratch) -> Dfa {
+        self.sample_into(rng, scratch).clone()
+    }
+
+    /// Draws one DFA in canonical form into `scratch` and returns a reference to it; nothing is
+    /// allocated once the scratch buffers have grown to the sampler's size.
+    ///
+    /// The parameters must have passed [`Generator::validate`].
+    pub fn sample_into<'s>(&self, rng: &mut Rng, scratch: &'s mut SampleScratch) -> &'s Dfa {
         let k = self.n_tokens;
         let s = scratch;
         let n = match self.kind {
@@ -242,13 +250,10 @@ impl Generator {
             }
             _ => self.sample_in(rng, self.min_size, self.max_size),
         };
-        s.table.clear();
-        s.table.resize(n * k, 0);
-        s.accepting.clear();
-        s.accepting.resize(n, false);
         s.perm.clear();
         s.perm.extend(0..k as u32);
-        let table = &mut s.table;
+        // The chain is built in `mutant`'s buffers, then minimised into `candidate`.
+        let (table, accepting) = s.mutant.reset(k, n);
         let mut set = |q: usize, a: u32, t: usize| table[q * k + a as usize] = t as u32;
         match self.kind {
             Kind::Reach => {
@@ -264,7 +269,7 @@ impl Generator {
                 for a in 0..k as u32 {
                     set(success, a, success);
                 }
-                s.accepting[success] = true;
+                accepting[success] = true;
             }
             Kind::ReachAvoid | Kind::Rad => {
                 let (success, fail) = (n - 2, n - 1);
@@ -288,7 +293,7 @@ impl Generator {
                     set(success, a, success);
                     set(fail, a, fail);
                 }
-                s.accepting[success] = true;
+                accepting[success] = true;
             }
             Kind::Parity | Kind::ReachAvoidRedemption => {
                 // State 2i: level i; 2i + 1: level i in recovery; 2L: done.
@@ -311,41 +316,29 @@ impl Generator {
                     };
                     set(recovery, leave, normal);
                 }
-                s.accepting[done] = true;
+                accepting[done] = true;
             }
         }
-        let chain = Dfa::from_parts(
-            k,
-            std::mem::take(&mut s.table),
-            std::mem::take(&mut s.accepting),
-            0,
-        );
-        let mut candidate = Dfa::placeholder(k);
-        chain.minimize_into(0, &mut s.min, &mut candidate);
+        s.mutant.minimize_into(0, &mut s.min, &mut s.candidate);
         if self.kind == Kind::Rad {
             let n_mut = rng.random_range(0..=self.max_mutations);
-            let mut mutant = chain;
-            let mut out = Dfa::placeholder(k);
             for _ in 0..n_mut {
-                let m = candidate.n_states();
-                mutant.clone_from(&candidate);
+                let m = s.candidate.n_states();
+                s.mutant.clone_from(&s.candidate);
                 let (q, a, t) = (
                     rng.random_range(0..m),
                     rng.random_range(0..k),
                     rng.random_range(0..m),
                 );
-                mutant.set_transition(q, a, t);
-                mutant.make_accepting_sinks();
-                mutant.minimize_into(0, &mut s.min, &mut out);
-                if out.n_states() > 1 {
-                    std::mem::swap(&mut candidate, &mut out);
+                s.mutant.set_transition(q, a, t);
+                s.mutant.make_accepting_sinks();
+                s.mutant.minimize_into(0, &mut s.min, &mut s.out);
+                if s.out.n_states() > 1 {
+                    std::mem::swap(&mut s.candidate, &mut s.out);
                 }
             }
-            (s.table, s.accepting) = mutant.into_parts();
-        } else {
-            (s.table, s.accepting) = chain.into_parts();
         }
-        candidate
+        &s.candidate
     }
 }
 
@@ -357,13 +350,26 @@ fn shuffle(v: &mut [u32], rng: &mut Rng) {
     }
 }
 
-/// Buffers reused across [`Generator::sample`] calls.
-#[derive(Debug, Default, Clone)]
+/// Buffers reused across [`Generator::sample_into`] calls.
+#[derive(Debug, Clone)]
 pub struct SampleScratch {
-    table: Vec<u32>,
-    accepting: Vec<bool>,
     perm: Vec<u32>,
     min: Scratch,
+    candidate: Dfa,
+    mutant: Dfa,
+    out: Dfa,
+}
+
+impl Default for SampleScratch {
+    fn default() -> Self {
+        Self {
+            perm: Vec::new(),
+            min: Scratch::default(),
+            candidate: Dfa::placeholder(1),
+            mutant: Dfa::placeholder(1),
+            out: Dfa::placeholder(1),
+        }
+    }
 }
 
 /// Any source of task DFAs: a generated family or a fixed list.
@@ -417,9 +423,14 @@ impl Sampler {
 
     /// Draws one canonical DFA.
     pub fn sample(&self, rng: &mut Rng, scratch: &mut SampleScratch) -> Dfa {
+        self.sample_into(rng, scratch).clone()
+    }
+
+    /// Draws one canonical DFA without allocating: a reference into `scratch` or into the list.
+    pub fn sample_into<'s>(&'s self, rng: &mut Rng, scratch: &'s mut SampleScratch) -> &'s Dfa {
         match self {
-            Sampler::Generated(g) => g.sample(rng, scratch),
-            Sampler::List(l) => l[rng.random_range(0..l.len())].clone(),
+            Sampler::Generated(g) => g.sample_into(rng, scratch),
+            Sampler::List(l) => &l[rng.random_range(0..l.len())],
         }
     }
 }

@@ -759,17 +759,8 @@ impl Chunk {
             self.set_map(j, &map);
             self.map_row = map;
         }
-        match &cfg.sampler {
-            // Same draw as `Sampler::sample`, without cloning the DFA.
-            Sampler::List(list) => {
-                let d = &list[self.rng[j].random_range(0..list.len())];
-                self.tasks.set_canonical(j, d);
-            }
-            sampler @ Sampler::Generated(_) => {
-                let d = sampler.sample(&mut self.rng[j], &mut self.sample);
-                self.tasks.set_canonical(j, &d);
-            }
-        }
+        let d = cfg.sampler.sample_into(&mut self.rng[j], &mut self.sample);
+        self.tasks.set_canonical(j, d);
         self.pos[j] = 0;
         self.t[j] = 0;
         self.ret[j] = 0.0;
