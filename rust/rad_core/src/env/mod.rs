@@ -44,3 +44,5 @@ impl AutoresetMode {
         }
     }
 }
+
+pub mod bisim;
