@@ -58,6 +58,14 @@ class Sampler:
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_tokens={self.n_tokens}, max_states={self.max_states})"
 
+    def __copy__(self) -> Sampler:
+        return self
+
+    def __deepcopy__(self, memo: dict) -> Sampler:
+        # Samplers are immutable (sampling is a function of the seed alone), so a copy is itself;
+        # gym.make deep-copies an env spec's kwargs, which may hold a sampler.
+        return self
+
 
 class _Generated(Sampler):
     _kind = ""
@@ -90,6 +98,16 @@ class _Generated(Sampler):
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self.params.items())
         return f"{type(self).__name__}({args})"
+
+    def __reduce__(self) -> tuple:
+        return _rebuild_generated, (type(self), self.params)
+
+
+def _rebuild_generated(cls: type[_Generated], params: dict) -> _Generated:
+    """Unpickles a generated sampler (subclass constructors take different arguments)."""
+    sampler = cls.__new__(cls)
+    _Generated.__init__(sampler, **params)
+    return sampler
 
 
 class ReachSampler(_Generated):
@@ -183,4 +201,8 @@ class ListSampler(Sampler):
     """Uniform draws from a fixed list of DFAs (stored in canonical form)."""
 
     def __init__(self, dfas: Sequence[DFA]) -> None:
-        super().__init__(_core.Sampler.from_list(list(dfas)))
+        self._dfas = list(dfas)
+        super().__init__(_core.Sampler.from_list(self._dfas))
+
+    def __reduce__(self) -> tuple:
+        return ListSampler, (self._dfas,)
