@@ -531,6 +531,8 @@ def test_bad_constructor_arguments_raise_clear_errors():
         BisimEnv(pairs=[])
     with pytest.raises(TypeError, match="pair of DFAs"):
         BisimEnv(pairs=[(a, "b")])
+    with pytest.raises(TypeError, match=r"sequence of \(DFA, DFA\) pairs"):
+        BisimEnv(pairs=[a, b])
     with pytest.raises(ValueError, match="the same DFA"):
         BisimEnv(sampler=ListSampler([a, relabelled_copy(a)]))
     with pytest.raises(ValueError, match="autoreset_mode"):

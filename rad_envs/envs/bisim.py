@@ -66,7 +66,10 @@ def make_core(
     ):
         raise TypeError(f"max_states: expected an int or None, got {type(max_states).__name__}")
     if pairs is not None:
-        pairs = [tuple(p) for p in pairs]
+        try:
+            pairs = [tuple(p) for p in pairs]
+        except TypeError:
+            raise TypeError("pairs: expected a sequence of (DFA, DFA) pairs") from None
     return _core.BisimVec(
         int(num_envs),
         sampler=None if sampler is None else sampler._core,

@@ -65,6 +65,7 @@ class BisimTorchEnv(EnvBase):
         n = core.num_envs
         super().__init__(device=device, batch_size=torch.Size([n]))
         self._core = core
+        self._on_cpu = self.device.type == "cpu"
         self.num_envs = n
         self.max_states = core.max_states
         self.n_tokens = core.n_tokens
@@ -92,7 +93,8 @@ class BisimTorchEnv(EnvBase):
         self._core.seed(int(seed))
 
     def _tensor(self, a: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(a).to(self.device, non_blocking=True)
+        t = torch.from_numpy(a)  # zero-copy: the core returned a fresh array
+        return t if self._on_cpu else t.to(self.device, non_blocking=True)
 
     def _obs(
         self, obs: dict[str, dict[str, np.ndarray]], ep_ret: np.ndarray, ep_len: np.ndarray
