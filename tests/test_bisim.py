@@ -543,48 +543,65 @@ def test_bad_constructor_arguments_raise_clear_errors():
 
 # --- random-policy statistics -------------------------------------------------------------
 
-# env-specs.md §3.2: the JAX DFABisimEnv under a uniform random policy, 300 episodes each.
+# The JAX DFABisimEnv under a uniform random policy: (episodes, P(return), mean length).
+# env-specs.md §3.2's table (300 episodes), and larger runs of
+# `benchmarks/anchor/bench_bisim.py --episodes 4096 --sizes 256 [--binary --episodes 2048]`
+# (the first episodes of each of 256 envs, so that long episodes are not left out).
 JAX_RANDOM_POLICY = {
-    False: ({-2: 0.003, -1: 0.497, 0: 0.030, 1: 0.457, 2: 0.013}, 4.8),
-    True: ({-1: 0.457, 0: 0.127, 1: 0.417}, 18.7),
+    False: [
+        (300, {-2: 0.003, -1: 0.497, 0: 0.030, 1: 0.457, 2: 0.013}, 4.8),
+        (4096, {-2: 0.01587, -1: 0.47803, 0: 0.04126, 1: 0.44873, 2: 0.01611}, 4.5066),
+    ],
+    True: [
+        (300, {-1: 0.457, 0: 0.127, 1: 0.417}, 18.7),
+        (2048, {-1: 0.44434, 0: 0.13672, 1: 0.41895}, 18.3604),
+    ],
 }
 
 
-def random_episodes(binary: bool, n_episodes: int):
-    env = BisimVectorEnv(256, binary_reward=binary)
+def random_episodes(binary: bool, n_envs: int, per_env: int):
+    """The first ``per_env`` episodes of each of ``n_envs`` games under a uniform random policy.
+
+    Taking a fixed number per env keeps the sample unbiased (stopping at a fixed total would
+    leave out the longest episodes, still running at the end).
+    """
+    env = BisimVectorEnv(n_envs, binary_reward=binary)
     env.reset(seed=123)
     rng = np.random.default_rng(7)
+    count = np.zeros(n_envs, np.int64)
     returns, lengths = [], []
-    while len(returns) < n_episodes:
-        _, _, _, _, info = env.step(rng.integers(0, 10, 256))
+    while (count < per_env).any():
+        _, _, _, _, info = env.step(rng.integers(0, 10, n_envs))
         if info:
-            m = info["_episode"]
-            returns.extend(info["episode"]["r"][m].tolist())
-            lengths.extend(info["episode"]["l"][m].tolist())
-    return np.array(returns[:n_episodes]), np.array(lengths[:n_episodes])
+            done = info["_episode"]
+            keep = done & (count < per_env)
+            returns.extend(info["episode"]["r"][keep].tolist())
+            lengths.extend(info["episode"]["l"][keep].tolist())
+            count += done
+    return np.array(returns), np.array(lengths)
 
 
 @pytest.mark.parametrize("binary", [False, True])
 def test_random_policy_returns_match_the_jax_env(binary):
-    """Our distribution agrees with the JAX table within 3.5 standard errors of the difference
-    (the table has 300 episodes; we draw 20,000), and is symmetric in left and right."""
-    n = 20_000
-    returns, lengths = random_episodes(binary, n)
-    table, jax_length = JAX_RANDOM_POLICY[binary]
-    assert set(np.unique(returns)) <= set(table)
-    for value, p_jax in table.items():
-        p = (returns == value).mean()
-        pooled = (p * n + p_jax * 300) / (n + 300)
-        se = math.sqrt(pooled * (1 - pooled) * (1 / n + 1 / 300))
-        assert abs(p - p_jax) < 3.5 * se + 1e-3, f"P(return={value}) = {p:.4f} vs {p_jax}"
-    se_len = lengths.std() * math.sqrt(1 / n + 1 / 300)
-    assert abs(lengths.mean() - jax_length) < 3.5 * se_len
+    """Our distribution agrees with each JAX sample within 3.5 standard errors of the difference
+    (we draw 20,000 episodes), and is symmetric in left and right."""
+    returns, lengths = random_episodes(binary, 250, 80)
+    n = len(returns)
+    assert n == 20_000
+    for n_jax, table, jax_length in JAX_RANDOM_POLICY[binary]:
+        assert set(np.unique(returns)) <= set(table)
+        for value, p_jax in table.items():
+            p = (returns == value).mean()
+            pooled = (p * n + p_jax * n_jax) / (n + n_jax)
+            se = math.sqrt(pooled * (1 - pooled) * (1 / n + 1 / n_jax))
+            assert abs(p - p_jax) < 3.5 * se + 1e-3, f"P(return={value}) = {p:.4f} vs {p_jax}"
+        se_len = lengths.std() * math.sqrt(1 / n + 1 / n_jax)
+        assert abs(lengths.mean() - jax_length) < 3.5 * se_len, (lengths.mean(), jax_length)
     assert lengths.max() <= 100 and lengths.min() >= 1
     # Swapping left and right negates the return, and both DFAs are drawn alike.
-    for value in table:
-        if value > 0:
-            p, q = (returns == value).mean(), (returns == -value).mean()
-            assert abs(p - q) < 3.5 * math.sqrt((p + q) / n) + 1e-3
+    for value in (1, 2) if not binary else (1,):
+        p, q = (returns == value).mean(), (returns == -value).mean()
+        assert abs(p - q) < 3.5 * math.sqrt((p + q) / n) + 1e-3
 
 
 # --- torchrl ------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 from dfa_gym.dfa_bisim_env import DFABisimEnv  # noqa: E402
 from dfax.samplers import RADSampler  # noqa: E402
 
@@ -59,35 +60,44 @@ def bench(n: int, seconds: float, min_calls: int) -> dict:
 
 
 def episode_stats(n: int, episodes: int, binary: bool) -> dict:
-    """Return distribution and mean length of a uniform random policy over ``episodes``."""
+    """Return distribution and mean length of a uniform random policy.
+
+    Each of the ``n`` envs contributes its first ``ceil(episodes / n)`` episodes, so that the
+    sample is not biased towards short episodes (stopping at a fixed number of episodes
+    overall would leave out the longest ones, still running).
+    """
     env = DFABisimEnv(sampler=RADSampler(), max_steps_in_episode=100, binary_reward=binary)
     agent = env.agents[0]
     step = jax.jit(jax.vmap(env.step))
+    per_env = -(-episodes // n)
     key = jax.random.PRNGKey(1)
     key, k = jax.random.split(key)
     _, state = jax.jit(jax.vmap(env.reset))(jax.random.split(k, n))
-    ret = jnp.zeros(n)
-    length = jnp.zeros(n, jnp.int32)
+    ret = np.zeros(n)
+    length = np.zeros(n, np.int64)
+    count = np.zeros(n, np.int64)
     returns, lengths = [], []
-    while len(returns) < episodes:
+    while (count < per_env).any():
         key, ka, ks = jax.random.split(key, 3)
         actions = {agent: jax.random.randint(ka, (n,), 0, env.sampler.n_tokens)}
         _, state, reward, done, _ = step(jax.random.split(ks, n), state, actions)
-        ret = ret + reward[agent]
-        length = length + 1
-        d = done["__all__"]
-        returns.extend(ret[d].tolist())
-        lengths.extend(length[d].tolist())
-        ret = jnp.where(d, 0.0, ret)
-        length = jnp.where(d, 0, length)
-    returns, lengths = returns[:episodes], lengths[:episodes]
+        ret += np.asarray(reward[agent])
+        length += 1
+        d = np.asarray(done["__all__"])
+        keep = d & (count < per_env)
+        returns.extend(ret[keep].tolist())
+        lengths.extend(length[keep].tolist())
+        count += d
+        ret[d] = 0.0
+        length[d] = 0
     values = sorted(set(returns))
     return {
         "binary_reward": binary,
         "episodes": len(returns),
         "p_return": {str(v): returns.count(v) / len(returns) for v in values},
-        "mean_length": sum(lengths) / len(lengths),
-        "max_length": max(lengths),
+        "mean_length": float(np.mean(lengths)),
+        "std_length": float(np.std(lengths)),
+        "max_length": int(max(lengths)),
     }
 
 

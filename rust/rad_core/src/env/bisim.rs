@@ -766,7 +766,8 @@ impl BisimVec {
     /// # Errors
     /// [`Error::Invalid`] — with nothing changed — for an action outside `0..n_tokens`, buffers
     /// of the wrong size, a step before the first reset, or (Disabled, SameStep) a step of an
-    /// env whose episode ended; also if a sampler keeps drawing bisimilar pairs.
+    /// env whose episode ended; also (with the batch then partly stepped) if a sampler draws
+    /// 65,536 bisimilar pairs in a row, which [`PairSource::sampler`]'s probe makes unlikely.
     pub fn step(&mut self, actions: &[i64], mode: AutoresetMode, out: StepMut<'_>) -> Result<()> {
         let (n, s, k) = (self.cfg.num_envs, self.max_states, self.n_tokens);
         if actions.len() != n {
