@@ -14,3 +14,10 @@ def register_envs() -> None:
             vector_entry_point="rad_envs.envs.letter_vector:LetterVectorEnv",
             max_episode_steps=75,
         )
+    if "RadBisim-v0" not in gym.registry:
+        gym.register(
+            id="RadBisim-v0",
+            entry_point="rad_envs.envs.bisim:BisimEnv",
+            vector_entry_point="rad_envs.envs.bisim:BisimVectorEnv",
+            max_episode_steps=100,
+        )
