@@ -5,10 +5,13 @@
 //! 1. [`dfa`]: DFAs, canonical minimisation, progression, products, samplers, batches, graphs.
 //! 2. [`rng`]: the seeding rule every random stream follows.
 //! 3. [`error`]: the error type every fallible function returns.
+//! 4. [`grid`]: layouts, actions and movement rules of the buttons-and-rooms grid worlds.
+//! 5. [`env`]: vectorised environments ([`env::buttons`]: buttons-and-rooms, ACC-MARL).
 
 pub mod dfa;
 pub mod env;
 pub mod error;
+pub mod grid;
 pub mod rng;
 
 pub use error::{Error, Result};
