@@ -507,6 +507,13 @@ impl DfaBatch {
         *n_states = self.n_states[b];
     }
 
+    /// The whole batch as `(transitions [B*S*K], accepting [B*S], n_states [B])`, for copying
+    /// several consecutive rows at once.
+    #[must_use]
+    pub fn buffers(&self) -> (&[u8], &[bool], &[i64]) {
+        (&self.transitions, &self.accepting, &self.n_states)
+    }
+
     /// Row `b` as a [`Dfa`].
     #[must_use]
     pub fn get(&self, b: usize) -> Dfa {

@@ -1,0 +1,1417 @@
+//! Buttons-and-rooms: multi-agent DFA-task grid worlds (dfa-gym's `TokenEnv` + `DFAWrapper`, as
+//! used by ACC-MARL), `N` copies stepped in one call.
+//!
+//! # Overview
+//! - [`Config`]: the map ([`MapSpec`]: a [`Layout`] or random maps), the tasks ([`TaskSpec`]),
+//!   rewards, time limit and observation options; [`Config::new`] fills the ACC-MARL defaults.
+//! - [`Buttons`]: `N` copies; [`Buttons::step`] moves every agent of every copy, progresses
+//!   every task and writes observations into caller-owned buffers ([`StepBuffers`]) without
+//!   resetting; [`Buttons::reset`] resets the copies of a mask. Nothing is allocated per step.
+//!
+//! # One step of one copy
+//! 1. Every agent moves at once under the rules of [`crate::grid::motion`] (wrap-around, walls judged by
+//!    the previous door state, collisions to a fixed point, swaps), then the doors are recomputed.
+//! 2. `time += 1`. Each agent's label is the token under it (−1 for none); its DFA is progressed
+//!    by that label and kept canonical. An agent is *finished* once its DFA has one state
+//!    (accepted or rejected); finished agents stay finished until the copy is reset.
+//! 3. Per agent: `terminated = finished`; `truncated = time >= max_steps && !finished`. The
+//!    episode ends when every agent is finished (`env_terminated`) or at the time limit
+//!    (`env_truncated`, unless every agent finished in that same step).
+//! 4. Rewards: when the episode ends, every agent gets the **team reward** `min_j R(task_j)` with
+//!    `R` the binary (1 accepted, else 0) or ternary (+1 accepted, −1 rejected, else 0) reward:
+//!    1 exactly when every task is accepted (dfa-gym `DFAWrapper`). With `gamma` set, an agent
+//!    that finishes in this step also gets the potential-based shaping term
+//!    `gamma * R(new) - R(old)` of ACC-MARL (`R(old) = 0` for a task that was not finished).
+//!
+//! # Finished agents (dfa-gym bug #9, our choice)
+//! In dfa-gym a finished agent keeps acting, emits `done` every step, and PBRS charges it
+//! `gamma - 1` per waiting step. Here:
+//! - [`Finished::Act`] (default): finished agents keep acting — their bodies still block cells
+//!   and press buttons, which is how ACC-MARL's helper agents (those given the trivially accepting
+//!   task) hold doors for the others — and they receive the team reward when the episode ends, but
+//!   **no shaping after finishing** (no `gamma - 1` drain). `terminated` stays true for them.
+//! - [`Finished::Stop`]: a finished agent stops: its actions are ignored (it stands still, still
+//!   occupying its cell and pressing the button under it). Agents whose task is already finished
+//!   at reset (the trivial task) are still reported terminated only by the first step, as in
+//!   dfa-gym, but never move.
+//!
+//! # Observation of agent `i` (all `uint8` planes are egocentric: agent `i` at `(0, 0)`)
+//! `grid [C, H, W]` with, in order: `[0]` self; if `wall_channels`, `[1]` walls (doors included)
+//! and `[2]` walls currently blocking; `n_tokens` token planes; `n_agents − 1` planes of the other
+//! agents in increasing index; 3 planes per button (all its cells, its pressable cells, its
+//! doors). Then `task`: the canonical DFAs of all agents, **own first**, then the others in
+//! increasing index: `transitions [A, S, K]`, `accepting [A, S]`, `n_states [A]`.
+//!
+//! dfa-gym draws the `(−1, −1)` padding of tokens and buttons that occur fewer times than the
+//! most frequent one at cell `(H−1, W−1)` (bug #6, "phantom tokens"); here padding is not drawn
+//! unless [`Config::phantom_padding`] asks for the artefact (to match policies trained on it).
+//! Labels never see it, in both.
+//!
+//! Not offered: dfa-gym's `collision_reward` path (its authors flag it as unfinished, bug #7; it
+//! kills colliding agents and leaves them overlapping). Collisions always just block.
+//!
+//! # Seeding
+//! Copy `i` draws its maps (random mode), task assignment and task samples from
+//! [`rng::stream`]`(seed, i)` and keeps drawing from it for later episodes (see [`crate::env`]).
+
+use rand::RngExt;
+use rayon::join;
+
+use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
+use crate::dfa::sampler::{SampleScratch, Sampler};
+use crate::dfa::Dfa;
+use crate::error::{Error, Result};
+use crate::grid::layout::{check_random_map, sample_random_map, Layout};
+use crate::grid::motion::{self, MAX_AGENTS};
+use crate::grid::{action::N_ACTIONS, Cell, Geometry};
+use crate::rng::{self, Rng};
+
+/// Copies stepped per leaf of the parallel split; batches below twice this run on one thread.
+pub const PAR_LEAF: usize = 256;
+
+/// The largest static-channel cache, in bytes (larger maps draw every plane each step).
+const MAX_CACHE_BYTES: usize = 8 << 20;
+
+/// Where the map of each episode comes from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum MapSpec {
+    /// The same static map every episode.
+    Layout(Layout),
+    /// A fresh wall-less map per episode: agents and `n_token_repeat` copies of each of
+    /// `n_tokens` tokens on distinct uniform cells (dfa-gym's random-map mode).
+    Random {
+        /// Grid size.
+        geometry: Geometry,
+        /// Number of agents.
+        n_agents: usize,
+        /// Number of token ids.
+        n_tokens: usize,
+        /// Copies of each token.
+        n_token_repeat: usize,
+    },
+}
+
+impl MapSpec {
+    fn n_agents(&self) -> usize {
+        match self {
+            MapSpec::Layout(l) => l.n_agents(),
+            MapSpec::Random { n_agents, .. } => *n_agents,
+        }
+    }
+
+    fn n_tokens(&self) -> usize {
+        match self {
+            MapSpec::Layout(l) => l.n_tokens(),
+            MapSpec::Random { n_tokens, .. } => *n_tokens,
+        }
+    }
+}
+
+/// How tasks are assigned at reset.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TaskSpec {
+    /// Draw each agent's task from `sampler`; with `trivial`, first give a uniform number
+    /// `0..n_agents` of agents (chosen uniformly) the trivially accepting task (ACC-MARL's
+    /// `DFAWrapper`, so at least one agent always has a real task).
+    Sampler {
+        /// The source of tasks.
+        sampler: Sampler,
+        /// Mix in trivially accepting tasks as ACC-MARL does.
+        trivial: bool,
+    },
+    /// The same task per agent every episode (canonicalised).
+    Fixed(Vec<Dfa>),
+}
+
+/// What a finished agent (task accepted or rejected) does until the episode ends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Finished {
+    /// It keeps acting (and can help); see the module docs.
+    Act,
+    /// It stands still; its actions are ignored.
+    Stop,
+}
+
+impl Finished {
+    /// Parses `"act"` or `"stop"`.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] (argument `finished`) for another name.
+    pub fn from_name(name: &str) -> Result<Self> {
+        match name {
+            "act" => Ok(Finished::Act),
+            "stop" => Ok(Finished::Stop),
+            _ => Err(Error::invalid(
+                "finished",
+                format!("expected 'act' or 'stop', got {name:?}"),
+            )),
+        }
+    }
+}
+
+/// Everything that defines a buttons-and-rooms environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    /// The map.
+    pub map: MapSpec,
+    /// Truncation after this many steps (dfa-gym `max_steps_in_episode`, default 100).
+    pub max_steps: u32,
+    /// Task assignment.
+    pub tasks: TaskSpec,
+    /// State capacity `S` of the task observation.
+    pub max_states: usize,
+    /// Binary (`true`, default) or ternary DFA reward.
+    pub binary_reward: bool,
+    /// Potential-based shaping discount (ACC-MARL's PBRS); `None` (default) for none.
+    pub gamma: Option<f32>,
+    /// What finished agents do.
+    pub finished: Finished,
+    /// Draw dfa-gym's padding artefact (phantom tokens and buttons at `(H−1, W−1)`).
+    pub phantom_padding: bool,
+    /// Whether the wall and blocking-wall planes are part of the observation.
+    pub wall_channels: bool,
+}
+
+impl Config {
+    /// The ACC-MARL defaults on `map`: RAD tasks of up to 5 states over the map's tokens (uniform
+    /// size, stutter 0.9) mixed with trivial tasks, binary team reward, no shaping, 100 steps,
+    /// finished agents acting, no phantom padding, wall planes iff the map is a layout.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if the map has fewer than 2 tokens (RAD tasks need 2).
+    pub fn new(map: MapSpec) -> Result<Self> {
+        let mut g =
+            crate::dfa::sampler::Generator::new(crate::dfa::sampler::Kind::Rad, map.n_tokens());
+        g.max_size = 5;
+        g.p = None;
+        g.validate().map_err(|e| match e {
+            Error::Invalid { msg, .. } => Error::invalid(
+                "layout",
+                format!("the default RAD tasks need at least 2 tokens on the map ({msg})"),
+            ),
+            e => e,
+        })?;
+        Ok(Self::with_tasks(
+            map,
+            TaskSpec::Sampler {
+                sampler: Sampler::Generated(g),
+                trivial: true,
+            },
+            5,
+        ))
+    }
+
+    /// The other defaults of [`Config::new`] with the given tasks and state capacity.
+    #[must_use]
+    pub fn with_tasks(map: MapSpec, tasks: TaskSpec, max_states: usize) -> Self {
+        let wall_channels = matches!(map, MapSpec::Layout(_));
+        Self {
+            map,
+            max_steps: 100,
+            tasks,
+            max_states,
+            binary_reward: true,
+            gamma: None,
+            finished: Finished::Act,
+            phantom_padding: false,
+            wall_channels,
+        }
+    }
+}
+
+/// Channel offsets of the grid observation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Channels {
+    /// Plane of the walls (the blocking-wall plane follows it), if present.
+    pub walls: Option<usize>,
+    /// First token plane.
+    pub tokens: usize,
+    /// First plane of the other agents.
+    pub others: usize,
+    /// First button plane (3 per button).
+    pub buttons: usize,
+    /// Number of planes `C`.
+    pub total: usize,
+}
+
+impl Channels {
+    /// The channel layout for these counts (dfa-gym `get_obs`).
+    #[must_use]
+    pub fn new(wall_channels: bool, n_tokens: usize, n_agents: usize, n_buttons: usize) -> Self {
+        let walls = wall_channels.then_some(1);
+        let tokens = 1 + 2 * usize::from(wall_channels);
+        let others = tokens + n_tokens;
+        let buttons = others + n_agents.saturating_sub(1);
+        Self {
+            walls,
+            tokens,
+            others,
+            buttons,
+            total: buttons + 3 * n_buttons,
+        }
+    }
+}
+
+/// Shapes of one copy's outputs; every buffer of [`StepBuffers`] is `num_envs` times these.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dims {
+    /// Agents `A`.
+    pub n_agents: usize,
+    /// Grid planes `C`.
+    pub channels: usize,
+    /// Rows `H`.
+    pub height: usize,
+    /// Columns `W`.
+    pub width: usize,
+    /// Task state capacity `S`.
+    pub max_states: usize,
+    /// Task alphabet `K`.
+    pub n_tokens: usize,
+}
+
+impl Dims {
+    fn grid(&self) -> usize {
+        self.n_agents * self.channels * self.height * self.width
+    }
+
+    fn transitions(&self) -> usize {
+        self.n_agents * self.n_agents * self.max_states * self.n_tokens
+    }
+
+    fn accepting(&self) -> usize {
+        self.n_agents * self.n_agents * self.max_states
+    }
+
+    fn n_states(&self) -> usize {
+        self.n_agents * self.n_agents
+    }
+}
+
+/// The observation buffers of a batch of copies (env-major rows).
+#[derive(Debug)]
+pub struct ObsBuffers<'a> {
+    /// `[N, A, C, H, W]`.
+    pub grid: &'a mut [u8],
+    /// `[N, A, A, S, K]`.
+    pub transitions: &'a mut [u8],
+    /// `[N, A, A, S]`.
+    pub accepting: &'a mut [bool],
+    /// `[N, A, A]`.
+    pub n_states: &'a mut [i64],
+}
+
+/// The buffers one [`Buttons::step`] writes (env-major rows).
+#[derive(Debug)]
+pub struct StepBuffers<'a> {
+    /// Observations after the step.
+    pub obs: ObsBuffers<'a>,
+    /// `[N, A]` rewards.
+    pub rewards: &'a mut [f32],
+    /// `[N, A]` per-agent termination (task finished).
+    pub terminated: &'a mut [bool],
+    /// `[N, A]` per-agent truncation (time limit, task unfinished).
+    pub truncated: &'a mut [bool],
+    /// `[N]` every task finished.
+    pub env_terminated: &'a mut [bool],
+    /// `[N]` time limit reached with some task unfinished.
+    pub env_truncated: &'a mut [bool],
+    /// `[N, A]` the token under each agent after the move (−1 for none).
+    pub labels: &'a mut [i64],
+}
+
+fn check_len(arg: &'static str, got: usize, want: usize) -> Result<()> {
+    if got == want {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            arg,
+            format!("expected {want} entries, got {got}"),
+        ))
+    }
+}
+
+impl<'a> ObsBuffers<'a> {
+    fn check(&self, n: usize, d: &Dims) -> Result<()> {
+        check_len("grid", self.grid.len(), n * d.grid())?;
+        check_len("transitions", self.transitions.len(), n * d.transitions())?;
+        check_len("accepting", self.accepting.len(), n * d.accepting())?;
+        check_len("n_states", self.n_states.len(), n * d.n_states())
+    }
+
+    fn split_at(self, envs: usize, d: &Dims) -> (ObsBuffers<'a>, ObsBuffers<'a>) {
+        let (g0, g1) = self.grid.split_at_mut(envs * d.grid());
+        let (t0, t1) = self.transitions.split_at_mut(envs * d.transitions());
+        let (a0, a1) = self.accepting.split_at_mut(envs * d.accepting());
+        let (n0, n1) = self.n_states.split_at_mut(envs * d.n_states());
+        (
+            ObsBuffers {
+                grid: g0,
+                transitions: t0,
+                accepting: a0,
+                n_states: n0,
+            },
+            ObsBuffers {
+                grid: g1,
+                transitions: t1,
+                accepting: a1,
+                n_states: n1,
+            },
+        )
+    }
+}
+
+impl<'a> StepBuffers<'a> {
+    fn check(&self, n: usize, d: &Dims) -> Result<()> {
+        self.obs.check(n, d)?;
+        let a = d.n_agents;
+        check_len("rewards", self.rewards.len(), n * a)?;
+        check_len("terminated", self.terminated.len(), n * a)?;
+        check_len("truncated", self.truncated.len(), n * a)?;
+        check_len("env_terminated", self.env_terminated.len(), n)?;
+        check_len("env_truncated", self.env_truncated.len(), n)?;
+        check_len("labels", self.labels.len(), n * a)
+    }
+
+    fn split_at(self, envs: usize, d: &Dims) -> (StepBuffers<'a>, StepBuffers<'a>) {
+        let a = d.n_agents;
+        let (o0, o1) = self.obs.split_at(envs, d);
+        let (r0, r1) = self.rewards.split_at_mut(envs * a);
+        let (te0, te1) = self.terminated.split_at_mut(envs * a);
+        let (tr0, tr1) = self.truncated.split_at_mut(envs * a);
+        let (et0, et1) = self.env_terminated.split_at_mut(envs);
+        let (eu0, eu1) = self.env_truncated.split_at_mut(envs);
+        let (l0, l1) = self.labels.split_at_mut(envs * a);
+        (
+            StepBuffers {
+                obs: o0,
+                rewards: r0,
+                terminated: te0,
+                truncated: tr0,
+                env_terminated: et0,
+                env_truncated: eu0,
+                labels: l0,
+            },
+            StepBuffers {
+                obs: o1,
+                rewards: r1,
+                terminated: te1,
+                truncated: tr1,
+                env_terminated: et1,
+                env_truncated: eu1,
+                labels: l1,
+            },
+        )
+    }
+}
+
+/// Owned buffers of the right sizes for `n` copies (for benchmarks and tests).
+#[derive(Clone, Debug)]
+pub struct OwnedBuffers {
+    /// `[N, A, C, H, W]`.
+    pub grid: Vec<u8>,
+    /// `[N, A, A, S, K]`.
+    pub transitions: Vec<u8>,
+    /// `[N, A, A, S]`.
+    pub accepting: Vec<bool>,
+    /// `[N, A, A]`.
+    pub n_states: Vec<i64>,
+    /// `[N, A]`.
+    pub rewards: Vec<f32>,
+    /// `[N, A]`.
+    pub terminated: Vec<bool>,
+    /// `[N, A]`.
+    pub truncated: Vec<bool>,
+    /// `[N]`.
+    pub env_terminated: Vec<bool>,
+    /// `[N]`.
+    pub env_truncated: Vec<bool>,
+    /// `[N, A]`.
+    pub labels: Vec<i64>,
+}
+
+impl OwnedBuffers {
+    /// Zeroed buffers for `n` copies of shape `d`.
+    #[must_use]
+    pub fn new(n: usize, d: Dims) -> Self {
+        Self {
+            grid: vec![0; n * d.grid()],
+            transitions: vec![0; n * d.transitions()],
+            accepting: vec![false; n * d.accepting()],
+            n_states: vec![0; n * d.n_states()],
+            rewards: vec![0.0; n * d.n_agents],
+            terminated: vec![false; n * d.n_agents],
+            truncated: vec![false; n * d.n_agents],
+            env_terminated: vec![false; n],
+            env_truncated: vec![false; n],
+            labels: vec![0; n * d.n_agents],
+        }
+    }
+
+    /// The observation part as [`ObsBuffers`].
+    pub fn obs(&mut self) -> ObsBuffers<'_> {
+        ObsBuffers {
+            grid: &mut self.grid,
+            transitions: &mut self.transitions,
+            accepting: &mut self.accepting,
+            n_states: &mut self.n_states,
+        }
+    }
+
+    /// Everything as [`StepBuffers`].
+    pub fn step(&mut self) -> StepBuffers<'_> {
+        StepBuffers {
+            obs: ObsBuffers {
+                grid: &mut self.grid,
+                transitions: &mut self.transitions,
+                accepting: &mut self.accepting,
+                n_states: &mut self.n_states,
+            },
+            rewards: &mut self.rewards,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            env_terminated: &mut self.env_terminated,
+            env_truncated: &mut self.env_truncated,
+            labels: &mut self.labels,
+        }
+    }
+}
+
+/// The read-only part shared by every copy.
+#[derive(Debug)]
+struct World {
+    cfg: Config,
+    geometry: Geometry,
+    /// Static parts of the map (for random maps: no walls, no buttons, no tokens).
+    layout: Layout,
+    random: Option<usize>,
+    n_agents: usize,
+    n_tokens: usize,
+    n_buttons: usize,
+    channels: Channels,
+    dims: Dims,
+    /// Per button, its door cells.
+    doors: Vec<Vec<Cell>>,
+    /// Whether dfa-gym pads token `k` (it occurs fewer times than the most frequent one).
+    token_padded: Vec<bool>,
+    /// Same for buttons.
+    button_padded: Vec<bool>,
+    /// `[cell][walls? | tokens | buttons]` egocentric static planes of an agent at `cell`.
+    cache: Option<Vec<u8>>,
+    /// Planes per cache entry.
+    cache_planes: usize,
+}
+
+/// The mutable state of one copy.
+#[derive(Clone, Debug)]
+struct EnvState {
+    pos: Vec<Cell>,
+    new: Vec<Cell>,
+    moving: Vec<bool>,
+    actions: Vec<u8>,
+    /// Bit `b`: button `b` is pressed.
+    pressed: u64,
+    /// Bit `i`: agent `i`'s task is finished.
+    finished: u64,
+    time: u32,
+    ended: bool,
+    tasks: DfaBatch,
+    rng: Rng,
+    row_scratch: RowScratch,
+    sample_scratch: SampleScratch,
+    order: Vec<usize>,
+    /// Random maps: token cells, token-major `[K * R]`, and the token of each cell.
+    token_cells: Vec<Cell>,
+    token_at: Vec<i16>,
+    perm: Vec<Cell>,
+}
+
+/// `N` copies of a buttons-and-rooms environment (see the module docs).
+#[derive(Debug)]
+pub struct Buttons {
+    world: World,
+    envs: Vec<EnvState>,
+}
+
+impl World {
+    fn new(cfg: Config) -> Result<Self> {
+        let (layout, random) = match &cfg.map {
+            MapSpec::Layout(l) => (l.clone(), None),
+            MapSpec::Random {
+                geometry,
+                n_agents,
+                n_tokens,
+                n_token_repeat,
+            } => {
+                check_random_map(*geometry, *n_agents, *n_tokens, *n_token_repeat)?;
+                let empty = Layout::random(*geometry, *n_agents, 0, 0, &mut rng::stream(0, 0))?;
+                (empty, Some(*n_token_repeat))
+            }
+        };
+        let geometry = layout.geometry();
+        let n_agents = cfg.map.n_agents();
+        let n_tokens = cfg.map.n_tokens();
+        let n_buttons = layout.n_buttons();
+        if n_agents > MAX_AGENTS {
+            return Err(Error::invalid(
+                "n_agents",
+                format!("at most {MAX_AGENTS} agents, got {n_agents}"),
+            ));
+        }
+        if n_tokens == 0 {
+            return Err(Error::invalid(
+                "layout",
+                "the map has no tokens, so tasks have no alphabet (place tokens 0, 1, ...)",
+            ));
+        }
+        if cfg.max_steps == 0 {
+            return Err(Error::invalid("max_steps", "must be at least 1"));
+        }
+        if let Some(g) = cfg.gamma {
+            if !g.is_finite() {
+                return Err(Error::invalid("gamma", format!("must be finite, got {g}")));
+            }
+        }
+        let s = cfg.max_states;
+        Shape {
+            batch: 1,
+            max_states: s,
+            n_tokens,
+        }
+        .validate()?;
+        match &cfg.tasks {
+            TaskSpec::Sampler { sampler, .. } => {
+                if sampler.n_tokens() != n_tokens {
+                    return Err(Error::invalid(
+                        "sampler",
+                        format!(
+                            "draws tasks over {} tokens but the map has {n_tokens} token ids",
+                            sampler.n_tokens()
+                        ),
+                    ));
+                }
+                if sampler.max_states() > s {
+                    return Err(Error::invalid(
+                        "max_states",
+                        format!(
+                            "is {s} but the sampler draws tasks of up to {} states",
+                            sampler.max_states()
+                        ),
+                    ));
+                }
+            }
+            TaskSpec::Fixed(list) => {
+                if list.len() != n_agents {
+                    return Err(Error::invalid(
+                        "tasks",
+                        format!(
+                            "expected one task per agent ({n_agents}), got {}",
+                            list.len()
+                        ),
+                    ));
+                }
+                for (i, d) in list.iter().enumerate() {
+                    if !d.accepting_are_sinks() {
+                        return Err(Error::invalid(
+                            "tasks",
+                            format!("task {i} has an accepting state that is not a sink"),
+                        ));
+                    }
+                    check_fits(d, s, n_tokens)
+                        .map_err(|e| Error::invalid("tasks", format!("task {i}: {e}")))?;
+                }
+            }
+        }
+        let channels = Channels::new(cfg.wall_channels, n_tokens, n_agents, n_buttons);
+        let dims = Dims {
+            n_agents,
+            channels: channels.total,
+            height: geometry.height,
+            width: geometry.width,
+            max_states: s,
+            n_tokens,
+        };
+        let doors = (0..n_buttons)
+            .map(|b| {
+                layout
+                    .button_cells(b)
+                    .iter()
+                    .copied()
+                    .filter(|&c| layout.is_door(c))
+                    .collect()
+            })
+            .collect();
+        let rep = layout.token_repeat();
+        let token_padded = (0..layout.n_tokens())
+            .map(|k| layout.token_cells(k).len() < rep)
+            .collect();
+        let brep = layout.button_repeat();
+        let button_padded = (0..n_buttons)
+            .map(|b| layout.button_cells(b).len() < brep)
+            .collect();
+        let mut cfg = cfg;
+        if let TaskSpec::Fixed(list) = &mut cfg.tasks {
+            for d in list.iter_mut() {
+                *d = d.minimize();
+            }
+        }
+        let mut world = Self {
+            cfg,
+            geometry,
+            layout,
+            random,
+            n_agents,
+            n_tokens,
+            n_buttons,
+            channels,
+            dims,
+            doors,
+            token_padded,
+            button_padded,
+            cache: None,
+            cache_planes: usize::from(channels.walls.is_some()) + n_tokens + 3 * n_buttons,
+        };
+        world.build_cache();
+        Ok(world)
+    }
+
+    fn hw(&self) -> usize {
+        self.geometry.cells()
+    }
+
+    fn blocked(&self, pressed: u64, cell: Cell) -> bool {
+        self.layout.walls()[usize::from(cell)]
+            && self
+                .layout
+                .button_at(cell)
+                .is_none_or(|b| pressed >> b & 1 == 0)
+    }
+
+    /// Writes the static planes (walls, tokens, buttons) of an agent at `o` into a zeroed `out`
+    /// of `C` planes; tokens come from the layout, or from `token_cells` (random maps).
+    fn write_static(&self, o: Cell, token_cells: &[Cell], out: &mut [u8]) {
+        let g = &self.geometry;
+        let hw = self.hw();
+        let ch = &self.channels;
+        let corner = g.cell(g.height - 1, g.width - 1);
+        if let Some(wc) = ch.walls {
+            let plane = &mut out[wc * hw..(wc + 1) * hw];
+            for &c in self.layout.wall_cells() {
+                plane[g.relative(c, o)] = 1;
+            }
+        }
+        match self.random {
+            None => {
+                for k in 0..self.n_tokens {
+                    let plane = &mut out[(ch.tokens + k) * hw..(ch.tokens + k + 1) * hw];
+                    for &c in self.layout.token_cells(k) {
+                        plane[g.relative(c, o)] = 1;
+                    }
+                    if self.cfg.phantom_padding && self.token_padded[k] {
+                        plane[g.relative(corner, o)] = 1;
+                    }
+                }
+            }
+            Some(rep) => {
+                for (k, cells) in token_cells.chunks(rep.max(1)).enumerate() {
+                    let plane = &mut out[(ch.tokens + k) * hw..(ch.tokens + k + 1) * hw];
+                    for &c in cells {
+                        plane[g.relative(c, o)] = 1;
+                    }
+                }
+            }
+        }
+        for b in 0..self.n_buttons {
+            let base = (ch.buttons + 3 * b) * hw;
+            for &c in self.layout.button_cells(b) {
+                let r = g.relative(c, o);
+                out[base + r] = 1;
+                let kind = if self.layout.is_door(c) { 2 } else { 1 };
+                out[base + kind * hw + r] = 1;
+            }
+            if self.cfg.phantom_padding && self.button_padded[b] {
+                // dfa-gym's padded (−1, −1) entry: drawn at the corner, never a door.
+                let r = g.relative(corner, o);
+                out[base + r] = 1;
+                out[base + hw + r] = 1;
+            }
+        }
+    }
+
+    fn build_cache(&mut self) {
+        if self.random.is_some() {
+            return;
+        }
+        let hw = self.hw();
+        let bytes = hw * self.cache_planes * hw;
+        if bytes > MAX_CACHE_BYTES {
+            return;
+        }
+        let ch = self.channels;
+        let mut cache = vec![0u8; bytes];
+        let mut full = vec![0u8; ch.total * hw];
+        for o in 0..hw {
+            full.fill(0);
+            self.write_static(o as Cell, &[], &mut full);
+            let entry = &mut cache[o * self.cache_planes * hw..(o + 1) * self.cache_planes * hw];
+            let mut at = 0;
+            if let Some(wc) = ch.walls {
+                entry[..hw].copy_from_slice(&full[wc * hw..(wc + 1) * hw]);
+                at = hw;
+            }
+            let nt = self.n_tokens * hw;
+            entry[at..at + nt].copy_from_slice(&full[ch.tokens * hw..ch.tokens * hw + nt]);
+            at += nt;
+            entry[at..].copy_from_slice(&full[ch.buttons * hw..]);
+        }
+        self.cache = Some(cache);
+    }
+
+    /// Writes agent `i`'s grid observation (`C` planes) of copy `e`.
+    fn write_grid(&self, e: &EnvState, i: usize, out: &mut [u8]) {
+        let g = &self.geometry;
+        let hw = self.hw();
+        let ch = &self.channels;
+        let o = e.pos[i];
+        if let Some(cache) = &self.cache {
+            let entry = &cache[usize::from(o) * self.cache_planes * hw..][..self.cache_planes * hw];
+            out[..hw].fill(0);
+            let mut at = 0;
+            if let Some(wc) = ch.walls {
+                let walls = &entry[..hw];
+                out[wc * hw..(wc + 1) * hw].copy_from_slice(walls);
+                let block = &mut out[(wc + 1) * hw..(wc + 2) * hw];
+                block.copy_from_slice(walls);
+                let mut p = e.pressed;
+                while p != 0 {
+                    let b = p.trailing_zeros() as usize;
+                    p &= p - 1;
+                    for &d in &self.doors[b] {
+                        block[g.relative(d, o)] = 0;
+                    }
+                }
+                at = hw;
+            }
+            let nt = self.n_tokens * hw;
+            out[ch.tokens * hw..ch.tokens * hw + nt].copy_from_slice(&entry[at..at + nt]);
+            out[ch.others * hw..ch.buttons * hw].fill(0);
+            out[ch.buttons * hw..].copy_from_slice(&entry[at + nt..]);
+        } else {
+            out.fill(0);
+            self.write_static(o, &e.token_cells, out);
+            if let Some(wc) = ch.walls {
+                let block = &mut out[(wc + 1) * hw..(wc + 2) * hw];
+                for &c in self.layout.wall_cells() {
+                    if self.blocked(e.pressed, c) {
+                        block[g.relative(c, o)] = 1;
+                    }
+                }
+            }
+        }
+        out[0] = 1;
+        let mut slot = ch.others;
+        for (j, &p) in e.pos.iter().enumerate() {
+            if j != i {
+                out[slot * hw + g.relative(p, o)] = 1;
+                slot += 1;
+            }
+        }
+    }
+
+    /// Writes the observations of every agent of copy `e` (`obs` holds one copy).
+    fn write_obs(&self, e: &EnvState, obs: &mut ObsBuffers<'_>) {
+        let d = &self.dims;
+        let a = d.n_agents;
+        let (chw, sk, s) = (
+            d.channels * self.hw(),
+            d.max_states * d.n_tokens,
+            d.max_states,
+        );
+        let (tt, ta, tn) = e.tasks.buffers();
+        for i in 0..a {
+            self.write_grid(e, i, &mut obs.grid[i * chw..(i + 1) * chw]);
+            // Own task first, then the others in increasing index: rows i, 0..i, i+1..a.
+            copy_own_first(
+                tt,
+                &mut obs.transitions[i * a * sk..(i + 1) * a * sk],
+                i,
+                sk,
+            );
+            copy_own_first(ta, &mut obs.accepting[i * a * s..(i + 1) * a * s], i, s);
+            copy_own_first(tn, &mut obs.n_states[i * a..(i + 1) * a], i, 1);
+        }
+    }
+
+    fn token_at(&self, e: &EnvState, cell: Cell) -> i64 {
+        if self.random.is_some() {
+            i64::from(e.token_at[usize::from(cell)])
+        } else {
+            self.layout.token_at(cell).map_or(-1, |k| k as i64)
+        }
+    }
+
+    fn new_env(&self, seed: u64, index: usize) -> Result<EnvState> {
+        let a = self.n_agents;
+        let n_tok = self.random.map_or(0, |rep| self.n_tokens * rep);
+        Ok(EnvState {
+            pos: self.layout.agents().to_vec(),
+            new: vec![0; a],
+            moving: vec![true; a],
+            actions: vec![0; a],
+            pressed: 0,
+            finished: 0,
+            time: 0,
+            ended: true,
+            tasks: DfaBatch::new(Shape {
+                batch: a,
+                max_states: self.cfg.max_states,
+                n_tokens: self.n_tokens,
+            })?,
+            rng: rng::stream(seed, index as u64),
+            row_scratch: RowScratch::default(),
+            sample_scratch: SampleScratch::default(),
+            order: (0..a).collect(),
+            token_cells: vec![0; n_tok],
+            token_at: if self.random.is_some() {
+                vec![-1; self.hw()]
+            } else {
+                Vec::new()
+            },
+            perm: Vec::new(),
+        })
+    }
+
+    fn reset_env(&self, e: &mut EnvState) {
+        let a = self.n_agents;
+        if self.random.is_some() {
+            for &c in &e.token_cells {
+                e.token_at[usize::from(c)] = -1;
+            }
+            sample_random_map(
+                self.geometry,
+                &mut e.rng,
+                &mut e.perm,
+                &mut e.pos,
+                &mut e.token_cells,
+            );
+            let rep = self.random.unwrap_or(1).max(1);
+            for (j, &c) in e.token_cells.iter().enumerate() {
+                e.token_at[usize::from(c)] = (j / rep) as i16;
+            }
+        } else {
+            e.pos.copy_from_slice(self.layout.agents());
+        }
+        e.pressed = self.pressed(&e.pos);
+        e.time = 0;
+        e.ended = false;
+        match &self.cfg.tasks {
+            TaskSpec::Sampler { sampler, trivial } => {
+                let n_trivial = if *trivial {
+                    e.rng.random_range(0..a)
+                } else {
+                    0
+                };
+                for (i, slot) in e.order.iter_mut().enumerate() {
+                    *slot = i;
+                }
+                let mut is_trivial = 0u64;
+                for t in 0..n_trivial {
+                    let j = e.rng.random_range(t..a);
+                    e.order.swap(t, j);
+                    is_trivial |= 1 << e.order[t];
+                }
+                for i in 0..a {
+                    if is_trivial >> i & 1 == 1 {
+                        e.tasks.set_trivial(i, true);
+                    } else {
+                        let d = sampler.sample(&mut e.rng, &mut e.sample_scratch);
+                        e.tasks.set_canonical(i, &d);
+                    }
+                }
+            }
+            TaskSpec::Fixed(list) => {
+                for (i, d) in list.iter().enumerate() {
+                    e.tasks.set_canonical(i, d);
+                }
+            }
+        }
+        e.finished = 0;
+        for i in 0..a {
+            if e.tasks.n_states(i) == 1 {
+                e.finished |= 1 << i;
+            }
+        }
+    }
+
+    fn pressed(&self, pos: &[Cell]) -> u64 {
+        let mut p = 0u64;
+        for &c in pos {
+            if let Some(b) = self.layout.button_at(c) {
+                p |= 1 << b;
+            }
+        }
+        p
+    }
+
+    /// One step of copy `e`; `out` holds that copy's rows.
+    fn step_env(&self, e: &mut EnvState, actions: &[i64], out: &mut StepBuffers<'_>) {
+        let a = self.n_agents;
+        let before = e.finished;
+        let stop = self.cfg.finished == Finished::Stop;
+        for (i, (&x, (act, moving))) in actions
+            .iter()
+            .zip(e.actions.iter_mut().zip(e.moving.iter_mut()))
+            .enumerate()
+        {
+            *act = x as u8;
+            *moving = !(stop && before >> i & 1 == 1);
+        }
+        let pressed = e.pressed;
+        motion::step(
+            &self.geometry,
+            |c| self.blocked(pressed, c),
+            &e.pos,
+            &e.actions,
+            &e.moving,
+            &mut e.new,
+        );
+        std::mem::swap(&mut e.pos, &mut e.new);
+        e.pressed = self.pressed(&e.pos);
+        e.time += 1;
+        for i in 0..a {
+            let label = self.token_at(e, e.pos[i]);
+            out.labels[i] = label;
+            if before >> i & 1 == 0 {
+                if label >= 0 {
+                    e.tasks.advance_row(i, label as usize, &mut e.row_scratch);
+                }
+                if e.tasks.n_states(i) == 1 {
+                    e.finished |= 1 << i;
+                }
+            }
+        }
+        let all = if a == 64 { u64::MAX } else { (1u64 << a) - 1 };
+        let all_finished = e.finished == all;
+        let time_up = e.time >= self.cfg.max_steps;
+        e.ended = all_finished || time_up;
+        let binary = self.cfg.binary_reward;
+        let team = if e.ended {
+            (0..a).map(|i| e.tasks.reward(i, binary)).min().unwrap_or(0) as f32
+        } else {
+            0.0
+        };
+        for i in 0..a {
+            let bit = e.finished >> i & 1 == 1;
+            let mut r = team;
+            if let Some(gamma) = self.cfg.gamma {
+                if before >> i & 1 == 0 {
+                    // R(old) = 0: a task with more than one state has reward 0.
+                    r += gamma * e.tasks.reward(i, binary) as f32;
+                }
+            }
+            out.rewards[i] = r;
+            out.terminated[i] = bit;
+            out.truncated[i] = time_up && !bit;
+        }
+        out.env_terminated[0] = all_finished;
+        out.env_truncated[0] = time_up && !all_finished;
+        self.write_obs(e, &mut out.obs);
+    }
+}
+
+/// Copies `rows` (`a` rows of `len`) into `out` with row `i` first, then the others in order.
+fn copy_own_first<T: Copy>(rows: &[T], out: &mut [T], i: usize, len: usize) {
+    out[..len].copy_from_slice(&rows[i * len..(i + 1) * len]);
+    out[len..(i + 1) * len].copy_from_slice(&rows[..i * len]);
+    out[(i + 1) * len..].copy_from_slice(&rows[(i + 1) * len..]);
+}
+
+/// Runs `op(index, copy, rows)` over every copy and its output rows, splitting the batch in
+/// halves across rayon's threads down to [`PAR_LEAF`] copies. Results do not depend on the split.
+fn par_envs<B: Send>(
+    envs: &mut [EnvState],
+    offset: usize,
+    buf: B,
+    split: &(impl Fn(B, usize) -> (B, B) + Sync),
+    op: &(impl Fn(usize, &mut EnvState, B) + Sync),
+) {
+    let n = envs.len();
+    if n >= 2 * PAR_LEAF {
+        let mid = n / 2;
+        let (l, r) = envs.split_at_mut(mid);
+        let (bl, br) = split(buf, mid);
+        join(
+            || par_envs(l, offset, bl, split, op),
+            || par_envs(r, offset + mid, br, split, op),
+        );
+    } else {
+        let mut rest = buf;
+        for (j, e) in envs.iter_mut().enumerate() {
+            let (one, r) = split(rest, 1);
+            op(offset + j, e, one);
+            rest = r;
+        }
+    }
+}
+
+impl Buttons {
+    /// `num_envs` copies seeded with `seed` (copy `i` draws from `rng::stream(seed, i)`). Call
+    /// [`Buttons::reset`] before stepping.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming the first bad option.
+    pub fn new(cfg: Config, num_envs: usize, seed: u64) -> Result<Self> {
+        if num_envs == 0 {
+            return Err(Error::invalid("num_envs", "must be at least 1"));
+        }
+        let world = World::new(cfg)?;
+        let envs = (0..num_envs)
+            .map(|i| world.new_env(seed, i))
+            .collect::<Result<_>>()?;
+        Ok(Self { world, envs })
+    }
+
+    /// Number of copies `N`.
+    #[must_use]
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Per-copy output shapes.
+    #[must_use]
+    pub fn dims(&self) -> Dims {
+        self.world.dims
+    }
+
+    /// The channel layout of the grid observation.
+    #[must_use]
+    pub fn channels(&self) -> Channels {
+        self.world.channels
+    }
+
+    /// The configuration (fixed tasks canonicalised).
+    #[must_use]
+    pub fn config(&self) -> &Config {
+        &self.world.cfg
+    }
+
+    /// The static map (for random maps: the grid and agent count, without walls, buttons or
+    /// tokens; see [`Buttons::token_cells`]).
+    #[must_use]
+    pub fn layout(&self) -> &Layout {
+        &self.world.layout
+    }
+
+    /// Number of buttons.
+    #[must_use]
+    pub fn n_buttons(&self) -> usize {
+        self.world.n_buttons
+    }
+
+    /// Whether the static-plane cache is in use (small maps; larger ones draw every plane).
+    #[must_use]
+    pub fn has_cache(&self) -> bool {
+        self.world.cache.is_some()
+    }
+
+    /// Reseeds every copy: copy `i` draws from `rng::stream(seed, i)` from now on.
+    pub fn seed(&mut self, seed: u64) {
+        for (i, e) in self.envs.iter_mut().enumerate() {
+            e.rng = rng::stream(seed, i as u64);
+        }
+    }
+
+    /// Resets the copies where `mask` is true (all if `None`) and writes their first
+    /// observations into their rows of `obs`. With `write_all`, the other copies' rows get their
+    /// current observation too; without, those rows are left as they are (callers that keep the
+    /// previous observation there, or that discard those rows, skip the work).
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] for a mask or buffer of the wrong length; nothing changes then.
+    pub fn reset(
+        &mut self,
+        mask: Option<&[bool]>,
+        obs: ObsBuffers<'_>,
+        write_all: bool,
+    ) -> Result<()> {
+        let n = self.envs.len();
+        if let Some(m) = mask {
+            check_len("reset_mask", m.len(), n)?;
+        }
+        let world = &self.world;
+        let dims = world.dims;
+        obs.check(n, &dims)?;
+        par_envs(
+            &mut self.envs,
+            0,
+            obs,
+            &|b: ObsBuffers<'_>, mid| b.split_at(mid, &dims),
+            &|i, e, mut b| {
+                let reset = mask.is_none_or(|m| m[i]);
+                if reset {
+                    world.reset_env(e);
+                }
+                if reset || write_all {
+                    world.write_obs(e, &mut b);
+                }
+            },
+        );
+        Ok(())
+    }
+
+    /// Steps every copy once with `actions` (`[N, A]`, values in `0..5`) without resetting
+    /// any, and writes everything into `out`.
+    ///
+    /// A copy whose episode has ended keeps being stepped (time runs on, tasks stay finished)
+    /// until it is reset; callers reset ended copies first ([`Buttons::ended`]).
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] for an action outside `0..5` or a buffer of the wrong length; nothing
+    /// changes then.
+    pub fn step(&mut self, actions: &[i64], out: StepBuffers<'_>) -> Result<()> {
+        let n = self.envs.len();
+        let world = &self.world;
+        let dims = world.dims;
+        let a = dims.n_agents;
+        check_len("actions", actions.len(), n * a)?;
+        if let Some(k) = actions
+            .iter()
+            .position(|&x| !(0..N_ACTIONS as i64).contains(&x))
+        {
+            return Err(Error::invalid(
+                "actions",
+                format!(
+                    "action {} of env {}, agent {} is outside 0..{N_ACTIONS} \
+                     (down, right, up, left, noop)",
+                    actions[k],
+                    k / a,
+                    k % a
+                ),
+            ));
+        }
+        out.check(n, &dims)?;
+        par_envs(
+            &mut self.envs,
+            0,
+            out,
+            &|b: StepBuffers<'_>, mid| b.split_at(mid, &dims),
+            &|i, e, mut b| world.step_env(e, &actions[i * a..(i + 1) * a], &mut b),
+        );
+        Ok(())
+    }
+
+    /// Whether copy `i`'s episode has ended (or it was never reset).
+    #[must_use]
+    pub fn ended(&self, i: usize) -> bool {
+        self.envs[i].ended
+    }
+
+    /// The agents' cells in copy `i`.
+    #[must_use]
+    pub fn positions(&self, i: usize) -> &[Cell] {
+        &self.envs[i].pos
+    }
+
+    /// Bit `b`: button `b` of copy `i` is pressed (its doors are open).
+    #[must_use]
+    pub fn pressed(&self, i: usize) -> u64 {
+        self.envs[i].pressed
+    }
+
+    /// Bit `j`: agent `j`'s task in copy `i` is finished.
+    #[must_use]
+    pub fn finished(&self, i: usize) -> u64 {
+        self.envs[i].finished
+    }
+
+    /// Steps taken in copy `i`'s episode.
+    #[must_use]
+    pub fn time(&self, i: usize) -> u32 {
+        self.envs[i].time
+    }
+
+    /// The cells of token `k` in copy `i` (the layout's, or this episode's random map).
+    #[must_use]
+    pub fn token_cells(&self, i: usize, k: usize) -> &[Cell] {
+        match self.world.random {
+            None => self.world.layout.token_cells(k),
+            Some(rep) => &self.envs[i].token_cells[k * rep..(k + 1) * rep],
+        }
+    }
+
+    /// Agent `j`'s current task in copy `i`.
+    #[must_use]
+    pub fn task(&self, i: usize, j: usize) -> Dfa {
+        self.envs[i].tasks.get(j)
+    }
+
+    /// Whether `cell` blocks movement in copy `i` now (a wall, or a closed door).
+    #[must_use]
+    pub fn blocks(&self, i: usize, cell: Cell) -> bool {
+        self.world.blocked(self.envs[i].pressed, cell)
+    }
+
+    /// A benchmark loop: `steps` steps of uniform random actions (drawn from `seed`), resetting
+    /// ended copies after each step, into `bufs`. Returns the number of episodes that ended.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if `bufs` do not fit.
+    pub fn run_random(&mut self, steps: usize, seed: u64, bufs: &mut OwnedBuffers) -> Result<u64> {
+        let n = self.envs.len();
+        let a = self.world.dims.n_agents;
+        let mut rng = rng::stream(seed, u64::MAX);
+        let mut actions = vec![0i64; n * a];
+        let mut mask = vec![false; n];
+        let mut episodes = 0u64;
+        for _ in 0..steps {
+            for x in &mut actions {
+                *x = rng.random_range(0..N_ACTIONS as i64);
+            }
+            self.step(&actions, bufs.step())?;
+            let mut any = false;
+            for (i, m) in mask.iter_mut().enumerate() {
+                *m = self.envs[i].ended;
+                any |= *m;
+            }
+            if any {
+                episodes += mask.iter().filter(|&&m| m).count() as u64;
+                self.reset(Some(&mask), bufs.obs(), false)?;
+            }
+        }
+        Ok(episodes)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::action::Action;
+
+    fn layout_env(text: &str, n: usize) -> Buttons {
+        let mut cfg = Config::new(MapSpec::Layout(Layout::parse(text).unwrap())).unwrap();
+        cfg.max_steps = 10;
+        Buttons::new(cfg, n, 3).unwrap()
+    }
+
+    fn rollout(env: &mut Buttons, steps: usize, seed: u64) -> Vec<OwnedBuffers> {
+        let n = env.num_envs();
+        let a = env.dims().n_agents;
+        let mut bufs = OwnedBuffers::new(n, env.dims());
+        env.reset(None, bufs.obs(), true).unwrap();
+        let mut out = vec![bufs.clone()];
+        let mut rng = rng::stream(seed, 0);
+        for _ in 0..steps {
+            let actions: Vec<i64> = (0..n * a).map(|_| rng.random_range(0..5)).collect();
+            env.step(&actions, bufs.step()).unwrap();
+            out.push(bufs.clone());
+            let mask: Vec<bool> = (0..n).map(|i| env.ended(i)).collect();
+            env.reset(Some(&mask), bufs.obs(), false).unwrap();
+        }
+        out
+    }
+
+    #[test]
+    fn channel_counts_match_the_notes() {
+        for (name, c) in [
+            ("2buttons_2agents", 20),
+            ("2rooms_2agents", 17),
+            ("4buttons_4agents", 28),
+            ("4rooms_4agents", 19),
+        ] {
+            let cfg = Config::new(MapSpec::Layout(Layout::named(name).unwrap())).unwrap();
+            let env = Buttons::new(cfg, 1, 0).unwrap();
+            assert_eq!(env.dims().channels, c, "{name}");
+            assert!(env.has_cache());
+        }
+        let random = |a| MapSpec::Random {
+            geometry: Geometry {
+                height: 7,
+                width: 7,
+            },
+            n_agents: a,
+            n_tokens: 10,
+            n_token_repeat: 2,
+        };
+        let env = Buttons::new(Config::new(random(1)).unwrap(), 1, 0).unwrap();
+        assert_eq!(env.dims().channels, 11);
+        let env = Buttons::new(Config::new(random(3)).unwrap(), 1, 0).unwrap();
+        assert_eq!(env.dims().channels, 13);
+    }
+
+    #[test]
+    fn cached_and_drawn_observations_agree() {
+        for name in ["2buttons_2agents", "4buttons_4agents", "4rooms_4agents"] {
+            for phantom in [false, true] {
+                let mut cfg = Config::new(MapSpec::Layout(Layout::named(name).unwrap())).unwrap();
+                cfg.phantom_padding = phantom;
+                let mut cached = Buttons::new(cfg.clone(), 4, 9).unwrap();
+                let mut drawn = Buttons::new(cfg, 4, 9).unwrap();
+                drawn.world.cache = None;
+                let a = rollout(&mut cached, 60, 1);
+                let b = rollout(&mut drawn, 60, 1);
+                for (x, y) in a.iter().zip(&b) {
+                    assert_eq!(x.grid, y.grid, "{name}");
+                    assert_eq!(x.rewards, y.rewards);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn same_seed_same_rollout_whatever_the_batch() {
+        let cfg = Config::new(MapSpec::Layout(Layout::named("2rooms_2agents").unwrap())).unwrap();
+        let mut one = Buttons::new(cfg.clone(), 1, 5).unwrap();
+        let mut many = Buttons::new(cfg, 3 * PAR_LEAF, 5).unwrap();
+        let d = one.dims();
+        // Copy 0 of the big batch draws the same actions only if we feed them; compare tasks.
+        let mut b1 = OwnedBuffers::new(1, d);
+        let mut bn = OwnedBuffers::new(3 * PAR_LEAF, d);
+        one.reset(None, b1.obs(), true).unwrap();
+        many.reset(None, bn.obs(), true).unwrap();
+        assert_eq!(b1.transitions[..], bn.transitions[..b1.transitions.len()]);
+        assert_eq!(b1.grid[..], bn.grid[..b1.grid.len()]);
+    }
+
+    #[test]
+    fn bad_actions_are_refused_and_change_nothing() {
+        let mut env = layout_env("[ A ][   ][ 0 ][ 1 ]", 2);
+        let mut bufs = OwnedBuffers::new(2, env.dims());
+        env.reset(None, bufs.obs(), true).unwrap();
+        let before = env.positions(1).to_vec();
+        let e = env.step(&[0, 5], bufs.step()).unwrap_err().to_string();
+        assert!(e.contains("action 5 of env 1, agent 0"), "{e}");
+        assert!(env.step(&[0], bufs.step()).is_err());
+        assert_eq!(env.positions(1), &before[..]);
+        assert_eq!(env.time(1), 0);
+        env.step(&[Action::Right as i64, Action::Noop as i64], bufs.step())
+            .unwrap();
+        assert_eq!(env.positions(0), &[1]);
+    }
+
+    #[test]
+    fn team_reward_and_termination() {
+        // Agent A must visit token 0 (one step right); B has the trivially accepting task.
+        let l = Layout::parse("[ A ][ 0 ][ 1 ]\n[ B ][   ][   ]").unwrap();
+        let reach0 = Dfa::new(2, vec![1, 0, 1, 1], vec![false, true], 0).unwrap();
+        let mut cfg = Config::new(MapSpec::Layout(l)).unwrap();
+        cfg.tasks = TaskSpec::Fixed(vec![reach0, Dfa::trivial(2, true)]);
+        cfg.gamma = Some(0.5);
+        let mut env = Buttons::new(cfg, 1, 0).unwrap();
+        let mut b = OwnedBuffers::new(1, env.dims());
+        env.reset(None, b.obs(), true).unwrap();
+        env.step(&[4, 1], b.step()).unwrap();
+        assert_eq!(b.terminated, vec![false, true]);
+        assert_eq!(
+            b.rewards,
+            vec![0.0, 0.0],
+            "no shaping for an agent finished at reset"
+        );
+        assert!(!b.env_terminated[0]);
+        env.step(&[1, 4], b.step()).unwrap();
+        assert_eq!(b.labels, vec![0, -1]);
+        assert_eq!(b.terminated, vec![true, true]);
+        assert!(b.env_terminated[0] && !b.env_truncated[0]);
+        // Team reward 1 for both; A also gets the shaping term gamma * 1.
+        assert_eq!(b.rewards, vec![1.5, 1.0]);
+        assert!(env.ended(0));
+    }
+}
