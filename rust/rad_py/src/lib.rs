@@ -2,6 +2,7 @@
 //! GIL and maps errors; the logic lives in the core crate.
 
 mod batch;
+mod buttons;
 mod convert;
 mod dfa;
 mod error;
@@ -18,6 +19,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add_class::<dfa::PyDfa>()?;
     m.add_class::<sampler::PySampler>()?;
+    m.add_class::<buttons::PyButtons>()?;
+    m.add_function(wrap_pyfunction!(buttons::parse_layout, m)?)?;
+    m.add_function(wrap_pyfunction!(buttons::layout_names, m)?)?;
+    m.add_function(wrap_pyfunction!(buttons::layout_text, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_validate, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_advance, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_canonicalize, m)?)?;
