@@ -6,3 +6,37 @@ from __future__ import annotations
 def register_envs() -> None:
     """Registers every rad_envs id with Gymnasium; idempotent."""
     import gymnasium as gym  # noqa: F401  (used by the registrations below)
+
+    if "RadToken-v0" not in gym.registry:
+        # The time limit is the env's own (max_steps), so no TimeLimit wrapper is added.
+        gym.register(id="RadToken-v0", entry_point="rad_envs.envs.token:TokenEnv")
+
+
+#: PettingZoo ids of buttons-and-rooms: (id, layout).
+PETTINGZOO_BUTTONS_ROOMS = (
+    ("rad/ButtonsRooms-v0", "2buttons_2agents"),
+    ("rad/Buttons2-v0", "2buttons_2agents"),
+    ("rad/Rooms2-v0", "2rooms_2agents"),
+    ("rad/Buttons4-v0", "4buttons_4agents"),
+    ("rad/Rooms4-v0", "4rooms_4agents"),
+)
+
+
+def register_pettingzoo_envs() -> None:
+    """Registers the PettingZoo ids (called by ``import rad_envs.pettingzoo``); idempotent."""
+    import pettingzoo
+
+    module = "rad_envs.pettingzoo.buttons_rooms_v0"
+    for env_id, layout in PETTINGZOO_BUTTONS_ROOMS:
+        for kind, entry, registry in (
+            ("parallel", "parallel_env", pettingzoo.parallel_registry),
+            ("aec", "env", pettingzoo.aec_registry),
+        ):
+            if env_id not in registry:
+                pettingzoo.register(
+                    kind,
+                    env_id,
+                    entry_point=f"{module}:{entry}",
+                    max_cycles=100,
+                    kwargs={"layout": layout},
+                )

@@ -1,0 +1,201 @@
+"""Buttons-and-rooms (ACC-MARL) as a PettingZoo ``ParallelEnv``; the AEC form is the standard
+conversion. Import the versioned alias :mod:`rad_envs.pettingzoo.buttons_rooms_v0`.
+"""  # noqa: D205
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+from gymnasium import logger, spaces
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
+
+from rad_envs.envs.buttons_rooms import ButtonsRooms
+
+
+class ButtonsRoomsEnv(ParallelEnv):
+    """Buttons-and-rooms for PettingZoo: one world, agents ``agent_0``, ``agent_1``, ….
+
+    ## Description
+    The ACC-MARL grid worlds of dfa-gym's ``TokenEnv`` with one DFA task per agent; every
+    option and the dynamics are those of :class:`rad_envs.envs.buttons_rooms.ButtonsRooms`
+    (``layout`` defaults to ``"2buttons_2agents"``; ``max_cycles`` is the time limit).
+
+    ## Action Space
+    ``Discrete(5)`` per agent: 0 down, 1 right, 2 up, 3 left, 4 noop.
+
+    ## Observation
+    Per agent a ``Dict``: ``grid`` ``uint8 [C, H, W]`` (egocentric planes) and ``task`` (every
+    agent's canonical DFA, own first: ``transitions [A, S, K]``, ``accepting [A, S]``,
+    ``n_states [A]``). ``infos[agent]`` holds ``label`` (the token under the agent, −1 for none)
+    and ``task_finished``.
+
+    ## Rewards
+    The team reward when the episode ends: 1 to every agent if every task is accepted, else 0
+    (``binary_reward=False``: −1 if some task was rejected); optional ACC-MARL shaping (``gamma``).
+
+    ## Termination
+    With ``finished="act"`` (default) a finished agent keeps acting (ACC-MARL's helpers press
+    buttons and hold doors for the others), so no agent leaves before the episode ends: when
+    every task is finished all agents terminate, at ``max_cycles`` steps all are done (agents
+    whose task finished are terminated, the others truncated), and ``infos`` says whose task
+    finished meanwhile. With ``finished="stop"`` an agent terminates (and leaves ``agents``) in
+    the step its task is accepted or rejected, and its body stays still until the episode ends.
+
+    ## Registered ids
+    ``pettingzoo.make("parallel", "rad/ButtonsRooms-v0")`` (and ``"aec"``), and the paper's
+    layouts as ``rad/Buttons2-v0``, ``rad/Rooms2-v0``, ``rad/Buttons4-v0``, ``rad/Rooms4-v0``,
+    after ``import rad_envs.pettingzoo``.
+    """
+
+    metadata = {
+        "name": "buttons_rooms_v0",
+        "render_modes": ["human", "rgb_array", "ansi"],
+        "is_parallelizable": True,
+        "render_fps": 4,
+    }
+
+    def __init__(
+        self,
+        layout: str | None = "2buttons_2agents",
+        *,
+        max_cycles: int = 100,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        """Builds one world; ``kwargs`` are the options of ``ButtonsRooms`` (not ``num_envs``)."""
+        if "num_envs" in kwargs or "max_steps" in kwargs:
+            raise TypeError("num_envs / max_steps: a PettingZoo env is one world; use max_cycles")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: expected one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self._env = ButtonsRooms(1, layout, max_steps=max_cycles, **kwargs)
+        self.max_cycles = max_cycles
+        self.render_mode = render_mode
+        self.possible_agents = [f"agent_{i}" for i in range(self._env.n_agents)]
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        self.observation_spaces = {
+            a: copy.deepcopy(self._env.observation_space) for a in self.possible_agents
+        }
+        self.action_spaces = {a: spaces.Discrete(5) for a in self.possible_agents}
+        self._actions = np.full((1, self._env.n_agents), 4, np.int64)
+
+    def observation_space(self, agent: str) -> spaces.Space:
+        """The observation space of ``agent`` (the same object on every call)."""
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        """The action space of ``agent`` (the same object on every call)."""
+        return self.action_spaces[agent]
+
+    def _observations(self, obs: dict[str, Any], agents: list[str]) -> dict[str, Any]:
+        task = obs["task"]
+        out = {}
+        for a in agents:
+            j = self._index[a]
+            out[a] = {
+                "grid": obs["grid"][0, j],
+                "task": {k: v[0, j] for k, v in task.items()},
+            }
+        return out
+
+    def reset(
+        self, seed: int | None = None, options: dict | None = None
+    ) -> tuple[dict[str, Any], dict[str, dict]]:
+        """Starts an episode (``seed`` fixes it and the episodes after it)."""
+        obs = self._env.reset(seed=seed)
+        self.agents = self.possible_agents[:]
+        self._obs = obs
+        infos = {a: {"label": -1, "task_finished": False} for a in self.agents}
+        return self._observations(obs, self.agents), infos
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[dict, dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]]:
+        """Moves every live agent at once.
+
+        Raises:
+            ValueError: if a live agent has no action, an agent name is unknown, or an action is
+                not in ``0..4``; the env is unchanged and usable.
+            RuntimeError: if the episode is over (call ``reset``).
+        """
+        if not self.agents:
+            raise RuntimeError("step: the episode is over (no live agents); call reset()")
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions: expected a dict agent -> action, got {type(actions)}")
+        unknown = [a for a in actions if a not in self._index]
+        if unknown:
+            raise ValueError(
+                f"actions: unknown agents {unknown}; agents are {self.possible_agents}"
+            )
+        missing = [a for a in self.agents if a not in actions or actions[a] is None]
+        if missing:
+            raise ValueError(f"actions: no action for live agents {missing}")
+        acts = self._actions
+        acts.fill(4)  # agents that left stand still (and the engine ignores them in "stop")
+        for a in self.agents:
+            x = actions[a]
+            if isinstance(x, bool | float) or not isinstance(x, int | np.integer):
+                x = np.asarray(x)
+                if x.shape != () or x.dtype.kind not in "iu":
+                    raise ValueError(f"actions: {a} must be an int in 0..4, got {actions[a]!r}")
+            acts[0, self._index[a]] = int(x)
+        obs, rewards, term, trunc, info = self._env.step(acts)
+        self._obs = obs
+        live = self.agents
+        ended = bool(info["env_terminated"][0] or info["env_truncated"][0])
+        stop = self._env.finished == "stop"
+        terminations, truncations, rews, infos = {}, {}, {}, {}
+        for a in live:
+            j = self._index[a]
+            done_task = bool(term[0, j])
+            if stop or ended:
+                terminations[a] = done_task
+                truncations[a] = bool(trunc[0, j]) or (ended and not done_task)
+            else:
+                terminations[a] = truncations[a] = False
+            rews[a] = float(rewards[0, j])
+            infos[a] = {"label": int(info["labels"][0, j]), "task_finished": done_task}
+        self.agents = [a for a in live if not (terminations[a] or truncations[a])]
+        return self._observations(obs, live), rews, terminations, truncations, infos
+
+    def render(self) -> str | np.ndarray | None:
+        """Renders in ``render_mode``: ``ansi`` text, an ``rgb_array`` image, or ``human`` (prints
+        the text and returns None).
+        """  # noqa: D205
+        if self.render_mode is None:
+            logger.warn("render: no render_mode was given at construction")
+            return None
+        if self.render_mode == "rgb_array":
+            return self._env.render_rgb(0)
+        text = self._env.render_ansi(0)
+        if self.render_mode == "ansi":
+            return text
+        print(text)
+        return None
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def state(self) -> dict[str, Any]:
+        """The world's state (positions, doors, tokens, time, …)."""
+        return self._env.state(0)
+
+
+def parallel_env(**kwargs: Any) -> ButtonsRoomsEnv:
+    """The parallel env (see :class:`ButtonsRoomsEnv` for the options)."""
+    return ButtonsRoomsEnv(**kwargs)
+
+
+def raw_env(**kwargs: Any) -> AECEnv:
+    """The AEC env without the order-enforcing wrapper (PettingZoo's ``parallel_to_aec``)."""
+    return parallel_to_aec_wrapper(ButtonsRoomsEnv(**kwargs))
+
+
+def env(**kwargs: Any) -> AECEnv:
+    """The AEC env: PettingZoo's standard conversion ``parallel_to_aec(parallel_env(...))``."""
+    return parallel_to_aec(ButtonsRoomsEnv(**kwargs))

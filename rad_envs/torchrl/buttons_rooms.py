@@ -1,0 +1,162 @@
+"""Buttons-and-rooms (ACC-MARL) as a native batched multi-agent torchrl ``EnvBase``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from rad_envs.envs.buttons_rooms import ButtonsRooms
+from rad_envs.torchrl._specs import spec_from_space
+
+
+class ButtonsRoomsEnv(EnvBase):
+    """``num_envs`` buttons-and-rooms worlds as one torchrl env with batch size ``[num_envs]``.
+
+    ## Description
+    The ACC-MARL worlds of :class:`rad_envs.envs.buttons_rooms.ButtonsRooms` (every keyword
+    option is passed on), stepped in Rust. Keys follow torchrl's multi-agent convention (VMAS,
+    the MAPPO/IPPO tutorials): one group ``"agents"`` with batch ``[num_envs, n_agents]``.
+
+    ## Action Space
+    ``("agents", "action")``: ``Categorical(5)`` of shape ``[N, A]`` (0 down, 1 right, 2 up,
+    3 left, 4 noop); ``env.action_key`` names it.
+
+    ## Observation
+    ``("agents", "grid")``: ``uint8 [N, A, C, H, W]`` egocentric planes; ``("agents", "task")``:
+    every agent's canonical DFA, own first (``transitions uint8 [N, A, A, S, K]``,
+    ``accepting bool [N, A, A, S]``, ``n_states int64 [N, A, A]``).
+
+    ## Rewards
+    ``("agents", "reward")`` ``float32 [N, A, 1]``: the team reward when an episode ends (1 if
+    every task is accepted, else 0, or −1 with ``binary_reward=False``) plus the optional
+    ACC-MARL shaping (``gamma``).
+
+    ## Termination
+    ``("agents", "terminated")`` ``[N, A, 1]`` is true from the step an agent's task is
+    accepted or rejected; ``("agents", "truncated")`` at the time limit for unfinished agents.
+    The root ``"done"``/``"terminated"``/``"truncated"`` ``[N, 1]`` end the episode of a world
+    (every task finished, or the time limit); torchrl resets worlds through the root
+    ``"_reset"`` mask. With ``finished="act"`` (default) finished agents keep acting until their
+    world's episode ends, as ACC-MARL's helper agents do.
+
+    Per-agent done keys make ``env.rollout`` stop at the first finished task unless it is given
+    ``break_when_any_done=False``; collectors reset worlds only on the root ``"done"``.
+
+    Examples:
+        >>> env = ButtonsRoomsEnv(num_envs=4, layout="2rooms_2agents", seed=0)
+        >>> td = env.rollout(3, break_when_any_done=False)
+        >>> td["next", "agents", "grid"].shape
+        torch.Size([4, 3, 2, 17, 9, 9])
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        layout: str | None = "2buttons_2agents",
+        *,
+        device: torch.device | str = "cpu",
+        seed: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        """Builds ``num_envs`` worlds; ``kwargs`` are the options of ``ButtonsRooms``."""
+        self._env = ButtonsRooms(num_envs, layout, seed=seed, **kwargs)
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        n, a = num_envs, self._env.n_agents
+        self.n_agents = a
+        group = (n, a)
+        self.full_observation_spec = Composite(
+            agents=spec_from_space(self._env.observation_space, group, self.device),
+            shape=(n,),
+            device=self.device,
+        )
+        self.full_action_spec = Composite(
+            agents=Composite(
+                action=Categorical(5, shape=group, dtype=torch.int64, device=self.device),
+                shape=group,
+                device=self.device,
+            ),
+            shape=(n,),
+            device=self.device,
+        )
+        self.full_reward_spec = Composite(
+            agents=Composite(
+                reward=Unbounded(shape=(*group, 1), dtype=torch.float32, device=self.device),
+                shape=group,
+                device=self.device,
+            ),
+            shape=(n,),
+            device=self.device,
+        )
+
+        def flags(shape: tuple[int, ...]) -> dict[str, Categorical]:
+            return {
+                k: Categorical(2, shape=(*shape, 1), dtype=torch.bool, device=self.device)
+                for k in ("done", "terminated", "truncated")
+            }
+
+        self.full_done_spec = Composite(
+            **flags((n,)),
+            agents=Composite(**flags(group), shape=group, device=self.device),
+            shape=(n,),
+            device=self.device,
+        )
+
+    @property
+    def engine(self) -> ButtonsRooms:
+        """The numpy engine (for state inspection and rendering)."""
+        return self._env
+
+    def _td(
+        self, obs: dict[str, Any], agents: dict[str, torch.Tensor], root: dict[str, torch.Tensor]
+    ) -> TensorDict:
+        n, a = self.batch_size[0], self.n_agents
+        task = {k: torch.from_numpy(v) for k, v in obs["task"].items()}
+        task = TensorDict(task, batch_size=(n, a))
+        group = TensorDict(
+            {"grid": torch.from_numpy(obs["grid"]), "task": task, **agents}, batch_size=(n, a)
+        )
+        return TensorDict({"agents": group, **root}, batch_size=(n,), device=self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        actions = tensordict.get(("agents", "action")).cpu().numpy()
+        obs, rewards, term, trunc, info = self._env.step(actions)
+        env_term = torch.from_numpy(info["env_terminated"]).unsqueeze(-1)
+        env_trunc = torch.from_numpy(info["env_truncated"]).unsqueeze(-1)
+        term_t = torch.from_numpy(term).unsqueeze(-1)
+        trunc_t = torch.from_numpy(trunc).unsqueeze(-1)
+        agents = {
+            "reward": torch.from_numpy(rewards).unsqueeze(-1),
+            "done": term_t | trunc_t,
+            "terminated": term_t,
+            "truncated": trunc_t,
+        }
+        root = {"done": env_term | env_trunc, "terminated": env_term, "truncated": env_trunc}
+        return self._td(obs, agents, root)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        n, a = self.batch_size[0], self.n_agents
+        root = None if tensordict is None else tensordict.get("_reset", None)
+        nested = None if tensordict is None else tensordict.get(("agents", "_reset"), None)
+        if root is not None:
+            # Only the rows of reset worlds matter: torchrl keeps the other rows of its input.
+            mask = root.reshape(n).cpu().numpy()
+            obs = self._env._nest(self._env._empty_obs(zero=False))
+            self._env.reset_into(obs, mask)
+        elif nested is not None:
+            # Per-agent done flags alone reset nothing (a world resets as a whole).
+            obs = self._env.reset(mask=np.zeros(n, np.bool_))
+        else:
+            obs = self._env.reset()
+        flags = ("done", "terminated", "truncated")
+        agents = {k: torch.zeros((n, a, 1), dtype=torch.bool) for k in flags}
+        return self._td(obs, agents, {k: torch.zeros((n, 1), dtype=torch.bool) for k in flags})
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            seed = int(np.random.SeedSequence().entropy % (1 << 63))
+        self._env._core.seed(int(seed))

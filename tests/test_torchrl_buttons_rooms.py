@@ -1,0 +1,104 @@
+"""torchrl adapter of buttons-and-rooms: specs, the ("agents", ...) layout, resets, seeding."""
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torchrl") and pytest.importorskip("torch")
+
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+from rad_envs.envs.buttons_rooms import ButtonsRooms  # noqa: E402
+from rad_envs.torchrl.buttons_rooms import ButtonsRoomsEnv  # noqa: E402
+
+
+@pytest.mark.parametrize(
+    "layout, kw",
+    [
+        ("2buttons_2agents", {}),
+        ("4rooms_4agents", {"finished": "stop", "gamma": 0.99}),
+        (None, {"n_agents": 1}),
+    ],
+)
+@pytest.mark.parametrize("num_envs", [1, 5])
+def test_check_env_specs(layout, kw, num_envs):
+    env = ButtonsRoomsEnv(num_envs, layout, seed=0, max_steps=12, **kw)
+    check_env_specs(env)
+    check_env_specs(env, break_when_any_done="all")
+
+
+def test_multi_agent_keys_follow_the_tutorials():
+    env = ButtonsRoomsEnv(3, "4buttons_4agents", seed=1)
+    assert env.action_key == ("agents", "action")
+    assert env.reward_key == ("agents", "reward")
+    assert set(env.done_keys) >= {"done", ("agents", "terminated")}
+    td = env.rollout(5, break_when_any_done=False)
+    assert td.batch_size == (3, 5)
+    assert td["next", "agents", "grid"].shape == (3, 5, 4, 28, 9, 17)
+    assert td["next", "agents", "task", "transitions"].shape == (3, 5, 4, 4, 5, 10)
+    assert td["next", "agents", "reward"].shape == (3, 5, 4, 1)
+    assert td["next", "done"].shape == (3, 5, 1)
+    assert td["agents", "action"].shape == (3, 5, 4)
+
+
+def test_matches_the_numpy_engine_through_partial_resets():
+    n = 6
+    env = ButtonsRoomsEnv(n, "2rooms_2agents", seed=4, max_steps=15)
+    ref = ButtonsRooms(n, "2rooms_2agents", seed=4, max_steps=15)
+    td = env.reset()
+    obs = ref.reset()
+    np.testing.assert_array_equal(td["agents", "grid"].numpy(), obs["grid"])
+    rng = np.random.default_rng(0)
+    resets = 0
+    for _ in range(40):
+        actions = rng.integers(0, 5, (n, 2))
+        td["agents", "action"] = torch.from_numpy(actions)
+        td, td_next = env.step_and_maybe_reset(td)
+        obs, rew, term, trunc, info = ref.step(actions)
+        np.testing.assert_array_equal(td["next", "agents", "grid"].numpy(), obs["grid"])
+        np.testing.assert_array_equal(td["next", "agents", "reward"].numpy()[..., 0], rew)
+        np.testing.assert_array_equal(td["next", "agents", "terminated"].numpy()[..., 0], term)
+        done = info["env_terminated"] | info["env_truncated"]
+        np.testing.assert_array_equal(td["next", "done"].numpy()[:, 0], done)
+        if done.any():
+            resets += int(done.sum())
+            ref.reset_into(obs, done)
+        # Copies that were not reset carry on from the step's observation.
+        np.testing.assert_array_equal(td_next["agents", "grid"].numpy(), obs["grid"])
+        np.testing.assert_array_equal(
+            td_next["agents", "task", "n_states"].numpy(), obs["task"]["n_states"]
+        )
+        assert not td_next["done"].any()
+        td = td_next
+    assert resets >= n
+
+
+def test_set_seed_fixes_the_rollout():
+    def first_tasks(seed):
+        env = ButtonsRoomsEnv(4, "2buttons_2agents")
+        env.set_seed(seed)
+        return env.reset()["agents", "task", "transitions"]
+
+    assert torch.equal(first_tasks(3), first_tasks(3))
+    assert not torch.equal(first_tasks(3), first_tasks(4))
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # torchrl's collectors module, on import
+def test_collector_runs():
+    from torchrl.collectors import Collector
+
+    env = ButtonsRoomsEnv(8, "2buttons_2agents", seed=0)
+    collector = Collector(env, None, frames_per_batch=8 * 30, total_frames=8 * 60)
+    batches = [b for b in collector]
+    collector.shutdown()
+    assert len(batches) == 2
+    assert batches[0]["next", "agents", "grid"].shape[:2] == (8, 30)
+
+
+def test_bad_actions_raise():
+    env = ButtonsRoomsEnv(2, "2rooms_2agents", seed=0)
+    td = env.reset()
+    td["agents", "action"] = torch.full((2, 2), 7)
+    with pytest.raises(ValueError, match="outside 0..5"):
+        env.step(td)
+    td["agents", "action"] = torch.full((2, 2), 4)
+    env.step(td)
