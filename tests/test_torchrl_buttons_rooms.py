@@ -72,6 +72,29 @@ def test_matches_the_numpy_engine_through_partial_resets():
     assert resets >= n
 
 
+def test_fast_maybe_reset_equals_the_generic_one_and_keeps_terminal_observations():
+    from torchrl.envs import EnvBase
+
+    a = ButtonsRoomsEnv(8, "2rooms_2agents", seed=2, max_steps=6)
+    b = ButtonsRoomsEnv(8, "2rooms_2agents", seed=2, max_steps=6)
+    ta, tb = a.reset(), b.reset()
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(14):
+        actions = torch.randint(0, 5, (8, 2), generator=gen)
+        ta["agents", "action"] = actions
+        tb["agents", "action"] = actions.clone()
+        ta = a.step(ta)
+        tb = b.step(tb)
+        terminal = ta["next", "agents", "grid"].clone()
+        na = a.maybe_reset(a._step_mdp(ta))
+        nb = EnvBase.maybe_reset(b, b._step_mdp(tb))
+        assert set(na.keys(True, True)) == set(nb.keys(True, True))
+        for key in na.keys(True, True):
+            assert torch.equal(na[key], nb[key]), key
+        assert torch.equal(ta["next", "agents", "grid"], terminal)  # not overwritten
+        ta, tb = na, nb
+
+
 def test_set_seed_fixes_the_rollout():
     def first_tasks(seed):
         env = ButtonsRoomsEnv(4, "2buttons_2agents")

@@ -156,6 +156,40 @@ class ButtonsRoomsEnv(EnvBase):
         agents = {k: torch.zeros((n, a, 1), dtype=torch.bool) for k in flags}
         return self._td(obs, agents, {k: torch.zeros((n, 1), dtype=torch.bool) for k in flags})
 
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Resets the worlds whose root ``"done"`` is set, as ``EnvBase.maybe_reset`` does.
+
+        Same result as the generic path (``_reset`` then a masked merge with ``torch.where``
+        over every observation), but the merge is done by the engine: the current observations
+        are copied once and only the reset worlds' rows are rewritten.
+        """
+        done = tensordict.get("done", None)
+        if done is None or ("agents", "grid") not in tensordict.keys(True, True):
+            return super().maybe_reset(tensordict)
+        if not done.any():
+            return tensordict
+        n = self.batch_size[0]
+        mask = done.reshape(n).cpu().numpy()
+        agents = tensordict.get("agents")
+        task = agents.get("task")
+        obs = {
+            "grid": agents.get("grid").cpu().numpy().copy(),
+            "task": {k: task.get(k).cpu().numpy().copy() for k in task.keys()},
+        }
+        self._env.reset_into(obs, mask)
+        keep = torch.from_numpy(~mask).to(self.device)
+        # New containers throughout: the input's tensors may be referenced by stored rollouts.
+        out = tensordict.apply(lambda x: x)
+        out.set(("agents", "grid"), torch.from_numpy(obs["grid"]).to(self.device))
+        for k, v in obs["task"].items():
+            out.set(("agents", "task", k), torch.from_numpy(v).to(self.device))
+        for k in ("done", "terminated", "truncated"):
+            out.set(k, torch.zeros_like(tensordict.get(k)))
+            flag = agents.get(k, None)
+            if flag is not None:
+                out.set(("agents", k), flag & keep.view(n, 1, 1))
+        return out
+
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:
             seed = int(np.random.SeedSequence().entropy % (1 << 63))
