@@ -135,6 +135,9 @@ class ButtonsRooms:
     them in place. The episode ends when every agent has terminated, or is truncated after
     ``max_steps`` (100) steps. Nothing resets automatically: call :meth:`reset` with a mask.
 
+    dfa-gym's ``collision_reward`` option is not offered: its authors mark that path unfinished
+    (colliding agents die and keep overlapping cells); collisions here always just block.
+
     ## Registered ids
     Gymnasium ``RadToken-v0`` (single agent, random maps); PettingZoo ``rad/ButtonsRooms-v0``
     and the paper names ``rad/Buttons2-v0``, ``rad/Rooms2-v0``, ``rad/Buttons4-v0``,
