@@ -65,3 +65,4 @@ demo: build ## Set up and run the main job on its defaults
 bench: build ## Benchmarks (Rust criterion + Python scripts); see benchmarks/README.md
 	cargo bench -p rad_core
 	$(PY) benchmarks/bench_dfa.py
+	$(PY) benchmarks/bench_buttons_rooms.py
