@@ -164,14 +164,14 @@ class ButtonsRoomsEnv(EnvBase):
         are copied once and only the reset worlds' rows are rewritten.
         """
         done = tensordict.get("done", None)
-        if done is None or ("agents", "grid") not in tensordict.keys(True, True):
+        agents = tensordict.get("agents", None)
+        task = None if agents is None else agents.get("task", None)
+        if done is None or task is None or agents.get("grid", None) is None:
             return super().maybe_reset(tensordict)
         if not done.any():
             return tensordict
         n = self.batch_size[0]
         mask = done.reshape(n).cpu().numpy()
-        agents = tensordict.get("agents")
-        task = agents.get("task")
         obs = {
             "grid": agents.get("grid").cpu().numpy().copy(),
             "task": {k: task.get(k).cpu().numpy().copy() for k in task.keys()},
