@@ -174,9 +174,9 @@ def main() -> None:
     print()
     print(
         "| layout | num_envs | raw Rust | Python batch | torchrl | JAX dfa-gym "
-        "| Python / JAX | torchrl / JAX |"
+        "| Rust / JAX | Python / JAX | torchrl / JAX |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
 
     def fmt(x: float | None) -> str:
         return "—" if x is None else f"{x:,.0f}"
@@ -188,7 +188,8 @@ def main() -> None:
         j = r.get("jax")
         print(
             f"| {r['layout']} | {r['num_envs']} | {fmt(r['rust'])} | {fmt(r['python'])} "
-            f"| {fmt(r.get('torchrl'))} | {fmt(j)} | {ratio(r['python'], j)} "
+            f"| {fmt(r.get('torchrl'))} | {fmt(j)} | {ratio(r['rust'], j)} "
+            f"| {ratio(r['python'], j)} "
             f"| {ratio(r.get('torchrl'), j)} |"
         )
     if args.json:

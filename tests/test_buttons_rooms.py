@@ -511,6 +511,8 @@ def test_bad_constructor_options():
         ButtonsRooms(1, seed=-3)
     with pytest.raises(TypeError, match="layout"):
         ButtonsRooms(1, layout=3)
+    with pytest.raises(ValueError, match="fixed_map_seed"):
+        ButtonsRooms(1, "2rooms_2agents", fixed_map_seed=3)
     with pytest.raises(ValueError, match="reset_mask"):
         ButtonsRooms(2).reset(mask=np.array([True]))
 

@@ -87,7 +87,7 @@ class ButtonsRooms:
     holds it open). Every agent has a DFA task, progressed by the token under it after each
     move. The map is a named layout (:data:`LAYOUTS`), a user layout string, or a random map per
     episode (``layout=None``: ``n_agents``, ``grid_shape``, ``n_tokens`` × ``n_token_repeat``;
-    ``fixed_map_seed`` keeps one map).
+    ``fixed_map_seed`` keeps one map). With a layout, those four come from the layout.
 
     Movement (exactly dfa-gym's order): all agents move at once on a torus (also in layouts);
     a move into a wall, or a door closed *before* this step, is cancelled; agents that would
@@ -189,6 +189,8 @@ class ButtonsRooms:
         if len(gshape) != 2 or any(not isinstance(x, int | np.integer) or x < 1 for x in gshape):
             raise ValueError(f"grid_shape: expected (height, width) >= 1, got {grid_shape!r}")
         if fixed_map_seed is not None:
+            if layout is not None:
+                raise ValueError("fixed_map_seed: only for random maps (layout=None)")
             fixed_map_seed = _seed_or_entropy(fixed_map_seed)
         self._seed = _seed_or_entropy(seed)
         self._core = _core.ButtonsEnv(

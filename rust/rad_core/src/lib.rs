@@ -6,7 +6,7 @@
 //! 2. [`rng`]: the seeding rule every random stream follows.
 //! 3. [`error`]: the error type every fallible function returns.
 //! 4. [`grid`]: layouts, actions and movement rules of the buttons-and-rooms grid worlds.
-//! 5. [`env`]: vectorised environments ([`env::buttons`]: buttons-and-rooms, ACC-MARL).
+//! 5. [`env`](mod@env): vectorised environments ([`env::buttons`]: buttons-and-rooms, ACC-MARL).
 
 pub mod dfa;
 pub mod env;

@@ -68,10 +68,12 @@ impl PyButtons {
         .transpose()
     }
 
-    fn actions_of(&self, actions: &PyReadonlyArray2<'_, i64>) -> PyResult<Vec<i64>> {
+    fn actions_of<'a>(&self, actions: &'a PyReadonlyArray2<'_, i64>) -> PyResult<&'a [i64]> {
         let (n, d) = self.shapes();
         check_shape("actions", actions.shape(), &[n, d.n_agents])?;
-        Ok(actions.as_array().iter().copied().collect())
+        actions
+            .as_slice()
+            .map_err(|_| PyValueError::new_err("actions: must be C-contiguous"))
     }
 }
 
@@ -351,7 +353,7 @@ impl PyButtons {
         let (n, d) = self.shapes();
         let mut b = OwnedBuffers::new(n, d);
         let inner = &mut self.inner;
-        py.detach(|| inner.step(&actions, b.step())).py()?;
+        py.detach(|| inner.step(actions, b.step())).py()?;
         let a = d.n_agents;
         let rewards = std::mem::take(&mut b.rewards);
         let terminated = std::mem::take(&mut b.terminated);
@@ -422,7 +424,7 @@ impl PyButtons {
             labels: mut_slice(labels.as_slice_mut(), "labels")?,
         };
         let inner = &mut self.inner;
-        py.detach(|| inner.step(&actions, out)).py()
+        py.detach(|| inner.step(actions, out)).py()
     }
 
     /// ``bool [N]``: whether each copy's episode has ended (or it was never reset).
