@@ -114,13 +114,13 @@ class ButtonsRoomsEnv(EnvBase):
     def _td(
         self, obs: dict[str, Any], agents: dict[str, torch.Tensor], root: dict[str, torch.Tensor]
     ) -> TensorDict:
-        n, a = self.batch_size[0], self.n_agents
+        n, a, dev = self.batch_size[0], self.n_agents, self.device
+        # A device on every level is cheaper than one at the root (no recursive move/check).
         task = {k: torch.from_numpy(v) for k, v in obs["task"].items()}
-        task = TensorDict(task, batch_size=(n, a))
-        group = TensorDict(
-            {"grid": torch.from_numpy(obs["grid"]), "task": task, **agents}, batch_size=(n, a)
-        )
-        return TensorDict({"agents": group, **root}, batch_size=(n,), device=self.device)
+        task = TensorDict(task, batch_size=(n, a), device=dev)
+        grid = torch.from_numpy(obs["grid"])
+        group = TensorDict({"grid": grid, "task": task, **agents}, batch_size=(n, a), device=dev)
+        return TensorDict({"agents": group, **root}, batch_size=(n,), device=dev)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get(("agents", "action")).cpu().numpy()
