@@ -34,8 +34,9 @@ use crate::rng::Rng;
 /// The largest number of agents of a layout (one per uppercase letter).
 pub const MAX_LAYOUT_AGENTS: usize = 26;
 
-/// The named layouts: the four of ACC-MARL, then every other layout of dfa-gym (verbatim).
-pub const NAMED: [(&str, &str); 14] = [
+/// The named layouts: the four of ACC-MARL, then every other layout of dfa-gym (verbatim; the
+/// last, from dfa-gym's first commit, transcribed from its pre-bracket dotted syntax).
+pub const NAMED: [(&str, &str); 15] = [
     (
         "2buttons_2agents",
         include_str!("layouts/2buttons_2agents.txt"),
@@ -70,6 +71,10 @@ pub const NAMED: [(&str, &str); 14] = [
     (
         "dfa_gym_utils_4",
         include_str!("layouts/dfa_gym_utils_4.txt"),
+    ),
+    (
+        "dfa_gym_legacy_efe7010",
+        include_str!("layouts/dfa_gym_legacy_efe7010.txt"),
     ),
 ];
 
