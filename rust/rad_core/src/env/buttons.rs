@@ -976,7 +976,7 @@ impl World {
         );
         std::mem::swap(&mut e.pos, &mut e.new);
         e.pressed = self.pressed(&e.pos);
-        e.time += 1;
+        e.time = e.time.saturating_add(1);
         for i in 0..a {
             let label = self.token_at(e, e.pos[i]);
             out.labels[i] = label;
@@ -992,9 +992,12 @@ impl World {
         let all = if a == 64 { u64::MAX } else { (1u64 << a) - 1 };
         let all_finished = e.finished == all;
         let time_up = e.time >= self.cfg.max_steps;
+        let was_ended = e.ended;
         e.ended = all_finished || time_up;
         let binary = self.cfg.binary_reward;
-        let team = if e.ended {
+        // The team reward is paid once, in the step that ends the episode (not again if an
+        // ended copy is stepped on without a reset).
+        let team = if e.ended && !was_ended {
             (0..a).map(|i| e.tasks.reward(i, binary)).min().unwrap_or(0) as f32
         } else {
             0.0
@@ -1161,8 +1164,9 @@ impl Buttons {
     /// Steps every copy once with `actions` (`[N, A]`, values in `0..5`) without resetting
     /// any, and writes everything into `out`.
     ///
-    /// A copy whose episode has ended keeps being stepped (time runs on, tasks stay finished)
-    /// until it is reset; callers reset ended copies first ([`Buttons::ended`]).
+    /// A copy whose episode has ended keeps being stepped (time runs on, tasks stay finished,
+    /// the team reward is not paid again) until it is reset; callers normally reset ended copies
+    /// first ([`Buttons::ended`]).
     ///
     /// # Errors
     /// [`Error::Invalid`] for an action outside `0..5` or a buffer of the wrong length; nothing
@@ -1413,5 +1417,9 @@ mod tests {
         // Team reward 1 for both; A also gets the shaping term gamma * 1.
         assert_eq!(b.rewards, vec![1.5, 1.0]);
         assert!(env.ended(0));
+        // Stepping on without a reset pays nothing again.
+        env.step(&[4, 4], b.step()).unwrap();
+        assert_eq!(b.rewards, vec![0.0, 0.0]);
+        assert!(b.env_terminated[0]);
     }
 }
