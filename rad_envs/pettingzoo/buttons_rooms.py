@@ -42,7 +42,8 @@ class ButtonsRoomsEnv(ParallelEnv):
     every task is finished all agents terminate, at ``max_cycles`` steps all are done (agents
     whose task finished are terminated, the others truncated), and ``infos`` says whose task
     finished meanwhile. With ``finished="stop"`` an agent terminates (and leaves ``agents``) in
-    the step its task is accepted or rejected, and its body stays still until the episode ends.
+    the step its task is accepted or rejected, and its body stays still until the episode ends;
+    agents that left receive no later reward (the team reward goes to the agents still live).
 
     ## Registered ids
     ``pettingzoo.make("parallel", "rad/ButtonsRooms-v0")`` (and ``"aec"``), and the paper's
