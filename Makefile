@@ -66,3 +66,4 @@ bench: build ## Benchmarks (Rust criterion + Python scripts); see benchmarks/REA
 	cargo bench -p rad_core
 	$(PY) benchmarks/bench_dfa.py
 	$(PY) benchmarks/bench_letter.py
+	$(PY) benchmarks/bench_buttons_rooms.py

@@ -3,6 +3,7 @@
 
 mod batch;
 mod bisim;
+mod buttons;
 mod convert;
 mod dfa;
 mod error;
@@ -22,6 +23,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sampler::PySampler>()?;
     m.add_class::<letter::PyLetterVec>()?;
     m.add_class::<bisim::PyBisimVec>()?;
+    m.add_class::<buttons::PyButtons>()?;
+    m.add_function(wrap_pyfunction!(buttons::parse_layout, m)?)?;
+    m.add_function(wrap_pyfunction!(buttons::layout_names, m)?)?;
+    m.add_function(wrap_pyfunction!(buttons::layout_text, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_validate, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_advance, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_canonicalize, m)?)?;

@@ -15,6 +15,7 @@
 //!   form and are progressed by one label per step; the task observation is a copy of the row.
 
 pub mod letter;
+pub mod buttons;
 
 /// When a vector env resets an env whose episode ended (Gymnasium's `AutoresetMode`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
