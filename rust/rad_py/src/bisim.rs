@@ -265,10 +265,10 @@ impl PyBisimVec {
             }
         };
         let cfg = BisimConfig {
-            num_envs,
             max_states,
             binary_reward,
             max_episode_steps,
+            ..BisimConfig::new(num_envs)
         };
         Ok(Self {
             inner: BisimVec::new(source, cfg).py()?,

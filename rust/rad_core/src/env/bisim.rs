@@ -57,9 +57,11 @@ use crate::rng::{self, Rng};
 /// The episode length of the JAX `DFABisimEnv` (`max_steps_in_episode`).
 pub const DEFAULT_MAX_EPISODE_STEPS: u32 = 100;
 /// Envs per work item: each chunk owns its DFAs, generators and scratch.
-const CHUNK: usize = 128;
-/// Batches of at least this many envs are stepped on several threads.
-pub const PAR_MIN_ENVS: usize = 256;
+const CHUNK: usize = 256;
+/// By default, batches of at least this many envs are stepped on several threads. Below it a
+/// step is a millisecond or less, and on two busy cores rayon's idle workers cost more than
+/// they give (measured: 1.16M vs 0.78–1.1M env steps/s at 1024 envs), as for `DfaBatch`.
+pub const PAR_MIN_ENVS: usize = 8192;
 /// A draw gives up after this many bisimilar pairs in a row (a sampler that almost never
 /// produces two different DFAs; [`PairSource::sampler`] already refuses one that never does).
 const MAX_REDRAWS: u32 = 1 << 16;
@@ -167,6 +169,8 @@ pub struct BisimConfig {
     pub binary_reward: bool,
     /// Episodes are truncated after this many steps.
     pub max_episode_steps: u32,
+    /// Batches of at least this many envs are split across rayon's threads.
+    pub par_min_envs: usize,
 }
 
 impl BisimConfig {
@@ -178,6 +182,7 @@ impl BisimConfig {
             max_states: None,
             binary_reward: false,
             max_episode_steps: DEFAULT_MAX_EPISODE_STEPS,
+            par_min_envs: PAR_MIN_ENVS,
         }
     }
 }
@@ -698,7 +703,7 @@ impl BisimVec {
     }
 
     fn parallel(&self) -> bool {
-        self.cfg.num_envs >= PAR_MIN_ENVS && rayon::current_num_threads() > 1
+        self.cfg.num_envs >= self.cfg.par_min_envs && rayon::current_num_threads() > 1
     }
 
     /// Starts a new episode in every env with `mask[i]` (all if `mask` is `None`) and writes the
@@ -979,9 +984,12 @@ mod tests {
         batch::get(shape, &t.transitions, &t.accepting, &t.n_states, i).unwrap()
     }
 
-    /// Plays `n` games for `steps` steps with a fixed action pattern, returning every output.
+    /// Plays `n` games for `steps` steps with a fixed action pattern, returning every output;
+    /// batches of 2 envs or more are stepped in parallel.
     fn rollout(n: usize, steps: usize, mode: AutoresetMode) -> Vec<StepBuffers> {
-        let mut env = BisimVec::new(rad(), BisimConfig::new(n)).unwrap();
+        let mut cfg = BisimConfig::new(n);
+        cfg.par_min_envs = 2;
+        let mut env = BisimVec::new(rad(), cfg).unwrap();
         let (s, k) = (env.max_states(), env.n_tokens());
         let mut obs = ObsBuffers::new(n, s, k);
         env.reset(None, Seeds::Base(5), obs.view()).unwrap();
@@ -1017,8 +1025,8 @@ mod tests {
 
     #[test]
     fn results_do_not_depend_on_batch_size_or_threads() {
-        // 300 envs: 3 chunks, stepped in parallel; 1 env: one chunk.
-        let big = rollout(300, 40, AutoresetMode::NextStep);
+        // 600 envs: 3 chunks, stepped in parallel; 1 env: one chunk.
+        let big = rollout(600, 40, AutoresetMode::NextStep);
         let small = rollout(1, 40, AutoresetMode::NextStep);
         for (b, s) in big.iter().zip(&small) {
             assert_eq!(b.reward[0], s.reward[0]);
@@ -1030,7 +1038,7 @@ mod tests {
             .num_threads(1)
             .build()
             .unwrap()
-            .install(|| rollout(300, 40, AutoresetMode::NextStep));
+            .install(|| rollout(600, 40, AutoresetMode::NextStep));
         assert_eq!(big, serial);
     }
 
