@@ -465,6 +465,21 @@ impl DfaBatch {
         write_row(dfa, &mut self.row(b), s, k);
     }
 
+    /// Whether row `b` holds exactly the canonical DFA `dfa` (for canonical DFAs: whether the
+    /// two are bisimilar).
+    #[must_use]
+    pub fn row_is(&self, b: usize, dfa: &Dfa) -> bool {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        let n = dfa.n_states();
+        dfa.n_tokens() == k
+            && self.n_states[b] == n as i64
+            && self.accepting[b * s..b * s + n] == *dfa.accepting()
+            && self.transitions[b * s * k..(b * s + n) * k]
+                .iter()
+                .zip(dfa.transitions())
+                .all(|(&x, &y)| u32::from(x) == y)
+    }
+
     /// Progresses row `b` by `token` (canonical in, canonical out); returns whether it changed.
     ///
     /// # Panics

@@ -348,14 +348,14 @@ impl Dfa {
         let k = self.n_tokens;
         out.n_tokens = k;
         out.start = 0;
-        out.transitions.clear();
-        out.accepting.clear();
-        for &rep in &scratch.rep[..m] {
+        out.transitions.resize(m * k, 0);
+        out.accepting.resize(m, false);
+        for (j, &rep) in scratch.rep[..m].iter().enumerate() {
             let rep = rep as usize;
-            out.accepting.push(self.accepting[rep]);
-            for a in 0..k {
-                out.transitions
-                    .push(scratch.map[self.transitions[rep * k + a] as usize]);
+            out.accepting[j] = self.accepting[rep];
+            let src = &self.transitions[rep * k..(rep + 1) * k];
+            for (dst, &t) in out.transitions[j * k..(j + 1) * k].iter_mut().zip(src) {
+                *dst = scratch.map[t as usize];
             }
         }
     }

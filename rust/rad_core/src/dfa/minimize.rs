@@ -21,6 +21,7 @@ pub struct Scratch {
     next_class: Vec<u32>,
     class_rep: Vec<u32>,
     class_new: Vec<u32>,
+    sig: Vec<u32>,
 }
 
 const NONE: u32 = u32::MAX;
@@ -110,27 +111,29 @@ pub fn canonical(
             }
         }
     }
-    // `order` is reused as the sort buffer from here on.
+    // `order` is reused as the sort buffer from here on. Each round writes every state's
+    // signature (its class, then its successors' classes) once, then sorts by it: comparing
+    // slices is much cheaper than re-reading the table inside the comparator.
+    let w = k + 1;
     while n_classes < r {
-        let class = &s.class;
-        let next = &next;
-        let key = move |q: u32| {
+        s.sig.clear();
+        s.sig.resize(n * w, 0);
+        for &q in &s.order {
             let q = q as usize;
-            (0..k).map(move |a| class[next(q, a)])
-        };
-        s.order.sort_unstable_by(|&x, &y| {
-            class[x as usize]
-                .cmp(&class[y as usize])
-                .then_with(|| key(x).cmp(key(y)))
-        });
+            let row = &mut s.sig[q * w..(q + 1) * w];
+            row[0] = s.class[q];
+            for a in 0..k {
+                row[1 + a] = s.class[next(q, a)];
+            }
+        }
+        let sig = &s.sig;
+        let key = |q: u32| &sig[q as usize * w..(q as usize + 1) * w];
+        s.order.sort_unstable_by(|&x, &y| key(x).cmp(key(y)));
         let mut count = 0u32;
         for i in 0..r {
             let q = s.order[i];
-            if i > 0 {
-                let p = s.order[i - 1];
-                if class[p as usize] != class[q as usize] || key(p).ne(key(q)) {
-                    count += 1;
-                }
+            if i > 0 && key(s.order[i - 1]) != key(q) {
+                count += 1;
             }
             s.next_class[q as usize] = count;
         }

@@ -19,8 +19,7 @@
 //! Every buffer is env-major: env `i` owns row `i`. An observation is two padded canonical DFAs
 //! (`left`, `right`), each `transitions [N * S * K]` `u8`, `accepting [N * S]` `bool`,
 //! `n_states [N]` `i64` — the layout of [`DfaBatch`]. Steps write into these slices and
-//! allocate nothing, except that drawing a new pair from a generated sampler returns owned
-//! [`Dfa`]s (a few small vectors per reset).
+//! allocate nothing; new pairs are drawn into the sampler's scratch buffers.
 //!
 //! # Seeding
 //! Env `i` draws its pairs from its own generator: [`Seeds::Base`]`(seed)` gives it
@@ -406,12 +405,13 @@ impl Chunk {
                 let rng = &mut self.rng[j];
                 let mut attempts = 0;
                 loop {
-                    let l = s.sample(rng, &mut self.sample);
-                    let r = s.sample(rng, &mut self.sample);
+                    // Drawn into the sampler's scratch: nothing is allocated per reset.
+                    let l = s.sample_into(rng, &mut self.sample);
+                    self.left.set_canonical(j, l);
+                    let r = s.sample_into(rng, &mut self.sample);
                     // Samples are canonical: structural equality is bisimilarity.
-                    if l != r {
-                        self.left.set_canonical(j, &l);
-                        self.right.set_canonical(j, &r);
+                    if !self.left.row_is(j, r) {
+                        self.right.set_canonical(j, r);
                         break;
                     }
                     attempts += 1;

@@ -923,8 +923,8 @@ impl World {
                     if is_trivial >> i & 1 == 1 {
                         e.tasks.set_trivial(i, true);
                     } else {
-                        let d = sampler.sample(&mut e.rng, &mut e.sample_scratch);
-                        e.tasks.set_canonical(i, &d);
+                        let d = sampler.sample_into(&mut e.rng, &mut e.sample_scratch);
+                        e.tasks.set_canonical(i, d);
                     }
                 }
             }

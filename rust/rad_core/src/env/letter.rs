@@ -52,8 +52,7 @@
 //! Buffers are caller-owned and env-major (env `i` owns row `i` of each). `step` and `reset`
 //! write **every element** of every buffer they are given (except [`StepOut::final_obs`], whose
 //! rows are written only for envs whose episode ended), so buffers may start uninitialised.
-//! Nothing is allocated per step, except that a generated sampler returns a freshly allocated
-//! DFA when an episode resets.
+//! Nothing is allocated per step; new tasks are drawn into the sampler's scratch buffers.
 //!
 //! # Example
 //! ```
