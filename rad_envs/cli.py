@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
 
 
@@ -28,6 +30,40 @@ def _explain(args: argparse.Namespace) -> int:
     return 0
 
 
+def _record(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    try:
+        from rad_envs.rerun import record
+    except ImportError as e:
+        parser.error(str(e))
+    if "" not in sys.path and os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())  # --policy mymodule:act finds ./mymodule.py
+    try:
+        env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else None
+    except json.JSONDecodeError as e:
+        parser.error(f"--env-kwargs: not JSON ({e})")
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        parser.error("--env-kwargs: expected a JSON object")
+    try:
+        summaries = record(
+            args.env,
+            args.policy,
+            args.episodes,
+            args.out,
+            seed=args.seed,
+            env_kwargs=env_kwargs,
+            max_steps=args.max_steps,
+        )
+    except (OSError, ValueError, TypeError) as e:
+        parser.error(str(e))
+    for s in summaries:
+        ret = ", ".join(f"{k} {v:g}" for k, v in s.returns.items())
+        end = "terminated" if s.terminated else ("truncated" if s.truncated else "stopped")
+        tasks = ", ".join(f"{k} {v}" for k, v in s.outcomes.items())
+        print(f"episode {s.index}: {s.length} steps, {end}, return {ret}; {tasks}")
+    print(f"wrote {args.out} ({len(summaries)} episodes); view it with: rerun {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``rad-envs``."""
     parser = argparse.ArgumentParser(prog="rad-envs", description=__doc__)
@@ -37,6 +73,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-tokens", type=int, default=10)
     p.set_defaults(run=_explain)
+    p = sub.add_parser(
+        "record",
+        help="record episodes to a rerun .rrd file (needs the rerun extra)",
+        description="Runs a policy (random by default) in a rad_envs env and writes the episodes "
+        "to an .rrd file that `rerun FILE` opens: map, agents and paths, labels read, the task "
+        "DFA with its current state, rewards, events.",
+    )
+    p.add_argument("--env", default="RadLetter-v0", help="a Gymnasium or PettingZoo id")
+    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--out", default="episodes.rrd", help="the .rrd file to write")
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="module:callable, a callable observation -> action or a torchrl actor "
+        "(default: random actions)",
+    )
+    p.add_argument("--seed", type=int, default=None, help="seeds the env and the random policy")
+    p.add_argument(
+        "--env-kwargs", default=None, help="env options as JSON, e.g. '{\"fixed_map\": false}'"
+    )
+    p.add_argument("--max-steps", type=int, default=None, help="cut episodes after this many steps")
+    p.set_defaults(run=lambda a: _record(a, p))
     args = parser.parse_args(argv)
     return args.run(args)
 

@@ -1,0 +1,803 @@
+"""Writing episodes to a rerun recording: :class:`Recording`.
+
+A :class:`Recording` owns one rerun ``RecordingStream`` that saves to an ``.rrd`` file (or
+writes to a stream you give it). Recorders feed it :class:`~rad_envs.rerun.adapters.Frame`
+objects: :meth:`~Recording.begin` after a reset, :meth:`~Recording.step` after each step. A
+step is only buffered (list appends, a few microseconds); finished episodes go to rerun
+together, one columnar ``send_columns`` call per entity for every ``flush_steps`` frames,
+which is what keeps recording cheap in a training loop (``rr.log`` costs about 75 µs a call,
+and even one ``send_columns`` per entity per episode costs about 1 ms an episode).
+
+# Layout of a recording
+
+Every frame (a reset, or the state after a step) has a time on two timelines: ``step``, which
+counts frames over the whole recording (episode after episode), and ``episode``, the episode's
+index. The entities are shared by all episodes; the ``episode`` column tells them apart.
+
+- ``grid/map``, ``SegmentationImage``: the map as class ids in world coordinates
+  (``x`` = column, ``y`` = row). A row at each reset frame and wherever it changes (a door).
+- ``grid/agents``, ``Points2D``: one point per agent at ``(col + ½, row + ½)``,
+  class-coloured, labelled with the label read. Every frame.
+- ``grid/paths``, ``LineStrips2D``: each agent's path in its episode so far, broken where it
+  wraps round the torus. Every frame.
+- ``task`` (one task) or ``task/{name}`` (several), ``GraphNodes`` + ``GraphEdges``: the task
+  DFA's states, and one small node per edge carrying its tokens (self-loops left out). Node
+  ids, labels, positions and the edges at each reset frame; node colours and radii every frame:
+  the current state large (orange while undecided), accepting states green, rejecting red.
+- ``reward``, ``return``, ``Scalars``: one series per reward stream (agent). Every step frame
+  (not the resets).
+- ``state``, ``AnyValues``: ``t`` (the step in the episode), ``label`` (``{agent}_label``),
+  ``{task}_state`` (the current DFA state) and the action (−1 at a reset). Every frame.
+- ``events``, ``TextLog``: start, label read, task progressed, accepted, rejected, collision,
+  door opened/closed, end. One row per event.
+- ``word``, ``TextDocument``: the word played so far (the bisimulation game). Every frame.
+- ``summary/return``, ``summary/length`` (``Scalars``) and ``summary/events`` (``TextLog``,
+  how each episode ended): on the ``episode`` timeline only, one row per episode.
+
+Envs without a map (the bisimulation game) have no ``grid/*`` and no ``label``. Static: the
+root's ``AnnotationContext`` (class id → name and colour: letters, tokens, walls, doors
+open/closed, buttons, agents), ``about`` (``TextDocument``), the map's image format, the
+graphs' edge type and the series names. The file carries a default blueprint: the map next to
+the task graphs, reward and return, and the events; a summary tab; the time panel on ``step``.
+
+DFA states are those of the task as it was at the start of the episode (its canonical DFA): the
+current state moves along its edges with each token, which is how the env's observed
+(progressed, re-canonicalised) task evolves. The recorder checks this at every step against the
+observed number of states and redraws the graph from the observation if it ever differs.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections import defaultdict, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+
+from rad_envs.rerun.adapters import Adapter, Frame, Task
+
+_GREY = (190, 190, 190)
+_GREEN = (60, 170, 60)
+_RED = (210, 60, 60)
+_ORANGE = (255, 150, 0)
+_EDGE_NODE = (110, 110, 110)
+_R_STATE, _R_CURRENT, _R_EDGE = 12.0, 18.0, 3.0
+_STRIPS_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+
+
+def _word_text(tokens: list[int], names: tuple[str, ...]) -> str:
+    return " ".join(names[t] for t in tokens) if tokens else "ε"
+
+
+def _tokens_text(tokens: list[int], names: tuple[str, ...]) -> str:
+    """The tokens of one edge; ``all but …`` when they are most of the alphabet."""
+    k = len(names)
+    if k // 2 + 1 < len(tokens) < k:
+        rest = sorted(set(range(k)) - set(tokens))
+        return "all but " + ",".join(names[t] for t in rest)
+    return ",".join(names[t] for t in tokens)
+
+
+def task_paths(adapter: Adapter) -> list[str]:
+    """The entity path of each task graph: ``task``, or ``task/{name}`` for several."""
+    names = adapter.task_names
+    return ["task"] if len(names) == 1 else [f"task/{n}" for n in names]
+
+
+class _Graph:
+    """One DFA drawn as a graph: node ids, labels, fixed positions, edges, state kinds."""
+
+    def __init__(self, task: Task, names: tuple[str, ...]) -> None:
+        trans = np.asarray(task.transitions).tolist()
+        acc = [bool(x) for x in task.accepting]
+        n = len(acc)
+        self.transitions, self.accepting, self.n_states = trans, acc, n
+        # States that can still reach an accepting one; the others reject every word.
+        live = acc[:]
+        grown = True
+        while grown:
+            grown = False
+            for q in range(n):
+                if not live[q] and any(live[t] for t in trans[q]):
+                    live[q] = grown = True
+        self.rejecting = [not x for x in live]
+        # States reachable from each state: the observed (progressed) DFA must have this many.
+        self.reach = [self._reach(q) for q in range(n)]
+        # Layout: breadth-first layers from the start state, left to right.
+        depth = [-1] * n
+        depth[0] = 0
+        queue = deque([0])
+        while queue:
+            q = queue.popleft()
+            for t in trans[q]:
+                if depth[t] < 0:
+                    depth[t] = depth[q] + 1
+                    queue.append(t)
+        layers: dict[int, list[int]] = defaultdict(list)
+        for q in range(n):
+            layers[depth[q] if depth[q] >= 0 else n].append(q)
+        pos = [(0.0, 0.0)] * n
+        for d, qs in layers.items():
+            for i, q in enumerate(qs):
+                pos[q] = (140.0 * d, 100.0 * (i - (len(qs) - 1) / 2))
+        ids = [f"q{q}" for q in range(n)]
+        labels = [
+            f"{q} accept" if acc[q] else (f"{q} reject" if self.rejecting[q] else str(q))
+            for q in range(n)
+        ]
+        colours = [_GREEN if acc[q] else (_RED if self.rejecting[q] else _GREY) for q in range(n)]
+        radii = [_R_STATE] * n
+        self.edges: list[tuple[str, str]] = []
+        points = list(pos)
+        for q in range(n):
+            by_target: dict[int, list[int]] = defaultdict(list)
+            for a, t in enumerate(trans[q]):
+                if t != q:
+                    by_target[t].append(a)
+            for t, tokens in sorted(by_target.items()):
+                (x0, y0), (x1, y1) = pos[q], pos[t]
+                dx, dy = x1 - x0, y1 - y0
+                norm = (dx * dx + dy * dy) ** 0.5 or 1.0
+                # The label node sits beside the midpoint, so opposite edges stay apart.
+                points.append(((x0 + x1) / 2 - 14.0 * dy / norm, (y0 + y1) / 2 + 14.0 * dx / norm))
+                eid = f"e{q}_{t}"
+                ids.append(eid)
+                labels.append(_tokens_text(tokens, names))
+                colours.append(_EDGE_NODE)
+                radii.append(_R_EDGE)
+                self.edges += [(f"q{q}", eid), (eid, f"q{t}")]
+        self.node_ids, self.node_labels = ids, labels
+        self.positions = np.array(points, np.float32).reshape(-1, 2)
+        self._colours = np.array(colours, np.uint8)
+        self._radii = np.array(radii, np.float32)
+
+    def _reach(self, q: int) -> int:
+        seen, stack = {q}, [q]
+        while stack:
+            for t in self.transitions[stack.pop()]:
+                if t not in seen:
+                    seen.add(t)
+                    stack.append(t)
+        return len(seen)
+
+    def shortest_accepted(self, q: int) -> list[int] | None:
+        """A shortest word leading from ``q`` to an accepting state (None: there is none)."""
+        prev: dict[int, tuple[int, int] | None] = {q: None}
+        queue = deque([q])
+        while queue:
+            s = queue.popleft()
+            if self.accepting[s]:
+                word = []
+                while prev[s] is not None:
+                    s, a = prev[s]
+                    word.append(a)
+                return word[::-1]
+            for a, t in enumerate(self.transitions[s]):
+                if t not in prev:
+                    prev[t] = (s, a)
+                    queue.append(t)
+        return None
+
+    def row(self, current: int) -> tuple[np.ndarray, np.ndarray]:
+        """Colours and radii of the nodes with ``current`` highlighted."""
+        colours, radii = self._colours.copy(), self._radii.copy()
+        if not (self.accepting[current] or self.rejecting[current]):
+            colours[current] = _ORANGE
+        radii[current] = _R_CURRENT
+        return colours, radii
+
+
+class _Track:
+    """The current state of one task in its episode-start DFA, frame by frame."""
+
+    def __init__(self, name: str, path: str, names: tuple[str, ...], task: Task) -> None:
+        self.name, self.path, self.names = name, path, names
+        self.graphs: list[tuple[int, _Graph]] = [(0, _Graph(task, names))]  # (t, graph)
+        self.rows: list[tuple[int, int]] = [(0, 0)]  # (graph index, state) per frame
+        self.graph = self.graphs[0][1]
+        self.state = 0
+
+    def advance(self, t: int, token: int, seen: Task | None, events: list) -> None:
+        g, q = self.graph, self.state
+        if token >= 0 and not (g.accepting[q] or g.rejecting[q]):
+            q = g.transitions[q][token]
+        if seen is not None and seen.n_states != g.reach[q]:
+            # The env changed the task some other way: draw what it shows from now on.
+            g = _Graph(seen, self.names)
+            self.graphs.append((t, g))
+            self.graph, q = g, 0
+            events.append(("WARN", f"{self.name}: task redrawn from the observation"))
+        elif q != self.state:
+            if g.accepting[q]:
+                events.append(("INFO", f"{self.name}: accepted"))
+            elif g.rejecting[q]:
+                events.append(("WARN", f"{self.name}: rejected"))
+            else:
+                events.append(
+                    (
+                        "INFO",
+                        f"{self.name}: progressed {self.state} -> {q} ({g.reach[q]} states left)",
+                    )
+                )
+        self.state = q
+        self.rows.append((len(self.graphs) - 1, q))
+
+    def state_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Node colours and radii of every frame (the current state highlighted), and the
+        number of nodes per frame.
+        """  # noqa: D205
+        gi, q = (np.array(x) for x in zip(*self.rows, strict=True))
+        colours, radii, counts = [], [], np.zeros(len(gi), np.int64)
+        for i, (_, g) in enumerate(self.graphs):
+            frames = np.flatnonzero(gi == i)
+            if not len(frames):
+                continue
+            m, f = len(g.node_ids), len(frames)
+            c = np.tile(g._colours, (f, 1, 1))
+            r = np.tile(g._radii, (f, 1))
+            cur = q[frames]
+            open_ = ~(np.array(g.accepting)[cur] | np.array(g.rejecting)[cur])
+            c[np.arange(f)[open_], cur[open_]] = _ORANGE
+            r[np.arange(f), cur] = _R_CURRENT
+            colours.append((frames, c.reshape(-1, 3)))
+            radii.append(r.reshape(-1))
+            counts[frames] = m
+        # Graphs only follow one another, so frames of graph i come before those of i + 1.
+        return (
+            np.concatenate([c for _, c in colours]),
+            np.concatenate(radii),
+            counts,
+        )
+
+    @property
+    def outcome(self) -> str:
+        """``accepted``, ``rejected`` or ``open``."""
+        g, q = self.graph, self.state
+        return "accepted" if g.accepting[q] else ("rejected" if g.rejecting[q] else "open")
+
+
+@dataclass
+class EpisodeSummary:
+    """One recorded episode: index, length, return per reward stream, how it ended, tasks.
+
+    ``first_step`` is the ``step`` time of its reset frame in the recording.
+    """
+
+    index: int
+    length: int
+    returns: dict[str, float]
+    terminated: bool
+    truncated: bool
+    outcomes: dict[str, str] = field(default_factory=dict)
+    first_step: int = 0
+
+
+class _Rows:
+    """Rows of one entity and archetype, gathered over episodes and sent in one call."""
+
+    def __init__(self, path: str, archetype: Any, timelines: tuple[str, ...]) -> None:
+        self.path, self.archetype, self.timelines = path, archetype, timelines
+        self.clear()
+
+    def clear(self) -> None:
+        self.index: list[tuple[np.ndarray, ...]] = []
+        self.lengths: list[np.ndarray] = []
+        self.fields: dict[str, list] = defaultdict(list)
+
+    def add(self, index: tuple, lengths: Any = None, **fields: Any) -> None:
+        """One block of rows: ``index`` one array per timeline, ``lengths`` instances per row."""
+        self.index.append(tuple(np.asarray(i, np.int64) for i in index))
+        if lengths is not None:
+            self.lengths.append(np.asarray(lengths, np.int64))
+        for k, v in fields.items():
+            self.fields[k].append(v)
+
+    def send(self, rec: rr.RecordingStream) -> None:
+        if not self.index:
+            return
+        cols = {}
+        for k, parts in self.fields.items():
+            if k == "strips":
+                cols[k] = _strips_array(parts)
+            elif isinstance(parts[0], list):
+                cols[k] = [x for p in parts for x in p]
+            else:
+                cols[k] = np.concatenate(parts)
+        columns = self.archetype.columns(**cols)
+        if self.lengths:
+            columns = columns.partition(np.concatenate(self.lengths))
+        indexes = [
+            rr.TimeColumn(name, sequence=np.concatenate([i[j] for i in self.index]))
+            for j, name in enumerate(self.timelines)
+        ]
+        rec.send_columns(self.path, indexes=indexes, columns=columns)
+        self.clear()
+
+
+def _strips_array(parts: list[tuple[np.ndarray, np.ndarray]]) -> pa.Array:
+    """``(points [P, 2], offsets [S + 1])`` blocks → one arrow array of line strips.
+
+    rerun converts a list of numpy strips one strip at a time (20x slower than this).
+    """
+    points = np.ascontiguousarray(np.concatenate([p for p, _ in parts]), np.float32)
+    offsets, base = [np.zeros(1, np.int64)], 0
+    for p, o in parts:
+        offsets.append(o[1:] + base)
+        base += len(p)
+    inner = pa.FixedSizeListArray.from_arrays(
+        pa.array(points.reshape(-1)), type=_STRIPS_TYPE.value_type
+    )
+    return pa.ListArray.from_arrays(
+        pa.array(np.concatenate(offsets), pa.int32()), inner, type=_STRIPS_TYPE
+    )
+
+
+class _Episode:
+    """One episode's frames until it is handed to the recording's rows."""
+
+    def __init__(self, k: int, s0: int, adapter: Adapter, frame: Frame, about: str) -> None:
+        self.k, self.s0, self.adapter = k, s0, adapter
+        if any(t is None for t in frame.tasks):
+            raise ValueError("begin: every task must be observed at a reset")
+        self.tracks = [
+            _Track(n, p, adapter.token_names, t)
+            for n, p, t in zip(adapter.task_names, task_paths(adapter), frame.tasks, strict=True)
+        ]
+        self.t = 0
+        self.events: list[tuple[int, str, str]] = [(0, "INFO", about)]
+        for tr in self.tracks:
+            word = tr.graph.shortest_accepted(0)
+            plan = _word_text(word, adapter.token_names) if word is not None else "none"
+            self.events.append(
+                (
+                    0,
+                    "INFO",
+                    f"{tr.name}: {tr.graph.n_states} states, shortest accepted word: {plan}",
+                )
+            )
+        self.grids: list[tuple[int, np.ndarray]] = []
+        if frame.grid is not None:
+            self.grids.append((0, frame.grid))
+        self.positions: list[np.ndarray] = []
+        self.labels: list[np.ndarray] = []
+        if adapter.agents:
+            self.positions.append(np.asarray(frame.positions))
+            self.labels.append(np.asarray(frame.labels))
+        self.step_events: dict[int, list[tuple[str, str]]] = {}
+        self.rewards: list[np.ndarray] = []
+        self.values: list[dict[str, float]] = [{}]
+        self.word: list[int] = []
+        self.summary: EpisodeSummary | None = None
+
+    @property
+    def total(self) -> np.ndarray:
+        """The return so far, per reward stream."""
+        if not self.rewards:
+            return np.zeros(len(self.adapter.reward_names))
+        return np.sum(np.reshape(self.rewards, (len(self.rewards), -1)), axis=0)
+
+    def _all_events(self) -> list[tuple[int, str, str]]:
+        """Every event line in order: per step, the labels read, then the others."""
+        a, out = self.adapter, list(self.events)
+        reads: dict[int, list[tuple[str, str]]] = defaultdict(list)
+        if a.agents and self.t:
+            labels = np.stack(self.labels[1:]).reshape(self.t, -1)
+            for t, j in zip(*np.nonzero(labels >= 0), strict=True):
+                reads[int(t) + 1].append(
+                    ("INFO", f"{a.agents[j]} read {a.token_names[labels[t, j]]}")
+                )
+        for t in sorted(set(reads) | set(self.step_events)):
+            out.extend((t, lvl, txt) for lvl, txt in reads.get(t, ()))
+            out.extend((t, lvl, txt) for lvl, txt in self.step_events.get(t, ()))
+        out.extend(self.closing)
+        return out
+
+    def step(self, frame: Frame) -> None:
+        # The hot path of a recorded env: appends only (event texts are built in `emit`).
+        self.t += 1
+        t, a = self.t, self.adapter
+        if a.agents:
+            self.positions.append(frame.positions)
+            self.labels.append(frame.labels)
+        ev = list(frame.events)
+        for tr, token, seen in zip(self.tracks, frame.tokens, frame.tasks, strict=True):
+            tr.advance(t, token, seen, ev)
+        if ev:
+            self.step_events[t] = ev
+        if frame.grid is not None:
+            self.grids.append((t, frame.grid))
+        self.rewards.append(frame.rewards)
+        self.values.append(frame.values)
+        if a.plays_word:
+            self.word.append(int(frame.tokens[0]))
+
+    def finish(self, terminated: bool, truncated: bool, outcome: str) -> str:
+        a = self.adapter
+        end = f"episode {self.k} {outcome} after {self.t} steps; return " + ", ".join(
+            f"{x} {v:g}" for x, v in zip(a.reward_names, self.total, strict=True)
+        )
+        self.closing = [(self.t, "INFO", end)]
+        self.summary = EpisodeSummary(
+            index=self.k,
+            length=self.t,
+            returns={n: float(v) for n, v in zip(a.reward_names, self.total, strict=True)},
+            terminated=terminated,
+            truncated=truncated,
+            outcomes={tr.name: tr.outcome for tr in self.tracks},
+            first_step=self.s0,
+        )
+        return end
+
+    @property
+    def frames(self) -> int:
+        return self.t + 1
+
+    def emit(self, rows: Any, end: str) -> None:
+        """Adds this episode's rows to the recording's (``rows(path, archetype)``)."""
+        a, n, k = self.adapter, self.t + 1, self.k
+        frames = np.arange(self.s0, self.s0 + n)
+        at = (frames, np.full(n, k))
+
+        def index(ts: list[int]) -> tuple:
+            ts = np.asarray(ts, np.int64)
+            return (self.s0 + ts, np.full(len(ts), k))
+
+        if a.grid_shape is not None and self.grids:
+            imgs = np.stack([g for _, g in self.grids]).reshape(len(self.grids), -1)
+            rows("grid/map", rr.SegmentationImage).add(
+                index([t for t, _ in self.grids]), buffer=imgs
+            )
+        if a.agents:
+            self._emit_agents(rows, at)
+        for tr in self.tracks:
+            graphs = [g for _, g in tr.graphs]
+            when = index([t for t, _ in tr.graphs])
+            rows(tr.path, rr.GraphNodes, "structure").add(
+                when,
+                [len(g.node_ids) for g in graphs],
+                node_ids=[i for g in graphs for i in g.node_ids],
+                labels=[x for g in graphs for x in g.node_labels],
+                positions=np.concatenate([g.positions for g in graphs]),
+            )
+            colours, radii, counts = tr.state_rows()
+            rows(tr.path, rr.GraphNodes, "state").add(at, counts, colors=colours, radii=radii)
+            rows(tr.path, rr.GraphEdges).add(
+                when, [len(g.edges) for g in graphs], edges=[e for g in graphs for e in g.edges]
+            )
+        if self.rewards:
+            r = np.reshape(self.rewards, (len(self.rewards), -1)).astype(np.float64)
+            m = r.shape[1]
+            steps = (frames[1:], np.full(n - 1, k))
+            for entity, data in (("reward", r), ("return", np.cumsum(r, axis=0))):
+                rows(entity, rr.Scalars).add(steps, [m] * (n - 1), scalars=data.reshape(-1))
+        values: dict[str, np.ndarray] = {"t": np.arange(n)}
+        if a.agents:
+            labels = np.reshape(self.labels, (n, -1))
+            names = ["label"] if len(a.agents) == 1 else [f"{x}_label" for x in a.agents]
+            for j, name in enumerate(names):
+                values[name] = labels[:, j]
+        for tr in self.tracks:
+            values[f"{tr.name}_state"] = np.array([q for _, q in tr.rows], np.int64)
+        for key in sorted({key for v in self.values for key in v}):
+            values[key] = np.array([v.get(key, -1) for v in self.values], np.int64)
+        rows("state", rr.AnyValues).add(at, **values)
+        if a.plays_word:
+            words = [_word_text(self.word[:t], a.token_names) for t in range(n)]
+            rows("word", rr.TextDocument).add(at, text=words)
+        ts, levels, texts = zip(*self._all_events(), strict=True)
+        rows("events", rr.TextLog).add(index(list(ts)), text=list(texts), level=list(levels))
+        ep = (np.array([k]),)
+        rows("summary/return", rr.Scalars, timelines=("episode",)).add(
+            ep, [len(self.total)], scalars=self.total
+        )
+        rows("summary/length", rr.Scalars, timelines=("episode",)).add(
+            ep, scalars=np.array([float(self.t)])
+        )
+        rows("summary/events", rr.TextLog, timelines=("episode",)).add(ep, text=[end])
+
+    def _emit_agents(self, rows: Any, at: tuple) -> None:
+        a, n = self.adapter, self.t + 1
+        pos = np.reshape(self.positions, (n, -1, 2)).astype(np.float32)  # [n, A, 2] (row, col)
+        labels = np.reshape(self.labels, (n, -1))
+        n_a = len(a.agents)
+        xy = pos[..., ::-1] + 0.5
+        texts = [
+            f"{name}: {a.token_names[lab]}" if lab >= 0 else name
+            for row in labels.tolist()
+            for name, lab in zip(a.agents, row, strict=True)
+        ]
+        rows("grid/agents", rr.Points2D).add(
+            at,
+            [n_a] * n,
+            positions=xy.reshape(-1, 2),
+            class_ids=np.tile(np.array(a.agent_classes, np.uint16), n),
+            labels=texts,
+            radii=np.full(n * n_a, 0.35, np.float32),
+        )
+        # Row t: each agent's points 0..t, split into strips where it wrapped round the torus
+        # (a jump of more than one cell). Built without a loop over rows: block (t, j) holds
+        # agent j's first t + 1 points; strip boundaries are the block ends plus the cuts.
+        lens = np.repeat(np.arange(1, n + 1), n_a)  # block (t, j) in row-major order
+        ends = np.cumsum(lens)
+        starts = ends - lens
+        k = np.arange(ends[-1]) - np.repeat(starts, lens)  # step of each point
+        j = np.repeat(np.tile(np.arange(n_a), n), lens)  # agent of each point
+        jump = np.abs(np.diff(pos, axis=0)).sum(-1) > 1  # [n-1, A]: step t-1 -> t jumped
+        bounds = [np.zeros(1, np.int64), ends]
+        for c, agent in zip(*np.nonzero(jump), strict=True):
+            c = int(c) + 1  # a strip starts at step c
+            blocks = np.arange(c, n) * n_a + agent  # the rows that include step c
+            bounds.append(starts[blocks] + c)
+        offsets = np.unique(np.concatenate(bounds))
+        row_of = np.repeat(np.arange(n), n_a * np.arange(1, n + 1))
+        classes = np.array(a.agent_classes, np.uint16)[j[offsets[:-1]]]
+        rows("grid/paths", rr.LineStrips2D).add(
+            at,
+            np.bincount(row_of[offsets[:-1]], minlength=n),
+            strips=(xy[k, j], offsets),
+            class_ids=classes,
+            radii=np.full(len(classes), 0.06, np.float32),
+        )
+
+
+def _temp_beside(path: Path) -> Path:
+    """Checks that ``path`` can be written and creates the hidden file written until close.
+
+    Raises:
+        IsADirectoryError: ``path`` is a directory.
+        FileNotFoundError: its directory does not exist.
+        NotADirectoryError: its "directory" is a file.
+        OSError: the directory cannot be written (``PermissionError`` for access rights).
+    """
+    if path.is_dir():
+        raise IsADirectoryError(
+            f"path: {path} is a directory; give a file name such as {path / 'episodes.rrd'}"
+        )
+    parent = path.absolute().parent
+    if not parent.exists():
+        raise FileNotFoundError(
+            f"path: the directory {parent} of {path.name} does not exist; create it first"
+        )
+    if not parent.is_dir():
+        raise NotADirectoryError(f"path: {parent} is not a directory")
+    tmp = parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part"
+    try:
+        with open(tmp, "xb"):
+            pass
+    except OSError as e:
+        raise OSError(e.errno, f"path: cannot write the recording {path} ({e.strerror})") from None
+    return tmp
+
+
+def blueprint(adapter: Adapter) -> rrb.Blueprint:
+    """The default layout: map (or the word played) | task graphs, reward and return, events;
+    a summary tab; the time panel on ``step``.
+    """  # noqa: D205
+    graphs = [
+        rrb.GraphView(origin=p, name=n)
+        for p, n in zip(task_paths(adapter), adapter.task_names, strict=True)
+    ]
+    series = rrb.TimeSeriesView(origin="/", contents=["/reward", "/return"], name="reward, return")
+    events = rrb.TextLogView(origin="/events", name="events")
+    if adapter.grid_shape is not None:
+        left = rrb.Spatial2DView(origin="/grid", name="map")
+    else:
+        left = rrb.TextDocumentView(origin="/word", name="word played")
+    right = rrb.Vertical(
+        rrb.Horizontal(*graphs) if len(graphs) <= 3 else rrb.Grid(*graphs),
+        series,
+        events,
+        row_shares=[3, 2, 2],
+    )
+    summary = rrb.Vertical(
+        rrb.TimeSeriesView(origin="/summary", name="return and length per episode"),
+        rrb.TextLogView(origin="/summary/events", name="episodes"),
+        name="summary",
+    )
+    return rrb.Blueprint(
+        rrb.Tabs(rrb.Horizontal(left, right, name="episodes"), summary),
+        rrb.TimePanel(timeline="step", fps=4),
+        collapse_panels=False,
+    )
+
+
+class Recording:
+    """Episodes of one env written to an ``.rrd`` file (or to a rerun stream you give).
+
+    The file appears at ``path`` only when :meth:`close` is called (until then it is written to
+    a hidden ``.{name}.*.part`` file beside it): a failed or aborted recording leaves nothing
+    behind, and an existing file at ``path`` is replaced only by a complete recording.
+
+    Args:
+        path: The ``.rrd`` file to write (its directory must exist). Not with ``stream``.
+        adapter: How the env is drawn (:func:`rad_envs.rerun.adapter_for`).
+        stream: Instead of a file, an existing ``rr.RecordingStream`` (a viewer, a memory
+            recording, ...); :meth:`close` then only flushes it.
+        application_id: The rerun application id of a new stream.
+        recording_id: Its recording id (default: a random one).
+        max_episodes: Record at most this many episodes (later ones are ignored).
+        flush_steps: Send finished episodes to rerun once this many frames are buffered (and
+            on :meth:`flush` / :meth:`close`); more means fewer, larger chunks.
+        description: Extra text for the recording's ``about`` document (policy, seed, ...).
+
+    Raises:
+        ValueError: Neither or both of ``path`` and ``stream``; bad counts.
+        FileNotFoundError, NotADirectoryError, IsADirectoryError, OSError: ``path`` cannot be
+            written; nothing is created.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike | None,
+        adapter: Adapter,
+        *,
+        stream: rr.RecordingStream | None = None,
+        application_id: str = "rad_envs",
+        recording_id: str | None = None,
+        max_episodes: int | None = None,
+        flush_steps: int = 4096,
+        description: str = "",
+    ) -> None:
+        if (path is None) == (stream is None):
+            raise ValueError("path, stream: give exactly one of a file path and a rerun stream")
+        for name, value in (("max_episodes", max_episodes), ("flush_steps", flush_steps)):
+            if value is None and name == "max_episodes":
+                continue
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+                raise ValueError(f"{name}: expected an int >= 0, got {value!r}")
+        self.adapter = adapter
+        self.path = None if path is None else Path(path)
+        self.max_episodes = max_episodes
+        self.flush_steps = int(flush_steps)
+        self.summaries: list[EpisodeSummary] = []
+        self._episode: _Episode | None = None
+        self._pending: list[tuple[_Episode, str]] = []
+        self._pending_frames = 0
+        self._rows: dict[tuple, _Rows] = {}
+        self._closed = False
+        self._started = 0
+        self._frames = 0
+        self._tmp: Path | None = None
+        bp = blueprint(adapter)
+        if stream is None:
+            self._tmp = _temp_beside(self.path)
+            rec = rr.RecordingStream(application_id, recording_id=recording_id)
+            try:
+                rec.save(self._tmp, default_blueprint=bp)
+            except Exception as e:
+                self._tmp.unlink(missing_ok=True)
+                raise OSError(f"path: rerun cannot write {self.path}: {e}") from e
+            self._own = True
+        else:
+            rec, self._own = stream, False
+            rec.send_blueprint(bp, make_active=False, make_default=True)
+        self.stream = rec
+        self._log_static(description)
+
+    def _log_static(self, description: str) -> None:
+        a, rec = self.adapter, self.stream
+        about = f"# {a.env_name}\n\nRecorded by rad_envs.rerun.\n\n{description}".strip()
+        rec.log("about", rr.TextDocument(about, media_type="text/markdown"), static=True)
+        if a.classes:
+            rec.log("/", rr.AnnotationContext(a.classes), static=True)
+        if a.grid_shape is not None:
+            h, w = a.grid_shape
+            fmt = rr.components.ImageFormat(width=w, height=h, channel_datatype="U8")
+            rec.log("grid/map", rr.SegmentationImage.from_fields(format=fmt), static=True)
+        for path in task_paths(a):
+            rec.log(path, rr.GraphEdges.from_fields(graph_type="directed"), static=True)
+        if len(a.reward_names) > 1:  # one series is named by its entity
+            for entity in ("reward", "return", "summary/return"):
+                names = [f"{entity.split('/')[-1]} {x}" for x in a.reward_names]
+                rec.log(entity, rr.SeriesLines(names=names), static=True)
+
+    def _rows_of(self, path: str, archetype: Any, part: str = "", timelines=("step", "episode")):
+        key = (path, archetype, part)
+        if key not in self._rows:
+            self._rows[key] = _Rows(path, archetype, timelines)
+        return self._rows[key]
+
+    # -- episodes ----------------------------------------------------------------------------
+
+    @property
+    def recording(self) -> bool:
+        """Whether an episode is being recorded now."""
+        return self._episode is not None
+
+    @property
+    def n_episodes(self) -> int:
+        """Episodes begun so far (the one being recorded included)."""
+        return self._started
+
+    def begin(self, frame: Frame, note: str = "") -> bool:
+        """Starts the next episode with the frame of its reset; an episode still open is ended
+        first. Returns False (and records nothing) once ``max_episodes`` are recorded.
+        """  # noqa: D205
+        if self._closed:
+            raise RuntimeError("recording: already closed")
+        if self._episode is not None:
+            self.end(False, False, outcome="cut short by a reset")
+        if self.max_episodes is not None and self._started >= self.max_episodes:
+            return False
+        about = f"episode {self._started}: start" + (f" ({note})" if note else "")
+        self._episode = _Episode(self._started, self._frames, self.adapter, frame, about)
+        self._started += 1
+        return True
+
+    def step(self, frame: Frame, terminated: bool = False, truncated: bool = False) -> None:
+        """Buffers one step of the open episode; ends it when ``terminated or truncated``."""
+        if self._episode is None:
+            return
+        self._episode.step(frame)
+        if terminated or truncated:
+            self.end(bool(terminated), bool(truncated))
+
+    def end(self, terminated: bool, truncated: bool, outcome: str | None = None) -> None:
+        """Ends the open episode (nothing happens without one); sends the finished episodes
+        once ``flush_steps`` frames are waiting.
+        """  # noqa: D205
+        ep = self._episode
+        if ep is None:
+            return
+        self._episode = None
+        if outcome is None:
+            outcome = "terminated" if terminated else ("truncated" if truncated else "stopped")
+        end = ep.finish(terminated, truncated, outcome)
+        self.summaries.append(ep.summary)
+        self._frames += ep.frames
+        self._pending.append((ep, end))
+        self._pending_frames += ep.frames
+        if self._pending_frames >= self.flush_steps:
+            self.flush()
+
+    def flush(self) -> None:
+        """Sends every finished episode to rerun (the open one stays buffered)."""
+        for ep, end in self._pending:
+            ep.emit(self._rows_of, end)
+        for rows in self._rows.values():
+            rows.send(self.stream)
+        self._pending.clear()
+        self._pending_frames = 0
+
+    # -- the file ------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Ends an open episode (as stopped), sends everything and completes the file.
+
+        Idempotent. The ``.rrd`` file appears at ``path`` now.
+        """
+        if self._closed:
+            return
+        self.end(False, False, outcome="stopped (recording closed)")
+        self.flush()
+        self.stream.flush()
+        self._closed = True
+        if self._own:
+            self.stream.disconnect()
+            os.replace(self._tmp, self.path)
+
+    def abort(self) -> None:
+        """Drops the recording: the partial file is removed and nothing appears at ``path``."""
+        if self._closed:
+            return
+        self._closed = True
+        self._episode = None
+        self._pending.clear()
+        if self._own:
+            self.stream.disconnect()
+            self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, kind, value, tb) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()

@@ -1,0 +1,438 @@
+"""rad_envs.rerun: episodes recorded to .rrd files and read back with rerun's own reader.
+
+Every test writes to tmp_path and reads the file with ``rerun.chunk.RrdReader``; the recorded
+positions, rewards, labels and DFA states are compared with the same episodes stepped again
+without a recorder.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+from rerun_bindings import check_for_rrd_footer  # noqa: E402
+
+import rad_envs  # noqa: E402, F401
+from rad_envs.cli import main  # noqa: E402
+from rad_envs.envs import LetterEnv, LetterVectorEnv  # noqa: E402
+from rad_envs.rerun import (  # noqa: E402
+    Recording,
+    RerunRecorder,
+    RerunVectorRecorder,
+    adapter_for,
+    record,
+    resolve_policy,
+)
+from rad_envs.rerun.adapters import Adapter, Frame, Task  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(autouse=True)
+def _strict():
+    # rerun reports bad data as warnings by default; make them errors.
+    rr.set_strict_mode(True)
+
+
+# --- reading back ------------------------------------------------------------------------------
+
+
+class Rrd:
+    """The chunks of one .rrd file, by entity path."""
+
+    def __init__(self, path: Path) -> None:
+        assert path.exists() and check_for_rrd_footer(str(path)), "incomplete file"
+        reader = RrdReader(path)
+        self.blueprints = reader.blueprints()
+        self.chunks: dict[str, list] = defaultdict(list)
+        for c in reader.stream().to_chunks():
+            self.chunks[c.entity_path].append((c, c.to_record_batch()))
+
+    @property
+    def entities(self) -> set[str]:
+        return set(self.chunks)
+
+    def rows(self, entity: str, component: str, timeline: str = "step") -> list[tuple]:
+        """``(time, episode, value)`` of every row with ``component``, ordered by time."""
+        out = []
+        for chunk, rb in self.chunks[entity]:
+            if component not in rb.schema.names:
+                continue
+            assert timeline in chunk.timeline_names, (entity, component, chunk.timeline_names)
+            times = rb.column(timeline).to_pylist()
+            eps = rb.column("episode").to_pylist()
+            out += zip(times, eps, rb.column(component).to_pylist(), strict=True)
+        return sorted(out, key=lambda r: r[0])
+
+    def static(self, entity: str, component: str):
+        for chunk, rb in self.chunks[entity]:
+            if not chunk.timeline_names and component in rb.schema.names:
+                return rb.column(component).to_pylist()[0]
+        raise KeyError((entity, component))
+
+    def per_episode(self, entity: str, component: str) -> dict[int, list]:
+        out: dict[int, list] = defaultdict(list)
+        for _, ep, v in self.rows(entity, component):
+            out[ep].append(v)
+        return out
+
+
+# --- references: the same episodes stepped without a recorder ----------------------------------
+
+
+def grid_policy(obs) -> int:
+    """Deterministic in the observation, so a replay takes the same actions."""
+    return (
+        int(
+            obs["grid"].sum(axis=(1, 2)) @ np.arange(obs["grid"].shape[0]) + obs["task"]["n_states"]
+        )
+        % 4
+    )
+
+
+def dfa_states(task0: dict, labels: list[int]) -> list[int]:
+    """The state of the episode-start DFA after each label (reference of ``task_state``)."""
+    n = int(task0["n_states"])
+    table = np.asarray(task0["transitions"])[:n]
+    acc = np.asarray(task0["accepting"])[:n]
+    q, out = 0, [0]
+    for lab in labels:
+        sink = (table[q] == q).all()
+        if lab >= 0 and not (acc[q] or sink):
+            q = int(table[q, lab])
+        out.append(q)
+    return out
+
+
+def letter_episodes(policy, episodes: int, seed: int, steps=None, env_index=0, **kw):
+    """LetterEnv episodes: positions (T+1), rewards, labels, actions and the first task.
+
+    Actions come from ``policy(obs)``, or from the iterator ``steps``; when it runs out the
+    episode being played is returned as it stands (a partial last episode).
+    """
+    env = LetterEnv(env_index=env_index, **kw)
+    out = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed if k == 0 else None)
+        ep = dict(pos=[env.agent_pos], rewards=[], labels=[], actions=[], task0=obs["task"])
+        out.append(ep)
+        while True:
+            a = policy(obs) if steps is None else next(steps, None)
+            if a is None:
+                return out
+            obs, r, term, trunc, info = env.step(a)
+            ep["pos"].append(env.agent_pos)
+            ep["rewards"].append(r)
+            ep["labels"].append(info["label"])
+            ep["actions"].append(a)
+            if term or trunc:
+                break
+    return out
+
+
+def check_letter(rrd: Rrd, episodes: list[dict]) -> None:
+    """The recording holds exactly these episodes."""
+    pos = rrd.per_episode("/grid/agents", "Points2D:positions")
+    rew = rrd.per_episode("/reward", "Scalars:scalars")
+    ret = rrd.per_episode("/return", "Scalars:scalars")
+    labels = rrd.per_episode("/state", "label")
+    states = rrd.per_episode("/state", "task_state")
+    actions = rrd.per_episode("/state", "action")
+    assert sorted(pos) == list(range(len(episodes)))
+    for k, ep in enumerate(episodes):
+        assert pos[k] == [[[c + 0.5, r + 0.5]] for r, c in ep["pos"]], k
+        assert [v[0] for v in rew[k]] == pytest.approx(ep["rewards"])
+        assert [v[0] for v in ret[k]] == pytest.approx(np.cumsum(ep["rewards"]).tolist())
+        assert [v[0] for v in labels[k]] == [-1] + ep["labels"]
+        assert [v[0] for v in actions[k]] == [-1] + ep["actions"]
+        assert [v[0] for v in states[k]] == dfa_states(ep["task0"], ep["labels"])
+
+
+# --- LetterWorld -------------------------------------------------------------------------------
+
+LETTER_ENTITIES = {
+    "/grid/map",
+    "/grid/agents",
+    "/grid/paths",
+    "/task",
+    "/reward",
+    "/return",
+    "/state",
+    "/events",
+    "/summary/return",
+    "/summary/length",
+    "/summary/events",
+    "/about",
+    "/",
+}
+
+
+def test_record_letter_matches_the_episodes(tmp_path):
+    path = tmp_path / "letter.rrd"
+    summaries = record("RadLetter-v0", grid_policy, episodes=3, path=path, seed=11)
+    episodes = letter_episodes(grid_policy, 3, seed=11)
+    assert [s.length for s in summaries] == [len(e["rewards"]) for e in episodes]
+    rrd = Rrd(path)
+    assert LETTER_ENTITIES <= rrd.entities
+    assert rrd.blueprints, "the default blueprint is in the file"
+    frames = sum(len(e["pos"]) for e in episodes)
+    steps = sum(len(e["rewards"]) for e in episodes)
+    # Rows per timeline: every frame on `step`, rewards on step frames, one per episode.
+    assert len(rrd.rows("/grid/agents", "Points2D:positions")) == frames
+    assert len(rrd.rows("/grid/paths", "LineStrips2D:strips")) == frames
+    assert len(rrd.rows("/task", "GraphNodes:colors")) == frames
+    assert len(rrd.rows("/state", "t")) == frames
+    assert len(rrd.rows("/reward", "Scalars:scalars")) == steps
+    assert len(rrd.rows("/grid/map", "SegmentationImage:buffer")) == 3  # a fixed map per episode
+    assert len(rrd.rows("/task", "GraphNodes:node_ids")) == 3
+    assert len(rrd.rows("/task", "GraphEdges:edges")) == 3
+    assert len(rrd.rows("/summary/return", "Scalars:scalars", "episode")) == 3
+    assert [t for t, _, _ in rrd.rows("/state", "t")] == list(range(frames))  # step: frame count
+    check_letter(rrd, episodes)
+    # Summaries equal the episodes.
+    returns = [v[0] for _, _, v in rrd.rows("/summary/return", "Scalars:scalars", "episode")]
+    assert returns == pytest.approx([sum(e["rewards"]) for e in episodes])
+    assert [s.returns["reward"] for s in summaries] == pytest.approx(returns)
+
+
+def test_letter_map_graph_and_paths(tmp_path):
+    path = tmp_path / "letter.rrd"
+    record("RadLetter-v0", grid_policy, episodes=1, path=path, seed=4)
+    (ep,) = letter_episodes(grid_policy, 1, seed=4)
+    rrd = Rrd(path)
+    env = LetterEnv()
+    env.reset(seed=4)
+    ((_, _, buf),) = rrd.rows("/grid/map", "SegmentationImage:buffer")
+    g = env.letter_map().shape[0]
+    # Class ids: letter l is class l + 1, empty cells class 0.
+    np.testing.assert_array_equal(np.array(buf, np.uint8).reshape(g, g), env.letter_map() + 1)
+    (context,) = rrd.static("/", "AnnotationContext:context")
+    classes = {c["class_id"]: c["class_description"]["info"]["label"] for c in context}
+    assert classes[0] == "empty" and classes[1] == "letter a" and classes[13] == "agent"
+    # The task graph: one node per state plus one per edge; the current state is enlarged.
+    n = int(ep["task0"]["n_states"])
+    table = np.asarray(ep["task0"]["transitions"])[:n]
+    n_edges = sum(len(set(row.tolist()) - {q}) for q, row in enumerate(table))
+    ((_, _, ids),) = rrd.rows("/task", "GraphNodes:node_ids")
+    assert len(ids) == n + n_edges and ids[:n] == [f"q{q}" for q in range(n)]
+    ((_, _, edges),) = rrd.rows("/task", "GraphEdges:edges")
+    assert len(edges) == 2 * n_edges
+    radii = [v for _, _, v in rrd.rows("/task", "GraphNodes:radii")]
+    states = dfa_states(ep["task0"], ep["labels"])
+    assert [int(np.argmax(r[:n])) for r in radii] == states
+    # Paths: row t holds every cell visited so far (split where the torus wraps).
+    strips = [v for _, _, v in rrd.rows("/grid/paths", "LineStrips2D:strips")]
+    for t, row in enumerate(strips):
+        points = [p for strip in row for p in strip]
+        assert points == [[c + 0.5, r + 0.5] for r, c in ep["pos"][: t + 1]]
+        for strip in row:
+            steps = np.abs(np.diff(np.array(strip), axis=0)).sum(1)
+            assert (steps <= 1).all()
+    texts = [v[0] for _, _, v in rrd.rows("/events", "TextLog:text")]
+    assert texts[0].startswith("episode 0: start (seed 4)")
+    read = [f"agent read {'abcdefghijkl'[lab]}" for lab in ep["labels"] if lab >= 0]
+    assert [t for t in texts if " read " in t] == read
+    assert texts[-1].startswith("episode 0 terminated" if len(ep["rewards"]) < 75 else "episode 0")
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep", "Disabled"])
+def test_vector_recorder_follows_one_env_in_every_autoreset_mode(tmp_path, mode):
+    n, index, seed, n_steps = 3, 1, 7, 250
+    actions = np.random.default_rng(0).integers(0, 4, (n_steps, n))
+    path = tmp_path / f"{mode}.rrd"
+    env = RerunVectorRecorder(LetterVectorEnv(n, autoreset_mode=mode), path, index=index)
+    env.reset(seed=seed)
+    used = []  # the actions env `index` really took, in order
+    ended = np.zeros(n, bool)
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if not (mode == "NextStep" and ended[index]):
+            used.append(int(a[index]))
+        ended = term | trunc
+        if mode == "Disabled" and ended.any():
+            env.reset(options={"reset_mask": ended})
+            ended[:] = False
+    env.close()
+    rrd = Rrd(path)
+    episodes = letter_episodes(None, 10**6, seed, steps=iter(used), env_index=index)
+    recorded = len(rrd.per_episode("/state", "t"))
+    if mode == "NextStep" and not episodes[-1]["actions"]:
+        # The last action ended an episode; NEXT_STEP resets only at the following step.
+        episodes.pop()
+    assert recorded == len(episodes) >= 3
+    check_letter(rrd, episodes)
+
+
+def test_gym_wrapper_max_episodes_and_close(tmp_path):
+    path = tmp_path / "w.rrd"
+    env = RerunRecorder(gym.make("RadLetter-v0"), path, max_episodes=2)
+    for k in range(4):
+        env.reset(seed=0 if k == 0 else None)
+        done = False
+        while not done:
+            _, _, term, trunc, _ = env.step(env.action_space.sample())
+            done = term or trunc
+    assert not path.exists(), "the file appears on close"
+    env.close()
+    env.close()  # idempotent
+    rrd = Rrd(path)
+    assert sorted(rrd.per_episode("/state", "t")) == [0, 1]
+    assert [p.name for p in tmp_path.iterdir()] == ["w.rrd"]
+
+
+# --- files and errors -------------------------------------------------------------------------
+
+
+def test_missing_directory_is_a_clear_error(tmp_path):
+    path = tmp_path / "nope" / "ep.rrd"
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        record("RadLetter-v0", episodes=1, path=path)
+    assert not (tmp_path / "nope").exists()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(NotADirectoryError):
+        record("RadLetter-v0", episodes=1, path=tmp_path / "file" / "ep.rrd")
+    with pytest.raises(IsADirectoryError):
+        record("RadLetter-v0", episodes=1, path=tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_unwritable_directory_is_a_clear_error(tmp_path):
+    if os.geteuid() == 0:
+        target = Path("/sys/rad_envs_test.rrd")  # read-only even for root
+    else:
+        locked = tmp_path / "locked"
+        locked.mkdir()
+        locked.chmod(0o500)
+        target = locked / "ep.rrd"
+    with pytest.raises(PermissionError, match="cannot write the recording"):
+        record("RadLetter-v0", episodes=1, path=target)
+    assert not target.exists()
+
+
+def test_failure_leaves_no_partial_file_and_keeps_an_old_one(tmp_path):
+    path = tmp_path / "ep.rrd"
+    path.write_bytes(b"old")
+    calls = []
+
+    def failing(obs):
+        calls.append(1)
+        if len(calls) > 30:
+            raise RuntimeError("policy failed")
+        return len(calls) % 4
+
+    with pytest.raises(RuntimeError, match="policy failed"):
+        record("RadLetter-v0", failing, episodes=5, path=path, seed=0)
+    assert path.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["ep.rrd"]
+
+
+def test_bad_arguments():
+    with pytest.raises(TypeError, match="no rerun adapter"):
+        adapter_for(gym.make("CartPole-v1"))
+    with pytest.raises(TypeError, match="RerunVectorRecorder"):
+        record(gym.make_vec("RadLetter-v0", num_envs=2), episodes=1, path="x.rrd")
+    with pytest.raises(ValueError, match="unknown id"):
+        record("NoSuchEnv-v0", episodes=1, path="x.rrd")
+    with pytest.raises(ValueError, match="episodes"):
+        record("RadLetter-v0", episodes=-1, path="x.rrd")
+    env = gym.make("RadLetter-v0")
+    with pytest.raises(ValueError, match="module:callable"):
+        resolve_policy("nocolon", env)
+    with pytest.raises(ValueError, match="cannot import"):
+        resolve_policy("no_such_module_xyz:act", env)
+    with pytest.raises(ValueError, match="no attribute"):
+        resolve_policy("math:no_such_fn", env)
+    with pytest.raises(TypeError, match="callable"):
+        resolve_policy(3, env)
+    assert resolve_policy("math:floor", env) is __import__("math").floor
+    with pytest.raises(ValueError, match="index"):
+        RerunVectorRecorder(LetterVectorEnv(2), "x.rrd", index=2)
+    assert not Path("x.rrd").exists()
+
+
+# --- adapters, policies, the command ------------------------------------------------------------
+
+
+def test_custom_adapter_and_redrawn_task(tmp_path):
+    """A task that changes other than by its token is redrawn from the observation."""
+
+    def task(table, acc):
+        table = np.array(table, np.uint8)
+        return Task(
+            {"transitions": table, "accepting": np.array(acc), "n_states": np.array(len(acc))}
+        )
+
+    class Toy(Adapter):
+        env_name = "toy"
+        token_names = ("x", "y")
+
+    a = task([[1, 0], [1, 1]], [False, True])  # x accepts
+    b = task([[0, 1], [2, 1], [2, 2]], [False, False, True])  # y then x
+    c = task([[1, 0], [1, 1]], [False, True])  # b after y
+    zero = np.array([0.0])
+    with Recording(tmp_path / "toy.rrd", Toy()) as rec:
+        rec.begin(Frame(tasks=[a]))
+        rec.step(Frame(tasks=[b], tokens=[1], rewards=zero))  # y stays in a, yet 3 states: b
+        rec.step(Frame(tasks=[c], tokens=[1], rewards=zero))  # b: 0 -y-> 1
+        rec.step(Frame(tasks=[None], tokens=[0], rewards=np.array([1.0])), terminated=True)
+    rrd = Rrd(tmp_path / "toy.rrd")
+    assert "/grid/agents" not in rrd.entities  # no map, no agents
+    texts = [v[0] for _, _, v in rrd.rows("/events", "TextLog:text")]
+    assert "task: task redrawn from the observation" in texts
+    assert "task: progressed 0 -> 1 (2 states left)" in texts
+    assert [len(v) for _, _, v in rrd.rows("/task", "GraphNodes:node_ids")] == [3, 5]
+    assert [t for t, _, _ in rrd.rows("/task", "GraphEdges:edges")] == [0, 1]
+    assert [v[0] for _, _, v in rrd.rows("/state", "task_state")] == [0, 0, 1, 2]
+    assert texts[-2:] == ["task: accepted", "episode 0 terminated after 3 steps; return reward 1"]
+
+
+def test_torchrl_actor_policy(tmp_path):
+    torch = pytest.importorskip("torch")
+    tdnn = pytest.importorskip("tensordict.nn")
+
+    class Act(torch.nn.Module):
+        def forward(self, grid, n_states):
+            weights = torch.arange(grid.shape[1])
+            return ((grid.sum((2, 3)).long() @ weights + n_states) % 4).long()
+
+    actor = tdnn.TensorDictModule(
+        Act(), in_keys=["grid", ("task", "n_states")], out_keys=["action"]
+    )
+    record("RadLetter-v0", actor, episodes=2, path=tmp_path / "t.rrd", seed=2)
+    check_letter(Rrd(tmp_path / "t.rrd"), letter_episodes(grid_policy, 2, seed=2))
+
+
+def test_cli_record(tmp_path, capsys, monkeypatch):
+    (tmp_path / "mypolicy.py").write_text("def act(obs):\n    return 1\n")
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "cli.rrd"
+    assert main(["record", "--env", "RadLetter-v0", "--episodes", "2", "--out", str(out),
+                 "--seed", "3", "--policy", "mypolicy:act"]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert "episode 1:" in text and f"rerun {out}" in text
+    rrd = Rrd(out)
+    assert {v[0] for _, _, v in rrd.rows("/state", "action")} == {-1, 1}
+    with pytest.raises(SystemExit) as e:
+        main(["record", "--out", str(tmp_path / "no" / "x.rrd")])
+    assert e.value.code == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_unused_recording_costs_nothing():
+    """``import rad_envs`` and a vector-env loop import no rerun."""
+    code = (
+        "import sys, gymnasium as gym, rad_envs\n"
+        "env = gym.make_vec('RadLetter-v0', num_envs=4); env.reset(seed=0)\n"
+        "[env.step(env.action_space.sample()) for _ in range(5)]\n"
+        "assert 'rerun' not in sys.modules and 'rad_envs.rerun' not in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
