@@ -17,8 +17,7 @@ To support a new env, subclass :class:`Adapter` and add a line to :data:`_ADAPTE
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -85,7 +84,6 @@ class Task:
         return np.asarray(self._task["accepting"])[: self.n_states]
 
 
-@dataclass
 class Frame:
     """What an adapter reads of one env after a reset (step 0) or a step.
 
@@ -93,24 +91,33 @@ class Frame:
         tasks: One :class:`Task` per task name (None: not observed now, e.g. an agent that
             left; the recorder keeps its last state).
         tokens: Per task, the token that progressed it in this step (-1: none). Empty at reset.
-        rewards: Per reward stream (``Adapter.reward_names``), float; None at reset.
+        rewards: Per reward stream (``Adapter.reward_names``), floats; None at reset.
         grid: The map as class ids ``uint8 [H, W]``, or None when it did not change (always
             given at reset by grid envs).
-        positions: Agent cells ``int [A, 2]`` as (row, col), world coordinates.
+        positions: Agent cells ``int [A, 2]`` (or one ``(row, col)`` for a single agent),
+            world coordinates. Kept as given: pass arrays nothing will overwrite.
         labels: Per agent, the token read after the move (-1: none); None for envs without a
             map.
         events: ``(level, text)`` lines only the env knows of (doors, collisions).
-        values: Extra per-step numbers to log (e.g. the action), name → number.
+        values: Extra per-step integers to log (e.g. the action), name → value.
     """
 
-    tasks: list[Task | None]
-    tokens: list[int] = field(default_factory=list)
-    rewards: np.ndarray | None = None
-    grid: np.ndarray | None = None
-    positions: np.ndarray | None = None
-    labels: np.ndarray | None = None
-    events: list[tuple[str, str]] = field(default_factory=list)
-    values: dict[str, float] = field(default_factory=dict)
+    __slots__ = ("tasks", "tokens", "rewards", "grid", "positions", "labels", "events", "values")
+
+    def __init__(
+        self,
+        tasks: list[Task | None],
+        tokens: Sequence[int] = (),
+        rewards: Sequence[float] | np.ndarray | None = None,
+        grid: np.ndarray | None = None,
+        positions: Any = None,
+        labels: Sequence[int] | np.ndarray | None = None,
+        events: Sequence[tuple[str, str]] = (),
+        values: dict[str, int] | None = None,
+    ) -> None:
+        self.tasks, self.tokens, self.rewards, self.grid = tasks, tokens, rewards, grid
+        self.positions, self.labels, self.events = positions, labels, events
+        self.values = {} if values is None else values
 
 
 class Adapter:
@@ -210,7 +217,7 @@ class LetterAdapter(Adapter):
         core = env._core  # the sizes only; state is read through the public accessors
         return cls(
             lambda: env.letter_map(),
-            lambda: np.array(env.agent_pos),
+            lambda: env.agent_pos,
             n_letters=core.n_letters,
             grid_size=core.grid_size,
         )
@@ -230,28 +237,22 @@ class LetterAdapter(Adapter):
         """Map, agent cell and task after a reset."""
         self._pos = np.array(self._position(), np.int64)
         grid = (self._maps().astype(np.int16) + 1).astype(np.uint8)  # letter -1 (none) -> 0
-        return Frame(
-            tasks=[Task.from_obs(obs["task"])],
-            grid=grid,
-            positions=self._pos[None],
-            labels=np.array([-1]),
-        )
+        return Frame([Task(obs["task"])], grid=grid, positions=self._pos, labels=(-1,))
 
     def step(self, action, obs, reward, terminated, truncated, info, *, final=False) -> Frame:
         """The agent's new cell, the letter it read and the task (the map does not change)."""
         a = int(action)
         if final:  # the env already holds the next episode: every move succeeds on a torus
-            g = self.grid_shape[0]
-            self._pos = (self._pos + self._deltas[a]) % g
+            self._pos = (np.asarray(self._pos) + self._deltas[a]) % self.grid_shape[0]
         else:
-            self._pos = np.array(self._position(), np.int64)
+            self._pos = self._position()  # a fresh array from the env: safe to keep
         label = int(info.get("label", -1))
         return Frame(
-            tasks=[Task.from_obs(obs["task"])],
-            tokens=[label],
-            rewards=np.array([reward], np.float64),
-            positions=self._pos[None],
-            labels=np.array([label]),
+            [Task(obs["task"])],
+            (label,),
+            (float(reward),),
+            positions=self._pos,
+            labels=(label,),
             values={"action": a},
         )
 

@@ -338,11 +338,25 @@ def _strips_array(parts: list[tuple[np.ndarray, np.ndarray]]) -> pa.Array:
     )
 
 
+class _Texts:
+    """Lookup tables of the strings repeated at every frame (built once per recording)."""
+
+    def __init__(self, adapter: Adapter) -> None:
+        names, tokens = adapter.agents, adapter.token_names
+        # reads[j, token]: the event line; points[j, label + 1]: agent j's point label.
+        self.reads = np.array([[f"{a} read {t}" for t in tokens] for a in names], object)
+        self.points = np.array([[a] + [f"{a}: {t}" for t in tokens] for a in names], object)
+        self.reads = self.reads.reshape(len(names), len(tokens))
+        self.points = self.points.reshape(len(names), len(tokens) + 1)
+
+
 class _Episode:
     """One episode's frames until it is handed to the recording's rows."""
 
-    def __init__(self, k: int, s0: int, adapter: Adapter, frame: Frame, about: str) -> None:
-        self.k, self.s0, self.adapter = k, s0, adapter
+    def __init__(
+        self, k: int, s0: int, adapter: Adapter, texts: _Texts, frame: Frame, about: str
+    ) -> None:
+        self.k, self.s0, self.adapter, self.texts = k, s0, adapter, texts
         if any(t is None for t in frame.tasks):
             raise ValueError("begin: every task must be observed at a reset")
         self.tracks = [
@@ -382,21 +396,36 @@ class _Episode:
             return np.zeros(len(self.adapter.reward_names))
         return np.sum(np.reshape(self.rewards, (len(self.rewards), -1)), axis=0)
 
-    def _all_events(self) -> list[tuple[int, str, str]]:
-        """Every event line in order: per step, the labels read, then the others."""
-        a, out = self.adapter, list(self.events)
-        reads: dict[int, list[tuple[str, str]]] = defaultdict(list)
+    def _all_events(self) -> tuple[list[int], list[str], list[str]]:
+        """Every event line in order (times, levels, texts): per step, the labels read, then
+        the others.
+        """  # noqa: D205
+        a = self.adapter
+        head = [(t, lvl, txt) for t, lvl, txt in self.events]
+        reads_t: np.ndarray = np.zeros(0, np.int64)
+        reads_txt: list[str] = []
         if a.agents and self.t:
-            labels = np.stack(self.labels[1:]).reshape(self.t, -1)
-            for t, j in zip(*np.nonzero(labels >= 0), strict=True):
-                reads[int(t) + 1].append(
-                    ("INFO", f"{a.agents[j]} read {a.token_names[labels[t, j]]}")
-                )
-        for t in sorted(set(reads) | set(self.step_events)):
-            out.extend((t, lvl, txt) for lvl, txt in reads.get(t, ()))
-            out.extend((t, lvl, txt) for lvl, txt in self.step_events.get(t, ()))
-        out.extend(self.closing)
-        return out
+            labels = np.reshape(self.labels[1:], (self.t, -1))
+            t, j = np.nonzero(labels >= 0)
+            reads_t = t + 1
+            reads_txt = self.texts.reads[j, labels[t, j]].tolist()
+        if not self.step_events:
+            ts = [t for t, _, _ in head] + reads_t.tolist()
+            levels = [lvl for _, lvl, _ in head] + ["INFO"] * len(reads_txt)
+            texts = [txt for _, _, txt in head] + reads_txt
+        else:
+            rows = [(t, 0, lvl, txt) for t, lvl, txt in head] + [
+                (t, 0, "INFO", txt) for t, txt in zip(reads_t.tolist(), reads_txt, strict=True)
+            ]
+            for t, evs in self.step_events.items():
+                rows.extend((t, 1, lvl, txt) for lvl, txt in evs)
+            rows.sort(key=lambda r: (r[0], r[1]))  # stable: reads before the other events
+            ts, _, levels, texts = (list(x) for x in zip(*rows, strict=True))
+        for t, lvl, txt in self.closing:
+            ts.append(t)
+            levels.append(lvl)
+            texts.append(txt)
+        return ts, levels, texts
 
     def step(self, frame: Frame) -> None:
         # The hot path of a recorded env: appends only (event texts are built in `emit`).
@@ -490,8 +519,8 @@ class _Episode:
         if a.plays_word:
             words = [_word_text(self.word[:t], a.token_names) for t in range(n)]
             rows("word", rr.TextDocument).add(at, text=words)
-        ts, levels, texts = zip(*self._all_events(), strict=True)
-        rows("events", rr.TextLog).add(index(list(ts)), text=list(texts), level=list(levels))
+        ts, levels, texts = self._all_events()
+        rows("events", rr.TextLog).add(index(ts), text=texts, level=levels)
         ep = (np.array([k]),)
         rows("summary/return", rr.Scalars, timelines=("episode",)).add(
             ep, [len(self.total)], scalars=self.total
@@ -507,11 +536,7 @@ class _Episode:
         labels = np.reshape(self.labels, (n, -1))
         n_a = len(a.agents)
         xy = pos[..., ::-1] + 0.5
-        texts = [
-            f"{name}: {a.token_names[lab]}" if lab >= 0 else name
-            for row in labels.tolist()
-            for name, lab in zip(a.agents, row, strict=True)
-        ]
+        texts = self.texts.points[np.arange(n_a), labels + 1].reshape(-1).tolist()
         rows("grid/agents", rr.Points2D).add(
             at,
             [n_a] * n,
@@ -655,6 +680,7 @@ class Recording:
         self.path = None if path is None else Path(path)
         self.max_episodes = max_episodes
         self.flush_steps = int(flush_steps)
+        self._texts = _Texts(adapter)
         self.summaries: list[EpisodeSummary] = []
         self._episode: _Episode | None = None
         self._pending: list[tuple[_Episode, str]] = []
@@ -726,7 +752,9 @@ class Recording:
         if self.max_episodes is not None and self._started >= self.max_episodes:
             return False
         about = f"episode {self._started}: start" + (f" ({note})" if note else "")
-        self._episode = _Episode(self._started, self._frames, self.adapter, frame, about)
+        self._episode = _Episode(
+            self._started, self._frames, self.adapter, self._texts, frame, about
+        )
         self._started += 1
         return True
 
