@@ -15,7 +15,9 @@ repeated (the median is reported):
 - **exhausted**: the same wrapper with ``max_episodes=5``, i.e. the cost left once a recorder has
   stopped recording (the wrapper's own bookkeeping).
 
-A warm-up recording runs first, so rerun's one-time costs (first use of each archetype, about
+Times are CPU time of the whole process (``time.process_time``: the loop plus rerun's writer
+threads), which a busy shared machine disturbs far less than wall time; wall times are given
+too. A warm-up recording runs first, so rerun's one-time costs (first use of each archetype, about
 50 ms; importing rerun, about 0.5 s) are left out and reported separately. Everything is pinned
 to one CPU (``os.sched_setaffinity``; rerun's writer threads inherit it, so their encoding and
 compression count in the time) with ``RAYON_NUM_THREADS=1``.
@@ -43,15 +45,15 @@ import numpy as np  # noqa: E402
 import rad_envs  # noqa: E402, F401  (registers RadLetter-v0)
 
 
-def loop(env, actions: np.ndarray, close: bool) -> float:
-    """Seconds for reset + every step (+ close)."""
-    t0 = time.perf_counter()
+def loop(env, actions: np.ndarray, close: bool) -> tuple[float, float]:
+    """(CPU seconds of the process, wall seconds) for reset + every step (+ close)."""
+    c0, t0 = time.process_time(), time.perf_counter()
     env.reset(seed=0)
     for a in actions:
         env.step(a)
     if close:
         env.close()
-    return time.perf_counter() - t0
+    return time.process_time() - c0, time.perf_counter() - t0
 
 
 def main() -> None:
@@ -83,7 +85,8 @@ def main() -> None:
           f"{warm_s:.2f} s (one-time costs included)")  # fmt: skip
     print(
         "| num_envs | unrecorded µs/step | recorded µs/step | overhead µs/step | recorded / "
-        "unrecorded | exhausted overhead µs/step | frames recorded | file KiB per 1000 frames |"
+        "unrecorded | exhausted overhead µs/step | wall: unrecorded, recorded µs/step | "
+        "file KiB per 1000 frames |"
     )
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n in args.sizes:
@@ -95,8 +98,7 @@ def main() -> None:
             path = tmp / f"n{n}_{r}.rrd"
             env = RerunVectorRecorder(gym.make_vec("RadLetter-v0", num_envs=n), path)
             rec.append(loop(env, actions, close=True))
-            summaries = env.recording.summaries
-            frames = sum(s.length + 1 for s in summaries)
+            frames = sum(s.length + 1 for s in env.recording.summaries)
             size = path.stat().st_size
             path.unlink()
             path = tmp / f"n{n}_{r}_x.rrd"
@@ -105,10 +107,15 @@ def main() -> None:
             )
             done.append(loop(env, actions, close=True))
             path.unlink()
-        b, rc, d = (statistics.median(x) / args.steps * 1e6 for x in (base, rec, done))
+
+        def per_step(runs: list, i: int) -> float:
+            return statistics.median(r[i] for r in runs) / args.steps * 1e6
+
+        b, rc, d = (per_step(x, 0) for x in (base, rec, done))
+        bw, rw = per_step(base, 1), per_step(rec, 1)
         print(
-            f"| {n} | {b:.1f} | {rc:.1f} | {rc - b:.1f} | {rc / b:.2f} | {d - b:.1f} | {frames} "
-            f"| {size / 1024 / frames * 1000:.0f} |"
+            f"| {n} | {b:.1f} | {rc:.1f} | {rc - b:.1f} | {rc / b:.2f} | {d - b:.1f} | "
+            f"{bw:.1f}, {rw:.1f} | {size / 1024 / frames * 1000:.0f} |"
         )
 
 
