@@ -46,3 +46,5 @@ impl AutoresetMode {
         }
     }
 }
+
+pub mod bisim;
