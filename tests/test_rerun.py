@@ -436,3 +436,207 @@ def test_unused_recording_costs_nothing():
         "assert 'rerun' not in sys.modules and 'rad_envs.rerun' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+# --- the bisimulation game --------------------------------------------------------------------
+
+
+def bisim_policy(obs) -> int:
+    return int(obs["left"]["n_states"] + 3 * obs["right"]["n_states"]) % 10
+
+
+def test_record_bisim_both_dfas_and_the_word(tmp_path):
+    path = tmp_path / "bisim.rrd"
+    summaries = record("RadBisim-v0", bisim_policy, episodes=3, path=path, seed=5)
+    env = gym.make("RadBisim-v0")
+    rrd = Rrd(path)
+    assert {"/task/left", "/task/right", "/word", "/reward", "/events"} <= rrd.entities
+    assert "/grid/agents" not in rrd.entities and "/grid/map" not in rrd.entities
+    words = rrd.per_episode("/word", "TextDocument:text")
+    rewards = rrd.per_episode("/reward", "Scalars:scalars")
+    left = rrd.per_episode("/state", "left_state")
+    right = rrd.per_episode("/state", "right_state")
+    for k in range(3):
+        obs, _ = env.reset(seed=5 if k == 0 else None)
+        first, word, rs = obs, [], []
+        while True:
+            a = bisim_policy(obs)
+            obs, r, term, trunc, _ = env.step(a)
+            word.append(a)
+            rs.append(r)
+            if term or trunc:
+                break
+        assert summaries[k].length == len(word)
+        assert [v[0] for v in rewards[k]] == pytest.approx(rs)
+        assert [v[0] for v in words[k]] == ["ε"] + [
+            " ".join(map(str, word[:t])) for t in range(1, len(word) + 1)
+        ]
+        assert [v[0] for v in left[k]] == dfa_states(first["left"], word)
+        assert [v[0] for v in right[k]] == dfa_states(first["right"], word)
+    texts = [v[0] for _, _, v in rrd.rows("/events", "TextLog:text")]
+    assert not any("redrawn" in t for t in texts)
+
+
+def test_vector_recorder_bisim_same_step(tmp_path):
+    from rad_envs.envs.bisim import BisimEnv, BisimVectorEnv
+
+    path = tmp_path / "bv.rrd"
+    env = RerunVectorRecorder(BisimVectorEnv(2, autoreset_mode="SameStep"), path, index=1)
+    env.reset(seed=[3, 9])
+    actions = np.random.default_rng(1).integers(0, 10, (60, 2))
+    for a in actions:
+        env.step(a)
+    env.close()
+    ref = BisimEnv()
+    obs, _ = ref.reset(seed=9)
+    rewards, it = [[]], iter(actions[:, 1].tolist())
+    for a in it:
+        obs, r, term, trunc, _ = ref.step(a)
+        rewards[-1].append(r)
+        if term or trunc:
+            obs, _ = ref.reset()
+            rewards.append([])
+    got = Rrd(path).per_episode("/reward", "Scalars:scalars")
+    assert len(got) == len([r for r in rewards if r]) >= 2
+    assert [[v[0] for v in got[k]] for k in sorted(got)] == [r for r in rewards if r]
+
+
+# --- buttons and rooms -------------------------------------------------------------------------
+
+
+def test_record_token_env(tmp_path):
+    from rad_envs.envs.token import TokenEnv
+
+    path = tmp_path / "token.rrd"
+    record(
+        "RadToken-v0", lambda obs: int(obs["grid"][0].argmax()) % 5, episodes=2, path=path, seed=8
+    )
+    env = TokenEnv()
+    rrd = Rrd(path)
+    pos = rrd.per_episode("/grid/agents", "Points2D:positions")
+    labels = rrd.per_episode("/state", "label")
+    states = rrd.per_episode("/state", "task_state")
+    maps = rrd.per_episode("/grid/map", "SegmentationImage:buffer")
+    for k in range(2):
+        obs, _ = env.reset(seed=8 if k == 0 else None)
+        first = obs
+        st = env._env.state(0)
+        cells, labs = [st["positions"][0].tolist()], []
+        # Tokens are drawn per episode: class 4 + token id (no buttons), walls none.
+        img = np.array(maps[k][0], np.uint8).reshape(env._env.grid_shape)
+        for tok, where in enumerate(st["tokens"]):
+            for r, c in np.asarray(where).reshape(-1, 2):
+                assert img[r, c] == 4 + tok
+        while True:
+            obs, _, term, trunc, info = env.step(int(obs["grid"][0].argmax()) % 5)
+            cells.append(env._env.state(0)["positions"][0].tolist())
+            labs.append(info["label"])
+            if term or trunc:
+                break
+        assert pos[k] == [[[c + 0.5, r + 0.5]] for r, c in cells]
+        assert [v[0] for v in labels[k]] == [-1] + labs
+        assert [v[0] for v in states[k]] == dfa_states(first["task"], labs)
+
+
+def pz_policy(obs: dict) -> dict:
+    return {a: int(o["grid"].sum() + 7 * int(a[-1])) % 5 for a, o in obs.items()}
+
+
+@pytest.mark.parametrize("env_id", ["rad/ButtonsRooms-v0", "rad/Rooms4-v0"])
+def test_record_pettingzoo_every_agent(tmp_path, env_id):
+    import pettingzoo
+
+    import rad_envs.pettingzoo  # noqa: F401
+
+    path = tmp_path / "pz.rrd"
+    summaries = record(env_id, pz_policy, episodes=1, path=path, seed=2)
+    env = pettingzoo.make("parallel", env_id)
+    obs, _ = env.reset(seed=2)
+    agents = env.possible_agents
+    first = {a: {k: v[0] for k, v in obs[a]["task"].items()} for a in agents}
+    cells = [env.state()["positions"].tolist()]
+    rewards, labels = [], []
+    while env.agents:
+        obs, rew, _, _, infos = env.step(pz_policy({a: obs[a] for a in env.agents}))
+        cells.append(env.state()["positions"].tolist())
+        rewards.append([rew.get(a, 0.0) for a in agents])
+        labels.append([infos[a]["label"] if a in infos else -1 for a in agents])
+    rrd = Rrd(path)
+    assert {f"/task/{a}" for a in agents} <= rrd.entities
+    assert summaries[0].length == len(rewards)
+    pos = [v for _, _, v in rrd.rows("/grid/agents", "Points2D:positions")]
+    assert pos == [[[c + 0.5, r + 0.5] for r, c in row] for row in cells]
+    got = [v for _, _, v in rrd.rows("/reward", "Scalars:scalars")]
+    np.testing.assert_allclose(np.array(got), np.array(rewards))
+    assert rrd.static("/reward", "SeriesLines:names") == [f"reward {a}" for a in agents]
+    for j, a in enumerate(agents):
+        got = [v[0] for _, _, v in rrd.rows("/state", f"{a}_label")]
+        assert got == [-1] + [row[j] for row in labels]
+        states = [v[0] for _, _, v in rrd.rows("/state", f"{a}_state")]
+        assert states == dfa_states(first[a], [row[j] for row in labels])
+    texts = [v[0] for _, _, v in rrd.rows("/events", "TextLog:text")]
+    assert not any("redrawn" in t for t in texts)
+    # Map classes: walls and doors from the layout.
+    layout = env.unwrapped._env.static_layout()
+    (img,) = rrd.per_episode("/grid/map", "SegmentationImage:buffer")[0][:1]
+    img = np.array(img, np.uint8).reshape(layout["walls"].shape)
+    doors = {tuple(c) for d in layout["doors"] for c in np.asarray(d).reshape(-1, 2).tolist()}
+    for r, c in zip(*np.nonzero(layout["walls"]), strict=True):
+        assert img[r, c] == (2 if (r, c) in doors else 1)  # doors start closed
+
+
+def test_buttons_events_door_and_collision(tmp_path):
+    from rad_envs import DFA
+    from rad_envs.pettingzoo.buttons_rooms import ButtonsRoomsEnv
+    from rad_envs.rerun import RerunParallelRecorder
+
+    # A torus of 2 x 4: agents A (0, 0) and B (1, 0); button a at (0, 1), its door at (0, 2).
+    layout = "[ A ][ a ][#,a][ 0 ]\n[ B ][   ][   ][ 1 ]"
+    reach1 = DFA([[0, 1], [1, 1]], [False, True])
+    env = ButtonsRoomsEnv(layout, tasks=[reach1, reach1], max_cycles=6)
+    rec = RerunParallelRecorder(env, tmp_path / "b.rrd")
+    rec.reset(seed=0)
+    plan = [
+        (1, 4),  # A right onto the button: door a opens
+        (3, 2),  # A left and B up into (0, 0): both are sent back (A keeps the door open)
+        (4, 1),  # B right: moves
+        (3, 4),  # A left: free, leaves the button, door a closes
+    ]
+    for a0, a1 in plan:
+        rec.step({"agent_0": a0, "agent_1": a1})
+    rec.close()
+    rrd = Rrd(tmp_path / "b.rrd")
+    events = [(t, v[0]) for t, _, v in rrd.rows("/events", "TextLog:text")]
+    special = [e for e in events if "door" in e[1] or "collision" in e[1]]
+    assert special == [
+        (1, "door a opened"),
+        (2, "agent_0: collision, move left blocked"),
+        (2, "agent_1: collision, move up blocked"),
+        (4, "door a closed"),
+    ]
+    assert events[-1][1].startswith("episode 0 stopped (recording closed) after 4 steps")
+    rows = rrd.rows("/grid/map", "SegmentationImage:buffer")
+    assert [t for t, _, _ in rows] == [0, 1, 4]  # the map changes only with the door
+    door = [np.array(v, np.uint8).reshape(2, 4)[0, 2] for _, _, v in rows]
+    assert door == [2, 3, 2]  # closed, open, closed
+    pos = [v for _, _, v in rrd.rows("/grid/agents", "Points2D:positions")]
+    assert pos[-1] == [[0.5, 0.5], [1.5, 1.5]]
+
+
+def test_torchrl_actor_multi_agent(tmp_path):
+    torch = pytest.importorskip("torch")
+    tdnn = pytest.importorskip("tensordict.nn")
+
+    class Act(torch.nn.Module):
+        def forward(self, grid):  # [1, A, C, H, W] -> [1, A]
+            agent = torch.arange(grid.shape[1])
+            return ((grid.sum((2, 3, 4)).long() + 7 * agent) % 5).long()
+
+    actor = tdnn.TensorDictModule(
+        Act(), in_keys=[("agents", "grid")], out_keys=[("agents", "action")]
+    )
+    record("rad/ButtonsRooms-v0", actor, episodes=1, path=tmp_path / "a.rrd", seed=2)
+    record("rad/ButtonsRooms-v0", pz_policy, episodes=1, path=tmp_path / "b.rrd", seed=2)
+    a, b = Rrd(tmp_path / "a.rrd"), Rrd(tmp_path / "b.rrd")
+    key = ("/grid/agents", "Points2D:positions")
+    assert [v for _, _, v in a.rows(*key)] == [v for _, _, v in b.rows(*key)]
