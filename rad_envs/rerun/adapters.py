@@ -169,10 +169,6 @@ class Adapter:
         """
         raise NotImplementedError
 
-    def describe_action(self, action: Any) -> str:
-        """Text of an action, for event lines."""
-        return str(action)
-
 
 # --- LetterWorld -------------------------------------------------------------------------------
 
@@ -191,11 +187,10 @@ class LetterAdapter(Adapter):
         n_letters: int,
         grid_size: int,
     ) -> None:
-        from rad_envs.envs.letter import ACTION_DELTAS, ACTIONS, LETTERS, _palette
+        from rad_envs.envs.letter import ACTION_DELTAS, LETTERS, _palette
 
         self._maps, self._position = maps, position
         self._deltas = np.array(ACTION_DELTAS)
-        self._actions = ACTIONS
         self.env_name = "RadLetter-v0"
         self.agents = ("agent",)
         self.task_names = ("task",)
@@ -255,10 +250,6 @@ class LetterAdapter(Adapter):
             labels=(label,),
             values={"action": a},
         )
-
-    def describe_action(self, action: Any) -> str:
-        """The action's name (up, down, left, right)."""
-        return self._actions[int(action)]
 
 
 # --- buttons and rooms (RadToken-v0 and the PettingZoo env) --------------------------------------
@@ -416,10 +407,6 @@ class ButtonsAdapter(Adapter):
             events=events,
             values=values,
         )
-
-    def describe_action(self, action: Any) -> str:
-        """The action's name (down, right, up, left, noop)."""
-        return self._action_names[int(action)]
 
 
 # --- the bisimulation game ----------------------------------------------------------------------

@@ -14,8 +14,8 @@
 //! - **Tasks.** Current DFA tasks live in a [`DfaBatch`](crate::dfa::batch::DfaBatch) in canonical
 //!   form and are progressed by one label per step; the task observation is a copy of the row.
 
-pub mod letter;
 pub mod buttons;
+pub mod letter;
 
 /// When a vector env resets an env whose episode ended (Gymnasium's `AutoresetMode`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
