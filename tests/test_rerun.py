@@ -272,6 +272,26 @@ def test_vector_recorder_follows_one_env_in_every_autoreset_mode(tmp_path, mode)
     check_letter(rrd, episodes)
 
 
+def test_vector_recorder_over_sync_vector_env(tmp_path):
+    n_steps, seed = 120, 4
+    actions = np.random.default_rng(3).integers(0, 4, (n_steps, 2))
+    sync = gym.make_vec("RadLetter-v0", num_envs=2, vectorization_mode="sync")
+    env = RerunVectorRecorder(sync, tmp_path / "sync.rrd", index=1)
+    env.reset(seed=seed)
+    used, ended = [], False
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if not ended:
+            used.append(int(a[1]))
+        ended = bool(term[1] or trunc[1])
+    env.close()
+    # SyncVectorEnv seeds its env i with seed + i.
+    episodes = letter_episodes(None, 10**6, seed + 1, steps=iter(used))
+    if not episodes[-1]["actions"]:
+        episodes.pop()
+    check_letter(Rrd(tmp_path / "sync.rrd"), episodes)
+
+
 def test_gym_wrapper_max_episodes_and_close(tmp_path):
     path = tmp_path / "w.rrd"
     env = RerunRecorder(gym.make("RadLetter-v0"), path, max_episodes=2)

@@ -20,6 +20,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 #: ``(class id, name, (r, g, b))``: one entry of the map's annotation context.
@@ -472,12 +473,18 @@ _ADAPTERS: list[tuple[str, str, Callable[[Any, int | None], Adapter]]] = [
 
 
 def adapter_for(env: Any, index: int | None = None) -> Adapter:
-    """The adapter of ``env`` (wrappers are looked through); ``index``: env of a vector env.
+    """The adapter of ``env`` (wrappers are looked through); ``index`` picks a vector env's env.
+
+    Vector envs: the rad_envs native ones, or a ``SyncVectorEnv`` of rad_envs envs.
 
     Raises:
         TypeError: For an env that no adapter knows (the message lists those known).
     """
     base = getattr(env, "unwrapped", env)
+    if index is not None and isinstance(base, gym.vector.SyncVectorEnv | gym.vector.AsyncVectorEnv):
+        if isinstance(base, gym.vector.AsyncVectorEnv):
+            raise TypeError("env: an AsyncVectorEnv's envs live in other processes; use sync")
+        return adapter_for(base.envs[index])  # its sub-env holds the state
     for module, name, factory in _ADAPTERS:
         mod = sys.modules.get(module)
         cls = getattr(mod, name, None) if mod is not None else None

@@ -124,20 +124,35 @@ class _InfoRow(Mapping):
     def __init__(self, infos: Mapping, i: int) -> None:
         self._infos, self._i = infos, i
 
-    def __getitem__(self, key: str) -> Any:
-        if key.startswith("_"):
-            raise KeyError(key)
-        v = self._infos[key]
-        mask = self._infos.get(f"_{key}")
+    def get(self, key: str, default: Any = None) -> Any:
+        """The value of ``key`` for env ``i``, or ``default`` where its mask is False."""
+        infos = self._infos
+        if key.startswith("_") or key not in infos:
+            return default
+        mask = infos.get("_" + key)
         if mask is not None and not mask[self._i]:
-            raise KeyError(key)
+            return default
+        v = infos[key]
         return _InfoRow(v, self._i) if isinstance(v, Mapping) else v[self._i]
 
+    def __getitem__(self, key: str) -> Any:
+        missing = object()
+        v = self.get(key, missing)
+        if v is missing:
+            raise KeyError(key)
+        return v
+
+    def __contains__(self, key: object) -> bool:
+        return isinstance(key, str) and self.get(key, _MISSING) is not _MISSING
+
     def __iter__(self):
-        return (k for k in self._infos if not k.startswith("_") and k in self)
+        return (k for k in self._infos if k in self)
 
     def __len__(self) -> int:
         return sum(1 for _ in self)
+
+
+_MISSING = object()
 
 
 def _row(tree: Any, i: int) -> Any:
@@ -208,7 +223,7 @@ class RerunVectorRecorder(VectorWrapper):
             rec.begin(self.adapter.start(_row(obs, i), _info_row(infos, i)))
             return obs, rewards, terminations, truncations, infos
         term, trunc = bool(terminations[i]), bool(truncations[i])
-        action = np.asarray(actions)[i]
+        action = actions[i] if isinstance(actions, np.ndarray) else np.asarray(actions)[i]
         if rec.recording:
             if (term or trunc) and self.autoreset_mode == AutoresetMode.SAME_STEP:
                 final_obs = infos["final_obs"][i]
