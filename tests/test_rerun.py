@@ -292,6 +292,22 @@ def test_vector_recorder_over_sync_vector_env(tmp_path):
     check_letter(Rrd(tmp_path / "sync.rrd"), episodes)
 
 
+def test_every_other_episode(tmp_path):
+    path = tmp_path / "every.rrd"
+    summaries = record("RadLetter-v0", grid_policy, episodes=5, path=path, seed=6, every=2)
+    assert [s.index for s in summaries] == [0, 2, 4]
+    episodes = letter_episodes(grid_policy, 5, seed=6)
+    rrd = Rrd(path)
+    pos = rrd.per_episode("/grid/agents", "Points2D:positions")
+    assert sorted(pos) == [0, 2, 4]
+    for k in (0, 2, 4):
+        assert pos[k] == [[[c + 0.5, r + 0.5]] for r, c in episodes[k]["pos"]]
+    frames = sum(len(episodes[k]["pos"]) for k in (0, 2, 4))
+    assert [t for t, _, _ in rrd.rows("/state", "t")] == list(range(frames))
+    returns = rrd.rows("/summary/return", "Scalars:scalars", "episode")
+    assert [t for t, _, _ in returns] == [0, 2, 4]
+
+
 def test_gym_wrapper_max_episodes_and_close(tmp_path):
     path = tmp_path / "w.rrd"
     env = RerunRecorder(gym.make("RadLetter-v0"), path, max_episodes=2)

@@ -51,6 +51,7 @@ from __future__ import annotations
 import os
 import uuid
 from collections import defaultdict, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -647,6 +648,8 @@ class Recording:
         application_id: The rerun application id of a new stream.
         recording_id: Its recording id (default: a random one).
         max_episodes: Record at most this many episodes (later ones are ignored).
+        every: Record one episode in ``every`` (episodes 0, every, 2 every, ...; the others
+            cost the wrapper's bookkeeping only). Episode indices count every episode.
         flush_steps: Send finished episodes to rerun once this many frames are buffered (and
             on :meth:`flush` / :meth:`close`); more means fewer, larger chunks.
         description: Extra text for the recording's ``about`` document (policy, seed, ...).
@@ -666,16 +669,24 @@ class Recording:
         application_id: str = "rad_envs",
         recording_id: str | None = None,
         max_episodes: int | None = None,
+        every: int = 1,
         flush_steps: int = 4096,
         description: str = "",
     ) -> None:
         if (path is None) == (stream is None):
             raise ValueError("path, stream: give exactly one of a file path and a rerun stream")
-        for name, value in (("max_episodes", max_episodes), ("flush_steps", flush_steps)):
+        counts = (
+            ("max_episodes", max_episodes, 0),
+            ("every", every, 1),
+            ("flush_steps", flush_steps, 0),
+        )
+        for name, value, low in counts:
             if value is None and name == "max_episodes":
                 continue
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-                raise ValueError(f"{name}: expected an int >= 0, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+                raise ValueError(f"{name}: expected an int >= {low}, got {value!r}")
+        self.every = int(every)
+        self._seen = 0
         self.adapter = adapter
         self.path = None if path is None else Path(path)
         self.max_episodes = max_episodes
@@ -738,23 +749,28 @@ class Recording:
 
     @property
     def n_episodes(self) -> int:
-        """Episodes begun so far (the one being recorded included)."""
+        """Episodes recorded so far (the one being recorded included)."""
         return self._started
 
-    def begin(self, frame: Frame, note: str = "") -> bool:
-        """Starts the next episode with the frame of its reset; an episode still open is ended
-        first. Returns False (and records nothing) once ``max_episodes`` are recorded.
+    def begin(self, frame: Frame | Callable[[], Frame], note: str = "") -> bool:
+        """Starts the next episode with the frame of its reset (or a function making it, called
+        only if the episode is recorded); an episode still open is ended first.
+
+        Returns False (and records nothing) for episodes left out by ``every`` and once
+        ``max_episodes`` are recorded.
         """  # noqa: D205
         if self._closed:
             raise RuntimeError("recording: already closed")
         if self._episode is not None:
             self.end(False, False, outcome="cut short by a reset")
-        if self.max_episodes is not None and self._started >= self.max_episodes:
+        k = self._seen
+        self._seen += 1
+        if k % self.every or (self.max_episodes is not None and self._started >= self.max_episodes):
             return False
-        about = f"episode {self._started}: start" + (f" ({note})" if note else "")
-        self._episode = _Episode(
-            self._started, self._frames, self.adapter, self._texts, frame, about
-        )
+        if callable(frame):
+            frame = frame()
+        about = f"episode {k}: start" + (f" ({note})" if note else "")
+        self._episode = _Episode(k, self._frames, self.adapter, self._texts, frame, about)
         self._started += 1
         return True
 

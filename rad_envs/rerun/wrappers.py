@@ -77,7 +77,7 @@ class RerunRecorder(gym.Wrapper):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Resets the env and starts an episode of the recording."""
         obs, info = self.env.reset(seed=seed, options=options)
-        self.recording.begin(self.adapter.start(obs, info), _note(seed))
+        self.recording.begin(lambda: self.adapter.start(obs, info), _note(seed))
         return obs, info
 
     def step(self, action: Any):
@@ -208,8 +208,10 @@ class RerunVectorRecorder(VectorWrapper):
         mask = (options or {}).get("reset_mask")
         if mask is None or bool(mask[self.index]):
             s = seed[self.index] if isinstance(seed, list | tuple) else seed
-            frame = self.adapter.start(_row(obs, self.index), _info_row(infos, self.index))
-            self.recording.begin(frame, _note(s))
+            i = self.index
+            self.recording.begin(
+                lambda: self.adapter.start(_row(obs, i), _info_row(infos, i)), _note(s)
+            )
             self._ended = False
         return obs, infos
 
@@ -220,7 +222,7 @@ class RerunVectorRecorder(VectorWrapper):
         if self._ended and self.autoreset_mode == AutoresetMode.NEXT_STEP:
             # This step reset env i instead of moving it.
             self._ended = False
-            rec.begin(self.adapter.start(_row(obs, i), _info_row(infos, i)))
+            rec.begin(lambda: self.adapter.start(_row(obs, i), _info_row(infos, i)))
             return obs, rewards, terminations, truncations, infos
         term, trunc = bool(terminations[i]), bool(truncations[i])
         action = actions[i] if isinstance(actions, np.ndarray) else np.asarray(actions)[i]
@@ -240,7 +242,7 @@ class RerunVectorRecorder(VectorWrapper):
             self._ended = True
             if self.autoreset_mode == AutoresetMode.SAME_STEP:
                 self._ended = False
-                rec.begin(self.adapter.start(_row(obs, i), {}))
+                rec.begin(lambda: self.adapter.start(_row(obs, i), {}))
         return obs, rewards, terminations, truncations, infos
 
     def close(self, **kwargs: Any) -> None:
@@ -300,7 +302,7 @@ class RerunParallelRecorder(_ParallelBase):
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Resets the env and starts an episode."""
         obs, infos = self.env.reset(seed=seed, options=options)
-        self.recording.begin(self.adapter.start(obs, infos), _note(seed))
+        self.recording.begin(lambda: self.adapter.start(obs, infos), _note(seed))
         return obs, infos
 
     def step(self, actions: dict):
