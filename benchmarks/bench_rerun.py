@@ -2,25 +2,28 @@
 
 Run from the repository root (``make build-inplace`` first):
 
-    python benchmarks/bench_rerun.py                        # num_envs 1 256 1024, 20000 steps
-    python benchmarks/bench_rerun.py --sizes 1024 --steps 50000 --repeats 5
+    python benchmarks/bench_rerun.py                        # the default table, about 2 minutes
+    python benchmarks/bench_rerun.py --envs RadLetter-v0 --sizes 1024 --steps 50000 --repeats 5
 
-For each ``num_envs`` it times the same loop of random ``RadLetter-v0`` steps (actions drawn
-beforehand, NEXT_STEP autoreset, the native ``LetterVectorEnv``) three ways, interleaved and
-repeated (the median is reported):
+For each env and ``num_envs`` it times the same loop of random steps (actions drawn beforehand,
+NEXT_STEP autoreset, the native vector env of ``gymnasium.make_vec``) three ways, interleaved
+and repeated (the median is reported):
 
-- **unrecorded**: the bare vector env (the baseline of every ratio);
-- **recorded**: wrapped in ``RerunVectorRecorder(index=0)`` writing an ``.rrd`` file, ``close()``
-  (sending the last episodes and completing the file) included in the time;
-- **exhausted**: the same wrapper with ``max_episodes=5``, i.e. the cost left once a recorder has
-  stopped recording (the wrapper's own bookkeeping).
+- **unrecorded**: the bare vector env, the baseline of every ratio;
+- **recorded**: wrapped in ``RerunVectorRecorder(index=0)`` writing an ``.rrd`` file, with
+  ``close()`` (sending the last episodes and completing the file) inside the time;
+- **exhausted**: the same wrapper with ``max_episodes=5``: the cost left once a recorder has
+  stopped recording (its bookkeeping), which is also the cost of the episodes ``every=N`` skips.
+
+``--parallel`` adds the PettingZoo buttons-and-rooms env (one world, every agent recorded by
+``RerunParallelRecorder``) against the same loop unrecorded.
 
 Times are CPU time of the whole process (``time.process_time``: the loop plus rerun's writer
 threads), which a busy shared machine disturbs far less than wall time; wall times are given
-too. A warm-up recording runs first, so rerun's one-time costs (first use of each archetype, about
-50 ms; importing rerun, about 0.5 s) are left out and reported separately. Everything is pinned
-to one CPU (``os.sched_setaffinity``; rerun's writer threads inherit it, so their encoding and
-compression count in the time) with ``RAYON_NUM_THREADS=1``.
+too. A warm-up recording runs first, so rerun's one-time costs (importing it, the first use of
+each archetype) are left out and reported separately. Everything is pinned to one CPU
+(``os.sched_setaffinity``; rerun's threads inherit it, so their encoding and compression count)
+with ``RAYON_NUM_THREADS=1``.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import argparse
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -42,10 +46,12 @@ sys.path.insert(0, str(ROOT.parent))  # this checkout's rad_envs, not an install
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
-import rad_envs  # noqa: E402, F401  (registers RadLetter-v0)
+import rad_envs  # noqa: E402, F401  (registers the ids)
+
+N_ACTIONS = {"RadLetter-v0": 4, "RadBisim-v0": 10}
 
 
-def loop(env, actions: np.ndarray, close: bool) -> tuple[float, float]:
+def loop(env, actions, close: bool) -> tuple[float, float]:
     """(CPU seconds of the process, wall seconds) for reset + every step (+ close)."""
     c0, t0 = time.process_time(), time.perf_counter()
     env.reset(seed=0)
@@ -56,67 +62,111 @@ def loop(env, actions: np.ndarray, close: bool) -> tuple[float, float]:
     return time.process_time() - c0, time.perf_counter() - t0
 
 
+def parallel_loop(env, actions, close: bool) -> tuple[float, float]:
+    """The same for a PettingZoo parallel env: ``actions[t]`` is a dict, reset when done."""
+    c0, t0 = time.process_time(), time.perf_counter()
+    env.reset(seed=0)
+    for a in actions:
+        if not env.agents:
+            env.reset()
+        env.step(a)
+    if close:
+        env.close()
+    return time.process_time() - c0, time.perf_counter() - t0
+
+
+def median_us(runs: list, i: int, steps: int) -> float:
+    return statistics.median(r[i] for r in runs) / steps * 1e6
+
+
+def row(label: str, base: list, rec: list, done: list, steps: int, kib: float) -> str:
+    b, rc = median_us(base, 0, steps), median_us(rec, 0, steps)
+    d = median_us(done, 0, steps) - b if done else float("nan")
+    bw, rw = median_us(base, 1, steps), median_us(rec, 1, steps)
+    return (
+        f"| {label} | {b:.1f} | {rc:.1f} | {rc - b:.1f} | {rc / b:.2f} | {d:.1f} | "
+        f"{bw:.1f}, {rw:.1f} | {kib:.0f} |"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--envs", nargs="+", default=["RadLetter-v0", "RadBisim-v0"])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 256, 1024])
-    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--steps", type=int, default=10000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--parallel", action="store_true", help="also the PettingZoo env")
     parser.add_argument("--cpu", type=int, default=0, help="the CPU to pin to")
     args = parser.parse_args()
     os.sched_setaffinity(0, {args.cpu})
 
     t0 = time.perf_counter()
-    from rad_envs.rerun import RerunVectorRecorder
+    from rad_envs.rerun import RerunParallelRecorder, RerunVectorRecorder
 
     import_s = time.perf_counter() - t0
     tmp = Path(tempfile.mkdtemp(prefix="bench_rerun_"))
     rng = np.random.default_rng(0)
+    warm_s = 0.0
+    for env_id in args.envs:  # warm-up: rerun's first use of each archetype and the file sink
+        warm = RerunVectorRecorder(gym.make_vec(env_id, num_envs=1), tmp / "warm.rrd")
+        w0 = time.perf_counter()
+        loop(warm, rng.integers(0, N_ACTIONS[env_id], (2000, 1)), close=True)
+        warm_s += time.perf_counter() - w0
 
-    # Warm-up: rerun's first use of each archetype and of the file sink.
-    warm = RerunVectorRecorder(gym.make_vec("RadLetter-v0", num_envs=1), tmp / "warm.rrd")
-    w0 = time.perf_counter()
-    loop(warm, rng.integers(0, 4, (2000, 1)), close=True)
-    warm_s = time.perf_counter() - w0
-
-    print(f"# {platform.node()} {platform.machine()}, {os.cpu_count()} CPUs, pinned to CPU "
-          f"{args.cpu}; python {platform.python_version()}; {args.steps} steps, median of "
-          f"{args.repeats}")  # fmt: skip
-    print(f"# import rad_envs.rerun: {import_s:.2f} s; warm-up recording of 2000 steps: "
-          f"{warm_s:.2f} s (one-time costs included)")  # fmt: skip
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
+    ).stdout.strip()
     print(
-        "| num_envs | unrecorded µs/step | recorded µs/step | overhead µs/step | recorded / "
-        "unrecorded | exhausted overhead µs/step | wall: unrecorded, recorded µs/step | "
-        "file KiB per 1000 frames |"
+        f"# {platform.node()} {platform.machine()}, {os.cpu_count()} CPUs, pinned to CPU "
+        f"{args.cpu}; load average {os.getloadavg()[0]:.1f}; python "
+        f"{platform.python_version()}; commit {commit}; {args.steps} steps, median of "
+        f"{args.repeats}"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for n in args.sizes:
-        actions = rng.integers(0, 4, (args.steps, n))
-        base, rec, done = [], [], []
-        frames = size = 0
+    print(
+        f"# import rad_envs.rerun: {import_s:.2f} s; warm-up recordings (2000 steps per env): "
+        f"{warm_s:.2f} s, one-time costs included"
+    )
+    print(
+        "| env, num_envs | unrecorded µs/step | recorded µs/step | overhead µs/step | "
+        "recorded / unrecorded | exhausted overhead µs/step | wall µs/step: unrecorded, "
+        "recorded | file KiB per 1000 frames |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for env_id in args.envs:
+        for n in args.sizes:
+            actions = rng.integers(0, N_ACTIONS[env_id], (args.steps, n))
+            base, rec, done = [], [], []
+            kib = 0.0
+            for r in range(args.repeats):
+                base.append(loop(gym.make_vec(env_id, num_envs=n), actions, close=False))
+                path = tmp / f"{env_id}_{n}_{r}.rrd"
+                env = RerunVectorRecorder(gym.make_vec(env_id, num_envs=n), path)
+                rec.append(loop(env, actions, close=True))
+                frames = sum(s.length + 1 for s in env.recording.summaries)
+                kib = path.stat().st_size / 1024 / frames * 1000
+                path.unlink()
+                path = tmp / f"{env_id}_{n}_{r}_x.rrd"
+                env = RerunVectorRecorder(gym.make_vec(env_id, num_envs=n), path, max_episodes=5)
+                done.append(loop(env, actions, close=True))
+                path.unlink()
+            print(row(f"{env_id}, {n}", base, rec, done, args.steps, kib))
+    if args.parallel:
+        import rad_envs.pettingzoo.buttons_rooms_v0 as pz
+
+        agents = pz.parallel_env().possible_agents
+        picks = rng.integers(0, 5, (args.steps, len(agents)))
+        actions = [dict(zip(agents, p.tolist(), strict=True)) for p in picks]
+        base, rec = [], []
+        kib = 0.0
         for r in range(args.repeats):
-            base.append(loop(gym.make_vec("RadLetter-v0", num_envs=n), actions, close=False))
-            path = tmp / f"n{n}_{r}.rrd"
-            env = RerunVectorRecorder(gym.make_vec("RadLetter-v0", num_envs=n), path)
-            rec.append(loop(env, actions, close=True))
+            base.append(parallel_loop(pz.parallel_env(), actions, close=False))
+            path = tmp / f"pz_{r}.rrd"
+            env = RerunParallelRecorder(pz.parallel_env(), path)
+            rec.append(parallel_loop(env, actions, close=True))
             frames = sum(s.length + 1 for s in env.recording.summaries)
-            size = path.stat().st_size
+            kib = path.stat().st_size / 1024 / frames * 1000
             path.unlink()
-            path = tmp / f"n{n}_{r}_x.rrd"
-            env = RerunVectorRecorder(
-                gym.make_vec("RadLetter-v0", num_envs=n), path, max_episodes=5
-            )
-            done.append(loop(env, actions, close=True))
-            path.unlink()
-
-        def per_step(runs: list, i: int) -> float:
-            return statistics.median(r[i] for r in runs) / args.steps * 1e6
-
-        b, rc, d = (per_step(x, 0) for x in (base, rec, done))
-        bw, rw = per_step(base, 1), per_step(rec, 1)
-        print(
-            f"| {n} | {b:.1f} | {rc:.1f} | {rc - b:.1f} | {rc / b:.2f} | {d - b:.1f} | "
-            f"{bw:.1f}, {rw:.1f} | {size / 1024 / frames * 1000:.0f} |"
-        )
+        print(row("buttons_rooms_v0 (2 agents), 1 world", base, rec, [], args.steps, kib))
 
 
 if __name__ == "__main__":

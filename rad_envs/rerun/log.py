@@ -69,6 +69,7 @@ _RED = (210, 60, 60)
 _ORANGE = (255, 150, 0)
 _EDGE_NODE = (110, 110, 110)
 _R_STATE, _R_CURRENT, _R_EDGE = 12.0, 18.0, 3.0
+_PALETTE = np.array([_GREY, _GREEN, _RED, _EDGE_NODE], np.uint8)  # node kinds 0..3
 _STRIPS_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
 
 
@@ -92,31 +93,40 @@ def task_paths(adapter: Adapter) -> list[str]:
 
 
 class _Graph:
-    """One DFA drawn as a graph: node ids, labels, fixed positions, edges, state kinds."""
+    """One DFA drawn as a graph: node ids, labels, fixed positions, edges, state kinds.
+
+    Node ``q`` (``q < n_states``) is state ``q``; the nodes after the states carry the tokens of
+    one edge each. A graph depends on the DFA alone, so recordings reuse it across episodes.
+    """
 
     def __init__(self, task: Task, names: tuple[str, ...]) -> None:
         trans = np.asarray(task.transitions).tolist()
         acc = [bool(x) for x in task.accepting]
         n = len(acc)
         self.transitions, self.accepting, self.n_states = trans, acc, n
-        # States that can still reach an accepting one; the others reject every word.
+        targets = [sorted(set(row) - {q}) for q, row in enumerate(trans)]  # self-loops aside
+        # States that can still reach an accepting one (backwards from them); the others
+        # reject every word.
+        preds: list[list[int]] = [[] for _ in range(n)]
+        for q, ts in enumerate(targets):
+            for t in ts:
+                preds[t].append(q)
         live = acc[:]
-        grown = True
-        while grown:
-            grown = False
-            for q in range(n):
-                if not live[q] and any(live[t] for t in trans[q]):
-                    live[q] = grown = True
+        stack = [q for q in range(n) if acc[q]]
+        while stack:
+            for q in preds[stack.pop()]:
+                if not live[q]:
+                    live[q] = True
+                    stack.append(q)
         self.rejecting = [not x for x in live]
-        # States reachable from each state: the observed (progressed) DFA must have this many.
-        self.reach = [self._reach(q) for q in range(n)]
+        self._reach: dict[int, int] = {}
         # Layout: breadth-first layers from the start state, left to right.
         depth = [-1] * n
         depth[0] = 0
         queue = deque([0])
         while queue:
             q = queue.popleft()
-            for t in trans[q]:
+            for t in targets[q]:
                 if depth[t] < 0:
                     depth[t] = depth[q] + 1
                     queue.append(t)
@@ -132,40 +142,48 @@ class _Graph:
             f"{q} accept" if acc[q] else (f"{q} reject" if self.rejecting[q] else str(q))
             for q in range(n)
         ]
-        colours = [_GREEN if acc[q] else (_RED if self.rejecting[q] else _GREY) for q in range(n)]
-        radii = [_R_STATE] * n
-        self.edges: list[tuple[str, str]] = []
-        points = list(pos)
-        for q in range(n):
-            by_target: dict[int, list[int]] = defaultdict(list)
-            for a, t in enumerate(trans[q]):
-                if t != q:
-                    by_target[t].append(a)
-            for t, tokens in sorted(by_target.items()):
-                (x0, y0), (x1, y1) = pos[q], pos[t]
+        kinds = [1 if acc[q] else (2 if self.rejecting[q] else 0) for q in range(n)]
+        firsts: list[str] = []
+        seconds: list[str] = []
+        points = [x for p in pos for x in p]  # flat: numpy converts it much faster
+        for q, ts in enumerate(targets):
+            row = trans[q]
+            x0, y0 = pos[q]
+            for t in ts:
+                x1, y1 = pos[t]
                 dx, dy = x1 - x0, y1 - y0
                 norm = (dx * dx + dy * dy) ** 0.5 or 1.0
                 # The label node sits beside the midpoint, so opposite edges stay apart.
-                points.append(((x0 + x1) / 2 - 14.0 * dy / norm, (y0 + y1) / 2 + 14.0 * dx / norm))
+                points += ((x0 + x1) / 2 - 14.0 * dy / norm, (y0 + y1) / 2 + 14.0 * dx / norm)
                 eid = f"e{q}_{t}"
                 ids.append(eid)
-                labels.append(_tokens_text(tokens, names))
-                colours.append(_EDGE_NODE)
-                radii.append(_R_EDGE)
-                self.edges += [(f"q{q}", eid), (eid, f"q{t}")]
+                labels.append(_tokens_text([a for a, x in enumerate(row) if x == t], names))
+                firsts += (ids[q], eid)
+                seconds += (eid, ids[t])
+        m = len(ids)
         self.node_ids, self.node_labels = ids, labels
+        self.edges = (firsts, seconds)
+        self.n_edges = len(firsts)
         self.positions = np.array(points, np.float32).reshape(-1, 2)
-        self._colours = np.array(colours, np.uint8)
-        self._radii = np.array(radii, np.float32)
+        self.colours = _PALETTE[kinds + [3] * (m - n)]
+        self.radii = np.full(m, _R_EDGE, np.float32)
+        self.radii[:n] = _R_STATE
+        # Per node: a state that is accepted or rejected (not drawn orange when current).
+        self.decided = np.zeros(m, bool)
+        self.decided[:n] = [x or y for x, y in zip(acc, self.rejecting, strict=True)]
 
-    def _reach(self, q: int) -> int:
-        seen, stack = {q}, [q]
-        while stack:
-            for t in self.transitions[stack.pop()]:
-                if t not in seen:
-                    seen.add(t)
-                    stack.append(t)
-        return len(seen)
+    def reach(self, q: int) -> int:
+        """Number of states reachable from ``q``: the observed progressed DFA's size."""
+        r = self._reach.get(q)
+        if r is None:
+            seen, stack = {q}, [q]
+            while stack:
+                for t in self.transitions[stack.pop()]:
+                    if t not in seen:
+                        seen.add(t)
+                        stack.append(t)
+            r = self._reach[q] = len(seen)
+        return r
 
     def shortest_accepted(self, q: int) -> list[int] | None:
         """A shortest word leading from ``q`` to an accepting state (None: there is none)."""
@@ -185,32 +203,43 @@ class _Graph:
                     queue.append(t)
         return None
 
-    def row(self, current: int) -> tuple[np.ndarray, np.ndarray]:
-        """Colours and radii of the nodes with ``current`` highlighted."""
-        colours, radii = self._colours.copy(), self._radii.copy()
-        if not (self.accepting[current] or self.rejecting[current]):
-            colours[current] = _ORANGE
-        radii[current] = _R_CURRENT
-        return colours, radii
+
+class _Graphs:
+    """The graphs of the DFAs seen so far, by DFA (bounded; tasks often repeat)."""
+
+    def __init__(self, names: tuple[str, ...], size: int = 4096) -> None:
+        self.names, self.size = names, size
+        self._cache: dict[tuple, _Graph] = {}
+
+    def __call__(self, task: Task) -> _Graph:
+        trans, acc = np.asarray(task.transitions), np.asarray(task.accepting)
+        key = (trans.shape, trans.tobytes(), acc.tobytes())
+        g = self._cache.get(key)
+        if g is None:
+            if len(self._cache) >= self.size:
+                self._cache.clear()
+            g = self._cache[key] = _Graph(task, self.names)
+        return g
 
 
 class _Track:
     """The current state of one task in its episode-start DFA, frame by frame."""
 
-    def __init__(self, name: str, path: str, names: tuple[str, ...], task: Task) -> None:
-        self.name, self.path, self.names = name, path, names
-        self.graphs: list[tuple[int, _Graph]] = [(0, _Graph(task, names))]  # (t, graph)
-        self.rows: list[tuple[int, int]] = [(0, 0)]  # (graph index, state) per frame
-        self.graph = self.graphs[0][1]
+    def __init__(self, name: str, path: str, graphs: _Graphs, task: Task) -> None:
+        self.name, self.path, self._graphs = name, path, graphs
+        self.graph = graphs(task)
+        self.graphs: list[tuple[int, _Graph]] = [(0, self.graph)]  # (t, graph) as drawn
+        self.gi: list[int] = [0]  # per frame: index into `graphs`
+        self.qs: list[int] = [0]  # per frame: the current state
         self.state = 0
 
     def advance(self, t: int, token: int, seen: Task | None, events: list) -> None:
         g, q = self.graph, self.state
-        if token >= 0 and not (g.accepting[q] or g.rejecting[q]):
+        if token >= 0 and not g.decided[q]:
             q = g.transitions[q][token]
-        if seen is not None and seen.n_states != g.reach[q]:
+        if seen is not None and seen.n_states != g.reach(q):
             # The env changed the task some other way: draw what it shows from now on.
-            g = _Graph(seen, self.names)
+            g = self._graphs(seen)
             self.graphs.append((t, g))
             self.graph, q = g, 0
             events.append(("WARN", f"{self.name}: task redrawn from the observation"))
@@ -220,41 +249,13 @@ class _Track:
             elif g.rejecting[q]:
                 events.append(("WARN", f"{self.name}: rejected"))
             else:
+                left = g.reach(q)
                 events.append(
-                    (
-                        "INFO",
-                        f"{self.name}: progressed {self.state} -> {q} ({g.reach[q]} states left)",
-                    )
+                    ("INFO", f"{self.name}: progressed {self.state} -> {q} ({left} states left)")
                 )
         self.state = q
-        self.rows.append((len(self.graphs) - 1, q))
-
-    def state_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Node colours and radii of every frame (the current state highlighted), and the
-        number of nodes per frame.
-        """  # noqa: D205
-        gi, q = (np.array(x) for x in zip(*self.rows, strict=True))
-        colours, radii, counts = [], [], np.zeros(len(gi), np.int64)
-        for i, (_, g) in enumerate(self.graphs):
-            frames = np.flatnonzero(gi == i)
-            if not len(frames):
-                continue
-            m, f = len(g.node_ids), len(frames)
-            c = np.tile(g._colours, (f, 1, 1))
-            r = np.tile(g._radii, (f, 1))
-            cur = q[frames]
-            open_ = ~(np.array(g.accepting)[cur] | np.array(g.rejecting)[cur])
-            c[np.arange(f)[open_], cur[open_]] = _ORANGE
-            r[np.arange(f), cur] = _R_CURRENT
-            colours.append((frames, c.reshape(-1, 3)))
-            radii.append(r.reshape(-1))
-            counts[frames] = m
-        # Graphs only follow one another, so frames of graph i come before those of i + 1.
-        return (
-            np.concatenate([c for _, c in colours]),
-            np.concatenate(radii),
-            counts,
-        )
+        self.gi.append(len(self.graphs) - 1)
+        self.qs.append(q)
 
     @property
     def outcome(self) -> str:
@@ -277,6 +278,9 @@ class EpisodeSummary:
     truncated: bool
     outcomes: dict[str, str] = field(default_factory=dict)
     first_step: int = 0
+
+
+_EDGES_TYPE = rr.components.GraphEdgeBatch._ARROW_DATATYPE
 
 
 class _Rows:
@@ -306,6 +310,14 @@ class _Rows:
         for k, parts in self.fields.items():
             if k == "strips":
                 cols[k] = _strips_array(parts)
+            elif k == "edges":  # (firsts, seconds) blocks; rerun's own conversion is slow
+                cols[k] = pa.StructArray.from_arrays(
+                    [
+                        pa.array([x for f, _ in parts for x in f], pa.utf8()),
+                        pa.array([x for _, s in parts for x in s], pa.utf8()),
+                    ],
+                    fields=list(_EDGES_TYPE),
+                )
             elif isinstance(parts[0], list):
                 cols[k] = [x for p in parts for x in p]
             else:
@@ -345,23 +357,25 @@ class _Texts:
     def __init__(self, adapter: Adapter) -> None:
         names, tokens = adapter.agents, adapter.token_names
         # reads[j, token]: the event line; points[j, label + 1]: agent j's point label.
-        self.reads = np.array([[f"{a} read {t}" for t in tokens] for a in names], object)
-        self.points = np.array([[a] + [f"{a}: {t}" for t in tokens] for a in names], object)
-        self.reads = self.reads.reshape(len(names), len(tokens))
-        self.points = self.points.reshape(len(names), len(tokens) + 1)
+        self.reads = np.array([[f"{a} read {t}" for t in tokens] for a in names], object).reshape(
+            len(names), len(tokens)
+        )
+        self.points = np.array(
+            [[a] + [f"{a}: {t}" for t in tokens] for a in names], object
+        ).reshape(len(names), len(tokens) + 1)
 
 
 class _Episode:
-    """One episode's frames until it is handed to the recording's rows."""
+    """One episode's frames, buffered until the recording sends it."""
 
     def __init__(
-        self, k: int, s0: int, adapter: Adapter, texts: _Texts, frame: Frame, about: str
+        self, k: int, s0: int, adapter: Adapter, graphs: _Graphs, frame: Frame, about: str
     ) -> None:
-        self.k, self.s0, self.adapter, self.texts = k, s0, adapter, texts
+        self.k, self.s0, self.adapter = k, s0, adapter
         if any(t is None for t in frame.tasks):
             raise ValueError("begin: every task must be observed at a reset")
         self.tracks = [
-            _Track(n, p, adapter.token_names, t)
+            _Track(n, p, graphs, t)
             for n, p, t in zip(adapter.task_names, task_paths(adapter), frame.tasks, strict=True)
         ]
         self.t = 0
@@ -369,67 +383,25 @@ class _Episode:
         for tr in self.tracks:
             word = tr.graph.shortest_accepted(0)
             plan = _word_text(word, adapter.token_names) if word is not None else "none"
-            self.events.append(
-                (
-                    0,
-                    "INFO",
-                    f"{tr.name}: {tr.graph.n_states} states, shortest accepted word: {plan}",
-                )
-            )
+            text = f"{tr.name}: {tr.graph.n_states} states, shortest accepted word: {plan}"
+            self.events.append((0, "INFO", text))
         self.grids: list[tuple[int, np.ndarray]] = []
         if frame.grid is not None:
             self.grids.append((0, frame.grid))
-        self.positions: list[np.ndarray] = []
-        self.labels: list[np.ndarray] = []
+        self.positions: list[Any] = []
+        self.labels: list[Any] = []
         if adapter.agents:
-            self.positions.append(np.asarray(frame.positions))
-            self.labels.append(np.asarray(frame.labels))
-        self.step_events: dict[int, list[tuple[str, str]]] = {}
-        self.rewards: list[np.ndarray] = []
-        self.values: list[dict[str, float]] = [{}]
+            self.positions.append(frame.positions)
+            self.labels.append(frame.labels)
+        self.step_events: list[tuple[int, str, str]] = []
+        self.rewards: list[Any] = []
+        self.values: list[dict[str, int]] = [{}]
         self.word: list[int] = []
         self.summary: EpisodeSummary | None = None
-
-    @property
-    def total(self) -> np.ndarray:
-        """The return so far, per reward stream."""
-        if not self.rewards:
-            return np.zeros(len(self.adapter.reward_names))
-        return np.sum(np.reshape(self.rewards, (len(self.rewards), -1)), axis=0)
-
-    def _all_events(self) -> tuple[list[int], list[str], list[str]]:
-        """Every event line in order (times, levels, texts): per step, the labels read, then
-        the others.
-        """  # noqa: D205
-        a = self.adapter
-        head = [(t, lvl, txt) for t, lvl, txt in self.events]
-        reads_t: np.ndarray = np.zeros(0, np.int64)
-        reads_txt: list[str] = []
-        if a.agents and self.t:
-            labels = np.reshape(self.labels[1:], (self.t, -1))
-            t, j = np.nonzero(labels >= 0)
-            reads_t = t + 1
-            reads_txt = self.texts.reads[j, labels[t, j]].tolist()
-        if not self.step_events:
-            ts = [t for t, _, _ in head] + reads_t.tolist()
-            levels = [lvl for _, lvl, _ in head] + ["INFO"] * len(reads_txt)
-            texts = [txt for _, _, txt in head] + reads_txt
-        else:
-            rows = [(t, 0, lvl, txt) for t, lvl, txt in head] + [
-                (t, 0, "INFO", txt) for t, txt in zip(reads_t.tolist(), reads_txt, strict=True)
-            ]
-            for t, evs in self.step_events.items():
-                rows.extend((t, 1, lvl, txt) for lvl, txt in evs)
-            rows.sort(key=lambda r: (r[0], r[1]))  # stable: reads before the other events
-            ts, _, levels, texts = (list(x) for x in zip(*rows, strict=True))
-        for t, lvl, txt in self.closing:
-            ts.append(t)
-            levels.append(lvl)
-            texts.append(txt)
-        return ts, levels, texts
+        self.end_text = ""
 
     def step(self, frame: Frame) -> None:
-        # The hot path of a recorded env: appends only (event texts are built in `emit`).
+        # The hot path of a recorded env: appends only (texts and arrays are built at send).
         self.t += 1
         t, a = self.t, self.adapter
         if a.agents:
@@ -439,7 +411,7 @@ class _Episode:
         for tr, token, seen in zip(self.tracks, frame.tokens, frame.tasks, strict=True):
             tr.advance(t, token, seen, ev)
         if ev:
-            self.step_events[t] = ev
+            self.step_events.extend((t, lvl, txt) for lvl, txt in ev)
         if frame.grid is not None:
             self.grids.append((t, frame.grid))
         self.rewards.append(frame.rewards)
@@ -447,129 +419,204 @@ class _Episode:
         if a.plays_word:
             self.word.append(int(frame.tokens[0]))
 
-    def finish(self, terminated: bool, truncated: bool, outcome: str) -> str:
-        a = self.adapter
-        end = f"episode {self.k} {outcome} after {self.t} steps; return " + ", ".join(
-            f"{x} {v:g}" for x, v in zip(a.reward_names, self.total, strict=True)
+    @property
+    def total(self) -> np.ndarray:
+        """The return so far, per reward stream."""
+        if not self.rewards:
+            return np.zeros(len(self.adapter.reward_names))
+        return np.sum(np.reshape(self.rewards, (len(self.rewards), -1)), axis=0)
+
+    def finish(self, terminated: bool, truncated: bool, outcome: str) -> None:
+        a, total = self.adapter, self.total
+        self.end_text = f"episode {self.k} {outcome} after {self.t} steps; return " + ", ".join(
+            f"{x} {v:g}" for x, v in zip(a.reward_names, total, strict=True)
         )
-        self.closing = [(self.t, "INFO", end)]
         self.summary = EpisodeSummary(
             index=self.k,
             length=self.t,
-            returns={n: float(v) for n, v in zip(a.reward_names, self.total, strict=True)},
+            returns={n: float(v) for n, v in zip(a.reward_names, total, strict=True)},
             terminated=terminated,
             truncated=truncated,
             outcomes={tr.name: tr.outcome for tr in self.tracks},
             first_step=self.s0,
         )
-        return end
 
     @property
     def frames(self) -> int:
         return self.t + 1
 
-    def emit(self, rows: Any, end: str) -> None:
-        """Adds this episode's rows to the recording's (``rows(path, archetype)``)."""
-        a, n, k = self.adapter, self.t + 1, self.k
-        frames = np.arange(self.s0, self.s0 + n)
-        at = (frames, np.full(n, k))
 
-        def index(ts: list[int]) -> tuple:
-            ts = np.asarray(ts, np.int64)
-            return (self.s0 + ts, np.full(len(ts), k))
+def _emit(eps: list[_Episode], rows: Any, texts: _Texts, a: Adapter) -> None:
+    """Adds the rows of finished episodes to ``rows(path, archetype, ...)``: every entity's
+    rows of all of them at once, so that the cost per episode stays small.
+    """  # noqa: D205
+    ns = np.array([ep.t + 1 for ep in eps])
+    n_rows = int(ns.sum())
+    first = np.cumsum(ns) - ns  # row of each episode's reset frame
+    of = np.repeat(np.arange(len(eps)), ns)  # episode of each row
+    t_in = np.arange(n_rows) - first[of]  # the step within its episode
+    s0 = np.array([ep.s0 for ep in eps])
+    ks = np.array([ep.k for ep in eps])
+    at = (s0[of] + t_in, ks[of])
+    stepped = t_in > 0
 
-        if a.grid_shape is not None and self.grids:
-            imgs = np.stack([g for _, g in self.grids]).reshape(len(self.grids), -1)
+    if a.grid_shape is not None:
+        grids = [(ep.s0 + t, ep.k, g) for ep in eps for t, g in ep.grids]
+        if grids:
+            ts, es, imgs = zip(*grids, strict=True)
             rows("grid/map", rr.SegmentationImage).add(
-                index([t for t, _ in self.grids]), buffer=imgs
+                (ts, es), buffer=np.stack(imgs).reshape(len(imgs), -1)
             )
-        if a.agents:
-            self._emit_agents(rows, at)
-        for tr in self.tracks:
-            graphs = [g for _, g in tr.graphs]
-            when = index([t for t, _ in tr.graphs])
-            rows(tr.path, rr.GraphNodes, "structure").add(
-                when,
-                [len(g.node_ids) for g in graphs],
-                node_ids=[i for g in graphs for i in g.node_ids],
-                labels=[x for g in graphs for x in g.node_labels],
-                positions=np.concatenate([g.positions for g in graphs]),
-            )
-            colours, radii, counts = tr.state_rows()
-            rows(tr.path, rr.GraphNodes, "state").add(at, counts, colors=colours, radii=radii)
-            rows(tr.path, rr.GraphEdges).add(
-                when, [len(g.edges) for g in graphs], edges=[e for g in graphs for e in g.edges]
-            )
-        if self.rewards:
-            r = np.reshape(self.rewards, (len(self.rewards), -1)).astype(np.float64)
-            m = r.shape[1]
-            steps = (frames[1:], np.full(n - 1, k))
-            for entity, data in (("reward", r), ("return", np.cumsum(r, axis=0))):
-                rows(entity, rr.Scalars).add(steps, [m] * (n - 1), scalars=data.reshape(-1))
-        values: dict[str, np.ndarray] = {"t": np.arange(n)}
-        if a.agents:
-            labels = np.reshape(self.labels, (n, -1))
-            names = ["label"] if len(a.agents) == 1 else [f"{x}_label" for x in a.agents]
-            for j, name in enumerate(names):
-                values[name] = labels[:, j]
-        for tr in self.tracks:
-            values[f"{tr.name}_state"] = np.array([q for _, q in tr.rows], np.int64)
-        for key in sorted({key for v in self.values for key in v}):
-            values[key] = np.array([v.get(key, -1) for v in self.values], np.int64)
-        rows("state", rr.AnyValues).add(at, **values)
-        if a.plays_word:
-            words = [_word_text(self.word[:t], a.token_names) for t in range(n)]
-            rows("word", rr.TextDocument).add(at, text=words)
-        ts, levels, texts = self._all_events()
-        rows("events", rr.TextLog).add(index(ts), text=texts, level=levels)
-        ep = (np.array([k]),)
-        rows("summary/return", rr.Scalars, timelines=("episode",)).add(
-            ep, [len(self.total)], scalars=self.total
-        )
-        rows("summary/length", rr.Scalars, timelines=("episode",)).add(
-            ep, scalars=np.array([float(self.t)])
-        )
-        rows("summary/events", rr.TextLog, timelines=("episode",)).add(ep, text=[end])
 
-    def _emit_agents(self, rows: Any, at: tuple) -> None:
-        a, n = self.adapter, self.t + 1
-        pos = np.reshape(self.positions, (n, -1, 2)).astype(np.float32)  # [n, A, 2] (row, col)
-        labels = np.reshape(self.labels, (n, -1))
+    labels = None
+    if a.agents:
         n_a = len(a.agents)
+        pos = np.array([p for ep in eps for p in ep.positions], np.float32).reshape(n_rows, n_a, 2)
+        labels = np.array([x for ep in eps for x in ep.labels], np.int64).reshape(n_rows, n_a)
         xy = pos[..., ::-1] + 0.5
-        texts = self.texts.points[np.arange(n_a), labels + 1].reshape(-1).tolist()
+        cls = np.array(a.agent_classes, np.uint16)
         rows("grid/agents", rr.Points2D).add(
             at,
-            [n_a] * n,
+            np.full(n_rows, n_a),
             positions=xy.reshape(-1, 2),
-            class_ids=np.tile(np.array(a.agent_classes, np.uint16), n),
-            labels=texts,
-            radii=np.full(n * n_a, 0.35, np.float32),
+            class_ids=np.tile(cls, n_rows),
+            labels=texts.points[np.arange(n_a), labels + 1].reshape(-1).tolist(),
+            radii=np.full(n_rows * n_a, 0.35, np.float32),
         )
-        # Row t: each agent's points 0..t, split into strips where it wrapped round the torus
-        # (a jump of more than one cell). Built without a loop over rows: block (t, j) holds
-        # agent j's first t + 1 points; strip boundaries are the block ends plus the cuts.
-        lens = np.repeat(np.arange(1, n + 1), n_a)  # block (t, j) in row-major order
+        # Row r: each agent's points of its episode up to r, split into strips where it wrapped
+        # round the torus (a jump of more than one cell). Block (r, j) holds agent j's points.
+        lens = np.repeat(t_in + 1, n_a)
         ends = np.cumsum(lens)
         starts = ends - lens
-        k = np.arange(ends[-1]) - np.repeat(starts, lens)  # step of each point
-        j = np.repeat(np.tile(np.arange(n_a), n), lens)  # agent of each point
-        jump = np.abs(np.diff(pos, axis=0)).sum(-1) > 1  # [n-1, A]: step t-1 -> t jumped
+        within = np.arange(ends[-1]) - np.repeat(starts, lens)
+        src = np.repeat(np.repeat(first[of], n_a), lens) + within  # row of each point
+        agent = np.repeat(np.tile(np.arange(n_a), n_rows), lens)
+        jump = np.zeros((n_rows, n_a), bool)
+        jump[1:] = np.abs(np.diff(pos, axis=0)).sum(-1) > 1
+        jump[first] = False  # an episode's first cell starts its path
         bounds = [np.zeros(1, np.int64), ends]
-        for c, agent in zip(*np.nonzero(jump), strict=True):
-            c = int(c) + 1  # a strip starts at step c
-            blocks = np.arange(c, n) * n_a + agent  # the rows that include step c
-            bounds.append(starts[blocks] + c)
+        for r, j in zip(*np.nonzero(jump), strict=True):
+            last = first[of[r]] + ns[of[r]]  # rows r..last-1 hold step r's point
+            bounds.append(starts[np.arange(r, last) * n_a + j] + (r - first[of[r]]))
         offsets = np.unique(np.concatenate(bounds))
-        row_of = np.repeat(np.arange(n), n_a * np.arange(1, n + 1))
-        classes = np.array(a.agent_classes, np.uint16)[j[offsets[:-1]]]
+        row_of = np.repeat(np.arange(n_rows), n_a * (t_in + 1))
         rows("grid/paths", rr.LineStrips2D).add(
             at,
-            np.bincount(row_of[offsets[:-1]], minlength=n),
-            strips=(xy[k, j], offsets),
-            class_ids=classes,
-            radii=np.full(len(classes), 0.06, np.float32),
+            np.bincount(row_of[offsets[:-1]], minlength=n_rows),
+            strips=(xy[src, agent], offsets),
+            class_ids=cls[agent[offsets[:-1]]],
+            radii=np.full(len(offsets) - 1, 0.06, np.float32),
         )
+
+    states: dict[str, np.ndarray] = {}
+    for i, path in enumerate(task_paths(a)):
+        graphs: list[_Graph] = []
+        when_t, when_e = [], []
+        g_row = np.empty(n_rows, np.int64)
+        q_row = np.empty(n_rows, np.int64)
+        for e, ep in enumerate(eps):
+            tr = ep.tracks[i]
+            g_row[first[e] : first[e] + ns[e]] = len(graphs) + np.array(tr.gi)
+            q_row[first[e] : first[e] + ns[e]] = tr.qs
+            for t, g in tr.graphs:
+                graphs.append(g)
+                when_t.append(ep.s0 + t)
+                when_e.append(ep.k)
+        states[f"{ep.tracks[i].name}_state"] = q_row
+        m = np.array([len(g.node_ids) for g in graphs])
+        o = np.cumsum(m) - m
+        when = (when_t, when_e)
+        rows(path, rr.GraphNodes, "structure").add(
+            when,
+            m,
+            node_ids=[x for g in graphs for x in g.node_ids],
+            labels=[x for g in graphs for x in g.node_labels],
+            positions=np.concatenate([g.positions for g in graphs]),
+        )
+        # Every frame: its graph's colours and radii, the current state enlarged (and orange
+        # while undecided). Gathered from the graphs' tables with one index array.
+        lens = m[g_row]
+        ends = np.cumsum(lens)
+        starts = ends - lens
+        idx = np.arange(ends[-1]) - np.repeat(starts, lens) + np.repeat(o[g_row], lens)
+        colours = np.concatenate([g.colours for g in graphs])[idx]
+        radii = np.concatenate([g.radii for g in graphs])[idx]
+        cur = starts + q_row
+        undecided = ~np.concatenate([g.decided for g in graphs])[o[g_row] + q_row]
+        colours[cur[undecided]] = _ORANGE
+        radii[cur] = _R_CURRENT
+        rows(path, rr.GraphNodes, "state").add(at, lens, colors=colours, radii=radii)
+        rows(path, rr.GraphEdges).add(
+            when,
+            [g.n_edges for g in graphs],
+            edges=(
+                [x for g in graphs for x in g.edges[0]],
+                [x for g in graphs for x in g.edges[1]],
+            ),
+        )
+
+    n_r = len(a.reward_names)
+    if stepped.any():
+        rew = np.array([r for ep in eps for r in ep.rewards], np.float64).reshape(-1, n_r)
+        done = np.cumsum(rew, axis=0)
+        n_steps = ns - 1
+        before = np.vstack([np.zeros((1, n_r)), done])[np.cumsum(n_steps) - n_steps]
+        ret = done - np.repeat(before, n_steps, axis=0)  # cumulative within each episode
+        at_steps = (at[0][stepped], at[1][stepped])
+        for entity, data in (("reward", rew), ("return", ret)):
+            rows(entity, rr.Scalars).add(
+                at_steps, np.full(len(data), n_r), scalars=data.reshape(-1)
+            )
+
+    values: dict[str, np.ndarray] = {"t": t_in}
+    if labels is not None:
+        names = ["label"] if len(a.agents) == 1 else [f"{x}_label" for x in a.agents]
+        for j, name in enumerate(names):
+            values[name] = labels[:, j]
+    values.update(states)
+    frames = [v for ep in eps for v in ep.values]
+    for key in sorted({key for v in frames for key in v}):
+        values[key] = np.array([v.get(key, -1) for v in frames], np.int64)
+    rows("state", rr.AnyValues).add(at, **values)
+    if a.plays_word:
+        words = [_word_text(ep.word[:t], a.token_names) for ep in eps for t in range(ep.t + 1)]
+        rows("word", rr.TextDocument).add(at, text=words)
+
+    # Events ordered by step: the episode's start lines, the labels read, the env's and the
+    # tasks' events, the end line.
+    ev_t, ev_key, ev_level, ev_text = [], [], [], []
+    for ep in eps:
+        for key, lines in ((0, ep.events), (2, ep.step_events), (3, [(ep.t, "INFO", ep.end_text)])):
+            for t, lvl, txt in lines:
+                ev_t.append(ep.s0 + t)
+                ev_key.append(key)
+                ev_level.append(lvl)
+                ev_text.append(txt)
+    if labels is not None:
+        r, j = np.nonzero((labels >= 0) & stepped[:, None])
+        ev_t += at[0][r].tolist()
+        ev_key += [1] * len(r)
+        ev_level += ["INFO"] * len(r)
+        ev_text += texts.reads[j, labels[r, j]].tolist()
+    order = np.lexsort((np.array(ev_key), np.array(ev_t)))
+    ev_e = np.searchsorted(s0, np.array(ev_t), side="right") - 1  # episodes are contiguous
+    rows("events", rr.TextLog).add(
+        (np.array(ev_t)[order], ks[ev_e[order]]),
+        text=[ev_text[x] for x in order],
+        level=[ev_level[x] for x in order],
+    )
+
+    summary = (ks,)
+    totals = np.array([ep.total for ep in eps], np.float64).reshape(-1)
+    rows("summary/return", rr.Scalars, timelines=("episode",)).add(
+        summary, np.full(len(eps), n_r), scalars=totals
+    )
+    rows("summary/length", rr.Scalars, timelines=("episode",)).add(
+        summary, scalars=(ns - 1).astype(np.float64)
+    )
+    rows("summary/events", rr.TextLog, timelines=("episode",)).add(
+        summary, text=[ep.end_text for ep in eps]
+    )
 
 
 def _temp_beside(path: Path) -> Path:
@@ -692,9 +739,10 @@ class Recording:
         self.max_episodes = max_episodes
         self.flush_steps = int(flush_steps)
         self._texts = _Texts(adapter)
+        self._graphs = _Graphs(adapter.token_names)
         self.summaries: list[EpisodeSummary] = []
         self._episode: _Episode | None = None
-        self._pending: list[tuple[_Episode, str]] = []
+        self._pending: list[_Episode] = []
         self._pending_frames = 0
         self._rows: dict[tuple, _Rows] = {}
         self._closed = False
@@ -770,7 +818,7 @@ class Recording:
         if callable(frame):
             frame = frame()
         about = f"episode {k}: start" + (f" ({note})" if note else "")
-        self._episode = _Episode(k, self._frames, self.adapter, self._texts, frame, about)
+        self._episode = _Episode(k, self._frames, self.adapter, self._graphs, frame, about)
         self._started += 1
         return True
 
@@ -792,18 +840,18 @@ class Recording:
         self._episode = None
         if outcome is None:
             outcome = "terminated" if terminated else ("truncated" if truncated else "stopped")
-        end = ep.finish(terminated, truncated, outcome)
+        ep.finish(terminated, truncated, outcome)
         self.summaries.append(ep.summary)
         self._frames += ep.frames
-        self._pending.append((ep, end))
+        self._pending.append(ep)
         self._pending_frames += ep.frames
         if self._pending_frames >= self.flush_steps:
             self.flush()
 
     def flush(self) -> None:
         """Sends every finished episode to rerun (the open one stays buffered)."""
-        for ep, end in self._pending:
-            ep.emit(self._rows_of, end)
+        if self._pending:
+            _emit(self._pending, self._rows_of, self._texts, self.adapter)
         for rows in self._rows.values():
             rows.send(self.stream)
         self._pending.clear()
