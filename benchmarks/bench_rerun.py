@@ -79,14 +79,24 @@ def median_us(runs: list, i: int, steps: int) -> float:
     return statistics.median(r[i] for r in runs) / steps * 1e6
 
 
-def row(label: str, base: list, rec: list, done: list, steps: int, kib: float) -> str:
+def row(label: str, base: list, rec: list, done: list, steps: int, size: tuple) -> str:
+    """A table row; ``size``: (file bytes, frames, episodes) of the last recorded run."""
     b, rc = median_us(base, 0, steps), median_us(rec, 0, steps)
-    d = median_us(done, 0, steps) - b if done else float("nan")
+    d = f"{median_us(done, 0, steps) - b:.1f}" if done else "–"
     bw, rw = median_us(base, 1, steps), median_us(rec, 1, steps)
+    nbytes, frames, episodes = size
     return (
-        f"| {label} | {b:.1f} | {rc:.1f} | {rc - b:.1f} | {rc / b:.2f} | {d:.1f} | "
-        f"{bw:.1f}, {rw:.1f} | {kib:.0f} |"
+        f"| {label} | {frames / episodes - 1:.1f} | {b:.1f} | {rc:.1f} | {rc - b:.1f} | "
+        f"{rc / b:.2f} | {d} | {bw:.1f}, {rw:.1f} | {nbytes / 1024 / frames * 1000:.0f} |"
     )
+
+
+def size_of(path: Path, env) -> tuple:
+    summaries = env.recording.summaries
+    frames = sum(s.length + 1 for s in summaries)
+    out = (path.stat().st_size, frames, len(summaries))
+    path.unlink()
+    return out
 
 
 def main() -> None:
@@ -127,29 +137,26 @@ def main() -> None:
         f"{warm_s:.2f} s, one-time costs included"
     )
     print(
-        "| env, num_envs | unrecorded µs/step | recorded µs/step | overhead µs/step | "
-        "recorded / unrecorded | exhausted overhead µs/step | wall µs/step: unrecorded, "
-        "recorded | file KiB per 1000 frames |"
+        "| env, num_envs | steps per episode | unrecorded µs/step | recorded µs/step | overhead "
+        "µs/step | recorded / unrecorded | exhausted overhead µs/step | wall µs/step: "
+        "unrecorded, recorded | file KiB per 1000 frames |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for env_id in args.envs:
         for n in args.sizes:
             actions = rng.integers(0, N_ACTIONS[env_id], (args.steps, n))
             base, rec, done = [], [], []
-            kib = 0.0
             for r in range(args.repeats):
                 base.append(loop(gym.make_vec(env_id, num_envs=n), actions, close=False))
                 path = tmp / f"{env_id}_{n}_{r}.rrd"
                 env = RerunVectorRecorder(gym.make_vec(env_id, num_envs=n), path)
                 rec.append(loop(env, actions, close=True))
-                frames = sum(s.length + 1 for s in env.recording.summaries)
-                kib = path.stat().st_size / 1024 / frames * 1000
-                path.unlink()
+                size = size_of(path, env)
                 path = tmp / f"{env_id}_{n}_{r}_x.rrd"
                 env = RerunVectorRecorder(gym.make_vec(env_id, num_envs=n), path, max_episodes=5)
                 done.append(loop(env, actions, close=True))
                 path.unlink()
-            print(row(f"{env_id}, {n}", base, rec, done, args.steps, kib))
+            print(row(f"{env_id}, {n}", base, rec, done, args.steps, size))
     if args.parallel:
         import rad_envs.pettingzoo.buttons_rooms_v0 as pz
 
@@ -157,16 +164,13 @@ def main() -> None:
         picks = rng.integers(0, 5, (args.steps, len(agents)))
         actions = [dict(zip(agents, p.tolist(), strict=True)) for p in picks]
         base, rec = [], []
-        kib = 0.0
         for r in range(args.repeats):
             base.append(parallel_loop(pz.parallel_env(), actions, close=False))
             path = tmp / f"pz_{r}.rrd"
             env = RerunParallelRecorder(pz.parallel_env(), path)
             rec.append(parallel_loop(env, actions, close=True))
-            frames = sum(s.length + 1 for s in env.recording.summaries)
-            kib = path.stat().st_size / 1024 / frames * 1000
-            path.unlink()
-        print(row("buttons_rooms_v0 (2 agents), 1 world", base, rec, [], args.steps, kib))
+            size = size_of(path, env)
+        print(row("buttons_rooms_v0 (2 agents), 1 world", base, rec, [], args.steps, size))
 
 
 if __name__ == "__main__":

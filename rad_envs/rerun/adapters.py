@@ -55,34 +55,39 @@ _AGENT_COLOURS = (
 class Task:
     """A task DFA as observed: the canonical DFA of the remaining task (state 0 is current).
 
-    Wraps the padded ``task_space`` arrays of one DFA without copying; the unpadded arrays are
+    Wraps the padded ``task_space`` arrays of one DFA without copying (``row``: the DFA at that
+    index of arrays with a leading dimension, e.g. every agent's task); the unpadded arrays are
     cut only when asked for (the recorder usually needs ``n_states`` alone).
     """
 
-    __slots__ = ("_task",)
+    __slots__ = ("_task", "_row")
 
-    def __init__(self, task: Any) -> None:
-        self._task = task
+    def __init__(self, task: Any, row: int | None = None) -> None:
+        self._task, self._row = task, row
 
     @classmethod
-    def from_obs(cls, task: Any) -> Task:
-        """From a mapping with ``transitions``, ``accepting`` and ``n_states`` (0-d)."""
-        return cls(task)
+    def from_obs(cls, task: Any, row: int | None = None) -> Task:
+        """From a mapping with ``transitions``, ``accepting`` and ``n_states``."""
+        return cls(task, row)
+
+    def _get(self, key: str) -> np.ndarray:
+        v = np.asarray(self._task[key])
+        return v if self._row is None else v[self._row]
 
     @property
     def n_states(self) -> int:
         """Number of states."""
-        return int(self._task["n_states"])
+        return int(self._get("n_states"))
 
     @property
     def transitions(self) -> np.ndarray:
         """``[n, K]`` next states."""
-        return np.asarray(self._task["transitions"])[: self.n_states]
+        return self._get("transitions")[: self.n_states]
 
     @property
     def accepting(self) -> np.ndarray:
         """``bool [n]``."""
-        return np.asarray(self._task["accepting"])[: self.n_states]
+        return self._get("accepting")[: self.n_states]
 
 
 class Frame:
@@ -305,19 +310,24 @@ class ButtonsAdapter(Adapter):
             self.classes.append((agent0 + j, name, _AGENT_COLOURS[j % len(_AGENT_COLOURS)]))
         layout = world.static_layout()
         self._walls = np.asarray(layout["walls"], bool)
-        doors = [np.asarray(d, np.int64).reshape(-1, 2) for d in layout["doors"]]
-        self._doors = doors
         self._buttons = [np.asarray(b, np.int64).reshape(-1, 2) for b in layout["buttons"]]
+        # Every door cell at once: (row, col) and its button.
+        doors = [np.asarray(d, np.int64).reshape(-1, 2) for d in layout["doors"]]
+        self._door_rc = np.concatenate(doors + [np.zeros((0, 2), np.int64)])
+        self._door_of = np.concatenate(
+            [np.full(len(d), b) for b, d in enumerate(doors)] + [np.zeros(0, np.int64)]
+        )
+        self._hw = np.array(self.grid_shape)
+        self._stop = world.finished == "stop"
         self._grid = np.zeros(self.grid_shape, np.uint8)
         self._blocking = np.zeros(self.grid_shape, bool)
+        self._doors_closed = np.zeros(len(self._door_rc), bool)
         self._pos = np.zeros((len(agents), 2), np.int64)
         self._finished = np.zeros(len(agents), bool)
 
-    def _door_classes(self, blocking: np.ndarray) -> None:
-        for cells in self._doors:
-            if len(cells):
-                r, c = cells[:, 0], cells[:, 1]
-                self._grid[r, c] = np.where(blocking[r, c], self.DOOR_CLOSED, self.DOOR_OPEN)
+    def _paint_doors(self) -> None:
+        r, c = self._door_rc[:, 0], self._door_rc[:, 1]
+        self._grid[r, c] = np.where(self._doors_closed, self.DOOR_CLOSED, self.DOOR_OPEN)
 
     def start(self, obs: Any, info: dict[str, Any]) -> Frame:
         """Walls, doors, buttons and this episode's tokens; agent cells; every task."""
@@ -332,78 +342,70 @@ class ButtonsAdapter(Adapter):
             if len(cells):
                 grid[cells[:, 0], cells[:, 1]] = self._token0 + k
         self._grid = grid
-        self._blocking = np.asarray(st["blocking"], bool).copy()
-        self._door_classes(self._blocking)
-        self._pos = np.asarray(st["positions"], np.int64).copy()
-        self._finished = np.asarray(st["finished"], bool).copy()
+        self._blocking = np.asarray(st["blocking"], bool)
+        self._doors_closed = self._blocking[self._door_rc[:, 0], self._door_rc[:, 1]]
+        self._paint_doors()
+        self._pos = np.asarray(st["positions"], np.int64)
+        self._finished = np.asarray(st["finished"], bool)
         return Frame(
-            tasks=self._tasks(obs),
+            self._tasks(obs),
             grid=self._grid.copy(),
-            positions=self._pos.copy(),
-            labels=np.full(len(self.agents), -1),
+            positions=self._pos,
+            labels=(-1,) * len(self.agents),
         )
 
     def _tasks(self, obs: Any) -> list[Task | None]:
         if len(self.agents) == 1:  # RadToken-v0: one agent, its own task
-            return [Task.from_obs(obs["task"])]
-        # PettingZoo: each live agent observes every task, its own first.
-        return [
-            Task.from_obs({k: v[0] for k, v in obs[a]["task"].items()}) if a in obs else None
-            for a in self.agents
-        ]
+            return [Task(obs["task"])]
+        # PettingZoo: each live agent observes every task, its own first (row 0).
+        return [Task(obs[a]["task"], 0) if a in obs else None for a in self.agents]
 
     def step(self, action, obs, reward, terminated, truncated, info, *, final=False) -> Frame:
         """New cells, labels, tasks, doors (an image row only when one changed), collisions."""
-        n = len(self.agents)
-        if n == 1:
-            actions = np.array([int(action)])
-            labels = np.array([int(info.get("label", -1))])
-            rewards = np.array([reward], np.float64)
+        if len(self.agents) == 1:
+            actions = [int(action)]
+            labels = (int(info.get("label", -1)),)
+            rewards = (float(reward),)
+            values = {"action": actions[0]}
         else:
-            actions = np.array([int(action.get(a, 4)) for a in self.agents])
-            labels = np.array([int(info.get(a, {}).get("label", -1)) for a in self.agents])
-            rewards = np.array([float(reward.get(a, 0.0)) for a in self.agents])
-        st = self._world.state(self._i)
-        pos = np.asarray(st["positions"], np.int64)
-        blocking = np.asarray(st["blocking"], bool)
+            actions = [int(action.get(a, 4)) for a in self.agents]
+            labels = tuple(int(info[a]["label"]) if a in info else -1 for a in self.agents)
+            rewards = tuple(float(reward.get(a, 0.0)) for a in self.agents)
+            values = {f"{a}_action": x for a, x in zip(self.agents, actions, strict=True)}
+        st = self._world.state(self._i)  # fresh arrays: kept without copies
+        pos = st["positions"]
+        blocking = st["blocking"]
         events: list[tuple[str, str]] = []
         # A move onto a cell that did not block before the step, cancelled: another agent.
-        h, w = self.grid_shape
-        target = (self._pos + self._deltas[actions]) % (h, w)
-        free = ~self._blocking[target[:, 0], target[:, 1]]
-        stuck = (actions < 4) & free & (pos == self._pos).all(1)
-        if self._world.finished == "stop":
+        moved = (pos != self._pos).any(1)
+        acts = np.array(actions)
+        target = (self._pos + self._deltas[acts]) % self._hw
+        stuck = (acts < 4) & ~moved & ~self._blocking[target[:, 0], target[:, 1]]
+        if self._stop:
             stuck &= ~self._finished
         for j in np.flatnonzero(stuck):
-            events.append(
-                (
-                    "WARN",
-                    f"{self.agents[j]}: collision, move {self._action_names[actions[j]]} blocked",
-                )
-            )
+            name = self._action_names[actions[j]]
+            events.append(("WARN", f"{self.agents[j]}: collision, move {name} blocked"))
         grid = None
-        changed = blocking != self._blocking
-        if changed.any():
-            for b, cells in enumerate(self._doors):
-                if len(cells) and changed[cells[:, 0], cells[:, 1]].any():
-                    state = "closed" if blocking[cells[0, 0], cells[0, 1]] else "opened"
-                    events.append(("INFO", f"door {chr(ord('a') + b)} {state}"))
-            self._blocking = blocking.copy()
-            self._door_classes(blocking)
+        closed = blocking[self._door_rc[:, 0], self._door_rc[:, 1]]
+        if (closed != self._doors_closed).any():
+            for b in np.unique(self._door_of[closed != self._doors_closed]):
+                shut = closed[self._door_of == b].any()
+                events.append(
+                    ("INFO", f"door {chr(ord('a') + b)} {'closed' if shut else 'opened'}")
+                )
+            self._doors_closed = closed
+            self._paint_doors()
             grid = self._grid.copy()
-        self._pos = pos.copy()
-        self._finished = np.asarray(st["finished"], bool).copy()
-        values = (
-            {"action": int(actions[0])}
-            if n == 1
-            else {f"{a}_action": int(actions[j]) for j, a in enumerate(self.agents)}
-        )
+        self._blocking = blocking
+        self._pos = pos
+        self._finished = st["finished"]
         return Frame(
-            tasks=self._tasks(obs),
-            tokens=[int(x) for x in labels],
-            rewards=rewards,
+            self._tasks(obs),
+            labels,
+            rewards,
             grid=grid,
-            positions=self._pos.copy(),
+            positions=pos,
             labels=labels,
             events=events,
             values=values,

@@ -320,6 +320,8 @@ class _Rows:
                 )
             elif isinstance(parts[0], list):
                 cols[k] = [x for p in parts for x in p]
+            elif self.archetype is rr.AnyValues:  # an arrow array skips a per-row Python list
+                cols[k] = pa.array(np.concatenate(parts))
             else:
                 cols[k] = np.concatenate(parts)
         columns = self.archetype.columns(**cols)
