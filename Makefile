@@ -67,3 +67,4 @@ bench: build ## Benchmarks (Rust criterion + Python scripts); see benchmarks/REA
 	$(PY) benchmarks/bench_dfa.py
 	$(PY) benchmarks/bench_letter.py
 	$(PY) benchmarks/bench_buttons_rooms.py
+	$(PY) benchmarks/bench_rerun.py --parallel
