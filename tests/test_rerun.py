@@ -463,6 +463,32 @@ def test_cli_record(tmp_path, capsys, monkeypatch):
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_missing_rerun_names_the_extra():
+    code = (
+        "import sys; sys.modules['rerun'] = None\n"
+        "try:\n    import rad_envs.rerun\nexcept ImportError as e:\n    print(e)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, capture_output=True)
+    assert "pip install 'rad_envs[rerun]'" in out.stdout.decode()
+
+
+def test_records_into_a_stream_of_the_caller(tmp_path):
+    stream = rr.RecordingStream("mine")
+    stream.save(tmp_path / "mine.rrd")
+    env = RerunRecorder(gym.make("RadLetter-v0"), stream=stream)
+    env.reset(seed=1)
+    done = False
+    while not done:
+        _, _, term, trunc, _ = env.step(0)
+        done = term or trunc
+    env.close()  # sends the episode, leaves the stream to its owner
+    stream.log("mine/extra", rr.TextLog("still mine"))
+    stream.disconnect()
+    rrd = Rrd(tmp_path / "mine.rrd")
+    assert {"/grid/agents", "/task", "/mine/extra"} <= rrd.entities
+    assert rrd.blueprints
+
+
 def test_unused_recording_costs_nothing():
     """``import rad_envs`` and a vector-env loop import no rerun."""
     code = (

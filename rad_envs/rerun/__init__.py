@@ -14,12 +14,12 @@ how an env's state becomes a picture, in :mod:`rad_envs.rerun.adapters`. Nothing
 imported by ``import rad_envs``: an unrecorded training loop pays nothing.
 """
 
-import importlib.util
-
-if importlib.util.find_spec("rerun") is None:  # pragma: no cover - depends on the environment
+try:
+    import rerun  # noqa: F401
+except ImportError as e:
     raise ImportError(
         "rad_envs.rerun needs the rerun SDK (rerun-sdk 0.41): pip install 'rad_envs[rerun]'"
-    )
+    ) from e
 
 from rad_envs.rerun.adapters import Adapter, adapter_for  # noqa: E402
 from rad_envs.rerun.log import Recording  # noqa: E402
