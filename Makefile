@@ -15,7 +15,9 @@ export HYPOTHESIS_PROFILE ?= ci
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-14s %s\n", $$1, $$2}'
 
-$(VENV)/.complete: $(PINS)
+# No prerequisite: the path already holds the hash of the pins, and a fresh clone's newer file
+# times must not trigger a reinstall.
+$(VENV)/.complete:
 	python3 -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
 	$(VENV)/bin/pip install -q -r $(PINS)
