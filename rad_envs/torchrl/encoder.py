@@ -1,0 +1,581 @@
+"""The RAD encoder: a GATv2 graph network mapping a DFA to a 32-d embedding (paper §3.3).
+
+:class:`RadEncoder` is the architecture of the authors' JAX ``EncoderModule``
+(``rad-dfa/rad-embeddings``), in torch and batched over padded DFA graphs:
+
+- a DFA of ``n`` states is a graph with one node per state (features: initial, accepting,
+  rejecting, other) and one edge per (source, target) pair joined by a transition, with edge
+  features ``[h_src, tokens, h_tgt]`` (the source's and target's node features around the
+  multi-hot vector of tokens leading from source to target, dfax ``to_graph``);
+- ``h0 = W_h x``; ``n`` rounds of one shared GATv2 layer on ``[h ‖ h0]``, with the edge features
+  inside both the attention ``a·LeakyReLU(W_a [h_v ‖ e_vu ‖ h_u])`` and the message
+  ``W_m [e_vu ‖ h_u]``, 4 heads summed, then ``tanh``. As in the authors' code, a state attends
+  over the targets of its outgoing transitions (``N⁻¹`` of the paper with edges reversed), so
+  information flows from accepting and rejecting states back to the initial state; a DFA with
+  ``n`` states gets exactly ``n`` rounds;
+- the embedding is ``W_g h`` at the initial state.
+
+The batched forward pass packs the states of all DFAs into one node list (padding states are
+never touched: no transition leads to them) and the outgoing edges of each state into a padded
+``[nodes, max out-degree]`` table; round ``i`` only updates the DFAs with more than ``i``
+states, a prefix of the batch once it is sorted by size. There is no Python loop over DFAs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from importlib import resources
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from rad_envs import DFA, DFABatch, _core
+
+#: Node feature columns: initial, accepting, rejecting, other.
+NODE_FEATURES = 4
+#: float32 machine epsilon, the ``eps`` of the JAX ``distance`` (``jnp.finfo(jnp.float32).eps``).
+EPS = float(np.finfo(np.float32).eps)
+
+_PRETRAINED = "rad_encoder"
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """Hyperparameters of a :class:`RadEncoder` (stored next to its weights as JSON)."""
+
+    n_tokens: int = 10
+    encoder_dim: int = 32
+    n_heads: int = 4
+    max_rounds: int | None = None
+
+    @property
+    def hidden_dim(self) -> int:
+        """Width of node states: twice the embedding size, as in the JAX encoder."""
+        return 2 * self.encoder_dim
+
+
+class GATv2Conv(nn.Module):
+    """The shared message-passing layer (JAX ``GATv2Conv``): weights ``W_a``, ``W_m``, ``a``."""
+
+    def __init__(self, in_dim: int, edge_dim: int, out_dim: int, n_heads: int) -> None:
+        super().__init__()
+        self.in_dim, self.edge_dim, self.out_dim, self.n_heads = in_dim, edge_dim, out_dim, n_heads
+        self.W_a = nn.Linear(2 * in_dim + edge_dim, n_heads * out_dim, bias=False)
+        self.W_m = nn.Linear(edge_dim + in_dim, n_heads * out_dim, bias=False)
+        self.a = nn.Linear(out_dim, 1, bias=False)
+
+
+class RadEncoder(nn.Module):
+    """GATv2 DFA encoder with the bisimulation game's policy head.
+
+    Args:
+        n_tokens: size of the DFAs' alphabet (edge features are ``n_tokens + 8`` wide).
+        encoder_dim: embedding size (32 in the paper); node states are twice as wide.
+        n_heads: attention heads (summed).
+        max_rounds: cap on message-passing rounds; ``None`` (default) runs ``n`` rounds for an
+            ``n``-state DFA. The JAX encoder jitted with ``max_size=10`` caps at 10.
+
+    Calling the encoder on a :class:`~rad_envs.DFA`, a sequence of them, a
+    :class:`~rad_envs.DFABatch`, or a task observation (a dict or TensorDict with
+    ``transitions``/``accepting``/``n_states``, any leading shape) returns embeddings of shape
+    ``[B, encoder_dim]`` (or ``[*lead, encoder_dim]``). Rows must be in canonical form, as every
+    rad_envs sampler and environment emits them; then bisimilar DFAs get identical embeddings.
+
+    Examples:
+        >>> from rad_envs import RADSampler
+        >>> enc = RadEncoder.pretrained()
+        >>> pair = RADSampler().sample_batch(2, seed=0)
+        >>> z = enc(pair)
+        >>> z.shape
+        torch.Size([2, 32])
+        >>> float(enc.distance(z[0], z[0]))
+        0.0
+    """
+
+    def __init__(
+        self,
+        n_tokens: int = 10,
+        encoder_dim: int = 32,
+        n_heads: int = 4,
+        max_rounds: int | None = None,
+    ) -> None:
+        super().__init__()
+        for name, v in (("n_tokens", n_tokens), ("encoder_dim", encoder_dim), ("n_heads", n_heads)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name}: expected a positive int, got {v!r}")
+        if max_rounds is not None and (not isinstance(max_rounds, int) or max_rounds < 1):
+            raise ValueError(f"max_rounds: expected None or a positive int, got {max_rounds!r}")
+        self.config = EncoderConfig(n_tokens, encoder_dim, n_heads, max_rounds)
+        hidden = self.config.hidden_dim
+        self.linear_h = nn.Linear(NODE_FEATURES, hidden, bias=False)
+        self.linear_e = nn.Linear(n_tokens + 2 * NODE_FEATURES, hidden, bias=False)
+        self.gatv2 = GATv2Conv(2 * hidden, hidden, hidden, n_heads)
+        self.g_embed = nn.Linear(hidden, encoder_dim, bias=False)
+        self.policy_head = nn.Linear(encoder_dim, n_tokens)
+        #: Most distinct DFAs embedded in one pass (larger batches are split: on CPU, the
+        #: working set of a few hundred DFAs stays in cache).
+        self.chunk_size = 512
+        self.reset_parameters()
+
+    # ----------------------------------------------------------------------------- properties
+
+    @property
+    def n_tokens(self) -> int:
+        """Alphabet size the encoder was built for."""
+        return self.config.n_tokens
+
+    @property
+    def encoder_dim(self) -> int:
+        """Embedding size."""
+        return self.config.encoder_dim
+
+    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
+        """Flax's default initialisation: LeCun-normal kernels, the policy head orthogonal(0.01)."""
+        with torch.no_grad():
+            for m in (self.linear_h, self.linear_e, self.gatv2.W_a, self.gatv2.W_m, self.gatv2.a):
+                _lecun_normal_(m.weight, generator)
+            _lecun_normal_(self.g_embed.weight, generator)
+            _orthogonal_(self.policy_head.weight, 0.01, generator)
+            self.policy_head.bias.zero_()
+
+    def encoder_parameters(self) -> list[nn.Parameter]:
+        """Parameters of the encoder proper (everything but the policy head)."""
+        head = {id(p) for p in self.policy_head.parameters()}
+        return [p for p in self.parameters() if id(p) not in head]
+
+    # -------------------------------------------------------------------------------- forward
+
+    def forward(self, dfas: Any) -> Tensor:
+        """Embeddings of ``dfas`` (see the class docstring for the accepted inputs)."""
+        batch, lead = self._as_batch(dfas)
+        z = self.embed_batch(batch)
+        return z.reshape(*lead, self.encoder_dim)
+
+    def embed_batch(self, batch: DFABatch) -> Tensor:
+        """Embeddings ``[B, encoder_dim]`` of the canonical rows of a :class:`DFABatch`.
+
+        Identical rows are embedded once (so they get bitwise-identical embeddings), and the
+        distinct ones in chunks of at most :attr:`chunk_size` DFAs of similar size.
+        """
+        if batch.n_tokens != self.n_tokens:
+            raise ValueError(
+                f"transitions: the DFAs have {batch.n_tokens} tokens, the encoder was built for "
+                f"{self.n_tokens}"
+            )
+        w = self.linear_h.weight
+        B = batch.batch_size
+        if B == 0:
+            return torch.zeros(0, self.encoder_dim, dtype=w.dtype, device=w.device)
+        t, a, n = batch.transitions, batch.accepting, batch.n_states
+        _, first, inverse = np.unique(row_keys(t, a, n), return_index=True, return_inverse=True)
+        # Distinct rows, largest first: chunks of similar sizes need fewer rounds.
+        order = first[np.argsort(-n[first], kind="stable")]
+        rank = np.empty(len(first), np.int64)
+        rank[np.argsort(-n[first], kind="stable")] = np.arange(len(first))
+        parts = []
+        for i in range(0, len(order), self.chunk_size):
+            idx = order[i : i + self.chunk_size]
+            nf, et, em = _core.batch_featurize(t[idx], a[idx], n[idx])
+            parts.append(
+                self.embed_features(
+                    torch.from_numpy(nf).to(w.device),
+                    torch.from_numpy(et).to(w.device),
+                    torch.from_numpy(em).to(w.device),
+                    torch.from_numpy(n[idx]).to(w.device),
+                )
+            )
+        z = parts[0] if len(parts) == 1 else torch.cat(parts)
+        gather = torch.from_numpy(rank[inverse.reshape(-1)]).to(w.device)
+        return z[gather]
+
+    def embed_features(
+        self, node_features: Tensor, edge_tokens: Tensor, edge_mask: Tensor, n_states: Tensor
+    ) -> Tensor:
+        """Embeddings from dense graph features (the layout of :meth:`DFABatch.featurize`).
+
+        Args:
+            node_features: ``float [B, S, 4]``.
+            edge_tokens: ``float [B, S, S, K]``, the tokens leading from each source to target.
+            edge_mask: ``bool [B, S, S]``, where an edge exists.
+            n_states: ``int64 [B]``; states ``n_states[b]..S-1`` of row ``b`` are padding.
+
+        Returns:
+            ``float32 [B, encoder_dim]``.
+        """
+        w = self.linear_h.weight
+        B, S = node_features.shape[:2]
+        if B == 0:
+            return torch.zeros(0, self.encoder_dim, dtype=w.dtype, device=w.device)
+        graph = _pack(node_features, edge_tokens, edge_mask, n_states, self.config.max_rounds)
+        nf = graph.node_features.to(w.dtype)
+        ef = graph.edge_features.to(w.dtype)
+        h = self._message_passing(self.linear_h(nf), self.linear_e(ef), graph)
+        return self.g_embed(h[graph.readout])
+
+    def _message_passing(self, h0: Tensor, e: Tensor, g: _Graph) -> Tensor:
+        cfg, conv = self.config, self.gatv2
+        H, hid = cfg.n_heads, cfg.hidden_dim
+        xd = 2 * hid  # x = [h ‖ h0]
+        Wa, Wm = conv.W_a.weight, conv.W_m.weight  # [H*hid, x|e|x], [H*hid, e|x]
+        Wa_src, Wa_e, Wa_tgt = Wa[:, :xd], Wa[:, xd : xd + hid], Wa[:, xd + hid :]
+        Wm_e, Wm_tgt = Wm[:, :hid], Wm[:, hid:]
+        # Per round only h changes: W [h ‖ h0] = W_h h + W_0 h0, so the h0 and edge terms are
+        # folded into per-edge constants once.
+        F = H * hid
+        src, tgt = g.src, g.tgt
+        sel = torch.index_select
+        W0 = torch.cat([Wa_src[:, hid:], Wa_tgt[:, hid:], Wm_tgt[:, hid:]]).T  # [hid, 3F]
+        p0 = h0 @ W0
+        att_c = (e @ Wa_e.T).add_(sel(p0[:, :F], 0, src)).add_(sel(p0[:, F : 2 * F], 0, tgt))
+        msg_c = (e @ Wm_e.T).add_(sel(p0[:, 2 * F :], 0, tgt))
+        W_s = Wa_src[:, :hid].T.contiguous()  # [hid, F]
+        W_tm = torch.cat([Wa_tgt[:, :hid], Wm_tgt[:, :hid]]).T.contiguous()  # [hid, 2F]
+        a = conv.a.weight[0]  # [hid], shared by the heads
+        h = h0
+        for c_out, c_in, n_e in g.rounds:
+            s, t = src[:n_e], tgt[:n_e]
+            ht, hm = (h[:c_in] @ W_tm).split(F, dim=1)
+            pre = sel(h[:c_out] @ W_s, 0, s).add_(att_c[:n_e]).add_(sel(ht, 0, t))
+            logits = torch.nn.functional.leaky_relu_(pre, 0.2).view(n_e, H, hid) @ a  # [n_e, H]
+            # Softmax over each source's outgoing edges; the shift is only for range safety.
+            shift = logits.detach().new_full((c_out, H), -math.inf)
+            shift = shift.scatter_reduce(0, s[:, None].expand(-1, H), logits.detach(), "amax")
+            ex = torch.exp(logits - sel(shift, 0, s))
+            den = ex.new_zeros(c_out, H).index_add(0, s, ex)
+            alpha = ex / sel(den, 0, s)
+            m = sel(hm, 0, t).add_(msg_c[:n_e]).view(n_e, H, hid)
+            msg = (m * alpha[..., None]).sum(1)
+            new = torch.tanh(msg.new_zeros(c_out, hid).index_add(0, s, msg))
+            h = new if c_out == h.shape[0] else torch.cat([new, h[c_out:]], dim=0)
+        return h
+
+    # ---------------------------------------------------------------------- the bisim game
+
+    @staticmethod
+    def distance(left: Tensor, right: Tensor) -> Tensor:
+        """Paper eq. 2: ``‖l/‖l‖ − r/‖r‖‖₂`` over the last dim, norms ``sqrt(Σx² + eps)``.
+
+        ``eps`` is float32's epsilon, as in the JAX ``distance``; unlike it, no ``eps`` is added
+        inside the outer norm, so identical embeddings give exactly 0 (use :meth:`value` where
+        a gradient at 0 is needed).
+        """
+        d = _normalize(left) - _normalize(right)
+        return torch.sqrt((d * d).sum(-1))
+
+    @staticmethod
+    def value(left: Tensor, right: Tensor) -> Tensor:
+        """The game's value, exactly the JAX ``distance``: eq. 2 with ``eps`` in every norm.
+
+        Differentiable everywhere (it is at least ``sqrt(eps) ≈ 3.5e-4``); the critic in PPO.
+        """
+        d = _normalize(left) - _normalize(right)
+        return torch.sqrt((d * d).sum(-1) + EPS)
+
+    def logits(self, left: Tensor, right: Tensor) -> Tensor:
+        """The game policy's logits: the linear head on ``left − right`` embeddings."""
+        return self.policy_head(left - right)
+
+    def greedy_action(self, left: Any, right: Any) -> Tensor:
+        """The greedy move (a token, ``int64 [B]``) of the bisimulation game on DFA pairs.
+
+        ``left`` and ``right`` are anything :meth:`forward` accepts, or embeddings (float
+        tensors whose last dim is ``encoder_dim``).
+        """
+        zl, zr = self._embedding(left), self._embedding(right)
+        return self.logits(zl, zr).argmax(-1)
+
+    def _embedding(self, x: Any) -> Tensor:
+        if isinstance(x, Tensor) and x.is_floating_point() and x.shape[-1:] == (self.encoder_dim,):
+            return x
+        return self(x)
+
+    # ------------------------------------------------------------------------------ inputs
+
+    def _as_batch(self, x: Any) -> tuple[DFABatch, tuple[int, ...]]:
+        if isinstance(x, DFABatch):
+            return x, (x.batch_size,)
+        if isinstance(x, DFA):
+            return DFABatch.from_dfas([x], n_tokens=self.n_tokens), (1,)
+        if _is_mapping(x):
+            missing = [k for k in ("transitions", "accepting", "n_states") if k not in x.keys()]
+            if missing:
+                raise KeyError(f"dfas: the observation lacks {missing}")
+            t, a, n = (_to_numpy(x[k], k) for k in ("transitions", "accepting", "n_states"))
+            if t.ndim < 2:
+                raise ValueError(f"transitions: expected shape [..., S, K], got {t.shape}")
+            lead = t.shape[:-2]
+            S, K = t.shape[-2:]
+            if K != self.n_tokens:
+                raise ValueError(
+                    f"transitions: the DFAs have {K} tokens, the encoder was built for "
+                    f"{self.n_tokens}"
+                )
+            if a.shape != (*lead, S) or n.shape != lead:
+                raise ValueError(
+                    f"accepting, n_states: expected shapes {(*lead, S)} and {lead}, got "
+                    f"{a.shape} and {n.shape}"
+                )
+            batch = DFABatch(t.reshape(-1, S, K), a.reshape(-1, S), n.reshape(-1))
+            return batch, lead
+        if isinstance(x, Sequence) and not isinstance(x, str | bytes):
+            dfas = list(x)
+            bad = [type(d).__name__ for d in dfas if not isinstance(d, DFA)]
+            if bad:
+                raise TypeError(f"dfas: expected DFA items, got {bad[0]}")
+            return DFABatch.from_dfas(dfas, n_tokens=self.n_tokens), (len(dfas),)
+        raise TypeError(
+            "dfas: expected a DFA, a sequence of DFAs, a DFABatch or a task observation "
+            f"(transitions/accepting/n_states), got {type(x).__name__}"
+        )
+
+    # ------------------------------------------------------------------------- checkpoints
+
+    def save(self, path: str | os.PathLike, metadata: Mapping[str, Any] | None = None) -> None:
+        """Writes ``path`` (safetensors weights) and ``path`` with suffix ``.json`` (config).
+
+        ``metadata`` (JSON-serialisable) is stored in the JSON file under ``"metadata"``.
+        """
+        from safetensors.torch import save_file
+
+        path = os.fspath(path)
+        tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
+        save_file(tensors, path)
+        info = {"config": asdict(self.config), "metadata": dict(metadata or {})}
+        with open(_json_path(path), "w") as f:
+            json.dump(info, f, indent=2, sort_keys=True)
+            f.write("\n")
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> RadEncoder:
+        """An encoder saved by :meth:`save` (``path``: the ``.safetensors`` file)."""
+        from safetensors.torch import load_file
+
+        path = os.fspath(path)
+        with open(_json_path(path)) as f:
+            info = json.load(f)
+        enc = cls(**info["config"])
+        enc.load_state_dict(load_file(path))
+        enc.metadata = info.get("metadata", {})
+        return enc
+
+    @classmethod
+    def pretrained(cls) -> RadEncoder:
+        """The encoder shipped with rad_envs (frozen, in eval mode).
+
+        Trained on the bisimulation game over ``RADSampler()`` pairs (10 states, 10 tokens,
+        ternary reward) by::
+
+            rad-envs pretrain --steps 1000000 --seed 0 --output rad_envs/data
+
+        which wrote ``rad_envs/data/rad_encoder.safetensors`` and ``rad_encoder.json`` (its
+        ``metadata`` records the command, the training time and the final return).
+        """
+        ref = resources.files("rad_envs") / "data" / f"{_PRETRAINED}.safetensors"
+        with resources.as_file(ref) as p:
+            if not p.exists():
+                raise FileNotFoundError(f"the shipped encoder is missing: {p}")
+            enc = cls.load(p)
+        return enc.requires_grad_(False).eval()
+
+    @classmethod
+    def from_jax_msgpack(cls, path: str | os.PathLike, max_rounds: int | None = None) -> RadEncoder:
+        """Loads the authors' JAX weights (a ``rad-embeddings`` ``.msgpack`` checkpoint).
+
+        Reads the flax msgpack format without JAX. Accepts the full ``ActorCritic`` tree
+        (``params/encoder`` + ``params/policy_head``) or an encoder tree alone.
+        """
+        from rad_envs.torchrl._msgpack import load_flax_msgpack
+
+        tree = load_flax_msgpack(os.fspath(path))
+        tree = tree.get("params", tree)
+        enc_tree = tree.get("encoder", tree)
+        head = tree.get("policy_head")
+        k_e = enc_tree["linear_e"]["kernel"]
+        k_g = enc_tree["g_embed"]["kernel"]
+        n_heads = enc_tree["gatv2"]["W_m"]["kernel"].shape[1] // k_g.shape[0]
+        enc = cls(
+            n_tokens=k_e.shape[0] - 2 * NODE_FEATURES,
+            encoder_dim=k_g.shape[1],
+            n_heads=n_heads,
+            max_rounds=max_rounds,
+        )
+        weights = {
+            "linear_h.weight": enc_tree["linear_h"]["kernel"],
+            "linear_e.weight": k_e,
+            "gatv2.W_a.weight": enc_tree["gatv2"]["W_a"]["kernel"],
+            "gatv2.W_m.weight": enc_tree["gatv2"]["W_m"]["kernel"],
+            "gatv2.a.weight": enc_tree["gatv2"]["a"]["kernel"],
+            "g_embed.weight": k_g,
+        }
+        state = {k: torch.from_numpy(np.ascontiguousarray(v.T)) for k, v in weights.items()}
+        if head is not None:
+            state["policy_head.weight"] = torch.from_numpy(np.ascontiguousarray(head["kernel"].T))
+            state["policy_head.bias"] = torch.from_numpy(np.ascontiguousarray(head["bias"]))
+        else:
+            own = enc.state_dict()
+            state["policy_head.weight"] = own["policy_head.weight"]
+            state["policy_head.bias"] = own["policy_head.bias"]
+        enc.load_state_dict(state)
+        return enc
+
+    def extra_repr(self) -> str:  # noqa: D102
+        c = self.config
+        return (
+            f"n_tokens={c.n_tokens}, encoder_dim={c.encoder_dim}, n_heads={c.n_heads}, "
+            f"max_rounds={c.max_rounds}"
+        )
+
+
+@dataclass
+class _Graph:
+    """A batch of DFA graphs packed for message passing.
+
+    Nodes are sorted by ``L`` (descending), the number of rounds in which a state can still
+    influence its DFA's embedding: ``rounds − BFS distance from the initial state``. Edges are
+    sorted by source. ``rounds[r] = (c_out, c_in, n_e)``: round ``r`` updates the first
+    ``c_out`` nodes from the first ``c_in`` (their edges' targets) over the first ``n_e`` edges.
+    """
+
+    node_features: Tensor  # [N, 4]
+    edge_features: Tensor  # [E, K + 8]: [h_src, tokens, h_tgt]
+    src: Tensor  # [E]
+    tgt: Tensor  # [E]
+    readout: Tensor  # [B] node of each DFA's initial state
+    rounds: list[tuple[int, int, int]]
+
+
+_BITS = torch.tensor([1, 2, 4, 8])
+
+
+def _bfs_distance(edge_mask: Tensor) -> Tensor:
+    # Distance from state 0 along edges; S (never reached) for padding states.
+    B, S = edge_mask.shape[:2]
+    adj = edge_mask.to(torch.float32)
+    dist = torch.full((B, S), S, dtype=torch.int64)
+    frontier = torch.zeros(B, S, dtype=torch.bool)
+    frontier[:, 0] = True
+    seen = frontier.clone()
+    for k in range(S):
+        dist.masked_fill_(frontier, k)
+        frontier = (torch.bmm(frontier.to(adj.dtype)[:, None, :], adj)[:, 0] > 0) & ~seen
+        if not bool(frontier.any()):
+            break
+        seen |= frontier
+    return dist
+
+
+def _pack(
+    node_features: Tensor,
+    edge_tokens: Tensor,
+    edge_mask: Tensor,
+    n_states: Tensor,
+    max_rounds: int | None,
+) -> _Graph:
+    B, S = node_features.shape[:2]
+    K = edge_tokens.shape[-1]
+    n = n_states.to(torch.int64)
+    rounds = n if max_rounds is None else n.clamp(max=max_rounds)
+    r_max = int(rounds.max())
+    # h of state p after the last round depends on states at distance <= rounds - 1 - r at
+    # round r, so p only needs the first L = rounds - dist(p) rounds (the rest cannot reach
+    # the readout). Sorting nodes by L makes the nodes of every round a prefix.
+    L = (rounds[:, None] - _bfs_distance(edge_mask)).clamp(min=0)
+    state = torch.arange(S)[None, :]
+    valid = state < n[:, None]
+    # A sink (one edge: a self-loop carrying every token) evolves the same way in every DFA:
+    # its update reads only its own features, so all non-initial sinks with the same features
+    # share one node, updated every round.
+    is_sink = valid & (state > 0) & (edge_mask.sum(-1) == 1) & edge_mask.diagonal(0, 1, 2)
+    code = (node_features > 0.5).to(torch.int64) @ _BITS
+    codes = torch.unique(code[is_sink])  # sorted
+    C = len(codes)
+    node_b, node_p = (valid & ~is_sink).nonzero(as_tuple=True)
+    Lf = L[node_b, node_p]
+    order = torch.argsort(Lf, descending=True, stable=True)
+    node_b, node_p, Lf = node_b[order], node_p[order], Lf[order]
+    index = torch.full((B, S), -1, dtype=torch.int64)
+    index[node_b, node_p] = C + torch.arange(len(node_b))
+    index[is_sink] = torch.searchsorted(codes, code[is_sink])
+    src_local, q = edge_mask[node_b, node_p].nonzero(as_tuple=True)
+    shared = torch.arange(C)
+    src = torch.cat([shared, C + src_local])
+    tgt = torch.cat([shared, index[node_b[src_local], q]])
+    nf_shared = ((codes[:, None] & _BITS) > 0).to(node_features.dtype)
+    nf = torch.cat([nf_shared, node_features[node_b, node_p]])
+    tok = torch.cat(
+        [
+            torch.ones(C, K, dtype=nf.dtype),
+            edge_tokens[node_b[src_local], node_p[src_local], q].to(nf.dtype),
+        ]
+    )
+    ef = torch.cat([nf[src], tok, nf[tgt]], dim=-1)
+    L_all = torch.cat([torch.full((C,), r_max), Lf])
+    r = torch.arange(r_max)[:, None]
+    c_out = (L_all[None, :] > r).sum(1)
+    c_in = (L_all[None, :] >= r).sum(1)
+    n_e = torch.searchsorted(src, c_out)
+    plan = list(zip(c_out.tolist(), c_in.tolist(), n_e.tolist(), strict=True))
+    return _Graph(nf, ef, src, tgt, index[:, 0], plan)
+
+
+def row_keys(transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray) -> np.ndarray:
+    """One exact byte key per DFA row (``void`` dtype ``[B]``): its padded table, accepting
+    mask and size. Canonical rows are equal iff their DFAs are bisimilar.
+    """  # noqa: D205
+    B = transitions.shape[0]
+    rows = np.concatenate(
+        [
+            transitions.reshape(B, -1),
+            accepting.reshape(B, -1).view(np.uint8),
+            n_states.astype("<u2").view(np.uint8).reshape(B, 2),
+        ],
+        axis=1,
+    )
+    return rows.view(np.dtype((np.void, rows.shape[1]))).reshape(B)
+
+
+def _normalize(x: Tensor) -> Tensor:
+    return x / torch.sqrt((x * x).sum(-1, keepdim=True) + EPS)
+
+
+def _json_path(path: str) -> str:
+    root, _ = os.path.splitext(path)
+    return root + ".json"
+
+
+def _is_mapping(x: Any) -> bool:
+    if isinstance(x, Mapping):
+        return True
+    try:
+        from tensordict import TensorDictBase
+    except ImportError:  # pragma: no cover - tensordict comes with torchrl
+        return False
+    return isinstance(x, TensorDictBase)
+
+
+def _to_numpy(v: Any, name: str) -> np.ndarray:
+    if isinstance(v, Tensor):
+        v = v.detach()
+        if v.device.type != "cpu":
+            v = v.cpu()
+        return v.numpy()
+    if isinstance(v, np.ndarray | np.generic):
+        return np.asarray(v)
+    raise TypeError(f"{name}: expected a numpy array or a torch tensor, got {type(v).__name__}")
+
+
+def _lecun_normal_(w: Tensor, generator: torch.Generator | None) -> None:
+    # flax's default kernel init: variance 1/fan_in, truncated at ±2σ (std corrected).
+    fan_in = w.shape[1]
+    std = math.sqrt(1.0 / fan_in) / 0.87962566103423978
+    nn.init.trunc_normal_(w, 0.0, std, -2 * std, 2 * std, generator=generator)
+
+
+def _orthogonal_(w: Tensor, gain: float, generator: torch.Generator | None) -> None:
+    nn.init.orthogonal_(w, gain=gain, generator=generator)
