@@ -6,6 +6,7 @@ Runs ONLY under the anchor virtualenv (/work/shared/notes/anchor-stack.md), neve
         --input dfas.npz --output emb.npz
     /root/.cache/rad_envs/venv-anchor/bin/python benchmarks/anchor/jax_encoder.py throughput \
         --input dfas.npz --batch 256
+    /root/.cache/rad_envs/venv-anchor/bin/python benchmarks/anchor/jax_encoder.py checkpoint
 
 ``dfas.npz`` holds ``transitions uint8 [B,S,K]``, ``accepting bool [B,S]``, ``n_states int64 [B]``
 (canonical rows, start 0, padding rows self-loops), as ``rad_envs.DFABatch`` stores them. Each
@@ -84,7 +85,11 @@ def main() -> None:
     t.add_argument("--input", required=True)
     t.add_argument("--batch", type=int, default=256)
     t.add_argument("--repeats", type=int, default=5)
+    sub.add_parser("checkpoint", help="print the path of the shipped msgpack weights")
     args = p.parse_args()
+    if args.cmd == "checkpoint":
+        print(default_checkpoint())
+        return
     data = np.load(args.input)
     transitions, accepting = data["transitions"], data["accepting"]
     _, params = load_params(transitions.shape[2])

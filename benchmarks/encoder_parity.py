@@ -1,0 +1,88 @@
+"""Parity of RadEncoder with the authors' JAX encoder, loaded from their published weights.
+
+    python benchmarks/encoder_parity.py [--per-class 40]
+
+Loads the shipped ``rad-embeddings`` msgpack (seed 42, ternary reward, γ 0.9) into
+``RadEncoder.from_jax_msgpack`` (numpy only, no JAX), embeds DFAs of every task class with both
+encoders (the JAX one under the anchor venv, benchmarks/anchor/jax_encoder.py) and prints the
+largest absolute difference per class. Target: ≤ 1e-4 on ≥ 100 DFAs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import tempfile
+from pathlib import Path
+
+import _anchor
+import numpy as np
+import torch
+
+from rad_envs import (
+    DFABatch,
+    ParitySampler,
+    RADSampler,
+    ReachAvoidRedemptionSampler,
+    ReachAvoidSampler,
+    ReachSampler,
+)
+from rad_envs.torchrl.encoder import RadEncoder
+
+CLASSES = {
+    "RAD": RADSampler(),
+    "Reach": ReachSampler(),
+    "ReachAvoid": ReachAvoidSampler(),
+    "Parity": ParitySampler(),
+    "ReachAvoidRedemption": ReachAvoidRedemptionSampler(),
+    "RAD 11-20": RADSampler(min_size=11, max_size=20, p=None),
+}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--per-class", type=int, default=40)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    names, dfas = [], []
+    for i, (name, sampler) in enumerate(CLASSES.items()):
+        batch = sampler.sample_batch(args.per_class, seed=args.seed + 1000 * i)
+        dfas += batch.to_dfas()
+        names += [name] * args.per_class
+    batch = DFABatch.from_dfas(dfas, max_states=20)
+    ckpt = _anchor.run("jax_encoder.py", "checkpoint").strip()
+    with tempfile.TemporaryDirectory() as tmp:
+        inp, out = Path(tmp) / "dfas.npz", Path(tmp) / "emb.npz"
+        np.savez(
+            inp, transitions=batch.transitions, accepting=batch.accepting, n_states=batch.n_states
+        )
+        _anchor.run("jax_encoder.py", "embed", "--input", str(inp), "--output", str(out))
+        z_jax = np.load(out)["embeddings"]
+    enc = RadEncoder.from_jax_msgpack(ckpt).eval()
+    with torch.inference_mode():
+        z = enc(batch).numpy()
+    diff = np.abs(z - z_jax).max(axis=1)
+    names = np.array(names)
+    print(f"checkpoint: {Path(ckpt).name}")
+    print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}\n")
+    print("| task class | DFAs | states | max abs diff | max abs embedding |")
+    print("|---|---|---|---|---|")
+    for name in CLASSES:
+        m = names == name
+        n = batch.n_states[m]
+        print(
+            f"| {name} | {m.sum()} | {n.min()}–{n.max()} | {diff[m].max():.2e} | "
+            f"{np.abs(z_jax[m]).max():.2f} |"
+        )
+    print(
+        f"| all | {len(diff)} | {batch.n_states.min()}–{batch.n_states.max()} | "
+        f"{diff.max():.2e} | {np.abs(z_jax).max():.2f} |"
+    )
+    ok = diff.max() <= 1e-4 and len(diff) >= 100
+    print(f"\nparity {'OK' if ok else 'FAILED'}: max |Δ| = {diff.max():.2e} on {len(diff)} DFAs")
+    if not ok:
+        raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    main()
