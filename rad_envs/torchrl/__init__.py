@@ -6,3 +6,12 @@ import importlib.util
 
 if importlib.util.find_spec("torchrl") is None:  # pragma: no cover - depends on the environment
     raise ImportError("rad_envs.torchrl needs torchrl: pip install 'rad_envs[torchrl]'")
+
+# The encoder and the embedding transform.
+from rad_envs.torchrl.embedding import (  # noqa: E402, F401
+    EmbeddingCache,
+    RadEmbedding,
+    RadEmbeddingVectorWrapper,
+    RadEmbeddingWrapper,
+)
+from rad_envs.torchrl.encoder import RadEncoder  # noqa: E402, F401

@@ -37,6 +37,8 @@ from torch import Tensor, nn
 
 from rad_envs import DFA, DFABatch, _core
 
+#: The entries of a task observation (the layout of :class:`~rad_envs.DFABatch`).
+TASK_KEYS = ("transitions", "accepting", "n_states")
 #: Node feature columns: initial, accepting, rejecting, other.
 NODE_FEATURES = 4
 #: float32 machine epsilon, the ``eps`` of the JAX ``distance`` (``jnp.finfo(jnp.float32).eps``).
@@ -303,26 +305,8 @@ class RadEncoder(nn.Module):
         if isinstance(x, DFA):
             return DFABatch.from_dfas([x], n_tokens=self.n_tokens), (1,)
         if _is_mapping(x):
-            missing = [k for k in ("transitions", "accepting", "n_states") if k not in x.keys()]
-            if missing:
-                raise KeyError(f"dfas: the observation lacks {missing}")
-            t, a, n = (_to_numpy(x[k], k) for k in ("transitions", "accepting", "n_states"))
-            if t.ndim < 2:
-                raise ValueError(f"transitions: expected shape [..., S, K], got {t.shape}")
-            lead = t.shape[:-2]
-            S, K = t.shape[-2:]
-            if K != self.n_tokens:
-                raise ValueError(
-                    f"transitions: the DFAs have {K} tokens, the encoder was built for "
-                    f"{self.n_tokens}"
-                )
-            if a.shape != (*lead, S) or n.shape != lead:
-                raise ValueError(
-                    f"accepting, n_states: expected shapes {(*lead, S)} and {lead}, got "
-                    f"{a.shape} and {n.shape}"
-                )
-            batch = DFABatch(t.reshape(-1, S, K), a.reshape(-1, S), n.reshape(-1))
-            return batch, lead
+            t, a, n, lead = task_arrays(x, self.n_tokens)
+            return DFABatch(t, a, n), lead
         if isinstance(x, Sequence) and not isinstance(x, str | bytes):
             dfas = list(x)
             bad = [type(d).__name__ for d in dfas if not isinstance(d, DFA)]
@@ -538,6 +522,45 @@ def row_keys(transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarra
         axis=1,
     )
     return rows.view(np.dtype((np.void, rows.shape[1]))).reshape(B)
+
+
+def task_arrays(task: Any, n_tokens: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
+    """Flattens a task observation to ``([B,S,K], [B,S], [B], lead)`` numpy arrays, checked.
+
+    ``task`` maps ``transitions``/``accepting``/``n_states`` to numpy arrays or tensors of
+    shapes ``[*lead, S, K]``, ``[*lead, S]`` and ``[*lead]`` (or ``[*lead, 1]``).
+    """
+    try:
+        t, a, n = (_to_numpy(task[k], k) for k in TASK_KEYS)
+    except KeyError as e:
+        raise KeyError(f"task: expected the entries {TASK_KEYS}, missing {e}") from None
+    if t.dtype != np.uint8:
+        raise TypeError(f"transitions: expected dtype uint8, got {t.dtype}")
+    if a.dtype != np.bool_:
+        raise TypeError(f"accepting: expected dtype bool, got {a.dtype}")
+    if n.dtype != np.int64:
+        raise TypeError(f"n_states: expected dtype int64, got {n.dtype}")
+    if t.ndim < 2:
+        raise ValueError(f"transitions: expected shape [..., S, K], got {t.shape}")
+    lead, (S, K) = t.shape[:-2], t.shape[-2:]
+    if K != n_tokens:
+        raise ValueError(
+            f"transitions: the DFAs have {K} tokens, the encoder was built for {n_tokens}"
+        )
+    if n.shape == (*lead, 1):
+        n = n[..., 0]  # torchrl's GymWrapper gives 0-d Boxes a trailing dim of 1
+    if a.shape != (*lead, S) or n.shape != lead:
+        raise ValueError(
+            f"accepting, n_states: expected shapes {(*lead, S)} and {lead}, got {a.shape} and "
+            f"{n.shape}"
+        )
+    B = int(np.prod(lead, dtype=np.int64))
+    return (
+        np.ascontiguousarray(t).reshape(B, S, K),
+        np.ascontiguousarray(a).reshape(B, S),
+        np.ascontiguousarray(n).reshape(B),
+        tuple(lead),
+    )
 
 
 def _normalize(x: Tensor) -> Tensor:

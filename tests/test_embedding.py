@@ -1,0 +1,200 @@
+import gymnasium
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("torchrl")
+
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+from gymnasium.vector import AutoresetMode, SyncVectorEnv  # noqa: E402
+from torchrl.envs import GymWrapper, TransformedEnv  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+from rad_envs import DFA, DFABatch, RADSampler, ReachSampler  # noqa: E402
+from rad_envs.spaces import task_space  # noqa: E402
+from rad_envs.torchrl.embedding import (  # noqa: E402
+    EmbeddingCache,
+    RadEmbedding,
+    RadEmbeddingVectorWrapper,
+    RadEmbeddingWrapper,
+)
+from rad_envs.torchrl.encoder import RadEncoder  # noqa: E402
+
+
+class TaskEnv(gymnasium.Env):
+    """A tiny DFA-solving env from a sampler: the action is a token; ±1 on accept/reject."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, sampler=None, max_steps=8):
+        self.sampler = sampler or ReachSampler(max_size=5)
+        self.max_steps = max_steps
+        S, K = self.sampler.max_states, self.sampler.n_tokens
+        self.observation_space = gymnasium.spaces.Dict(
+            {"task": task_space(S, K), "t": gymnasium.spaces.Box(0, max_steps, (), np.int64)}
+        )
+        self.action_space = gymnasium.spaces.Discrete(K)
+
+    def _obs(self):
+        b = DFABatch.from_dfas([self.dfa], max_states=self.sampler.max_states)
+        task = {"transitions": b.transitions[0], "accepting": b.accepting[0]}
+        task["n_states"] = b.n_states[0].copy()
+        return {"task": task, "t": np.array(self.t, np.int64)}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.dfa = self.sampler.sample(int(self.np_random.integers(2**31)))
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.dfa = self.dfa.advance(int(action))
+        self.t += 1
+        r = float(self.dfa.reward())
+        return self._obs(), r, r != 0, self.t >= self.max_steps, {}
+
+
+@pytest.fixture(scope="module")
+def encoder():
+    torch.manual_seed(0)
+    return RadEncoder().eval()
+
+
+def _as_obs(batch):
+    return {
+        "transitions": batch.transitions,
+        "accepting": batch.accepting,
+        "n_states": batch.n_states,
+    }
+
+
+def test_cache_is_exact_and_counts_hits(encoder):
+    cache = EmbeddingCache(encoder)
+    batch = RADSampler().sample_batch(64, seed=0)
+    with torch.no_grad():
+        want = encoder(batch)
+    z = cache(_as_obs(batch))
+    assert torch.equal(z, want)
+    distinct = len(np.unique(batch.transitions.reshape(64, -1), axis=0))
+    assert len(cache) <= distinct and cache.misses == 64 and cache.hits == 0
+    assert torch.equal(cache(batch), want)  # a DFABatch works too, all hits now
+    assert cache.hits == 64 and cache.hit_rate == 0.5
+    # torch tensors and leading dims
+    tobs = {k: torch.from_numpy(v).reshape(4, 16, *v.shape[1:]) for k, v in _as_obs(batch).items()}
+    assert torch.equal(cache(tobs), want.reshape(4, 16, 32))
+    assert not cache(batch).requires_grad
+
+
+def test_cache_bisimilar_copies_share_the_entry(encoder):
+    cache = EmbeddingCache(encoder)
+    d = RADSampler().sample(3)
+    # the same DFA with an unreachable extra state and shuffled ids, canonicalised by from_dfas
+    n = d.n_states
+    t = np.vstack([d.transitions, np.zeros((1, 10), np.int64)])
+    perm = np.random.default_rng(0).permutation(n + 1)
+    relabelled = np.empty_like(t)
+    relabelled[perm] = perm[t]
+    copy = DFA(relabelled, np.append(d.accepting, False)[np.argsort(perm)], start=int(perm[0]))
+    cache(DFABatch.from_dfas([d], max_states=10))
+    z = cache(DFABatch.from_dfas([copy], max_states=10))
+    assert cache.hits == 1 and len(cache) == 1
+    with torch.no_grad():
+        assert torch.equal(z, encoder([d]))
+
+
+def test_cache_eviction_keeps_results_exact(encoder):
+    cache = EmbeddingCache(encoder, max_entries=10)
+    with torch.no_grad():
+        for seed in range(4):
+            batch = RADSampler().sample_batch(8, seed=seed)
+            assert torch.equal(cache(batch), encoder(batch))
+            assert len(cache) <= 10
+
+
+def test_cache_rejects_bad_input(encoder):
+    cache = EmbeddingCache(encoder)
+    obs = _as_obs(RADSampler(n_tokens=12).sample_batch(2, seed=0))
+    with pytest.raises(ValueError, match="12 tokens, the encoder was built for 10"):
+        cache(obs)
+    obs = _as_obs(RADSampler().sample_batch(2, seed=0))
+    with pytest.raises(TypeError, match="transitions: expected dtype uint8"):
+        cache({**obs, "transitions": obs["transitions"].astype(np.int32)})
+    with pytest.raises(TypeError, match="n_states: expected dtype int64"):
+        cache({**obs, "n_states": obs["n_states"].astype(np.int32)})
+    with pytest.raises(KeyError, match="n_states"):
+        cache({"transitions": obs["transitions"], "accepting": obs["accepting"]})
+
+
+# check_env warns that it is given a wrapped env; checking the wrapper is the point here
+@pytest.mark.filterwarnings("ignore:.*is different from the unwrapped version")
+def test_gymnasium_wrapper_passes_check_env(encoder):
+    env = RadEmbeddingWrapper(TaskEnv(), encoder=encoder)
+    box = env.observation_space["task"]
+    assert box.shape == (32,) and box.dtype == np.float32 and np.all(box.high > 0)
+    np.testing.assert_array_equal(box.low, -box.high)
+    assert env.observation_space["t"] == TaskEnv().observation_space["t"]
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=1)
+    raw, _ = env.unwrapped.reset(seed=1)
+    with torch.no_grad():
+        want = encoder(raw["task"]).numpy()
+    np.testing.assert_array_equal(obs["task"], want)
+    for _ in range(5):
+        obs, *_ = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+    assert 0 < env.hit_rate < 1
+
+
+def test_gymnasium_wrapper_errors(encoder):
+    with pytest.raises(ValueError, match="12 tokens, the encoder was built for 10"):
+        RadEmbeddingWrapper(TaskEnv(ReachSampler(n_tokens=12)), encoder=encoder)
+    with pytest.raises(ValueError, match="'t' is not a task entry"):
+        RadEmbeddingWrapper(TaskEnv(), encoder=encoder, keys=["t"])
+
+
+def test_vector_wrapper_batches_lookups(encoder):
+    vec = SyncVectorEnv([TaskEnv for _ in range(4)])
+    env = RadEmbeddingVectorWrapper(vec, encoder=encoder)
+    assert env.single_observation_space["task"].shape == (32,)
+    assert env.observation_space["task"].shape == (4, 32)
+    obs, _ = env.reset(seed=3)
+    raw, _ = vec.reset(seed=3)
+    with torch.no_grad():
+        np.testing.assert_array_equal(obs["task"], encoder(raw["task"]).numpy())
+    for _ in range(10):
+        obs, *_ = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+    same = SyncVectorEnv([TaskEnv for _ in range(2)], autoreset_mode=AutoresetMode.SAME_STEP)
+    with pytest.raises(ValueError, match="NEXT_STEP or DISABLED"):
+        RadEmbeddingVectorWrapper(same, encoder=encoder)
+
+
+def test_torchrl_transform_specs_reset_and_step(encoder):
+    base = GymWrapper(TaskEnv())
+    env = TransformedEnv(base, RadEmbedding(["task"], encoder=encoder))
+    spec = env.observation_spec
+    assert spec["task"].shape == (32,) and spec["task"].dtype == torch.float32
+    assert "t" in spec.keys()
+    check_env_specs(env, seed=0)
+    td = env.reset()
+    assert td["task"].shape == (32,)  # applied on reset too
+    roll = env.rollout(6, break_when_any_done=False)
+    assert roll["next", "task"].shape == (6, 32)
+    # the embeddings are the encoder's
+    raw = base.rollout(3, break_when_any_done=False)
+    with torch.no_grad():
+        want = encoder(raw["next", "task"])
+    t = RadEmbedding(["task"], encoder=encoder)
+    got = t(raw["next"].clone())["task"]
+    assert torch.equal(got, want)
+
+
+def test_torchrl_transform_out_keys_and_errors(encoder):
+    env = TransformedEnv(GymWrapper(TaskEnv()), RadEmbedding(["task"], ["z"], encoder=encoder))
+    assert "z" in env.observation_spec.keys() and "task" not in env.observation_spec.keys()
+    check_env_specs(env, seed=1)
+    wide = TransformedEnv(
+        GymWrapper(TaskEnv(ReachSampler(n_tokens=12))), RadEmbedding(["task"], encoder=encoder)
+    )
+    with pytest.raises(ValueError, match="12 tokens"):
+        wide.observation_spec  # noqa: B018
