@@ -19,10 +19,13 @@ from rad_envs import (  # noqa: E402
 )
 from rad_envs.torchrl.encoder import EPS, RadEncoder  # noqa: E402
 
+BACKENDS = ["torch", "rust"]
 
-def _encoder(seed=0, scale=1.0, **kw):
+
+def _encoder(seed=0, scale=1.0, backend="auto", **kw):
     torch.manual_seed(seed)
     enc = RadEncoder(**kw)
+    enc.backend = backend
     if scale != 1.0:
         with torch.no_grad():
             for p in enc.parameters():
@@ -65,9 +68,10 @@ def test_parameter_shapes_and_counts_match_the_jax_encoder():
     assert sum(p.numel() for p in enc.parameters()) == 134_922
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("scale", [1.0, 3.0])
-def test_matches_the_reference_transliteration_of_the_jax_encoder(scale):
-    enc = _encoder(seed=1, scale=scale)
+def test_matches_the_reference_transliteration_of_the_jax_encoder(scale, backend):
+    enc = _encoder(seed=1, scale=scale, backend=backend)
     dfas = _mixed_batch()
     batch = DFABatch.from_dfas(dfas, max_states=20)
     with torch.no_grad():
@@ -80,8 +84,9 @@ def test_matches_the_reference_transliteration_of_the_jax_encoder(scale):
         np.testing.assert_allclose(z[i], want, rtol=1e-4, atol=1e-4 * scale)
 
 
-def test_max_rounds_caps_rounds_like_the_jitted_jax_encoder():
-    enc = _encoder(seed=2, max_rounds=10)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_max_rounds_caps_rounds_like_the_jitted_jax_encoder(backend):
+    enc = _encoder(seed=2, max_rounds=10, backend=backend)
     batch = RADSampler(min_size=11, max_size=20, p=None).sample_batch(6, seed=3)
     assert batch.n_states.max() > 10
     with torch.no_grad():
@@ -115,8 +120,9 @@ def test_inputs_dfa_list_batch_and_observation_give_the_same_embeddings():
         assert enc(single).shape == (32,)
 
 
-def test_batch_permutation_and_padding_invariance():
-    enc = _encoder(seed=3)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_batch_permutation_and_padding_invariance(backend):
+    enc = _encoder(seed=3, backend=backend)
     dfas = _mixed_batch(3, seed=5)
     with torch.no_grad():
         z = enc(DFABatch.from_dfas(dfas, max_states=20))
@@ -144,8 +150,9 @@ def _relabelled_copy(d: DFA, rng) -> DFA:
     return DFA(relabelled, np.concatenate([acc, acc])[np.argsort(perm)], start=int(perm[0]))
 
 
-def test_bisimilar_pairs_have_distance_exactly_zero():
-    enc = _encoder(seed=4)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bisimilar_pairs_have_distance_exactly_zero(backend):
+    enc = _encoder(seed=4, backend=backend)
     rng = np.random.default_rng(1)
     dfas = _mixed_batch(3, seed=7)
     copies = [_relabelled_copy(d, rng) for d in dfas]
@@ -166,6 +173,27 @@ def test_distance_is_eq_2():
     b = torch.tensor([[6.0, 8.0], [0.0, 2.0]])
     d = RadEncoder.distance(a, b)
     torch.testing.assert_close(d, torch.tensor([0.0, 2**0.5]), atol=1e-6, rtol=0)
+
+
+def test_backends_agree_and_auto_picks_rust_without_gradients():
+    enc = _encoder(seed=9)
+    batch = DFABatch.from_dfas(_mixed_batch(4, seed=3), max_states=20)
+    with torch.no_grad():
+        enc.backend = "torch"
+        zt = enc(batch)
+        enc.backend = "rust"
+        zr = enc(batch)
+    torch.testing.assert_close(zr, zt, rtol=0, atol=2e-5)
+    enc.backend = "auto"
+    with torch.no_grad():
+        assert torch.equal(enc(batch), zr)  # the kernel
+    z = enc(batch)  # gradients needed: torch
+    assert z.requires_grad
+    torch.testing.assert_close(z.detach(), zt, rtol=0, atol=1e-6)
+    # the kernel follows in-place weight updates
+    with torch.no_grad():
+        enc.g_embed.weight.mul_(2)
+        torch.testing.assert_close(enc(batch), 2 * zr, rtol=1e-6, atol=1e-6)
 
 
 def test_greedy_action_is_the_argmax_of_the_head_on_the_difference():
@@ -191,8 +219,9 @@ def test_gradients_flow_to_every_parameter():
         assert p.grad.abs().sum() > 0, name
 
 
-def test_bad_inputs_raise_clear_errors():
-    enc = _encoder()
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bad_inputs_raise_clear_errors(backend):
+    enc = _encoder(backend=backend)
     wide = RADSampler(n_tokens=12).sample_batch(2, seed=0)
     with pytest.raises(ValueError, match="12 tokens, the encoder was built for 10"):
         enc(wide)

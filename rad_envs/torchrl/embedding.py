@@ -42,10 +42,19 @@ class EmbeddingCache:
         encoder: the encoder (made frozen: ``eval()``, no gradients); default
             :meth:`RadEncoder.pretrained`.
         max_entries: when the cache would grow beyond this, it is emptied first.
+        freeze: make the encoder frozen (``eval()``, no gradients). ``False`` is for a cache
+            that lives only while the parameters stay fixed, cleared after each change (as
+            pretraining does between updates).
     """
 
-    def __init__(self, encoder: RadEncoder | None = None, max_entries: int = 1_000_000) -> None:
-        self.encoder = (encoder or RadEncoder.pretrained()).requires_grad_(False).eval()
+    def __init__(
+        self,
+        encoder: RadEncoder | None = None,
+        max_entries: int = 1_000_000,
+        freeze: bool = True,
+    ) -> None:
+        encoder = encoder or RadEncoder.pretrained()
+        self.encoder = encoder.requires_grad_(False).eval() if freeze else encoder
         self.max_entries = int(max_entries)
         self.hits = 0
         self.misses = 0

@@ -123,6 +123,10 @@ class RadEncoder(nn.Module):
         #: Most distinct DFAs embedded in one pass (larger batches are split: on CPU, the
         #: working set of a few hundred DFAs stays in cache).
         self.chunk_size = 512
+        #: ``"auto"``: the Rust kernel when no gradient is needed (inference, collection), else
+        #: torch; ``"torch"`` or ``"rust"`` to force one (they agree to float32 rounding).
+        self.backend = "auto"
+        self._kernel_cache: tuple | None = None
         self.reset_parameters()
 
     # ----------------------------------------------------------------------------- properties
@@ -162,8 +166,10 @@ class RadEncoder(nn.Module):
     def embed_batch(self, batch: DFABatch) -> Tensor:
         """Embeddings ``[B, encoder_dim]`` of the canonical rows of a :class:`DFABatch`.
 
-        Identical rows are embedded once (so they get bitwise-identical embeddings), and the
-        distinct ones in chunks of at most :attr:`chunk_size` DFAs of similar size.
+        Identical rows are embedded once (so they get bitwise-identical embeddings). Without
+        autograd (``torch.no_grad``/``inference_mode``, or frozen weights) the Rust kernel
+        ``rad_envs._core.Encoder`` computes them; otherwise torch does, in chunks of at most
+        :attr:`chunk_size` distinct DFAs of similar size.
         """
         if batch.n_tokens != self.n_tokens:
             raise ValueError(
@@ -175,11 +181,17 @@ class RadEncoder(nn.Module):
         if B == 0:
             return torch.zeros(0, self.encoder_dim, dtype=w.dtype, device=w.device)
         t, a, n = batch.transitions, batch.accepting, batch.n_states
-        _, first, inverse = np.unique(row_keys(t, a, n), return_index=True, return_inverse=True)
+        keys = row_keys(t, a, n)
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        if self._use_kernel():
+            z = self._kernel().embed(t[first], a[first], n[first])
+            return torch.from_numpy(z[inverse])
         # Distinct rows, largest first: chunks of similar sizes need fewer rounds.
-        order = first[np.argsort(-n[first], kind="stable")]
+        by_size = np.argsort(-n[first], kind="stable")
+        order = first[by_size]
         rank = np.empty(len(first), np.int64)
-        rank[np.argsort(-n[first], kind="stable")] = np.arange(len(first))
+        rank[by_size] = np.arange(len(first))
         parts = []
         for i in range(0, len(order), self.chunk_size):
             idx = order[i : i + self.chunk_size]
@@ -193,8 +205,43 @@ class RadEncoder(nn.Module):
                 )
             )
         z = parts[0] if len(parts) == 1 else torch.cat(parts)
-        gather = torch.from_numpy(rank[inverse.reshape(-1)]).to(w.device)
-        return z[gather]
+        return z[torch.from_numpy(rank[inverse]).to(w.device)]
+
+    def _params(self) -> list[Tensor]:
+        g = self.gatv2
+        return [
+            self.linear_h.weight,
+            self.linear_e.weight,
+            g.W_a.weight,
+            g.W_m.weight,
+            g.a.weight,
+            self.g_embed.weight,
+        ]
+
+    def _use_kernel(self) -> bool:
+        if self.backend == "torch":
+            return False
+        params = self._params()
+        ok = all(p.device.type == "cpu" and p.dtype == torch.float32 for p in params)
+        if self.backend == "rust":
+            if not ok:
+                raise ValueError("backend: the Rust kernel needs float32 weights on the CPU")
+            return True
+        needs_grad = torch.is_grad_enabled() and any(p.requires_grad for p in params)
+        return ok and not needs_grad
+
+    def _kernel(self) -> _core.Encoder:
+        """The Rust inference kernel for the current weights (rebuilt when they change)."""
+        params = self._params()
+        key = tuple((p.data_ptr(), p._version) for p in params)
+        if self._kernel_cache is None or self._kernel_cache[0] != key:
+            arrays = [np.ascontiguousarray(p.detach().numpy().T) for p in params]
+            c = self.config
+            kernel = _core.Encoder(
+                c.n_tokens, c.hidden_dim, c.n_heads, c.encoder_dim, c.max_rounds, *arrays
+            )
+            self._kernel_cache = (key, kernel)
+        return self._kernel_cache[1]
 
     def embed_features(
         self, node_features: Tensor, edge_tokens: Tensor, edge_mask: Tensor, n_states: Tensor
@@ -239,11 +286,13 @@ class RadEncoder(nn.Module):
         W_s = Wa_src[:, :hid].T.contiguous()  # [hid, F]
         W_tm = torch.cat([Wa_tgt[:, :hid], Wm_tgt[:, :hid]]).T.contiguous()  # [hid, 2F]
         a = conv.a.weight[0]  # [hid], shared by the heads
+        edge_counts = [n_e for _, _, n_e in g.rounds]
+        att_p, msg_p = _Prefixes(att_c, edge_counts), _Prefixes(msg_c, edge_counts)
         h = h0
         for c_out, c_in, n_e in g.rounds:
             s, t = src[:n_e], tgt[:n_e]
             ht, hm = (h[:c_in] @ W_tm).split(F, dim=1)
-            pre = sel(h[:c_out] @ W_s, 0, s).add_(att_c[:n_e]).add_(sel(ht, 0, t))
+            pre = sel(h[:c_out] @ W_s, 0, s).add_(att_p[n_e]).add_(sel(ht, 0, t))
             logits = torch.nn.functional.leaky_relu_(pre, 0.2).view(n_e, H, hid) @ a  # [n_e, H]
             # Softmax over each source's outgoing edges; the shift is only for range safety.
             shift = logits.detach().new_full((c_out, H), -math.inf)
@@ -251,7 +300,7 @@ class RadEncoder(nn.Module):
             ex = torch.exp(logits - sel(shift, 0, s))
             den = ex.new_zeros(c_out, H).index_add(0, s, ex)
             alpha = ex / sel(den, 0, s)
-            m = sel(hm, 0, t).add_(msg_c[:n_e]).view(n_e, H, hid)
+            m = sel(hm, 0, t).add_(msg_p[n_e]).view(n_e, H, hid)
             msg = (m * alpha[..., None]).sum(1)
             new = torch.tanh(msg.new_zeros(c_out, hid).index_add(0, s, msg))
             h = new if c_out == h.shape[0] else torch.cat([new, h[c_out:]], dim=0)
@@ -435,6 +484,30 @@ class _Graph:
 
 
 _BITS = torch.tensor([1, 2, 4, 8])
+
+
+class _Prefixes:
+    """The prefixes ``x[:n]`` of a tensor, for the per-round edge counts ``n``.
+
+    Under autograd, slicing makes every prefix's gradient a zero-filled tensor of the full size;
+    here ``x`` is split once into bands between consecutive counts and a prefix is the
+    concatenation of its bands, so gradients stay the size of what was used.
+    """
+
+    def __init__(self, x: Tensor, counts: list[int]) -> None:
+        self.x = x
+        self.grad = x.requires_grad and torch.is_grad_enabled()
+        if self.grad:
+            self.cuts = sorted({0, len(x), *counts})
+            self.bands = x.split([b - a for a, b in zip(self.cuts, self.cuts[1:], strict=False)])
+
+    def __getitem__(self, n: int) -> Tensor:
+        if n == len(self.x):
+            return self.x
+        if not self.grad:
+            return self.x[:n]
+        k = self.cuts.index(n)
+        return self.bands[0] if k == 1 else torch.cat(self.bands[:k])
 
 
 def _bfs_distance(edge_mask: Tensor) -> Tensor:

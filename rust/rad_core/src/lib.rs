@@ -3,10 +3,12 @@
 //! Nothing here knows about Python; the binding crate `rad_py` wraps it for `rad_envs._core`.
 //!
 //! 1. [`dfa`]: DFAs, canonical minimisation, progression, products, samplers, batches, graphs.
-//! 2. [`rng`]: the seeding rule every random stream follows.
-//! 3. [`error`]: the error type every fallible function returns.
+//! 2. [`encoder`]: inference of the RAD encoder (the GATv2 DFA encoder) on batches of DFAs.
+//! 3. [`rng`]: the seeding rule every random stream follows.
+//! 4. [`error`]: the error type every fallible function returns.
 
 pub mod dfa;
+pub mod encoder;
 pub mod env;
 pub mod error;
 pub mod rng;

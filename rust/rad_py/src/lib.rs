@@ -5,6 +5,7 @@ mod batch;
 mod bisim;
 mod convert;
 mod dfa;
+mod encoder;
 mod error;
 mod sampler;
 
@@ -20,6 +21,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<dfa::PyDfa>()?;
     m.add_class::<sampler::PySampler>()?;
     m.add_class::<bisim::PyBisimVec>()?;
+    m.add_class::<encoder::PyEncoder>()?;
     m.add_function(wrap_pyfunction!(batch::batch_validate, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_advance, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_canonicalize, m)?)?;

@@ -1,0 +1,528 @@
+"""RAD pretraining: PPO on the automata bisimulation game with torchrl (paper §3.2).
+
+The policy plays the game ``RadBisim-v0`` (:class:`~rad_envs.torchrl.bisim.BisimTorchEnv`);
+both DFAs of a pair go through one :class:`~rad_envs.torchrl.encoder.RadEncoder` pass, the
+value is the distance between their normalised embeddings (eq. 2, no value parameters) and the
+policy a linear head on their difference, as in the authors' JAX ``ActorCritic``. The loop is
+torchrl's: a ``Collector`` over the native env, ``GAE`` and ``ClipPPOLoss``, with the anchor's
+hyperparameters (:class:`PretrainConfig`).
+
+Two exact shortcuts keep it fast without changing what is computed:
+
+- while the parameters are fixed (collection and the advantage pass), embeddings are cached
+  by canonical DFA bytes, so each distinct DFA of a rollout is embedded once;
+- in the loss, identical DFAs of a minibatch are embedded once (``embed_batch`` deduplicates),
+  and the critic reuses the embeddings the actor has just computed in the same loss call.
+
+Run ``rad-envs pretrain --help`` (or ``python -m rad_envs.torchrl.pretrain``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import math
+import os
+import platform
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+from torchrl.modules import ProbabilisticActor
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from rad_envs import samplers as _samplers
+from rad_envs.batch import DFABatch
+from rad_envs.torchrl.bisim import BisimTorchEnv
+from rad_envs.torchrl.embedding import EmbeddingCache
+from rad_envs.torchrl.encoder import RadEncoder, task_arrays
+
+#: Sampler names accepted by :class:`PretrainConfig` and the CLI.
+SAMPLERS = {
+    "rad": _samplers.RADSampler,
+    "reach": _samplers.ReachSampler,
+    "reach_avoid": _samplers.ReachAvoidSampler,
+    "parity": _samplers.ParitySampler,
+    "reach_avoid_redemption": _samplers.ReachAvoidRedemptionSampler,
+}
+
+
+@dataclass
+class PretrainConfig:
+    """Everything a pretraining run depends on; defaults are the JAX anchor's (env-specs §3.7).
+
+    ``value_coef`` weighs ``½·max(MSE, clipped MSE)`` as in the anchor's PureJaxRL loss
+    (torchrl's ``l2`` critic loss has no ½, so ``critic_coeff = value_coef / 2``). Advantages
+    are normalised per minibatch, as the anchor does.
+    """
+
+    total_steps: int = 1_000_000
+    num_envs: int = 16
+    steps_per_env: int = 512
+    epochs: int = 2
+    minibatches: int = 8
+    lr: float = 1e-3
+    adam_eps: float = 1e-5
+    gamma: float = 0.9
+    gae_lambda: float = 0.0
+    clip_epsilon: float = 0.1
+    value_coef: float = 1.0
+    entropy_coef: float = 0.0
+    max_grad_norm: float = 0.5
+    binary_reward: bool = False
+    max_episode_steps: int = 100
+    sampler: str = "rad"
+    n_tokens: int = 10
+    min_size: int | None = None
+    max_size: int = 10
+    encoder_dim: int = 32
+    n_heads: int = 4
+    seed: int = 0
+    threads: int = 1
+
+    @property
+    def frames_per_batch(self) -> int:
+        """Env steps per PPO update (``num_envs × steps_per_env``)."""
+        return self.num_envs * self.steps_per_env
+
+    @property
+    def updates(self) -> int:
+        """Number of PPO updates (the anchor's ``total // frames_per_batch``)."""
+        return max(1, self.total_steps // self.frames_per_batch)
+
+    def make_sampler(self) -> _samplers.Sampler:
+        """The task sampler both DFAs of a game are drawn from."""
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler: expected one of {sorted(SAMPLERS)}, got {self.sampler!r}")
+        kw: dict[str, Any] = {"n_tokens": self.n_tokens, "max_size": self.max_size}
+        if self.min_size is not None:
+            kw["min_size"] = self.min_size
+        return SAMPLERS[self.sampler](**kw)
+
+    def validate(self) -> None:
+        """Raises ``ValueError`` naming the first bad field."""
+        for name in ("total_steps", "num_envs", "steps_per_env", "epochs", "minibatches"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
+        if self.frames_per_batch % self.minibatches:
+            raise ValueError(
+                f"minibatches: must divide num_envs × steps_per_env = {self.frames_per_batch}"
+            )
+        if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
+            raise ValueError("gamma, gae_lambda: must lie in [0, 1]")
+        if self.threads < 1:
+            raise ValueError(f"threads: must be positive, got {self.threads}")
+        self.make_sampler()
+
+
+# ------------------------------------------------------------------------------ the modules
+
+
+class PairEmbedding(TensorDictModuleBase):
+    """Embeds ``"left"`` and ``"right"`` (task sub-tensordicts) in one encoder pass.
+
+    Writes ``"emb_left"``/``"emb_right"``. Inside :meth:`sharing` (the trainer wraps each loss
+    call in it), a second call on the tensordict it has just written reuses those embeddings:
+    the critic then uses the actor's, computed with gradients in the same loss call. With
+    gradients off and :attr:`cache` set, embeddings come from an exact cache (valid while the
+    parameters do not change; the trainer clears it after each update).
+    """
+
+    def __init__(self, encoder: RadEncoder) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.in_keys = ["left", "right"]
+        self.out_keys = ["emb_left", "emb_right"]
+        self.cache: EmbeddingCache | None = None
+        self._share = False
+        self._last: torch.Tensor | None = None
+
+    @contextlib.contextmanager
+    def sharing(self):
+        """Within this context, embeddings written by this module are reused."""
+        self._share, self._last = True, None
+        try:
+            yield
+        finally:
+            self._share, self._last = False, None
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Adds the embeddings of both sides to ``tensordict``."""
+        if self._share and self._last is not None:
+            if tensordict.get("emb_left", None) is self._last:
+                return tensordict
+        K = self.encoder.n_tokens
+        tl, al, nl, lead = task_arrays(tensordict.get("left"), K)
+        tr, ar, nr, _ = task_arrays(tensordict.get("right"), K)
+        batch = DFABatch(
+            np.concatenate([tl, tr]), np.concatenate([al, ar]), np.concatenate([nl, nr])
+        )
+        if self.cache is not None and not torch.is_grad_enabled():
+            z = self.cache(batch)
+        else:
+            z = self.encoder.embed_batch(batch)
+        B = len(tl)
+        z = z.to(tensordict.device or "cpu")
+        left = z[:B].reshape(*lead, -1)
+        tensordict.set("emb_left", left)
+        tensordict.set("emb_right", z[B:].reshape(*lead, -1))
+        if self._share:
+            self._last = tensordict.get("emb_left")
+        return tensordict
+
+
+class _PolicyHead(nn.Module):
+    def __init__(self, encoder: RadEncoder) -> None:
+        super().__init__()
+        self.encoder = encoder
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        return self.encoder.logits(left, right)
+
+
+class _ValueHead(nn.Module):
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        return RadEncoder.value(left, right).unsqueeze(-1)
+
+
+def make_modules(
+    encoder: RadEncoder,
+) -> tuple[PairEmbedding, ProbabilisticActor, TensorDictSequential]:
+    """The shared embedding module, the actor and the critic of the game."""
+    embed = PairEmbedding(encoder)
+    head = TensorDictModule(
+        _PolicyHead(encoder), in_keys=["emb_left", "emb_right"], out_keys=["logits"]
+    )
+    actor = ProbabilisticActor(
+        TensorDictSequential(embed, head),
+        in_keys=["logits"],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+    )
+    value = TensorDictModule(
+        _ValueHead(), in_keys=["emb_left", "emb_right"], out_keys=["state_value"]
+    )
+    critic = TensorDictSequential(embed, value)
+    return embed, actor, critic
+
+
+# ---------------------------------------------------------------------------------- training
+
+
+@dataclass
+class PretrainResult:
+    """What :func:`pretrain` returns."""
+
+    encoder: RadEncoder
+    config: PretrainConfig
+    curve: list[dict[str, float]] = field(default_factory=list)
+    seconds: float = 0.0
+    profile: dict[str, float] = field(default_factory=dict)
+
+
+CURVE_FIELDS = [
+    "update",
+    "steps",
+    "seconds",
+    "steps_per_s",
+    "episodes",
+    "return_mean",
+    "return_mean_last",
+    "ep_len_mean",
+    "loss_objective",
+    "loss_critic",
+    "entropy",
+    "cache_hit_rate",
+]
+
+
+def pretrain(
+    config: PretrainConfig,
+    on_update: Callable[[dict[str, float]], None] | None = None,
+) -> PretrainResult:
+    """Trains a :class:`RadEncoder` on the bisimulation game; seeded and reproducible.
+
+    Args:
+        config: the run's settings.
+        on_update: called after each PPO update with that update's row of the learning curve.
+
+    Returns:
+        The trained encoder (in eval mode), the learning curve and a time profile.
+
+    The same config gives the same weights (single-threaded torch: ``config.threads``; float
+    summation order depends on the thread count).
+    """
+    config.validate()
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    np.random.seed(config.seed % 2**32)
+    sampler = config.make_sampler()
+    env = BisimTorchEnv(
+        config.num_envs,
+        sampler=sampler,
+        binary_reward=config.binary_reward,
+        max_episode_steps=config.max_episode_steps,
+        seed=config.seed,
+    )
+    encoder = RadEncoder(config.n_tokens, config.encoder_dim, config.n_heads)
+    embed, actor, critic = make_modules(encoder)
+    loss = ClipPPOLoss(
+        actor,
+        critic,
+        clip_epsilon=config.clip_epsilon,
+        entropy_bonus=config.entropy_coef > 0,
+        entropy_coeff=config.entropy_coef if config.entropy_coef > 0 else None,
+        critic_coeff=config.value_coef / 2,
+        loss_critic_type="l2",
+        normalize_advantage=True,
+        clip_value=config.clip_epsilon,
+    )
+    gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
+    optim = torch.optim.Adam(encoder.parameters(), lr=config.lr, eps=config.adam_eps)
+    fpb = config.frames_per_batch
+    mb_size = fpb // config.minibatches
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(fpb),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=mb_size,
+    )
+    embed.cache = EmbeddingCache(encoder, freeze=False)
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=fpb,
+        total_frames=config.updates * fpb,
+        device="cpu",
+        auto_register_policy_transforms=False,  # the policy is not recurrent
+    )
+    result = PretrainResult(encoder=encoder, config=config)
+    prof = {"collect": 0.0, "advantage": 0.0, "loss_forward": 0.0, "backward_step": 0.0}
+    returns: deque[float] = deque(maxlen=fpb)  # the anchor logs a window of this many
+    start = time.perf_counter()
+    t_mark = start
+    steps = 0
+    for update, data in enumerate(collector):
+        t0 = time.perf_counter()
+        prof["collect"] += t0 - t_mark
+        steps += data.numel()
+        data = data.exclude("emb_left", "emb_right")  # recomputed with gradients in the loss
+        with torch.no_grad():
+            critic(data)
+            critic(data["next"])
+            data = data.exclude("emb_left", "emb_right")
+            data["next"] = data["next"].exclude("emb_left", "emb_right")
+            gae(data)
+        hit_rate = embed.cache.hit_rate
+        embed.cache.clear()
+        embed.cache.reset_stats()
+        t1 = time.perf_counter()
+        prof["advantage"] += t1 - t0
+        done = data["next", "done"].squeeze(-1)
+        ep_returns = data["next", "episode_return"].squeeze(-1)[done]
+        ep_lengths = data["next", "episode_length"].squeeze(-1)[done].float()
+        returns.extend(ep_returns.tolist())
+        buffer.empty()
+        buffer.extend(data.reshape(-1))
+        logs = {"loss_objective": 0.0, "loss_critic": 0.0, "entropy": 0.0}
+        n_mb = 0
+        for _ in range(config.epochs):
+            for _ in range(config.minibatches):
+                mb = buffer.sample()
+                ta = time.perf_counter()
+                with embed.sharing():
+                    out = loss(mb)
+                total = out["loss_objective"] + out["loss_critic"]
+                if "loss_entropy" in out.keys():
+                    total = total + out["loss_entropy"]
+                tb = time.perf_counter()
+                optim.zero_grad(set_to_none=True)
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(encoder.parameters(), config.max_grad_norm)
+                optim.step()
+                prof["loss_forward"] += tb - ta
+                prof["backward_step"] += time.perf_counter() - tb
+                logs["loss_objective"] += float(out["loss_objective"].detach())
+                logs["loss_critic"] += float(out["loss_critic"].detach())
+                if "entropy" in out.keys():
+                    logs["entropy"] += float(out["entropy"].detach())
+                n_mb += 1
+        collector.update_policy_weights_()
+        t_mark = time.perf_counter()
+        elapsed = t_mark - start
+        row = {
+            "update": update + 1,
+            "steps": steps,
+            "seconds": round(elapsed, 3),
+            "steps_per_s": steps / elapsed,
+            "episodes": int(done.sum()),
+            "return_mean": float(ep_returns.mean()) if len(ep_returns) else math.nan,
+            "return_mean_last": float(np.mean(returns)) if returns else math.nan,
+            "ep_len_mean": float(ep_lengths.mean()) if len(ep_lengths) else math.nan,
+            "loss_objective": logs["loss_objective"] / n_mb,
+            "loss_critic": logs["loss_critic"] / n_mb,
+            "entropy": logs["entropy"] / n_mb if config.entropy_coef > 0 else _entropy(data),
+            "cache_hit_rate": hit_rate,
+        }
+        result.curve.append(row)
+        if on_update is not None:
+            on_update(row)
+    collector.shutdown()
+    prof["other"] = (time.perf_counter() - start) - sum(prof.values())
+    result.seconds = time.perf_counter() - start
+    result.profile = prof
+    encoder.eval()
+    return result
+
+
+def _entropy(data: TensorDictBase) -> float:
+    # Entropy of the behaviour policy on the collected batch (logits stored by the actor).
+    logits = data.get("logits", None)
+    if logits is None:
+        return math.nan
+    return float(torch.distributions.Categorical(logits=logits).entropy().mean())
+
+
+# ---------------------------------------------------------------------------------- outputs
+
+
+def save_run(result: PretrainResult, output: str | os.PathLike, command: str) -> dict[str, Path]:
+    """Writes the encoder (safetensors + JSON), the learning curve (CSV) and its plot (PNG)."""
+    out = Path(output)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "weights": out / "rad_encoder.safetensors",
+        "config": out / "rad_encoder.json",
+        "curve": out / "learning_curve.csv",
+        "plot": out / "learning_curve.png",
+    }
+    last = result.curve[-1] if result.curve else {}
+    metadata = {
+        "trained_by": command,
+        "pretrain_config": asdict(result.config),
+        "steps": last.get("steps"),
+        "seconds": round(result.seconds, 1),
+        "final_return_mean": last.get("return_mean_last"),
+        "profile_seconds": {k: round(v, 1) for k, v in result.profile.items()},
+        "torch": torch.__version__,
+        "machine": f"{platform.machine()}, {os.cpu_count()} cpus",
+    }
+    result.encoder.save(paths["weights"], metadata=metadata)
+    with open(paths["curve"], "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
+        w.writeheader()
+        for row in result.curve:
+            w.writerow({k: row[k] for k in CURVE_FIELDS})
+    plot_curve(result.curve, paths["plot"], title=f"RAD pretraining ({result.config.sampler})")
+    return paths
+
+
+def plot_curve(curve: list[dict[str, float]], path: str | os.PathLike, title: str = "") -> None:
+    """A PNG of the mean return (window of the last episodes) and the losses against steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [r["steps"] for r in curve]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    axes[0].plot(steps, [r["return_mean_last"] for r in curve], label="mean return")
+    axes[0].plot(steps, [r["ep_len_mean"] / 10 for r in curve], label="episode length / 10")
+    axes[0].set_xlabel("env steps")
+    axes[0].legend()
+    axes[0].grid(alpha=0.3)
+    axes[1].plot(steps, [r["loss_objective"] for r in curve], label="policy loss")
+    axes[1].plot(steps, [r["loss_critic"] for r in curve], label="value loss")
+    axes[1].set_xlabel("env steps")
+    axes[1].legend()
+    axes[1].grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def config_from_args(args: Any) -> PretrainConfig:
+    """A :class:`PretrainConfig` from parsed CLI arguments (attributes named like its fields)."""
+    kw = {f.name: getattr(args, f.name) for f in fields(PretrainConfig) if hasattr(args, f.name)}
+    return PretrainConfig(**kw)
+
+
+def add_arguments(parser: Any) -> None:
+    """The ``rad-envs pretrain`` options."""
+    d = PretrainConfig()
+    parser.add_argument("--steps", dest="total_steps", type=int, default=d.total_steps)
+    parser.add_argument("--sampler", choices=sorted(SAMPLERS), default=d.sampler)
+    parser.add_argument("--n-tokens", type=int, default=d.n_tokens)
+    parser.add_argument("--min-size", type=int, default=None, help="sampler default if unset")
+    parser.add_argument("--max-size", type=int, default=d.max_size)
+    parser.add_argument("--num-envs", type=int, default=d.num_envs)
+    parser.add_argument("--steps-per-env", type=int, default=d.steps_per_env)
+    parser.add_argument("--epochs", type=int, default=d.epochs)
+    parser.add_argument("--minibatches", type=int, default=d.minibatches)
+    parser.add_argument("--lr", type=float, default=d.lr)
+    parser.add_argument("--gamma", type=float, default=d.gamma)
+    parser.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
+    parser.add_argument("--clip-epsilon", type=float, default=d.clip_epsilon)
+    parser.add_argument("--binary-reward", action="store_true")
+    parser.add_argument("--encoder-dim", type=int, default=d.encoder_dim)
+    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--threads", type=int, default=d.threads, help="torch threads")
+    parser.add_argument("--output", default="rad_pretrain", help="output directory")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run_cli(args: Any) -> int:
+    """``rad-envs pretrain``: train, then write the weights, config, CSV and PNG."""
+    from tqdm import tqdm
+
+    config = config_from_args(args)
+    bar = tqdm(
+        total=config.updates * config.frames_per_batch,
+        unit="step",
+        unit_scale=True,
+        disable=args.no_progress,
+        file=sys.stderr,
+    )
+
+    def on_update(row: dict[str, float]) -> None:
+        bar.update(config.frames_per_batch)
+        bar.set_postfix(ret=f"{row['return_mean_last']:.3f}", len=f"{row['ep_len_mean']:.1f}")
+
+    result = pretrain(config, on_update=on_update)
+    bar.close()
+    command = "rad-envs pretrain " + " ".join(getattr(args, "argv", []) or sys.argv[2:])
+    paths = save_run(result, args.output, command.strip())
+    last = result.curve[-1]
+    print(
+        f"{last['steps']} steps in {result.seconds:.0f} s ({last['steps'] / result.seconds:.0f} "
+        f"steps/s); mean return over the last episodes {last['return_mean_last']:.3f}"
+    )
+    share = {k: v / result.seconds for k, v in result.profile.items()}
+    print("time: " + ", ".join(f"{k} {v:.0%}" for k, v in share.items()))
+    for name, p in paths.items():
+        print(f"{name}: {p}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m rad_envs.torchrl.pretrain")
+    add_arguments(p)
+    sys.exit(run_cli(p.parse_args()))
+
+
+__all__ = ["PretrainConfig", "PretrainResult", "make_modules", "pretrain", "save_run"]
