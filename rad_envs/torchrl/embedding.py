@@ -92,7 +92,7 @@ class EmbeddingCache:
     def clear(self) -> None:
         """Drops every cached embedding (the statistics are kept)."""
         self._index: dict[bytes, int] = {}
-        self._table = torch.empty(0, self.dim)
+        self._table = torch.empty(1024, self.dim)  # rows past len(self) are free capacity
 
     def reset_stats(self) -> None:
         """Zeroes the hit and miss counters."""
@@ -130,10 +130,13 @@ class EmbeddingCache:
         rows = np.fromiter(first.values(), np.int64, len(first))
         batch = DFABatch(t[rows], a[rows], n[rows])
         with torch.inference_mode():
-            z = self.encoder.embed_batch(batch).to(torch.float32)
-        z = z.clone()  # a normal tensor: outputs must be usable as inputs to trained modules
+            z = self.encoder.embed_batch(batch, dedup=False).to(torch.float32)
         base = len(self._index)
-        self._table = torch.cat([self._table, z]) if base else z
+        if base + len(z) > len(self._table):  # grow geometrically: appends stay O(1) amortised
+            grown = torch.empty(max(2 * len(self._table), base + len(z)), self.dim)
+            grown[:base] = self._table[:base]
+            self._table = grown
+        self._table[base : base + len(z)] = z
         for j, k in enumerate(first):
             self._index[k] = base + j
         idx[misses] = [self._index[keys[i]] for i in misses.tolist()]

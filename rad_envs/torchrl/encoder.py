@@ -123,8 +123,9 @@ class RadEncoder(nn.Module):
         #: Most distinct DFAs embedded in one pass (larger batches are split: on CPU, the
         #: working set of a few hundred DFAs stays in cache).
         self.chunk_size = 512
-        #: ``"auto"``: the Rust kernel when no gradient is needed (inference, collection), else
-        #: torch; ``"torch"`` or ``"rust"`` to force one (they agree to float32 rounding).
+        #: ``"auto"``/``"rust"``: without gradients the Rust inference kernel; with gradients the
+        #: rounds run in Rust too (a custom autograd function), the rest in torch. ``"torch"``:
+        #: plain torch throughout (the reference; the results agree to float32 rounding).
         self.backend = "auto"
         self._kernel_cache: tuple | None = None
         self.reset_parameters()
@@ -163,10 +164,11 @@ class RadEncoder(nn.Module):
         z = self.embed_batch(batch)
         return z.reshape(*lead, self.encoder_dim)
 
-    def embed_batch(self, batch: DFABatch) -> Tensor:
+    def embed_batch(self, batch: DFABatch, dedup: bool = True) -> Tensor:
         """Embeddings ``[B, encoder_dim]`` of the canonical rows of a :class:`DFABatch`.
 
-        Identical rows are embedded once (so they get bitwise-identical embeddings). Without
+        Identical rows are embedded once (so they get bitwise-identical embeddings); pass
+        ``dedup=False`` when the rows are known to be distinct. Without
         autograd (``torch.no_grad``/``inference_mode``, or frozen weights) the Rust kernel
         ``rad_envs._core.Encoder`` computes them; otherwise torch does, in chunks of at most
         :attr:`chunk_size` distinct DFAs of similar size.
@@ -181,9 +183,12 @@ class RadEncoder(nn.Module):
         if B == 0:
             return torch.zeros(0, self.encoder_dim, dtype=w.dtype, device=w.device)
         t, a, n = batch.transitions, batch.accepting, batch.n_states
-        keys = row_keys(t, a, n)
-        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-        inverse = inverse.reshape(-1)
+        if dedup:
+            keys = row_keys(t, a, n)
+            _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+            inverse = inverse.reshape(-1)
+        else:
+            first = inverse = np.arange(B)
         if self._use_kernel():
             z = self._kernel().embed(t[first], a[first], n[first])
             return torch.from_numpy(z[inverse])
@@ -286,6 +291,9 @@ class RadEncoder(nn.Module):
         W_s = Wa_src[:, :hid].T.contiguous()  # [hid, F]
         W_tm = torch.cat([Wa_tgt[:, :hid], Wm_tgt[:, :hid]]).T.contiguous()  # [hid, 2F]
         a = conv.a.weight[0]  # [hid], shared by the heads
+        if self.backend != "torch" and h0.device.type == "cpu" and h0.dtype == torch.float32:
+            # The rounds (with their backward) in Rust; torch differentiates the rest.
+            return _Rounds.apply(h0, att_c, msg_c, W_s, W_tm, a, g, H)
         edge_counts = [n_e for _, _, n_e in g.rounds]
         att_p, msg_p = _Prefixes(att_c, edge_counts), _Prefixes(msg_c, edge_counts)
         h = h0
@@ -463,6 +471,31 @@ class RadEncoder(nn.Module):
             f"n_tokens={c.n_tokens}, encoder_dim={c.encoder_dim}, n_heads={c.n_heads}, "
             f"max_rounds={c.max_rounds}"
         )
+
+
+class _Rounds(torch.autograd.Function):
+    """The message-passing rounds as one autograd function, forward and backward in Rust
+    (``rad_envs._core.rounds_forward`` / ``rounds_backward``); the states of every round and
+    their projections are kept for the backward.
+    """  # noqa: D205
+
+    @staticmethod
+    def forward(ctx, h0, att, msg, w_s, w_tm, a, graph, heads):  # noqa: D102
+        arrays = [t.detach().contiguous().numpy() for t in (h0, att, msg, w_s, w_tm, a)]
+        plan = np.asarray(graph.rounds, dtype=np.int64).reshape(-1, 3)
+        src, tgt = graph.src.numpy(), graph.tgt.numpy()
+        states, proj = _core.rounds_forward(*arrays, src, tgt, plan, heads)
+        ctx.rust = (arrays[1:], src, tgt, plan, heads, states, proj)
+        return torch.from_numpy(states[-1].copy())
+
+    @staticmethod
+    def backward(ctx, d_out):  # noqa: D102
+        weights, src, tgt, plan, heads, states, proj = ctx.rust
+        grads = _core.rounds_backward(
+            states, proj, *weights, src, tgt, plan, heads, d_out.contiguous().numpy()
+        )
+        del ctx.rust
+        return (*(torch.from_numpy(x) for x in grads), None, None)
 
 
 @dataclass

@@ -26,6 +26,7 @@ import os
 import platform
 import sys
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
@@ -37,7 +38,11 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
-from torchrl.collectors import Collector
+
+with warnings.catch_warnings():
+    # torchrl 0.15 warns, while importing its collectors, about one of its own classes
+    warnings.filterwarnings("ignore", r"Creating \w+ which inherits from WeightUpdaterBase")
+    from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.modules import ProbabilisticActor

@@ -24,6 +24,8 @@
 // Index loops mirror the formulas (and vectorise as well as iterator chains here).
 #![allow(clippy::needless_range_loop)]
 
+pub mod train;
+
 use rayon::prelude::*;
 
 use crate::dfa::batch::Shape;
@@ -318,13 +320,18 @@ impl Encoder {
             accepting,
             n_states,
         };
-        out.par_chunks_mut(CHUNK * dim).enumerate().for_each_init(
-            Scratch::default,
-            |scratch, (c, o)| {
-                let b0 = c * CHUNK;
-                self.embed_chunk(&rows, b0, b0 + o.len() / dim, scratch, o);
-            },
-        );
+        if b <= CHUNK {
+            // One chunk: no hand-off to the thread pool (its wake-up costs more than the work).
+            self.embed_chunk(&rows, 0, b, &mut Scratch::default(), out);
+        } else {
+            out.par_chunks_mut(CHUNK * dim).enumerate().for_each_init(
+                Scratch::default,
+                |scratch, (c, o)| {
+                    let b0 = c * CHUNK;
+                    self.embed_chunk(&rows, b0, b0 + o.len() / dim, scratch, o);
+                },
+            );
+        }
         Ok(())
     }
 
@@ -620,8 +627,9 @@ fn axpy_sum<M: Madd>(acc: &mut [f32], w: f32, x: &[f32], y: &[f32]) {
 }
 
 /// `y[rows, cols] = x[rows, k] @ w[k, cols]` for the column range `cols` of `w` (row length
-/// `n`); `y` has row length `n` too. Every entry is summed over `k` in order, so a row's result
-/// does not depend on the other rows.
+/// `n`); `y` has row length `n` too (other columns untouched). `matrixmultiply` picks its
+/// AVX2/FMA kernels at run time; each entry's summation order does not depend on the other
+/// rows, so a row's result does not depend on the batch.
 #[inline(always)]
 fn gemm<M: Madd>(
     x: &[f32],
@@ -632,52 +640,30 @@ fn gemm<M: Madd>(
     cols: std::ops::Range<usize>,
     y: &mut [f32],
 ) {
-    const MR: usize = 4;
-    const NR: usize = 16;
-    let w = &w[..k * n];
-    let mut j0 = cols.start;
-    while j0 + NR <= cols.end {
-        let mut i0 = 0;
-        while i0 + MR <= rows {
-            let xr: [&[f32]; MR] = std::array::from_fn(|r| &x[(i0 + r) * k..(i0 + r + 1) * k]);
-            let mut acc = [[0f32; NR]; MR];
-            for (kk, wrow) in w.chunks_exact(n).enumerate() {
-                let wr: &[f32; NR] = wrow[j0..j0 + NR].try_into().unwrap();
-                for r in 0..MR {
-                    let xv = xr[r][kk];
-                    for jj in 0..NR {
-                        acc[r][jj] = M::madd(xv, wr[jj], acc[r][jj]);
-                    }
-                }
-            }
-            for (r, a) in acc.iter().enumerate() {
-                y[(i0 + r) * n + j0..(i0 + r) * n + j0 + NR].copy_from_slice(a);
-            }
-            i0 += MR;
-        }
-        while i0 < rows {
-            let xr = &x[i0 * k..(i0 + 1) * k];
-            let mut a = [0f32; NR];
-            for (kk, wrow) in w.chunks_exact(n).enumerate() {
-                let wr: &[f32; NR] = wrow[j0..j0 + NR].try_into().unwrap();
-                let xv = xr[kk];
-                for jj in 0..NR {
-                    a[jj] = M::madd(xv, wr[jj], a[jj]);
-                }
-            }
-            y[i0 * n + j0..i0 * n + j0 + NR].copy_from_slice(&a);
-            i0 += 1;
-        }
-        j0 += NR;
+    let width = cols.end - cols.start;
+    if rows == 0 || width == 0 {
+        return;
     }
-    for i in 0..rows {
-        for j in j0..cols.end {
-            let mut a = 0f32;
-            for kk in 0..k {
-                a = M::madd(x[i * k + kk], w[kk * n + j], a);
-            }
-            y[i * n + j] = a;
-        }
+    assert!(x.len() >= rows * k && w.len() >= k * n && cols.end <= n);
+    assert!(y.len() >= (rows - 1) * n + cols.end);
+    // SAFETY: the asserts above keep every access of the strided views inside the slices.
+    unsafe {
+        matrixmultiply::sgemm(
+            rows,
+            k,
+            width,
+            1.0,
+            x.as_ptr(),
+            k as isize,
+            1,
+            w.as_ptr().add(cols.start),
+            n as isize,
+            1,
+            0.0,
+            y.as_mut_ptr().add(cols.start),
+            n as isize,
+            1,
+        );
     }
 }
 

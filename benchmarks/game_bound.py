@@ -1,0 +1,77 @@
+"""The best solve rate any policy can reach on bisimulation-game pairs (exhaustive search).
+
+    python benchmarks/game_bound.py [--pairs 10000] [--max-steps 10]
+
+For each pair (drawn as ``rad-envs evaluate-encoder`` draws them) a breadth-first search over
+the product of the two DFAs finds whether some word of at most ``max_steps`` tokens ends the
+game with a positive reward (the left DFA accepts or the right one rejects first, test.py's
+"accepted"), a negative one only, or neither. A pair whose left language is a subset of the
+right one can never end positively, which bounds every encoder's solve rate below 100%.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from rad_envs.torchrl.evaluate import draw_pairs, task_classes
+
+
+def reward_of(t: np.ndarray, acc: np.ndarray) -> np.ndarray:
+    """Per state: +1 accepting, -1 rejecting sink, 0 otherwise (``[B, S]``)."""
+    S = t.shape[1]
+    sink = (t == np.arange(S)[None, :, None]).all(-1)
+    return np.where(acc, 1, np.where(sink, -1, 0))
+
+
+def bound(left, right, max_steps: int) -> dict[str, float]:
+    tl, tr = left.transitions.astype(np.int64), right.transitions.astype(np.int64)
+    rl, rr = reward_of(tl, left.accepting), reward_of(tr, right.accepting)
+    B, S, K = tl.shape
+    alive = np.zeros((B, S, S), bool)
+    alive[:, 0, 0] = True
+    win = np.zeros(B, bool)
+    lose = np.zeros(B, bool)
+    b = np.arange(B)[:, None, None]
+    p = np.arange(S)[None, :, None]
+    q = np.arange(S)[None, None, :]
+    for _ in range(max_steps):
+        nxt = np.zeros_like(alive)
+        for a in range(K):
+            p2 = np.broadcast_to(tl[:, :, a][:, :, None], alive.shape)
+            q2 = np.broadcast_to(tr[:, :, a][:, None, :], alive.shape)
+            r = rl[b, p2] - rr[b, q2]
+            ended = (rl[b, p2] != 0) | (rr[b, q2] != 0)
+            win |= (alive & ended & (r > 0)).any((1, 2))
+            lose |= (alive & ended & (r < 0)).any((1, 2))
+            cont = alive & ~ended
+            idx = np.nonzero(cont)
+            nxt[idx[0], p2[idx], q2[idx]] = True
+        alive = nxt
+        _ = p, q
+    return {"solvable": float(win.mean()), "only_negative": float((lose & ~win).mean())}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=10_000)
+    ap.add_argument("--seed", type=int, default=1_000_003)
+    ap.add_argument("--max-steps", type=int, default=None)
+    ap.add_argument("--classes", nargs="*", default=None)
+    args = ap.parse_args()
+    classes = task_classes()
+    print("| task class | pairs | max steps | solvable (best policy) | only a negative end |")
+    print("|---|---|---|---|---|")
+    for name in args.classes or list(classes):
+        s = classes[name]
+        left, right = draw_pairs(s, args.pairs, args.seed)
+        steps = args.max_steps or s.max_states
+        r = bound(left, right, steps)
+        print(
+            f"| {name} | {args.pairs} | {steps} | {r['solvable']:.2%} | {r['only_negative']:.2%} |"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,277 @@
+"""Evaluating a RAD encoder: the bisimulation game, exactness and collisions, per task class.
+
+For each task class, ``n`` fresh non-bisimilar pairs are drawn the way ``RadBisim-v0`` draws
+them, and three things are measured:
+
+1. **Solve rate** of the greedy policy (argmax of the linear head on the embedding
+   difference), counted as the authors' ``test.py`` does: play at most ``max_steps`` tokens
+   (default: the class's largest DFA size, ``test.py``'s ``--n-states``); the final reward
+   decides — positive: *accepted* (solved), negative: *rejected*, zero: *undecided*.
+2. **Exactness**: each left DFA against a bisimilar copy with every state duplicated and the
+   ids shuffled (canonicalised before embedding): the distance must be exactly 0.
+3. **Collisions**: the fraction of the (non-bisimilar) pairs whose distance is below ``1e-6``.
+
+``rad-envs evaluate-encoder`` prints the results as markdown table rows;
+``benchmarks/anchor/evaluate_jax_encoder.py`` computes the same figures for the authors' JAX
+encoder on the same pairs (exported with ``--export``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from rad_envs import DFA, DFABatch
+from rad_envs import samplers as _s
+from rad_envs.envs.bisim import BisimVectorEnv
+from rad_envs.torchrl.embedding import EmbeddingCache
+from rad_envs.torchrl.encoder import RadEncoder
+
+#: Collision threshold on the distance of two non-bisimilar DFAs.
+COLLISION = 1e-6
+
+
+def task_classes(n_tokens: int = 10) -> dict[str, _s.Sampler]:
+    """The evaluated task classes (the paper's generalisation classes, cDFA/NeuS code)."""
+    return {
+        "RAD": _s.RADSampler(n_tokens=n_tokens),
+        "Reach": _s.ReachSampler(n_tokens=n_tokens),
+        "ReachAvoid": _s.ReachAvoidSampler(n_tokens=n_tokens),
+        "Parity": _s.ParitySampler(n_tokens=n_tokens),
+        "ReachAvoidRedemption": _s.ReachAvoidRedemptionSampler(n_tokens=n_tokens),
+        "RAD 11-20": _s.RADSampler(n_tokens=n_tokens, min_size=11, max_size=20, p=None),
+    }
+
+
+@dataclass
+class ClassResult:
+    """The figures of one task class."""
+
+    task_class: str
+    pairs: int
+    max_steps: int
+    accepted: float
+    rejected: float
+    undecided: float
+    bisimilar_zero: int
+    bisimilar_max_distance: float
+    collisions: int
+    min_distance: float
+    mean_steps_accepted: float
+
+    def row(self) -> str:
+        """A markdown table row."""
+        return (
+            f"| {self.task_class} | {self.pairs} | {self.max_steps} | {self.accepted:.2%} | "
+            f"{self.rejected:.2%} | {self.undecided:.2%} | {self.bisimilar_zero}/{self.pairs} | "
+            f"{self.collisions / self.pairs:.2%} ({self.collisions}) | {self.min_distance:.3g} |"
+        )
+
+
+HEADER = (
+    "| task class | pairs | max steps | accepted | rejected | undecided | bisimilar copies at "
+    "distance 0 | collisions (d < 1e-6) | min distance |\n|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def relabelled_copy(d: DFA, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, int]:
+    """A DFA bisimilar to ``d``: every state duplicated, successors picked among the two
+    copies at random, ids shuffled. Returns ``(transitions, accepting, start)`` (not minimal).
+    """  # noqa: D205
+    t, acc, n = d.transitions, d.accepting, d.n_states
+    copy = np.where(rng.integers(0, 2, size=(2 * n, t.shape[1])) == 1, n, 0)
+    big = np.vstack([t, t]) + copy
+    for q in range(2 * n):
+        if acc[q % n]:
+            big[q] = q  # accepting states stay sinks
+    perm = rng.permutation(2 * n)
+    relabelled = np.empty_like(big)
+    relabelled[perm] = perm[big]
+    accepting = np.concatenate([acc, acc])[np.argsort(perm)]
+    return relabelled, accepting, int(perm[0])
+
+
+def draw_pairs(sampler: _s.Sampler, n: int, seed: int) -> tuple[DFABatch, DFABatch]:
+    """``n`` non-bisimilar pairs as ``RadBisim-v0``'s reset draws them (pair i: stream i)."""
+    env = BisimVectorEnv(n, sampler=sampler, max_states=sampler.max_states)
+    obs, _ = env.reset(seed=seed)
+    env.close()
+    side = {k: DFABatch(v["transitions"], v["accepting"], v["n_states"]) for k, v in obs.items()}
+    return side["left"], side["right"]
+
+
+def play(
+    encoder: RadEncoder,
+    cache: EmbeddingCache,
+    sampler: _s.Sampler,
+    n: int,
+    seed: int,
+    max_steps: int,
+    binary_reward: bool = False,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Plays the greedy policy on the ``n`` pairs of :func:`draw_pairs`; returns the final
+    reward and the number of steps of each game, and the initial observation.
+    """  # noqa: D205
+    env = BisimVectorEnv(
+        n,
+        sampler=sampler,
+        max_states=sampler.max_states,
+        max_episode_steps=max_steps,
+        binary_reward=binary_reward,
+    )
+    obs, _ = env.reset(seed=seed)
+    first = obs
+    final = np.zeros(n, np.float32)
+    steps = np.zeros(n, np.int64)
+    active = np.ones(n, bool)
+    head_w = encoder.policy_head.weight.detach()
+    head_b = encoder.policy_head.bias.detach()
+    for t in range(max_steps):
+        idx = np.flatnonzero(active)
+        actions = np.zeros(n, np.int64)
+        if len(idx):
+            sub = {s: {k: v[idx] for k, v in obs[s].items()} for s in ("left", "right")}
+            with torch.inference_mode():
+                zl, zr = cache(sub["left"]), cache(sub["right"])
+                actions[idx] = ((zl - zr) @ head_w.T + head_b).argmax(-1).numpy()
+        obs, reward, term, trunc, _ = env.step(actions)
+        ended = active & (term | trunc)
+        final[ended] = reward[ended]
+        steps[ended] = t + 1
+        active &= ~ended
+        if not active.any():
+            break
+    env.close()
+    return final, steps, first
+
+
+def evaluate_class(
+    encoder: RadEncoder,
+    name: str,
+    sampler: _s.Sampler,
+    n: int = 10_000,
+    seed: int = 1_000_003,
+    max_steps: int | None = None,
+    export: dict[str, np.ndarray] | None = None,
+) -> ClassResult:
+    """The figures of one task class (see the module docstring).
+
+    ``export``, if given, receives the pairs and the bisimilar copies (numpy arrays) under keys
+    prefixed by ``name``, for the JAX side-by-side script.
+    """
+    max_steps = max_steps or sampler.max_states
+    cache = EmbeddingCache(encoder)
+    left, right = draw_pairs(sampler, n, seed)
+    with torch.inference_mode():
+        zl, zr = cache(left), cache(right)
+        d = RadEncoder.distance(zl, zr).numpy()
+    rng = np.random.default_rng(seed)
+    dfas = left.to_dfas()
+    copies = [relabelled_copy(x, rng) for x in dfas]
+    copy_dfas = [DFA(t, a, start=s) for t, a, s in copies]
+    batch = DFABatch.from_dfas(copy_dfas, max_states=left.max_states, n_tokens=left.n_tokens)
+    with torch.inference_mode():
+        zc = encoder.embed_batch(batch)  # computed afresh, not served from the cache
+        dc = RadEncoder.distance(zl, zc).numpy()
+    final, steps, first = play(encoder, cache, sampler, n, seed, max_steps)
+    if not np.array_equal(first["left"]["transitions"], left.transitions):
+        raise RuntimeError("the game did not start from the evaluated pairs")
+    acc = final > 0
+    if export is not None:
+        S2 = 2 * left.max_states
+        ct = np.repeat(np.arange(S2, dtype=np.int64)[None, :, None], n, 0)
+        ct = np.repeat(ct, left.n_tokens, 2)
+        ca = np.zeros((n, S2), bool)
+        cs = np.zeros(n, np.int64)
+        for i, (t, a, s) in enumerate(copies):
+            ct[i, : len(t)] = t
+            ca[i, : len(a)] = a
+            cs[i] = s
+        export.update(
+            {
+                f"{name}/left_transitions": left.transitions,
+                f"{name}/left_accepting": left.accepting,
+                f"{name}/left_n_states": left.n_states,
+                f"{name}/right_transitions": right.transitions,
+                f"{name}/right_accepting": right.accepting,
+                f"{name}/right_n_states": right.n_states,
+                f"{name}/copy_transitions": ct,
+                f"{name}/copy_accepting": ca,
+                f"{name}/copy_start": cs,
+                f"{name}/max_steps": np.array(max_steps),
+            }
+        )
+    return ClassResult(
+        task_class=name,
+        pairs=n,
+        max_steps=max_steps,
+        accepted=float(acc.mean()),
+        rejected=float((final < 0).mean()),
+        undecided=float((final == 0).mean()),
+        bisimilar_zero=int((dc == 0).sum()),
+        bisimilar_max_distance=float(dc.max()),
+        collisions=int((d < COLLISION).sum()),
+        min_distance=float(d.min()),
+        mean_steps_accepted=float(steps[acc].mean()) if acc.any() else float("nan"),
+    )
+
+
+def evaluate(
+    encoder: RadEncoder,
+    classes: Sequence[str] | None = None,
+    n: int = 10_000,
+    seed: int = 1_000_003,
+    max_steps: int | None = None,
+    export: dict[str, np.ndarray] | None = None,
+) -> list[ClassResult]:
+    """:func:`evaluate_class` for each of ``classes`` (default: all of :func:`task_classes`)."""
+    all_classes = task_classes(encoder.n_tokens)
+    names = list(all_classes) if classes is None else list(classes)
+    unknown = [c for c in names if c not in all_classes]
+    if unknown:
+        raise ValueError(f"classes: unknown {unknown}; expected some of {list(all_classes)}")
+    return [evaluate_class(encoder, c, all_classes[c], n, seed, max_steps, export) for c in names]
+
+
+def add_arguments(parser: Any) -> None:
+    """The ``rad-envs evaluate-encoder`` options."""
+    parser.add_argument(
+        "--encoder", default=None, help="a .safetensors checkpoint (default: the shipped one)"
+    )
+    parser.add_argument("--pairs", type=int, default=10_000, help="pairs per task class")
+    parser.add_argument("--seed", type=int, default=1_000_003)
+    parser.add_argument("--classes", nargs="*", default=None, help="default: every class")
+    parser.add_argument("--max-steps", type=int, default=None, help="default: max DFA size")
+    parser.add_argument("--json", default=None, help="also write the results as JSON")
+    parser.add_argument("--export", default=None, help="write the pairs to this .npz")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+
+
+def run_cli(args: Any) -> int:
+    """``rad-envs evaluate-encoder``."""
+    torch.set_num_threads(args.threads)
+    encoder = RadEncoder.pretrained() if args.encoder is None else RadEncoder.load(args.encoder)
+    encoder.requires_grad_(False).eval()
+    export: dict[str, np.ndarray] | None = {} if args.export else None
+    print(HEADER)
+    results = []
+    for name in args.classes or list(task_classes(encoder.n_tokens)):
+        (r,) = evaluate(encoder, [name], args.pairs, args.seed, args.max_steps, export)
+        print(r.row(), flush=True)
+        results.append(r)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump([asdict(r) for r in results], f, indent=2)
+    if export is not None:
+        np.savez_compressed(args.export, **export)
+        print(f"pairs written to {args.export}", file=sys.stderr)
+    return 0
+
+
+__all__ = ["ClassResult", "evaluate", "evaluate_class", "relabelled_copy", "task_classes"]
