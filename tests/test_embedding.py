@@ -198,3 +198,33 @@ def test_torchrl_transform_out_keys_and_errors(encoder):
     )
     with pytest.raises(ValueError, match="12 tokens"):
         wide.observation_spec  # noqa: B018
+
+
+@pytest.mark.filterwarnings("ignore:.*is different from the unwrapped version")
+def test_wrappers_on_the_bisimulation_game(encoder):
+    env = RadEmbeddingWrapper(gymnasium.make("RadBisim-v0"), encoder=encoder)
+    assert env.keys == ["left", "right"]  # every task entry, found automatically
+    assert env.observation_space["left"].shape == (32,)
+    check_env(env.unwrapped)  # the raw env is fine ...
+    obs, _ = env.reset(seed=0)
+    raw = env.unwrapped.reset(seed=0)[0]
+    with torch.no_grad():
+        np.testing.assert_array_equal(obs["right"], encoder(raw["right"]).numpy())
+    vec = gymnasium.make_vec("RadBisim-v0", num_envs=8)
+    venv = RadEmbeddingVectorWrapper(vec, encoder=encoder)
+    obs, _ = venv.reset(seed=1)
+    assert obs["left"].shape == (8, 32) and venv.observation_space.contains(obs)
+    for _ in range(20):
+        obs, *_ = venv.step(venv.action_space.sample())
+        assert venv.observation_space.contains(obs)
+    assert venv.hit_rate > 0
+
+
+def test_torchrl_transform_on_the_native_bisim_env(encoder):
+    from rad_envs.torchrl.bisim import BisimTorchEnv
+
+    env = TransformedEnv(BisimTorchEnv(4, seed=0), RadEmbedding(["left", "right"], encoder=encoder))
+    check_env_specs(env, seed=0)
+    roll = env.rollout(10, break_when_any_done=False)
+    assert roll["left"].shape == (4, 10, 32) and roll["next", "right"].shape == (4, 10, 32)
+    assert env.transform.hit_rate > 0

@@ -114,10 +114,19 @@ def play(
     seed: int,
     max_steps: int,
     binary_reward: bool = False,
+    policy: str = "head",
+    gamma: float = 0.9,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Plays the greedy policy on the ``n`` pairs of :func:`draw_pairs`; returns the final
+    """Plays a greedy policy on the ``n`` pairs of :func:`draw_pairs`; returns the final
     reward and the number of steps of each game, and the initial observation.
+
+    ``policy="head"``: argmax of the linear head on the embedding difference (the authors'
+    ``Encoder.solve``). ``policy="lookahead"``: the value-based policy of the paper (§3.2),
+    ``argmax_σ R(A, A′, σ) + γ V(A/σ, A′/σ)`` with ``V`` the distance of the embeddings (0 once
+    the game ends).
     """  # noqa: D205
+    if policy not in ("head", "lookahead"):
+        raise ValueError(f"policy: expected 'head' or 'lookahead', got {policy!r}")
     env = BisimVectorEnv(
         n,
         sampler=sampler,
@@ -138,8 +147,11 @@ def play(
         if len(idx):
             sub = {s: {k: v[idx] for k, v in obs[s].items()} for s in ("left", "right")}
             with torch.inference_mode():
-                zl, zr = cache(sub["left"]), cache(sub["right"])
-                actions[idx] = ((zl - zr) @ head_w.T + head_b).argmax(-1).numpy()
+                if policy == "head":
+                    zl, zr = cache(sub["left"]), cache(sub["right"])
+                    actions[idx] = ((zl - zr) @ head_w.T + head_b).argmax(-1).numpy()
+                else:
+                    actions[idx] = _lookahead(cache, sub, gamma, binary_reward)
         obs, reward, term, trunc, _ = env.step(actions)
         ended = active & (term | trunc)
         final[ended] = reward[ended]
@@ -151,6 +163,27 @@ def play(
     return final, steps, first
 
 
+def _lookahead(cache: EmbeddingCache, obs: dict, gamma: float, binary: bool) -> np.ndarray:
+    # One step of the value-based policy for every pair: all successors in one batch.
+    sides = []
+    for name in ("left", "right"):
+        o = obs[name]
+        B, K = o["transitions"].shape[0], o["transitions"].shape[-1]
+        succ = DFABatch(
+            np.repeat(o["transitions"], K, 0),
+            np.repeat(o["accepting"], K, 0),
+            np.repeat(o["n_states"], K, 0),
+        )
+        succ.advance(np.tile(np.arange(K), B))
+        sides.append(succ)
+    left, right = sides
+    rl, rr = left.rewards(binary), right.rewards(binary)
+    done = (rl != 0) | (rr != 0)
+    v = RadEncoder.distance(cache(left), cache(right)).numpy()
+    q = (rl - rr) + gamma * np.where(done, 0.0, v)
+    return q.reshape(B, K).argmax(1)
+
+
 def evaluate_class(
     encoder: RadEncoder,
     name: str,
@@ -159,6 +192,7 @@ def evaluate_class(
     seed: int = 1_000_003,
     max_steps: int | None = None,
     export: dict[str, np.ndarray] | None = None,
+    policy: str = "head",
 ) -> ClassResult:
     """The figures of one task class (see the module docstring).
 
@@ -179,7 +213,7 @@ def evaluate_class(
     with torch.inference_mode():
         zc = encoder.embed_batch(batch)  # computed afresh, not served from the cache
         dc = RadEncoder.distance(zl, zc).numpy()
-    final, steps, first = play(encoder, cache, sampler, n, seed, max_steps)
+    final, steps, first = play(encoder, cache, sampler, n, seed, max_steps, policy=policy)
     if not np.array_equal(first["left"]["transitions"], left.transitions):
         raise RuntimeError("the game did not start from the evaluated pairs")
     acc = final > 0
@@ -208,7 +242,7 @@ def evaluate_class(
             }
         )
     return ClassResult(
-        task_class=name,
+        task_class=name if policy == "head" else f"{name} (lookahead)",
         pairs=n,
         max_steps=max_steps,
         accepted=float(acc.mean()),
@@ -229,6 +263,7 @@ def evaluate(
     seed: int = 1_000_003,
     max_steps: int | None = None,
     export: dict[str, np.ndarray] | None = None,
+    policy: str = "head",
 ) -> list[ClassResult]:
     """:func:`evaluate_class` for each of ``classes`` (default: all of :func:`task_classes`)."""
     all_classes = task_classes(encoder.n_tokens)
@@ -236,7 +271,10 @@ def evaluate(
     unknown = [c for c in names if c not in all_classes]
     if unknown:
         raise ValueError(f"classes: unknown {unknown}; expected some of {list(all_classes)}")
-    return [evaluate_class(encoder, c, all_classes[c], n, seed, max_steps, export) for c in names]
+    return [
+        evaluate_class(encoder, c, all_classes[c], n, seed, max_steps, export, policy)
+        for c in names
+    ]
 
 
 def add_arguments(parser: Any) -> None:
@@ -251,6 +289,13 @@ def add_arguments(parser: Any) -> None:
     parser.add_argument("--json", default=None, help="also write the results as JSON")
     parser.add_argument("--export", default=None, help="write the pairs to this .npz")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--policy",
+        choices=["head", "lookahead", "both"],
+        default="head",
+        help="greedy policy: the linear head (the authors' solve), the paper's one-step "
+        "value lookahead, or both",
+    )
 
 
 def run_cli(args: Any) -> int:
@@ -261,10 +306,13 @@ def run_cli(args: Any) -> int:
     export: dict[str, np.ndarray] | None = {} if args.export else None
     print(HEADER)
     results = []
+    policies = ["head", "lookahead"] if args.policy == "both" else [args.policy]
     for name in args.classes or list(task_classes(encoder.n_tokens)):
-        (r,) = evaluate(encoder, [name], args.pairs, args.seed, args.max_steps, export)
-        print(r.row(), flush=True)
-        results.append(r)
+        for i, pol in enumerate(policies):
+            ex = export if i == 0 else None
+            (r,) = evaluate(encoder, [name], args.pairs, args.seed, args.max_steps, ex, pol)
+            print(r.row(), flush=True)
+            results.append(r)
     if args.json:
         with open(args.json, "w") as f:
             json.dump([asdict(r) for r in results], f, indent=2)
