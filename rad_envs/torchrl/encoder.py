@@ -282,6 +282,15 @@ class RadEncoder(nn.Module):
         # Per round only h changes: W [h ‖ h0] = W_h h + W_0 h0, so the h0 and edge terms are
         # folded into per-edge constants once.
         F = H * hid
+        if self.backend != "torch" and h0.device.type == "cpu" and h0.dtype == torch.float32:
+            # The whole message passing (and its backward) in Rust; torch differentiates the
+            # features, the readout and the weight layout.
+            W_c = torch.cat(
+                [Wa_e, Wa_src[:, hid:], Wa_tgt[:, hid:], Wm_e, Wm_tgt[:, hid:]], dim=0
+            ).T.contiguous()  # [hid, 5F]
+            W_s = Wa_src[:, :hid].T.contiguous()  # [hid, F]
+            W_tm = torch.cat([Wa_tgt[:, :hid], Wm_tgt[:, :hid]]).T.contiguous()  # [hid, 2F]
+            return _Rounds.apply(h0, e, W_s, W_tm, W_c, conv.a.weight[0], g, H)
         src, tgt = g.src, g.tgt
         sel = torch.index_select
         W0 = torch.cat([Wa_src[:, hid:], Wa_tgt[:, hid:], Wm_tgt[:, hid:]]).T  # [hid, 3F]
@@ -291,9 +300,6 @@ class RadEncoder(nn.Module):
         W_s = Wa_src[:, :hid].T.contiguous()  # [hid, F]
         W_tm = torch.cat([Wa_tgt[:, :hid], Wm_tgt[:, :hid]]).T.contiguous()  # [hid, 2F]
         a = conv.a.weight[0]  # [hid], shared by the heads
-        if self.backend != "torch" and h0.device.type == "cpu" and h0.dtype == torch.float32:
-            # The rounds (with their backward) in Rust; torch differentiates the rest.
-            return _Rounds.apply(h0, att_c, msg_c, W_s, W_tm, a, g, H)
         edge_counts = [n_e for _, _, n_e in g.rounds]
         att_p, msg_p = _Prefixes(att_c, edge_counts), _Prefixes(msg_c, edge_counts)
         h = h0
@@ -474,27 +480,27 @@ class RadEncoder(nn.Module):
 
 
 class _Rounds(torch.autograd.Function):
-    """The message-passing rounds as one autograd function, forward and backward in Rust
-    (``rad_envs._core.rounds_forward`` / ``rounds_backward``); the states of every round and
-    their projections are kept for the backward.
+    """The message passing of a batch (the state-independent terms and the rounds) as one
+    autograd function, forward and backward in Rust (``rad_envs._core.train_forward`` /
+    ``train_backward``); the states of every round and their projections are kept.
     """  # noqa: D205
 
     @staticmethod
-    def forward(ctx, h0, att, msg, w_s, w_tm, a, graph, heads):  # noqa: D102
-        arrays = [t.detach().contiguous().numpy() for t in (h0, att, msg, w_s, w_tm, a)]
+    def forward(ctx, h0, e, w_s, w_tm, w_c, a, graph, heads):  # noqa: D102
+        arrays = [t.detach().contiguous().numpy() for t in (h0, e, w_s, w_tm, w_c, a)]
         plan = np.asarray(graph.rounds, dtype=np.int64).reshape(-1, 3)
         src, tgt = graph.src.numpy(), graph.tgt.numpy()
-        states, proj = _core.rounds_forward(*arrays, src, tgt, plan, heads)
-        ctx.rust = (arrays[1:], src, tgt, plan, heads, states, proj)
-        return torch.from_numpy(states[-1].copy())
+        saved = _core.train_forward(*arrays, src, tgt, plan, heads)
+        ctx.rust = (saved, arrays, src, tgt, plan, heads)
+        return torch.from_numpy(saved[0][-1].copy())
 
     @staticmethod
     def backward(ctx, d_out):  # noqa: D102
-        weights, src, tgt, plan, heads, states, proj = ctx.rust
-        grads = _core.rounds_backward(
-            states, proj, *weights, src, tgt, plan, heads, d_out.contiguous().numpy()
-        )
+        saved, arrays, src, tgt, plan, heads = ctx.rust
         del ctx.rust
+        grads = _core.train_backward(
+            *saved, *arrays, src, tgt, plan, heads, d_out.contiguous().numpy()
+        )
         return (*(torch.from_numpy(x) for x in grads), None, None)
 
 

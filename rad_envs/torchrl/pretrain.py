@@ -215,6 +215,7 @@ def make_modules(
         TensorDictSequential(embed, head),
         in_keys=["logits"],
         distribution_class=torch.distributions.Categorical,
+        distribution_kwargs={"validate_args": False},  # logits are finite by construction
         return_log_prob=True,
     )
     value = TensorDictModule(

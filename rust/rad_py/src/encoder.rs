@@ -144,34 +144,19 @@ fn rounds_of<'a>(
     })
 }
 
-fn round_weights<'a>(
-    att: &'a F32In<'_>,
-    msg: &'a F32In<'_>,
-    w_s: &'a F32In<'_>,
-    w_tm: &'a F32In<'_>,
-    a: &'a F32In<'_>,
-) -> PyResult<RoundWeights<'a>> {
-    Ok(RoundWeights {
-        att: slice(att, "att")?,
-        msg: slice(msg, "msg")?,
-        w_s: slice(w_s, "w_s")?,
-        w_tm: slice(w_tm, "w_tm")?,
-        a: slice(a, "a")?,
-    })
-}
-
-/// Forward of the encoder's message-passing rounds (training), from ``h0 [N, hidden]``: the
-/// states ``[R+1, N, hidden]`` after each round and the saved projections (flat), for
-/// :func:`rounds_backward`. See ``rad_core::encoder::train``.
+/// Forward of the encoder's message passing for training, from the initial states
+/// ``h0 [N, hidden]`` and edge embeddings ``e [E, hidden]``: returns ``(states [R+1, N, hidden],
+/// proj, att, msg)``, all needed by :func:`train_backward`. ``w_c [hidden, 5F]`` holds the
+/// blocks of the state-independent terms (see ``rad_core::encoder::train``).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
-pub fn rounds_forward<'py>(
+pub fn train_forward<'py>(
     py: Python<'py>,
     h0: F32In<'py>,
-    att: F32In<'py>,
-    msg: F32In<'py>,
+    e: F32In<'py>,
     w_s: F32In<'py>,
     w_tm: F32In<'py>,
+    w_c: F32In<'py>,
     a: F32In<'py>,
     src: PyReadonlyArray1<'py, i64>,
     tgt: PyReadonlyArray1<'py, i64>,
@@ -185,31 +170,58 @@ pub fn rounds_forward<'py>(
     let (n, hid) = (hs[0], hs[1]);
     let mut rounds = Vec::new();
     let g = rounds_of(n, hid, heads, &src, &tgt, &plan, &mut rounds)?;
-    let w = round_weights(&att, &msg, &w_s, &w_tm, &a)?;
-    let h0s = slice(&h0, "h0")?;
-    let saved = py.detach(|| train::rounds_forward(&g, h0s, &w)).py()?;
+    let (h0s, es) = (slice(&h0, "h0")?, slice(&e, "e")?);
+    let (ws, wtm, wc, aa) = (
+        slice(&w_s, "w_s")?,
+        slice(&w_tm, "w_tm")?,
+        slice(&w_c, "w_c")?,
+        slice(&a, "a")?,
+    );
+    let (att, msg, saved) = py
+        .detach(|| -> rad_core::Result<_> {
+            let (att, msg) = train::constants_forward(&g, h0s, es, wc)?;
+            let w = RoundWeights {
+                att: &att,
+                msg: &msg,
+                w_s: ws,
+                w_tm: wtm,
+                a: aa,
+            };
+            let saved = train::rounds_forward(&g, h0s, &w)?;
+            Ok((att, msg, saved))
+        })
+        .py()?;
     let r = g.plan.len();
-    let states = saved
-        .states
-        .into_pyarray(py)
-        .reshape([r + 1, n, hid])?
-        .into_any();
-    let proj = saved.proj.into_pyarray(py).into_any();
-    PyTuple::new(py, [states, proj])
+    let f = heads * hid;
+    let ne = g.src.len();
+    let items: Vec<Bound<'py, PyAny>> = vec![
+        saved
+            .states
+            .into_pyarray(py)
+            .reshape([r + 1, n, hid])?
+            .into_any(),
+        saved.proj.into_pyarray(py).into_any(),
+        att.into_pyarray(py).reshape([ne, f])?.into_any(),
+        msg.into_pyarray(py).reshape([ne, f])?.into_any(),
+    ];
+    PyTuple::new(py, items)
 }
 
-/// Backward of :func:`rounds_forward`: gradients ``(h0, att, msg, w_s, w_tm, a)`` of
+/// Backward of :func:`train_forward`: the gradients ``(h0, e, w_s, w_tm, w_c, a)`` of
 /// ``<d_out, final states>``.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
-pub fn rounds_backward<'py>(
+pub fn train_backward<'py>(
     py: Python<'py>,
     states: F32In<'py>,
     proj: F32In<'py>,
     att: F32In<'py>,
     msg: F32In<'py>,
+    h0: F32In<'py>,
+    e: F32In<'py>,
     w_s: F32In<'py>,
     w_tm: F32In<'py>,
+    w_c: F32In<'py>,
     a: F32In<'py>,
     src: PyReadonlyArray1<'py, i64>,
     tgt: PyReadonlyArray1<'py, i64>,
@@ -217,33 +229,46 @@ pub fn rounds_backward<'py>(
     heads: usize,
     d_out: F32In<'py>,
 ) -> PyResult<Bound<'py, PyTuple>> {
-    let ss = states.shape();
-    if ss.len() != 3 {
-        return Err(PyValueError::new_err(
-            "states: expected shape [R + 1, N, hidden]",
-        ));
+    let hs = h0.shape();
+    if hs.len() != 2 {
+        return Err(PyValueError::new_err("h0: expected shape [N, hidden]"));
     }
-    let (n, hid) = (ss[1], ss[2]);
+    let (n, hid) = (hs[0], hs[1]);
     let mut rounds = Vec::new();
     let g = rounds_of(n, hid, heads, &src, &tgt, &plan, &mut rounds)?;
-    let w = round_weights(&att, &msg, &w_s, &w_tm, &a)?;
-    let (st, pr) = (slice(&states, "states")?, slice(&proj, "proj")?);
-    let d = slice(&d_out, "d_out")?;
-    let grads = py
-        .detach(|| train::rounds_backward(&g, (st, pr), &w, d))
+    let w = RoundWeights {
+        att: slice(&att, "att")?,
+        msg: slice(&msg, "msg")?,
+        w_s: slice(&w_s, "w_s")?,
+        w_tm: slice(&w_tm, "w_tm")?,
+        a: slice(&a, "a")?,
+    };
+    let (st, pr, d) = (
+        slice(&states, "states")?,
+        slice(&proj, "proj")?,
+        slice(&d_out, "d_out")?,
+    );
+    let (h0s, es, wc) = (slice(&h0, "h0")?, slice(&e, "e")?, slice(&w_c, "w_c")?);
+    let (grads, (dh0c, de, dwc)) = py
+        .detach(|| -> rad_core::Result<_> {
+            let grads = train::rounds_backward(&g, (st, pr), &w, d)?;
+            let c = train::constants_backward(&g, h0s, es, wc, &grads.att, &grads.msg)?;
+            Ok((grads, c))
+        })
         .py()?;
     let f = heads * hid;
-    let e = g.src.len();
+    let ne = g.src.len();
+    let dh0: Vec<f32> = grads.h0.iter().zip(&dh0c).map(|(x, y)| x + y).collect();
     let items: Vec<Bound<'py, PyAny>> = vec![
-        grads.h0.into_pyarray(py).reshape([n, hid])?.into_any(),
-        grads.att.into_pyarray(py).reshape([e, f])?.into_any(),
-        grads.msg.into_pyarray(py).reshape([e, f])?.into_any(),
+        dh0.into_pyarray(py).reshape([n, hid])?.into_any(),
+        de.into_pyarray(py).reshape([ne, hid])?.into_any(),
         grads.w_s.into_pyarray(py).reshape([hid, f])?.into_any(),
         grads
             .w_tm
             .into_pyarray(py)
             .reshape([hid, 2 * f])?
             .into_any(),
+        dwc.into_pyarray(py).reshape([hid, 5 * f])?.into_any(),
         grads.a.into_pyarray(py).into_any(),
     ];
     PyTuple::new(py, items)

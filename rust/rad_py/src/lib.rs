@@ -22,8 +22,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sampler::PySampler>()?;
     m.add_class::<bisim::PyBisimVec>()?;
     m.add_class::<encoder::PyEncoder>()?;
-    m.add_function(wrap_pyfunction!(encoder::rounds_forward, m)?)?;
-    m.add_function(wrap_pyfunction!(encoder::rounds_backward, m)?)?;
+    m.add_function(wrap_pyfunction!(encoder::train_forward, m)?)?;
+    m.add_function(wrap_pyfunction!(encoder::train_backward, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_validate, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_advance, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_canonicalize, m)?)?;

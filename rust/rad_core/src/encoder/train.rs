@@ -474,6 +474,182 @@ fn backward<M: Madd>(
     out
 }
 
+/// The terms of the rounds that do not depend on the node states, from the initial states
+/// `h0 [N, hidden]`, the edge embeddings `e [E, hidden]` and `w_c [hidden, 5F]` (blocks: `W_a`'s
+/// edge, source-`h0` and target-`h0` rows, then `W_m`'s edge and target-`h0` rows):
+/// `att = e W_ae + (h0 W_as0)[src] + (h0 W_at0)[tgt]`, `msg = e W_me + (h0 W_mt0)[tgt]`.
+///
+/// # Errors
+/// [`Error::Invalid`] if a buffer has the wrong length or an edge end is out of range.
+pub fn constants_forward(
+    g: &Rounds<'_>,
+    h0: &[f32],
+    e: &[f32],
+    w_c: &[f32],
+) -> Result<(Vec<f32>, Vec<f32>)> {
+    let (n, hid, f) = (g.n_nodes, g.hidden, g.heads * g.hidden);
+    let ne = g.src.len();
+    check_constants(g, h0, e, w_c)?;
+    let (hid_i, f5) = (hid as isize, 5 * f as isize);
+    let (mut att, mut msg) = (vec![0f32; ne * f], vec![0f32; ne * f]);
+    mm_acc(
+        (ne, hid, f),
+        (e, hid_i, 1),
+        (w_c, f5, 1),
+        (&mut att, f as isize, 1),
+    );
+    mm_acc(
+        (ne, hid, f),
+        (e, hid_i, 1),
+        (&w_c[3 * f..], f5, 1),
+        (&mut msg, f as isize, 1),
+    );
+    // Node terms: [P_src | P_tgt] = h0 [W_as0 | W_at0], Q = h0 W_mt0.
+    let mut p = vec![0f32; n * 2 * f];
+    let mut q = vec![0f32; n * f];
+    mm_acc(
+        (n, hid, 2 * f),
+        (h0, hid_i, 1),
+        (&w_c[f..], f5, 1),
+        (&mut p, 2 * f as isize, 1),
+    );
+    mm_acc(
+        (n, hid, f),
+        (h0, hid_i, 1),
+        (&w_c[4 * f..], f5, 1),
+        (&mut q, f as isize, 1),
+    );
+    for k in 0..ne {
+        let (s, t) = (g.src[k] as usize, g.tgt[k] as usize);
+        let (ps, pt, qt) = (
+            &p[s * 2 * f..s * 2 * f + f],
+            &p[t * 2 * f + f..(t + 1) * 2 * f],
+            &q[t * f..(t + 1) * f],
+        );
+        for ((a, &x), &y) in att[k * f..(k + 1) * f].iter_mut().zip(ps).zip(pt) {
+            *a += x + y;
+        }
+        for (m, &y) in msg[k * f..(k + 1) * f].iter_mut().zip(qt) {
+            *m += y;
+        }
+    }
+    Ok((att, msg))
+}
+
+/// Gradients of [`constants_forward`]'s inputs given those of its outputs: `(dh0, de, dw_c)`.
+///
+/// # Errors
+/// [`Error::Invalid`] if a buffer has the wrong length or an edge end is out of range.
+pub fn constants_backward(
+    g: &Rounds<'_>,
+    h0: &[f32],
+    e: &[f32],
+    w_c: &[f32],
+    datt: &[f32],
+    dmsg: &[f32],
+) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+    let (n, hid, f) = (g.n_nodes, g.hidden, g.heads * g.hidden);
+    let ne = g.src.len();
+    check_constants(g, h0, e, w_c)?;
+    if datt.len() != ne * f || dmsg.len() != ne * f {
+        return Err(Error::invalid("datt", "expected [E, F] gradients"));
+    }
+    let (hid_i, f_i, f5) = (hid as isize, f as isize, 5 * f as isize);
+    let mut dw = vec![0f32; hid * 5 * f];
+    let mut de = vec![0f32; ne * hid];
+    let mut dh0 = vec![0f32; n * hid];
+    // Edge terms: dW_ae = eᵀ datt, dW_me = eᵀ dmsg, de = datt W_aeᵀ + dmsg W_meᵀ.
+    mm_acc(
+        (hid, ne, f),
+        (e, 1, hid_i),
+        (datt, f_i, 1),
+        (&mut dw[..], f5, 1),
+    );
+    mm_acc(
+        (hid, ne, f),
+        (e, 1, hid_i),
+        (dmsg, f_i, 1),
+        (&mut dw[3 * f..], f5, 1),
+    );
+    mm_acc(
+        (ne, f, hid),
+        (datt, f_i, 1),
+        (w_c, 1, f5),
+        (&mut de, hid_i, 1),
+    );
+    mm_acc(
+        (ne, f, hid),
+        (dmsg, f_i, 1),
+        (&w_c[3 * f..], 1, f5),
+        (&mut de, hid_i, 1),
+    );
+    // Node terms: scatter the edge gradients to their ends, then through h0.
+    let mut dp = vec![0f32; n * 2 * f];
+    let mut dq = vec![0f32; n * f];
+    for k in 0..ne {
+        let (s, t) = (g.src[k] as usize, g.tgt[k] as usize);
+        let (da, dm) = (&datt[k * f..(k + 1) * f], &dmsg[k * f..(k + 1) * f]);
+        for (x, &y) in dp[s * 2 * f..s * 2 * f + f].iter_mut().zip(da) {
+            *x += y;
+        }
+        for (x, &y) in dp[t * 2 * f + f..(t + 1) * 2 * f].iter_mut().zip(da) {
+            *x += y;
+        }
+        for (x, &y) in dq[t * f..(t + 1) * f].iter_mut().zip(dm) {
+            *x += y;
+        }
+    }
+    mm_acc(
+        (hid, n, 2 * f),
+        (h0, 1, hid_i),
+        (&dp, 2 * f_i, 1),
+        (&mut dw[f..], f5, 1),
+    );
+    mm_acc(
+        (hid, n, f),
+        (h0, 1, hid_i),
+        (&dq, f_i, 1),
+        (&mut dw[4 * f..], f5, 1),
+    );
+    mm_acc(
+        (n, 2 * f, hid),
+        (&dp, 2 * f_i, 1),
+        (&w_c[f..], 1, f5),
+        (&mut dh0, hid_i, 1),
+    );
+    mm_acc(
+        (n, f, hid),
+        (&dq, f_i, 1),
+        (&w_c[4 * f..], 1, f5),
+        (&mut dh0, hid_i, 1),
+    );
+    Ok((dh0, de, dw))
+}
+
+fn check_constants(g: &Rounds<'_>, h0: &[f32], e: &[f32], w_c: &[f32]) -> Result<()> {
+    let (n, hid, f) = (g.n_nodes, g.hidden, g.heads * g.hidden);
+    let ne = g.src.len();
+    for (name, got, want) in [
+        ("h0", h0.len(), n * hid),
+        ("e", e.len(), ne * hid),
+        ("w_c", w_c.len(), hid * 5 * f),
+    ] {
+        if got != want {
+            return Err(Error::invalid(
+                name,
+                format!("expected {want} entries, got {got}"),
+            ));
+        }
+    }
+    if g.tgt.len() != ne || g.src.iter().chain(g.tgt).any(|&x| x < 0 || x as usize >= n) {
+        return Err(Error::invalid(
+            "src",
+            format!("edge ends must lie in 0..{n}"),
+        ));
+    }
+    Ok(())
+}
+
 /// `<x + y, z>` in a fixed order (eight partial sums).
 #[inline(always)]
 fn dot_sum<M: Madd>(x: &[f32], y: &[f32], z: &[f32]) -> f32 {
@@ -646,6 +822,41 @@ mod tests {
                 );
             }
         };
+        // The constant terms, by finite differences too.
+        let e = v(3 * hid);
+        let wc = v(hid * 5 * f);
+        let (datt, dmsg) = (v(3 * f), v(3 * f));
+        let lin = |h0: &[f32], e: &[f32], wc: &[f32]| -> f64 {
+            let (att, msg) = constants_forward(&g, h0, e, wc).unwrap();
+            let a: f64 = att
+                .iter()
+                .zip(&datt)
+                .map(|(x, y)| f64::from(*x) * f64::from(*y))
+                .sum();
+            a + msg
+                .iter()
+                .zip(&dmsg)
+                .map(|(x, y)| f64::from(*x) * f64::from(*y))
+                .sum::<f64>()
+        };
+        let (gh0, ge, gw) = constants_backward(&g, &h0, &e, &wc, &datt, &dmsg).unwrap();
+        for (which, base, grad) in [(0, &h0, &gh0), (1, &e, &ge), (2, &wc, &gw)] {
+            for i in 0..base.len() {
+                let (mut up, mut dn) = (base.clone(), base.clone());
+                up[i] += eps;
+                dn[i] -= eps;
+                let (lu, ld) = match which {
+                    0 => (lin(&up, &e, &wc), lin(&dn, &e, &wc)),
+                    1 => (lin(&h0, &up, &wc), lin(&h0, &dn, &wc)),
+                    _ => (lin(&h0, &e, &up), lin(&h0, &e, &dn)),
+                };
+                let fd = (lu - ld) / (2.0 * f64::from(eps));
+                assert!(
+                    (fd - f64::from(grad[i])).abs() < 2e-3,
+                    "constants {which}[{i}]"
+                );
+            }
+        }
         check("h0", &h0, &grads.h0, 0);
         check("att", &att, &grads.att, 1);
         check("w_s", &ws, &grads.w_s, 2);
