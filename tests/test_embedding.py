@@ -202,10 +202,12 @@ def test_torchrl_transform_out_keys_and_errors(encoder):
 
 @pytest.mark.filterwarnings("ignore:.*is different from the unwrapped version")
 def test_wrappers_on_the_bisimulation_game(encoder):
+    from rad_envs.envs.bisim import BisimEnv
+
+    check_env(RadEmbeddingWrapper(BisimEnv(), encoder=encoder), skip_render_check=True)
     env = RadEmbeddingWrapper(gymnasium.make("RadBisim-v0"), encoder=encoder)
     assert env.keys == ["left", "right"]  # every task entry, found automatically
     assert env.observation_space["left"].shape == (32,)
-    check_env(env.unwrapped)  # the raw env is fine ...
     obs, _ = env.reset(seed=0)
     raw = env.unwrapped.reset(seed=0)[0]
     with torch.no_grad():

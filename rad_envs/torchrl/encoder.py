@@ -16,9 +16,19 @@
 - the embedding is ``W_g h`` at the initial state.
 
 The batched forward pass packs the states of all DFAs into one node list (padding states are
-never touched: no transition leads to them) and the outgoing edges of each state into a padded
-``[nodes, max out-degree]`` table; round ``i`` only updates the DFAs with more than ``i``
-states, a prefix of the batch once it is sorted by size. There is no Python loop over DFAs.
+never touched: no transition leads to them) and their outgoing edges into one edge list, with
+three exact shortcuts: a state at BFS distance ``d`` from the initial state only influences the
+embedding in the first ``rounds − d`` rounds, so only those are computed (nodes sorted that way
+make every round a prefix); non-initial accepting and rejecting sinks evolve identically in every
+DFA, so each kind is one shared node; identical DFAs of a batch are embedded once. There is no
+Python loop over DFAs.
+
+Three implementations compute the same function (to float32 rounding):
+
+- without gradients, the Rust kernel ``rad_envs._core.Encoder`` (``rad_core::encoder``);
+- with gradients, torch for the features, readout and weight layout, and one autograd function
+  whose forward and backward run in Rust (``rad_core::encoder::train``);
+- ``backend="torch"``: plain torch throughout, the reference the others are tested against.
 """
 
 from __future__ import annotations
@@ -415,13 +425,15 @@ class RadEncoder(nn.Module):
     def pretrained(cls) -> RadEncoder:
         """The encoder shipped with rad_envs (frozen, in eval mode).
 
-        Trained on the bisimulation game over ``RADSampler()`` pairs (10 states, 10 tokens,
-        ternary reward) by::
+        Trained on the bisimulation game over ``RADSampler()`` pairs (up to 10 states, 10
+        tokens, ternary reward, the JAX anchor's PPO hyperparameters), from the repository
+        root, by::
 
             rad-envs pretrain --steps 1000000 --seed 0 --output rad_envs/data
 
         which wrote ``rad_envs/data/rad_encoder.safetensors`` and ``rad_encoder.json`` (its
-        ``metadata`` records the command, the training time and the final return).
+        ``metadata`` records the command, the training time and the final return; the learning
+        curve it wrote is kept in ``benchmarks/pretrain/``).
         """
         ref = resources.files("rad_envs") / "data" / f"{_PRETRAINED}.safetensors"
         with resources.as_file(ref) as p:
