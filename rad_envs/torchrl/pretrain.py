@@ -237,6 +237,7 @@ class PretrainResult:
     curve: list[dict[str, float]] = field(default_factory=list)
     seconds: float = 0.0
     profile: dict[str, float] = field(default_factory=dict)
+    load_average: tuple[float, float] = (math.nan, math.nan)  # at the start and the end
 
 
 CURVE_FIELDS = [
@@ -315,6 +316,7 @@ def pretrain(
         auto_register_policy_transforms=False,  # the policy is not recurrent
     )
     result = PretrainResult(encoder=encoder, config=config)
+    load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     prof = {"collect": 0.0, "advantage": 0.0, "loss_forward": 0.0, "backward_step": 0.0}
     returns: deque[float] = deque(maxlen=fpb)  # the anchor logs a window of this many
     start = time.perf_counter()
@@ -389,6 +391,8 @@ def pretrain(
     prof["other"] = (time.perf_counter() - start) - sum(prof.values())
     result.seconds = time.perf_counter() - start
     result.profile = prof
+    load_end = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+    result.load_average = (load_start, load_end)
     encoder.eval()
     return result
 
@@ -424,6 +428,7 @@ def save_run(result: PretrainResult, output: str | os.PathLike, command: str) ->
         "profile_seconds": {k: round(v, 1) for k, v in result.profile.items()},
         "torch": torch.__version__,
         "machine": f"{platform.machine()}, {os.cpu_count()} cpus",
+        "load_average_start_end": [round(x, 2) for x in result.load_average],
     }
     result.encoder.save(paths["weights"], metadata=metadata)
     with open(paths["curve"], "w", newline="") as f:
