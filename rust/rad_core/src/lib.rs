@@ -3,12 +3,16 @@
 //! Nothing here knows about Python; the binding crate `rad_py` wraps it for `rad_envs._core`.
 //!
 //! 1. [`dfa`]: DFAs, canonical minimisation, progression, products, samplers, batches, graphs.
-//! 2. [`rng`]: the seeding rule every random stream follows.
-//! 3. [`error`]: the error type every fallible function returns.
-//! 4. [`grid`]: layouts, actions and movement rules of the buttons-and-rooms grid worlds.
-//! 5. [`env`](mod@env): vectorised environments ([`env::buttons`]: buttons-and-rooms, ACC-MARL).
+//! 2. [`encoder`]: the RAD encoder (the GATv2 DFA encoder): inference and the gradient of its
+//!    message-passing rounds, on batches of DFAs.
+//! 3. [`rng`]: the seeding rule every random stream follows.
+//! 4. [`error`]: the error type every fallible function returns.
+//! 5. [`grid`]: layouts, actions and movement rules of the buttons-and-rooms grid worlds.
+//! 6. [`env`](mod@env): vectorised environments (letterworld, buttons-and-rooms, the bisimulation
+//!    game).
 
 pub mod dfa;
+pub mod encoder;
 pub mod env;
 pub mod error;
 pub mod grid;

@@ -6,6 +6,7 @@ mod bisim;
 mod buttons;
 mod convert;
 mod dfa;
+mod encoder;
 mod error;
 mod letter;
 mod sampler;
@@ -27,6 +28,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(buttons::parse_layout, m)?)?;
     m.add_function(wrap_pyfunction!(buttons::layout_names, m)?)?;
     m.add_function(wrap_pyfunction!(buttons::layout_text, m)?)?;
+    m.add_class::<encoder::PyEncoder>()?;
+    m.add_function(wrap_pyfunction!(encoder::train_forward, m)?)?;
+    m.add_function(wrap_pyfunction!(encoder::train_backward, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_validate, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_advance, m)?)?;
     m.add_function(wrap_pyfunction!(batch::batch_canonicalize, m)?)?;
