@@ -8,6 +8,7 @@ if importlib.util.find_spec("torchrl") is None:  # pragma: no cover - depends on
     raise ImportError("rad_envs.torchrl needs torchrl: pip install 'rad_envs[torchrl]'")
 
 from rad_envs.torchrl.buttons_rooms import ButtonsRoomsEnv as ButtonsRoomsEnv  # noqa: E402
+
 # The encoder and the embedding transform.
 from rad_envs.torchrl.embedding import (  # noqa: E402, F401
     EmbeddingCache,
