@@ -60,26 +60,30 @@ def main() -> None:
         z_jax = np.load(out)["embeddings"]
     enc = RadEncoder.from_jax_msgpack(ckpt).eval()
     with torch.inference_mode():
-        z = enc(batch).numpy()
-    diff = np.abs(z - z_jax).max(axis=1)
+        z = enc(batch).numpy()  # the Rust inference kernel
+        enc.backend = "torch"
+        z_torch = enc(batch).numpy()  # plain torch
+        enc.backend = "auto"
+    z_train = enc(batch).detach().numpy()  # with autograd: the Rust training path
     names = np.array(names)
     print(f"checkpoint: {Path(ckpt).name}")
     print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}\n")
-    print("| task class | DFAs | states | max abs diff | max abs embedding |")
-    print("|---|---|---|---|---|")
-    for name in CLASSES:
-        m = names == name
+    print("| task class | DFAs | states | max abs diff: Rust kernel | torch | training path |")
+    print("|---|---|---|---|---|---|")
+    worst = 0.0
+    for name in [*CLASSES, "all"]:
+        m = names == name if name != "all" else np.ones(len(names), bool)
         n = batch.n_states[m]
+        d = [np.abs(x[m] - z_jax[m]).max() for x in (z, z_torch, z_train)]
+        worst = max(worst, *d)
         print(
-            f"| {name} | {m.sum()} | {n.min()}–{n.max()} | {diff[m].max():.2e} | "
-            f"{np.abs(z_jax[m]).max():.2f} |"
+            f"| {name} | {m.sum()} | {n.min()}–{n.max()} | "
+            + " | ".join(f"{x:.2e}" for x in d)
+            + " |"
         )
-    print(
-        f"| all | {len(diff)} | {batch.n_states.min()}–{batch.n_states.max()} | "
-        f"{diff.max():.2e} | {np.abs(z_jax).max():.2f} |"
-    )
-    ok = diff.max() <= 1e-4 and len(diff) >= 100
-    print(f"\nparity {'OK' if ok else 'FAILED'}: max |Δ| = {diff.max():.2e} on {len(diff)} DFAs")
+    print(f"\nlargest |embedding| {np.abs(z_jax).max():.2f}")
+    ok = worst <= 1e-4 and len(names) >= 100
+    print(f"parity {'OK' if ok else 'FAILED'}: max |Δ| = {worst:.2e} on {len(names)} DFAs")
     if not ok:
         raise SystemExit(1)
 

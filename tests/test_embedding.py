@@ -230,3 +230,13 @@ def test_torchrl_transform_on_the_native_bisim_env(encoder):
     roll = env.rollout(10, break_when_any_done=False)
     assert roll["left"].shape == (4, 10, 32) and roll["next", "right"].shape == (4, 10, 32)
     assert env.transform.hit_rate > 0
+
+
+def test_default_encoder_is_the_shipped_one():
+    from rad_envs.torchrl.bisim import BisimTorchEnv
+
+    td = TransformedEnv(BisimTorchEnv(2, seed=0), RadEmbedding(["left", "right"])).reset()
+    raw = BisimTorchEnv(2, seed=0).reset()
+    with torch.no_grad():
+        want = RadEncoder.pretrained()(raw["left"])
+    assert torch.equal(td["left"], want)

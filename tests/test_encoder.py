@@ -306,3 +306,14 @@ def test_save_load_round_trip(tmp_path):
     batch = RADSampler().sample_batch(16, seed=2)
     with torch.no_grad():
         assert torch.equal(back(batch), enc(batch))
+
+
+def test_the_shipped_encoder():
+    from rad_envs.torchrl.evaluate import evaluate_class
+
+    enc = RadEncoder.pretrained()
+    assert not enc.training and not any(p.requires_grad for p in enc.parameters())
+    assert enc.metadata["trained_by"].startswith("rad-envs pretrain --steps 1000000 --seed 0")
+    res = evaluate_class(enc, "RAD", RADSampler(), n=1000, seed=5)
+    assert res.accepted > 0.8 and res.rejected < 0.01  # the random policy solves about 45%
+    assert res.bisimilar_zero == 1000 and res.collisions == 0

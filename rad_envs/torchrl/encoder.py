@@ -429,7 +429,7 @@ class RadEncoder(nn.Module):
         tokens, ternary reward, the JAX anchor's PPO hyperparameters), from the repository
         root, by::
 
-            rad-envs pretrain --steps 1000000 --seed 0 --output rad_envs/data
+            rad-envs pretrain --steps 1000000 --seed 0 --output rad_envs/data --no-progress
 
         which wrote ``rad_envs/data/rad_encoder.safetensors`` and ``rad_encoder.json`` (its
         ``metadata`` records the command, the training time and the final return; the learning
