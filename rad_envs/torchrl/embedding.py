@@ -212,9 +212,13 @@ class RadEmbeddingWrapper(gymnasium.ObservationWrapper):
         cache: an :class:`EmbeddingCache` to share between wrappers (overrides ``encoder``).
 
     Examples:
-        >>> env = RadEmbeddingWrapper(gymnasium.make("RadBisim-v0"))  # doctest: +SKIP
-        >>> env.observation_space["left"]  # doctest: +SKIP
-        Box(-inf, inf, (32,), float32)
+        >>> env = RadEmbeddingWrapper(gymnasium.make("RadBisim-v0"))
+        >>> space = env.observation_space["left"]
+        >>> space.shape, space.dtype
+        ((32,), dtype('float32'))
+        >>> obs, _ = env.reset(seed=0)
+        >>> space.contains(obs["left"])
+        True
     """
 
     def __init__(
