@@ -84,7 +84,16 @@ def main(argv: list[str] | None = None) -> int:
     wanted = next((a for a in argv if not a.startswith("-")), None)
     parser = argparse.ArgumentParser(prog="rad-envs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("demo", help="sample RAD DFAs and explain them (the main job, for now)")
+    p = sub.add_parser(
+        "demo",
+        help="the main job: PPO on RadLetter-v0 with the shipped RAD encoder (torchrl)",
+        description="Trains a LetterWorld policy on the frozen pretrained RAD embedding of its "
+        "task for a few minutes, evaluates it on fresh tasks and writes a learning-curve PNG, "
+        "the weights and a rerun recording of evaluation episodes.",
+    )
+    if wanted == "demo":
+        _torchrl_command(p, "rad_envs.torchrl.demo", "add_arguments", "run_cli")
+    p = sub.add_parser("explain", help="sample RAD DFAs and explain them in words")
     p.add_argument("-n", type=int, default=3, help="number of DFAs")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-tokens", type=int, default=10)

@@ -53,7 +53,7 @@ class EmbeddingCache:
         max_entries: int = 1_000_000,
         freeze: bool = True,
     ) -> None:
-        encoder = encoder or RadEncoder.pretrained()
+        encoder = encoder if encoder is not None else RadEncoder.pretrained()
         self.encoder = encoder.requires_grad_(False).eval() if freeze else encoder
         self.max_entries = int(max_entries)
         self.hits = 0
@@ -229,7 +229,7 @@ class RadEmbeddingWrapper(gymnasium.ObservationWrapper):
         cache: EmbeddingCache | None = None,
     ) -> None:
         super().__init__(env)
-        self.cache = cache or EmbeddingCache(encoder)
+        self.cache = cache if cache is not None else EmbeddingCache(encoder)
         self.keys = _task_keys(env.observation_space, keys)
         self.observation_space = _transform_space(env.observation_space, self.keys, self.cache)
 
@@ -269,7 +269,7 @@ class RadEmbeddingVectorWrapper(VectorObservationWrapper):
             )
         super().__init__(env)
         self.autoreset_mode = getattr(env, "autoreset_mode", mode)
-        self.cache = cache or EmbeddingCache(encoder)
+        self.cache = cache if cache is not None else EmbeddingCache(encoder)
         self.keys = _task_keys(env.single_observation_space, keys)
         self.single_observation_space = _transform_space(
             env.single_observation_space, self.keys, self.cache
@@ -320,7 +320,7 @@ class RadEmbedding(Transform):
         if len(out_keys) != len(in_keys):
             raise ValueError(f"out_keys: expected {len(in_keys)} keys, got {len(out_keys)}")
         super().__init__(in_keys=in_keys, out_keys=out_keys)
-        self.cache = cache or EmbeddingCache(encoder)
+        self.cache = cache if cache is not None else EmbeddingCache(encoder)
 
     @property
     def hit_rate(self) -> float:

@@ -245,10 +245,21 @@ class RadEncoder(nn.Module):
         needs_grad = torch.is_grad_enabled() and any(p.requires_grad for p in params)
         return ok and not needs_grad
 
+    def fingerprint(self) -> tuple:
+        """A key that changes whenever the encoder's weights do.
+
+        Besides storage and version counter it holds each weight's sum: a collector's worker
+        process sees weights written into shared memory by the trainer without a version bump.
+        """
+        with torch.no_grad():
+            return tuple(
+                (p.data_ptr(), p._version, float(p.double().sum())) for p in self._params()
+            )
+
     def _kernel(self) -> _core.Encoder:
         """The Rust inference kernel for the current weights (rebuilt when they change)."""
         params = self._params()
-        key = tuple((p.data_ptr(), p._version) for p in params)
+        key = self.fingerprint()
         if self._kernel_cache is None or self._kernel_cache[0] != key:
             arrays = [np.ascontiguousarray(p.detach().numpy().T) for p in params]
             c = self.config

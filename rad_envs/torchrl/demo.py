@@ -1,0 +1,122 @@
+"""``rad-envs demo``: the main job. PPO on RadLetter-v0 with the shipped RAD encoder, then proof.
+
+It trains a LetterWorld policy that observes its task as the frozen pretrained embedding
+(:mod:`rad_envs.torchrl.ppo`, ``encoder="frozen"``) for a few minutes on the CPU, evaluates it on
+fresh tasks of every family, and writes, in ``--output``:
+
+- ``learning_curve.csv`` / ``.png``: success rate and discounted return on held-out tasks;
+- ``policy.safetensors`` (+ ``.json``: the config and results);
+- ``episodes.rrd``: evaluation episodes of the trained policy for the rerun viewer.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from rad_envs.torchrl import ppo
+
+DEFAULTS = ppo.LetterPPOConfig(
+    encoder="frozen", total_frames=300_000, eval_every=30_000, ood_episodes=256
+)
+
+
+def add_arguments(parser: Any) -> None:
+    """The ``rad-envs demo`` options."""
+    d = DEFAULTS
+    parser.add_argument(
+        "--frames", dest="total_frames", type=int, default=d.total_frames, help="training frames"
+    )
+    parser.add_argument("--eval-every", type=int, default=d.eval_every)
+    parser.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
+    parser.add_argument("--ood-episodes", type=int, default=d.ood_episodes)
+    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--threads", type=int, default=d.threads, help="torch threads")
+    parser.add_argument("--episodes", type=int, default=5, help="episodes in the recording")
+    parser.add_argument("--output", default="rad_demo", help="output directory")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run_cli(args: Any) -> int:
+    """Train, evaluate, plot, save, record; print where everything is."""
+    config = ppo.config_from_args(args)
+    config.encoder = "frozen"
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    print(
+        f"Training PPO on RadLetter-v0 (7×7, {config.n_letters} letters, RAD tasks up to "
+        f"{config.max_size} states) with the shipped frozen RAD encoder for "
+        f"{config.updates * config.frames_per_batch:,} frames.",
+        flush=True,
+    )
+    bar, on_update = ppo.progress_bar(config, disable=args.no_progress)
+    result = ppo.train(config, on_update=on_update)
+    bar.close()
+    ppo.write_curve(result.curve, out / "learning_curve.csv")
+    ppo.plot_curves(
+        {"frozen RAD encoder": [result.curve]},
+        out / "learning_curve.png",
+        title="rad-envs demo: PPO on RadLetter-v0, held-out RAD tasks",
+    )
+    meta = ppo.run_metadata(result)
+    agent = result.agent
+    ppo.save_agent(agent, config, out / "policy.safetensors")
+    (out / "policy.json").write_text(json.dumps(meta, indent=1))  # config and results
+    first, last = result.curve[0], result.curve[-1]
+    print(
+        f"\n{last['frames']:,} frames in {result.train_seconds:.0f} s of training "
+        f"({meta['frames_per_s']:.0f} frames/s) plus {result.profile['evaluate']:.0f} s of "
+        "evaluation."
+    )
+    print(
+        f"Success on {config.eval_episodes} held-out RAD tasks: {first['success_rate']:.1%} "
+        f"untrained → {last['success_rate']:.1%} trained (discounted return "
+        f"{first['discounted_return']:.3f} → {last['discounted_return']:.3f})."
+    )
+    print("Final policy, other task families (out of distribution):")
+    for family, r in result.ood.items():
+        length = r["episode_length"]
+        print(f"  {family:24s} success {r['success_rate']:.1%}, mean length {length:.0f}")
+    rrd = _record(agent, config, args.episodes, out / "episodes.rrd")
+    print(f"\nlearning curve: {out / 'learning_curve.png'} (data: {out / 'learning_curve.csv'})")
+    print(f"policy weights: {out / 'policy.safetensors'} (config and results: .json beside it)")
+    if rrd is not None:
+        print(f"recording:      {rrd} — open it with: rerun {rrd}")
+    return 0
+
+
+def _record(
+    agent: ppo.LetterAgent, config: ppo.LetterPPOConfig, episodes: int, path: Path
+) -> Path | None:
+    """Evaluation episodes of the trained policy as an .rrd file (None without rerun)."""
+    try:
+        from rad_envs.rerun import record
+    except ImportError as e:
+        print(f"no recording: {e}", file=sys.stderr)
+        return None
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    env_kwargs = {
+        "n_letters": config.n_letters,
+        "grid_size": config.grid_size,
+        "max_episode_steps": config.max_episode_steps,
+        "sampler": config.make_sampler(),
+        "env_index": ppo.EVAL_STREAM,  # the evaluation tasks, on the training map
+    }
+    with set_exploration_type(ExplorationType.RANDOM):
+        summaries = record(
+            "RadLetter-v0",
+            ppo.observation_policy(agent),
+            episodes,
+            path,
+            seed=config.seed,
+            env_kwargs=env_kwargs,
+        )
+    won = sum("accepted" in s.outcomes.values() for s in summaries)
+    print(f"recorded {len(summaries)} evaluation episodes ({won} accepted)")
+    return path
+
+
+__all__ = ["DEFAULTS", "add_arguments", "run_cli"]

@@ -1,0 +1,881 @@
+"""PPO on LetterWorld conditioned on a RAD task embedding (torchrl), the papers' policy side.
+
+A policy sees the agent-centred grid and its task DFA and must make the DFA accept. The task
+reaches the policy in one of three ways (``LetterPPOConfig.encoder``), everything else equal:
+
+- ``"frozen"``: the shipped pretrained encoder, frozen, through the
+  :class:`~rad_envs.torchrl.embedding.RadEmbedding` transform (embeddings cached by canonical
+  bytes, so the policy only ever sees 32-d vectors);
+- ``"scratch"``: the same GATv2 encoder, randomly initialised and trained end to end with PPO;
+- ``"finetune"``: the pretrained encoder, trained further end to end.
+
+The network follows LTL2Action / cDFA (env-specs §1.1): a 2×2 CNN 16-32-64 over the grid,
+concatenated with the 32-d task embedding, an actor MLP 64-64-64 and a critic 64-64 (tanh). PPO
+is torchrl's ``Collector`` + ``GAE`` + ``ClipPPOLoss`` with the cDFA LetterWorld settings
+(env-specs §3.7: 16 envs × 128 steps, 4 epochs, minibatch 256, lr 3e-4, γ 0.94, λ 0.95, clip
+0.2, entropy 0.01). Tasks are RAD DFAs over 10 letters (the shipped encoder reads 10 tokens)
+with at most 10 states, the distribution the encoder was pretrained on.
+
+Evaluation runs the stochastic policy for one episode in each of ``eval_episodes`` envs on the
+training map with tasks from streams the training envs never use; success means the task DFA
+accepted before the time limit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import functools
+import json
+import math
+import os
+import platform
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torch import nn
+
+with warnings.catch_warnings():
+    # torchrl 0.15 warns, while importing its collectors, about one of its own classes
+    warnings.filterwarnings("ignore", r"Creating \w+ which inherits from WeightUpdaterBase")
+    from torchrl.collectors import Collector, MultiSyncCollector
+    from torchrl.collectors.distributed import DistributedCollector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+from torchrl.modules import ProbabilisticActor
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from torchrl.weight_update import SharedMemWeightSyncScheme
+
+from rad_envs import samplers as _samplers
+from rad_envs.batch import DFABatch
+from rad_envs.torchrl.embedding import EmbeddingCache, RadEmbedding
+from rad_envs.torchrl.encoder import RadEncoder, task_arrays
+from rad_envs.torchrl.letter import LetterTorchEnv
+
+#: How the task reaches the policy (see the module docstring).
+ENCODER_MODES = ("frozen", "scratch", "finetune")
+#: Task families: training uses ``LetterPPOConfig.sampler``; the rest are out of distribution.
+SAMPLERS = {
+    "rad": _samplers.RADSampler,
+    "reach": _samplers.ReachSampler,
+    "reach_avoid": _samplers.ReachAvoidSampler,
+    "parity": _samplers.ParitySampler,
+    "reach_avoid_redemption": _samplers.ReachAvoidRedemptionSampler,
+}
+#: Evaluation envs draw tasks from streams ``seed, EVAL_STREAM + i``; training envs use ``i``.
+EVAL_STREAM = 1 << 40
+
+
+@dataclass
+class LetterPPOConfig:
+    """Everything a LetterWorld PPO run depends on (defaults: cDFA's LetterWorld PPO)."""
+
+    encoder: str = "frozen"
+    total_frames: int = 1_000_000
+    num_envs: int = 16
+    steps_per_env: int = 128
+    epochs: int = 4
+    minibatch_size: int = 256
+    lr: float = 3e-4
+    adam_eps: float = 1e-8
+    gamma: float = 0.94
+    gae_lambda: float = 0.95
+    clip_epsilon: float = 0.2
+    value_coef: float = 0.5
+    entropy_coef: float = 0.01
+    max_grad_norm: float = 0.5
+    # the world and its tasks
+    n_letters: int = 10
+    grid_size: int = 7
+    max_episode_steps: int = 75
+    sampler: str = "rad"
+    min_size: int | None = None
+    max_size: int = 10
+    # evaluation
+    eval_every: int = 100_000
+    eval_episodes: int = 256
+    ood_episodes: int = 512
+    # running
+    seed: int = 0
+    threads: int = 1
+    collectors: int = 1
+    #: ``None``: ``collectors`` local processes (torchrl's ``MultiSyncCollector``); a launcher
+    #: name (``"mp"``, ``"submitit"``, ``"submitit_delayed"``): ``collectors`` nodes of
+    #: torchrl's ``DistributedCollector`` (:func:`make_distributed_collector`).
+    distributed: str | None = None
+
+    @property
+    def frames_per_batch(self) -> int:
+        """Env steps per PPO update (``num_envs × steps_per_env``)."""
+        return self.num_envs * self.steps_per_env
+
+    @property
+    def updates(self) -> int:
+        """Number of PPO updates."""
+        return max(1, self.total_frames // self.frames_per_batch)
+
+    def make_sampler(self, family: str | None = None) -> _samplers.Sampler:
+        """The training sampler, or ``family``'s sampler over the same letters (its defaults)."""
+        name = self.sampler if family is None else family
+        if name not in SAMPLERS:
+            raise ValueError(f"sampler: expected one of {sorted(SAMPLERS)}, got {name!r}")
+        if family is not None and family != self.sampler:
+            return SAMPLERS[name](n_tokens=self.n_letters)
+        kw: dict[str, Any] = {"n_tokens": self.n_letters, "max_size": self.max_size}
+        if self.min_size is not None:
+            kw["min_size"] = self.min_size
+        return SAMPLERS[name](**kw)
+
+    def validate(self) -> None:
+        """Raises ``ValueError`` naming the first bad field."""
+        if self.encoder not in ENCODER_MODES:
+            raise ValueError(f"encoder: expected one of {ENCODER_MODES}, got {self.encoder!r}")
+        for name in (
+            "total_frames",
+            "num_envs",
+            "steps_per_env",
+            "epochs",
+            "minibatch_size",
+            "eval_every",
+            "eval_episodes",
+            "threads",
+            "collectors",
+        ):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
+        if self.frames_per_batch % self.minibatch_size:
+            raise ValueError(
+                f"minibatch_size: must divide num_envs × steps_per_env = {self.frames_per_batch}"
+            )
+        if self.num_envs % self.collectors:
+            raise ValueError(
+                f"collectors: must divide num_envs = {self.num_envs}, got {self.collectors}"
+            )
+        if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
+            raise ValueError("gamma, gae_lambda: must lie in [0, 1]")
+        if self.distributed not in (None, "mp", "submitit", "submitit_delayed"):
+            raise ValueError(
+                "distributed: expected None, 'mp', 'submitit' or 'submitit_delayed', got "
+                f"{self.distributed!r}"
+            )
+        self.make_sampler()
+
+
+# ------------------------------------------------------------------------------ the modules
+
+
+class Trunk(TensorDictModuleBase):
+    """The shared part of actor and critic: ``"features"`` from ``"grid"`` and the task.
+
+    The task is ``"task_embedding"`` (frozen mode: written by the env's transform) or the
+    ``"task"`` sub-tensordict, embedded by a trainable :class:`RadEncoder`. Without gradients
+    those embeddings come from an exact cache, emptied whenever the weights change
+    (:meth:`RadEncoder.fingerprint`), so collection and evaluation embed each distinct DFA
+    once per update. Inside :meth:`sharing` (each loss call), a second call on the tensordict
+    it has just written reuses the features: the critic uses the actor's, with their
+    gradients, as LTL2Action's shared-body actor-critic does.
+    """
+
+    def __init__(self, channels: int, grid_size: int, encoder: RadEncoder | None) -> None:
+        super().__init__()
+        self.cnn = GridFeatures(channels, grid_size)
+        self.encoder = encoder
+        self.in_keys = ["grid", "task_embedding" if encoder is None else "task"]
+        self.out_keys = ["features"]
+        self.out_dim = self.cnn.out_dim + (32 if encoder is None else encoder.encoder_dim)
+        self.cache = None if encoder is None else EmbeddingCache(encoder, freeze=False)
+        self._cache_key: tuple | None = None
+        self._share = False
+        self._last: torch.Tensor | None = None
+
+    @contextlib.contextmanager
+    def sharing(self):
+        """Within this context, features written by this module are reused."""
+        self._share, self._last = True, None
+        try:
+            yield
+        finally:
+            self._share, self._last = False, None
+
+    def embed(self, task: Any) -> torch.Tensor:
+        """Embeddings ``float32 [*batch, dim]`` of a ``"task"`` sub-tensordict."""
+        t, a, n, lead = task_arrays(task, self.encoder.n_tokens)
+        batch = DFABatch(t, a, n)
+        if torch.is_grad_enabled():
+            z = self.encoder.embed_batch(batch)
+        else:
+            key = self.encoder.fingerprint()
+            if key != self._cache_key:
+                self.cache.clear()
+                self._cache_key = key
+            z = self.cache(batch)
+        return z.reshape(*lead, -1)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Adds ``"features"`` (``float32 [*batch, out_dim]``)."""
+        if self._share and self._last is not None:
+            if tensordict.get("features", None) is self._last:
+                return tensordict
+        if self.encoder is None:
+            z = tensordict.get("task_embedding")
+        else:
+            z = self.embed(tensordict.get("task")).to(tensordict.device or "cpu")
+        x = torch.cat([self.cnn(tensordict.get("grid")), z], -1)
+        tensordict.set("features", x)
+        if self._share:
+            self._last = x
+        return tensordict
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A copy (a collector's worker) starts with an empty cache of its own.
+        state = self.__dict__.copy()
+        state["_cache_key"] = None
+        return state
+
+
+def _init_linear(m: nn.Module) -> None:
+    # LTL2Action's init: normal rows scaled to unit norm, zero bias.
+    if isinstance(m, nn.Linear):
+        with torch.no_grad():
+            m.weight.normal_(0, 1)
+            m.weight.mul_(1 / m.weight.pow(2).sum(1, keepdim=True).sqrt())
+            if m.bias is not None:
+                m.bias.zero_()
+
+
+class GridFeatures(nn.Module):
+    """LTL2Action's LetterWorld CNN: three 2×2 convolutions (16, 32, 64 channels), flattened."""
+
+    def __init__(self, channels: int, grid_size: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(channels, 16, 2),
+            nn.ReLU(),
+            nn.Conv2d(16, 32, 2),
+            nn.ReLU(),
+            nn.Conv2d(32, 64, 2),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        self.out_dim = 64 * (grid_size - 3) ** 2
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        """``uint8 [*B, C, G, G]`` → ``float32 [*B, out_dim]``."""
+        lead = grid.shape[:-3]
+        x = self.net(grid.reshape(-1, *grid.shape[-3:]).float())
+        return x.reshape(*lead, -1)
+
+
+def _actor_head(d: int, n_actions: int) -> nn.Module:
+    net = nn.Sequential(
+        nn.Linear(d, 64),
+        nn.ReLU(),
+        nn.Linear(64, 64),
+        nn.ReLU(),
+        nn.Linear(64, 64),
+        nn.ReLU(),
+        nn.Linear(64, n_actions),
+    )
+    net.apply(_init_linear)
+    return net
+
+
+def _critic_head(d: int) -> nn.Module:
+    net = nn.Sequential(nn.Linear(d, 64), nn.Tanh(), nn.Linear(64, 64), nn.Tanh(), nn.Linear(64, 1))
+    net.apply(_init_linear)
+    return net
+
+
+@dataclass
+class LetterAgent:
+    """The policy and value networks of a run, sharing one :class:`Trunk`."""
+
+    actor: ProbabilisticActor
+    critic: TensorDictSequential
+    trunk: Trunk
+    params: list[nn.Parameter]
+    #: Every trained module once (``trunk``, ``policy``, ``value``): its ``state_dict`` is the
+    #: agent's weights, as :func:`save_agent` writes them.
+    network: nn.ModuleDict
+
+
+def make_agent(
+    config: LetterPPOConfig,
+    channels: int,
+    encoder: RadEncoder | None = None,
+) -> LetterAgent:
+    """The actor and critic for ``config`` (an env with ``channels`` grid planes).
+
+    In ``"frozen"`` mode they read ``"task_embedding"``, written by the env's
+    :class:`RadEmbedding` transform; otherwise the trunk embeds ``"task"`` with ``encoder``
+    (default: the shipped one for ``"finetune"``, a fresh one drawn from torch's global RNG
+    for ``"scratch"``), trained with the rest.
+    """
+    if encoder is None and config.encoder != "frozen":
+        encoder = RadEncoder.pretrained() if config.encoder == "finetune" else RadEncoder()
+    if encoder is not None:
+        encoder.train().requires_grad_(True)
+    trunk = Trunk(channels, config.grid_size, encoder)
+    head = TensorDictModule(
+        _actor_head(trunk.out_dim, 4), in_keys=["features"], out_keys=["logits"]
+    )
+    value = TensorDictModule(
+        _critic_head(trunk.out_dim), in_keys=["features"], out_keys=["state_value"]
+    )
+    params = list(trunk.cnn.parameters()) + list(head.parameters()) + list(value.parameters())
+    if encoder is not None:
+        params += encoder.encoder_parameters()
+    actor = ProbabilisticActor(
+        TensorDictSequential(trunk, head),
+        in_keys=["logits"],
+        distribution_class=torch.distributions.Categorical,
+        distribution_kwargs={"validate_args": False},  # logits are finite by construction
+        return_log_prob=True,
+    )
+    network = nn.ModuleDict({"trunk": trunk, "policy": head.module, "value": value.module})
+    return LetterAgent(actor, TensorDictSequential(trunk, value), trunk, params, network)
+
+
+def save_agent(agent: LetterAgent, config: LetterPPOConfig, path: str | os.PathLike) -> None:
+    """Writes the agent's weights (safetensors) and its config (JSON beside it)."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    state = {k: v.detach().contiguous() for k, v in agent.network.state_dict().items()}
+    save_file(state, str(path))
+    path.with_suffix(".json").write_text(json.dumps({"config": asdict(config)}, indent=1))
+
+
+def load_agent(path: str | os.PathLike) -> tuple[LetterAgent, LetterPPOConfig]:
+    """The agent and config :func:`save_agent` wrote (frozen mode: the shipped encoder)."""
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    meta = json.loads(path.with_suffix(".json").read_text())
+    config = LetterPPOConfig(**meta["config"])
+    channels = load_file(str(path))["trunk.cnn.net.0.weight"].shape[1]
+    encoder = None if config.encoder == "frozen" else RadEncoder(config.n_letters)
+    agent = make_agent(config, channels, encoder)
+    agent.network.load_state_dict(load_file(str(path)))
+    return agent, config
+
+
+class _EmbedTask(TensorDictModuleBase):
+    # The frozen-mode transform as a module, for observations straight from the env.
+    def __init__(self, cache: EmbeddingCache) -> None:
+        super().__init__()
+        self.cache = cache
+        self.in_keys = ["task"]
+        self.out_keys = ["task_embedding"]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set("task_embedding", self.cache(tensordict.get("task")))
+        return tensordict
+
+
+def observation_policy(agent: LetterAgent, cache: EmbeddingCache | None = None):
+    """The actor as a module reading raw observations (``"grid"``, ``"task"``).
+
+    In frozen mode it embeds the task first (``cache``: default a new one for the shipped
+    encoder); use it where no :class:`RadEmbedding` transform sits in front, e.g. with
+    :func:`rad_envs.rerun.record`.
+    """
+    if agent.trunk.encoder is not None:
+        return agent.actor
+    embed = _EmbedTask(cache if cache is not None else EmbeddingCache())
+    return TensorDictSequential(embed, agent.actor)
+
+
+# ------------------------------------------------------------------------------------- envs
+
+
+def make_env(
+    config: LetterPPOConfig,
+    num_envs: int,
+    *,
+    first_index: int = 0,
+    family: str | None = None,
+    cache: EmbeddingCache | None = None,
+) -> LetterTorchEnv | TransformedEnv:
+    """A LetterWorld batch for ``config``: the run's map (its seed) and tasks from streams
+    ``first_index..first_index + num_envs`` of that seed; in frozen mode with the embedding
+    transform (``cache``: share one :class:`EmbeddingCache`).
+    """  # noqa: D205
+    env = LetterTorchEnv(
+        num_envs,
+        n_letters=config.n_letters,
+        grid_size=config.grid_size,
+        max_episode_steps=config.max_episode_steps,
+        sampler=config.make_sampler(family),
+        first_index=first_index,
+    )
+    env.set_seed(config.seed)
+    if config.encoder == "frozen":
+        return TransformedEnv(env, RadEmbedding(["task"], ["task_embedding"], cache=cache))
+    return env
+
+
+def _worker_env(config: LetterPPOConfig, num_envs: int, first_index: int):
+    # Top level, so that a multi-process collector can pickle it.
+    return make_env(config, num_envs, first_index=first_index)
+
+
+def make_collector(
+    config: LetterPPOConfig, agent: LetterAgent, cache: EmbeddingCache | None = None
+) -> Collector | MultiSyncCollector:
+    """The collector of a run: torchrl's ``Collector`` (one process), ``MultiSyncCollector``
+    (``config.collectors`` worker processes, each stepping ``num_envs / collectors`` envs of the
+    same map) or, with ``config.distributed``, :func:`make_distributed_collector`.
+    """  # noqa: D205
+    fpb = config.frames_per_batch
+    total = config.updates * fpb
+    if config.collectors == 1 and config.distributed is None:
+        return Collector(
+            make_env(config, config.num_envs, cache=cache),
+            agent.actor,
+            frames_per_batch=fpb,
+            total_frames=total,
+            device="cpu",
+            auto_register_policy_transforms=False,  # the policy is not recurrent
+        )
+    if config.distributed is not None:
+        return make_distributed_collector(
+            config, agent, config.collectors, launcher=config.distributed
+        )
+    per = config.num_envs // config.collectors
+    fns = [functools.partial(_worker_env, config, per, w * per) for w in range(config.collectors)]
+    return MultiSyncCollector(
+        fns,
+        agent.actor,
+        frames_per_batch=fpb,
+        total_frames=total,
+        device="cpu",
+        cat_results="stack",
+        # workers keep their own copy of the weights and take new ones at each update
+        weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
+    )
+
+
+def make_distributed_collector(
+    config: LetterPPOConfig,
+    agent: LetterAgent,
+    num_workers: int,
+    *,
+    launcher: str = "mp",
+    tcp_port: int | None = None,
+    backend: str = "gloo",
+    slurm_kwargs: dict | None = None,
+) -> DistributedCollector:
+    """A torchrl ``DistributedCollector`` over ``num_workers`` nodes, each stepping
+    ``num_envs / num_workers`` envs of the run's map with tasks from its own streams (node
+    ``w``: streams ``w * per ..``).
+
+    Synchronous: every batch stacks one sub-batch per node, all collected with the weights sent
+    by the last ``update_policy_weights_()``, as PPO needs (``DistributedSyncCollector`` does
+    not wait for them). ``launcher``: ``"mp"`` (nodes are processes on this machine),
+    ``"submitit"`` (SLURM jobs; needs ``submitit``) or ``"submitit_delayed"`` (nodes started on
+    other machines, see benchmarks/README.md). ``tcp_port``: the rendezvous port (default: env
+    ``TCP_PORT`` or 10003); the collector also uses ``tcp_port + 1`` and ``tcp_port + 2``.
+    Action sampling on the nodes is not reproducible (torchrl 0.15's ``set_seed`` is broken
+    for this collector); the envs are, through the config's seed.
+    """  # noqa: D205
+    if config.num_envs % num_workers:
+        raise ValueError(f"num_workers: must divide num_envs = {config.num_envs}")
+    per = config.num_envs // num_workers
+    fpb = config.frames_per_batch
+    fns = [functools.partial(_worker_env, config, per, w * per) for w in range(num_workers)]
+    return DistributedCollector(
+        fns,
+        agent.actor,
+        frames_per_batch=fpb,  # split evenly: each node collects fpb / num_workers frames
+        total_frames=config.updates * fpb,
+        device="cpu",
+        sync=True,
+        collector_class=Collector,
+        collector_kwargs={"auto_register_policy_transforms": False},  # else a FutureWarning
+        launcher=launcher,
+        backend=backend,
+        tcp_port=tcp_port,
+        slurm_kwargs=slurm_kwargs,
+    )
+
+
+# ------------------------------------------------------------------------------- evaluation
+
+
+@torch.no_grad()
+def evaluate(
+    config: LetterPPOConfig,
+    agent: LetterAgent,
+    episodes: int,
+    *,
+    family: str | None = None,
+    cache: EmbeddingCache | None = None,
+) -> dict[str, float]:
+    """One episode in each of ``episodes`` envs: success rate, discounted return, length.
+
+    Tasks come from ``family`` (default: the training sampler) on the training map, drawn from
+    the streams ``EVAL_STREAM + i`` of the run's seed, which training never uses; actions are
+    sampled from the policy.
+    """
+    env = make_env(config, episodes, first_index=EVAL_STREAM, family=family, cache=cache)
+    td = env.reset()
+    finished = torch.zeros(episodes, dtype=torch.bool)
+    success = torch.zeros(episodes, dtype=torch.bool)
+    disc = torch.zeros(episodes, dtype=torch.float64)
+    length = torch.zeros(episodes, dtype=torch.int64)
+    with set_exploration_type(ExplorationType.RANDOM):
+        for t in range(config.max_episode_steps):
+            agent.actor(td)
+            td = env.step(td)
+            r = td["next", "reward"].reshape(-1).double()
+            done = td["next", "done"].reshape(-1)
+            live = ~finished
+            disc += torch.where(live, r * config.gamma**t, 0.0)
+            length += live.long()
+            success |= live & done & (r > 0)
+            finished |= done
+            if bool(finished.all()):
+                break
+            td = step_mdp(td)
+    env.close()
+    return {
+        "success_rate": float(success.double().mean()),
+        "discounted_return": float(disc.mean()),
+        "episode_length": float(length.double().mean()),
+    }
+
+
+# ---------------------------------------------------------------------------------- training
+
+
+@dataclass
+class LetterPPOResult:
+    """What :func:`train` returns."""
+
+    config: LetterPPOConfig
+    agent: LetterAgent
+    curve: list[dict[str, float]] = field(default_factory=list)
+    ood: dict[str, dict[str, float]] = field(default_factory=dict)
+    seconds: float = 0.0
+    train_seconds: float = 0.0  # without the evaluations
+    profile: dict[str, float] = field(default_factory=dict)
+    load_average: tuple[float, float] = (math.nan, math.nan)
+
+
+CURVE_FIELDS = [
+    "update",
+    "frames",
+    "seconds",
+    "train_seconds",
+    "frames_per_s",
+    "train_return",
+    "train_episodes",
+    "success_rate",
+    "discounted_return",
+    "episode_length",
+    "loss_objective",
+    "loss_critic",
+    "entropy",
+    "cache_hit_rate",
+]
+
+
+def train(
+    config: LetterPPOConfig,
+    on_update: Callable[[dict[str, float]], None] | None = None,
+    ood: bool = True,
+) -> LetterPPOResult:
+    """Trains a LetterWorld policy with PPO; seeded (one collector process: reproducible).
+
+    Evaluates at frame 0, every ``config.eval_every`` frames and at the end; with ``ood``, the
+    final policy also on every other task family. ``on_update`` gets each update's row.
+    """
+    config.validate()
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    np.random.seed(config.seed % 2**32)
+    probe = LetterTorchEnv(1, n_letters=config.n_letters, grid_size=config.grid_size)
+    channels = probe.observation_spec["grid"].shape[-3]
+    probe.close()
+    agent = make_agent(config, channels)
+    cache = EmbeddingCache() if config.encoder == "frozen" else None
+    loss = ClipPPOLoss(
+        agent.actor,
+        agent.critic,
+        clip_epsilon=config.clip_epsilon,
+        entropy_bonus=config.entropy_coef > 0,
+        entropy_coeff=config.entropy_coef if config.entropy_coef > 0 else None,
+        critic_coeff=config.value_coef,
+        loss_critic_type="l2",
+        normalize_advantage=True,
+    )
+    gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
+    optim = torch.optim.Adam(agent.params, lr=config.lr, eps=config.adam_eps)
+    fpb = config.frames_per_batch
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(fpb),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=config.minibatch_size,
+    )
+    collector = make_collector(config, agent, cache)
+    result = LetterPPOResult(config=config, agent=agent)
+    load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+    prof = {"collect": 0.0, "advantage": 0.0, "loss": 0.0, "evaluate": 0.0}
+    start = time.perf_counter()
+    frames = 0
+    next_eval = 0
+    last_eval: dict[str, float] = {}
+
+    def _eval() -> None:
+        nonlocal next_eval, last_eval
+        t = time.perf_counter()
+        last_eval = evaluate(config, agent, config.eval_episodes, cache=cache)
+        next_eval += config.eval_every
+        prof["evaluate"] += time.perf_counter() - t
+
+    _eval()
+    result.curve.append(
+        {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, **last_eval}
+    )
+    t_mark = time.perf_counter()
+    prof["collect"] -= t_mark - start - prof["evaluate"]  # the set-up is not collection
+    for update, data in enumerate(collector):
+        t0 = time.perf_counter()
+        prof["collect"] += t0 - t_mark
+        data = data.reshape(-1, data.shape[-1]) if data.ndim > 2 else data
+        frames += data.numel()
+        data = data.exclude("features")  # recomputed with gradients in the loss
+        with torch.no_grad():
+            agent.critic(data)
+            agent.critic(data["next"])
+            data = data.exclude("features")
+            data["next"] = data["next"].exclude("features")
+            gae(data)
+        t1 = time.perf_counter()
+        prof["advantage"] += t1 - t0
+        done = data["next", "done"].squeeze(-1)
+        ep_rewards = data["next", "reward"].squeeze(-1)[done]
+        buffer.empty()
+        buffer.extend(data.reshape(-1))
+        logs = {"loss_objective": 0.0, "loss_critic": 0.0, "entropy": 0.0}
+        n_mb = 0
+        for _ in range(config.epochs):
+            for _ in range(fpb // config.minibatch_size):
+                mb = buffer.sample()
+                with agent.trunk.sharing():
+                    out = loss(mb)
+                total = out["loss_objective"] + out["loss_critic"]
+                if "loss_entropy" in out.keys():
+                    total = total + out["loss_entropy"]
+                optim.zero_grad(set_to_none=True)
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(agent.params, config.max_grad_norm)
+                optim.step()
+                logs["loss_objective"] += float(out["loss_objective"].detach())
+                logs["loss_critic"] += float(out["loss_critic"].detach())
+                if "entropy" in out.keys():
+                    logs["entropy"] += float(out["entropy"].detach())
+                n_mb += 1
+        collector.update_policy_weights_()
+        t2 = time.perf_counter()
+        prof["loss"] += t2 - t1
+        row: dict[str, float] = {
+            "update": update + 1,
+            "frames": frames,
+            "train_return": float(ep_rewards.mean()) if len(ep_rewards) else math.nan,
+            "train_episodes": int(done.sum()),
+            "loss_objective": logs["loss_objective"] / n_mb,
+            "loss_critic": logs["loss_critic"] / n_mb,
+            "entropy": logs["entropy"] / n_mb,
+            "cache_hit_rate": (cache if cache is not None else agent.trunk.cache).hit_rate,
+        }
+        if frames >= next_eval or update + 1 == config.updates:
+            _eval()
+            row.update(last_eval)
+        t_mark = time.perf_counter()
+        row["seconds"] = round(t_mark - start, 3)
+        row["train_seconds"] = round(t_mark - start - prof["evaluate"], 3)
+        row["frames_per_s"] = frames / max(row["train_seconds"], 1e-9)
+        result.curve.append(row)
+        if on_update is not None:
+            on_update(row)
+    collector.shutdown()
+    if ood:
+        t = time.perf_counter()
+        for family in SAMPLERS:
+            if family != config.sampler:
+                result.ood[family] = evaluate(config, agent, config.ood_episodes, family=family)
+        result.ood[config.sampler] = evaluate(config, agent, config.ood_episodes, cache=cache)
+        prof["evaluate"] += time.perf_counter() - t
+    result.seconds = time.perf_counter() - start
+    result.train_seconds = result.seconds - prof["evaluate"]
+    prof["other"] = result.seconds - sum(prof.values())
+    result.profile = prof
+    load_end = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+    result.load_average = (load_start, load_end)
+    return result
+
+
+# ---------------------------------------------------------------------------------- outputs
+
+
+def frames_to_reach(curve: list[dict[str, float]], level: float) -> float:
+    """Frames at the first evaluation whose success rate reached ``level`` (NaN if none)."""
+    for row in curve:
+        if row.get("success_rate", -1.0) >= level:
+            return float(row["frames"])
+    return math.nan
+
+
+def write_curve(curve: list[dict[str, float]], path: str | os.PathLike) -> None:
+    """The learning curve as CSV (empty cells where a row has no evaluation)."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
+        w.writeheader()
+        for row in curve:
+            w.writerow({k: row.get(k, "") for k in CURVE_FIELDS})
+
+
+def plot_curves(
+    runs: dict[str, list[list[dict[str, float]]]],
+    path: str | os.PathLike,
+    title: str = "",
+) -> None:
+    """Success rate and discounted return against frames, one line per label.
+
+    ``runs`` maps a label to the curves of its seeds; the band is the mean ± 1.96 standard
+    errors over seeds (none for one seed).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for label, curves in runs.items():
+        for ax, key in zip(axes, ("success_rate", "discounted_return"), strict=True):
+            rows = [[r for r in c if r.get(key, "") != ""] for c in curves]
+            n = min(len(r) for r in rows)
+            x = np.array([r["frames"] for r in rows[0][:n]], dtype=float)
+            y = np.array([[float(r[key]) for r in rs[:n]] for rs in rows])
+            mean = y.mean(0)
+            seeds = f"{len(curves)} seed" + ("s" if len(curves) > 1 else "")
+            (line,) = ax.plot(x, mean, label=f"{label} ({seeds})")
+            if len(curves) > 1:
+                half = 1.96 * y.std(0, ddof=1) / math.sqrt(len(curves))
+                ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+    for ax, name in zip(axes, ("success rate", "discounted return"), strict=True):
+        ax.set_xlabel("frames")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run_metadata(result: LetterPPOResult) -> dict[str, Any]:
+    """The config, timings and machine of a run, for its JSON summary."""
+    last = result.curve[-1]
+    return {
+        "config": asdict(result.config),
+        "frames": last["frames"],
+        "seconds": round(result.seconds, 1),
+        "train_seconds": round(result.train_seconds, 1),
+        "frames_per_s": round(last["frames"] / max(result.train_seconds, 1e-9), 1),
+        "final": {k: last[k] for k in ("success_rate", "discounted_return", "episode_length")},
+        "frames_to_50": frames_to_reach(result.curve, 0.5),
+        "frames_to_90": frames_to_reach(result.curve, 0.9),
+        "ood": result.ood,
+        "profile_seconds": {k: round(v, 1) for k, v in result.profile.items()},
+        "torch": torch.__version__,
+        "machine": f"{platform.machine()}, {os.cpu_count()} cpus",
+        "load_average_start_end": [round(x, 2) for x in result.load_average],
+    }
+
+
+def config_from_args(args: Any) -> LetterPPOConfig:
+    """A :class:`LetterPPOConfig` from parsed CLI arguments (attributes named like its fields)."""
+    kw = {f.name: getattr(args, f.name) for f in fields(LetterPPOConfig) if hasattr(args, f.name)}
+    return LetterPPOConfig(**kw)
+
+
+def add_arguments(parser: Any, defaults: LetterPPOConfig | None = None) -> None:
+    """Options named like the :class:`LetterPPOConfig` fields."""
+    d = defaults or LetterPPOConfig()
+    parser.add_argument("--encoder", choices=ENCODER_MODES, default=d.encoder)
+    parser.add_argument("--frames", dest="total_frames", type=int, default=d.total_frames)
+    parser.add_argument("--num-envs", type=int, default=d.num_envs)
+    parser.add_argument("--steps-per-env", type=int, default=d.steps_per_env)
+    parser.add_argument("--epochs", type=int, default=d.epochs)
+    parser.add_argument("--minibatch-size", type=int, default=d.minibatch_size)
+    parser.add_argument("--lr", type=float, default=d.lr)
+    parser.add_argument("--gamma", type=float, default=d.gamma)
+    parser.add_argument("--entropy-coef", type=float, default=d.entropy_coef)
+    parser.add_argument("--sampler", choices=sorted(SAMPLERS), default=d.sampler)
+    parser.add_argument("--max-size", type=int, default=d.max_size)
+    parser.add_argument("--eval-every", type=int, default=d.eval_every)
+    parser.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
+    parser.add_argument("--ood-episodes", type=int, default=d.ood_episodes)
+    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--threads", type=int, default=d.threads, help="torch threads")
+    parser.add_argument(
+        "--collectors", type=int, default=d.collectors, help="collector worker processes"
+    )
+    parser.add_argument(
+        "--distributed",
+        choices=["mp", "submitit", "submitit_delayed"],
+        default=d.distributed,
+        help="collect with torchrl's DistributedCollector on --collectors nodes (launcher)",
+    )
+
+
+def progress_bar(config: LetterPPOConfig, disable: bool = False):
+    """A tqdm bar over frames and the ``on_update`` callback that advances it."""
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=config.updates * config.frames_per_batch,
+        unit="frame",
+        unit_scale=True,
+        disable=disable,
+        file=sys.stderr,
+    )
+
+    def on_update(row: dict[str, float]) -> None:
+        bar.update(config.frames_per_batch)
+        if "success_rate" in row:
+            bar.set_postfix(success=f"{row['success_rate']:.2f}")
+
+    return bar, on_update
+
+
+__all__ = [
+    "LetterAgent",
+    "LetterPPOConfig",
+    "LetterPPOResult",
+    "Trunk",
+    "evaluate",
+    "make_agent",
+    "make_collector",
+    "make_distributed_collector",
+    "load_agent",
+    "make_env",
+    "observation_policy",
+    "save_agent",
+    "train",
+]

@@ -1,0 +1,149 @@
+import importlib.util
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("torchrl")
+
+from rad_envs.torchrl import ppo  # noqa: E402
+from rad_envs.torchrl.encoder import RadEncoder  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# One-letter tasks ("eventually x"): a random walk already succeeds most of the time, so what
+# PPO must learn within a few thousand frames is to get there faster.
+REACH = ppo.LetterPPOConfig(
+    sampler="reach",
+    min_size=2,
+    max_size=2,
+    total_frames=12288,
+    eval_every=4096,
+    eval_episodes=128,
+    lr=1e-3,
+    seed=0,
+)
+TINY = replace(REACH, total_frames=2048, eval_every=2048, eval_episodes=16, ood_episodes=16)
+
+
+@pytest.fixture(scope="module")
+def reach_run():
+    return ppo.train(REACH, ood=False)
+
+
+def test_training_beats_the_untrained_policy(reach_run):
+    evals = [r for r in reach_run.curve if "success_rate" in r]
+    assert [r["frames"] for r in evals] == [0, 4096, 8192, 12288]
+    first, last = evals[0], evals[-1]
+    assert last["discounted_return"] > first["discounted_return"] + 0.15, (first, last)
+    assert last["episode_length"] < 0.7 * first["episode_length"], (first, last)
+    assert last["success_rate"] >= first["success_rate"]
+    assert reach_run.curve[-1]["cache_hit_rate"] > 0.9  # few distinct tasks: the cache serves
+
+
+def test_same_seed_same_run(reach_run):
+    again = ppo.train(replace(REACH, total_frames=4096), ood=False)
+    keys = ("frames", "success_rate", "discounted_return", "loss_objective", "loss_critic")
+    for a, b in zip(again.curve, reach_run.curve[: len(again.curve)], strict=True):
+        assert {k: a.get(k) for k in keys} == {k: b.get(k) for k in keys}
+
+
+@pytest.mark.parametrize("mode", ["scratch", "finetune"])
+def test_end_to_end_modes_train_the_encoder(mode):
+    config = replace(TINY, encoder=mode)
+    torch.manual_seed(config.seed)
+    result = ppo.train(config, ood=False)
+    enc = result.agent.trunk.encoder
+    shipped = RadEncoder.pretrained()
+    moved = [
+        float((p - q).detach().abs().max())
+        for p, q in zip(enc.encoder_parameters(), shipped.encoder_parameters(), strict=True)
+    ]
+    assert all(m > 0 for m in moved)
+    if mode == "finetune":
+        assert max(moved) < 0.1  # one update of lr 1e-3 from the shipped weights
+    # the frozen encoder of the frozen mode is not in the optimiser
+    frozen = ppo.make_agent(replace(config, encoder="frozen"), 11)
+    assert frozen.trunk.encoder is None
+    assert len(frozen.params) + len(enc.encoder_parameters()) == len(result.agent.params)
+
+
+def test_fingerprint_follows_weight_changes():
+    enc = RadEncoder()
+    before = enc.fingerprint()
+    with torch.no_grad():
+        enc.g_embed.weight.data.add_(1e-3)
+    assert enc.fingerprint() != before
+
+
+def test_save_and_load_agent(tmp_path):
+    result = ppo.train(TINY, ood=False)
+    path = tmp_path / "policy.safetensors"
+    ppo.save_agent(result.agent, TINY, path)
+    agent, config = ppo.load_agent(path)
+    assert config == TINY
+    env = ppo.make_env(TINY, 8)
+    td = env.reset()
+    a = result.agent.actor(td.clone())["logits"]
+    b = agent.actor(td.clone())["logits"]
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    # raw observations, as rad_envs.rerun.record hands them over, work through the wrapper
+    raw = ppo.LetterTorchEnv(8, n_letters=10, sampler=TINY.make_sampler())
+    out = ppo.observation_policy(agent)(raw.reset())
+    assert out["action"].shape == (8,)
+
+
+def test_bad_config_names_the_field():
+    with pytest.raises(ValueError, match="encoder"):
+        ppo.LetterPPOConfig(encoder="gru").validate()
+    with pytest.raises(ValueError, match="minibatch_size"):
+        ppo.LetterPPOConfig(minibatch_size=300).validate()
+    with pytest.raises(ValueError, match="collectors"):
+        ppo.LetterPPOConfig(collectors=3).validate()
+    with pytest.raises(ValueError, match="sampler"):
+        ppo.LetterPPOConfig(sampler="ltl").validate()
+
+
+def test_multiprocess_collectors_train():
+    config = replace(TINY, total_frames=4096, collectors=2)
+    result = ppo.train(config, ood=False)
+    assert result.curve[-1]["frames"] == 4096
+    assert result.curve[-1]["train_episodes"] > 0
+
+
+def _load_script(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_benchmark_script_writes_its_outputs(tmp_path):
+    bench = _load_script("ppo_letter")
+    args = ["--frames", "2048", "--eval-every", "2048", "--eval-episodes", "16"]
+    args += ["--ood-episodes", "16", "--seeds", "0", "--conditions", "frozen", "--jobs", "1"]
+    assert bench.main([*args, "--output", str(tmp_path)]) == 0
+    for name in ("frozen_seed0.csv", "frozen_seed0.json", "learning_curves.png", "results.md"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    meta = json.loads((tmp_path / "frozen_seed0.json").read_text())
+    assert meta["frames"] == 2048 and set(meta["ood"]) == set(ppo.SAMPLERS)
+    assert "| frozen RAD encoder |" in (tmp_path / "results.md").read_text()
+
+
+def test_demo_writes_curve_weights_and_recording(tmp_path, capsys):
+    pytest.importorskip("rerun")
+    from rad_envs.cli import main
+
+    args = ["demo", "--frames", "2048", "--eval-every", "2048", "--eval-episodes", "16"]
+    args += ["--ood-episodes", "16", "--episodes", "2", "--no-progress"]
+    assert main([*args, "--output", str(tmp_path)]) == 0
+    for name in ("learning_curve.png", "learning_curve.csv", "policy.safetensors", "episodes.rrd"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    out = capsys.readouterr().out
+    assert f"rerun {tmp_path / 'episodes.rrd'}" in out
+    agent, config = ppo.load_agent(tmp_path / "policy.safetensors")
+    assert config.encoder == "frozen" and config.total_frames == 2048
