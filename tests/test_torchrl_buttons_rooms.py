@@ -125,3 +125,23 @@ def test_bad_actions_raise():
         env.step(td)
     td["agents", "action"] = torch.full((2, 2), 4)
     env.step(td)
+
+
+def test_partial_reset_rows_are_valid_under_the_embedding_transform():
+    # A masked reset returns every world's current observation, so a transform that reads
+    # every row (the RAD embedding validates each DFA) works under TransformedEnv's generic
+    # reset path. It used to return uninitialised rows for the worlds not reset.
+    from torchrl.envs import TransformedEnv
+
+    from rad_envs.torchrl import RadEmbedding
+
+    base = ButtonsRoomsEnv(6, "2rooms_2agents", seed=4, max_steps=3)
+    env = TransformedEnv(base, RadEmbedding([("agents", "task")], [("agents", "task_embedding")]))
+    td = env.rollout(12, break_when_any_done=False)
+    assert td["next", "agents", "task_embedding"].shape == (6, 12, 2, 2, 32)
+    mask = torch.tensor([True, False, True, False, False, False]).unsqueeze(-1)
+    before = base.reset()
+    out = base._reset(before.set("_reset", mask))
+    for key in ("grid", ("task", "transitions"), ("task", "n_states")):
+        k = ("agents", *key) if isinstance(key, tuple) else ("agents", key)
+        assert torch.equal(out[k][~mask.squeeze(-1)], before[k][~mask.squeeze(-1)]), k

@@ -143,10 +143,9 @@ class ButtonsRoomsEnv(EnvBase):
         root = None if tensordict is None else tensordict.get("_reset", None)
         nested = None if tensordict is None else tensordict.get(("agents", "_reset"), None)
         if root is not None:
-            # Only the rows of reset worlds matter: torchrl keeps the other rows of its input.
-            mask = root.reshape(n).cpu().numpy()
-            obs = self._env._nest(self._env._empty_obs(zero=False))
-            self._env.reset_into(obs, mask)
+            # Every row is a valid observation (the worlds not reset report their current one):
+            # torchrl keeps the other rows of its input, but transforms see all of them.
+            obs = self._env.reset(mask=root.reshape(n).cpu().numpy())
         elif nested is not None:
             # Per-agent done flags alone reset nothing (a world resets as a whole).
             obs = self._env.reset(mask=np.zeros(n, np.bool_))
