@@ -29,7 +29,8 @@ Set-up, following ACC-MARL (env-specs §2.7) where a 2-core CPU allows:
 
 After training, ``--behaviour-episodes`` episodes of the PettingZoo env on fresh seeds are
 searched for *hold the door* (one agent on a button while another walks through that button's
-door from one room into another); the first such episode is replayed into a rerun ``.rrd``.
+door from one room into another); the best such episode (a team success, then the shortest) is
+replayed into a rerun ``.rrd``.
 """
 
 from __future__ import annotations
