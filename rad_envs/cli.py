@@ -43,16 +43,28 @@ def _record(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         parser.error(f"--env-kwargs: not JSON ({e})")
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
         parser.error("--env-kwargs: expected a JSON object")
+    policy, seed, mode = args.policy, args.seed, None
+    if args.agent is not None:
+        if args.policy is not None:
+            parser.error("--agent, --policy: give one of them")
+        if args.env != "RadLetter-v0":
+            parser.error(f"--agent: a LetterWorld agent acts in RadLetter-v0, not {args.env}")
+        policy, kwargs, seed, mode = _agent_policy(args.agent, parser)
+        env_kwargs = {**kwargs, **(env_kwargs or {})}
+        seed = args.seed if args.seed is not None else seed
     try:
-        summaries = record(
-            args.env,
-            args.policy,
-            args.episodes,
-            args.out,
-            seed=args.seed,
-            env_kwargs=env_kwargs,
-            max_steps=args.max_steps,
-        )
+        import contextlib
+
+        with mode if mode is not None else contextlib.nullcontext():
+            summaries = record(
+                args.env,
+                policy,
+                args.episodes,
+                args.out,
+                seed=seed,
+                env_kwargs=env_kwargs,
+                max_steps=args.max_steps,
+            )
     except (OSError, ValueError, TypeError) as e:
         parser.error(str(e))
     for s in summaries:
@@ -62,6 +74,30 @@ def _record(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         print(f"episode {s.index}: {s.length} steps, {end}, return {ret}; {tasks}")
     print(f"wrote {args.out} ({len(summaries)} episodes); view it with: rerun {args.out}")
     return 0
+
+
+def _agent_policy(path: str, parser: argparse.ArgumentParser):
+    """A saved LetterWorld PPO agent as a policy, with its env options and map seed."""
+    try:
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        from rad_envs.torchrl import ppo
+    except ImportError as e:
+        parser.error(f"--agent: {e}")
+    try:
+        agent, config = ppo.load_agent(path)
+    except (OSError, ValueError, KeyError) as e:
+        parser.error(f"--agent: cannot load {path}: {e}")
+    kwargs = {
+        "n_letters": config.n_letters,
+        "grid_size": config.grid_size,
+        "max_episode_steps": config.max_episode_steps,
+        "sampler": config.make_sampler(),
+        "env_index": ppo.EVAL_STREAM,  # the evaluation tasks, on the training map
+    }
+    # Actions are sampled, as in training and evaluation.
+    mode = set_exploration_type(ExplorationType.RANDOM)
+    return ppo.observation_policy(agent), kwargs, config.seed, mode
 
 
 def _torchrl_command(p: argparse.ArgumentParser, module: str, add: str, run: str) -> None:
@@ -114,12 +150,18 @@ def main(argv: list[str] | None = None) -> int:
         help="module:callable, a callable observation -> action or a torchrl actor "
         "(default: random actions)",
     )
+    p.add_argument(
+        "--agent",
+        default=None,
+        help="a LetterWorld PPO agent (policy.safetensors of rad-envs demo or ppo.save_agent); "
+        "the env then gets the agent's options and map (its seed)",
+    )
     p.add_argument("--seed", type=int, default=None, help="seeds the env and the random policy")
     p.add_argument(
         "--env-kwargs", default=None, help="env options as JSON, e.g. '{\"fixed_map\": false}'"
     )
     p.add_argument("--max-steps", type=int, default=None, help="cut episodes after this many steps")
-    p.set_defaults(run=lambda a: _record(a, p))
+    p.set_defaults(run=lambda a, p=p: _record(a, p))
     p = sub.add_parser(
         "pretrain",
         help="pretrain a RAD encoder on the bisimulation game (PPO, torchrl)",

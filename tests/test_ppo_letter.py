@@ -147,3 +147,11 @@ def test_demo_writes_curve_weights_and_recording(tmp_path, capsys):
     assert f"rerun {tmp_path / 'episodes.rrd'}" in out
     agent, config = ppo.load_agent(tmp_path / "policy.safetensors")
     assert config.encoder == "frozen" and config.total_frames == 2048
+    # the saved agent drives a recording
+    rrd = tmp_path / "agent.rrd"
+    args = ["record", "--agent", str(tmp_path / "policy.safetensors"), "--episodes", "2"]
+    assert main([*args, "--out", str(rrd)]) == 0
+    assert rrd.stat().st_size > 0
+    assert "episode 1:" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main([*args, "--out", str(rrd), "--policy", "x:y"])

@@ -363,6 +363,11 @@ def load_agent(path: str | os.PathLike) -> tuple[LetterAgent, LetterPPOConfig]:
     from safetensors.torch import load_file
 
     path = Path(path)
+    for p in (path, path.with_suffix(".json")):
+        if not p.is_file():
+            raise FileNotFoundError(
+                f"path: no such file {p} (load_agent needs the weights and the JSON)"
+            )
     meta = json.loads(path.with_suffix(".json").read_text())
     config = LetterPPOConfig(**meta["config"])
     channels = load_file(str(path))["trunk.cnn.net.0.weight"].shape[1]
