@@ -44,7 +44,7 @@ import platform
 import sys
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -58,6 +58,7 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from safetensors.torch import save_file  # noqa: E402
+from tensordict import TensorDictBase  # noqa: E402
 from tensordict.nn import TensorDictModule  # noqa: E402
 from torch import nn  # noqa: E402
 
@@ -73,6 +74,7 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 from rad_envs import DFA  # noqa: E402
 from rad_envs.envs.buttons_rooms import ButtonsRooms  # noqa: E402
 from rad_envs.torchrl import ButtonsRoomsEnv, EmbeddingCache, RadEmbedding  # noqa: E402
+from rad_envs.torchrl._update import ppo_update  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "buttons_rooms"
 TASK_KEY = ("agents", "task")
@@ -352,6 +354,19 @@ def _loadavg() -> tuple[float, float, float]:
     return os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
 
 
+def _minibatches(flat: TensorDictBase, config: Config) -> Iterator[TensorDictBase]:
+    """Epochs of shuffled minibatches, advantages normalised per minibatch (over agents too)."""
+    fpb = flat.shape[0]
+    mb_size = fpb // config.minibatches
+    for _ in range(config.epochs):
+        perm = torch.randperm(fpb)
+        for k in range(config.minibatches):
+            mb = flat[perm[k * mb_size : (k + 1) * mb_size]].clone()
+            adv = mb["agents", "advantage"]
+            mb.set(("agents", "advantage"), (adv - adv.mean()) / (adv.std() + 1e-8))
+            yield mb
+
+
 def train(config: Config, on_update: Callable[[dict], None] | None = None) -> Result:
     """Trains one policy; seeded and single-process, so a run is reproducible."""
     config.validate()
@@ -433,25 +448,7 @@ def train(config: Config, on_update: Callable[[dict], None] | None = None) -> Re
         done = nxt["done"].squeeze(-1)
         team = nxt["agents", "reward"][..., 0, 0][done]  # shaped: > 0.5 only with the team reward
         flat = data.reshape(-1)
-        logs = {"loss_objective": 0.0, "loss_critic": 0.0, "entropy": 0.0}
-        n_mb = 0
-        mb_size = fpb // config.minibatches
-        for _ in range(config.epochs):
-            perm = torch.randperm(fpb)
-            for k in range(config.minibatches):
-                mb = flat[perm[k * mb_size : (k + 1) * mb_size]].clone()
-                adv = mb["agents", "advantage"]
-                mb.set(("agents", "advantage"), (adv - adv.mean()) / (adv.std() + 1e-8))
-                out = loss(mb)
-                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-                optim.zero_grad(set_to_none=True)
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm)
-                optim.step()
-                logs["loss_objective"] += float(out["loss_objective"].detach())
-                logs["loss_critic"] += float(out["loss_critic"].detach())
-                logs["entropy"] += float(out["entropy"].detach())
-                n_mb += 1
+        logs = ppo_update(loss, _minibatches(flat, config), optim, params, config.max_grad_norm)
         collector.update_policy_weights_()
         t2 = time.perf_counter()
         prof["loss"] += t2 - t1
@@ -460,7 +457,7 @@ def train(config: Config, on_update: Callable[[dict], None] | None = None) -> Re
             "frames": frames,
             "train_team_success": float((team > 0.5).float().mean()) if len(team) else math.nan,
             "train_episodes": int(done.sum()),
-            **{k: v / n_mb for k, v in logs.items()},
+            **logs,
             "cache_hit_rate": round(cache.hit_rate, 4),
         }
         if frames >= next_eval or update + 1 == config.updates:

@@ -88,13 +88,7 @@ def _agent_policy(path: str, parser: argparse.ArgumentParser):
         agent, config = ppo.load_agent(path)
     except (OSError, ValueError, KeyError) as e:
         parser.error(f"--agent: cannot load {path}: {e}")
-    kwargs = {
-        "n_letters": config.n_letters,
-        "grid_size": config.grid_size,
-        "max_episode_steps": config.max_episode_steps,
-        "sampler": config.make_sampler(),
-        "env_index": ppo.EVAL_STREAM,  # the evaluation tasks, on the training map
-    }
+    kwargs = ppo.gym_env_kwargs(config)
     # Actions are sampled, as in training and evaluation.
     mode = set_exploration_type(ExplorationType.RANDOM)
     return ppo.observation_policy(agent), kwargs, config.seed, mode

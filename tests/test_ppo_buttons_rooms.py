@@ -1,9 +1,6 @@
 import csv
-import importlib.util
 import json
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,20 +9,11 @@ pytest.importorskip("torch")
 pytest.importorskip("torchrl")
 pytest.importorskip("pettingzoo")
 
+from _scripts import load_script  # noqa: E402
+
 from rad_envs.envs.buttons_rooms import ButtonsRooms  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load_script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-bench = _load_script("ppo_buttons_rooms")
+bench = load_script("ppo_buttons_rooms")
 
 # Rooms-2 with fixed one-token tasks (A: token 8, one step left; B: token 9, one step right)
 # and 8-step episodes: the untrained policy wins about a quarter of the time, a policy that

@@ -1,18 +1,15 @@
-import importlib.util
 import json
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("torchrl")
 
+from _scripts import load_script  # noqa: E402
+
 from rad_envs.torchrl import ppo  # noqa: E402
 from rad_envs.torchrl.encoder import RadEncoder  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
 
 # One-letter tasks ("eventually x"): a random walk already succeeds most of the time, so what
 # PPO must learn within a few thousand frames is to get there faster.
@@ -114,16 +111,8 @@ def test_multiprocess_collectors_train():
     assert result.curve[-1]["train_episodes"] > 0
 
 
-def _load_script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_benchmark_script_writes_its_outputs(tmp_path):
-    bench = _load_script("ppo_letter")
+    bench = load_script("ppo_letter")
     args = ["--frames", "2048", "--eval-every", "2048", "--eval-episodes", "16"]
     args += ["--ood-episodes", "16", "--seeds", "0", "--conditions", "frozen", "--jobs", "1"]
     assert bench.main([*args, "--output", str(tmp_path)]) == 0

@@ -98,13 +98,7 @@ def _record(
         return None
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    env_kwargs = {
-        "n_letters": config.n_letters,
-        "grid_size": config.grid_size,
-        "max_episode_steps": config.max_episode_steps,
-        "sampler": config.make_sampler(),
-        "env_index": ppo.EVAL_STREAM,  # the evaluation tasks, on the training map
-    }
+    env_kwargs = ppo.gym_env_kwargs(config)
     with set_exploration_type(ExplorationType.RANDOM):
         summaries = record(
             "RadLetter-v0",

@@ -60,6 +60,7 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from rad_envs import samplers as _samplers
 from rad_envs.batch import DFABatch
+from rad_envs.torchrl._update import ppo_update
 from rad_envs.torchrl.embedding import EmbeddingCache, RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder, task_arrays
 from rad_envs.torchrl.letter import LetterTorchEnv
@@ -432,6 +433,20 @@ def make_env(
     return env
 
 
+def gym_env_kwargs(config: LetterPPOConfig) -> dict[str, Any]:
+    """Options of ``gym.make("RadLetter-v0")`` for an agent trained with ``config``: its world,
+    its task sampler and the evaluation task streams (reset it with ``config.seed`` to get the
+    training map), e.g. for :func:`rad_envs.rerun.record`.
+    """  # noqa: D205
+    return {
+        "n_letters": config.n_letters,
+        "grid_size": config.grid_size,
+        "max_episode_steps": config.max_episode_steps,
+        "sampler": config.make_sampler(),
+        "env_index": EVAL_STREAM,
+    }
+
+
 def _worker_env(config: LetterPPOConfig, num_envs: int, first_index: int):
     # Top level, so that a multi-process collector can pickle it.
     return make_env(config, num_envs, first_index=first_index)
@@ -675,25 +690,16 @@ def train(
         ep_rewards = data["next", "reward"].squeeze(-1)[done]
         buffer.empty()
         buffer.extend(data.reshape(-1))
-        logs = {"loss_objective": 0.0, "loss_critic": 0.0, "entropy": 0.0}
-        n_mb = 0
-        for _ in range(config.epochs):
-            for _ in range(fpb // config.minibatch_size):
-                mb = buffer.sample()
-                with agent.trunk.sharing():
-                    out = loss(mb)
-                total = out["loss_objective"] + out["loss_critic"]
-                if "loss_entropy" in out.keys():
-                    total = total + out["loss_entropy"]
-                optim.zero_grad(set_to_none=True)
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(agent.params, config.max_grad_norm)
-                optim.step()
-                logs["loss_objective"] += float(out["loss_objective"].detach())
-                logs["loss_critic"] += float(out["loss_critic"].detach())
-                if "entropy" in out.keys():
-                    logs["entropy"] += float(out["entropy"].detach())
-                n_mb += 1
+        n_mb = config.epochs * (fpb // config.minibatch_size)
+        minibatches = (buffer.sample() for _ in range(n_mb))
+        logs = ppo_update(
+            loss,
+            minibatches,
+            optim,
+            agent.params,
+            config.max_grad_norm,
+            context=agent.trunk.sharing,
+        )
         collector.update_policy_weights_()
         t2 = time.perf_counter()
         prof["loss"] += t2 - t1
@@ -702,9 +708,7 @@ def train(
             "frames": frames,
             "train_return": float(ep_rewards.mean()) if len(ep_rewards) else math.nan,
             "train_episodes": int(done.sum()),
-            "loss_objective": logs["loss_objective"] / n_mb,
-            "loss_critic": logs["loss_critic"] / n_mb,
-            "entropy": logs["entropy"] / n_mb,
+            **logs,
             "cache_hit_rate": (cache if cache is not None else agent.trunk.cache).hit_rate,
         }
         if frames >= next_eval or update + 1 == config.updates:
@@ -875,6 +879,7 @@ __all__ = [
     "LetterPPOResult",
     "Trunk",
     "evaluate",
+    "gym_env_kwargs",
     "make_agent",
     "make_collector",
     "make_distributed_collector",

@@ -51,6 +51,7 @@ from torchrl.objectives.value import GAE
 
 from rad_envs import samplers as _samplers
 from rad_envs.batch import DFABatch
+from rad_envs.torchrl._update import ppo_update
 from rad_envs.torchrl.bisim import BisimTorchEnv
 from rad_envs.torchrl.embedding import EmbeddingCache
 from rad_envs.torchrl.encoder import RadEncoder, task_arrays
@@ -298,7 +299,8 @@ def pretrain(
         clip_value=config.clip_epsilon,
     )
     gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
-    optim = torch.optim.Adam(encoder.parameters(), lr=config.lr, eps=config.adam_eps)
+    params = list(encoder.parameters())
+    optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
     fpb = config.frames_per_batch
     mb_size = fpb // config.minibatches
     buffer = TensorDictReplayBuffer(
@@ -344,29 +346,16 @@ def pretrain(
         returns.extend(ep_returns.tolist())
         buffer.empty()
         buffer.extend(data.reshape(-1))
-        logs = {"loss_objective": 0.0, "loss_critic": 0.0, "entropy": 0.0}
-        n_mb = 0
-        for _ in range(config.epochs):
-            for _ in range(config.minibatches):
-                mb = buffer.sample()
-                ta = time.perf_counter()
-                with embed.sharing():
-                    out = loss(mb)
-                total = out["loss_objective"] + out["loss_critic"]
-                if "loss_entropy" in out.keys():
-                    total = total + out["loss_entropy"]
-                tb = time.perf_counter()
-                optim.zero_grad(set_to_none=True)
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(encoder.parameters(), config.max_grad_norm)
-                optim.step()
-                prof["loss_forward"] += tb - ta
-                prof["backward_step"] += time.perf_counter() - tb
-                logs["loss_objective"] += float(out["loss_objective"].detach())
-                logs["loss_critic"] += float(out["loss_critic"].detach())
-                if "entropy" in out.keys():
-                    logs["entropy"] += float(out["entropy"].detach())
-                n_mb += 1
+        minibatches = (buffer.sample() for _ in range(config.epochs * config.minibatches))
+        logs = ppo_update(
+            loss,
+            minibatches,
+            optim,
+            params,
+            config.max_grad_norm,
+            context=embed.sharing,
+            prof=prof,
+        )
         collector.update_policy_weights_()
         t_mark = time.perf_counter()
         elapsed = t_mark - start
@@ -379,9 +368,9 @@ def pretrain(
             "return_mean": float(ep_returns.mean()) if len(ep_returns) else math.nan,
             "return_mean_last": float(np.mean(returns)) if returns else math.nan,
             "ep_len_mean": float(ep_lengths.mean()) if len(ep_lengths) else math.nan,
-            "loss_objective": logs["loss_objective"] / n_mb,
-            "loss_critic": logs["loss_critic"] / n_mb,
-            "entropy": logs["entropy"] / n_mb if config.entropy_coef > 0 else _entropy(data),
+            "loss_objective": logs["loss_objective"],
+            "loss_critic": logs["loss_critic"],
+            "entropy": logs["entropy"] if config.entropy_coef > 0 else _entropy(data),
             "cache_hit_rate": hit_rate,
         }
         result.curve.append(row)

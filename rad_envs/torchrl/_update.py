@@ -1,0 +1,65 @@
+"""The PPO update shared by every trainer here: clipped-loss steps over a stream of minibatches."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+
+#: Loss terms added up, in this order, when the loss returns them.
+LOSS_TERMS = ("loss_objective", "loss_critic", "loss_entropy")
+
+
+def ppo_update(
+    loss: Callable[[TensorDictBase], TensorDictBase],
+    minibatches: Iterable[TensorDictBase],
+    optim: torch.optim.Optimizer,
+    params: list[torch.nn.Parameter],
+    max_grad_norm: float,
+    *,
+    context: Callable[[], Any] = contextlib.nullcontext,
+    prof: dict[str, float] | None = None,
+) -> dict[str, float]:
+    """One gradient step per minibatch (summed loss terms, global-norm clipping).
+
+    Args:
+        loss: a torchrl PPO loss module.
+        minibatches: the minibatches, in order (epochs × minibatches of them).
+        optim: the optimiser over ``params``.
+        params: the parameters whose global gradient norm is clipped.
+        max_grad_norm: the bound of that norm.
+        context: entered around each loss call (e.g. a trunk's sharing context).
+        prof: if given, its ``"loss_forward"`` and ``"backward_step"`` accumulate seconds.
+
+    Returns:
+        The mean ``loss_objective``, ``loss_critic`` and ``entropy`` over the minibatches (an
+        entry the loss does not report stays 0).
+    """
+    logs = {"loss_objective": 0.0, "loss_critic": 0.0, "entropy": 0.0}
+    n = 0
+    for mb in minibatches:
+        t0 = time.perf_counter()
+        with context():
+            out = loss(mb)
+        keys = out.keys()
+        total = out["loss_objective"]
+        for k in LOSS_TERMS[1:]:
+            if k in keys:
+                total = total + out[k]
+        t1 = time.perf_counter()
+        optim.zero_grad(set_to_none=True)
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
+        optim.step()
+        if prof is not None:
+            prof["loss_forward"] += t1 - t0
+            prof["backward_step"] += time.perf_counter() - t1
+        for k in logs:
+            if k in keys:
+                logs[k] += float(out[k].detach())
+        n += 1
+    return {k: v / max(n, 1) for k, v in logs.items()}
