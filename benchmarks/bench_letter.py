@@ -65,7 +65,7 @@ def actions_for(n: int, rows: int = 64) -> np.ndarray:
 def bench_rust(n: int, seconds: float) -> float:
     env = gym.make_vec("RadLetter-v0", num_envs=n)
     env.reset(seed=0)
-    core = env._core
+    core = env.engine
     acts = actions_for(n, 16)
     core.bench(acts)  # warm-up
     # Calibrate the number of steps per call to fill about `seconds`.

@@ -7,6 +7,9 @@ def register_envs() -> None:
     """Registers every rad_envs id with Gymnasium; idempotent."""
     import gymnasium as gym  # noqa: F401  (used by the registrations below)
 
+    # As with Gymnasium's own envs, the time limit is the registry's: gym.make wraps the env in a
+    # TimeLimit of ``max_episode_steps`` (its own argument), and gym.make_vec passes it to the
+    # native vector env.
     if "RadLetter-v0" not in gym.registry:
         gym.register(
             "RadLetter-v0",

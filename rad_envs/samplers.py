@@ -26,6 +26,11 @@ class Sampler:
         self._core = core
 
     @property
+    def native(self) -> _core.Sampler:
+        """The Rust sampler, which the engines hand to the Rust envs."""
+        return self._core
+
+    @property
     def kind(self) -> str:
         """The family name: ``"rad"``, ``"reach"``, …, or ``"list"``."""
         return self._core.kind

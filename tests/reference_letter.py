@@ -108,10 +108,7 @@ class ReferenceLetter:
                 reward = 1.0 if accepting[0] else -1.0
         self.ret += reward
         terminated = reward != 0.0
-        truncated = self.t >= self.max_episode_steps
-        info = {"label": label, "task_changed": changed}
-        if terminated or truncated:
-            info.update(
-                episode_return=self.ret, episode_length=self.t, success=terminated and reward > 0
-            )
+        limit = self.max_episode_steps
+        truncated = limit is not None and self.t >= limit
+        info = {"label": label, "task_changed": changed, "success": terminated and reward > 0}
         return self.observation(), reward, terminated, truncated, info

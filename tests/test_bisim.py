@@ -12,6 +12,8 @@ import reference_bisim as ref
 from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from gymnasium.wrappers import RecordEpisodeStatistics
+from gymnasium.wrappers.vector import RecordEpisodeStatistics as RecordVectorEpisodeStatistics
 
 from rad_envs import (
     DFA,
@@ -21,8 +23,8 @@ from rad_envs import (
     ReachAvoidRedemptionSampler,
     ReachAvoidSampler,
     ReachSampler,
-    _core,
 )
+from rad_envs.engines import BisimEngine
 from rad_envs.envs.bisim import BisimEnv, BisimVectorEnv
 
 MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED]
@@ -92,14 +94,15 @@ def test_game_matches_reference_step_by_step(name, seed):
     binary = kw.get("binary_reward", False)
     max_steps = kw.get("max_episode_steps", 100)
     n = 12
-    env = BisimVectorEnv(n, **kw)
+    game = BisimVectorEnv(n, **kw)
+    env = RecordVectorEpisodeStatistics(game)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     pairs = [check_fresh_pair(obs, i) for i in range(n)]
     elapsed, ret = [0] * n, [0] * n
     ended = [False] * n
     for _ in range(120):
-        actions = rng.integers(0, env.n_tokens, n)
+        actions = rng.integers(0, game.n_tokens, n)
         obs, reward, term, trunc, info = env.step(actions)
         for i in range(n):
             if ended[i]:
@@ -115,6 +118,9 @@ def test_game_matches_reference_step_by_step(name, seed):
             assert decode(obs["right"], i) == right
             assert reward[i] == r
             assert (bool(term[i]), bool(trunc[i])) == (te, tr)
+            assert info["label"][i] == actions[i]
+            assert info["task_changed"][i] == ((left, right) != pairs[i])
+            assert info["success"][i] == (te and r > 0)
             pairs[i] = (left, right)
             elapsed[i] += 1
             ret[i] += r
@@ -124,8 +130,8 @@ def test_game_matches_reference_step_by_step(name, seed):
                 assert info["episode"]["r"][i] == ret[i]
                 assert info["episode"]["l"][i] == elapsed[i]
             else:
-                assert not info or not info["_episode"][i]
-        assert env.left(0) == from_ref(pairs[0][0]) and env.right(0) == from_ref(pairs[0][1])
+                assert "episode" not in info or not info["_episode"][i]
+        assert game.left(0) == from_ref(pairs[0][0]) and game.right(0) == from_ref(pairs[0][1])
 
 
 def test_binary_rejection_does_not_end_the_episode():
@@ -137,15 +143,18 @@ def test_binary_rejection_does_not_end_the_episode():
         env.reset(seed=0)
         _, r, term, _, _ = env.step(0)
         assert (r, term) == want
-    env = BisimEnv(
-        pairs=[(left, DFA(np.array([[0, 1], [1, 1]]), np.array([False, True])))], binary_reward=True
+    env = RecordEpisodeStatistics(
+        BisimEnv(
+            pairs=[(left, DFA(np.array([[0, 1], [1, 1]]), np.array([False, True])))],
+            binary_reward=True,
+        )
     )
     env.reset(seed=0)
     _, r, term, _, _ = env.step(0)  # left rejects: invisible with binary rewards
     assert (r, term) == (0.0, False)
     _, r, term, _, info = env.step(1)  # right accepts
     assert (r, term) == (-1.0, True)
-    assert info["episode"] == {"r": -1.0, "l": 2}
+    assert (info["episode"]["r"], info["episode"]["l"]) == (-1.0, 2)
 
 
 @pytest.mark.parametrize(
@@ -216,7 +225,7 @@ def test_check_env_passes_without_warnings():
 def test_make_vec_uses_the_native_vector_env():
     env = gym.make_vec("RadBisim-v0", num_envs=5)
     assert isinstance(env, BisimVectorEnv)
-    assert env.max_episode_steps == 100
+    assert env.engine.max_episode_steps == 100
     assert env.autoreset_mode == AutoresetMode.NEXT_STEP
     assert env.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     env = gym.make_vec("RadBisim-v0", num_envs=3, autoreset_mode=AutoresetMode.DISABLED)
@@ -247,15 +256,21 @@ def test_vector_env_equals_single_envs(mode, binary):
     n = 6
     seeds = [11 * i + 5 for i in range(n)]
     vec = BisimVectorEnv(n, binary_reward=binary, autoreset_mode=mode)
+    # Game i with its own seed replays the single env of stream index i seeded so.
     sync = SyncVectorEnv(
-        [lambda: BisimEnv(binary_reward=binary) for _ in range(n)], autoreset_mode=mode
+        [
+            lambda i=i: BisimEnv(binary_reward=binary, max_episode_steps=100, env_index=i)
+            for i in range(n)
+        ],
+        autoreset_mode=mode,
     )
     assert vec.single_observation_space == sync.single_observation_space
     assert vec.observation_space == sync.observation_space
     assert vec.action_space == sync.action_space
-    a, _ = vec.reset(seed=seeds)
-    b, _ = sync.reset(seed=seeds)
+    a, ia = vec.reset(seed=seeds)
+    b, ib = sync.reset(seed=seeds)
     assert_same(a, b)
+    assert_same(ia, ib, "reset info")
     rng = np.random.default_rng(1)
     ended = 0
     for t in range(150):
@@ -320,7 +335,7 @@ def test_disabled_mode_resets_by_mask_only():
         done = term | trunc
         if done.any():
             break
-    with pytest.raises(ValueError, match="episode has ended"):
+    with pytest.raises(ResetNeeded, match="episode has ended"):
         env.step(np.zeros(n, np.int64))
     env.reset(options={"reset_mask": done})
     env.step(np.zeros(n, np.int64))
@@ -347,7 +362,8 @@ def test_same_step_final_obs_is_the_last_observation():
                 final["left"]["transitions"], o2["left"]["transitions"][i]
             )
             assert final["right"]["n_states"].shape == ()
-            assert i1["final_info"]["episode"]["r"][i] == i2["episode"]["r"][i]
+            assert i1["final_info"]["success"][i] == i2["success"][i]
+            assert i1["final_info"]["label"][i] == actions[i] and i1["label"][i] == -1
             # ...and the observation returned is the first of the next episode.
             check_fresh_pair(o1, i)
         first_done |= done
@@ -355,10 +371,13 @@ def test_same_step_final_obs_is_the_last_observation():
 
 
 def test_render_ansi_shows_both_dfas():
-    env = BisimEnv(render_mode="ansi")
+    env = BisimEnv(render_mode="ansi", max_episode_steps=100)
     env.reset(seed=0)
     text = env.render()
     assert text.startswith("bisimulation game: step 0/100, ternary reward")
+    unlimited = BisimEnv(render_mode="ansi")  # no time limit of its own (gym.make adds one)
+    unlimited.reset(seed=0)
+    assert unlimited.render().startswith("bisimulation game: step 0, ternary reward")
     assert f"left ({env.left.n_states} states" in text
     assert f"right ({env.right.n_states} states" in text
     assert text.count("accepting") >= 2
@@ -369,64 +388,47 @@ def test_render_ansi_shows_both_dfas():
     assert BisimEnv().render() is None
 
 
-# --- buffers and the binding --------------------------------------------------------------
+# --- buffers ------------------------------------------------------------------------------
 
 
-def fresh_out(core, final=False):
-    n, s, k = core.num_envs, core.max_states, core.n_tokens
-
-    def task():
-        return {
-            "transitions": np.zeros((n, s, k), np.uint8),
-            "accepting": np.zeros((n, s), bool),
-            "n_states": np.zeros(n, np.int64),
-        }
-
-    out = {
-        "obs": {"left": task(), "right": task()},
-        "reward": np.zeros(n, np.float32),
-        "terminated": np.zeros(n, bool),
-        "truncated": np.zeros(n, bool),
-        "episode_return": np.zeros(n, np.float32),
-        "episode_length": np.zeros(n, np.int64),
-    }
-    if final:
-        out["final_obs"] = {"left": task(), "right": task()}
-    return out
+def test_engine_outputs_are_the_declared_buffers():
+    engine = BisimEngine(3)
+    layout = engine.layout()
+    assert layout["left_transitions"] == ("uint8", (3, 10, 10), "obs")
+    assert layout["reward"] == ("float32", (3,), "step")
+    assert layout["final_right_n_states"] == ("int64", (3,), "final")
+    out = engine.reset(seed=0)
+    assert sorted(out) == sorted(k for k, (_, _, g) in layout.items() if g == "obs")
+    out = engine.step(np.zeros(3, np.int64), "same_step")
+    assert sorted(out) == sorted(layout)
+    for name, (dtype, shape, _) in layout.items():
+        assert (out[name].dtype, out[name].shape) == (np.dtype(dtype), shape), name
 
 
 @pytest.mark.parametrize("mode", ["next_step", "same_step", "disabled"])
 def test_step_into_writes_the_given_buffers(mode):
-    a, b = _core.BisimVec(20), _core.BisimVec(20)
+    a, b = BisimEngine(20), BisimEngine(20)
     obs_a = a.reset(seed=1)
-    out = fresh_out(b, final=mode == "same_step")
-    b.reset_into(out["obs"], seed=1)
-    assert_same(obs_a, out["obs"])
-    ids = {id(x) for x in (out["reward"], out["obs"]["left"]["transitions"])}
+    out = b.make_buffers()
+    b.reset_into(out, seed=1)
+    for k in obs_a:
+        np.testing.assert_array_equal(obs_a[k], out[k])
+    ids = {id(x) for x in (out["reward"], out["left_transitions"])}
     rng = np.random.default_rng(0)
     for _ in range(50):
         actions = rng.integers(0, 10, 20)
         got = a.step(actions, mode)
         b.step_into(actions, out, mode)
-        assert_same(got[0], out["obs"])
-        for x, key in zip(
-            got[1:6],
-            ("reward", "terminated", "truncated", "episode_return", "episode_length"),
-            strict=True,
-        ):
-            np.testing.assert_array_equal(x, out[key])
-        if mode == "same_step":
-            done = got[2] | got[3]
-            for side in ("left", "right"):
-                for k in ("transitions", "n_states"):
-                    np.testing.assert_array_equal(
-                        got[6][side][k][done], out["final_obs"][side][k][done]
-                    )
-        if mode == "disabled" and (got[2] | got[3]).any():
-            mask = got[2] | got[3]
-            a.reset(mask=mask)
-            b.reset_into(out["obs"], mask=mask)
-    assert ids == {id(x) for x in (out["reward"], out["obs"]["left"]["transitions"])}
+        done = got["terminated"] | got["truncated"]
+        for k, v in got.items():
+            if k.startswith("final_"):
+                np.testing.assert_array_equal(v[done], out[k][done], err_msg=k)
+            else:
+                np.testing.assert_array_equal(v, out[k], err_msg=k)
+        if mode == "disabled" and done.any():
+            a.reset(reset_mask=done)
+            b.reset_into(out, reset_mask=done)
+    assert ids == {id(x) for x in (out["reward"], out["left_transitions"])}
 
 
 def test_default_calls_return_fresh_arrays():
@@ -442,24 +444,30 @@ def test_default_calls_return_fresh_arrays():
 
 
 def test_step_into_rejects_bad_buffers():
-    core = _core.BisimVec(4)
-    core.reset(seed=0)
-    out = fresh_out(core)
+    engine = BisimEngine(4)
+    engine.reset(seed=0)
+    zeros = np.zeros(4, np.int64)
+    out = engine.make_buffers()
     out["reward"] = np.zeros(4, np.float64)
     with pytest.raises(TypeError, match="reward"):
-        core.step_into(np.zeros(4, np.int64), out)
-    out = fresh_out(core)
-    out["obs"]["left"]["transitions"] = np.zeros((4, 10, 9), np.uint8)
-    with pytest.raises(ValueError, match="shapes"):
-        core.step_into(np.zeros(4, np.int64), out)
-    out = fresh_out(core)
+        engine.step_into(zeros, out)
+    out = engine.make_buffers()
+    out["left_transitions"] = np.zeros((4, 10, 9), np.uint8)
+    with pytest.raises(ValueError, match=r"left_transitions.*shape \(4, 10, 10\)"):
+        engine.step_into(zeros, out)
+    out = engine.make_buffers()
+    out["left_transitions"] = np.asfortranarray(out["left_transitions"])
+    with pytest.raises(ValueError, match="C-contiguous"):
+        engine.step_into(zeros, out)
+    out = engine.make_buffers()
     del out["terminated"]
     with pytest.raises(ValueError, match="terminated"):
-        core.step_into(np.zeros(4, np.int64), out)
-    with pytest.raises(ValueError, match="final_obs"):
-        core.step_into(np.zeros(4, np.int64), fresh_out(core), "same_step")
+        engine.step_into(zeros, out)
+    out = engine.make_buffers(final=False)
+    with pytest.raises(ValueError, match="final_left_transitions"):
+        engine.step_into(zeros, out, "same_step")
     with pytest.raises(ValueError, match="autoreset_mode"):
-        core.step(np.zeros(4, np.int64), "sometimes")
+        engine.step(zeros, "sometimes")
 
 
 def test_bad_actions_and_options_raise_clear_errors():
@@ -475,32 +483,26 @@ def test_bad_actions_and_options_raise_clear_errors():
         env.step(np.zeros(4))
     with pytest.raises(ValueError, match=r"shape \(4,\)"):
         env.step(np.zeros(3, np.int64))
-    with pytest.raises(ValueError, match="unknown reset options"):
-        env.reset(options={"mask": np.ones(4, bool)})
-    with pytest.raises(TypeError, match="numpy array"):
-        env.reset(options={"reset_mask": [True] * 4})
     with pytest.raises(ValueError, match="shape"):
         env.reset(options={"reset_mask": np.ones(3, bool)})
-    with pytest.raises(TypeError, match="dtype"):
-        env.reset(options={"reset_mask": np.ones(4, np.int64)})
-    with pytest.raises(ValueError, match="at least one True"):
-        env.reset(options={"reset_mask": np.zeros(4, bool)})
-    with pytest.raises(ValueError, match="one per env"):
+    with pytest.raises(TypeError, match="reset_mask"):
+        env.reset(options={"reset_mask": np.ones(4, np.float32)})
+    with pytest.raises(ValueError, match="one seed per env"):
         env.reset(seed=[1, 2])
-    with pytest.raises(gym.error.Error, match="greater or equal to zero"):
-        env.reset(seed=-1)  # Gymnasium's own check
+    with pytest.raises(ValueError, match="seed: must be >= 0"):
+        env.reset(seed=-1)
     with pytest.raises(ValueError, match="seed: must be >= 0"):
         env.reset(seed=[0, 1, -2, 3])
-    single = BisimEnv()
+    single = BisimEnv(max_episode_steps=100)
     with pytest.raises(ResetNeeded):
         single.step(0)
     single.reset(seed=0)
     with pytest.raises(ValueError, match="outside 0..10"):
         single.step(10)
-    with pytest.raises(TypeError, match="integer token"):
+    with pytest.raises(ValueError, match="outside 0..10"):
+        single.step(-1)
+    with pytest.raises(TypeError, match="expected an int"):
         single.step(1.5)
-    with pytest.raises(ValueError, match="options"):
-        single.reset(options={"reset_mask": np.ones(1, bool)})
     while True:
         _, _, term, trunc, _ = single.step(0)
         if term or trunc:
@@ -565,14 +567,14 @@ def random_episodes(binary: bool, n_envs: int, per_env: int):
     Taking a fixed number per env keeps the sample unbiased (stopping at a fixed total would
     leave out the longest episodes, still running at the end).
     """
-    env = BisimVectorEnv(n_envs, binary_reward=binary)
+    env = RecordVectorEpisodeStatistics(BisimVectorEnv(n_envs, binary_reward=binary))
     env.reset(seed=123)
     rng = np.random.default_rng(7)
     count = np.zeros(n_envs, np.int64)
     returns, lengths = [], []
     while (count < per_env).any():
         _, _, _, _, info = env.step(rng.integers(0, 10, n_envs))
-        if info:
+        if "episode" in info:
             done = info["_episode"]
             keep = done & (count < per_env)
             returns.extend(info["episode"]["r"][keep].tolist())

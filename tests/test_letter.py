@@ -52,8 +52,8 @@ def same(a, b) -> None:
 
 
 def reference_for(env: LetterEnv) -> ReferenceLetter:
-    core = env._core
-    return ReferenceLetter(core.n_letters, core.max_states, core.max_episode_steps)
+    engine = env.engine
+    return ReferenceLetter(engine.n_letters, engine.max_states, engine.max_episode_steps)
 
 
 # --- alignment with the reference -------------------------------------------------------------
@@ -109,15 +109,16 @@ def compare_infos(a: dict, b: dict) -> None:
 def test_vector_env_equals_sync_vector_env_of_single_envs(mode, config):
     n = 4
     ours = LetterVectorEnv(n, autoreset_mode=mode, **config)
+    single = {"max_episode_steps": 75, **config}  # the vector env's default time limit
     theirs = SyncVectorEnv(
-        [lambda i=i: LetterEnv(env_index=i, **config) for i in range(n)], autoreset_mode=mode
+        [lambda i=i: LetterEnv(env_index=i, **single) for i in range(n)], autoreset_mode=mode
     )
     assert ours.single_observation_space == theirs.single_observation_space
     assert ours.observation_space == theirs.observation_space
     o1, i1 = ours.reset(seed=123)
     o2, i2 = theirs.reset(seed=[123] * n)  # env i of ours uses stream i of the one seed
     same(o1, o2)
-    assert i1 == i2 == {}
+    compare_infos(i1, i2)
     rng = np.random.default_rng(0)
     ended = 0
     for _ in range(200):
@@ -211,15 +212,13 @@ def test_next_step_resets_on_the_step_after_the_end():
     rng = np.random.default_rng(0)
     obs, reward, term, trunc, info = run_until_done(env, rng)
     done = term | trunc
-    np.testing.assert_array_equal(info["_episode_length"], done)
     obs, reward, term, trunc, info = env.step(rng.integers(0, 4, 8))
     assert not (term | trunc)[done].any() and (reward[done] == 0).all()
-    np.testing.assert_array_equal(env._core.elapsed()[done], 0)
+    np.testing.assert_array_equal(env.engine.elapsed()[done], 0)
     np.testing.assert_array_equal(env.agent_positions()[done], 0)
-    if "label" in info:
-        np.testing.assert_array_equal(info["_label"], ~done)
-    else:
-        assert done.all()
+    # Info keys are there for every env; a reset row read no label.
+    assert info["_label"].all() and (info["label"][done] == -1).all()
+    assert not info["success"][done].any()
 
 
 def test_same_step_reports_the_final_observation():
@@ -244,30 +243,49 @@ def test_same_step_reports_the_final_observation():
                 i1["final_obs"][i],
                 {"grid": o2["grid"][i], "task": {k: v[i] for k, v in o2["task"].items()}},
             )
-            assert i1["final_info"]["episode_length"][i] == i2["episode_length"][i]
+            assert i1["final_info"]["label"][i] == i2["label"][i]
+            assert i1["final_info"]["success"][i] == i2["success"][i]
+            assert i1["label"][i] == -1  # the top-level info is the reset's
         o2, _ = off_env.reset(options={"reset_mask": done})
         same(o1, o2)  # the returned observation starts the new episode
-        np.testing.assert_array_equal(same_env._core.elapsed()[done], 0)
+        np.testing.assert_array_equal(same_env.engine.elapsed()[done], 0)
 
 
 def test_disabled_waits_for_reset_mask():
-    env = LetterVectorEnv(4, autoreset_mode=AutoresetMode.DISABLED, max_episode_steps=5)
+    long = {"sampler": chain([0, 1] * 40), "max_states": 81}  # cannot end within 5 steps
+    env = LetterVectorEnv(4, autoreset_mode=AutoresetMode.DISABLED, max_episode_steps=5, **long)
     env.reset(seed=0)
     for _ in range(5):
         _, _, _, trunc, _ = env.step(np.zeros(4, np.int64))
     assert trunc.all()
-    np.testing.assert_array_equal(env._core.elapsed(), 5)
+    np.testing.assert_array_equal(env.engine.elapsed(), 5)
+    with pytest.raises(gym.error.ResetNeeded, match="env 0's episode has ended"):
+        env.step(np.zeros(4, np.int64))
+    np.testing.assert_array_equal(env.engine.elapsed(), 5)  # nothing moved
     mask = np.array([True, False, True, False])
     env.reset(options={"reset_mask": mask})
-    np.testing.assert_array_equal(env._core.elapsed(), [0, 5, 0, 5])
+    np.testing.assert_array_equal(env.engine.elapsed(), [0, 5, 0, 5])
+    with pytest.raises(gym.error.ResetNeeded, match="env 1's"):
+        env.step(np.zeros(4, np.int64))
+    env.reset(options={"reset_mask": [False, True, False, True]})  # any bools, or 0/1
+    np.testing.assert_array_equal(env.engine.elapsed(), 0)
+    env.step(np.zeros(4, np.int64))
     with pytest.raises(TypeError, match="reset_mask"):
-        env.reset(options={"reset_mask": [True] * 4})
-    with pytest.raises(TypeError, match="dtype"):
-        env.reset(options={"reset_mask": np.ones(4, np.int64)})
+        env.reset(options={"reset_mask": np.ones(4, np.float32)})
+    with pytest.raises(ValueError, match="reset_mask"):
+        env.reset(options={"reset_mask": np.array([2, 0, 0, 0])})
     with pytest.raises(ValueError, match="shape"):
         env.reset(options={"reset_mask": np.ones(3, bool)})
-    with pytest.raises(ValueError, match="at least one"):
-        env.reset(options={"reset_mask": np.zeros(4, bool)})
+
+
+def test_step_before_the_first_reset_needs_a_reset():
+    for env in (LetterVectorEnv(3), gym.make_vec("RadLetter-v0", num_envs=2), LetterEnv()):
+        actions = 0 if isinstance(env, LetterEnv) else np.zeros(env.num_envs, np.int64)
+        with pytest.raises(gym.error.ResetNeeded, match="never been reset"):
+            env.step(actions)
+    env = LetterVectorEnv(3)
+    with pytest.raises(ValueError, match="first reset must include every env"):
+        env.reset(options={"reset_mask": np.array([True, False, True])})
 
 
 def test_autoreset_mode_is_kwarg_attribute_and_metadata():
@@ -350,25 +368,30 @@ def test_time_limit(limit):
         _, _, term, trunc, info = env.step(1)
         assert not term
         assert trunc == (t == limit)
-    assert info["episode_length"] == limit and info["success"] is False
+    assert info["success"] is False
 
 
-def test_registered_time_limit_is_75_steps():
-    env = gym.make("RadLetter-v0", sampler=chain([0, 1] * 40), max_states=81)
+@pytest.mark.parametrize("limit", [None, 200, 3])
+def test_registered_time_limit_is_75_steps_and_make_changes_it(limit):
+    kwargs = {} if limit is None else {"max_episode_steps": limit}
+    want = 75 if limit is None else limit
+    env = gym.make("RadLetter-v0", sampler=chain([0, 1] * 40), max_states=81, **kwargs)
     env.reset(seed=0)
-    for t in range(1, 76):
+    for t in range(1, want + 1):
         _, _, _, trunc, info = env.step(1)
-        assert trunc == (t == 75)
-    assert env.spec.max_episode_steps == 75
+        assert trunc == (t == want)
+    assert env.spec.max_episode_steps == want
     lengths = []
-    venv = gym.make_vec("RadLetter-v0", num_envs=64)
+    venv = gym.wrappers.vector.RecordEpisodeStatistics(
+        gym.make_vec("RadLetter-v0", num_envs=64, **kwargs)
+    )
     venv.reset(seed=0)
     rng = np.random.default_rng(0)
-    for _ in range(200):
+    for _ in range(want + 50):
         *_, info = venv.step(rng.integers(0, 4, 64))
-        if "episode_length" in info:
-            lengths += info["episode_length"][info["_episode_length"]].tolist()
-    assert max(lengths) == 75 and min(lengths) >= 1
+        if "episode" in info:
+            lengths += info["episode"]["l"][info["_episode"]].tolist()
+    assert max(lengths) == want and min(lengths) >= 1
 
 
 def test_rewards_follow_the_task():
@@ -380,7 +403,6 @@ def test_rewards_follow_the_task():
         _, reward, term, trunc, info = env.step(int(rng.integers(4)))
         if info["label"] == 3:
             assert (reward, term, info["task_changed"], info["success"]) == (1.0, True, True, True)
-            assert info["episode_return"] == 1.0
             break
         assert (reward, term) == (0.0, False)
     # Avoid letter 0 (rejecting sink), reach letter 1.
@@ -415,7 +437,9 @@ BAD_ACTIONS = [
 @pytest.mark.parametrize("mode", list(AutoresetMode))
 @pytest.mark.parametrize("actions, error, match", BAD_ACTIONS)
 def test_vector_env_rejects_bad_actions_and_stays_usable(mode, actions, error, match):
-    env, twin = LetterVectorEnv(4, autoreset_mode=mode), LetterVectorEnv(4, autoreset_mode=mode)
+    # A task that cannot end within these few steps, so that DISABLED needs no resets.
+    opts = {"autoreset_mode": mode, "sampler": chain([0, 1] * 40), "max_states": 81}
+    env, twin = LetterVectorEnv(4, **opts), LetterVectorEnv(4, **opts)
     env.reset(seed=0)
     twin.reset(seed=0)
     good = np.array([0, 1, 2, 3])

@@ -13,6 +13,7 @@ from tensordict import TensorDict  # noqa: E402
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
+from rad_envs import DFA  # noqa: E402
 from rad_envs.envs import LetterVectorEnv  # noqa: E402
 from rad_envs.torchrl.letter import LetterTorchEnv  # noqa: E402
 
@@ -40,7 +41,12 @@ def test_specs_use_current_class_names_and_batch_shape():
 
 
 def test_partial_reset_resets_only_the_masked_envs():
-    env = LetterTorchEnv(4, fixed_map=False)
+    # Letters 0, 1 alternating 40 times: no episode ends within these steps.
+    table = np.array([[q] * 12 for q in range(81)])
+    for q in range(80):
+        table[q, q % 2] = q + 1
+    long = DFA(table, np.arange(81) == 80)
+    env = LetterTorchEnv(4, fixed_map=False, sampler=long, max_states=81)
     env.set_seed(1)
     td = env.reset()
     for a in range(6):
@@ -57,7 +63,7 @@ def test_partial_reset_resets_only_the_masked_envs():
         td = env.step(td)["next"]
     td["_reset"] = mask  # as collectors do: the current data plus the mask
     out = env.reset(td)
-    np.testing.assert_array_equal(env._core.elapsed(), [0, 6, 6, 0])
+    np.testing.assert_array_equal(env.engine.elapsed(), [0, 6, 6, 0])
     for i in (1, 2):
         assert torch.equal(out["grid"][i], before["grid"][i])
         assert torch.equal(out["task", "transitions"][i], before["task", "transitions"][i])

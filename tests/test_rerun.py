@@ -119,6 +119,7 @@ def letter_episodes(policy, episodes: int, seed: int, steps=None, env_index=0, *
     Actions come from ``policy(obs)``, or from the iterator ``steps``; when it runs out the
     episode being played is returned as it stands (a partial last episode).
     """
+    kw.setdefault("max_episode_steps", 75)  # RadLetter-v0's limit, as `record` plays it
     env = LetterEnv(env_index=env_index, **kw)
     out = []
     for k in range(episodes):
@@ -549,7 +550,7 @@ def test_vector_recorder_bisim_same_step(tmp_path):
     for a in actions:
         env.step(a)
     env.close()
-    ref = BisimEnv()
+    ref = BisimEnv(env_index=1, max_episode_steps=100)  # game 1 of the vector env, seeded 9
     obs, _ = ref.reset(seed=9)
     rewards, it = [[]], iter(actions[:, 1].tolist())
     for a in it:

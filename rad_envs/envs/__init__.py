@@ -1,9 +1,19 @@
 """Gymnasium environments of rad_envs (single envs and native vector envs)."""
 
+from rad_envs.envs._adapter import EngineEnv, EngineVectorEnv
 from rad_envs.envs.bisim import BisimEnv, BisimVectorEnv
 from rad_envs.envs.buttons_rooms import ButtonsRooms
 from rad_envs.envs.letter import LetterEnv
 from rad_envs.envs.letter_vector import LetterVectorEnv
 from rad_envs.envs.token import TokenEnv
 
-__all__ = ["BisimEnv", "BisimVectorEnv", "ButtonsRooms", "LetterEnv", "LetterVectorEnv", "TokenEnv"]
+__all__ = [
+    "BisimEnv",
+    "BisimVectorEnv",
+    "ButtonsRooms",
+    "EngineEnv",
+    "EngineVectorEnv",
+    "LetterEnv",
+    "LetterVectorEnv",
+    "TokenEnv",
+]

@@ -185,24 +185,19 @@ class LetterAdapter(Adapter):
     Map classes: 0 empty, ``1 + l`` letter ``l`` (the env's render colours), then the agent.
     """
 
-    def __init__(
-        self,
-        maps: Callable[[], np.ndarray],
-        position: Callable[[], np.ndarray],
-        *,
-        n_letters: int,
-        grid_size: int,
-    ) -> None:
-        from rad_envs.envs.letter import ACTION_DELTAS, LETTERS, _palette
+    def __init__(self, engine: Any, index: int = 0) -> None:
+        from rad_envs.engines.letter import ACTION_DELTAS, LETTERS, palette
 
-        self._maps, self._position = maps, position
+        n_letters, grid_size = engine.n_letters, engine.grid_size
+        self._maps = lambda: engine.cells()[index]
+        self._position = lambda: engine.agents()[index]
         self._deltas = np.array(ACTION_DELTAS)
         self.env_name = "RadLetter-v0"
         self.agents = ("agent",)
         self.task_names = ("task",)
         self.reward_names = ("reward",)
         self.token_names = tuple(LETTERS[:n_letters])
-        colours = _palette(n_letters)
+        colours = palette(n_letters)
         self.classes = [_EMPTY] + [
             (1 + k, f"letter {LETTERS[k]}", tuple(int(x) for x in colours[k]))
             for k in range(n_letters)
@@ -211,28 +206,6 @@ class LetterAdapter(Adapter):
         self.classes.append((1 + n_letters, "agent", _AGENT_COLOURS[0]))
         self.grid_shape = (grid_size, grid_size)
         self._pos = np.zeros(2, np.int64)
-
-    @classmethod
-    def for_env(cls, env: Any) -> LetterAdapter:
-        """For a ``LetterEnv``."""
-        core = env._core  # the sizes only; state is read through the public accessors
-        return cls(
-            lambda: env.letter_map(),
-            lambda: env.agent_pos,
-            n_letters=core.n_letters,
-            grid_size=core.grid_size,
-        )
-
-    @classmethod
-    def for_vector(cls, env: Any, index: int) -> LetterAdapter:
-        """For env ``index`` of a ``LetterVectorEnv``."""
-        core = env._core
-        return cls(
-            lambda: env.letter_maps()[index],
-            lambda: env.agent_positions()[index],
-            n_letters=core.n_letters,
-            grid_size=core.grid_size,
-        )
 
     def start(self, obs: Any, info: dict[str, Any]) -> Frame:
         """Map, agent cell and task after a reset."""
@@ -447,7 +420,7 @@ class BisimAdapter(Adapter):
 
 
 def _letter(env: Any, index: int | None) -> Adapter:
-    return LetterAdapter.for_env(env) if index is None else LetterAdapter.for_vector(env, index)
+    return LetterAdapter(env.engine, 0 if index is None else index)
 
 
 def _token(env: Any, index: int | None) -> Adapter:

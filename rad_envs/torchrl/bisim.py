@@ -11,7 +11,7 @@ from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from rad_envs._core import DFA
-from rad_envs.envs.bisim import DEFAULT_MAX_EPISODE_STEPS, make_core, pair_space
+from rad_envs.engines.bisim import DEFAULT_MAX_EPISODE_STEPS, BisimEngine
 from rad_envs.samplers import Sampler
 from rad_envs.torchrl._specs import spec_from_space
 
@@ -61,17 +61,17 @@ class BisimTorchEnv(EnvBase):
         seed: int | None = None,
         device: torch.device | str = "cpu",
     ) -> None:
-        core = make_core(num_envs, sampler, pairs, binary_reward, max_episode_steps, max_states)
-        n = core.num_envs
+        engine = BisimEngine(num_envs, sampler, pairs, binary_reward, max_episode_steps, max_states)
+        n = engine.num_envs
         super().__init__(device=device, batch_size=torch.Size([n]))
-        self._core = core
+        self.engine = engine
         self._on_cpu = self.device.type == "cpu"
         self.num_envs = n
-        self.max_states = core.max_states
-        self.n_tokens = core.n_tokens
-        self.binary_reward = bool(binary_reward)
-        self.max_episode_steps = int(max_episode_steps)
-        obs = spec_from_space(pair_space(self.max_states, self.n_tokens), (n,), self.device)
+        self.max_states = engine.max_states
+        self.n_tokens = engine.n_tokens
+        self.binary_reward = engine.binary_reward
+        self.max_episode_steps = engine.max_episode_steps
+        obs = spec_from_space(engine.observation_space, (n,), self.device)
         obs["episode_return"] = Unbounded(shape=(n, 1), dtype=torch.float32, device=self.device)
         obs["episode_length"] = Unbounded(shape=(n, 1), dtype=torch.int64, device=self.device)
         self.observation_spec = obs
@@ -85,65 +85,60 @@ class BisimTorchEnv(EnvBase):
             shape=(n,),
             device=self.device,
         )
-        self._set_seed(seed)
+        self._pending_seed = seed
 
     def _set_seed(self, seed: int | None) -> None:
-        if seed is None:
-            seed = int(np.random.SeedSequence().entropy % 2**63)
-        self._core.seed(int(seed))
+        # The next reset seeds every game (game i: stream i of the seed).
+        self._pending_seed = None if seed is None else int(seed) % 2**63
 
     def _tensor(self, a: np.ndarray) -> torch.Tensor:
         t = torch.from_numpy(a)  # zero-copy: the core returned a fresh array
         return t if self._on_cpu else t.to(self.device, non_blocking=True)
 
-    def _obs(
-        self, obs: dict[str, dict[str, np.ndarray]], ep_ret: np.ndarray, ep_len: np.ndarray
-    ) -> dict:
-        out: dict = {
+    def _obs(self, out: dict[str, np.ndarray], ep_ret: np.ndarray, ep_len: np.ndarray) -> dict:
+        obs = self.engine.observation(out)
+        data: dict = {
             side: {k: self._tensor(v) for k, v in task.items()} for side, task in obs.items()
         }
-        out["episode_return"] = self._tensor(ep_ret.reshape(-1, 1))
-        out["episode_length"] = self._tensor(ep_len.reshape(-1, 1))
-        return out
+        data["episode_return"] = self._tensor(ep_ret.reshape(-1, 1))
+        data["episode_length"] = self._tensor(ep_len.reshape(-1, 1))
+        return data
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.num_envs).cpu().numpy()
-            mask = np.ascontiguousarray(mask, dtype=np.bool_)
-        obs = self._core.reset(mask=mask)
-        ep_ret, ep_len = self._core.episode_stats()
-        out = self._obs(obs, ep_ret, ep_len)
+        seed, self._pending_seed = self._pending_seed, None
+        out = self.engine.reset(seed=seed, reset_mask=mask)
+        data = self._obs(out, *self.engine.episode_stats())
         flag = torch.zeros((self.num_envs, 1), dtype=torch.bool, device=self.device)
-        out.update(done=flag, terminated=flag.clone(), truncated=flag.clone())
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        data.update(done=flag, terminated=flag.clone(), truncated=flag.clone())
+        return TensorDict(data, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get("action")
         if actions.dtype.is_floating_point or actions.dtype == torch.bool:
             raise TypeError(f"action: expected integer tokens, got dtype {actions.dtype}")
         actions = actions.reshape(self.num_envs).to("cpu", torch.int64).numpy()
-        obs, reward, term, trunc, ep_ret, ep_len, _ = self._core.step(
-            np.ascontiguousarray(actions), "disabled"
-        )
-        out = self._obs(obs, ep_ret, ep_len)
-        terminated = self._tensor(term.reshape(-1, 1))
-        truncated = self._tensor(trunc.reshape(-1, 1))
-        out.update(
-            reward=self._tensor(reward.reshape(-1, 1)),
+        out = self.engine.step(actions, "disabled")
+        data = self._obs(out, out["episode_return"], out["episode_length"])
+        terminated = self._tensor(out["terminated"].reshape(-1, 1))
+        truncated = self._tensor(out["truncated"].reshape(-1, 1))
+        data.update(
+            reward=self._tensor(out["reward"].reshape(-1, 1)),
             terminated=terminated,
             truncated=truncated,
             done=terminated | truncated,
         )
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        return TensorDict(data, batch_size=self.batch_size, device=self.device)
 
     def left(self, i: int) -> DFA:
         """The current left DFA of game ``i``."""
-        return self._core.left(i)
+        return self.engine.left(i)
 
     def right(self, i: int) -> DFA:
         """The current right DFA of game ``i``."""
-        return self._core.right(i)
+        return self.engine.right(i)
 
 
 __all__ = ["BisimTorchEnv"]

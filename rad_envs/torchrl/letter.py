@@ -10,7 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from rad_envs.envs.letter import ACTIONS, make_core, observation_space
+from rad_envs.engines import LetterEngine
 from rad_envs.torchrl._specs import spec_from_space
 
 
@@ -24,23 +24,24 @@ class LetterTorchEnv(EnvBase):
     (``int64 [N]`` in 0..3: up, down, left, right); ``"reward"`` ``float32 [N, 1]``; ``"done"``,
     ``"terminated"``, ``"truncated"`` ``bool [N, 1]``. Specs come from the Gymnasium spaces.
 
-    Seeding follows :class:`rad_envs.envs.LetterVectorEnv`: ``set_seed(s)`` makes the next reset
-    give env ``i`` the stream ``rng.stream(s, i)``; an env never seeded draws a random seed at
-    its first reset.
+    Seeding follows :class:`rad_envs.engines.Engine`: ``set_seed(s)`` makes the next reset give
+    env ``i`` the stream ``rng.stream(s, i)``; an env never seeded draws a random seed at its
+    first reset.
 
     Args:
         num_envs: The batch size ``N``.
         device: Where the tensors live (the envs step on the CPU).
-        **options: The options of :class:`rad_envs.envs.LetterEnv`.
+        **options: The options of :class:`rad_envs.engines.LetterEngine` (the time limit
+            ``max_episode_steps`` is 75 by default, as ``RadLetter-v0``).
     """
 
     def __init__(self, num_envs: int = 1, *, device: Any = "cpu", **options: Any) -> None:
-        core = make_core(num_envs, **options)
-        super().__init__(device=device, batch_size=torch.Size([core.num_envs]))
-        self._core = core
-        b = (core.num_envs,)
-        self.observation_spec = spec_from_space(observation_space(core), b, self.device)
-        self.action_spec = Categorical(len(ACTIONS), shape=b, device=self.device)
+        engine = LetterEngine(num_envs, **options)
+        super().__init__(device=device, batch_size=torch.Size([engine.num_envs]))
+        self.engine = engine
+        b = (engine.num_envs,)
+        self.observation_spec = spec_from_space(engine.observation_space, b, self.device)
+        self.action_spec = Categorical(engine.action_space.n, shape=b, device=self.device)
         self.reward_spec = Unbounded(shape=(*b, 1), dtype=torch.float32, device=self.device)
         flag = Categorical(2, shape=(*b, 1), dtype=torch.bool, device=self.device)
         self.done_spec = Composite(
@@ -51,40 +52,33 @@ class LetterTorchEnv(EnvBase):
             device=self.device,
         )
         self._pending_seed: int | None = None
-        self._seeded = False
 
     def _tensor(self, arr: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(arr).to(self.device)
 
-    def _obs(self, grid, transitions, accepting, n_states) -> dict[str, Any]:
+    def _obs(self, out: dict[str, np.ndarray]) -> dict[str, Any]:
+        obs = self.engine.observation(out)
         return {
-            "grid": self._tensor(grid),
-            "task": {
-                "transitions": self._tensor(transitions),
-                "accepting": self._tensor(accepting),
-                "n_states": self._tensor(n_states),
-            },
+            "grid": self._tensor(obs["grid"]),
+            "task": {k: self._tensor(v) for k, v in obs["task"].items()},
         }
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs: Any) -> TensorDictBase:
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.batch_size).cpu().numpy()
-        seed = self._pending_seed
-        if seed is None and not self._seeded:
-            seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
-        self._pending_seed, self._seeded = None, True
-        out = self._obs(*self._core.reset(seed=seed, mask=mask))
+        seed, self._pending_seed = self._pending_seed, None
+        out = self._obs(self.engine.reset(seed=seed, reset_mask=mask))
         no = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
         out.update(done=no, terminated=no.clone(), truncated=no.clone())
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get("action").reshape(self.batch_size).cpu().numpy()
-        out = self._core.step(actions, "disabled")
-        data = self._obs(*out[:4])
-        term, trunc = out[5], out[6]
-        data["reward"] = self._tensor(out[4]).unsqueeze(-1)
+        out = self.engine.step(actions, "disabled")
+        data = self._obs(out)
+        term, trunc = out["terminated"], out["truncated"]
+        data["reward"] = self._tensor(out["reward"]).unsqueeze(-1)
         data["terminated"] = self._tensor(term).unsqueeze(-1)
         data["truncated"] = self._tensor(trunc).unsqueeze(-1)
         data["done"] = self._tensor(term | trunc).unsqueeze(-1)

@@ -52,7 +52,7 @@ with warnings.catch_warnings():
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.envs import TransformedEnv
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
@@ -559,7 +559,9 @@ def evaluate(
     with set_exploration_type(ExplorationType.RANDOM):
         for t in range(config.max_episode_steps):
             agent.actor(td)
-            td = env.step(td)
+            # Ended envs are reset (their later episodes are not counted): an env is never
+            # stepped past the end of its episode.
+            td, next_td = env.step_and_maybe_reset(td)
             r = td["next", "reward"].reshape(-1).double()
             done = td["next", "done"].reshape(-1)
             live = ~finished
@@ -569,7 +571,7 @@ def evaluate(
             finished |= done
             if bool(finished.all()):
                 break
-            td = step_mdp(td)
+            td = next_td
     env.close()
     return {
         "success_rate": float(success.double().mean()),

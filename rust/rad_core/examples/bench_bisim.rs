@@ -10,8 +10,8 @@
 use std::time::Instant;
 
 use rad_core::dfa::sampler::{Generator, Kind, Sampler};
-use rad_core::env::bisim::{BisimConfig, BisimVec, ObsBuffers, PairSource, Seeds, StepBuffers};
-use rad_core::env::AutoresetMode;
+use rad_core::env::bisim::{BisimConfig, BisimVec, Buffers, PairSource};
+use rad_core::env::{AutoresetMode, Seeds, VecEnv};
 use rad_core::rng;
 use rand::RngExt;
 
@@ -26,18 +26,18 @@ fn main() {
     let sampler = Sampler::Generated(Generator::new(Kind::Rad, 10));
     for n in sizes {
         let source = PairSource::sampler(sampler.clone()).expect("RAD sampler");
-        let mut env = BisimVec::new(source, BisimConfig::new(n)).expect("config");
-        let (s, k) = (env.max_states(), env.n_tokens());
-        let mut obs = ObsBuffers::new(n, s, k);
-        env.reset(None, Seeds::Base(0), obs.view()).expect("reset");
-        let mut out = StepBuffers::new(n, s, k, false);
+        let mut env = BisimVec::new(source, BisimConfig::default(), n, 0).expect("config");
+        let k = env.n_tokens();
+        let mut buf = Buffers::new(n, &env.dims());
+        env.reset(None, Seeds::All(0), buf.obs.view())
+            .expect("reset");
         let mut actions = vec![0i64; n];
         let mut g = rng::stream(1, 0);
         let mut step = |env: &mut BisimVec| {
             for a in &mut actions {
                 *a = g.random_range(0..k as i64);
             }
-            env.step(&actions, AutoresetMode::NextStep, out.view())
+            env.step(&actions, AutoresetMode::NextStep, buf.out())
                 .expect("step");
         };
         for _ in 0..20 {

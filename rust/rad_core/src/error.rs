@@ -35,6 +35,14 @@ pub enum Error {
         /// `n_tokens` of the right operand.
         right: usize,
     },
+    /// An env was stepped before its first reset, or after its episode ended without a reset.
+    #[error("{}", reset_needed_message(*.env, *.ended))]
+    ResetNeeded {
+        /// The env's index in its batch.
+        env: usize,
+        /// Its episode ended (true) or it was never reset (false).
+        ended: bool,
+    },
     /// A product grew past its state bound.
     #[error("max_states: the reachable product has more than {bound} states")]
     TooLarge {
@@ -50,6 +58,31 @@ impl Error {
             arg,
             msg: msg.into(),
         }
+    }
+}
+
+fn reset_needed_message(env: usize, ended: bool) -> String {
+    if ended {
+        format!(
+            "env {env}'s episode has ended; reset it (with a reset mask) before stepping it again"
+        )
+    } else {
+        format!("env {env} has never been reset; call reset() first")
+    }
+}
+
+/// Checks that the buffer or argument `arg` has `want` entries.
+///
+/// # Errors
+/// [`Error::Invalid`] naming `arg` otherwise.
+pub fn check_len(arg: &'static str, got: usize, want: usize) -> Result<()> {
+    if got == want {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            arg,
+            format!("expected {want} entries, got {got}"),
+        ))
     }
 }
 

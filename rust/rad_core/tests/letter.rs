@@ -6,8 +6,8 @@
 
 use rad_core::dfa::sampler::Sampler;
 use rad_core::dfa::Dfa;
-use rad_core::env::letter::{Buffers, LetterConfig, LetterVec, Seeds};
-use rad_core::env::AutoresetMode;
+use rad_core::env::letter::{Buffers, LetterConfig, LetterVec};
+use rad_core::env::{AutoresetMode, Seeds, VecEnv};
 use rad_core::rng;
 use rand::RngExt;
 
@@ -25,37 +25,37 @@ fn actions(seed: u64, t: u64, n: usize) -> Vec<i64> {
 /// Row `i` of every buffer, as one comparable record.
 fn row(b: &Buffers, i: usize, with_final: bool) -> Vec<i64> {
     let (g, t, s) = (
-        b.grid.len() / b.n_states.len(),
-        b.transitions.len() / b.n_states.len(),
-        b.accepting.len() / b.n_states.len(),
+        b.obs.grid.len() / b.obs.n_states.len(),
+        b.obs.transitions.len() / b.obs.n_states.len(),
+        b.obs.accepting.len() / b.obs.n_states.len(),
     );
-    let mut v: Vec<i64> = b.grid[i * g..(i + 1) * g]
+    let mut v: Vec<i64> = b.obs.grid[i * g..(i + 1) * g]
         .iter()
         .map(|&x| x.into())
         .collect();
     v.extend(
-        b.transitions[i * t..(i + 1) * t]
+        b.obs.transitions[i * t..(i + 1) * t]
             .iter()
             .map(|&x| i64::from(x)),
     );
     v.extend(
-        b.accepting[i * s..(i + 1) * s]
+        b.obs.accepting[i * s..(i + 1) * s]
             .iter()
             .map(|&x| i64::from(x)),
     );
     v.extend([
-        b.n_states[i],
-        b.reward[i] as i64,
-        b.terminated[i].into(),
-        b.truncated[i].into(),
-        b.label[i],
-        b.task_changed[i].into(),
-        b.stepped[i].into(),
-        b.episode_return[i] as i64,
-        b.episode_length[i],
-        b.success[i].into(),
+        b.obs.n_states[i],
+        b.step.reward[i] as i64,
+        b.step.terminated[i].into(),
+        b.step.truncated[i].into(),
+        b.step.label[i],
+        b.step.task_changed[i].into(),
+        b.step.stepped[i].into(),
+        b.step.episode_return[i] as i64,
+        b.step.episode_length[i],
+        b.step.success[i].into(),
     ]);
-    if with_final && (b.terminated[i] || b.truncated[i]) {
+    if with_final && (b.step.terminated[i] || b.step.truncated[i]) {
         let f = &b.final_obs;
         v.extend(f.grid[i * g..(i + 1) * g].iter().map(|&x| i64::from(x)));
         v.extend(
@@ -77,14 +77,15 @@ fn cfg(fixed_map: bool) -> LetterConfig {
 
 /// Disabled mode needs resets by hand: reset ended envs after each step.
 fn step_and_reset(v: &mut LetterVec, a: &[i64], mode: AutoresetMode, b: &mut Buffers) {
-    v.step(a, mode, b.step()).unwrap();
+    v.step(a, mode, b.out()).unwrap();
     if mode == AutoresetMode::Disabled {
         let ended: Vec<bool> = (0..a.len())
-            .map(|i| b.terminated[i] || b.truncated[i])
+            .map(|i| b.step.terminated[i] || b.step.truncated[i])
             .collect();
         if ended.iter().any(|&e| e) {
-            let mut scratch = v.dims().buffers(a.len());
-            v.reset(Seeds::Keep, Some(&ended), scratch.obs()).unwrap();
+            let mut scratch = Buffers::new(a.len(), &v.dims());
+            v.reset(Some(&ended), Seeds::Keep, scratch.obs.view())
+                .unwrap();
         }
     }
 }
@@ -98,11 +99,11 @@ fn vector_equals_single_envs() {
             let mut singles: Vec<LetterVec> = (0..n)
                 .map(|i| LetterVec::new(cfg(fixed), 1, i as u64).unwrap())
                 .collect();
-            let mut bv = vec.dims().buffers(n);
-            let mut bs: Vec<Buffers> = singles.iter().map(|s| s.dims().buffers(1)).collect();
-            vec.reset(Seeds::All(42), None, bv.obs()).unwrap();
+            let mut bv = Buffers::new(n, &vec.dims());
+            let mut bs: Vec<Buffers> = singles.iter().map(|s| Buffers::new(1, &s.dims())).collect();
+            vec.reset(None, Seeds::All(42), bv.obs.view()).unwrap();
             for (s, b) in singles.iter_mut().zip(&mut bs) {
-                s.reset(Seeds::All(42), None, b.obs()).unwrap();
+                s.reset(None, Seeds::All(42), b.obs.view()).unwrap();
             }
             for t in 0..400 {
                 let a = actions(1, t, n);
@@ -131,13 +132,13 @@ fn rollouts_ignore_batch_size_and_threads() {
         pool.install(|| {
             // Fixed maps: per-episode maps are covered above and cost much in debug builds.
             let mut v = LetterVec::new(cfg(true), n, 0).unwrap();
-            let mut b = v.dims().buffers(n);
-            v.reset(Seeds::All(7), None, b.obs()).unwrap();
+            let mut b = Buffers::new(n, &v.dims());
+            v.reset(None, Seeds::All(7), b.obs.view()).unwrap();
             let mut rows = Vec::new();
             for t in 0..90 {
                 let mut a = actions(3, t, 2100);
                 a.truncate(n);
-                v.step(&a, AutoresetMode::SameStep, b.step()).unwrap();
+                v.step(&a, AutoresetMode::SameStep, b.out()).unwrap();
                 rows.extend((0..300).step_by(7).map(|i| row(&b, i, true)));
             }
             rows
@@ -152,34 +153,44 @@ fn rollouts_ignore_batch_size_and_threads() {
 #[test]
 fn next_step_resets_after_the_end() {
     let mut v = LetterVec::new(cfg(true), 16, 0).unwrap();
-    let mut b = v.dims().buffers(16);
-    v.reset(Seeds::All(0), None, b.obs()).unwrap();
+    let mut b = Buffers::new(16, &v.dims());
+    v.reset(None, Seeds::All(0), b.obs.view()).unwrap();
     let mut pending = [false; 16];
     let mut returns = [0f32; 16];
     let mut ended = 0;
     for t in 0..300 {
-        v.step(&actions(2, t, 16), AutoresetMode::NextStep, b.step())
+        v.step(&actions(2, t, 16), AutoresetMode::NextStep, b.out())
             .unwrap();
         for i in 0..16 {
             if pending[i] {
-                assert!(!b.stepped[i] && b.reward[i] == 0.0 && !b.terminated[i]);
-                assert!(!b.truncated[i] && b.label[i] == -1);
+                assert!(!b.step.stepped[i] && b.step.reward[i] == 0.0 && !b.step.terminated[i]);
+                assert!(!b.step.truncated[i] && b.step.label[i] == -1);
                 assert_eq!(v.elapsed(i), 0);
                 assert_eq!(v.agent(i), (0, 0));
                 returns[i] = 0.0;
             } else {
-                assert!(b.stepped[i]);
-                returns[i] += b.reward[i];
+                assert!(b.step.stepped[i]);
+                returns[i] += b.step.reward[i];
             }
-            pending[i] = b.terminated[i] || b.truncated[i];
+            pending[i] = b.step.terminated[i] || b.step.truncated[i];
             if pending[i] {
                 ended += 1;
-                assert_eq!(b.episode_return[i], returns[i]);
-                assert_eq!(b.episode_length[i], i64::from(v.elapsed(i)));
-                assert_eq!(b.success[i], b.terminated[i] && b.reward[i] > 0.0);
-                assert!(b.episode_length[i] <= 75);
+                assert_eq!(b.step.episode_return[i], returns[i]);
+                assert_eq!(b.step.episode_length[i], i64::from(v.elapsed(i)));
+                assert_eq!(
+                    b.step.success[i],
+                    b.step.terminated[i] && b.step.reward[i] > 0.0
+                );
+                assert!(b.step.episode_length[i] <= 75);
+            } else if b.step.stepped[i] {
+                // Episode statistics so far, this step included.
+                assert_eq!(b.step.episode_return[i], returns[i]);
+                assert_eq!(b.step.episode_length[i], i64::from(v.elapsed(i)));
             } else {
-                assert_eq!((b.episode_return[i], b.episode_length[i]), (0.0, 0));
+                assert_eq!(
+                    (b.step.episode_return[i], b.step.episode_length[i]),
+                    (0.0, 0)
+                );
             }
         }
     }
@@ -191,35 +202,36 @@ fn same_step_keeps_the_final_observation() {
     let n = 32;
     let mut same = LetterVec::new(cfg(true), n, 0).unwrap();
     let mut off = LetterVec::new(cfg(true), n, 0).unwrap();
-    let (mut bs, mut bo) = (same.dims().buffers(n), off.dims().buffers(n));
-    same.reset(Seeds::All(5), None, bs.obs()).unwrap();
-    off.reset(Seeds::All(5), None, bo.obs()).unwrap();
+    let (mut bs, mut bo) = (Buffers::new(n, &same.dims()), Buffers::new(n, &off.dims()));
+    same.reset(None, Seeds::All(5), bs.obs.view()).unwrap();
+    off.reset(None, Seeds::All(5), bo.obs.view()).unwrap();
     let mut ended = 0;
     for t in 0..200 {
         let a = actions(4, t, n);
-        same.step(&a, AutoresetMode::SameStep, bs.step()).unwrap();
-        off.step(&a, AutoresetMode::Disabled, bo.step()).unwrap();
+        same.step(&a, AutoresetMode::SameStep, bs.out()).unwrap();
+        off.step(&a, AutoresetMode::Disabled, bo.out()).unwrap();
         let done: Vec<bool> = (0..n)
-            .map(|i| bo.terminated[i] || bo.truncated[i])
+            .map(|i| bo.step.terminated[i] || bo.step.truncated[i])
             .collect();
-        let g = bs.grid.len() / n;
+        let g = bs.obs.grid.len() / n;
         for i in 0..n {
-            assert_eq!(bs.reward[i], bo.reward[i]);
+            assert_eq!(bs.step.reward[i], bo.step.reward[i]);
             if done[i] {
                 ended += 1;
                 // The final observation is what the disabled env returned...
                 assert_eq!(
                     &bs.final_obs.grid[i * g..(i + 1) * g],
-                    &bo.grid[i * g..(i + 1) * g]
+                    &bo.obs.grid[i * g..(i + 1) * g]
                 );
-                assert_eq!(bs.final_obs.n_states[i], bo.n_states[i]);
+                assert_eq!(bs.final_obs.n_states[i], bo.obs.n_states[i]);
                 // ...and the returned one starts a new episode.
                 assert_eq!(same.elapsed(i), 0);
             }
         }
         if done.iter().any(|&d| d) {
-            let mut scratch = off.dims().buffers(n);
-            off.reset(Seeds::Keep, Some(&done), scratch.obs()).unwrap();
+            let mut scratch = Buffers::new(n, &off.dims());
+            off.reset(Some(&done), Seeds::Keep, scratch.obs.view())
+                .unwrap();
             for i in (0..n).filter(|&i| done[i]) {
                 assert_eq!(off.task(i), same.task(i));
             }
@@ -232,20 +244,19 @@ fn same_step_keeps_the_final_observation() {
 fn masked_reset_touches_only_masked_envs() {
     let n = 6;
     let mut v = LetterVec::new(cfg(false), n, 0).unwrap();
-    let mut b = v.dims().buffers(n);
-    v.reset(Seeds::All(1), None, b.obs()).unwrap();
+    let mut b = Buffers::new(n, &v.dims());
+    v.reset(None, Seeds::All(1), b.obs.view()).unwrap();
     for t in 0..5 {
-        v.step(&actions(9, t, n), AutoresetMode::Disabled, b.step())
-            .unwrap();
+        step_and_reset(&mut v, &actions(9, t, n), AutoresetMode::Disabled, &mut b);
     }
     let before: Vec<_> = (0..n)
         .map(|i| (v.agent(i), v.elapsed(i), v.task(i), v.cells(i).to_vec()))
         .collect();
-    let grid_before = b.grid.clone();
+    let grid_before = b.obs.grid.clone();
     let mask = [true, false, true, false, false, false];
-    let mut o = v.dims().buffers(n);
-    v.reset(Seeds::Keep, Some(&mask), o.obs()).unwrap();
-    let g = b.grid.len() / n;
+    let mut o = Buffers::new(n, &v.dims());
+    v.reset(Some(&mask), Seeds::Keep, o.obs.view()).unwrap();
+    let g = b.obs.grid.len() / n;
     for i in 0..n {
         if mask[i] {
             assert_eq!((v.agent(i), v.elapsed(i)), ((0, 0), 0));
@@ -255,7 +266,7 @@ fn masked_reset_touches_only_masked_envs() {
             assert_eq!(now, before[i]);
             // Unreset envs report their current observation.
             assert_eq!(
-                &o.grid[i * g..(i + 1) * g],
+                &o.obs.grid[i * g..(i + 1) * g],
                 &grid_before[i * g..(i + 1) * g]
             );
         }
@@ -266,37 +277,39 @@ fn masked_reset_touches_only_masked_envs() {
 fn labels_progress_the_task() {
     let n = 8;
     let mut v = LetterVec::new(cfg(true), n, 0).unwrap();
-    let mut b = v.dims().buffers(n);
-    v.reset(Seeds::All(11), None, b.obs()).unwrap();
+    let mut b = Buffers::new(n, &v.dims());
+    v.reset(None, Seeds::All(11), b.obs.view()).unwrap();
     let mut changes = 0;
     for t in 0..300 {
         let before: Vec<Dfa> = (0..n).map(|i| v.task(i)).collect();
         let a = actions(6, t, n);
-        v.step(&a, AutoresetMode::Disabled, b.step()).unwrap();
+        v.step(&a, AutoresetMode::Disabled, b.out()).unwrap();
         for i in 0..n {
             let (r, c) = v.agent(i);
             let under = v.cells(i)[r * 7 + c];
-            assert_eq!(b.label[i], i64::from(under));
+            assert_eq!(b.step.label[i], i64::from(under));
             let want = if under >= 0 {
                 before[i].advance(&[i64::from(under)]).unwrap()
             } else {
                 before[i].clone()
             };
             assert_eq!(v.task(i), want);
-            assert_eq!(b.task_changed[i], want != before[i]);
-            changes += usize::from(b.task_changed[i]);
+            assert_eq!(b.step.task_changed[i], want != before[i]);
+            changes += usize::from(b.step.task_changed[i]);
             let want_r = if want != before[i] {
                 want.reward(false)
             } else {
                 0
             };
-            assert_eq!(b.reward[i], want_r as f32);
-            assert_eq!(b.terminated[i], want_r != 0);
+            assert_eq!(b.step.reward[i], want_r as f32);
+            assert_eq!(b.step.terminated[i], want_r != 0);
         }
-        let ended: Vec<bool> = (0..n).map(|i| b.terminated[i] || b.truncated[i]).collect();
+        let ended: Vec<bool> = (0..n)
+            .map(|i| b.step.terminated[i] || b.step.truncated[i])
+            .collect();
         if ended.iter().any(|&e| e) {
-            let mut o = v.dims().buffers(n);
-            v.reset(Seeds::Keep, Some(&ended), o.obs()).unwrap();
+            let mut o = Buffers::new(n, &v.dims());
+            v.reset(Some(&ended), Seeds::Keep, o.obs.view()).unwrap();
         }
     }
     assert!(changes > 20);
@@ -321,8 +334,8 @@ fn a_fixed_task_list_is_used() {
         ..LetterConfig::default()
     };
     let mut v = LetterVec::new(cfg, 4, 0).unwrap();
-    let mut b = v.dims().buffers(4);
-    v.reset(Seeds::All(3), None, b.obs()).unwrap();
+    let mut b = Buffers::new(4, &v.dims());
+    v.reset(None, Seeds::All(3), b.obs.view()).unwrap();
     for i in 0..4 {
         assert_eq!(v.task(i), d.minimize());
     }
@@ -336,14 +349,14 @@ fn a_fixed_task_list_is_used() {
 
 #[test]
 fn per_env_seeds_match_single_envs() {
-    let seeds = [4u64, 9, 4];
+    let seeds = [Some(4u64), Some(9), Some(4)];
     let mut v = LetterVec::new(cfg(true), 3, 0).unwrap();
-    let mut b = v.dims().buffers(3);
-    v.reset(Seeds::PerEnv(&seeds), None, b.obs()).unwrap();
-    for (i, &s) in seeds.iter().enumerate() {
+    let mut b = Buffers::new(3, &v.dims());
+    v.reset(None, Seeds::PerEnv(&seeds), b.obs.view()).unwrap();
+    for (i, s) in seeds.iter().map(|s| s.unwrap()).enumerate() {
         let mut one = LetterVec::new(cfg(true), 1, i as u64).unwrap();
-        let mut bo = one.dims().buffers(1);
-        one.reset(Seeds::All(s), None, bo.obs()).unwrap();
+        let mut bo = Buffers::new(1, &one.dims());
+        one.reset(None, Seeds::All(s), bo.obs.view()).unwrap();
         assert_eq!(one.cells(0), v.cells(i));
         assert_eq!(one.task(0), v.task(i));
     }

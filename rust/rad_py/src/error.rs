@@ -1,10 +1,18 @@
 //! The one place where `rad_core` errors become Python exceptions.
 
-use pyo3::exceptions::PyValueError;
-use pyo3::PyErr;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::{create_exception, PyErr};
+use rad_core::Error;
 
-/// Converts a core result into a `PyResult`: every core error is a `ValueError` whose message
-/// names the argument at fault.
+create_exception!(
+    _core,
+    ResetNeeded,
+    PyRuntimeError,
+    "An env was stepped before its first reset, or after its episode ended without a reset."
+);
+
+/// Converts a core result into a `PyResult`: [`Error::ResetNeeded`] is `ResetNeeded`, every
+/// other core error a `ValueError` whose message names the argument at fault.
 pub trait ToPyResult<T> {
     /// The conversion.
     fn py(self) -> pyo3::PyResult<T>;
@@ -12,6 +20,9 @@ pub trait ToPyResult<T> {
 
 impl<T> ToPyResult<T> for rad_core::Result<T> {
     fn py(self) -> pyo3::PyResult<T> {
-        self.map_err(|e| PyErr::new::<PyValueError, _>(e.to_string()))
+        self.map_err(|e| match e {
+            Error::ResetNeeded { .. } => ResetNeeded::new_err(e.to_string()),
+            _ => PyErr::new::<PyValueError, _>(e.to_string()),
+        })
     }
 }

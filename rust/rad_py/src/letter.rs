@@ -1,223 +1,28 @@
 //! `rad_envs._core.LetterVec`: the binding of [`rad_core::env::letter::LetterVec`].
 //!
-//! `reset`/`step` return fresh numpy arrays (Gymnasium's checker rejects reused buffers);
-//! `reset_into`/`step_into` write into caller-owned arrays instead. Every batch call runs with
-//! the GIL released.
+//! `reset`/`step` return dicts of fresh numpy arrays named by the core's buffer declarations
+//! (Gymnasium's checker rejects reused buffers); `reset_into`/`step_into` write into
+//! caller-owned arrays instead (see [`crate::args`]). Every batch call runs with the GIL
+//! released.
 
-use std::time::Instant;
-
-use numpy::ndarray::Dim;
-use numpy::{
-    Element, PyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
-    PyReadwriteArrayDyn, PyUntypedArrayMethods,
-};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use numpy::{PyArray, PyArrayMethods};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple};
-use rad_core::env::letter::{LetterConfig, LetterVec, ObsOut, Seeds, StepOut};
-use rad_core::env::AutoresetMode;
+use pyo3::types::PyDict;
+use rad_core::env::letter::{LetterConfig, LetterVec};
+use rad_core::env::VecEnv;
 
-use crate::convert;
+use crate::args::{self, count};
 use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
 use crate::sampler::PySampler;
 
-fn count(name: &str, v: i64) -> PyResult<usize> {
-    usize::try_from(v).map_err(|_| PyValueError::new_err(format!("{name}: must be >= 0, got {v}")))
-}
-
-fn mode_of(name: &str) -> PyResult<AutoresetMode> {
-    AutoresetMode::from_name(name).py()
-}
-
-/// The names of the step outputs, in the order `step` returns them.
-const STEP_KEYS: [&str; 13] = [
-    "grid",
-    "transitions",
-    "accepting",
-    "n_states",
-    "reward",
-    "terminated",
-    "truncated",
-    "label",
-    "task_changed",
-    "stepped",
-    "episode_return",
-    "episode_length",
-    "success",
-];
-const FINAL_KEYS: [&str; 4] = [
-    "final_grid",
-    "final_transitions",
-    "final_accepting",
-    "final_n_states",
-];
-
-/// A fresh zeroed array.
-fn fresh<'py, T: Element>(py: Python<'py>, shape: &[usize]) -> Bound<'py, PyArrayDyn<T>> {
-    PyArray::zeros(py, Dim(shape.to_vec()), false)
-}
-
-/// A fresh uninitialised byte array for an output the core overwrites entirely (the grid and
-/// the task table: most of the bytes of a step). Zeroing them first would double the memory
-/// traffic of a step.
-fn fresh_for_core<'py>(py: Python<'py>, shape: &[usize]) -> Bound<'py, PyArrayDyn<u8>> {
-    // SAFETY: `u8` has no invalid bit patterns and no destructor. The array reaches Python only
-    // after `LetterVec::reset`/`step` returned `Ok`, and those write every element of the
-    // `grid` and `transitions` buffers (the buffer contract of `rad_core::env::letter`); on an
-    // error it is dropped unread.
-    unsafe { PyArray::new(py, Dim(shape.to_vec()), false) }
-}
-
-/// A mutable slice of a C-contiguous numpy array of exactly `shape`, or a clear error naming it.
-fn slice_of<'a, T: Element>(
-    arr: &'a mut PyReadwriteArrayDyn<'_, T>,
-    name: &str,
-    shape: &[usize],
-) -> PyResult<&'a mut [T]> {
-    if arr.shape() != shape {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected shape {shape:?}, got {:?}",
-            arr.shape()
-        )));
-    }
-    arr.as_slice_mut()
-        .map_err(|_| PyValueError::new_err(format!("{name}: must be C-contiguous")))
-}
-
-/// Borrows `buffers[name]` as a writable array of element type `T`.
-fn borrow<'py, T: Element>(
-    buffers: &Bound<'py, PyDict>,
-    name: &str,
-) -> PyResult<PyReadwriteArrayDyn<'py, T>> {
-    let obj = buffers
-        .get_item(name)?
-        .ok_or_else(|| PyValueError::new_err(format!("buffers: missing key {name:?}")))?;
-    let arr = obj.cast::<PyArrayDyn<T>>().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "buffers[{name:?}]: expected a numpy array of dtype {}, got {}",
-            std::any::type_name::<T>(),
-            describe(&obj)
-        ))
-    })?;
-    arr.try_readwrite().map_err(|e| {
-        PyValueError::new_err(format!(
-            "buffers[{name:?}]: not writable or shared with another buffer ({e})"
-        ))
-    })
-}
-
-fn describe(obj: &Bound<'_, PyAny>) -> String {
-    match obj.getattr("dtype") {
-        Ok(d) => format!(
-            "dtype {}",
-            d.str().map_or_else(|_| "?".into(), |s| s.to_string())
-        ),
-        Err(_) => convert::type_name(obj),
-    }
-}
-
-/// The seeds argument: `None`, one int, or one int per env.
-fn seeds_of(obj: Option<&Bound<'_, PyAny>>, n: usize) -> PyResult<Vec<u64>> {
-    let Some(obj) = obj.filter(|o| !o.is_none()) else {
-        return Ok(Vec::new());
-    };
-    let nonneg = |v: i64| {
-        u64::try_from(v).map_err(|_| PyValueError::new_err(format!("seed: must be >= 0, got {v}")))
-    };
-    if let Ok(v) = convert::int(obj, "seed") {
-        return Ok(vec![nonneg(v)?]);
-    }
-    let (values, shape) = convert::int_array(obj, "seed")?;
-    if shape != [n] {
-        return Err(PyValueError::new_err(format!(
-            "seed: expected an int or one int per env (shape ({n},)), got shape {shape:?}"
-        )));
-    }
-    values.into_iter().map(nonneg).collect()
-}
-
-fn seeds_view(seeds: &[u64]) -> Seeds<'_> {
-    match seeds.len() {
-        0 => Seeds::Keep,
-        // A list of one seed for one env means the same as that seed.
-        1 => Seeds::All(seeds[0]),
-        _ => Seeds::PerEnv(seeds),
-    }
-}
-
-fn mask_of(obj: Option<&Bound<'_, PyAny>>, n: usize) -> PyResult<Option<Vec<bool>>> {
-    let Some(obj) = obj.filter(|o| !o.is_none()) else {
-        return Ok(None);
-    };
-    let (values, shape) = convert::bool_array(obj, "mask")?;
-    if shape != [n] {
-        return Err(PyValueError::new_err(format!(
-            "mask: expected shape ({n},), got {shape:?}"
-        )));
-    }
-    Ok(Some(values))
-}
-
-/// `N` LetterWorld envs stepped in one call (use ``rad_envs.envs.LetterVectorEnv``).
+/// `N` LetterWorld envs stepped in one call (use ``rad_envs.engines.LetterEngine``).
 #[pyclass(name = "LetterVec", module = "rad_envs._core")]
 pub struct PyLetterVec {
     inner: LetterVec,
     /// Scratch for actions given in another dtype than int64.
     actions: Vec<i64>,
-}
-
-impl PyLetterVec {
-    /// Reads actions into `self.actions` unless they are already a contiguous int64 vector;
-    /// returns them.
-    fn with_actions<R>(
-        &mut self,
-        actions: &Bound<'_, PyAny>,
-        f: impl FnOnce(&mut LetterVec, &[i64]) -> PyResult<R>,
-    ) -> PyResult<R> {
-        let n = self.inner.num_envs();
-        if let Ok(arr) = actions.extract::<PyReadonlyArray1<'_, i64>>() {
-            if let Ok(s) = arr.as_slice() {
-                if s.len() != n {
-                    return Err(PyValueError::new_err(format!(
-                        "actions: expected shape ({n},), got ({},)",
-                        s.len()
-                    )));
-                }
-                return f(&mut self.inner, s);
-            }
-        }
-        let (values, shape) = convert::int_array(actions, "actions")?;
-        if shape != [n] {
-            return Err(PyValueError::new_err(format!(
-                "actions: expected shape ({n},), got {shape:?}"
-            )));
-        }
-        self.actions = values;
-        f(&mut self.inner, &self.actions)
-    }
-
-    fn obs_shapes(&self) -> [Vec<usize>; 4] {
-        let (n, d) = (self.inner.num_envs(), self.inner.dims());
-        let g = d.grid_size;
-        [
-            vec![n, d.channels, g, g],
-            vec![n, d.max_states, d.n_tokens],
-            vec![n, d.max_states],
-            vec![n],
-        ]
-    }
-}
-
-macro_rules! obs_out {
-    ($g:expr, $t:expr, $a:expr, $n:expr, $shapes:expr, $names:expr) => {
-        ObsOut {
-            grid: slice_of(&mut $g, $names[0], &$shapes[0])?,
-            transitions: slice_of(&mut $t, $names[1], &$shapes[1])?,
-            accepting: slice_of(&mut $a, $names[2], &$shapes[2])?,
-            n_states: slice_of(&mut $n, $names[3], &$shapes[3])?,
-        }
-    };
 }
 
 #[pymethods]
@@ -235,7 +40,7 @@ impl PyLetterVec {
         n_letters: i64,
         repeats: i64,
         fixed_map: bool,
-        max_episode_steps: i64,
+        max_episode_steps: Option<i64>,
         max_states: Option<i64>,
         first_index: i64,
     ) -> PyResult<Self> {
@@ -249,11 +54,7 @@ impl PyLetterVec {
             n_letters: count("n_letters", n_letters)?,
             repeats: count("repeats", repeats)?,
             fixed_map,
-            max_episode_steps: u32::try_from(max_episode_steps).map_err(|_| {
-                PyValueError::new_err(format!(
-                    "max_episode_steps: must be in 1..2^32, got {max_episode_steps}"
-                ))
-            })?,
+            max_episode_steps: args::time_limit(max_episode_steps)?,
             max_states,
             sampler,
         };
@@ -305,8 +106,14 @@ impl PyLetterVec {
 
     /// Episodes are truncated on this step.
     #[getter]
-    fn max_episode_steps(&self) -> u32 {
-        self.inner.config().max_episode_steps
+    fn max_episode_steps(&self) -> Option<u32> {
+        args::time_limit_value(self.inner.config().max_episode_steps)
+    }
+
+    /// The stream index of env 0.
+    #[getter]
+    fn first_index(&self) -> u64 {
+        self.inner.first_index()
     }
 
     /// Whether the map is fixed per seed.
@@ -315,181 +122,53 @@ impl PyLetterVec {
         self.inner.config().fixed_map
     }
 
-    /// Resets the envs selected by ``mask`` (all if None), reseeding them if ``seed`` is given
-    /// (an int, or one int per env); returns every env's observation as fresh arrays
-    /// ``(grid, transitions, accepting, n_states)``.
-    #[pyo3(signature = (seed = None, mask = None))]
+    /// Resets the envs selected by ``reset_mask`` (all if None), reseeding them if ``seed`` is
+    /// given (an int, or one int or None per env); returns every env's observation as a dict
+    /// of fresh arrays (``buffers()`` lists the names).
+    #[pyo3(signature = (seed = None, reset_mask = None))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
         seed: Option<&Bound<'py, PyAny>>,
-        mask: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<Bound<'py, PyTuple>> {
-        let n = self.inner.num_envs();
-        let seeds = seeds_of(seed, n)?;
-        let mask = mask_of(mask, n)?;
-        let sh = self.obs_shapes();
-        let arrs = (
-            fresh_for_core(py, &sh[0]),
-            fresh_for_core(py, &sh[1]),
-            fresh::<bool>(py, &sh[2]),
-            fresh::<i64>(py, &sh[3]),
-        );
-        {
-            let (mut g, mut t, mut a, mut c) = (
-                arrs.0.readwrite(),
-                arrs.1.readwrite(),
-                arrs.2.readwrite(),
-                arrs.3.readwrite(),
-            );
-            let out = obs_out!(g, t, a, c, sh, STEP_KEYS);
-            let inner = &mut self.inner;
-            py.detach(|| inner.reset(seeds_view(&seeds), mask.as_deref(), out))
-                .py()?;
-        }
-        PyTuple::new(
-            py,
-            [
-                arrs.0.into_any(),
-                arrs.1.into_any(),
-                arrs.2.into_any(),
-                arrs.3.into_any(),
-            ],
-        )
+        reset_mask: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        args::reset(py, &mut self.inner, seed, reset_mask, None)
     }
 
-    /// Like ``reset``, writing into ``buffers`` (a dict with the keys ``grid``,
-    /// ``transitions``, ``accepting`` and ``n_states``).
-    #[pyo3(signature = (buffers, seed = None, mask = None))]
+    /// Like ``reset``, writing into ``buffers`` (a dict holding at least the observation keys).
+    #[pyo3(signature = (buffers, seed = None, reset_mask = None))]
     fn reset_into<'py>(
         &mut self,
         py: Python<'py>,
         buffers: &Bound<'py, PyDict>,
         seed: Option<&Bound<'py, PyAny>>,
-        mask: Option<&Bound<'py, PyAny>>,
+        reset_mask: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<()> {
-        let n = self.inner.num_envs();
-        let seeds = seeds_of(seed, n)?;
-        let mask = mask_of(mask, n)?;
-        let sh = self.obs_shapes();
-        let mut g = borrow::<u8>(buffers, "grid")?;
-        let mut t = borrow::<u8>(buffers, "transitions")?;
-        let mut a = borrow::<bool>(buffers, "accepting")?;
-        let mut c = borrow::<i64>(buffers, "n_states")?;
-        let out = obs_out!(g, t, a, c, sh, STEP_KEYS);
-        let inner = &mut self.inner;
-        py.detach(|| inner.reset(seeds_view(&seeds), mask.as_deref(), out))
-            .py()
+        args::reset(py, &mut self.inner, seed, reset_mask, Some(buffers)).map(drop)
     }
 
-    /// Steps every env (actions: integers in 0..4, one per env) and returns fresh arrays, in
-    /// this order: grid, transitions, accepting, n_states, reward, terminated, truncated, label,
-    /// task_changed, stepped, episode_return, episode_length, success, and for
-    /// ``autoreset_mode="same_step"`` also final_grid, final_transitions, final_accepting,
-    /// final_n_states (rows valid where the episode ended).
+    /// Steps every env (actions: integers in 0..4, one per env); returns a dict of fresh
+    /// arrays: the observation, the step outputs and, for ``autoreset_mode="same_step"``, the
+    /// final observations (``final_*``, valid in the rows of ended envs).
     #[pyo3(signature = (actions, autoreset_mode = "next_step"))]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
         autoreset_mode: &str,
-    ) -> PyResult<Bound<'py, PyTuple>> {
-        let mode = mode_of(autoreset_mode)?;
-        let n = self.inner.num_envs();
-        let sh = self.obs_shapes();
-        let obs = (
-            fresh_for_core(py, &sh[0]),
-            fresh_for_core(py, &sh[1]),
-            fresh::<bool>(py, &sh[2]),
-            fresh::<i64>(py, &sh[3]),
-        );
-        let v = [n];
-        let reward = fresh::<f32>(py, &v);
-        let flags: [Bound<'py, PyArrayDyn<bool>>; 4] = std::array::from_fn(|_| fresh(py, &v));
-        let label = fresh::<i64>(py, &v);
-        let ep_ret = fresh::<f32>(py, &v);
-        let ep_len = fresh::<i64>(py, &v);
-        let success = fresh::<bool>(py, &v);
-        let fin = (mode == AutoresetMode::SameStep).then(|| {
-            (
-                fresh::<u8>(py, &sh[0]),
-                fresh::<u8>(py, &sh[1]),
-                fresh::<bool>(py, &sh[2]),
-                fresh::<i64>(py, &sh[3]),
-            )
-        });
-        {
-            let (mut g, mut t, mut a, mut c) = (
-                obs.0.readwrite(),
-                obs.1.readwrite(),
-                obs.2.readwrite(),
-                obs.3.readwrite(),
-            );
-            let mut rw = reward.readwrite();
-            let mut fl = flags.each_ref().map(|f| f.readwrite());
-            let mut lb = label.readwrite();
-            let (mut er, mut el, mut su) =
-                (ep_ret.readwrite(), ep_len.readwrite(), success.readwrite());
-            let mut fin_rw = fin.as_ref().map(|f| {
-                (
-                    f.0.readwrite(),
-                    f.1.readwrite(),
-                    f.2.readwrite(),
-                    f.3.readwrite(),
-                )
-            });
-            let final_obs = match fin_rw.as_mut() {
-                Some((g, t, a, c)) => Some(obs_out!(*g, *t, *a, *c, sh, FINAL_KEYS)),
-                None => None,
-            };
-            let [te, tr, tc, st] = &mut fl;
-            let out = StepOut {
-                obs: obs_out!(g, t, a, c, sh, STEP_KEYS),
-                reward: slice_of(&mut rw, "reward", &v)?,
-                terminated: slice_of(te, "terminated", &v)?,
-                truncated: slice_of(tr, "truncated", &v)?,
-                label: slice_of(&mut lb, "label", &v)?,
-                task_changed: slice_of(tc, "task_changed", &v)?,
-                stepped: slice_of(st, "stepped", &v)?,
-                episode_return: slice_of(&mut er, "episode_return", &v)?,
-                episode_length: slice_of(&mut el, "episode_length", &v)?,
-                success: slice_of(&mut su, "success", &v)?,
-                final_obs,
-            };
-            self.with_actions(actions, |inner, acts| {
-                py.detach(|| inner.step(acts, mode, out)).py()
-            })?;
-        }
-        let [te, tr, tc, st] = flags;
-        let mut items = vec![
-            obs.0.into_any(),
-            obs.1.into_any(),
-            obs.2.into_any(),
-            obs.3.into_any(),
-            reward.into_any(),
-            te.into_any(),
-            tr.into_any(),
-            label.into_any(),
-            tc.into_any(),
-            st.into_any(),
-            ep_ret.into_any(),
-            ep_len.into_any(),
-            success.into_any(),
-        ];
-        if let Some(f) = fin {
-            items.extend([
-                f.0.into_any(),
-                f.1.into_any(),
-                f.2.into_any(),
-                f.3.into_any(),
-            ]);
-        }
-        PyTuple::new(py, items)
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        args::step(
+            py,
+            &mut self.inner,
+            actions,
+            autoreset_mode,
+            None,
+            &mut self.actions,
+        )
     }
 
-    /// Like ``step``, writing into caller-owned arrays: ``buffers`` maps each output name (see
-    /// ``step``; the ``final_*`` keys are needed for same-step autoreset only) to a
-    /// C-contiguous array of the right dtype and shape. Nothing is allocated.
+    /// Like ``step``, writing into caller-owned arrays: ``buffers`` maps each output name to a
+    /// C-contiguous array of its dtype and shape (``buffers()``); nothing is allocated.
     #[pyo3(signature = (actions, buffers, autoreset_mode = "next_step"))]
     fn step_into<'py>(
         &mut self,
@@ -498,54 +177,14 @@ impl PyLetterVec {
         buffers: &Bound<'py, PyDict>,
         autoreset_mode: &str,
     ) -> PyResult<()> {
-        let mode = mode_of(autoreset_mode)?;
-        let n = self.inner.num_envs();
-        let sh = self.obs_shapes();
-        let v = [n];
-        let k = STEP_KEYS;
-        let mut g = borrow::<u8>(buffers, k[0])?;
-        let mut t = borrow::<u8>(buffers, k[1])?;
-        let mut a = borrow::<bool>(buffers, k[2])?;
-        let mut c = borrow::<i64>(buffers, k[3])?;
-        let mut rw = borrow::<f32>(buffers, k[4])?;
-        let mut te = borrow::<bool>(buffers, k[5])?;
-        let mut tr = borrow::<bool>(buffers, k[6])?;
-        let mut lb = borrow::<i64>(buffers, k[7])?;
-        let mut tc = borrow::<bool>(buffers, k[8])?;
-        let mut st = borrow::<bool>(buffers, k[9])?;
-        let mut er = borrow::<f32>(buffers, k[10])?;
-        let mut el = borrow::<i64>(buffers, k[11])?;
-        let mut su = borrow::<bool>(buffers, k[12])?;
-        let mut fin = if mode == AutoresetMode::SameStep {
-            Some((
-                borrow::<u8>(buffers, FINAL_KEYS[0])?,
-                borrow::<u8>(buffers, FINAL_KEYS[1])?,
-                borrow::<bool>(buffers, FINAL_KEYS[2])?,
-                borrow::<i64>(buffers, FINAL_KEYS[3])?,
-            ))
-        } else {
-            None
-        };
-        let final_obs = match fin.as_mut() {
-            Some((g, t, a, c)) => Some(obs_out!(*g, *t, *a, *c, sh, FINAL_KEYS)),
-            None => None,
-        };
-        let out = StepOut {
-            obs: obs_out!(g, t, a, c, sh, k),
-            reward: slice_of(&mut rw, k[4], &v)?,
-            terminated: slice_of(&mut te, k[5], &v)?,
-            truncated: slice_of(&mut tr, k[6], &v)?,
-            label: slice_of(&mut lb, k[7], &v)?,
-            task_changed: slice_of(&mut tc, k[8], &v)?,
-            stepped: slice_of(&mut st, k[9], &v)?,
-            episode_return: slice_of(&mut er, k[10], &v)?,
-            episode_length: slice_of(&mut el, k[11], &v)?,
-            success: slice_of(&mut su, k[12], &v)?,
-            final_obs,
-        };
-        self.with_actions(actions, |inner, acts| {
-            py.detach(|| inner.step(acts, mode, out)).py()
-        })
+        let (inner, scratch) = (&mut self.inner, &mut self.actions);
+        args::step(py, inner, actions, autoreset_mode, Some(buffers), scratch).map(drop)
+    }
+
+    /// Every buffer: ``{name: (dtype, shape, group)}`` with group ``"obs"``, ``"step"`` or
+    /// ``"final"``.
+    fn buffers<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        args::layout(py, &self.inner)
     }
 
     /// The maps: ``int8 [N, G, G]``, the letter on each cell or -1.
@@ -595,36 +234,16 @@ impl PyLetterVec {
         self.inner.set_task(i, dfa.canon()).py()
     }
 
-    /// Benchmark helper: steps ``actions.shape[0]`` times (row ``t`` holds step ``t``'s actions)
-    /// into internal buffers, in Rust with the GIL released; returns the seconds it took.
+    /// Benchmark helper: steps once per row of ``actions`` (``int64 (T, N)``) into buffers
+    /// allocated once, in Rust with the GIL released; returns the seconds it took.
     #[pyo3(signature = (actions, autoreset_mode = "next_step"))]
     fn bench(
         &mut self,
         py: Python<'_>,
-        actions: PyReadonlyArray2<'_, i64>,
+        actions: &Bound<'_, PyAny>,
         autoreset_mode: &str,
     ) -> PyResult<f64> {
-        let mode = mode_of(autoreset_mode)?;
-        let n = self.inner.num_envs();
-        if actions.shape()[1] != n {
-            return Err(PyValueError::new_err(format!(
-                "actions: expected shape (T, {n}), got {:?}",
-                actions.shape()
-            )));
-        }
-        let acts = actions
-            .as_slice()
-            .map_err(|_| PyValueError::new_err("actions: must be C-contiguous"))?;
-        let mut buf = self.inner.dims().buffers(n);
-        let inner = &mut self.inner;
-        py.detach(|| {
-            let start = Instant::now();
-            for row in acts.chunks_exact(n) {
-                inner.step(row, mode, buf.step())?;
-            }
-            Ok(start.elapsed().as_secs_f64())
-        })
-        .py()
+        args::bench(py, &mut self.inner, actions, autoreset_mode)
     }
 
     fn __repr__(&self) -> String {

@@ -1,6 +1,7 @@
 //! `rad_envs._core`: the thin pyo3 binding of `rad_core`. It converts, validates, releases the
 //! GIL and maps errors; the logic lives in the core crate.
 
+mod args;
 mod batch;
 mod bisim;
 mod buttons;
@@ -16,6 +17,7 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("ResetNeeded", m.py().get_type::<error::ResetNeeded>())?;
     m.add(
         "DEFAULT_MAX_PRODUCT_STATES",
         rad_core::dfa::ops::DEFAULT_MAX_PRODUCT_STATES,

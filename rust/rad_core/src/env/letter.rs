@@ -4,11 +4,11 @@
 //! - [`LetterConfig`]: every option (grid size, letters and repeats, fixed or per-episode maps,
 //!   time limit, task sampler, DFA capacity) with the paper's defaults; [`LetterConfig::validate`]
 //!   names the option at fault.
-//! - [`LetterVec`]: `N` envs. [`LetterVec::step`] steps all of them into an [`StepOut`] (with
-//!   one of the three [`AutoresetMode`]s); [`LetterVec::reset`] resets those selected by a mask
-//!   and writes every env's observation into an [`ObsOut`]. `step` in
-//!   [`AutoresetMode::Disabled`] plus masked `reset` is the primitive every front end builds on
-//!   (torchrl's `"_reset"`, Gymnasium's `reset_mask`).
+//! - [`LetterVec`]: `N` envs, a [`VecEnv`]. `step` steps all of them into an [`Out`] (with
+//!   one of the three [`AutoresetMode`]s); `reset` resets those selected by a mask and writes
+//!   every env's observation into an [`ObsMut`]. `step` in [`AutoresetMode::Disabled`] plus
+//!   masked `reset` is the primitive every front end builds on (torchrl's `"_reset"`,
+//!   Gymnasium's `reset_mask`).
 //!
 //! # The environment (LTL2Action `LetterEnv`, env-specs §1.1–1.2)
 //! - A `G × G` torus (`G` odd, default 7); moves wrap around, there are no walls.
@@ -48,26 +48,29 @@
 //! every env seeded with `s`, and kept for all their later episodes. Rollouts therefore depend
 //! on `(s, first_index + i)` and the actions only — not on `N`, on chunking or on threads.
 //!
-//! # Buffer contract
-//! Buffers are caller-owned and env-major (env `i` owns row `i` of each). `step` and `reset`
-//! write **every element** of every buffer they are given (except [`StepOut::final_obs`], whose
-//! rows are written only for envs whose episode ended), so buffers may start uninitialised.
-//! Nothing is allocated per step; new tasks are drawn into the sampler's scratch buffers.
+//! # Buffers
+//! [`ObsMut`] and [`StepMut`] follow the contract of [`crate::env`]: every element is written
+//! (final observations: the rows of ended envs), so buffers may start uninitialised. Nothing
+//! is allocated per step; new tasks are drawn into the sampler's scratch buffers.
 //!
 //! # Example
 //! ```
-//! use rad_core::env::letter::{LetterConfig, LetterVec, Seeds};
-//! use rad_core::env::AutoresetMode;
+//! use rad_core::env::letter::{Buffers, LetterConfig, LetterVec};
+//! use rad_core::env::{AutoresetMode, Seeds, VecEnv};
 //! let mut env = LetterVec::new(LetterConfig::default(), 4, 0).unwrap();
-//! let mut buf = env.dims().buffers(4);
-//! env.reset(Seeds::All(7), None, buf.obs()).unwrap();
-//! env.step(&[0, 1, 2, 3], AutoresetMode::NextStep, buf.step()).unwrap();
-//! assert_eq!(buf.grid.len(), 4 * 13 * 7 * 7);
+//! let mut buf = Buffers::new(4, &env.dims());
+//! env.reset(None, Seeds::All(7), buf.obs.view()).unwrap();
+//! env.step(&[0, 1, 2, 3], AutoresetMode::NextStep, buf.out()).unwrap();
+//! assert_eq!(buf.obs.grid.len(), 4 * 13 * 7 * 7);
 //! ```
 
 use rand::RngExt;
 
-use super::AutoresetMode;
+use super::buffers::Rows;
+use super::driver::{Chunked, CHUNK};
+use super::{
+    check_actions, check_mask, check_num_envs, AutoresetMode, Seeds, Status, StepOut, VecEnv,
+};
 use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
 use crate::dfa::sampler::{Generator, Kind, SampleScratch, Sampler};
 use crate::dfa::Dfa;
@@ -86,11 +89,6 @@ pub const MAX_MAP_ATTEMPTS: usize = 10_000;
 pub const MAX_GRID_SIZE: usize = 63;
 /// The largest number of letters (a–z).
 pub const MAX_LETTERS: usize = 26;
-/// Envs per work item: each chunk owns its envs' state and scratch, so chunks step in parallel.
-const CHUNK: usize = 256;
-/// Batches of at least this many envs are split across threads (rayon); smaller ones run on the
-/// calling thread, where fork/join would cost more than it saves.
-pub const PAR_THRESHOLD: usize = 2048;
 
 /// Every option of a LetterWorld; [`Default`] is the paper's `Letter-7x7-v3` with RAD tasks.
 #[derive(Clone, Debug, PartialEq)]
@@ -265,165 +263,79 @@ impl Dims {
     pub fn transitions(&self) -> usize {
         self.max_states * self.n_tokens
     }
+}
 
-    /// Owned buffers for `n` envs (for tests, benchmarks and Rust users).
-    #[must_use]
-    pub fn buffers(&self, n: usize) -> Buffers {
-        let obs = || ObsBuffers {
-            grid: vec![0; n * self.grid()],
-            transitions: vec![0; n * self.transitions()],
-            accepting: vec![false; n * self.max_states],
-            n_states: vec![0; n],
-        };
-        let o = obs();
-        Buffers {
-            grid: o.grid,
-            transitions: o.transitions,
-            accepting: o.accepting,
-            n_states: o.n_states,
-            reward: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            label: vec![0; n],
-            task_changed: vec![false; n],
-            stepped: vec![false; n],
-            episode_return: vec![0.0; n],
-            episode_length: vec![0; n],
-            success: vec![false; n],
-            final_obs: obs(),
-        }
+crate::buffers! {
+    /// The observation buffers of `N` envs (see the [module docs](self)).
+    ObsMut / ObsBuffers (d: Dims) {
+        /// `[N, C, G, G]` one-hot grid.
+        grid: u8 = [d.channels, d.grid_size, d.grid_size],
+        /// `[N, S, K]` task transitions.
+        transitions: u8 = [d.max_states, d.n_tokens],
+        /// `[N, S]` task acceptance.
+        accepting: bool = [d.max_states],
+        /// `[N]` task state counts.
+        n_states: i64 = [],
     }
 }
 
-/// Owned observation buffers.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ObsBuffers {
-    /// `[N, C, G, G]`.
-    pub grid: Vec<u8>,
-    /// `[N, S, K]`.
-    pub transitions: Vec<u8>,
-    /// `[N, S]`.
-    pub accepting: Vec<bool>,
-    /// `[N]`.
-    pub n_states: Vec<i64>,
-}
-
-impl ObsBuffers {
-    /// A borrowed view.
-    pub fn view(&mut self) -> ObsOut<'_> {
-        ObsOut {
-            grid: &mut self.grid,
-            transitions: &mut self.transitions,
-            accepting: &mut self.accepting,
-            n_states: &mut self.n_states,
-        }
+crate::buffers! {
+    /// The other outputs of one step of `N` envs (the contract of [`crate::env`]).
+    StepMut / StepBuffers (d: Dims) {
+        /// `[N]` rewards.
+        reward: f32 = [],
+        /// `[N]` whether the task became accepting or rejecting in this step.
+        terminated: bool = [],
+        /// `[N]` whether this step reached the time limit.
+        truncated: bool = [],
+        /// `[N]` the letter under the agent after the move, −1 for none (or for a reset row).
+        label: i64 = [],
+        /// `[N]` whether the task changed in this step.
+        task_changed: bool = [],
+        /// `[N]` false where the env was reset instead of stepped ([`AutoresetMode::NextStep`]).
+        stepped: bool = [],
+        /// `[N]` whether the episode ended in this step with its task accepted.
+        success: bool = [],
+        /// `[N]` the episode's return so far, this step included.
+        episode_return: f32 = [],
+        /// `[N]` the episode's length so far, this step included.
+        episode_length: i64 = [],
     }
 }
 
-/// Owned buffers for every output of [`LetterVec::step`] (see [`StepOut`] for their meaning).
+/// Everything [`LetterVec::step`] writes.
+pub type Out<'a> = StepOut<ObsMut<'a>, StepMut<'a>>;
+
+/// Owned buffers for every output of [`LetterVec::step`] (final observations included).
 #[derive(Clone, Debug, PartialEq)]
-#[allow(missing_docs)]
 pub struct Buffers {
-    pub grid: Vec<u8>,
-    pub transitions: Vec<u8>,
-    pub accepting: Vec<bool>,
-    pub n_states: Vec<i64>,
-    pub reward: Vec<f32>,
-    pub terminated: Vec<bool>,
-    pub truncated: Vec<bool>,
-    pub label: Vec<i64>,
-    pub task_changed: Vec<bool>,
-    pub stepped: Vec<bool>,
-    pub episode_return: Vec<f32>,
-    pub episode_length: Vec<i64>,
-    pub success: Vec<bool>,
+    /// The observation.
+    pub obs: ObsBuffers,
+    /// The step outputs.
+    pub step: StepBuffers,
+    /// The final observations of same-step autoreset.
     pub final_obs: ObsBuffers,
 }
 
 impl Buffers {
-    /// The observation part, for [`LetterVec::reset`].
-    pub fn obs(&mut self) -> ObsOut<'_> {
-        ObsOut {
-            grid: &mut self.grid,
-            transitions: &mut self.transitions,
-            accepting: &mut self.accepting,
-            n_states: &mut self.n_states,
+    /// Zeroed buffers for `n` envs.
+    #[must_use]
+    pub fn new(n: usize, d: &Dims) -> Self {
+        Self {
+            obs: ObsBuffers::new(n, d),
+            step: StepBuffers::new(n, d),
+            final_obs: ObsBuffers::new(n, d),
         }
     }
 
-    /// Every output, for [`LetterVec::step`] (final observations included).
-    pub fn step(&mut self) -> StepOut<'_> {
+    /// Every output, for [`LetterVec::step`].
+    pub fn out(&mut self) -> Out<'_> {
         StepOut {
-            obs: ObsOut {
-                grid: &mut self.grid,
-                transitions: &mut self.transitions,
-                accepting: &mut self.accepting,
-                n_states: &mut self.n_states,
-            },
-            reward: &mut self.reward,
-            terminated: &mut self.terminated,
-            truncated: &mut self.truncated,
-            label: &mut self.label,
-            task_changed: &mut self.task_changed,
-            stepped: &mut self.stepped,
-            episode_return: &mut self.episode_return,
-            episode_length: &mut self.episode_length,
-            success: &mut self.success,
+            obs: self.obs.view(),
+            step: self.step.view(),
             final_obs: Some(self.final_obs.view()),
         }
     }
-}
-
-/// Observation buffers of `N` envs (shapes in [`Dims`]).
-#[derive(Debug)]
-pub struct ObsOut<'a> {
-    /// `[N, C, G, G]` one-hot grid.
-    pub grid: &'a mut [u8],
-    /// `[N, S, K]` task transitions.
-    pub transitions: &'a mut [u8],
-    /// `[N, S]` task acceptance.
-    pub accepting: &'a mut [bool],
-    /// `[N]` task state counts.
-    pub n_states: &'a mut [i64],
-}
-
-/// Every output of one step of `N` envs.
-#[derive(Debug)]
-pub struct StepOut<'a> {
-    /// The observations (of the new episode where an env was reset in this step).
-    pub obs: ObsOut<'a>,
-    /// `[N]` rewards.
-    pub reward: &'a mut [f32],
-    /// `[N]` whether the task became accepting or rejecting in this step.
-    pub terminated: &'a mut [bool],
-    /// `[N]` whether this step reached the time limit.
-    pub truncated: &'a mut [bool],
-    /// `[N]` the letter under the agent after the move, −1 for none (or for a reset row).
-    pub label: &'a mut [i64],
-    /// `[N]` whether the task changed in this step.
-    pub task_changed: &'a mut [bool],
-    /// `[N]` false where the env was reset instead of stepped ([`AutoresetMode::NextStep`]).
-    pub stepped: &'a mut [bool],
-    /// `[N]` the episode's return where it ended in this step, else 0.
-    pub episode_return: &'a mut [f32],
-    /// `[N]` the episode's length where it ended in this step, else 0.
-    pub episode_length: &'a mut [i64],
-    /// `[N]` whether an episode that ended in this step was accepted.
-    pub success: &'a mut [bool],
-    /// [`AutoresetMode::SameStep`] only (required there): the final observation of each env
-    /// whose episode ended, in its row; other rows are left untouched.
-    pub final_obs: Option<ObsOut<'a>>,
-}
-
-/// Which seeds a reset applies.
-#[derive(Clone, Copy, Debug)]
-pub enum Seeds<'a> {
-    /// Keep drawing from each env's generator.
-    Keep,
-    /// Seed every reset env with this seed (env `i` gets stream `first_index + i`).
-    All(u64),
-    /// One seed per env (length `N`); env `i` gets stream `first_index + i` of `seeds[i]`.
-    PerEnv(&'a [u64]),
 }
 
 /// Precomputed torus geometry.
@@ -691,8 +603,7 @@ struct Chunk {
     pos: Vec<u16>,
     t: Vec<u32>,
     ret: Vec<f32>,
-    /// [`AutoresetMode::NextStep`]: reset at the next step.
-    pending: Vec<bool>,
+    status: Vec<Status>,
     tasks: DfaBatch,
     row: RowScratch,
     sample: SampleScratch,
@@ -718,7 +629,7 @@ impl Chunk {
             pos: vec![0; len],
             t: vec![0; len],
             ret: vec![0.0; len],
-            pending: vec![false; len],
+            status: vec![Status::Fresh; len],
             tasks: DfaBatch::new(Shape {
                 batch: len,
                 max_states: cfg.max_states,
@@ -763,7 +674,7 @@ impl Chunk {
         self.pos[j] = 0;
         self.t[j] = 0;
         self.ret[j] = 0.0;
-        self.pending[j] = false;
+        self.status[j] = Status::Running;
     }
 
     /// Moves env `j`, progresses its task by the letter now under the agent.
@@ -793,7 +704,7 @@ impl Chunk {
 
     /// Writes env `j`'s observation into row `r` of `out` (rows are chunk-relative).
     #[inline]
-    fn write_obs(&self, j: usize, ctx: &Ctx<'_>, out: &mut ObsOut<'_>) {
+    fn write_obs(&self, j: usize, ctx: &Ctx<'_>, out: &mut ObsMut<'_>) {
         let (geo, d) = (ctx.geo, &ctx.dims);
         let (g, gg) = (geo.g, geo.gg);
         let grid = &mut out.grid[j * d.grid()..(j + 1) * d.grid()];
@@ -823,7 +734,7 @@ impl Chunk {
         );
     }
 
-    fn reset(&mut self, mask: Option<&[bool]>, ctx: &Ctx<'_>, mut out: ObsOut<'_>) {
+    fn reset(&mut self, mask: Option<&[bool]>, ctx: &Ctx<'_>, mut out: ObsMut<'_>) {
         for j in 0..self.len() {
             if mask.is_none_or(|m| m[j]) {
                 self.reset_env(j, ctx);
@@ -832,152 +743,46 @@ impl Chunk {
         }
     }
 
-    fn step(&mut self, actions: &[i64], mode: AutoresetMode, ctx: &Ctx<'_>, mut out: StepOut<'_>) {
+    fn step(&mut self, actions: &[i64], mode: AutoresetMode, ctx: &Ctx<'_>, mut out: Out<'_>) {
+        let st = &mut out.step;
         for (j, &action) in actions.iter().enumerate().take(self.len()) {
-            if mode == AutoresetMode::NextStep && self.pending[j] {
+            if self.status[j] == Status::Ended {
+                // Only next-step autoreset gets here (checked): reset, ignoring the action.
                 self.reset_env(j, ctx);
-                out.reward[j] = 0.0;
-                out.terminated[j] = false;
-                out.truncated[j] = false;
-                out.label[j] = -1;
-                out.task_changed[j] = false;
-                out.stepped[j] = false;
-                out.episode_return[j] = 0.0;
-                out.episode_length[j] = 0;
-                out.success[j] = false;
+                st.reward[j] = 0.0;
+                st.terminated[j] = false;
+                st.truncated[j] = false;
+                st.label[j] = -1;
+                st.task_changed[j] = false;
+                st.stepped[j] = false;
+                st.success[j] = false;
+                st.episode_return[j] = 0.0;
+                st.episode_length[j] = 0;
                 self.write_obs(j, ctx, &mut out.obs);
                 continue;
             }
             let o = self.step_env(j, action as usize, ctx);
             let done = o.terminated || o.truncated;
-            out.reward[j] = o.reward;
-            out.terminated[j] = o.terminated;
-            out.truncated[j] = o.truncated;
-            out.label[j] = o.label;
-            out.task_changed[j] = o.changed;
-            out.stepped[j] = true;
-            out.success[j] = done && o.reward > 0.0;
-            out.episode_return[j] = if done { self.ret[j] } else { 0.0 };
-            out.episode_length[j] = if done { i64::from(self.t[j]) } else { 0 };
-            match mode {
-                AutoresetMode::SameStep if done => {
+            st.reward[j] = o.reward;
+            st.terminated[j] = o.terminated;
+            st.truncated[j] = o.truncated;
+            st.label[j] = o.label;
+            st.task_changed[j] = o.changed;
+            st.stepped[j] = true;
+            st.success[j] = done && o.reward > 0.0;
+            st.episode_return[j] = self.ret[j];
+            st.episode_length[j] = i64::from(self.t[j]);
+            if done {
+                self.status[j] = Status::Ended;
+                if mode == AutoresetMode::SameStep {
                     if let Some(fin) = out.final_obs.as_mut() {
                         self.write_obs(j, ctx, fin);
                     }
                     self.reset_env(j, ctx);
                 }
-                AutoresetMode::NextStep => self.pending[j] = done,
-                _ => {}
             }
             self.write_obs(j, ctx, &mut out.obs);
         }
-    }
-}
-
-/// Splits buffers at an env boundary, so that chunks write disjoint rows.
-trait Split: Sized + Send {
-    fn split_at(self, envs: usize, d: &Dims) -> (Self, Self);
-}
-
-impl Split for ObsOut<'_> {
-    fn split_at(self, envs: usize, d: &Dims) -> (Self, Self) {
-        let (g0, g1) = self.grid.split_at_mut(envs * d.grid());
-        let (t0, t1) = self.transitions.split_at_mut(envs * d.transitions());
-        let (a0, a1) = self.accepting.split_at_mut(envs * d.max_states);
-        let (n0, n1) = self.n_states.split_at_mut(envs);
-        (
-            ObsOut {
-                grid: g0,
-                transitions: t0,
-                accepting: a0,
-                n_states: n0,
-            },
-            ObsOut {
-                grid: g1,
-                transitions: t1,
-                accepting: a1,
-                n_states: n1,
-            },
-        )
-    }
-}
-
-impl Split for StepOut<'_> {
-    fn split_at(self, envs: usize, d: &Dims) -> (Self, Self) {
-        let (o0, o1) = self.obs.split_at(envs, d);
-        let (f0, f1) = match self.final_obs {
-            Some(f) => {
-                let (a, b) = f.split_at(envs, d);
-                (Some(a), Some(b))
-            }
-            None => (None, None),
-        };
-        let (r0, r1) = self.reward.split_at_mut(envs);
-        let (te0, te1) = self.terminated.split_at_mut(envs);
-        let (tr0, tr1) = self.truncated.split_at_mut(envs);
-        let (l0, l1) = self.label.split_at_mut(envs);
-        let (c0, c1) = self.task_changed.split_at_mut(envs);
-        let (s0, s1) = self.stepped.split_at_mut(envs);
-        let (er0, er1) = self.episode_return.split_at_mut(envs);
-        let (el0, el1) = self.episode_length.split_at_mut(envs);
-        let (su0, su1) = self.success.split_at_mut(envs);
-        (
-            StepOut {
-                obs: o0,
-                reward: r0,
-                terminated: te0,
-                truncated: tr0,
-                label: l0,
-                task_changed: c0,
-                stepped: s0,
-                episode_return: er0,
-                episode_length: el0,
-                success: su0,
-                final_obs: f0,
-            },
-            StepOut {
-                obs: o1,
-                reward: r1,
-                terminated: te1,
-                truncated: tr1,
-                label: l1,
-                task_changed: c1,
-                stepped: s1,
-                episode_return: er1,
-                episode_length: el1,
-                success: su1,
-                final_obs: f1,
-            },
-        )
-    }
-}
-
-/// Runs `f(chunk, first env of the chunk, its buffers)` over every chunk, in parallel when
-/// `par`. Splitting recursively allocates nothing.
-fn for_chunks<O: Split>(
-    chunks: &mut [Chunk],
-    first: usize,
-    out: O,
-    d: &Dims,
-    par: bool,
-    f: &(impl Fn(&mut Chunk, usize, O) + Sync),
-) {
-    if chunks.len() == 1 {
-        f(&mut chunks[0], first, out);
-        return;
-    }
-    let mid = chunks.len() / 2;
-    let (a, b) = chunks.split_at_mut(mid);
-    let envs = mid * CHUNK;
-    let (oa, ob) = out.split_at(envs, d);
-    if par {
-        rayon::join(
-            || for_chunks(a, first, oa, d, par, f),
-            || for_chunks(b, first + envs, ob, d, par, f),
-        );
-    } else {
-        for_chunks(a, first, oa, d, par, f);
-        for_chunks(b, first + envs, ob, d, par, f);
     }
 }
 
@@ -986,63 +791,29 @@ fn for_chunks<O: Split>(
 pub struct LetterVec {
     cfg: LetterConfig,
     geo: Geo,
-    n: usize,
     first_index: u64,
-    chunks: Vec<Chunk>,
+    chunks: Chunked<Chunk>,
     /// The last fixed map drawn, and its seed.
     fixed: Option<(u64, MapRow)>,
 }
 
-fn check_len(arg: &'static str, got: usize, want: usize) -> Result<()> {
-    if got == want {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            arg,
-            format!("expected {want} entries, got {got}"),
-        ))
-    }
-}
-
 impl LetterVec {
-    /// `num_envs` envs, env `i` using seed stream `first_index + i`, reset with seed 0.
+    /// `num_envs` envs, env `i` using seed stream `first_index + i`. Reset them before stepping.
     ///
     /// # Errors
     /// [`Error::Invalid`] from [`LetterConfig::validate`], or if `num_envs` is 0.
     pub fn new(cfg: LetterConfig, num_envs: usize, first_index: u64) -> Result<Self> {
         cfg.validate()?;
-        if num_envs == 0 {
-            return Err(Error::invalid("num_envs", "must be at least 1, got 0"));
-        }
-        if first_index.checked_add(num_envs as u64).is_none() {
-            return Err(Error::invalid(
-                "first_index",
-                format!(
-                    "first_index + num_envs must fit in 64 bits, got first_index = {first_index}"
-                ),
-            ));
-        }
+        check_num_envs(num_envs, first_index)?;
         let geo = Geo::new(cfg.grid_size);
-        let chunks = (0..num_envs.div_ceil(CHUNK))
-            .map(|c| Chunk::new(CHUNK.min(num_envs - c * CHUNK), &cfg, &geo))
-            .collect::<Result<Vec<_>>>()?;
-        let mut v = Self {
+        let chunks = Chunked::new(num_envs, |_, len| Chunk::new(len, &cfg, &geo))?;
+        Ok(Self {
             cfg,
             geo,
-            n: num_envs,
             first_index,
             chunks,
             fixed: None,
-        };
-        let mut buf = v.dims().buffers(num_envs);
-        v.reset(Seeds::All(0), None, buf.obs())?;
-        Ok(v)
-    }
-
-    /// Number of envs `N`.
-    #[must_use]
-    pub fn num_envs(&self) -> usize {
-        self.n
+        })
     }
 
     /// The options.
@@ -1051,27 +822,15 @@ impl LetterVec {
         &self.cfg
     }
 
-    /// Buffer sizes per env.
+    /// The stream index of env 0.
     #[must_use]
-    pub fn dims(&self) -> Dims {
-        Dims {
-            grid_size: self.cfg.grid_size,
-            channels: self.cfg.n_letters + 1,
-            max_states: self.cfg.max_states,
-            n_tokens: self.cfg.n_letters,
-        }
+    pub fn first_index(&self) -> u64 {
+        self.first_index
     }
 
-    fn par(&self) -> bool {
-        self.n >= PAR_THRESHOLD
-    }
-
-    fn check_obs(&self, out: &ObsOut<'_>, prefix: &'static [&'static str; 4]) -> Result<()> {
-        let (d, n) = (self.dims(), self.n);
-        check_len(prefix[0], out.grid.len(), n * d.grid())?;
-        check_len(prefix[1], out.transitions.len(), n * d.transitions())?;
-        check_len(prefix[2], out.accepting.len(), n * d.max_states)?;
-        check_len(prefix[3], out.n_states.len(), n)
+    /// Sets the batch size from which steps run on several threads (see [`Chunked`]).
+    pub fn set_par_min_envs(&mut self, n: usize) {
+        self.chunks.set_par_min_envs(n);
     }
 
     /// The fixed map of `seed` (cached: all envs seeded alike share one draw).
@@ -1093,132 +852,96 @@ impl LetterVec {
         self.fixed = Some((seed, map.clone()));
         map
     }
+}
 
-    /// Resets the envs selected by `mask` (all if `None`), reseeding them per `seeds`, and writes
-    /// **every** env's current observation into `out` (unreset envs keep their episode).
-    ///
-    /// # Errors
-    /// [`Error::Invalid`] for a buffer, mask or seed list of the wrong length; nothing changes.
-    pub fn reset(
-        &mut self,
-        seeds: Seeds<'_>,
-        mask: Option<&[bool]>,
-        out: ObsOut<'_>,
-    ) -> Result<()> {
-        self.check_obs(&out, &["grid", "transitions", "accepting", "n_states"])?;
-        if let Some(m) = mask {
-            check_len("mask", m.len(), self.n)?;
+impl VecEnv for LetterVec {
+    type Dims = Dims;
+    type Obs<'a> = ObsMut<'a>;
+    type Step<'a> = StepMut<'a>;
+
+    fn num_envs(&self) -> usize {
+        self.chunks.num_envs()
+    }
+
+    fn dims(&self) -> Dims {
+        Dims {
+            grid_size: self.cfg.grid_size,
+            channels: self.cfg.n_letters + 1,
+            max_states: self.cfg.max_states,
+            n_tokens: self.cfg.n_letters,
         }
-        if let Seeds::PerEnv(s) = seeds {
-            check_len("seed", s.len(), self.n)?;
-        }
+    }
+
+    fn action_shape(&self) -> Vec<usize> {
+        Vec::new()
+    }
+
+    /// Each reset draws, in this order, the map (only when maps are drawn per episode) and the
+    /// task; a reseeded env with a fixed map gets its seed's map.
+    fn reset(&mut self, mask: Option<&[bool]>, seeds: Seeds<'_>, out: ObsMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        out.check(n, &d)?;
+        check_mask(mask, n, |i| self.chunks.locate(i).0.status[i % CHUNK])?;
+        seeds.check(n)?;
         // Seeding is serial and rare; the fixed map is copied in here and kept afterwards.
-        if !matches!(seeds, Seeds::Keep) {
-            for i in 0..self.n {
-                if !mask.is_none_or(|m| m[i]) {
-                    continue;
-                }
-                let seed = match seeds {
-                    Seeds::All(s) => s,
-                    Seeds::PerEnv(s) => s[i],
-                    Seeds::Keep => unreachable!(),
-                };
-                let map = self.cfg.fixed_map.then(|| self.fixed_map(seed));
-                let chunk = &mut self.chunks[i / CHUNK];
-                chunk.rng[i % CHUNK] = rng::stream(seed, self.first_index + i as u64);
-                if let Some(map) = map {
-                    chunk.set_map(i % CHUNK, &map);
-                }
+        for i in 0..n {
+            if !mask.is_none_or(|m| m[i]) {
+                continue;
+            }
+            let Some(seed) = seeds.seed_of(i) else {
+                continue;
+            };
+            let map = self.cfg.fixed_map.then(|| self.fixed_map(seed));
+            let (chunk, j) = self.chunks.locate_mut(i);
+            chunk.rng[j] = rng::stream(seed, self.first_index + i as u64);
+            if let Some(map) = map {
+                chunk.set_map(j, &map);
             }
         }
         let ctx = Ctx {
             cfg: &self.cfg,
             geo: &self.geo,
-            dims: self.dims(),
+            dims: d,
         };
-        let par = self.par();
-        for_chunks(&mut self.chunks, 0, out, &ctx.dims, par, &|c, first, o| {
-            c.reset(mask.map(|m| &m[first..first + c.len()]), &ctx, o);
-        });
-        Ok(())
+        self.chunks.run(
+            out,
+            &|o: ObsMut<'_>, k| o.split_at(k, &d),
+            &|c, first, o| {
+                c.reset(mask.map(|m| &m[first..first + c.len()]), &ctx, o);
+                Ok(())
+            },
+        )
     }
 
-    /// Steps every env with its action (0 up, 1 down, 2 left, 3 right) and writes every output.
-    ///
-    /// In [`AutoresetMode::Disabled`] no env is reset: ended envs must be reset by the caller
-    /// ([`LetterVec::reset`] with a mask); stepping one before that continues its episode
-    /// (truncated stays set, its finished task gives no more reward). In
-    /// [`AutoresetMode::NextStep`] an env whose episode ended in the previous step is reset
-    /// instead (its action ignored, reward 0, `stepped` false). In [`AutoresetMode::SameStep`]
-    /// an env whose episode ends is reset at once, its final observation written to
-    /// `out.final_obs` (which must then be given).
-    ///
-    /// # Errors
-    /// [`Error::Invalid`] for an action outside `0..4` or a buffer of the wrong length; nothing
-    /// changes then.
-    pub fn step(&mut self, actions: &[i64], mode: AutoresetMode, out: StepOut<'_>) -> Result<()> {
-        let n = self.n;
-        check_len("actions", actions.len(), n)?;
-        if let Some(i) = actions
-            .iter()
-            .position(|&a| !(0..N_ACTIONS as i64).contains(&a))
-        {
-            return Err(Error::invalid(
-                "actions",
-                format!(
-                    "action {} of env {i} is outside 0..{N_ACTIONS} (0 up, 1 down, 2 left, \
-                     3 right)",
-                    actions[i]
-                ),
-            ));
-        }
-        self.check_obs(&out.obs, &["grid", "transitions", "accepting", "n_states"])?;
-        for (name, len) in [
-            ("reward", out.reward.len()),
-            ("terminated", out.terminated.len()),
-            ("truncated", out.truncated.len()),
-            ("label", out.label.len()),
-            ("task_changed", out.task_changed.len()),
-            ("stepped", out.stepped.len()),
-            ("episode_return", out.episode_return.len()),
-            ("episode_length", out.episode_length.len()),
-            ("success", out.success.len()),
-        ] {
-            check_len(name, len, n)?;
-        }
-        match &out.final_obs {
-            Some(f) => self.check_obs(
-                f,
-                &[
-                    "final_grid",
-                    "final_transitions",
-                    "final_accepting",
-                    "final_n_states",
-                ],
-            )?,
-            None if mode == AutoresetMode::SameStep => {
-                return Err(Error::invalid(
-                    "final_obs",
-                    "same-step autoreset needs buffers for the final observations",
-                ))
+    /// Actions: 0 up, 1 down, 2 left, 3 right. In [`AutoresetMode::NextStep`] an env whose
+    /// episode ended in the previous step is reset instead (its action ignored, reward 0,
+    /// `stepped` false); in [`AutoresetMode::SameStep`] an env whose episode ends is reset at
+    /// once, its final observation written to `out.final_obs`.
+    fn step(&mut self, actions: &[i64], mode: AutoresetMode, out: Out<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        check_actions(actions, n, None, N_ACTIONS, "0 up, 1 down, 2 left, 3 right")?;
+        out.check(n, &d, mode == AutoresetMode::SameStep)?;
+        for (c, chunk) in self.chunks.iter().enumerate() {
+            for (j, st) in chunk.status.iter().enumerate() {
+                st.check_step(c * CHUNK + j, mode)?;
             }
-            None => {}
         }
         let ctx = Ctx {
             cfg: &self.cfg,
             geo: &self.geo,
-            dims: self.dims(),
+            dims: d,
         };
-        let par = self.par();
-        for_chunks(&mut self.chunks, 0, out, &ctx.dims, par, &|c, first, o| {
-            c.step(&actions[first..first + c.len()], mode, &ctx, o);
-        });
-        Ok(())
+        self.chunks
+            .run(out, &|o: Out<'_>, k| o.split_at(k, &d), &|c, first, o| {
+                c.step(&actions[first..first + c.len()], mode, &ctx, o);
+                Ok(())
+            })
     }
+}
 
+impl LetterVec {
     fn env(&self, i: usize) -> (&Chunk, usize) {
-        assert!(i < self.n, "env {i} is outside 0..{}", self.n);
-        (&self.chunks[i / CHUNK], i % CHUNK)
+        self.chunks.locate(i)
     }
 
     /// The map of env `i`: `G²` cells, row-major, each the letter on it or −1.
@@ -1268,15 +991,14 @@ impl LetterVec {
     /// # Errors
     /// [`Error::Invalid`] if the DFA does not fit the task capacity or alphabet, or `i >= N`.
     pub fn set_task(&mut self, i: usize, dfa: &Dfa) -> Result<()> {
-        if i >= self.n {
-            return Err(Error::invalid(
-                "index",
-                format!("{i} is outside 0..{}", self.n),
-            ));
+        let n = self.num_envs();
+        if i >= n {
+            return Err(Error::invalid("index", format!("{i} is outside 0..{n}")));
         }
         check_fits(dfa, self.cfg.max_states, self.cfg.n_letters)?;
         let dfa = dfa.minimize();
-        self.chunks[i / CHUNK].tasks.set_canonical(i % CHUNK, &dfa);
+        let (chunk, j) = self.chunks.locate_mut(i);
+        chunk.tasks.set_canonical(j, &dfa);
         Ok(())
     }
 }
@@ -1287,7 +1009,7 @@ mod tests {
 
     fn env(n: usize) -> (LetterVec, Buffers) {
         let v = LetterVec::new(LetterConfig::default(), n, 0).unwrap();
-        let b = v.dims().buffers(n);
+        let b = Buffers::new(n, &v.dims());
         (v, b)
     }
 
@@ -1309,7 +1031,7 @@ mod tests {
     fn maps_are_valid_with_the_right_counts() {
         let (mut v, mut b) = env(300);
         v.cfg.fixed_map = false;
-        v.reset(Seeds::All(5), None, b.obs()).unwrap();
+        v.reset(None, Seeds::All(5), b.obs.view()).unwrap();
         for i in 0..300 {
             let cells = v.cells(i);
             assert!(is_valid_map(7, cells));
@@ -1386,58 +1108,58 @@ mod tests {
     #[test]
     fn fixed_map_depends_on_the_seed_only() {
         let (mut v, mut b) = env(3);
-        v.reset(Seeds::All(9), None, b.obs()).unwrap();
+        v.reset(None, Seeds::All(9), b.obs.view()).unwrap();
         let m0 = v.cells(0).to_vec();
         assert_eq!(v.cells(2), &m0[..]);
         for _ in 0..200 {
-            v.step(&[1, 3, 0], AutoresetMode::NextStep, b.step())
+            v.step(&[1, 3, 0], AutoresetMode::NextStep, b.out())
                 .unwrap();
         }
         assert_eq!(v.cells(1), &m0[..]);
-        v.reset(Seeds::All(10), None, b.obs()).unwrap();
+        v.reset(None, Seeds::All(10), b.obs.view()).unwrap();
         assert_ne!(v.cells(0), &m0[..]);
     }
 
     #[test]
     fn bad_actions_change_nothing() {
         let (mut v, mut b) = env(2);
-        v.reset(Seeds::All(1), None, b.obs()).unwrap();
+        v.reset(None, Seeds::All(1), b.obs.view()).unwrap();
         let before = (v.agent(0), v.elapsed(0));
-        assert!(v.step(&[0, 4], AutoresetMode::NextStep, b.step()).is_err());
-        assert!(v.step(&[-1, 0], AutoresetMode::NextStep, b.step()).is_err());
-        assert!(v.step(&[0], AutoresetMode::NextStep, b.step()).is_err());
+        assert!(v.step(&[0, 4], AutoresetMode::NextStep, b.out()).is_err());
+        assert!(v.step(&[-1, 0], AutoresetMode::NextStep, b.out()).is_err());
+        assert!(v.step(&[0], AutoresetMode::NextStep, b.out()).is_err());
         assert_eq!((v.agent(0), v.elapsed(0)), before);
     }
 
     #[test]
     fn observation_is_agent_centred() {
         let (mut v, mut b) = env(1);
-        v.reset(Seeds::All(3), None, b.obs()).unwrap();
+        v.reset(None, Seeds::All(3), b.obs.view()).unwrap();
         let d = v.dims();
         for a in [1, 1, 3, 0, 2, 2, 2, 1] {
-            v.step(&[a], AutoresetMode::Disabled, b.step()).unwrap();
+            v.step(&[a], AutoresetMode::Disabled, b.out()).unwrap();
             let (ar, ac) = v.agent(0);
             let cells = v.cells(0);
             for r in 0..7 {
                 for c in 0..7 {
                     let (vr, vc) = ((r + 7 + 3 - ar) % 7, (c + 7 + 3 - ac) % 7);
                     for l in 0..12 {
-                        let on = b.grid[l * 49 + vr * 7 + vc] == 1;
+                        let on = b.obs.grid[l * 49 + vr * 7 + vc] == 1;
                         assert_eq!(on, cells[r * 7 + c] == l as i8);
                     }
                 }
             }
-            let agent = &b.grid[12 * 49..13 * 49];
+            let agent = &b.obs.grid[12 * 49..13 * 49];
             assert_eq!(agent.iter().map(|&x| u32::from(x)).sum::<u32>(), 1);
             assert_eq!(agent[3 * 7 + 3], 1);
-            assert_eq!(d.grid(), b.grid.len());
+            assert_eq!(d.grid(), b.obs.grid.len());
         }
     }
 
     #[test]
     fn time_limit_truncates_the_75th_step() {
         let (mut v, mut b) = env(1);
-        v.reset(Seeds::All(2), None, b.obs()).unwrap();
+        v.reset(None, Seeds::All(2), b.obs.view()).unwrap();
         // An undecided task no single label can finish: letter 0 moves on, then letter 11
         // accepts. Re-armed before every step, only the clock can end the episode.
         let mut t = vec![0u32; 36];
@@ -1448,12 +1170,22 @@ mod tests {
         }
         t[12 + 11] = 2;
         let task = Dfa::new(12, t, vec![false, false, true], 0).unwrap();
-        for k in 1..=80u32 {
+        for k in 1..=75u32 {
             v.set_task(0, &task).unwrap(); // re-arm each step, so only the clock ends it
-            v.step(&[k as i64 % 4], AutoresetMode::Disabled, b.step())
+            v.step(&[k as i64 % 4], AutoresetMode::Disabled, b.out())
                 .unwrap();
-            assert_eq!(b.truncated[0], k >= 75, "step {k}");
+            assert_eq!(b.step.truncated[0], k == 75, "step {k}");
             assert_eq!(v.elapsed(0), k);
         }
+        // The episode is over: without autoreset, the env must be reset first.
+        let err = v.step(&[0], AutoresetMode::Disabled, b.out()).unwrap_err();
+        assert_eq!(
+            err,
+            Error::ResetNeeded {
+                env: 0,
+                ended: true
+            }
+        );
+        assert_eq!(v.elapsed(0), 75);
     }
 }

@@ -1,21 +1,41 @@
-//! Vectorised environments: the conventions every environment of the crate follows.
+//! Vectorised environments: the contract every environment family of the crate follows.
 //!
 //! # Overview
-//! Each environment family (letterworld, buttons-and-rooms, the bisimulation game) has a
-//! `VecEnv`-style struct stepping `N` copies in one call. They share these rules:
+//! Each family — [`letter`] (LetterWorld), [`buttons`] (buttons-and-rooms) and [`bisim`] (the
+//! bisimulation game) — is a struct stepping `N` copies in one call and implementing
+//! [`VecEnv`]:
 //!
-//! - **Buffers.** `step`/`reset` write into caller-owned slices whose shapes come from the env's
-//!   observation spec; nothing is allocated per step. Rows are env-major: env `i` owns the `i`-th
-//!   row of every buffer.
-//! - **Seeding.** `reset` with a seed gives env `i` the generator
-//!   [`rng::stream`](crate::rng::stream)`(seed, i)`; later episodes of env `i` keep drawing from
-//!   it. Rollouts therefore depend on `(seed, i)` only — not on `N`, on chunking, or on threads.
-//! - **Autoreset.** [`AutoresetMode`] follows Gymnasium 1.x's three modes.
-//! - **Tasks.** Current DFA tasks live in a [`DfaBatch`](crate::dfa::batch::DfaBatch) in canonical
-//!   form and are progressed by one label per step; the task observation is a copy of the row.
+//! - **Buffers** ([`buffers`]): `reset` writes an `ObsMut`, `step` a [`StepOut`] of `ObsMut` +
+//!   `StepMut` (+ final observations); every family declares its buffers with the same names
+//!   (`ObsMut`/`ObsBuffers`, `StepMut`/`StepBuffers`) and writes **every element** of every
+//!   buffer it is given (final observations: the rows of ended envs), so buffers may start
+//!   uninitialised. Rows are env-major: env `i` owns row `i`. Nothing is allocated per step.
+//! - **Seeding** ([`Seeds`]): env `i`'s stream index is `first_index + i`; a reset with seed `s`
+//!   gives it [`rng::stream`](crate::rng::stream)`(s, first_index + i)`, and its later episodes
+//!   keep drawing from it. Rollouts therefore depend on the seed, the env's index and the
+//!   actions only — not on `N`, on chunking, or on threads.
+//! - **Parallelism** ([`driver`]): envs live in chunks of [`driver::CHUNK`]; batches of
+//!   [`driver::PAR_MIN_ENVS`] envs or more are stepped on rayon's threads.
+//! - **Episodes**: an env must be reset before its first step, and (without autoreset) after
+//!   its episode ended; stepping it otherwise is [`Error::ResetNeeded`](crate::Error), with
+//!   nothing changed. [`AutoresetMode`] follows Gymnasium 1.x's three modes.
+//! - **Step outputs** common to all families: `reward`, `terminated`, `truncated`, `label` (the
+//!   token read, −1 for none), `task_changed`, `stepped` (false on a next-step reset),
+//!   `success` (the episode ended in this step with its task accepted) and the episode's
+//!   `episode_return` / `episode_length` so far (including this step; 0 on a reset step).
+//! - **Tasks**: current DFA tasks live in a [`DfaBatch`](crate::dfa::batch::DfaBatch) in
+//!   canonical form and are progressed by one label per step; the task observation is a copy
+//!   of the row.
 
+pub mod buffers;
 pub mod buttons;
+pub mod driver;
 pub mod letter;
+
+pub use buffers::StepOut;
+
+use crate::error::{Error, Result};
+use crate::rng::{self, Rng};
 
 /// When a vector env resets an env whose episode ended (Gymnasium's `AutoresetMode`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,6 +66,198 @@ impl AutoresetMode {
             )),
         }
     }
+}
+
+/// How a `reset` reseeds the envs it resets.
+#[derive(Clone, Copy, Debug)]
+pub enum Seeds<'a> {
+    /// Keep drawing from each env's generator.
+    Keep,
+    /// Every reset env `i` gets [`rng::stream`]`(seed, first_index + i)`.
+    All(u64),
+    /// One entry per env: env `i` gets `stream(s, first_index + i)` for `Some(s)`, or keeps
+    /// its generator for `None`.
+    PerEnv(&'a [Option<u64>]),
+}
+
+impl Seeds<'_> {
+    /// Checks a per-env list against `n` envs.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `seed` for a list of another length.
+    pub fn check(&self, n: usize) -> Result<()> {
+        match self {
+            Seeds::PerEnv(s) => crate::error::check_len("seed", s.len(), n),
+            _ => Ok(()),
+        }
+    }
+
+    /// The user seed env `i` is reset with, if any.
+    #[must_use]
+    pub fn seed_of(&self, i: usize) -> Option<u64> {
+        match self {
+            Seeds::Keep => None,
+            Seeds::All(s) => Some(*s),
+            Seeds::PerEnv(s) => s[i],
+        }
+    }
+
+    /// The new generator of env `i` (stream index `index`), or `None` to keep its own.
+    #[must_use]
+    pub fn stream(&self, i: usize, index: u64) -> Option<Rng> {
+        self.seed_of(i).map(|s| rng::stream(s, index))
+    }
+}
+
+/// Where an env is in its episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Status {
+    /// Never reset.
+    #[default]
+    Fresh,
+    /// In an episode.
+    Running,
+    /// Its last step ended the episode and it has not been reset since.
+    Ended,
+}
+
+impl Status {
+    /// Whether env `env` in this status may be stepped under `mode`.
+    ///
+    /// # Errors
+    /// [`Error::ResetNeeded`] for a fresh env, or an ended one without next-step autoreset.
+    pub fn check_step(self, env: usize, mode: AutoresetMode) -> Result<()> {
+        match (self, mode) {
+            (Status::Fresh, _) => Err(Error::ResetNeeded { env, ended: false }),
+            (Status::Ended, AutoresetMode::Disabled | AutoresetMode::SameStep) => {
+                Err(Error::ResetNeeded { env, ended: true })
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// A time limit of this many steps means none: a step counter saturates there (after more than
+/// four billion steps), so the limit is never reached in practice.
+pub const NO_TIME_LIMIT: u32 = u32::MAX;
+
+/// The largest number of envs of one vector env. Memory grows linearly with it (about 1 kB of
+/// state per LetterWorld env, more with several agents), so this keeps a mistyped size from
+/// exhausting memory.
+pub const MAX_ENVS: usize = 1 << 20;
+
+/// Checks `num_envs` against `1..=MAX_ENVS`, and that stream indices `first_index + i` fit.
+///
+/// # Errors
+/// [`Error::Invalid`] naming `num_envs` or `first_index`.
+pub fn check_num_envs(num_envs: usize, first_index: u64) -> Result<()> {
+    if !(1..=MAX_ENVS).contains(&num_envs) {
+        return Err(Error::invalid(
+            "num_envs",
+            format!("must be in 1..={MAX_ENVS}, got {num_envs}"),
+        ));
+    }
+    if first_index.checked_add(num_envs as u64).is_none() {
+        return Err(Error::invalid(
+            "first_index",
+            format!("first_index + num_envs must fit in 64 bits, got first_index = {first_index}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Checks a reset mask: one entry per env, and no never-reset env left out (its row would show
+/// no episode); `status(i)` is env `i`'s status.
+///
+/// # Errors
+/// [`Error::Invalid`] naming `reset_mask`.
+pub fn check_mask(mask: Option<&[bool]>, n: usize, status: impl Fn(usize) -> Status) -> Result<()> {
+    let Some(m) = mask else {
+        return Ok(());
+    };
+    crate::error::check_len("reset_mask", m.len(), n)?;
+    match (0..n).find(|&i| !m[i] && status(i) == Status::Fresh) {
+        None => Ok(()),
+        Some(i) => Err(Error::invalid(
+            "reset_mask",
+            format!("env {i} has never been reset; the first reset must include every env"),
+        )),
+    }
+}
+
+/// Checks that `actions` has one entry per env (`agents: None`) or one per env and agent
+/// (`Some(A)`), each in `0..n_actions`; `what` names the actions in the message.
+///
+/// # Errors
+/// [`Error::Invalid`] naming `actions`.
+pub fn check_actions(
+    actions: &[i64],
+    n: usize,
+    agents: Option<usize>,
+    n_actions: usize,
+    what: &str,
+) -> Result<()> {
+    let per_env = agents.unwrap_or(1);
+    crate::error::check_len("actions", actions.len(), n * per_env)?;
+    match actions
+        .iter()
+        .position(|&a| !(0..n_actions as i64).contains(&a))
+    {
+        None => Ok(()),
+        Some(k) => {
+            let at = match agents {
+                None => format!("env {k}"),
+                Some(a) => format!("env {}, agent {}", k / a, k % a),
+            };
+            Err(Error::invalid(
+                "actions",
+                format!(
+                    "action {} of {at} is outside 0..{n_actions} ({what})",
+                    actions[k]
+                ),
+            ))
+        }
+    }
+}
+
+/// `N` copies of an environment stepped in one call: the contract of the [module](self).
+pub trait VecEnv {
+    /// Per-env buffer sizes.
+    type Dims: Copy + Send + Sync;
+    /// Borrowed observation buffers.
+    type Obs<'a>: buffers::Rows<'a, Dims = Self::Dims>;
+    /// Borrowed step-output buffers.
+    type Step<'a>: buffers::Rows<'a, Dims = Self::Dims>;
+
+    /// Number of envs `N`.
+    fn num_envs(&self) -> usize;
+
+    /// Per-env buffer sizes.
+    fn dims(&self) -> Self::Dims;
+
+    /// The shape of one env's actions (`[]` for one action, `[A]` for one per agent).
+    fn action_shape(&self) -> Vec<usize>;
+
+    /// Resets the envs selected by `mask` (all if `None`), reseeding them per `seeds`, and
+    /// writes **every** env's current observation into `out` (envs not reset show their
+    /// current state).
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] for a buffer, mask or seed list of the wrong length, or a mask that
+    /// leaves a never-reset env out; nothing changes then.
+    fn reset(&mut self, mask: Option<&[bool]>, seeds: Seeds<'_>, out: Self::Obs<'_>) -> Result<()>;
+
+    /// Steps every env with its actions under `mode` and writes every output.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] for an invalid action or a buffer of the wrong length, and
+    /// [`Error::ResetNeeded`] for an env that must be reset first; nothing changes then.
+    fn step(
+        &mut self,
+        actions: &[i64],
+        mode: AutoresetMode,
+        out: StepOut<Self::Obs<'_>, Self::Step<'_>>,
+    ) -> Result<()>;
 }
 
 pub mod bisim;
