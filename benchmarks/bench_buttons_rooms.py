@@ -9,11 +9,11 @@ One env step is every agent of one world acting once. Each measurement is a loop
 steps with uniform random actions and full observations (egocentric grids and all agents'
 tasks), resetting the worlds whose episode ended:
 
-- **raw Rust**: ``ButtonsEnv.run_random``, the step + masked-reset loop inside Rust (actions
-  drawn in Rust, buffers reused) — the engine's ceiling;
-- **Python**: :class:`rad_envs.envs.buttons_rooms.ButtonsRooms` — ``step`` (fresh numpy arrays
-  every call) and ``reset_into`` for ended worlds, actions from numpy;
-- **torchrl**: :class:`rad_envs.torchrl.buttons_rooms.ButtonsRoomsEnv.step_and_maybe_reset`
+- **raw Rust**: ``ButtonsRoomsEngine.bench``, the step loop (next-step autoreset) inside Rust
+  over pre-drawn actions, buffers reused — the engine's ceiling;
+- **Python**: :class:`rad_envs.engines.ButtonsRoomsEngine` — ``step`` with next-step autoreset
+  (fresh numpy arrays every call), actions from numpy;
+- **torchrl**: :class:`rad_envs.torchrl.buttons_rooms.ButtonsRoomsTorchEnv.step_and_maybe_reset`
   (what collectors call), actions from ``torch.randint``;
 - **JAX**: dfa-gym ``TokenEnv(layout=...)`` + ``DFAWrapper`` with ACC-MARL's RAD sampler,
   ``jit(vmap(step))`` with auto-reset, compile excluded (``benchmarks/anchor/bench_buttons.py``
@@ -42,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from rad_envs.envs.buttons_rooms import ButtonsRooms  # noqa: E402
+from rad_envs.engines import ButtonsRoomsEngine  # noqa: E402
 
 ANCHOR_PY = Path("/root/.cache/rad_envs/venv-anchor/bin/python")
 
@@ -60,28 +60,26 @@ def timed(loop, seconds: float) -> float:
 
 
 def bench_rust(layout: str, n: int, seconds: float) -> float:
-    env = ButtonsRooms(n, layout, seed=0)
-    env.reset()
-    seeds = iter(range(1 << 30))
+    env = ButtonsRoomsEngine(n, layout)
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).integers(0, 5, (256, n, env.n_agents))
 
     def loop(k: int) -> int:
-        env._core.run_random(k, next(seeds))
+        for start in range(0, k, 256):
+            env.bench(actions[: min(256, k - start)])
         return k * n
 
     return timed(loop, seconds)
 
 
 def bench_python(layout: str, n: int, seconds: float) -> float:
-    env = ButtonsRooms(n, layout, seed=0)
-    env.reset()
+    env = ButtonsRoomsEngine(n, layout)
+    env.reset(seed=0)
     rng = np.random.default_rng(0)
 
     def loop(k: int) -> int:
         for _ in range(k):
-            obs, _, _, _, info = env.step(rng.integers(0, 5, (n, env.n_agents)))
-            done = info["env_terminated"] | info["env_truncated"]
-            if done.any():
-                env.reset_into(obs, done)
+            env.step(rng.integers(0, 5, (n, env.n_agents)), "next_step")
         return k * n
 
     return timed(loop, seconds)
@@ -90,11 +88,11 @@ def bench_python(layout: str, n: int, seconds: float) -> float:
 def bench_torchrl(layout: str, n: int, seconds: float, threads: int) -> float:
     import torch
 
-    from rad_envs.torchrl.buttons_rooms import ButtonsRoomsEnv
+    from rad_envs.torchrl.buttons_rooms import ButtonsRoomsTorchEnv
 
     torch.set_num_threads(threads)
 
-    env = ButtonsRoomsEnv(n, layout, seed=0)
+    env = ButtonsRoomsTorchEnv(n, layout, seed=0)
     state = {"td": env.reset()}
     gen = torch.Generator().manual_seed(0)
 

@@ -14,7 +14,7 @@ whole loop (collection, GAE, updates; evaluation excluded).
 
 Set-up, following ACC-MARL (env-specs §2.7) where a 2-core CPU allows:
 
-- env: :class:`rad_envs.torchrl.ButtonsRoomsEnv` with ACC-MARL's defaults (RAD tasks of 3–5
+- env: :class:`rad_envs.torchrl.ButtonsRoomsTorchEnv` with ACC-MARL's defaults (RAD tasks of 3–5
   states, stutter 0.9, a uniform number of agents given the trivial task), 200-step episodes,
   binary team reward, PBRS shaping with ``gamma`` 0.99 for training (none for evaluation, so
   the final reward *is* the team outcome);
@@ -72,8 +72,8 @@ from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperato
 from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 
 from rad_envs import DFA  # noqa: E402
-from rad_envs.envs.buttons_rooms import ButtonsRooms  # noqa: E402
-from rad_envs.torchrl import ButtonsRoomsEnv, EmbeddingCache, RadEmbedding  # noqa: E402
+from rad_envs.engines import ButtonsRoomsEngine  # noqa: E402
+from rad_envs.torchrl import ButtonsRoomsTorchEnv, EmbeddingCache, RadEmbedding  # noqa: E402
 from rad_envs.torchrl._update import ppo_update  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "buttons_rooms"
@@ -155,7 +155,7 @@ class Config:
 
 def reach_tasks(layout: str) -> list[DFA]:
     """One fixed task per agent: reach the token nearest to the agent's start (tests)."""
-    info = ButtonsRooms(1, layout, seed=0).static_layout()
+    info = ButtonsRoomsEngine(1, layout).static_layout()
     tasks = []
     for r, c in np.asarray(info["agents"]).tolist():
         dist = [
@@ -170,8 +170,8 @@ def reach_tasks(layout: str) -> list[DFA]:
 
 
 def env_options(config: Config, shaping: bool) -> dict[str, Any]:
-    """The ``ButtonsRooms`` options of a run's train (``shaping``) or eval env."""
-    opts: dict[str, Any] = {"max_steps": config.max_steps, "binary_reward": True}
+    """The ``ButtonsRoomsEngine`` options of a run's train (``shaping``) or eval env."""
+    opts: dict[str, Any] = {"max_episode_steps": config.max_steps, "binary_reward": True}
     opts["gamma"] = config.gamma if shaping else None
     if config.tasks == "reach":
         opts["tasks"] = reach_tasks(config.layout)
@@ -182,7 +182,7 @@ def make_env(
     config: Config, num_envs: int, seed: int, shaping: bool, cache: EmbeddingCache
 ) -> TransformedEnv:
     """The batched torchrl env with the RAD embedding of every agent's view of all tasks."""
-    base = ButtonsRoomsEnv(num_envs, config.layout, seed=seed, **env_options(config, shaping))
+    base = ButtonsRoomsTorchEnv(num_envs, config.layout, seed=seed, **env_options(config, shaping))
     return TransformedEnv(base, RadEmbedding([TASK_KEY], [EMBED_KEY], cache=cache))
 
 
@@ -673,19 +673,17 @@ def search_door_holding(
 
     out = []
     for k in range(episodes):
-        env = buttons_rooms_v0.parallel_env(
-            layout=config.layout, max_cycles=config.max_steps, **_pz_options(config)
-        )
+        env = buttons_rooms_v0.parallel_env(layout=config.layout, **env_options(config, False))
         policy = TrainedPolicy(agent, cache or agent.cache, env.possible_agents, seed + k)
         obs, _ = env.reset(seed=seed + k)
-        positions = [env.state()["positions"].copy()]
+        positions = [env.engine.state(0)["positions"].copy()]
         actions = []
         rewards: dict[str, float] = {}
         while env.agents:
             act = policy(obs)
             actions.append(act)
             obs, rewards, *_ = env.step(act)
-            positions.append(env.state()["positions"].copy())
+            positions.append(env.engine.state(0)["positions"].copy())
         pos = np.stack(positions)
         out.append(
             {
@@ -694,7 +692,7 @@ def search_door_holding(
                 "positions": pos,
                 "team_success": bool(rewards and min(rewards.values()) > 0.5),
                 "length": len(actions),
-                "events": door_holds(pos, env._env.static_layout()),
+                "events": door_holds(pos, env.engine.static_layout()),
             }
         )
         env.close()
@@ -713,12 +711,6 @@ def untrained_agent(config: Config) -> Agent:
     return agent
 
 
-def _pz_options(config: Config) -> dict[str, Any]:
-    opts = env_options(config, shaping=False)
-    opts.pop("max_steps")
-    return opts
-
-
 def best_episode(found: list[dict[str, Any]]) -> dict[str, Any]:
     """The episode to record: a team success if any, then the shortest, then the first."""
     return min(found, key=lambda e: (not e["team_success"], e["length"]))
@@ -733,16 +725,14 @@ def record_episode(config: Config, episode: dict[str, Any], path: str | os.PathL
     from rad_envs.pettingzoo import buttons_rooms_v0
     from rad_envs.rerun import record
 
-    env = buttons_rooms_v0.parallel_env(
-        layout=config.layout, max_cycles=config.max_steps, **_pz_options(config)
-    )
+    env = buttons_rooms_v0.parallel_env(layout=config.layout, **env_options(config, False))
     actions = list(episode["actions"])
     mismatches = 0
     step = 0
 
     def replay(obs: dict[str, Any]) -> dict[str, int]:
         nonlocal mismatches, step
-        if not np.array_equal(env.state()["positions"], episode["positions"][step]):
+        if not np.array_equal(env.engine.state(0)["positions"], episode["positions"][step]):
             mismatches += 1
         step += 1
         return actions[step - 1]
@@ -756,7 +746,7 @@ def record_episode(config: Config, episode: dict[str, Any], path: str | os.PathL
         path=path,
         seed=episode["seed"],
         description=(
-            f"env: {PETTINGZOO_IDS.get(config.layout, config.layout)} (max_cycles="
+            f"env: {PETTINGZOO_IDS.get(config.layout, config.layout)} (max_episode_steps="
             f"{config.max_steps}); trained IPPO policy, seed {episode['seed']}; hold the door: "
             f"agent_{ev['holder']} on button {chr(97 + ev['button'])} while agent_{ev['passer']}"
             f" enters door {ev['door']} at step {ev['step']} and leaves it into another room at "

@@ -25,8 +25,12 @@ def register_envs() -> None:
             max_episode_steps=100,
         )
     if "RadToken-v0" not in gym.registry:
-        # The time limit is the env's own (max_steps), so no TimeLimit wrapper is added.
-        gym.register(id="RadToken-v0", entry_point="rad_envs.envs.token:TokenEnv")
+        gym.register(
+            id="RadToken-v0",
+            entry_point="rad_envs.envs.token:TokenEnv",
+            vector_entry_point="rad_envs.envs.token:TokenVectorEnv",
+            max_episode_steps=100,
+        )
 
 
 #: PettingZoo ids of buttons-and-rooms: (id, layout).
@@ -50,10 +54,8 @@ def register_pettingzoo_envs() -> None:
             ("aec", "env", pettingzoo.aec_registry),
         ):
             if env_id not in registry:
+                # No max_cycles: the env's own time limit (max_episode_steps, 100) applies, and
+                # make(..., max_cycles=n) still passes PettingZoo's name for it.
                 pettingzoo.register(
-                    kind,
-                    env_id,
-                    entry_point=f"{module}:{entry}",
-                    max_cycles=100,
-                    kwargs={"layout": layout},
+                    kind, env_id, entry_point=f"{module}:{entry}", kwargs={"layout": layout}
                 )

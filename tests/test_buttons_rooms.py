@@ -5,9 +5,26 @@ import pytest
 from reference_buttons import RefEnv, RefLayout, parse
 
 from rad_envs import DFA, RADSampler, ReachSampler
-from rad_envs.envs.buttons_rooms import LAYOUTS, ButtonsRooms, layout_text, parse_layout
+from rad_envs.engines.buttons_rooms import (
+    LAYOUTS,
+    ButtonsRoomsEngine,
+    layout_text,
+    parse_layout,
+)
 
 DOWN, RIGHT, UP, LEFT, NOOP = range(5)
+
+
+def reset(env: ButtonsRoomsEngine, seed=None, mask=None) -> dict:
+    """The engine's masked reset, as the nested observation."""
+    return env.observation(env.reset(seed=seed, reset_mask=mask))
+
+
+def step(env: ButtonsRoomsEngine, actions, mode: str = "disabled"):
+    """One engine step as ``(obs, reward, terminated, truncated, outputs)``."""
+    out = env.step(actions, mode)
+    return env.observation(out), out["reward"], out["terminated"], out["truncated"], out
+
 
 # env-specs §2.2: grid, agents, n_tokens, token repeat, buttons, button repeat, walls, channels.
 ACC_MARL = {
@@ -38,7 +55,7 @@ def test_acc_marl_layouts_parse_to_the_notes(name):
     assert (info["n_tokens"], info["token_repeat"]) == (k, rep)
     assert (info["n_buttons"], info["button_repeat"], info["n_walls"]) == (b, brep, walls)
     assert int(info["walls"].sum()) == walls
-    env = ButtonsRooms(1, name, seed=0)
+    env = ButtonsRoomsEngine(1, name)
     assert env.n_channels == channels
     assert env.observation_space["grid"].shape == (channels, h, w)
 
@@ -60,7 +77,7 @@ def test_every_layout_matches_the_reference_parser(name):
     assert sorted(map(tuple, np.argwhere(info["walls"]).tolist())) == sorted(ref.walls)
     assert [[tuple(c) for c in t.tolist()] for t in info["tokens"]] == ref.tokens
     assert [[tuple(c) for c in t.tolist()] for t in info["buttons"]] == ref.buttons
-    env = ButtonsRooms(1, name, seed=0)
+    env = ButtonsRoomsEngine(1, name)
     expect = 1 + 2 + len(ref.tokens) + len(ref.agents) - 1 + 3 * len(ref.buttons)
     assert env.n_channels == expect
 
@@ -95,7 +112,7 @@ def test_named_aliases_are_the_same_maps():
 )
 def test_malformed_layouts_name_row_and_column(text, where):
     with pytest.raises(ValueError, match="layout") as e:
-        ButtonsRooms(1, text)
+        ButtonsRoomsEngine(1, text)
     assert where in str(e.value)
     with pytest.raises(ValueError):
         parse_layout(text)
@@ -103,13 +120,13 @@ def test_malformed_layouts_name_row_and_column(text, where):
 
 def test_unknown_layout_name_lists_the_names():
     with pytest.raises(ValueError, match="2rooms_2agents"):
-        ButtonsRooms(1, "3rooms")
+        ButtonsRoomsEngine(1, "3rooms")
 
 
 # -- alignment with the reference -----------------------------------------------------------
 
 
-def _ref(env: ButtonsRooms, i: int, layout: RefLayout, **kw) -> RefEnv:
+def _ref(env: ButtonsRoomsEngine, i: int, layout: RefLayout, **kw) -> RefEnv:
     st = env.state(i)
     return RefEnv(
         layout=layout,
@@ -156,23 +173,23 @@ def test_step_by_step_alignment_with_the_reference(layout, options, seed):
         "finished_mode": options.get("finished", "act"),
         "phantom": options.get("phantom_padding", False),
     }
-    env = ButtonsRooms(n, layout, max_steps=30, seed=seed, **env_kw)
+    env = ButtonsRoomsEngine(n, layout, max_episode_steps=30, **env_kw)
     if layout is None:
         h, w = env.grid_shape
         lay = RefLayout(h, w, [], [], [], [])
     else:
         lay = parse(layout_text(layout))
-    obs = env.reset()
+    obs = reset(env, seed=seed)
     refs = [_ref(env, i, lay, **ref_kw) for i in range(n)]
     _compare_obs(env, obs, refs)
     rng = np.random.default_rng(seed)
     ended = 0
     for _ in range(90):
         actions = rng.integers(0, 5, (n, env.n_agents))
-        obs, rewards, term, trunc, info = env.step(actions)
+        obs, rewards, term, trunc, info = step(env, actions)
         for i, ref in enumerate(refs):
             want = ref.step(actions[i].tolist())
-            np.testing.assert_array_equal(info["labels"][i], want["labels"])
+            np.testing.assert_array_equal(info["label"][i], want["labels"])
             np.testing.assert_allclose(rewards[i], want["rewards"], rtol=1e-6)
             np.testing.assert_array_equal(term[i], want["terminated"])
             np.testing.assert_array_equal(trunc[i], want["truncated"])
@@ -183,7 +200,7 @@ def test_step_by_step_alignment_with_the_reference(layout, options, seed):
         assert (done == env.ended()).all()
         if done.any():
             ended += int(done.sum())
-            env.reset_into(obs, done)
+            obs = reset(env, mask=done)
             for i in np.flatnonzero(done):
                 refs[i] = _ref(env, i, lay, **ref_kw)
             _compare_obs(env, obs, refs)
@@ -193,11 +210,11 @@ def test_step_by_step_alignment_with_the_reference(layout, options, seed):
 # -- micro-behaviours of the original (env-specs §2.5) ---------------------------------------
 
 
-def _micro(text: str, n_tokens: int = 2) -> ButtonsRooms:
+def _micro(text: str, n_tokens: int = 2) -> ButtonsRoomsEngine:
     info = parse_layout(text)
     task = _long_task(info["n_tokens"])
-    env = ButtonsRooms(1, text, tasks=[task] * info["n_agents"], seed=0)
-    env.reset()
+    env = ButtonsRoomsEngine(1, text, tasks=[task] * info["n_agents"])
+    reset(env, seed=0)
     return env
 
 
@@ -207,64 +224,64 @@ def _pos(env):
 
 def test_wrap_around_inside_a_layout_and_walls():
     env = _micro("[ A ][   ][ 0 ]\n[   ][   ][   ]\n[ 1 ][   ][ # ]")
-    env.step([[UP]])
+    step(env, [[UP]])
     assert _pos(env) == [(2, 0)]
-    env.step([[LEFT]])  # onto the wall at (2, 2), across the edge
+    step(env, [[LEFT]])  # onto the wall at (2, 2), across the edge
     assert _pos(env) == [(2, 0)]
 
 
 def test_swaps_and_shared_targets_block():
     env = _micro("[ A ][ B ][ 0 ]\n[ 1 ][ # ][ # ]")
-    env.step([[RIGHT, LEFT]])
+    step(env, [[RIGHT, LEFT]])
     assert _pos(env) == [(0, 0), (0, 1)]
     env = _micro("[ A ][   ][ B ]\n[ 0 ][ 1 ][ # ]")
-    env.step([[RIGHT, LEFT]])
+    step(env, [[RIGHT, LEFT]])
     assert _pos(env) == [(0, 0), (0, 2)]
 
 
 def test_followers_move_and_blocked_chains_revert():
     env = _micro("[ A ][ B ][   ][ # ]\n[ 0 ][ 1 ][ # ][ # ]")
-    env.step([[RIGHT, RIGHT]])
+    step(env, [[RIGHT, RIGHT]])
     assert _pos(env) == [(0, 1), (0, 2)]
-    env.step([[RIGHT, RIGHT]])
+    step(env, [[RIGHT, RIGHT]])
     assert _pos(env) == [(0, 1), (0, 2)]
 
 
 def test_hold_the_door():
     env = _micro("[ A ][ a ][ # ][ 0 ]\n[ B ][   ][#,a][ 1 ]\n[ # ][ # ][ # ][ # ]")
-    env.step([[RIGHT, RIGHT]])  # A presses; B reaches the cell before the door
+    step(env, [[RIGHT, RIGHT]])  # A presses; B reaches the cell before the door
     assert _pos(env) == [(0, 1), (1, 1)]
     assert env.state(0)["pressed"].tolist() == [True]
-    env.step([[NOOP, RIGHT]])  # the door opened after the last step: B enters it
+    step(env, [[NOOP, RIGHT]])  # the door opened after the last step: B enters it
     assert _pos(env)[1] == (1, 2)
-    env.step([[LEFT, NOOP]])  # A leaves the button; B in the door holds it open
+    step(env, [[LEFT, NOOP]])  # A leaves the button; B in the door holds it open
     assert env.state(0)["pressed"].tolist() == [True]
     assert not env.state(0)["blocking"][1, 2]
-    env.step([[NOOP, RIGHT]])  # B walks on; the door closes behind it
+    step(env, [[NOOP, RIGHT]])  # B walks on; the door closes behind it
     assert _pos(env)[1] == (1, 3)
     assert env.state(0)["blocking"][1, 2]
-    env.step([[NOOP, LEFT]])
+    step(env, [[NOOP, LEFT]])
     assert _pos(env)[1] == (1, 3)
 
 
 def test_doors_open_only_from_the_next_step():
     env = _micro("[ A ][ a ][ 0 ]\n[ B ][#,a][ 1 ]\n[ # ][ # ][ # ]")
-    env.step([[RIGHT, RIGHT]])  # A presses while B tries the closed door: blocked
+    step(env, [[RIGHT, RIGHT]])  # A presses while B tries the closed door: blocked
     assert _pos(env) == [(0, 1), (1, 0)]
-    env.step([[NOOP, RIGHT]])
+    step(env, [[NOOP, RIGHT]])
     assert _pos(env) == [(0, 1), (1, 1)]
 
 
 def test_2buttons_torus_wrap_is_live():
-    env = ButtonsRooms(1, "2buttons_2agents", tasks=[_long_task(10)] * 2, seed=0)
-    env.reset()
+    env = ButtonsRoomsEngine(1, "2buttons_2agents", tasks=[_long_task(10)] * 2)
+    reset(env, seed=0)
     labels = []
     for _ in range(3):
-        _, _, _, _, info = env.step([[UP, NOOP]])
-        labels.append(int(info["labels"][0, 0]))
+        _, _, _, _, info = step(env, [[UP, NOOP]])
+        labels.append(int(info["label"][0, 0]))
     assert _pos(env)[0] == (8, 0)
     assert labels == [-1, 0, 2]  # (1, 0), then token 0 at (0, 0), then token 2 at (8, 0)
-    env.step([[LEFT, NOOP]])  # column 8 is a wall in every row
+    step(env, [[LEFT, NOOP]])  # column 8 is a wall in every row
     assert _pos(env)[0] == (8, 0)
 
 
@@ -273,8 +290,8 @@ def test_2buttons_torus_wrap_is_live():
 
 def test_phantom_tokens_only_on_request():
     for phantom in (False, True):
-        env = ButtonsRooms(1, "2buttons_2agents", phantom_padding=phantom, seed=0)
-        obs = env.reset()
+        env = ButtonsRoomsEngine(1, "2buttons_2agents", phantom_padding=phantom)
+        obs = reset(env, seed=0)
         grid = obs["grid"][0, 0]  # agent A at (2, 0): absolute (8, 8) is egocentric (6, 8)
         t0 = env.channels["tokens"]
         corner = grid[t0 : t0 + 10, (8 - 2) % 9, (8 - 0) % 9]
@@ -283,8 +300,8 @@ def test_phantom_tokens_only_on_request():
 
 
 def test_egocentric_view_and_own_task_first():
-    env = ButtonsRooms(2, "4rooms_4agents", seed=3)
-    obs = env.reset()
+    env = ButtonsRoomsEngine(2, "4rooms_4agents")
+    obs = reset(env, seed=3)
     for i in range(2):
         st = env.state(i)
         for j in range(4):
@@ -303,8 +320,8 @@ def test_egocentric_view_and_own_task_first():
 
 def test_observations_are_in_the_declared_space():
     for layout, kw in CASES:
-        env = ButtonsRooms(2, layout, seed=1, **kw)
-        obs = env.reset()
+        env = ButtonsRoomsEngine(2, layout, **kw)
+        obs = reset(env, seed=1)
         space = env.observation_space
         for i in range(2):
             for j in range(env.n_agents):
@@ -316,11 +333,11 @@ def test_observations_are_in_the_declared_space():
 
 
 def test_random_maps_channels_and_distinct_cells():
-    env = ButtonsRooms(4, None, n_agents=1, seed=0)
+    env = ButtonsRoomsEngine(4, None, n_agents=1)
     assert env.n_channels == 11  # dfa-gym: (11, 7, 7) single-agent
-    assert ButtonsRooms(1, None, seed=0).n_channels == 13  # the 3-agent default
+    assert ButtonsRoomsEngine(1, None).n_channels == 13  # the 3-agent default
     for _ in range(5):
-        env.reset()
+        reset(env, seed=0)
         for i in range(4):
             st = env.state(i)
             cells = [tuple(p) for p in st["positions"].tolist()]
@@ -331,10 +348,10 @@ def test_random_maps_channels_and_distinct_cells():
 
 
 def test_fixed_map_seed_keeps_the_map():
-    env = ButtonsRooms(3, None, n_agents=2, fixed_map_seed=5, seed=0)
+    env = ButtonsRoomsEngine(3, None, n_agents=2, fixed_map_seed=5)
     first = None
     for _ in range(3):
-        env.reset()
+        reset(env, seed=0)
         for i in range(3):
             st = env.state(i)
             key = (st["positions"].tolist(), [t.tolist() for t in st["tokens"]])
@@ -348,8 +365,8 @@ def test_fixed_map_seed_keeps_the_map():
 def test_acc_marl_assignment_fraction_of_trivial_tasks():
     # A uniform number 0..n-1 of agents gets the trivial task: expected fraction (n-1)/(2n).
     for name, want in (("2rooms_2agents", 0.25), ("4rooms_4agents", 0.375)):
-        env = ButtonsRooms(400, name, seed=11)
-        obs = env.reset()
+        env = ButtonsRoomsEngine(400, name)
+        obs = reset(env, seed=11)
         own = obs["task"]["n_states"][:, :, 0]
         trivial = own == 1
         assert trivial.any(axis=1).mean() > 0.3
@@ -359,26 +376,26 @@ def test_acc_marl_assignment_fraction_of_trivial_tasks():
 
 
 def test_explicit_sampler_and_tasks():
-    env = ButtonsRooms(8, "2rooms_2agents", sampler=ReachSampler(10, max_size=3), seed=0)
-    obs = env.reset()
+    env = ButtonsRoomsEngine(8, "2rooms_2agents", sampler=ReachSampler(10, max_size=3))
+    obs = reset(env, seed=0)
     assert env.max_states == 3
     assert obs["task"]["n_states"].max() <= 3
     task = _long_task(10)
-    env = ButtonsRooms(2, "2rooms_2agents", tasks=[task, task], trivial_tasks=False, seed=0)
-    obs = env.reset()
+    env = ButtonsRoomsEngine(2, "2rooms_2agents", tasks=[task, task], trivial_tasks=False)
+    obs = reset(env, seed=0)
     assert (obs["task"]["n_states"] == 5).all()
-    env = ButtonsRooms(
+    env = ButtonsRoomsEngine(
         64, "2rooms_2agents", sampler=RADSampler(10, max_size=4), trivial_tasks=False
     )
-    assert (env.reset()["task"]["n_states"] > 1).all()
+    assert (reset(env, seed=0)["task"]["n_states"] > 1).all()
     with pytest.raises(ValueError, match="sampler"):
-        ButtonsRooms(1, "2rooms_2agents", sampler=RADSampler(n_tokens=5))
+        ButtonsRoomsEngine(1, "2rooms_2agents", sampler=RADSampler(n_tokens=5))
     with pytest.raises(ValueError, match="tasks"):
-        ButtonsRooms(1, "2rooms_2agents", tasks=[task])
+        ButtonsRoomsEngine(1, "2rooms_2agents", tasks=[task])
     with pytest.raises(ValueError, match="not both"):
-        ButtonsRooms(1, "2rooms_2agents", tasks=[task, task], sampler=RADSampler())
+        ButtonsRoomsEngine(1, "2rooms_2agents", tasks=[task, task], sampler=RADSampler())
     with pytest.raises(ValueError, match="max_states"):
-        ButtonsRooms(1, "2rooms_2agents", tasks=[task, task], max_states=3)
+        ButtonsRoomsEngine(1, "2rooms_2agents", tasks=[task, task], max_states=3)
 
 
 def test_team_reward_is_paid_when_every_task_is_accepted():
@@ -387,11 +404,13 @@ def test_team_reward_is_paid_when_every_task_is_accepted():
     reach0 = DFA([[1, 0], [1, 1]], [False, True])
     accept = DFA([[0, 0]], [True])
     for binary, gamma, want_a in ((True, None, 1.0), (False, 0.5, 1.5)):
-        env = ButtonsRooms(1, layout, tasks=[reach0, accept], binary_reward=binary, gamma=gamma)
-        env.reset(seed=0)
-        _, r, term, trunc, info = env.step([[NOOP, NOOP]])
+        env = ButtonsRoomsEngine(
+            1, layout, tasks=[reach0, accept], binary_reward=binary, gamma=gamma
+        )
+        reset(env, seed=0)
+        _, r, term, trunc, info = step(env, [[NOOP, NOOP]])
         assert r.tolist() == [[0.0, 0.0]] and term.tolist() == [[False, True]]
-        _, r, term, trunc, info = env.step([[RIGHT, NOOP]])
+        _, r, term, trunc, info = step(env, [[RIGHT, NOOP]])
         assert r.tolist() == [[want_a, 1.0]] and term.all() and not trunc.any()
         assert info["env_terminated"].tolist() == [True]
 
@@ -400,14 +419,14 @@ def test_rejection_gives_zero_or_minus_one_and_truncation():
     layout = "[ A ][ 1 ][ 0 ]\n[ B ][   ][   ]"
     avoid1 = DFA([[1, 2], [1, 1], [2, 2]], [False, True, False])  # reach 0, fail on 1
     for binary, want in ((True, 0.0), (False, -1.0)):
-        env = ButtonsRooms(
-            1, layout, tasks=[avoid1, _long_task(2)], binary_reward=binary, max_steps=3, seed=0
+        env = ButtonsRoomsEngine(
+            1, layout, tasks=[avoid1, _long_task(2)], binary_reward=binary, max_episode_steps=3
         )
-        env.reset()
-        _, r, term, trunc, _ = env.step([[RIGHT, NOOP]])  # A steps on 1: rejected
+        reset(env, seed=0)
+        _, r, term, trunc, _ = step(env, [[RIGHT, NOOP]])  # A steps on 1: rejected
         assert term.tolist() == [[True, False]] and r.tolist() == [[0.0, 0.0]]
-        env.step([[NOOP, NOOP]])
-        _, r, term, trunc, info = env.step([[NOOP, NOOP]])
+        step(env, [[NOOP, NOOP]])
+        _, r, term, trunc, info = step(env, [[NOOP, NOOP]])
         assert trunc.tolist() == [[False, True]]
         assert info["env_truncated"].tolist() == [True]
         assert r.tolist() == [[want, want]]
@@ -417,12 +436,12 @@ def test_finished_agents_act_or_stop():
     layout = "[ A ][ 0 ][   ]\n[ B ][ 1 ][   ]"
     accept = DFA([[0, 0]], [True])
     for mode, moved in (("act", True), ("stop", False)):
-        env = ButtonsRooms(1, layout, tasks=[accept, _long_task(2)], finished=mode, seed=0)
-        env.reset()
-        _, _, term, _, _ = env.step([[RIGHT, NOOP]])  # A's task was accepted at reset
+        env = ButtonsRoomsEngine(1, layout, tasks=[accept, _long_task(2)], finished=mode)
+        reset(env, seed=0)
+        _, _, term, _, _ = step(env, [[RIGHT, NOOP]])  # A's task was accepted at reset
         assert term.tolist() == [[True, False]]
         assert (_pos(env)[0] == (0, 1)) == moved
-        env.step([[DOWN, NOOP]])
+        step(env, [[DOWN, NOOP]])
         assert (_pos(env)[0] == (1, 1)) == moved
 
 
@@ -430,18 +449,19 @@ def test_finished_agents_act_or_stop():
 
 
 def _rollout(num_envs: int, seed: int, steps: int, layout="2buttons_2agents", **kw):
-    env = ButtonsRooms(num_envs, layout, max_steps=20, **kw)
+    env = ButtonsRoomsEngine(num_envs, layout, max_episode_steps=20, **kw)
     rng0, rest = np.random.default_rng(99), np.random.default_rng(num_envs)
-    obs = env.reset(seed=seed)
+    obs = reset(env, seed=seed)
     trace = [(obs["grid"][0].copy(), obs["task"]["transitions"][0].copy())]
     for _ in range(steps):
         actions = rest.integers(0, 5, (num_envs, env.n_agents))
         actions[0] = rng0.integers(0, 5, env.n_agents)
-        obs, r, term, trunc, info = env.step(actions)
+        obs, r, term, trunc, info = step(env, actions)
         trace.append((obs["grid"][0].copy(), obs["task"]["transitions"][0].copy(), r[0].copy()))
         done = env.ended()
+        assert (done == (info["env_terminated"] | info["env_truncated"])).all()
         if done.any():
-            env.reset_into(obs, done)
+            obs = reset(env, mask=done)
         if done[0]:
             trace.append((obs["grid"][0].copy(), obs["task"]["transitions"][0].copy()))
     return trace
@@ -465,11 +485,11 @@ def test_same_seed_same_rollout_whatever_the_batch_size(layout):
 
 
 def test_reset_mask_keeps_the_other_copies():
-    env = ButtonsRooms(4, "2rooms_2agents", seed=1)
-    env.reset()
-    obs, *_ = env.step(np.full((4, 2), RIGHT))
+    env = ButtonsRoomsEngine(4, "2rooms_2agents")
+    reset(env, seed=1)
+    obs, *_ = step(env, np.full((4, 2), RIGHT))
     before = env.state(2)
-    again = env.reset(mask=np.array([True, False, False, False]))
+    again = env.reset(reset_mask=np.array([True, False, False, False]))
     np.testing.assert_array_equal(again["grid"][1:], obs["grid"][1:])
     assert env.state(2)["time"] == before["time"] == 1
     assert env.state(0)["time"] == 0
@@ -479,47 +499,49 @@ def test_reset_mask_keeps_the_other_copies():
 
 
 def test_bad_actions_raise_and_leave_the_env_usable():
-    env = ButtonsRooms(2, "2rooms_2agents", seed=0)
-    env.reset()
+    env = ButtonsRoomsEngine(2, "2rooms_2agents")
+    reset(env, seed=0)
     with pytest.raises(ValueError, match="action 5 of env 1, agent 0"):
-        env.step([[0, 0], [5, 0]])
+        step(env, [[0, 0], [5, 0]])
     with pytest.raises(ValueError, match="outside 0..5"):
-        env.step([[-1, 0], [0, 0]])
+        step(env, [[-1, 0], [0, 0]])
     with pytest.raises(ValueError, match="shape"):
-        env.step([0, 0])
+        step(env, [0, 0])
     with pytest.raises(TypeError, match="integers"):
-        env.step([[0.5, 0], [0, 0]])
+        step(env, [[0.5, 0], [0, 0]])
     with pytest.raises(TypeError, match="integers"):
-        env.step([[np.nan, 0], [0, 0]])
+        step(env, [[np.nan, 0], [0, 0]])
     assert (env.state(1)["time"], env.state(0)["time"]) == (0, 0)
-    env.step([[NOOP, NOOP], [NOOP, NOOP]])
+    step(env, [[NOOP, NOOP], [NOOP, NOOP]])
     assert env.state(1)["time"] == 1
 
 
 def test_bad_constructor_options():
     with pytest.raises(ValueError, match="num_envs"):
-        ButtonsRooms(0)
+        ButtonsRoomsEngine(0)
     with pytest.raises(ValueError, match="finished"):
-        ButtonsRooms(1, finished="pause")
-    with pytest.raises(ValueError, match="max_steps"):
-        ButtonsRooms(1, max_steps=0)
+        ButtonsRoomsEngine(1, finished="pause")
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        ButtonsRoomsEngine(1, max_episode_steps=0)
     with pytest.raises(ValueError, match="grid_shape"):
-        ButtonsRooms(1, None, n_agents=40, grid_shape=(5, 5))
+        ButtonsRoomsEngine(1, None, n_agents=40, grid_shape=(5, 5))
     with pytest.raises(ValueError, match="tokens"):
-        ButtonsRooms(1, "[ A ][   ]")
+        ButtonsRoomsEngine(1, "[ A ][   ]")
     with pytest.raises(ValueError, match="seed"):
-        ButtonsRooms(1, seed=-3)
+        ButtonsRoomsEngine(1).reset(seed=-3)
     with pytest.raises(TypeError, match="layout"):
-        ButtonsRooms(1, layout=3)
+        ButtonsRoomsEngine(1, layout=3)
     with pytest.raises(ValueError, match="fixed_map_seed"):
-        ButtonsRooms(1, "2rooms_2agents", fixed_map_seed=3)
+        ButtonsRoomsEngine(1, "2rooms_2agents", fixed_map_seed=3)
     with pytest.raises(ValueError, match="reset_mask"):
-        ButtonsRooms(2).reset(mask=np.array([True]))
+        ButtonsRoomsEngine(2).reset(reset_mask=np.array([True]))
+    with pytest.raises(ValueError, match="first reset must include every env"):
+        ButtonsRoomsEngine(2).reset(reset_mask=np.array([True, False]))
 
 
 def test_render_ansi_and_rgb():
-    env = ButtonsRooms(1, "2buttons_2agents", seed=0)
-    env.reset()
+    env = ButtonsRoomsEngine(1, "2buttons_2agents")
+    reset(env, seed=0)
     text = env.render_ansi()
     assert text.splitlines()[2].startswith("[ A ]") and "#,a" in text
     img = env.render_rgb(cell=8)

@@ -106,7 +106,12 @@ def test_stop_removes_finished_agents_at_once():
     par.reset(seed=0)
     _, rew, term, trunc, infos = par.step({"agent_0": 1, "agent_1": 4})
     assert term == {"agent_0": True, "agent_1": False}
-    assert infos["agent_0"] == {"label": 0, "task_finished": True}
+    assert infos["agent_0"] == {
+        "label": 0,
+        "task_changed": True,
+        "success": False,
+        "task_finished": True,
+    }
     assert par.agents == ["agent_1"]
     obs, rew, term, trunc, infos = par.step({"agent_1": 4})
     assert list(obs) == ["agent_1"]
@@ -125,8 +130,8 @@ def test_bad_actions_are_clear_and_the_env_stays_usable():
         par.step({"agent_0": 0, "agent_1": 1.5})
     with pytest.raises(TypeError, match="dict"):
         par.step([0, 1])
-    assert par.state()["time"] == 0
+    assert par.engine.state(0)["time"] == 0
     par.step({"agent_0": np.int64(4), "agent_1": 4})
-    assert par.state()["time"] == 1
+    assert par.engine.state(0)["time"] == 1
     with pytest.raises(ValueError, match="render_mode"):
         buttons_rooms_v0.parallel_env(render_mode="video")

@@ -11,7 +11,7 @@ pytest.importorskip("pettingzoo")
 
 from _scripts import load_script  # noqa: E402
 
-from rad_envs.envs.buttons_rooms import ButtonsRooms  # noqa: E402
+from rad_envs.engines import ButtonsRoomsEngine  # noqa: E402
 
 bench = load_script("ppo_buttons_rooms")
 
@@ -80,16 +80,16 @@ def test_training_is_deterministic():
 
 def _door_walk():
     """Rooms-2, scripted: B walks onto the right-room button, A walks through the door."""
-    info = ButtonsRooms(1, "2rooms_2agents", seed=0).static_layout()
-    env = ButtonsRooms(1, "2rooms_2agents", seed=0, tasks=bench.reach_tasks("2rooms_2agents"))
+    info = ButtonsRoomsEngine(1, "2rooms_2agents").static_layout()
+    env = ButtonsRoomsEngine(1, "2rooms_2agents", tasks=bench.reach_tasks("2rooms_2agents"))
     env.reset(seed=0)
     right, noop = 1, 4
     # B (4,5) -> (4,6) -> (4,7) = button a; A (4,3) -> (4,4) = door -> (4,5), right room.
     script = [(noop, right), (noop, right), (right, noop), (right, noop)]
-    positions = [env.state()["positions"].copy()]
+    positions = [env.state(0)["positions"].copy()]
     for a, b in script:
         env.step(np.array([[a, b]]))
-        positions.append(env.state()["positions"].copy())
+        positions.append(env.state(0)["positions"].copy())
     return np.stack(positions), info, script
 
 

@@ -574,7 +574,7 @@ def test_record_token_env(tmp_path):
     record(
         "RadToken-v0", lambda obs: int(obs["grid"][0].argmax()) % 5, episodes=2, path=path, seed=8
     )
-    env = TokenEnv()
+    env = TokenEnv(max_episode_steps=100)  # RadToken-v0's limit, as `record` plays it
     rrd = Rrd(path)
     pos = rrd.per_episode("/grid/agents", "Points2D:positions")
     labels = rrd.per_episode("/state", "label")
@@ -583,16 +583,16 @@ def test_record_token_env(tmp_path):
     for k in range(2):
         obs, _ = env.reset(seed=8 if k == 0 else None)
         first = obs
-        st = env._env.state(0)
+        st = env.engine.state(0)
         cells, labs = [st["positions"][0].tolist()], []
         # Tokens are drawn per episode: class 4 + token id (no buttons), walls none.
-        img = np.array(maps[k][0], np.uint8).reshape(env._env.grid_shape)
+        img = np.array(maps[k][0], np.uint8).reshape(env.engine.grid_shape)
         for tok, where in enumerate(st["tokens"]):
             for r, c in np.asarray(where).reshape(-1, 2):
                 assert img[r, c] == 4 + tok
         while True:
             obs, _, term, trunc, info = env.step(int(obs["grid"][0].argmax()) % 5)
-            cells.append(env._env.state(0)["positions"][0].tolist())
+            cells.append(env.engine.state(0)["positions"][0].tolist())
             labs.append(info["label"])
             if term or trunc:
                 break
@@ -617,11 +617,11 @@ def test_record_pettingzoo_every_agent(tmp_path, env_id):
     obs, _ = env.reset(seed=2)
     agents = env.possible_agents
     first = {a: {k: v[0] for k, v in obs[a]["task"].items()} for a in agents}
-    cells = [env.state()["positions"].tolist()]
+    cells = [env.engine.state(0)["positions"].tolist()]
     rewards, labels = [], []
     while env.agents:
         obs, rew, _, _, infos = env.step(pz_policy({a: obs[a] for a in env.agents}))
-        cells.append(env.state()["positions"].tolist())
+        cells.append(env.engine.state(0)["positions"].tolist())
         rewards.append([rew.get(a, 0.0) for a in agents])
         labels.append([infos[a]["label"] if a in infos else -1 for a in agents])
     rrd = Rrd(path)
@@ -640,7 +640,7 @@ def test_record_pettingzoo_every_agent(tmp_path, env_id):
     texts = [v[0] for _, _, v in rrd.rows("/events", "TextLog:text")]
     assert not any("redrawn" in t for t in texts)
     # Map classes: walls and doors from the layout.
-    layout = env.unwrapped._env.static_layout()
+    layout = env.unwrapped.engine.static_layout()
     (img,) = rrd.per_episode("/grid/map", "SegmentationImage:buffer")[0][:1]
     img = np.array(img, np.uint8).reshape(layout["walls"].shape)
     doors = {tuple(c) for d in layout["doors"] for c in np.asarray(d).reshape(-1, 2).tolist()}

@@ -35,7 +35,7 @@ def test_make_and_spaces():
 
 
 def test_episodes_end_with_the_task_or_the_time_limit():
-    env = TokenEnv(max_steps=40)
+    env = TokenEnv(max_episode_steps=40)
     rng = np.random.default_rng(0)
     outcomes = set()
     for episode in range(30):
@@ -51,7 +51,8 @@ def test_episodes_end_with_the_task_or_the_time_limit():
         if trunc:
             assert steps == 40 and r == 0.0
         else:
-            assert info["n_states"] == 1 and r == float(obs["task"]["accepting"][0])
+            assert obs["task"]["n_states"] == 1 and r == float(obs["task"]["accepting"][0])
+            assert info["success"] == (r > 0)
         outcomes.add((term, r))
     assert outcomes == {(True, 1.0), (True, 0.0), (False, 0.0)}
 
@@ -79,7 +80,7 @@ def test_sampler_option_and_bad_actions():
     assert obs["task"]["transitions"].shape == (3, 10)
     with pytest.raises(ValueError, match="outside 0..5"):
         env.step(7)
-    with pytest.raises(ValueError, match="action"):
+    with pytest.raises(TypeError, match="action"):
         env.step(1.5)
     env.step(np.int64(2))
 

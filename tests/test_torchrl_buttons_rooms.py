@@ -7,8 +7,8 @@ torch = pytest.importorskip("torchrl") and pytest.importorskip("torch")
 
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
-from rad_envs.envs.buttons_rooms import ButtonsRooms  # noqa: E402
-from rad_envs.torchrl.buttons_rooms import ButtonsRoomsEnv  # noqa: E402
+from rad_envs.engines import ButtonsRoomsEngine  # noqa: E402
+from rad_envs.torchrl.buttons_rooms import ButtonsRoomsTorchEnv  # noqa: E402
 
 
 @pytest.mark.parametrize(
@@ -21,13 +21,13 @@ from rad_envs.torchrl.buttons_rooms import ButtonsRoomsEnv  # noqa: E402
 )
 @pytest.mark.parametrize("num_envs", [1, 5])
 def test_check_env_specs(layout, kw, num_envs):
-    env = ButtonsRoomsEnv(num_envs, layout, seed=0, max_steps=12, **kw)
+    env = ButtonsRoomsTorchEnv(num_envs, layout, seed=0, max_episode_steps=12, **kw)
     check_env_specs(env)
     check_env_specs(env, break_when_any_done="all")
 
 
 def test_multi_agent_keys_follow_the_tutorials():
-    env = ButtonsRoomsEnv(3, "4buttons_4agents", seed=1)
+    env = ButtonsRoomsTorchEnv(3, "4buttons_4agents", seed=1)
     assert env.action_key == ("agents", "action")
     assert env.reward_key == ("agents", "reward")
     assert set(env.done_keys) >= {"done", ("agents", "terminated")}
@@ -42,10 +42,10 @@ def test_multi_agent_keys_follow_the_tutorials():
 
 def test_matches_the_numpy_engine_through_partial_resets():
     n = 6
-    env = ButtonsRoomsEnv(n, "2rooms_2agents", seed=4, max_steps=15)
-    ref = ButtonsRooms(n, "2rooms_2agents", seed=4, max_steps=15)
+    env = ButtonsRoomsTorchEnv(n, "2rooms_2agents", seed=4, max_episode_steps=15)
+    ref = ButtonsRoomsEngine(n, "2rooms_2agents", max_episode_steps=15)
     td = env.reset()
-    obs = ref.reset()
+    obs = ref.observation(ref.reset(seed=4))
     np.testing.assert_array_equal(td["agents", "grid"].numpy(), obs["grid"])
     rng = np.random.default_rng(0)
     resets = 0
@@ -53,15 +53,18 @@ def test_matches_the_numpy_engine_through_partial_resets():
         actions = rng.integers(0, 5, (n, 2))
         td["agents", "action"] = torch.from_numpy(actions)
         td, td_next = env.step_and_maybe_reset(td)
-        obs, rew, term, trunc, info = ref.step(actions)
+        out = ref.step(actions, "disabled")
+        obs = ref.observation(out)
         np.testing.assert_array_equal(td["next", "agents", "grid"].numpy(), obs["grid"])
-        np.testing.assert_array_equal(td["next", "agents", "reward"].numpy()[..., 0], rew)
-        np.testing.assert_array_equal(td["next", "agents", "terminated"].numpy()[..., 0], term)
-        done = info["env_terminated"] | info["env_truncated"]
+        np.testing.assert_array_equal(td["next", "agents", "reward"].numpy()[..., 0], out["reward"])
+        np.testing.assert_array_equal(
+            td["next", "agents", "terminated"].numpy()[..., 0], out["terminated"]
+        )
+        done = out["env_terminated"] | out["env_truncated"]
         np.testing.assert_array_equal(td["next", "done"].numpy()[:, 0], done)
         if done.any():
             resets += int(done.sum())
-            ref.reset_into(obs, done)
+            obs = ref.observation(ref.reset(reset_mask=done))
         # Copies that were not reset carry on from the step's observation.
         np.testing.assert_array_equal(td_next["agents", "grid"].numpy(), obs["grid"])
         np.testing.assert_array_equal(
@@ -75,8 +78,8 @@ def test_matches_the_numpy_engine_through_partial_resets():
 def test_fast_maybe_reset_equals_the_generic_one_and_keeps_terminal_observations():
     from torchrl.envs import EnvBase
 
-    a = ButtonsRoomsEnv(8, "2rooms_2agents", seed=2, max_steps=6)
-    b = ButtonsRoomsEnv(8, "2rooms_2agents", seed=2, max_steps=6)
+    a = ButtonsRoomsTorchEnv(8, "2rooms_2agents", seed=2, max_episode_steps=6)
+    b = ButtonsRoomsTorchEnv(8, "2rooms_2agents", seed=2, max_episode_steps=6)
     ta, tb = a.reset(), b.reset()
     gen = torch.Generator().manual_seed(1)
     for _ in range(14):
@@ -97,7 +100,7 @@ def test_fast_maybe_reset_equals_the_generic_one_and_keeps_terminal_observations
 
 def test_set_seed_fixes_the_rollout():
     def first_tasks(seed):
-        env = ButtonsRoomsEnv(4, "2buttons_2agents")
+        env = ButtonsRoomsTorchEnv(4, "2buttons_2agents")
         env.set_seed(seed)
         return env.reset()["agents", "task", "transitions"]
 
@@ -109,7 +112,7 @@ def test_set_seed_fixes_the_rollout():
 def test_collector_runs():
     from torchrl.collectors import Collector
 
-    env = ButtonsRoomsEnv(8, "2buttons_2agents", seed=0)
+    env = ButtonsRoomsTorchEnv(8, "2buttons_2agents", seed=0)
     collector = Collector(env, None, frames_per_batch=8 * 30, total_frames=8 * 60)
     batches = [b for b in collector]
     collector.shutdown()
@@ -118,7 +121,7 @@ def test_collector_runs():
 
 
 def test_bad_actions_raise():
-    env = ButtonsRoomsEnv(2, "2rooms_2agents", seed=0)
+    env = ButtonsRoomsTorchEnv(2, "2rooms_2agents", seed=0)
     td = env.reset()
     td["agents", "action"] = torch.full((2, 2), 7)
     with pytest.raises(ValueError, match="outside 0..5"):
@@ -135,7 +138,7 @@ def test_partial_reset_rows_are_valid_under_the_embedding_transform():
 
     from rad_envs.torchrl import RadEmbedding
 
-    base = ButtonsRoomsEnv(6, "2rooms_2agents", seed=4, max_steps=3)
+    base = ButtonsRoomsTorchEnv(6, "2rooms_2agents", seed=4, max_episode_steps=3)
     env = TransformedEnv(base, RadEmbedding([("agents", "task")], [("agents", "task_embedding")]))
     td = env.rollout(12, break_when_any_done=False)
     assert td["next", "agents", "task_embedding"].shape == (6, 12, 2, 2, 32)

@@ -8,6 +8,7 @@ seeding, masked resets, autoreset modes, caller-owned buffers and pickling.
 
 from rad_envs.engines._engine import Engine, entropy_seed
 from rad_envs.engines.bisim import BisimEngine
+from rad_envs.engines.buttons_rooms import ButtonsRoomsEngine
 from rad_envs.engines.letter import LetterEngine
 
-__all__ = ["BisimEngine", "Engine", "LetterEngine", "entropy_seed"]
+__all__ = ["BisimEngine", "ButtonsRoomsEngine", "Engine", "LetterEngine", "entropy_seed"]

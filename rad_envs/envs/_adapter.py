@@ -72,6 +72,9 @@ class EngineEnv(gym.Env):
 
     #: The action names, for error messages.
     action_names: tuple[str, ...] = ()
+    #: The shape of the engine's actions for its one env (``(1, 1)`` for one agent of a
+    #: multi-agent engine).
+    engine_action_shape: tuple[int, ...] = (1,)
 
     def __init__(self, engine: Engine, render_mode: str | None = None) -> None:
         check_render_mode(render_mode, self.metadata["render_modes"])
@@ -95,7 +98,7 @@ class EngineEnv(gym.Env):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """Takes one action; returns ``(obs, reward, terminated, truncated, info)``."""
         a = check_action(action, int(self.action_space.n), self.action_names)
-        out = self.engine.step(np.array([a], np.int64), "disabled")
+        out = self.engine.step(np.full(self.engine_action_shape, a, np.int64), "disabled")
         info = {
             "label": int(out["label"].flat[0]),
             "task_changed": bool(out["task_changed"].flat[0]),
@@ -160,6 +163,10 @@ class EngineVectorEnv(VectorEnv):
         """``[N]`` values of a per-env output (single-agent families override for ``[N, 1]``)."""
         return out[key]
 
+    def _engine_actions(self, actions: Any) -> Any:
+        """The engine's actions for ``actions`` (one agent of a multi-agent engine overrides)."""
+        return actions
+
     def reset(
         self, *, seed: Any = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
@@ -188,7 +195,7 @@ class EngineVectorEnv(VectorEnv):
             gymnasium.error.ResetNeeded: Before the first reset, or (``DISABLED``) for an env
                 whose episode ended and was not reset.
         """
-        return self._pack(self.engine.step(actions, self._mode))
+        return self._pack(self.engine.step(self._engine_actions(actions), self._mode))
 
     def make_buffers(self) -> dict[str, np.ndarray]:
         """Caller-owned output arrays for :meth:`step_into`."""
@@ -198,7 +205,7 @@ class EngineVectorEnv(VectorEnv):
         self, actions: Any, buffers: dict[str, np.ndarray]
     ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Like :meth:`step`, writing into ``buffers`` (from :meth:`make_buffers`)."""
-        self.engine.step_into(actions, buffers, self._mode)
+        self.engine.step_into(self._engine_actions(actions), buffers, self._mode)
         return self._pack(buffers)
 
     def _pack(self, out: dict[str, np.ndarray]):

@@ -1,21 +1,44 @@
 """``RadToken-v0``: the single-agent token world of AC-RL (dfa-gym ``TokenEnv(n_agents=1)`` +
-``DFAWrapper``) on the buttons-and-rooms engine.
+``DFAWrapper``) on the buttons-and-rooms engine: the single env and the native vector env.
 """  # noqa: D205
 
 from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
 
-from rad_envs.envs.buttons_rooms import ButtonsRooms
+from rad_envs.engines.buttons_rooms import ACTIONS, ButtonsRoomsEngine
+from rad_envs.envs._adapter import EngineEnv, EngineVectorEnv
 from rad_envs.samplers import Sampler
 from rad_envs.spaces import task_space
 
 
-class TokenEnv(gym.Env):
+def _engine(num_envs: int, first_index: int = 0, **options: Any) -> ButtonsRoomsEngine:
+    return ButtonsRoomsEngine(num_envs, None, n_agents=1, first_index=first_index, **options)
+
+
+def _single_agent(obs: dict[str, Any]) -> dict[str, Any]:
+    """The one agent's observation in a batched ``[N, 1, ...]`` buttons-and-rooms one."""
+    return {
+        "grid": obs["grid"][:, 0],
+        "task": {k: v[:, 0, 0] for k, v in obs["task"].items()},
+    }
+
+
+def _observation_space(engine: ButtonsRoomsEngine) -> spaces.Dict:
+    return spaces.Dict(
+        {
+            "grid": engine.observation_space["grid"],
+            "task": task_space(engine.max_states, engine.n_tokens),
+        }
+    )
+
+
+class TokenEnv(EngineEnv):
     """One agent on a random token map with a DFA task (AC-RL's environment).
 
     ## Description
@@ -23,7 +46,7 @@ class TokenEnv(gym.Env):
     cells, and the agent on distinct uniform cells, drawn afresh every episode (or once, with
     ``fixed_map_seed``, as AC-RL does with its training seed). After each move the token under
     the agent, if any, progresses the task DFA. The same Rust engine as the multi-agent
-    buttons-and-rooms worlds (:class:`rad_envs.envs.buttons_rooms.ButtonsRooms`).
+    buttons-and-rooms worlds (:class:`rad_envs.engines.ButtonsRoomsEngine`).
 
     ## Action Space
     ``Discrete(5)``:
@@ -48,14 +71,21 @@ class TokenEnv(gym.Env):
     was rejected). Tasks are RAD DFAs of up to 5 states by default (any ``sampler``).
 
     ## Termination
-    ``terminated`` when the task is accepted or rejected; ``truncated`` after ``max_steps``
-    (100) steps. ``info``: ``label`` (the token under the agent, −1 for none) and ``n_states``.
+    ``terminated`` when the task is accepted or rejected; ``truncated`` after
+    ``max_episode_steps`` steps: 100 for ``RadToken-v0`` (``gym.make``'s ``TimeLimit``; the
+    class itself has no limit unless given one, as Gymnasium's own envs).
+
+    ## Info
+    ``label`` (the token under the agent, −1 for none), ``task_changed`` and ``success`` (the
+    episode ended with the task accepted), on every step and at reset.
 
     ## Registered ids
-    ``RadToken-v0``.
+    ``RadToken-v0`` (``gym.make``; ``gym.make_vec`` builds the native :class:`TokenVectorEnv`).
     """
 
     metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}
+    action_names = ACTIONS
+    engine_action_shape = (1, 1)
 
     def __init__(
         self,
@@ -64,87 +94,101 @@ class TokenEnv(gym.Env):
         n_tokens: int = 10,
         n_token_repeat: int = 2,
         fixed_map_seed: int | None = None,
-        max_steps: int = 100,
+        max_episode_steps: int | None = None,
         sampler: Sampler | None = None,
         max_states: int | None = None,
         binary_reward: bool = True,
         wall_channels: bool = False,
         render_mode: str | None = None,
+        env_index: int = 0,
     ) -> None:
         """Builds the env; the options are described in the class docstring."""
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode: expected one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
-        self.render_mode = render_mode
-        self._env = ButtonsRooms(
+        engine = _engine(
             1,
-            None,
-            n_agents=1,
+            env_index,
             grid_shape=grid_shape,
             n_tokens=n_tokens,
             n_token_repeat=n_token_repeat,
             fixed_map_seed=fixed_map_seed,
-            max_steps=max_steps,
+            max_episode_steps=max_episode_steps,
             sampler=sampler,
             max_states=max_states,
             binary_reward=binary_reward,
             wall_channels=wall_channels,
         )
-        e = self._env
-        self.observation_space = spaces.Dict(
-            {
-                "grid": e.observation_space["grid"],
-                "task": task_space(e.max_states, e.n_tokens),
-            }
-        )
-        self.action_space = spaces.Discrete(5)
-        self._actions = np.zeros((1, 1), np.int64)
+        super().__init__(engine, render_mode)
+        self.observation_space = _observation_space(engine)
 
-    @staticmethod
-    def _single(obs: dict[str, Any]) -> dict[str, Any]:
-        task = obs["task"]
+    def _row(self, out: dict[str, np.ndarray]) -> Any:
+        obs = _single_agent(self.engine.observation(out))
+        # `[0, ...]` keeps 0-d arrays (not numpy scalars) for n_states.
         return {
-            "grid": obs["grid"][0, 0],
-            # Trailing `...` keeps 0-d arrays (not numpy scalars) for n_states.
-            "task": {k: v[0, 0, 0, ...] for k, v in task.items()},
+            "grid": obs["grid"][0],
+            "task": {k: v[0, ...] for k, v in obs["task"].items()},
         }
-
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, Any], dict[str, Any]]:
-        """Starts an episode; ``seed`` fixes it and the episodes after it."""
-        super().reset(seed=seed)
-        obs = self._single(self._env.reset(seed=seed))
-        return obs, {"label": -1, "n_states": int(obs["task"]["n_states"])}
-
-    def step(self, action: Any) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
-        """Moves the agent.
-
-        Raises:
-            ValueError: for an action outside ``0..4``; the env is unchanged.
-        """
-        if isinstance(action, bool | float) or not isinstance(action, int | np.integer):
-            a = np.asarray(action)
-            if a.shape not in ((), (1,)) or a.dtype.kind not in "iu":
-                raise ValueError(f"action: expected an int in 0..4, got {action!r}")
-            action = a.reshape(())
-        self._actions[0, 0] = int(action)
-        obs, rewards, term, trunc, info = self._env.step(self._actions)
-        out = self._single(obs)
-        return (
-            out,
-            float(rewards[0, 0]),
-            bool(term[0, 0]),
-            bool(trunc[0, 0]),
-            {"label": int(info["labels"][0, 0]), "n_states": int(out["task"]["n_states"])},
-        )
 
     def render(self) -> str | np.ndarray | None:
         """``ansi`` text or an ``rgb_array`` image of the map."""
         if self.render_mode == "rgb_array":
-            return self._env.render_rgb(0)
+            return self.engine.render_rgb(0)
         if self.render_mode == "ansi":
-            return self._env.render_ansi(0)
-        gym.logger.warn("render: no render_mode was given at construction")
+            return self.engine.render_ansi(0)
+        return None
+
+
+class TokenVectorEnv(EngineVectorEnv):
+    """``num_envs`` :class:`TokenEnv` worlds in one Rust batch: ``gym.make_vec("RadToken-v0")``.
+
+    Autoreset modes, infos and buffers follow :class:`~rad_envs.envs.EngineVectorEnv`; seeding
+    follows :class:`~rad_envs.engines.Engine` (``TokenEnv(env_index=i)`` replays env ``i``).
+
+    Args:
+        num_envs: Number of worlds.
+        autoreset_mode: ``NEXT_STEP`` (default), ``SAME_STEP`` or ``DISABLED``.
+        render_mode: ``"rgb_array"`` or ``"ansi"``; ``render()`` returns one frame per env.
+        max_episode_steps: The time limit (100, as ``RadToken-v0``; None: none).
+        **options: The other options of :class:`TokenEnv`.
+    """
+
+    metadata = {
+        "render_modes": ["rgb_array", "ansi"],
+        "render_fps": 4,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        render_mode: str | None = None,
+        max_episode_steps: int | None = 100,
+        **options: Any,
+    ) -> None:
+        options.setdefault("wall_channels", False)
+        engine = _engine(num_envs, max_episode_steps=max_episode_steps, **options)
+        # The spaces of one agent, before the base class batches them.
+        super().__init__(engine, autoreset_mode, render_mode)
+        self.single_observation_space = _observation_space(engine)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+
+    def _observation(self, out: dict[str, np.ndarray], prefix: str = "") -> Any:
+        return _single_agent(self.engine.observation(out, prefix))
+
+    def _scalar(self, out: dict[str, np.ndarray], key: str) -> np.ndarray:
+        v = out[key]
+        return v[:, 0] if v.ndim == 2 else v
+
+    def _engine_actions(self, actions: Any) -> Any:
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs,):
+            raise ValueError(f"actions: expected shape ({self.num_envs},), got {a.shape}")
+        return a[:, None]
+
+    def render(self) -> tuple[Any, ...] | None:
+        """One frame per env (see :meth:`TokenEnv.render`)."""
+        if self.render_mode == "rgb_array":
+            return tuple(self.engine.render_rgb(i) for i in range(self.num_envs))
+        if self.render_mode == "ansi":
+            return tuple(self.engine.render_ansi(i) for i in range(self.num_envs))
         return None

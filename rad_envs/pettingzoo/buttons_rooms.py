@@ -12,7 +12,7 @@ from gymnasium import logger, spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
 
-from rad_envs.envs.buttons_rooms import ButtonsRooms
+from rad_envs.engines.buttons_rooms import ACTIONS, ButtonsRoomsEngine
 
 
 class ButtonsRoomsEnv(ParallelEnv):
@@ -20,8 +20,10 @@ class ButtonsRoomsEnv(ParallelEnv):
 
     ## Description
     The ACC-MARL grid worlds of dfa-gym's ``TokenEnv`` with one DFA task per agent; every
-    option and the dynamics are those of :class:`rad_envs.envs.buttons_rooms.ButtonsRooms`
-    (``layout`` defaults to ``"2buttons_2agents"``; ``max_cycles`` is the time limit).
+    option and the dynamics are those of :class:`rad_envs.engines.ButtonsRoomsEngine`
+    (``layout`` defaults to ``"2buttons_2agents"``). The time limit is ``max_episode_steps``
+    (100), as for every rad_envs env; PettingZoo's name ``max_cycles`` is accepted too (the
+    registry passes it).
 
     ## Action Space
     ``Discrete(5)`` per agent: 0 down, 1 right, 2 up, 3 left, 4 noop.
@@ -29,8 +31,18 @@ class ButtonsRoomsEnv(ParallelEnv):
     ## Observation
     Per agent a ``Dict``: ``grid`` ``uint8 [C, H, W]`` (egocentric planes) and ``task`` (every
     agent's canonical DFA, own first: ``transitions [A, S, K]``, ``accepting [A, S]``,
-    ``n_states [A]``). ``infos[agent]`` holds ``label`` (the token under the agent, −1 for none)
-    and ``task_finished``.
+    ``n_states [A]``). ``infos[agent]`` holds ``label`` (the token under the agent, −1 for none),
+    ``task_changed`` and ``success`` (the episode ended with every task accepted), as every
+    rad_envs env, and ``task_finished``.
+
+    ## State
+    :meth:`state` is the world seen from above, for centralised critics: one flat ``int16``
+    vector in :attr:`state_space` (a ``Box``; ``int16`` because state counts reach 256). It
+    concatenates, in this order, the allocentric ``[P, H, W]`` planes (walls, walls blocking
+    now, one plane per token, one per agent in index order, then per button its pressable cells
+    and its doors: ``P = 2 + K + A + 2B``) and every agent's task in index order
+    (``transitions [A, S, K]``, ``accepting [A, S]``, ``n_states [A]``).
+    :meth:`state_layout` gives each part's offset and shape.
 
     ## Rewards
     The team reward when the episode ends: 1 to every agent if every task is accepted, else 0
@@ -62,28 +74,50 @@ class ButtonsRoomsEnv(ParallelEnv):
         self,
         layout: str | None = "2buttons_2agents",
         *,
-        max_cycles: int = 100,
+        max_episode_steps: int | None = None,
+        max_cycles: int | None = None,
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        """Builds one world; ``kwargs`` are the options of ``ButtonsRooms`` (not ``num_envs``)."""
-        if "num_envs" in kwargs or "max_steps" in kwargs:
-            raise TypeError("num_envs / max_steps: a PettingZoo env is one world; use max_cycles")
+        """Builds one world; ``kwargs`` are the options of ``ButtonsRoomsEngine`` (not
+        ``num_envs``).
+        """  # noqa: D205
+        if "num_envs" in kwargs:
+            raise TypeError("num_envs: a PettingZoo env is one world")
+        if max_cycles is not None and max_episode_steps not in (None, max_cycles):
+            raise ValueError(
+                f"max_cycles / max_episode_steps: two time limits ({max_cycles} and "
+                f"{max_episode_steps}); give one"
+            )
+        limit = max_episode_steps if max_cycles is None else max_cycles
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode: expected one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
-        self._env = ButtonsRooms(1, layout, max_steps=max_cycles, **kwargs)
-        self.max_cycles = max_cycles
+        self.engine = ButtonsRoomsEngine(
+            1, layout, max_episode_steps=100 if limit is None else limit, **kwargs
+        )
+        self.max_episode_steps = self.engine.max_episode_steps
+        self.max_cycles = self.max_episode_steps
         self.render_mode = render_mode
-        self.possible_agents = [f"agent_{i}" for i in range(self._env.n_agents)]
+        self.possible_agents = [f"agent_{i}" for i in range(self.engine.n_agents)]
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self.observation_spaces = {
-            a: copy.deepcopy(self._env.observation_space) for a in self.possible_agents
+            a: copy.deepcopy(self.engine.observation_space) for a in self.possible_agents
         }
-        self.action_spaces = {a: spaces.Discrete(5) for a in self.possible_agents}
-        self._actions = np.full((1, self._env.n_agents), 4, np.int64)
+        self.action_spaces = {a: spaces.Discrete(len(ACTIONS)) for a in self.possible_agents}
+        self._actions = np.full((1, self.engine.n_agents), ACTIONS.index("noop"), np.int64)
+        self._state_layout = self._layout_of_state()
+        size = sum(int(np.prod(shape)) for _, shape, _ in self._state_layout.values())
+        high = np.zeros(size, np.int16)
+        for offset, shape, top in self._state_layout.values():
+            high[offset : offset + int(np.prod(shape))] = top
+        low = np.zeros(size, np.int16)
+        n_states = self._state_layout["n_states"]
+        low[n_states[0] : n_states[0] + n_states[1][0]] = 1
+        self.state_space = spaces.Box(low, high, dtype=np.int16)
+        self._task: dict[str, np.ndarray] | None = None
 
     def observation_space(self, agent: str) -> spaces.Space:
         """The observation space of ``agent`` (the same object on every call)."""
@@ -108,10 +142,13 @@ class ButtonsRoomsEnv(ParallelEnv):
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, Any], dict[str, dict]]:
         """Starts an episode (``seed`` fixes it and the episodes after it)."""
-        obs = self._env.reset(seed=seed)
+        obs = self.engine.observation(self.engine.reset(seed=seed))
         self.agents = self.possible_agents[:]
-        self._obs = obs
-        infos = {a: {"label": -1, "task_finished": False} for a in self.agents}
+        self._task = obs["task"]
+        infos = {
+            a: {"label": -1, "task_changed": False, "success": False, "task_finished": False}
+            for a in self.agents
+        }
         return self._observations(obs, self.agents), infos
 
     def step(
@@ -145,11 +182,13 @@ class ButtonsRoomsEnv(ParallelEnv):
                 if x.shape != () or x.dtype.kind not in "iu":
                     raise ValueError(f"actions: {a} must be an int in 0..4, got {actions[a]!r}")
             acts[0, self._index[a]] = int(x)
-        obs, rewards, term, trunc, info = self._env.step(acts)
-        self._obs = obs
+        out = self.engine.step(acts, "disabled")
+        obs = self.engine.observation(out)
+        self._task = obs["task"]
+        rewards, term, trunc = out["reward"], out["terminated"], out["truncated"]
         live = self.agents
-        ended = bool(info["env_terminated"][0] or info["env_truncated"][0])
-        stop = self._env.finished == "stop"
+        ended = bool(out["env_terminated"][0] or out["env_truncated"][0])
+        stop = self.engine.finished == "stop"
         terminations, truncations, rews, infos = {}, {}, {}, {}
         for a in live:
             j = self._index[a]
@@ -160,7 +199,12 @@ class ButtonsRoomsEnv(ParallelEnv):
             else:
                 terminations[a] = truncations[a] = False
             rews[a] = float(rewards[0, j])
-            infos[a] = {"label": int(info["labels"][0, j]), "task_finished": done_task}
+            infos[a] = {
+                "label": int(out["label"][0, j]),
+                "task_changed": bool(out["task_changed"][0, j]),
+                "success": bool(out["success"][0]),
+                "task_finished": done_task,
+            }
         self.agents = [a for a in live if not (terminations[a] or truncations[a])]
         return self._observations(obs, live), rews, terminations, truncations, infos
 
@@ -172,8 +216,8 @@ class ButtonsRoomsEnv(ParallelEnv):
             logger.warn("render: no render_mode was given at construction")
             return None
         if self.render_mode == "rgb_array":
-            return self._env.render_rgb(0)
-        text = self._env.render_ansi(0)
+            return self.engine.render_rgb(0)
+        text = self.engine.render_ansi(0)
         if self.render_mode == "ansi":
             return text
         print(text)
@@ -182,9 +226,62 @@ class ButtonsRoomsEnv(ParallelEnv):
     def close(self) -> None:
         """Nothing to release."""
 
-    def state(self) -> dict[str, Any]:
-        """The world's state (positions, doors, tokens, time, …)."""
-        return self._env.state(0)
+    def _layout_of_state(self) -> dict[str, tuple[int, tuple[int, ...], int]]:
+        e = self.engine
+        h, w = e.grid_shape
+        a, s, k, b = e.n_agents, e.max_states, e.n_tokens, e.n_buttons
+        parts = [
+            ("planes", (2 + k + a + 2 * b, h, w), 1),
+            ("transitions", (a, s, k), s - 1),
+            ("accepting", (a, s), 1),
+            ("n_states", (a,), s),
+        ]
+        out, offset = {}, 0
+        for name, shape, top in parts:
+            out[name] = (offset, shape, top)
+            offset += int(np.prod(shape))
+        return out
+
+    def state_layout(self) -> dict[str, tuple[int, tuple[int, ...]]]:
+        """Where each part of :meth:`state` lies: ``{name: (offset, shape)}`` for ``planes``,
+        ``transitions``, ``accepting`` and ``n_states``.
+        """  # noqa: D205
+        return {name: (off, shape) for name, (off, shape, _) in self._state_layout.items()}
+
+    def state(self) -> np.ndarray:
+        """The world seen from above, as one flat ``int16`` vector (see the class docs).
+
+        Raises:
+            gymnasium.error.ResetNeeded: Before the first reset.
+        """
+        if self._task is None:
+            from gymnasium.error import ResetNeeded
+
+            raise ResetNeeded("state: call reset() first")
+        e = self.engine
+        st, lay = e.state(0), e.static_layout()
+        k, a = e.n_tokens, e.n_agents
+        planes = np.zeros(self._state_layout["planes"][1], np.uint8)
+        planes[0] = lay["walls"]
+        planes[1] = st["blocking"]
+        for t, cells in enumerate(st["tokens"]):
+            planes[2 + t][tuple(cells.T)] = 1
+        for j, (r, c) in enumerate(st["positions"]):
+            planes[2 + k + j, r, c] = 1
+        for btn, (cells, doors) in enumerate(zip(lay["buttons"], lay["doors"], strict=True)):
+            planes[2 + k + a + 2 * btn][tuple(cells.T)] = 1
+            planes[2 + k + a + 2 * btn][tuple(doors.T)] = 0
+            planes[2 + k + a + 2 * btn + 1][tuple(doors.T)] = 1
+        # Agent 0's task arrays list every agent's task in index order (its own comes first).
+        task = {name: v[0, 0] for name, v in self._task.items()}
+        return np.concatenate(
+            [
+                planes.ravel(),
+                task["transitions"].ravel(),
+                task["accepting"].ravel(),
+                task["n_states"].ravel(),
+            ]
+        ).astype(np.int16)
 
 
 def parallel_env(**kwargs: Any) -> ButtonsRoomsEnv:

@@ -252,7 +252,7 @@ class ButtonsAdapter(Adapter):
         index: int = 0,
         env_name: str = "buttons_rooms_v0",
     ) -> None:
-        from rad_envs.envs.buttons_rooms import ACTIONS
+        from rad_envs.engines.buttons_rooms import ACTIONS
 
         self._world, self._i = world, index
         self._action_names = ACTIONS
@@ -424,11 +424,11 @@ def _letter(env: Any, index: int | None) -> Adapter:
 
 
 def _token(env: Any, index: int | None) -> Adapter:
-    return ButtonsAdapter(env._env, ("agent",), env_name="RadToken-v0")
+    return ButtonsAdapter(env.engine, ("agent",), env_name="RadToken-v0", index=index or 0)
 
 
 def _buttons_rooms(env: Any, index: int | None) -> Adapter:
-    return ButtonsAdapter(env._env, tuple(env.possible_agents))
+    return ButtonsAdapter(env.engine, tuple(env.possible_agents))
 
 
 def _bisim(env: Any, index: int | None) -> Adapter:
@@ -441,6 +441,7 @@ _ADAPTERS: list[tuple[str, str, Callable[[Any, int | None], Adapter]]] = [
     ("rad_envs.envs.letter", "LetterEnv", _letter),
     ("rad_envs.envs.letter_vector", "LetterVectorEnv", _letter),
     ("rad_envs.envs.token", "TokenEnv", _token),
+    ("rad_envs.envs.token", "TokenVectorEnv", _token),
     ("rad_envs.pettingzoo.buttons_rooms", "ButtonsRoomsEnv", _buttons_rooms),
     ("rad_envs.envs.bisim", "BisimEnv", _bisim),
     ("rad_envs.envs.bisim", "BisimVectorEnv", _bisim),

@@ -10,16 +10,16 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from rad_envs.envs.buttons_rooms import ButtonsRooms
+from rad_envs.engines.buttons_rooms import ACTIONS, ButtonsRoomsEngine
 from rad_envs.torchrl._specs import spec_from_space
 
 
-class ButtonsRoomsEnv(EnvBase):
+class ButtonsRoomsTorchEnv(EnvBase):
     """``num_envs`` buttons-and-rooms worlds as one torchrl env with batch size ``[num_envs]``.
 
     ## Description
-    The ACC-MARL worlds of :class:`rad_envs.envs.buttons_rooms.ButtonsRooms` (every keyword
-    option is passed on), stepped in Rust. Keys follow torchrl's multi-agent convention (VMAS,
+    The ACC-MARL worlds of :class:`rad_envs.engines.ButtonsRoomsEngine` (every keyword option
+    is passed on), stepped in Rust. Keys follow torchrl's multi-agent convention (VMAS,
     the MAPPO/IPPO tutorials): one group ``"agents"`` with batch ``[num_envs, n_agents]``.
 
     ## Action Space
@@ -48,7 +48,7 @@ class ButtonsRoomsEnv(EnvBase):
     ``break_when_any_done=False``; collectors reset worlds only on the root ``"done"``.
 
     Examples:
-        >>> env = ButtonsRoomsEnv(num_envs=4, layout="2rooms_2agents", seed=0)
+        >>> env = ButtonsRoomsTorchEnv(num_envs=4, layout="2rooms_2agents", seed=0)
         >>> td = env.rollout(3, break_when_any_done=False)
         >>> td["next", "agents", "grid"].shape
         torch.Size([4, 3, 2, 17, 9, 9])
@@ -63,20 +63,22 @@ class ButtonsRoomsEnv(EnvBase):
         seed: int | None = None,
         **kwargs: Any,
     ) -> None:
-        """Builds ``num_envs`` worlds; ``kwargs`` are the options of ``ButtonsRooms``."""
-        self._env = ButtonsRooms(num_envs, layout, seed=seed, **kwargs)
+        """Builds ``num_envs`` worlds; ``kwargs`` are the options of ``ButtonsRoomsEngine``."""
+        self._engine = ButtonsRoomsEngine(num_envs, layout, **kwargs)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        n, a = num_envs, self._env.n_agents
+        n, a = num_envs, self._engine.n_agents
         self.n_agents = a
         group = (n, a)
         self.full_observation_spec = Composite(
-            agents=spec_from_space(self._env.observation_space, group, self.device),
+            agents=spec_from_space(self._engine.observation_space, group, self.device),
             shape=(n,),
             device=self.device,
         )
         self.full_action_spec = Composite(
             agents=Composite(
-                action=Categorical(5, shape=group, dtype=torch.int64, device=self.device),
+                action=Categorical(
+                    len(ACTIONS), shape=group, dtype=torch.int64, device=self.device
+                ),
                 shape=group,
                 device=self.device,
             ),
@@ -106,10 +108,12 @@ class ButtonsRoomsEnv(EnvBase):
             device=self.device,
         )
 
+        self._pending_seed = seed
+
     @property
-    def engine(self) -> ButtonsRooms:
+    def engine(self) -> ButtonsRoomsEngine:
         """The numpy engine (for state inspection and rendering)."""
-        return self._env
+        return self._engine
 
     def _td(
         self, obs: dict[str, Any], agents: dict[str, torch.Tensor], root: dict[str, torch.Tensor]
@@ -124,13 +128,14 @@ class ButtonsRoomsEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get(("agents", "action")).cpu().numpy()
-        obs, rewards, term, trunc, info = self._env.step(actions)
-        env_term = torch.from_numpy(info["env_terminated"]).unsqueeze(-1)
-        env_trunc = torch.from_numpy(info["env_truncated"]).unsqueeze(-1)
-        term_t = torch.from_numpy(term).unsqueeze(-1)
-        trunc_t = torch.from_numpy(trunc).unsqueeze(-1)
+        out = self._engine.step(actions, "disabled")
+        obs = self._engine.observation(out)
+        env_term = torch.from_numpy(out["env_terminated"]).unsqueeze(-1)
+        env_trunc = torch.from_numpy(out["env_truncated"]).unsqueeze(-1)
+        term_t = torch.from_numpy(out["terminated"]).unsqueeze(-1)
+        trunc_t = torch.from_numpy(out["truncated"]).unsqueeze(-1)
         agents = {
-            "reward": torch.from_numpy(rewards).unsqueeze(-1),
+            "reward": torch.from_numpy(out["reward"]).unsqueeze(-1),
             "done": term_t | trunc_t,
             "terminated": term_t,
             "truncated": trunc_t,
@@ -142,15 +147,17 @@ class ButtonsRoomsEnv(EnvBase):
         n, a = self.batch_size[0], self.n_agents
         root = None if tensordict is None else tensordict.get("_reset", None)
         nested = None if tensordict is None else tensordict.get(("agents", "_reset"), None)
+        seed, self._pending_seed = self._pending_seed, None
         if root is not None:
             # Every row is a valid observation (the worlds not reset report their current one):
             # torchrl keeps the other rows of its input, but transforms see all of them.
-            obs = self._env.reset(mask=root.reshape(n).cpu().numpy())
+            mask = root.reshape(n).cpu().numpy()
         elif nested is not None:
             # Per-agent done flags alone reset nothing (a world resets as a whole).
-            obs = self._env.reset(mask=np.zeros(n, np.bool_))
+            mask = np.zeros(n, np.bool_)
         else:
-            obs = self._env.reset()
+            mask = None
+        obs = self._engine.observation(self._engine.reset(seed=seed, reset_mask=mask))
         flags = ("done", "terminated", "truncated")
         agents = {k: torch.zeros((n, a, 1), dtype=torch.bool) for k in flags}
         return self._td(obs, agents, {k: torch.zeros((n, 1), dtype=torch.bool) for k in flags})
@@ -159,23 +166,18 @@ class ButtonsRoomsEnv(EnvBase):
         """Resets the worlds whose root ``"done"`` is set, as ``EnvBase.maybe_reset`` does.
 
         Same result as the generic path (``_reset`` then a masked merge with ``torch.where``
-        over every observation), but the merge is done by the engine: the current observations
-        are copied once and only the reset worlds' rows are rewritten.
+        over every observation), without the merge: the engine's masked reset already returns
+        every world's observation (the reset worlds' new one, the others' current one).
         """
         done = tensordict.get("done", None)
         agents = tensordict.get("agents", None)
-        task = None if agents is None else agents.get("task", None)
-        if done is None or task is None or agents.get("grid", None) is None:
+        if done is None or agents is None or agents.get("grid", None) is None:
             return super().maybe_reset(tensordict)
         if not done.any():
             return tensordict
         n = self.batch_size[0]
         mask = done.reshape(n).cpu().numpy()
-        obs = {
-            "grid": agents.get("grid").cpu().numpy().copy(),
-            "task": {k: task.get(k).cpu().numpy().copy() for k in task.keys()},
-        }
-        self._env.reset_into(obs, mask)
+        obs = self._engine.observation(self._engine.reset(reset_mask=mask))
         keep = torch.from_numpy(~mask).to(self.device)
         # New containers throughout: the input's tensors may be referenced by stored rollouts.
         out = tensordict.apply(lambda x: x)
@@ -190,6 +192,5 @@ class ButtonsRoomsEnv(EnvBase):
         return out
 
     def _set_seed(self, seed: int | None) -> None:
-        if seed is None:
-            seed = int(np.random.SeedSequence().entropy % (1 << 63))
-        self._env._core.seed(int(seed))
+        # The next reset seeds every world (world i: stream i of the seed).
+        self._pending_seed = None if seed is None else int(seed) % 2**63

@@ -1,21 +1,20 @@
-//! `rad_envs._core.ButtonsEnv`: the binding of [`rad_core::env::buttons::Buttons`], plus the
-//! layout helpers. Use the façades in ``rad_envs.envs.buttons_rooms``.
+//! `rad_envs._core.ButtonsVec`: the binding of [`rad_core::env::buttons::ButtonsVec`], plus the
+//! layout helpers. Use ``rad_envs.engines.ButtonsRoomsEngine``.
+//!
+//! `reset`/`step` return dicts of fresh numpy arrays named by the core's buffer declarations;
+//! `reset_into`/`step_into` write into caller-owned arrays (see [`crate::args`]).
 
-use numpy::{
-    IntoPyArray, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray1,
-    PyReadwriteArray2, PyReadwriteArray3, PyReadwriteArray4, PyReadwriteArray5,
-    PyUntypedArrayMethods,
-};
+use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use rad_core::env::buttons::{
-    Buttons, Config, Dims, Finished, MapSpec, ObsBuffers, OwnedBuffers, StepBuffers, TaskSpec,
-};
+use rad_core::env::buttons::{ButtonsVec, Config, Finished, MapSpec, TaskSpec};
+use rad_core::env::VecEnv;
 use rad_core::grid::layout::{named_text, Layout, NAMED};
 use rad_core::grid::Geometry;
 use rad_core::rng;
 
+use crate::args;
 use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
 use crate::sampler::{seed_of, PySampler};
@@ -31,62 +30,21 @@ fn layout_of(layout: &str) -> PyResult<Layout> {
     }
 }
 
-fn mut_slice<'a, T: numpy::Element>(
-    r: Result<&'a mut [T], numpy::AsSliceError>,
-    name: &str,
-) -> PyResult<&'a mut [T]> {
-    r.map_err(|_| PyValueError::new_err(format!("{name}: must be C-contiguous")))
-}
-
-fn check_shape(name: &str, got: &[usize], want: &[usize]) -> PyResult<()> {
-    if got == want {
-        Ok(())
-    } else {
-        Err(PyValueError::new_err(format!(
-            "{name}: expected shape {want:?}, got {got:?}"
-        )))
-    }
-}
-
 /// `N` batched copies of a buttons-and-rooms world (the Rust engine of every adapter).
-#[pyclass(name = "ButtonsEnv", module = "rad_envs._core")]
-pub struct PyButtons {
-    inner: Buttons,
+#[pyclass(name = "ButtonsVec", module = "rad_envs._core")]
+pub struct PyButtonsVec {
+    inner: ButtonsVec,
+    actions: Vec<i64>,
 }
-
-impl PyButtons {
-    fn shapes(&self) -> (usize, Dims) {
-        (self.inner.num_envs(), self.inner.dims())
-    }
-
-    fn mask_of(&self, mask: Option<PyReadonlyArray1<'_, bool>>) -> PyResult<Option<Vec<bool>>> {
-        mask.map(|m| {
-            let n = self.inner.num_envs();
-            check_shape("reset_mask", m.shape(), &[n])?;
-            Ok(m.as_array().iter().copied().collect())
-        })
-        .transpose()
-    }
-
-    fn actions_of<'a>(&self, actions: &'a PyReadonlyArray2<'_, i64>) -> PyResult<&'a [i64]> {
-        let (n, d) = self.shapes();
-        check_shape("actions", actions.shape(), &[n, d.n_agents])?;
-        actions
-            .as_slice()
-            .map_err(|_| PyValueError::new_err("actions: must be C-contiguous"))
-    }
-}
-
-type Arrays<'py> = Vec<Bound<'py, PyAny>>;
 
 #[pymethods]
-impl PyButtons {
+impl PyButtonsVec {
     #[new]
     #[pyo3(signature = (
         num_envs, layout = None, *, n_agents = 3, grid_shape = (7, 7), n_tokens = 10,
-        n_token_repeat = 2, fixed_map_seed = None, max_steps = 100, sampler = None, tasks = None,
-        trivial_tasks = true, max_states = None, binary_reward = true, gamma = None,
-        finished = "act", phantom_padding = false, wall_channels = None, seed = 0
+        n_token_repeat = 2, fixed_map_seed = None, max_episode_steps = Some(100), sampler = None,
+        tasks = None, trivial_tasks = true, max_states = None, binary_reward = true, gamma = None,
+        finished = "act", phantom_padding = false, wall_channels = None, first_index = 0
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -97,7 +55,7 @@ impl PyButtons {
         n_tokens: usize,
         n_token_repeat: usize,
         fixed_map_seed: Option<i64>,
-        max_steps: i64,
+        max_episode_steps: Option<i64>,
         sampler: Option<PyRef<'_, PySampler>>,
         tasks: Option<Vec<Bound<'_, PyAny>>>,
         trivial_tasks: bool,
@@ -107,7 +65,7 @@ impl PyButtons {
         finished: &str,
         phantom_padding: bool,
         wall_channels: Option<bool>,
-        seed: i64,
+        first_index: i64,
     ) -> PyResult<Self> {
         let geometry = Geometry {
             height: grid_shape.0,
@@ -141,14 +99,6 @@ impl PyButtons {
                 }
             }
         };
-        let max_steps = u32::try_from(max_steps)
-            .ok()
-            .filter(|&m| m > 0)
-            .ok_or_else(|| {
-                PyValueError::new_err(format!(
-                    "max_steps: must be a positive int, got {max_steps}"
-                ))
-            })?;
         let mut cfg = match (&sampler, &tasks) {
             (None, None) => Config::new(map).py()?,
             (Some(s), None) => Config::with_tasks(
@@ -184,14 +134,20 @@ impl PyButtons {
         if let Some(s) = max_states {
             cfg.max_states = s;
         }
-        cfg.max_steps = max_steps;
+        cfg.max_episode_steps = args::time_limit(max_episode_steps)?;
         cfg.binary_reward = binary_reward;
         cfg.gamma = gamma;
         cfg.finished = Finished::from_name(finished).py()?;
         cfg.phantom_padding = phantom_padding;
         cfg.wall_channels = wall_channels.unwrap_or(layout.is_some());
-        let inner = Buttons::new(cfg, num_envs, seed_of(seed)?).py()?;
-        Ok(Self { inner })
+        let first = u64::try_from(first_index).map_err(|_| {
+            PyValueError::new_err(format!("first_index: must be >= 0, got {first_index}"))
+        })?;
+        let inner = ButtonsVec::new(cfg, num_envs, first).py()?;
+        Ok(Self {
+            inner,
+            actions: Vec::new(),
+        })
     }
 
     /// Number of copies.
@@ -237,10 +193,16 @@ impl PyButtons {
         self.inner.dims().max_states
     }
 
-    /// Time limit.
+    /// Episodes are truncated on this step (None: never).
     #[getter]
-    fn max_steps(&self) -> u32 {
-        self.inner.config().max_steps
+    fn max_episode_steps(&self) -> Option<u32> {
+        args::time_limit_value(self.inner.config().max_episode_steps)
+    }
+
+    /// The stream index of copy 0.
+    #[getter]
+    fn first_index(&self) -> u64 {
+        self.inner.first_index()
     }
 
     /// Whether finished agents keep acting (``"act"``) or stand still (``"stop"``).
@@ -271,166 +233,83 @@ impl PyButtons {
         Ok(d)
     }
 
-    /// Reseeds every copy: copy ``i`` draws from stream ``i`` of ``seed`` from now on.
-    fn seed(&mut self, seed: i64) -> PyResult<()> {
-        self.inner.seed(seed_of(seed)?);
-        Ok(())
-    }
-
-    /// Resets the copies of ``mask`` (all if None), after reseeding if ``seed`` is given, and
-    /// returns fresh ``(grid, transitions, accepting, n_states)``. Rows of copies that are not
-    /// reset hold their current observation if ``write_all``, else zeros.
-    #[pyo3(signature = (mask = None, seed = None, write_all = true))]
+    /// Resets the copies of ``reset_mask`` (all if None), reseeding them if ``seed`` is given
+    /// (an int, or one int or None per copy); returns every copy's observation as a dict of
+    /// fresh arrays (copies not reset report their current one).
+    #[pyo3(signature = (seed = None, reset_mask = None))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        mask: Option<PyReadonlyArray1<'py, bool>>,
-        seed: Option<i64>,
-        write_all: bool,
-    ) -> PyResult<Arrays<'py>> {
-        let mask = self.mask_of(mask)?;
-        let seed = seed.map(seed_of).transpose()?;
-        let (n, d) = self.shapes();
-        let mut b = OwnedBuffers::new(n, d);
-        let inner = &mut self.inner;
-        py.detach(|| {
-            if let Some(s) = seed {
-                inner.seed(s);
-            }
-            inner.reset(mask.as_deref(), b.obs(), write_all)
-        })
-        .py()?;
-        obs_arrays(py, b, n, d)
+        seed: Option<&Bound<'py, PyAny>>,
+        reset_mask: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        args::reset(py, &mut self.inner, seed, reset_mask, None)
     }
 
-    /// Like ``reset`` but writes into caller-owned buffers; only the rows of reset copies are
-    /// written (all rows if ``mask`` is None).
-    #[pyo3(signature = (grid, transitions, accepting, n_states, mask = None, seed = None))]
-    #[allow(clippy::too_many_arguments)]
+    /// Like ``reset``, writing into ``buffers``.
+    #[pyo3(signature = (buffers, seed = None, reset_mask = None))]
     fn reset_into<'py>(
         &mut self,
         py: Python<'py>,
-        mut grid: PyReadwriteArray5<'py, u8>,
-        mut transitions: PyReadwriteArray5<'py, u8>,
-        mut accepting: PyReadwriteArray4<'py, bool>,
-        mut n_states: PyReadwriteArray3<'py, i64>,
-        mask: Option<PyReadonlyArray1<'py, bool>>,
-        seed: Option<i64>,
+        buffers: &Bound<'py, PyDict>,
+        seed: Option<&Bound<'py, PyAny>>,
+        reset_mask: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<()> {
-        let mask = self.mask_of(mask)?;
-        let seed = seed.map(seed_of).transpose()?;
-        let (n, d) = self.shapes();
-        let (a, s, k) = (d.n_agents, d.max_states, d.n_tokens);
-        check_shape("grid", grid.shape(), &[n, a, d.channels, d.height, d.width])?;
-        check_shape("transitions", transitions.shape(), &[n, a, a, s, k])?;
-        check_shape("accepting", accepting.shape(), &[n, a, a, s])?;
-        check_shape("n_states", n_states.shape(), &[n, a, a])?;
-        let obs = ObsBuffers {
-            grid: mut_slice(grid.as_slice_mut(), "grid")?,
-            transitions: mut_slice(transitions.as_slice_mut(), "transitions")?,
-            accepting: mut_slice(accepting.as_slice_mut(), "accepting")?,
-            n_states: mut_slice(n_states.as_slice_mut(), "n_states")?,
-        };
-        let inner = &mut self.inner;
-        py.detach(|| {
-            if let Some(s) = seed {
-                inner.seed(s);
-            }
-            inner.reset(mask.as_deref(), obs, false)
-        })
-        .py()
+        args::reset(py, &mut self.inner, seed, reset_mask, Some(buffers)).map(drop)
     }
 
-    /// Steps every copy once (no reset) with ``actions`` ``int64 [N, A]`` and returns fresh
-    /// ``(grid, transitions, accepting, n_states, rewards, terminated, truncated,
-    /// env_terminated, env_truncated, labels)``.
+    /// Steps every copy with ``actions`` (integers ``[N, A]`` in 0..5); returns a dict of fresh
+    /// arrays (see ``buffers()``).
+    #[pyo3(signature = (actions, autoreset_mode = "next_step"))]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
-        actions: PyReadonlyArray2<'py, i64>,
-    ) -> PyResult<Arrays<'py>> {
-        let actions = self.actions_of(&actions)?;
-        let (n, d) = self.shapes();
-        let mut b = OwnedBuffers::new(n, d);
-        let inner = &mut self.inner;
-        py.detach(|| inner.step(actions, b.step())).py()?;
-        let a = d.n_agents;
-        let rewards = std::mem::take(&mut b.rewards);
-        let terminated = std::mem::take(&mut b.terminated);
-        let truncated = std::mem::take(&mut b.truncated);
-        let env_terminated = std::mem::take(&mut b.env_terminated);
-        let env_truncated = std::mem::take(&mut b.env_truncated);
-        let labels = std::mem::take(&mut b.labels);
-        let mut out = obs_arrays(py, b, n, d)?;
-        out.push(rewards.into_pyarray(py).reshape([n, a])?.into_any());
-        out.push(terminated.into_pyarray(py).reshape([n, a])?.into_any());
-        out.push(truncated.into_pyarray(py).reshape([n, a])?.into_any());
-        out.push(env_terminated.into_pyarray(py).into_any());
-        out.push(env_truncated.into_pyarray(py).into_any());
-        out.push(labels.into_pyarray(py).reshape([n, a])?.into_any());
-        Ok(out)
+        actions: &Bound<'py, PyAny>,
+        autoreset_mode: &str,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        args::step(
+            py,
+            &mut self.inner,
+            actions,
+            autoreset_mode,
+            None,
+            &mut self.actions,
+        )
     }
 
-    /// Like ``step`` but writes into caller-owned buffers of the same shapes.
-    #[pyo3(signature = (
-        actions, grid, transitions, accepting, n_states, rewards, terminated, truncated,
-        env_terminated, env_truncated, labels
-    ))]
-    #[allow(clippy::too_many_arguments)]
+    /// Like ``step``, writing into caller-owned ``buffers``.
+    #[pyo3(signature = (actions, buffers, autoreset_mode = "next_step"))]
     fn step_into<'py>(
         &mut self,
         py: Python<'py>,
-        actions: PyReadonlyArray2<'py, i64>,
-        mut grid: PyReadwriteArray5<'py, u8>,
-        mut transitions: PyReadwriteArray5<'py, u8>,
-        mut accepting: PyReadwriteArray4<'py, bool>,
-        mut n_states: PyReadwriteArray3<'py, i64>,
-        mut rewards: PyReadwriteArray2<'py, f32>,
-        mut terminated: PyReadwriteArray2<'py, bool>,
-        mut truncated: PyReadwriteArray2<'py, bool>,
-        mut env_terminated: PyReadwriteArray1<'py, bool>,
-        mut env_truncated: PyReadwriteArray1<'py, bool>,
-        mut labels: PyReadwriteArray2<'py, i64>,
+        actions: &Bound<'py, PyAny>,
+        buffers: &Bound<'py, PyDict>,
+        autoreset_mode: &str,
     ) -> PyResult<()> {
-        let actions = self.actions_of(&actions)?;
-        let (n, d) = self.shapes();
-        let (a, s, k) = (d.n_agents, d.max_states, d.n_tokens);
-        check_shape("grid", grid.shape(), &[n, a, d.channels, d.height, d.width])?;
-        check_shape("transitions", transitions.shape(), &[n, a, a, s, k])?;
-        check_shape("accepting", accepting.shape(), &[n, a, a, s])?;
-        check_shape("n_states", n_states.shape(), &[n, a, a])?;
-        for (name, shape) in [
-            ("rewards", rewards.shape()),
-            ("terminated", terminated.shape()),
-            ("truncated", truncated.shape()),
-            ("labels", labels.shape()),
-        ] {
-            check_shape(name, shape, &[n, a])?;
-        }
-        check_shape("env_terminated", env_terminated.shape(), &[n])?;
-        check_shape("env_truncated", env_truncated.shape(), &[n])?;
-        let out = StepBuffers {
-            obs: ObsBuffers {
-                grid: mut_slice(grid.as_slice_mut(), "grid")?,
-                transitions: mut_slice(transitions.as_slice_mut(), "transitions")?,
-                accepting: mut_slice(accepting.as_slice_mut(), "accepting")?,
-                n_states: mut_slice(n_states.as_slice_mut(), "n_states")?,
-            },
-            rewards: mut_slice(rewards.as_slice_mut(), "rewards")?,
-            terminated: mut_slice(terminated.as_slice_mut(), "terminated")?,
-            truncated: mut_slice(truncated.as_slice_mut(), "truncated")?,
-            env_terminated: mut_slice(env_terminated.as_slice_mut(), "env_terminated")?,
-            env_truncated: mut_slice(env_truncated.as_slice_mut(), "env_truncated")?,
-            labels: mut_slice(labels.as_slice_mut(), "labels")?,
-        };
-        let inner = &mut self.inner;
-        py.detach(|| inner.step(actions, out)).py()
+        let (inner, scratch) = (&mut self.inner, &mut self.actions);
+        args::step(py, inner, actions, autoreset_mode, Some(buffers), scratch).map(drop)
     }
 
-    /// ``bool [N]``: whether each copy's episode has ended (or it was never reset).
+    /// Every buffer: ``{name: (dtype, shape, group)}``.
+    fn buffers<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        args::layout(py, &self.inner)
+    }
+
+    /// Benchmark helper: steps once per row of ``actions`` (``int64 (T, N, A)``) in Rust.
+    #[pyo3(signature = (actions, autoreset_mode = "next_step"))]
+    fn bench(
+        &mut self,
+        py: Python<'_>,
+        actions: &Bound<'_, PyAny>,
+        autoreset_mode: &str,
+    ) -> PyResult<f64> {
+        args::bench(py, &mut self.inner, actions, autoreset_mode)
+    }
+
+    /// ``bool [N]``: whether each copy's last step ended its episode (not reset since).
     fn ended<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
         (0..self.inner.num_envs())
-            .map(|i| self.inner.ended(i))
+            .map(|i| self.inner.is_ended(i))
             .collect::<Vec<_>>()
             .into_pyarray(py)
             .into_any()
@@ -475,8 +354,8 @@ impl PyButtons {
                 .collect::<Vec<_>>()
                 .into_pyarray(py),
         )?;
-        out.set_item("time", self.inner.time(i))?;
-        out.set_item("ended", self.inner.ended(i))?;
+        out.set_item("time", self.inner.elapsed(i))?;
+        out.set_item("ended", self.inner.is_ended(i))?;
         let blocking: Vec<bool> = (0..g.cells())
             .map(|c| self.inner.blocks(i, c as u16))
             .collect();
@@ -494,7 +373,7 @@ impl PyButtons {
 
     /// Agent ``j``'s current task in copy ``i``.
     fn task(&self, i: usize, j: usize) -> PyResult<PyDfa> {
-        let (n, d) = self.shapes();
+        let (n, d) = (self.inner.num_envs(), self.inner.dims());
         if i >= n || j >= d.n_agents {
             return Err(PyValueError::new_err(format!(
                 "i, j: ({i}, {j}) is outside {n} copies x {} agents",
@@ -508,40 +387,6 @@ impl PyButtons {
     fn layout<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         layout_dict(py, self.inner.layout())
     }
-
-    /// Benchmark loop in Rust: ``steps`` batched steps of random actions with masked resets of
-    /// ended copies, into internal buffers. Returns ``(seconds, episodes_ended)``.
-    fn run_random(&mut self, py: Python<'_>, steps: usize, seed: i64) -> PyResult<(f64, u64)> {
-        let seed = seed_of(seed)?;
-        let (n, d) = self.shapes();
-        let mut b = OwnedBuffers::new(n, d);
-        let inner = &mut self.inner;
-        py.detach(|| {
-            let t = std::time::Instant::now();
-            let e = inner.run_random(steps, seed, &mut b)?;
-            Ok((t.elapsed().as_secs_f64(), e))
-        })
-        .py()
-    }
-}
-
-fn obs_arrays<'py>(py: Python<'py>, b: OwnedBuffers, n: usize, d: Dims) -> PyResult<Arrays<'py>> {
-    let (a, s, k) = (d.n_agents, d.max_states, d.n_tokens);
-    Ok(vec![
-        b.grid
-            .into_pyarray(py)
-            .reshape([n, a, d.channels, d.height, d.width])?
-            .into_any(),
-        b.transitions
-            .into_pyarray(py)
-            .reshape([n, a, a, s, k])?
-            .into_any(),
-        b.accepting
-            .into_pyarray(py)
-            .reshape([n, a, a, s])?
-            .into_any(),
-        b.n_states.into_pyarray(py).reshape([n, a, a])?.into_any(),
-    ])
 }
 
 fn layout_dict<'py>(py: Python<'py>, l: &Layout) -> PyResult<Bound<'py, PyDict>> {

@@ -26,7 +26,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sampler::PySampler>()?;
     m.add_class::<letter::PyLetterVec>()?;
     m.add_class::<bisim::PyBisimVec>()?;
-    m.add_class::<buttons::PyButtons>()?;
+    m.add_class::<buttons::PyButtonsVec>()?;
     m.add_function(wrap_pyfunction!(buttons::parse_layout, m)?)?;
     m.add_function(wrap_pyfunction!(buttons::layout_names, m)?)?;
     m.add_function(wrap_pyfunction!(buttons::layout_text, m)?)?;

@@ -4,9 +4,9 @@
 //! # Overview
 //! - [`Config`]: the map ([`MapSpec`]: a [`Layout`] or random maps), the tasks ([`TaskSpec`]),
 //!   rewards, time limit and observation options; [`Config::new`] fills the ACC-MARL defaults.
-//! - [`Buttons`]: `N` copies; [`Buttons::step`] moves every agent of every copy, progresses
-//!   every task and writes observations into caller-owned buffers ([`StepBuffers`]) without
-//!   resetting; [`Buttons::reset`] resets the copies of a mask. Nothing is allocated per step.
+//! - [`ButtonsVec`]: `N` copies, a [`VecEnv`]: `step` moves every agent of every copy,
+//!   progresses every task and writes the caller-owned buffers ([`ObsMut`], [`StepMut`]) under
+//!   an [`AutoresetMode`]; `reset` resets the copies of a mask. Nothing is allocated per step.
 //!
 //! # One step of one copy
 //! 1. Every agent moves at once under the rules of [`crate::grid::motion`] (wrap-around, walls judged by
@@ -14,8 +14,8 @@
 //! 2. `time += 1`. Each agent's label is the token under it (−1 for none); its DFA is progressed
 //!    by that label and kept canonical. An agent is *finished* once its DFA has one state
 //!    (accepted or rejected); finished agents stay finished until the copy is reset.
-//! 3. Per agent: `terminated = finished`; `truncated = time >= max_steps && !finished`. The
-//!    episode ends when every agent is finished (`env_terminated`) or at the time limit
+//! 3. Per agent: `terminated = finished`; `truncated = time >= max_episode_steps && !finished`.
+//!    The episode ends when every agent is finished (`env_terminated`) or at the time limit
 //!    (`env_truncated`, unless every agent finished in that same step).
 //! 4. Rewards: when the episode ends, every agent gets the **team reward** `min_j R(task_j)` with
 //!    `R` the binary (1 accepted, else 0) or ternary (+1 accepted, −1 rejected, else 0) reward:
@@ -50,13 +50,25 @@
 //! Not offered: dfa-gym's `collision_reward` path (its authors flag it as unfinished, bug #7; it
 //! kills colliding agents and leaves them overlapping). Collisions always just block.
 //!
+//! # Step outputs
+//! Per agent (`[N, A]`): `reward`, `terminated`, `truncated`, `label`, `task_changed`,
+//! `episode_return`; per copy (`[N]`): `env_terminated`, `env_truncated`, `stepped`,
+//! `success` (the episode ended with every task accepted) and `episode_length`. The episode of
+//! a copy, for autoreset and [`Status`], is the copy's: it ends with `env_terminated` or
+//! `env_truncated`.
+//!
 //! # Seeding
 //! Copy `i` draws its maps (random mode), task assignment and task samples from
-//! [`rng::stream`]`(seed, i)` and keeps drawing from it for later episodes (see [`crate::env`]).
+//! [`rng::stream`]`(seed, first_index + i)` and keeps drawing from it for later episodes (see
+//! [`crate::env`]).
 
 use rand::RngExt;
-use rayon::join;
 
+use super::buffers::Rows;
+use super::driver::{Chunked, CHUNK};
+use super::{
+    check_actions, check_mask, check_num_envs, AutoresetMode, Seeds, Status, StepOut, VecEnv,
+};
 use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
 use crate::dfa::sampler::{SampleScratch, Sampler};
 use crate::dfa::Dfa;
@@ -65,9 +77,6 @@ use crate::grid::layout::{check_random_map, sample_random_map, Layout};
 use crate::grid::motion::{self, MAX_AGENTS};
 use crate::grid::{action::N_ACTIONS, Cell, Geometry};
 use crate::rng::{self, Rng};
-
-/// Copies stepped per leaf of the parallel split; batches below twice this run on one thread.
-pub const PAR_LEAF: usize = 256;
 
 /// The largest static-channel cache, in bytes (larger maps draw every plane each step).
 const MAX_CACHE_BYTES: usize = 8 << 20;
@@ -155,7 +164,7 @@ pub struct Config {
     /// The map.
     pub map: MapSpec,
     /// Truncation after this many steps (dfa-gym `max_steps_in_episode`, default 100).
-    pub max_steps: u32,
+    pub max_episode_steps: u32,
     /// Task assignment.
     pub tasks: TaskSpec,
     /// State capacity `S` of the task observation.
@@ -207,7 +216,7 @@ impl Config {
         let wall_channels = matches!(map, MapSpec::Layout(_));
         Self {
             map,
-            max_steps: 100,
+            max_episode_steps: 100,
             tasks,
             max_states,
             binary_reward: true,
@@ -252,7 +261,7 @@ impl Channels {
     }
 }
 
-/// Shapes of one copy's outputs; every buffer of [`StepBuffers`] is `num_envs` times these.
+/// Shapes of one copy's outputs; every buffer is `num_envs` times these.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Dims {
     /// Agents `A`.
@@ -269,209 +278,79 @@ pub struct Dims {
     pub n_tokens: usize,
 }
 
-impl Dims {
-    fn grid(&self) -> usize {
-        self.n_agents * self.channels * self.height * self.width
-    }
-
-    fn transitions(&self) -> usize {
-        self.n_agents * self.n_agents * self.max_states * self.n_tokens
-    }
-
-    fn accepting(&self) -> usize {
-        self.n_agents * self.n_agents * self.max_states
-    }
-
-    fn n_states(&self) -> usize {
-        self.n_agents * self.n_agents
+crate::buffers! {
+    /// The observation buffers of `N` copies (see the [module docs](self)).
+    ObsMut / ObsBuffers (d: Dims) {
+        /// `[N, A, C, H, W]` egocentric planes of each agent.
+        grid: u8 = [d.n_agents, d.channels, d.height, d.width],
+        /// `[N, A, A, S, K]` every agent's task, own first.
+        transitions: u8 = [d.n_agents, d.n_agents, d.max_states, d.n_tokens],
+        /// `[N, A, A, S]` task acceptance, own first.
+        accepting: bool = [d.n_agents, d.n_agents, d.max_states],
+        /// `[N, A, A]` task state counts, own first.
+        n_states: i64 = [d.n_agents, d.n_agents],
     }
 }
 
-/// The observation buffers of a batch of copies (env-major rows).
-#[derive(Debug)]
-pub struct ObsBuffers<'a> {
-    /// `[N, A, C, H, W]`.
-    pub grid: &'a mut [u8],
-    /// `[N, A, A, S, K]`.
-    pub transitions: &'a mut [u8],
-    /// `[N, A, A, S]`.
-    pub accepting: &'a mut [bool],
-    /// `[N, A, A]`.
-    pub n_states: &'a mut [i64],
-}
-
-/// The buffers one [`Buttons::step`] writes (env-major rows).
-#[derive(Debug)]
-pub struct StepBuffers<'a> {
-    /// Observations after the step.
-    pub obs: ObsBuffers<'a>,
-    /// `[N, A]` rewards.
-    pub rewards: &'a mut [f32],
-    /// `[N, A]` per-agent termination (task finished).
-    pub terminated: &'a mut [bool],
-    /// `[N, A]` per-agent truncation (time limit, task unfinished).
-    pub truncated: &'a mut [bool],
-    /// `[N]` every task finished.
-    pub env_terminated: &'a mut [bool],
-    /// `[N]` time limit reached with some task unfinished.
-    pub env_truncated: &'a mut [bool],
-    /// `[N, A]` the token under each agent after the move (−1 for none).
-    pub labels: &'a mut [i64],
-}
-
-fn check_len(arg: &'static str, got: usize, want: usize) -> Result<()> {
-    if got == want {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            arg,
-            format!("expected {want} entries, got {got}"),
-        ))
+crate::buffers! {
+    /// The other outputs of one step of `N` copies (the contract of [`crate::env`]).
+    StepMut / StepBuffers (d: Dims) {
+        /// `[N, A]` rewards.
+        reward: f32 = [d.n_agents],
+        /// `[N, A]` per-agent termination (task finished).
+        terminated: bool = [d.n_agents],
+        /// `[N, A]` per-agent truncation (time limit, task unfinished).
+        truncated: bool = [d.n_agents],
+        /// `[N, A]` the token under each agent after the move (−1 for none, or a reset row).
+        label: i64 = [d.n_agents],
+        /// `[N, A]` whether each agent's task changed.
+        task_changed: bool = [d.n_agents],
+        /// `[N]` every task finished.
+        env_terminated: bool = [],
+        /// `[N]` time limit reached with some task unfinished.
+        env_truncated: bool = [],
+        /// `[N]` false where the copy was reset instead of stepped.
+        stepped: bool = [],
+        /// `[N]` whether the episode ended in this step with every task accepted.
+        success: bool = [],
+        /// `[N, A]` each agent's return so far, this step included.
+        episode_return: f32 = [d.n_agents],
+        /// `[N]` the episode's length so far, this step included.
+        episode_length: i64 = [],
     }
 }
 
-impl<'a> ObsBuffers<'a> {
-    fn check(&self, n: usize, d: &Dims) -> Result<()> {
-        check_len("grid", self.grid.len(), n * d.grid())?;
-        check_len("transitions", self.transitions.len(), n * d.transitions())?;
-        check_len("accepting", self.accepting.len(), n * d.accepting())?;
-        check_len("n_states", self.n_states.len(), n * d.n_states())
-    }
+/// Everything a step of [`ButtonsVec`] writes.
+pub type Out<'a> = StepOut<ObsMut<'a>, StepMut<'a>>;
 
-    fn split_at(self, envs: usize, d: &Dims) -> (ObsBuffers<'a>, ObsBuffers<'a>) {
-        let (g0, g1) = self.grid.split_at_mut(envs * d.grid());
-        let (t0, t1) = self.transitions.split_at_mut(envs * d.transitions());
-        let (a0, a1) = self.accepting.split_at_mut(envs * d.accepting());
-        let (n0, n1) = self.n_states.split_at_mut(envs * d.n_states());
-        (
-            ObsBuffers {
-                grid: g0,
-                transitions: t0,
-                accepting: a0,
-                n_states: n0,
-            },
-            ObsBuffers {
-                grid: g1,
-                transitions: t1,
-                accepting: a1,
-                n_states: n1,
-            },
-        )
-    }
+/// Owned buffers for every output (final observations included), for tests and benchmarks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Buffers {
+    /// The observation.
+    pub obs: ObsBuffers,
+    /// The step outputs.
+    pub step: StepBuffers,
+    /// The final observations of same-step autoreset.
+    pub final_obs: ObsBuffers,
 }
 
-impl<'a> StepBuffers<'a> {
-    fn check(&self, n: usize, d: &Dims) -> Result<()> {
-        self.obs.check(n, d)?;
-        let a = d.n_agents;
-        check_len("rewards", self.rewards.len(), n * a)?;
-        check_len("terminated", self.terminated.len(), n * a)?;
-        check_len("truncated", self.truncated.len(), n * a)?;
-        check_len("env_terminated", self.env_terminated.len(), n)?;
-        check_len("env_truncated", self.env_truncated.len(), n)?;
-        check_len("labels", self.labels.len(), n * a)
-    }
-
-    fn split_at(self, envs: usize, d: &Dims) -> (StepBuffers<'a>, StepBuffers<'a>) {
-        let a = d.n_agents;
-        let (o0, o1) = self.obs.split_at(envs, d);
-        let (r0, r1) = self.rewards.split_at_mut(envs * a);
-        let (te0, te1) = self.terminated.split_at_mut(envs * a);
-        let (tr0, tr1) = self.truncated.split_at_mut(envs * a);
-        let (et0, et1) = self.env_terminated.split_at_mut(envs);
-        let (eu0, eu1) = self.env_truncated.split_at_mut(envs);
-        let (l0, l1) = self.labels.split_at_mut(envs * a);
-        (
-            StepBuffers {
-                obs: o0,
-                rewards: r0,
-                terminated: te0,
-                truncated: tr0,
-                env_terminated: et0,
-                env_truncated: eu0,
-                labels: l0,
-            },
-            StepBuffers {
-                obs: o1,
-                rewards: r1,
-                terminated: te1,
-                truncated: tr1,
-                env_terminated: et1,
-                env_truncated: eu1,
-                labels: l1,
-            },
-        )
-    }
-}
-
-/// Owned buffers of the right sizes for `n` copies (for benchmarks and tests).
-#[derive(Clone, Debug)]
-pub struct OwnedBuffers {
-    /// `[N, A, C, H, W]`.
-    pub grid: Vec<u8>,
-    /// `[N, A, A, S, K]`.
-    pub transitions: Vec<u8>,
-    /// `[N, A, A, S]`.
-    pub accepting: Vec<bool>,
-    /// `[N, A, A]`.
-    pub n_states: Vec<i64>,
-    /// `[N, A]`.
-    pub rewards: Vec<f32>,
-    /// `[N, A]`.
-    pub terminated: Vec<bool>,
-    /// `[N, A]`.
-    pub truncated: Vec<bool>,
-    /// `[N]`.
-    pub env_terminated: Vec<bool>,
-    /// `[N]`.
-    pub env_truncated: Vec<bool>,
-    /// `[N, A]`.
-    pub labels: Vec<i64>,
-}
-
-impl OwnedBuffers {
-    /// Zeroed buffers for `n` copies of shape `d`.
+impl Buffers {
+    /// Zeroed buffers for `n` copies.
     #[must_use]
-    pub fn new(n: usize, d: Dims) -> Self {
+    pub fn new(n: usize, d: &Dims) -> Self {
         Self {
-            grid: vec![0; n * d.grid()],
-            transitions: vec![0; n * d.transitions()],
-            accepting: vec![false; n * d.accepting()],
-            n_states: vec![0; n * d.n_states()],
-            rewards: vec![0.0; n * d.n_agents],
-            terminated: vec![false; n * d.n_agents],
-            truncated: vec![false; n * d.n_agents],
-            env_terminated: vec![false; n],
-            env_truncated: vec![false; n],
-            labels: vec![0; n * d.n_agents],
+            obs: ObsBuffers::new(n, d),
+            step: StepBuffers::new(n, d),
+            final_obs: ObsBuffers::new(n, d),
         }
     }
 
-    /// The observation part as [`ObsBuffers`].
-    pub fn obs(&mut self) -> ObsBuffers<'_> {
-        ObsBuffers {
-            grid: &mut self.grid,
-            transitions: &mut self.transitions,
-            accepting: &mut self.accepting,
-            n_states: &mut self.n_states,
-        }
-    }
-
-    /// Everything as [`StepBuffers`].
-    pub fn step(&mut self) -> StepBuffers<'_> {
-        StepBuffers {
-            obs: ObsBuffers {
-                grid: &mut self.grid,
-                transitions: &mut self.transitions,
-                accepting: &mut self.accepting,
-                n_states: &mut self.n_states,
-            },
-            rewards: &mut self.rewards,
-            terminated: &mut self.terminated,
-            truncated: &mut self.truncated,
-            env_terminated: &mut self.env_terminated,
-            env_truncated: &mut self.env_truncated,
-            labels: &mut self.labels,
+    /// Every output, for a step.
+    pub fn out(&mut self) -> Out<'_> {
+        StepOut {
+            obs: self.obs.view(),
+            step: self.step.view(),
+            final_obs: Some(self.final_obs.view()),
         }
     }
 }
@@ -513,7 +392,9 @@ struct EnvState {
     /// Bit `i`: agent `i`'s task is finished.
     finished: u64,
     time: u32,
-    ended: bool,
+    status: Status,
+    /// Per agent, the episode's return so far.
+    ret: Vec<f32>,
     tasks: DfaBatch,
     rng: Rng,
     row_scratch: RowScratch,
@@ -525,11 +406,12 @@ struct EnvState {
     perm: Vec<Cell>,
 }
 
-/// `N` copies of a buttons-and-rooms environment (see the module docs).
+/// `N` copies of a buttons-and-rooms environment (see the [module docs](self)).
 #[derive(Debug)]
-pub struct Buttons {
+pub struct ButtonsVec {
     world: World,
-    envs: Vec<EnvState>,
+    first_index: u64,
+    chunks: Chunked<Vec<EnvState>>,
 }
 
 impl World {
@@ -563,8 +445,11 @@ impl World {
                 "the map has no tokens, so tasks have no alphabet (place tokens 0, 1, ...)",
             ));
         }
-        if cfg.max_steps == 0 {
-            return Err(Error::invalid("max_steps", "must be at least 1"));
+        if cfg.max_episode_steps == 0 {
+            return Err(Error::invalid(
+                "max_episode_steps",
+                "must be at least 1, got 0",
+            ));
         }
         if let Some(g) = cfg.gamma {
             if !g.is_finite() {
@@ -818,7 +703,7 @@ impl World {
     }
 
     /// Writes the observations of every agent of copy `e` (`obs` holds one copy).
-    fn write_obs(&self, e: &EnvState, obs: &mut ObsBuffers<'_>) {
+    fn write_obs(&self, e: &EnvState, obs: &mut ObsMut<'_>) {
         let d = &self.dims;
         let a = d.n_agents;
         let (chw, sk, s) = (
@@ -849,7 +734,7 @@ impl World {
         }
     }
 
-    fn new_env(&self, seed: u64, index: usize) -> Result<EnvState> {
+    fn new_env(&self, stream: u64) -> Result<EnvState> {
         let a = self.n_agents;
         let n_tok = self.random.map_or(0, |rep| self.n_tokens * rep);
         Ok(EnvState {
@@ -860,13 +745,14 @@ impl World {
             pressed: 0,
             finished: 0,
             time: 0,
-            ended: true,
+            status: Status::Fresh,
+            ret: vec![0.0; a],
             tasks: DfaBatch::new(Shape {
                 batch: a,
                 max_states: self.cfg.max_states,
                 n_tokens: self.n_tokens,
             })?,
-            rng: rng::stream(seed, index as u64),
+            rng: rng::stream(0, stream),
             row_scratch: RowScratch::default(),
             sample_scratch: SampleScratch::default(),
             order: (0..a).collect(),
@@ -902,7 +788,8 @@ impl World {
         }
         e.pressed = self.pressed(&e.pos);
         e.time = 0;
-        e.ended = false;
+        e.status = Status::Running;
+        e.ret.fill(0.0);
         match &self.cfg.tasks {
             TaskSpec::Sampler { sampler, trivial } => {
                 let n_trivial = if *trivial {
@@ -952,9 +839,27 @@ impl World {
         p
     }
 
-    /// One step of copy `e`; `out` holds that copy's rows.
-    fn step_env(&self, e: &mut EnvState, actions: &[i64], out: &mut StepBuffers<'_>) {
+    /// One step of copy `e` under `mode`; `out` holds that copy's rows.
+    fn step_env(&self, e: &mut EnvState, actions: &[i64], mode: AutoresetMode, out: &mut Out<'_>) {
         let a = self.n_agents;
+        let st = &mut out.step;
+        if e.status == Status::Ended {
+            // Only next-step autoreset gets here (checked): reset, ignoring the actions.
+            self.reset_env(e);
+            st.reward.fill(0.0);
+            st.terminated.fill(false);
+            st.truncated.fill(false);
+            st.label.fill(-1);
+            st.task_changed.fill(false);
+            st.env_terminated[0] = false;
+            st.env_truncated[0] = false;
+            st.stepped[0] = false;
+            st.success[0] = false;
+            st.episode_return.fill(0.0);
+            st.episode_length[0] = 0;
+            self.write_obs(e, &mut out.obs);
+            return;
+        }
         let before = e.finished;
         let stop = self.cfg.finished == Finished::Stop;
         for (i, (&x, (act, moving))) in actions
@@ -979,25 +884,25 @@ impl World {
         e.time = e.time.saturating_add(1);
         for i in 0..a {
             let label = self.token_at(e, e.pos[i]);
-            out.labels[i] = label;
+            st.label[i] = label;
+            let mut changed = false;
             if before >> i & 1 == 0 {
                 if label >= 0 {
-                    e.tasks.advance_row(i, label as usize, &mut e.row_scratch);
+                    changed = e.tasks.advance_row(i, label as usize, &mut e.row_scratch);
                 }
                 if e.tasks.n_states(i) == 1 {
                     e.finished |= 1 << i;
                 }
             }
+            st.task_changed[i] = changed;
         }
         let all = if a == 64 { u64::MAX } else { (1u64 << a) - 1 };
         let all_finished = e.finished == all;
-        let time_up = e.time >= self.cfg.max_steps;
-        let was_ended = e.ended;
-        e.ended = all_finished || time_up;
+        let time_up = e.time >= self.cfg.max_episode_steps;
+        let ended = all_finished || time_up;
         let binary = self.cfg.binary_reward;
-        // The team reward is paid once, in the step that ends the episode (not again if an
-        // ended copy is stepped on without a reset).
-        let team = if e.ended && !was_ended {
+        // The team reward is paid in the step that ends the episode.
+        let team = if ended {
             (0..a).map(|i| e.tasks.reward(i, binary)).min().unwrap_or(0) as f32
         } else {
             0.0
@@ -1011,12 +916,26 @@ impl World {
                     r += gamma * e.tasks.reward(i, binary) as f32;
                 }
             }
-            out.rewards[i] = r;
-            out.terminated[i] = bit;
-            out.truncated[i] = time_up && !bit;
+            e.ret[i] += r;
+            st.reward[i] = r;
+            st.terminated[i] = bit;
+            st.truncated[i] = time_up && !bit;
+            st.episode_return[i] = e.ret[i];
         }
-        out.env_terminated[0] = all_finished;
-        out.env_truncated[0] = time_up && !all_finished;
+        st.env_terminated[0] = all_finished;
+        st.env_truncated[0] = time_up && !all_finished;
+        st.stepped[0] = true;
+        st.success[0] = ended && team > 0.0;
+        st.episode_length[0] = i64::from(e.time);
+        if ended {
+            e.status = Status::Ended;
+            if mode == AutoresetMode::SameStep {
+                if let Some(f) = out.final_obs.as_mut() {
+                    self.write_obs(e, f);
+                }
+                self.reset_env(e);
+            }
+        }
         self.write_obs(e, &mut out.obs);
     }
 }
@@ -1028,61 +947,40 @@ fn copy_own_first<T: Copy>(rows: &[T], out: &mut [T], i: usize, len: usize) {
     out[(i + 1) * len..].copy_from_slice(&rows[(i + 1) * len..]);
 }
 
-/// Runs `op(index, copy, rows)` over every copy and its output rows, splitting the batch in
-/// halves across rayon's threads down to [`PAR_LEAF`] copies. Results do not depend on the split.
-fn par_envs<B: Send>(
+/// Runs `op(j, copy j of the chunk, its rows)` over the copies of one chunk.
+fn each_env<B>(
     envs: &mut [EnvState],
-    offset: usize,
-    buf: B,
-    split: &(impl Fn(B, usize) -> (B, B) + Sync),
-    op: &(impl Fn(usize, &mut EnvState, B) + Sync),
+    out: B,
+    split: impl Fn(B, usize) -> (B, B),
+    mut op: impl FnMut(usize, &mut EnvState, &mut B),
 ) {
-    let n = envs.len();
-    if n >= 2 * PAR_LEAF {
-        let mid = n / 2;
-        let (l, r) = envs.split_at_mut(mid);
-        let (bl, br) = split(buf, mid);
-        join(
-            || par_envs(l, offset, bl, split, op),
-            || par_envs(r, offset + mid, br, split, op),
-        );
-    } else {
-        let mut rest = buf;
-        for (j, e) in envs.iter_mut().enumerate() {
-            let (one, r) = split(rest, 1);
-            op(offset + j, e, one);
-            rest = r;
-        }
+    let mut rest = out;
+    for (j, e) in envs.iter_mut().enumerate() {
+        let (mut one, r) = split(rest, 1);
+        op(j, e, &mut one);
+        rest = r;
     }
 }
 
-impl Buttons {
-    /// `num_envs` copies seeded with `seed` (copy `i` draws from `rng::stream(seed, i)`). Call
-    /// [`Buttons::reset`] before stepping.
+impl ButtonsVec {
+    /// `num_envs` copies, copy `i` drawing from seed stream `first_index + i`. Reset them
+    /// before stepping.
     ///
     /// # Errors
-    /// [`Error::Invalid`] naming the first bad option.
-    pub fn new(cfg: Config, num_envs: usize, seed: u64) -> Result<Self> {
-        if num_envs == 0 {
-            return Err(Error::invalid("num_envs", "must be at least 1"));
-        }
+    /// [`Error::Invalid`] naming the first bad option, or a `num_envs` out of `1..=MAX_ENVS`.
+    pub fn new(cfg: Config, num_envs: usize, first_index: u64) -> Result<Self> {
+        check_num_envs(num_envs, first_index)?;
         let world = World::new(cfg)?;
-        let envs = (0..num_envs)
-            .map(|i| world.new_env(seed, i))
-            .collect::<Result<_>>()?;
-        Ok(Self { world, envs })
-    }
-
-    /// Number of copies `N`.
-    #[must_use]
-    pub fn num_envs(&self) -> usize {
-        self.envs.len()
-    }
-
-    /// Per-copy output shapes.
-    #[must_use]
-    pub fn dims(&self) -> Dims {
-        self.world.dims
+        let chunks = Chunked::new(num_envs, |first, len| {
+            (first..first + len)
+                .map(|i| world.new_env(first_index + i as u64))
+                .collect()
+        })?;
+        Ok(Self {
+            world,
+            first_index,
+            chunks,
+        })
     }
 
     /// The channel layout of the grid observation.
@@ -1098,7 +996,7 @@ impl Buttons {
     }
 
     /// The static map (for random maps: the grid and agent count, without walls, buttons or
-    /// tokens; see [`Buttons::token_cells`]).
+    /// tokens; see [`ButtonsVec::token_cells`]).
     #[must_use]
     pub fn layout(&self) -> &Layout {
         &self.world.layout
@@ -1116,121 +1014,53 @@ impl Buttons {
         self.world.cache.is_some()
     }
 
-    /// Reseeds every copy: copy `i` draws from `rng::stream(seed, i)` from now on.
-    pub fn seed(&mut self, seed: u64) {
-        for (i, e) in self.envs.iter_mut().enumerate() {
-            e.rng = rng::stream(seed, i as u64);
-        }
-    }
-
-    /// Resets the copies where `mask` is true (all if `None`) and writes their first
-    /// observations into their rows of `obs`. With `write_all`, the other copies' rows get their
-    /// current observation too; without, those rows are left as they are (callers that keep the
-    /// previous observation there, or that discard those rows, skip the work).
-    ///
-    /// # Errors
-    /// [`Error::Invalid`] for a mask or buffer of the wrong length; nothing changes then.
-    pub fn reset(
-        &mut self,
-        mask: Option<&[bool]>,
-        obs: ObsBuffers<'_>,
-        write_all: bool,
-    ) -> Result<()> {
-        let n = self.envs.len();
-        if let Some(m) = mask {
-            check_len("reset_mask", m.len(), n)?;
-        }
-        let world = &self.world;
-        let dims = world.dims;
-        obs.check(n, &dims)?;
-        par_envs(
-            &mut self.envs,
-            0,
-            obs,
-            &|b: ObsBuffers<'_>, mid| b.split_at(mid, &dims),
-            &|i, e, mut b| {
-                let reset = mask.is_none_or(|m| m[i]);
-                if reset {
-                    world.reset_env(e);
-                }
-                if reset || write_all {
-                    world.write_obs(e, &mut b);
-                }
-            },
-        );
-        Ok(())
-    }
-
-    /// Steps every copy once with `actions` (`[N, A]`, values in `0..5`) without resetting
-    /// any, and writes everything into `out`.
-    ///
-    /// A copy whose episode has ended keeps being stepped (time runs on, tasks stay finished,
-    /// the team reward is not paid again) until it is reset; callers normally reset ended copies
-    /// first ([`Buttons::ended`]).
-    ///
-    /// # Errors
-    /// [`Error::Invalid`] for an action outside `0..5` or a buffer of the wrong length; nothing
-    /// changes then.
-    pub fn step(&mut self, actions: &[i64], out: StepBuffers<'_>) -> Result<()> {
-        let n = self.envs.len();
-        let world = &self.world;
-        let dims = world.dims;
-        let a = dims.n_agents;
-        check_len("actions", actions.len(), n * a)?;
-        if let Some(k) = actions
-            .iter()
-            .position(|&x| !(0..N_ACTIONS as i64).contains(&x))
-        {
-            return Err(Error::invalid(
-                "actions",
-                format!(
-                    "action {} of env {}, agent {} is outside 0..{N_ACTIONS} \
-                     (down, right, up, left, noop)",
-                    actions[k],
-                    k / a,
-                    k % a
-                ),
-            ));
-        }
-        out.check(n, &dims)?;
-        par_envs(
-            &mut self.envs,
-            0,
-            out,
-            &|b: StepBuffers<'_>, mid| b.split_at(mid, &dims),
-            &|i, e, mut b| world.step_env(e, &actions[i * a..(i + 1) * a], &mut b),
-        );
-        Ok(())
-    }
-
-    /// Whether copy `i`'s episode has ended (or it was never reset).
+    /// The stream index of copy 0.
     #[must_use]
-    pub fn ended(&self, i: usize) -> bool {
-        self.envs[i].ended
+    pub fn first_index(&self) -> u64 {
+        self.first_index
+    }
+
+    /// Sets the batch size from which steps run on several threads (see [`Chunked`]).
+    pub fn set_par_min_envs(&mut self, n: usize) {
+        self.chunks.set_par_min_envs(n);
+    }
+
+    fn env(&self, i: usize) -> &EnvState {
+        let (c, j) = self.chunks.locate(i);
+        &c[j]
+    }
+
+    /// Whether copy `i`'s last step ended its episode (and it has not been reset since).
+    ///
+    /// # Panics
+    /// If `i >= N` (as every accessor below).
+    #[must_use]
+    pub fn is_ended(&self, i: usize) -> bool {
+        self.env(i).status == Status::Ended
     }
 
     /// The agents' cells in copy `i`.
     #[must_use]
     pub fn positions(&self, i: usize) -> &[Cell] {
-        &self.envs[i].pos
+        &self.env(i).pos
     }
 
     /// Bit `b`: button `b` of copy `i` is pressed (its doors are open).
     #[must_use]
     pub fn pressed(&self, i: usize) -> u64 {
-        self.envs[i].pressed
+        self.env(i).pressed
     }
 
     /// Bit `j`: agent `j`'s task in copy `i` is finished.
     #[must_use]
     pub fn finished(&self, i: usize) -> u64 {
-        self.envs[i].finished
+        self.env(i).finished
     }
 
     /// Steps taken in copy `i`'s episode.
     #[must_use]
-    pub fn time(&self, i: usize) -> u32 {
-        self.envs[i].time
+    pub fn elapsed(&self, i: usize) -> u32 {
+        self.env(i).time
     }
 
     /// The cells of token `k` in copy `i` (the layout's, or this episode's random map).
@@ -1238,50 +1068,125 @@ impl Buttons {
     pub fn token_cells(&self, i: usize, k: usize) -> &[Cell] {
         match self.world.random {
             None => self.world.layout.token_cells(k),
-            Some(rep) => &self.envs[i].token_cells[k * rep..(k + 1) * rep],
+            Some(rep) => &self.env(i).token_cells[k * rep..(k + 1) * rep],
         }
     }
 
     /// Agent `j`'s current task in copy `i`.
     #[must_use]
     pub fn task(&self, i: usize, j: usize) -> Dfa {
-        self.envs[i].tasks.get(j)
+        self.env(i).tasks.get(j)
     }
 
     /// Whether `cell` blocks movement in copy `i` now (a wall, or a closed door).
     #[must_use]
     pub fn blocks(&self, i: usize, cell: Cell) -> bool {
-        self.world.blocked(self.envs[i].pressed, cell)
+        self.world.blocked(self.env(i).pressed, cell)
     }
 
-    /// A benchmark loop: `steps` steps of uniform random actions (drawn from `seed`), resetting
-    /// ended copies after each step, into `bufs`. Returns the number of episodes that ended.
+    /// A benchmark loop: `steps` steps of uniform random actions (drawn from `seed`) with
+    /// next-step autoreset, into `bufs`. Returns the number of episodes that ended.
     ///
     /// # Errors
-    /// [`Error::Invalid`] if `bufs` do not fit.
-    pub fn run_random(&mut self, steps: usize, seed: u64, bufs: &mut OwnedBuffers) -> Result<u64> {
-        let n = self.envs.len();
+    /// [`Error::Invalid`] if `bufs` do not fit; [`Error::ResetNeeded`] before the first reset.
+    pub fn run_random(&mut self, steps: usize, seed: u64, bufs: &mut Buffers) -> Result<u64> {
+        let n = self.num_envs();
         let a = self.world.dims.n_agents;
         let mut rng = rng::stream(seed, u64::MAX);
         let mut actions = vec![0i64; n * a];
-        let mut mask = vec![false; n];
         let mut episodes = 0u64;
         for _ in 0..steps {
             for x in &mut actions {
                 *x = rng.random_range(0..N_ACTIONS as i64);
             }
-            self.step(&actions, bufs.step())?;
-            let mut any = false;
-            for (i, m) in mask.iter_mut().enumerate() {
-                *m = self.envs[i].ended;
-                any |= *m;
-            }
-            if any {
-                episodes += mask.iter().filter(|&&m| m).count() as u64;
-                self.reset(Some(&mask), bufs.obs(), false)?;
-            }
+            self.step(&actions, AutoresetMode::NextStep, bufs.out())?;
+            let s = &bufs.step;
+            episodes += (0..n)
+                .filter(|&i| s.env_terminated[i] || s.env_truncated[i])
+                .count() as u64;
         }
         Ok(episodes)
+    }
+}
+
+impl VecEnv for ButtonsVec {
+    type Dims = Dims;
+    type Obs<'a> = ObsMut<'a>;
+    type Step<'a> = StepMut<'a>;
+
+    fn num_envs(&self) -> usize {
+        self.chunks.num_envs()
+    }
+
+    fn dims(&self) -> Dims {
+        self.world.dims
+    }
+
+    fn action_shape(&self) -> Vec<usize> {
+        vec![self.world.n_agents]
+    }
+
+    fn reset(&mut self, mask: Option<&[bool]>, seeds: Seeds<'_>, out: ObsMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        out.check(n, &d)?;
+        check_mask(mask, n, |i| self.env(i).status)?;
+        seeds.check(n)?;
+        let (world, first_index) = (&self.world, self.first_index);
+        self.chunks.run(
+            out,
+            &|o: ObsMut<'_>, k| o.split_at(k, &d),
+            &|c, first, o| {
+                each_env(
+                    c,
+                    o,
+                    |b, k| b.split_at(k, &d),
+                    |j, e, b| {
+                        let i = first + j;
+                        if mask.is_none_or(|m| m[i]) {
+                            if let Some(g) = seeds.stream(i, first_index + i as u64) {
+                                e.rng = g;
+                            }
+                            world.reset_env(e);
+                        }
+                        world.write_obs(e, b);
+                    },
+                );
+                Ok(())
+            },
+        )
+    }
+
+    /// Actions: `[N, A]`, values in `0..5` (down, right, up, left, noop).
+    fn step(&mut self, actions: &[i64], mode: AutoresetMode, out: Out<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        let a = d.n_agents;
+        check_actions(
+            actions,
+            n,
+            Some(a),
+            N_ACTIONS,
+            "down, right, up, left, noop",
+        )?;
+        out.check(n, &d, mode == AutoresetMode::SameStep)?;
+        for (c, chunk) in self.chunks.iter().enumerate() {
+            for (j, e) in chunk.iter().enumerate() {
+                e.status.check_step(c * CHUNK + j, mode)?;
+            }
+        }
+        let world = &self.world;
+        self.chunks
+            .run(out, &|o: Out<'_>, k| o.split_at(k, &d), &|c, first, o| {
+                each_env(
+                    c,
+                    o,
+                    |b, k| b.split_at(k, &d),
+                    |j, e, b| {
+                        let i = first + j;
+                        world.step_env(e, &actions[i * a..(i + 1) * a], mode, b);
+                    },
+                );
+                Ok(())
+            })
     }
 }
 
@@ -1290,25 +1195,24 @@ mod tests {
     use super::*;
     use crate::grid::action::Action;
 
-    fn layout_env(text: &str, n: usize) -> Buttons {
+    fn layout_env(text: &str, n: usize) -> ButtonsVec {
         let mut cfg = Config::new(MapSpec::Layout(Layout::parse(text).unwrap())).unwrap();
-        cfg.max_steps = 10;
-        Buttons::new(cfg, n, 3).unwrap()
+        cfg.max_episode_steps = 10;
+        ButtonsVec::new(cfg, n, 0).unwrap()
     }
 
-    fn rollout(env: &mut Buttons, steps: usize, seed: u64) -> Vec<OwnedBuffers> {
+    fn rollout(env: &mut ButtonsVec, steps: usize, seed: u64) -> Vec<Buffers> {
         let n = env.num_envs();
         let a = env.dims().n_agents;
-        let mut bufs = OwnedBuffers::new(n, env.dims());
-        env.reset(None, bufs.obs(), true).unwrap();
+        let mut bufs = Buffers::new(n, &env.dims());
+        env.reset(None, Seeds::All(3), bufs.obs.view()).unwrap();
         let mut out = vec![bufs.clone()];
         let mut rng = rng::stream(seed, 0);
         for _ in 0..steps {
             let actions: Vec<i64> = (0..n * a).map(|_| rng.random_range(0..5)).collect();
-            env.step(&actions, bufs.step()).unwrap();
+            env.step(&actions, AutoresetMode::NextStep, bufs.out())
+                .unwrap();
             out.push(bufs.clone());
-            let mask: Vec<bool> = (0..n).map(|i| env.ended(i)).collect();
-            env.reset(Some(&mask), bufs.obs(), false).unwrap();
         }
         out
     }
@@ -1322,7 +1226,7 @@ mod tests {
             ("4rooms_4agents", 19),
         ] {
             let cfg = Config::new(MapSpec::Layout(Layout::named(name).unwrap())).unwrap();
-            let env = Buttons::new(cfg, 1, 0).unwrap();
+            let env = ButtonsVec::new(cfg, 1, 0).unwrap();
             assert_eq!(env.dims().channels, c, "{name}");
             assert!(env.has_cache());
         }
@@ -1335,9 +1239,9 @@ mod tests {
             n_tokens: 10,
             n_token_repeat: 2,
         };
-        let env = Buttons::new(Config::new(random(1)).unwrap(), 1, 0).unwrap();
+        let env = ButtonsVec::new(Config::new(random(1)).unwrap(), 1, 0).unwrap();
         assert_eq!(env.dims().channels, 11);
-        let env = Buttons::new(Config::new(random(3)).unwrap(), 1, 0).unwrap();
+        let env = ButtonsVec::new(Config::new(random(3)).unwrap(), 1, 0).unwrap();
         assert_eq!(env.dims().channels, 13);
     }
 
@@ -1347,14 +1251,14 @@ mod tests {
             for phantom in [false, true] {
                 let mut cfg = Config::new(MapSpec::Layout(Layout::named(name).unwrap())).unwrap();
                 cfg.phantom_padding = phantom;
-                let mut cached = Buttons::new(cfg.clone(), 4, 9).unwrap();
-                let mut drawn = Buttons::new(cfg, 4, 9).unwrap();
+                let mut cached = ButtonsVec::new(cfg.clone(), 4, 0).unwrap();
+                let mut drawn = ButtonsVec::new(cfg, 4, 0).unwrap();
                 drawn.world.cache = None;
                 let a = rollout(&mut cached, 60, 1);
                 let b = rollout(&mut drawn, 60, 1);
                 for (x, y) in a.iter().zip(&b) {
-                    assert_eq!(x.grid, y.grid, "{name}");
-                    assert_eq!(x.rewards, y.rewards);
+                    assert_eq!(x.obs.grid, y.obs.grid, "{name}");
+                    assert_eq!(x.step.reward, y.step.reward);
                 }
             }
         }
@@ -1363,31 +1267,45 @@ mod tests {
     #[test]
     fn same_seed_same_rollout_whatever_the_batch() {
         let cfg = Config::new(MapSpec::Layout(Layout::named("2rooms_2agents").unwrap())).unwrap();
-        let mut one = Buttons::new(cfg.clone(), 1, 5).unwrap();
-        let mut many = Buttons::new(cfg, 3 * PAR_LEAF, 5).unwrap();
+        let mut one = ButtonsVec::new(cfg.clone(), 1, 0).unwrap();
+        let mut many = ButtonsVec::new(cfg, 3 * CHUNK, 0).unwrap();
+        many.set_par_min_envs(1);
         let d = one.dims();
         // Copy 0 of the big batch draws the same actions only if we feed them; compare tasks.
-        let mut b1 = OwnedBuffers::new(1, d);
-        let mut bn = OwnedBuffers::new(3 * PAR_LEAF, d);
-        one.reset(None, b1.obs(), true).unwrap();
-        many.reset(None, bn.obs(), true).unwrap();
-        assert_eq!(b1.transitions[..], bn.transitions[..b1.transitions.len()]);
-        assert_eq!(b1.grid[..], bn.grid[..b1.grid.len()]);
+        let mut b1 = Buffers::new(1, &d);
+        let mut bn = Buffers::new(3 * CHUNK, &d);
+        one.reset(None, Seeds::All(5), b1.obs.view()).unwrap();
+        many.reset(None, Seeds::All(5), bn.obs.view()).unwrap();
+        let (t1, g1) = (b1.obs.transitions.len(), b1.obs.grid.len());
+        assert_eq!(b1.obs.transitions[..], bn.obs.transitions[..t1]);
+        assert_eq!(b1.obs.grid[..], bn.obs.grid[..g1]);
     }
 
     #[test]
     fn bad_actions_are_refused_and_change_nothing() {
         let mut env = layout_env("[ A ][   ][ 0 ][ 1 ]", 2);
-        let mut bufs = OwnedBuffers::new(2, env.dims());
-        env.reset(None, bufs.obs(), true).unwrap();
+        let mut bufs = Buffers::new(2, &env.dims());
+        let mode = AutoresetMode::Disabled;
+        assert_eq!(
+            env.step(&[0, 0], mode, bufs.out()),
+            Err(Error::ResetNeeded {
+                env: 0,
+                ended: false
+            })
+        );
+        env.reset(None, Seeds::All(3), bufs.obs.view()).unwrap();
         let before = env.positions(1).to_vec();
-        let e = env.step(&[0, 5], bufs.step()).unwrap_err().to_string();
+        let e = env.step(&[0, 5], mode, bufs.out()).unwrap_err().to_string();
         assert!(e.contains("action 5 of env 1, agent 0"), "{e}");
-        assert!(env.step(&[0], bufs.step()).is_err());
+        assert!(env.step(&[0], mode, bufs.out()).is_err());
         assert_eq!(env.positions(1), &before[..]);
-        assert_eq!(env.time(1), 0);
-        env.step(&[Action::Right as i64, Action::Noop as i64], bufs.step())
-            .unwrap();
+        assert_eq!(env.elapsed(1), 0);
+        env.step(
+            &[Action::Right as i64, Action::Noop as i64],
+            mode,
+            bufs.out(),
+        )
+        .unwrap();
         assert_eq!(env.positions(0), &[1]);
     }
 
@@ -1399,27 +1317,40 @@ mod tests {
         let mut cfg = Config::new(MapSpec::Layout(l)).unwrap();
         cfg.tasks = TaskSpec::Fixed(vec![reach0, Dfa::trivial(2, true)]);
         cfg.gamma = Some(0.5);
-        let mut env = Buttons::new(cfg, 1, 0).unwrap();
-        let mut b = OwnedBuffers::new(1, env.dims());
-        env.reset(None, b.obs(), true).unwrap();
-        env.step(&[4, 1], b.step()).unwrap();
-        assert_eq!(b.terminated, vec![false, true]);
+        let mut env = ButtonsVec::new(cfg, 1, 0).unwrap();
+        let mut b = Buffers::new(1, &env.dims());
+        let mode = AutoresetMode::Disabled;
+        env.reset(None, Seeds::All(0), b.obs.view()).unwrap();
+        env.step(&[4, 1], mode, b.out()).unwrap();
+        assert_eq!(b.step.terminated, vec![false, true]);
         assert_eq!(
-            b.rewards,
+            b.step.reward,
             vec![0.0, 0.0],
             "no shaping for an agent finished at reset"
         );
-        assert!(!b.env_terminated[0]);
-        env.step(&[1, 4], b.step()).unwrap();
-        assert_eq!(b.labels, vec![0, -1]);
-        assert_eq!(b.terminated, vec![true, true]);
-        assert!(b.env_terminated[0] && !b.env_truncated[0]);
+        assert!(!b.step.env_terminated[0] && !b.step.success[0]);
+        env.step(&[1, 4], mode, b.out()).unwrap();
+        assert_eq!(b.step.label, vec![0, -1]);
+        assert_eq!(b.step.task_changed, vec![true, false]);
+        assert_eq!(b.step.terminated, vec![true, true]);
+        assert!(b.step.env_terminated[0] && !b.step.env_truncated[0]);
         // Team reward 1 for both; A also gets the shaping term gamma * 1.
-        assert_eq!(b.rewards, vec![1.5, 1.0]);
-        assert!(env.ended(0));
-        // Stepping on without a reset pays nothing again.
-        env.step(&[4, 4], b.step()).unwrap();
-        assert_eq!(b.rewards, vec![0.0, 0.0]);
-        assert!(b.env_terminated[0]);
+        assert_eq!(b.step.reward, vec![1.5, 1.0]);
+        assert_eq!(b.step.episode_return, vec![1.5, 1.0]);
+        assert_eq!(b.step.episode_length, vec![2]);
+        assert!(b.step.success[0] && env.is_ended(0));
+        // Without autoreset, the ended copy must be reset before it steps again.
+        assert_eq!(
+            env.step(&[4, 4], mode, b.out()),
+            Err(Error::ResetNeeded {
+                env: 0,
+                ended: true
+            })
+        );
+        // Next-step autoreset resets it instead, ignoring the actions.
+        env.step(&[1, 1], AutoresetMode::NextStep, b.out()).unwrap();
+        assert_eq!((b.step.stepped[0], env.elapsed(0)), (false, 0));
+        assert_eq!(b.step.reward, vec![0.0; 2]);
+        assert_eq!(b.step.label, vec![-1; 2]);
     }
 }

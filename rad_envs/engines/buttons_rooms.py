@@ -1,9 +1,9 @@
-"""Buttons-and-rooms (ACC-MARL): multi-agent DFA-task grid worlds, batched in Rust.
+"""Buttons-and-rooms' engine (ACC-MARL): multi-agent DFA-task grid worlds, batched in Rust.
 
-:class:`ButtonsRooms` is the numpy face of the Rust engine: ``N`` copies of a world stepped in
-one call. The PettingZoo env (:mod:`rad_envs.pettingzoo.buttons_rooms`), the torchrl env
-(:mod:`rad_envs.torchrl.buttons_rooms`) and the single-agent Gymnasium ``RadToken-v0``
-(:mod:`rad_envs.envs.token`) are thin adapters over it.
+:class:`ButtonsRoomsEngine` is the numpy face of ``rad_envs._core.ButtonsVec``: ``N`` copies of
+a world stepped in one call. The PettingZoo env (:mod:`rad_envs.pettingzoo.buttons_rooms`), the
+torchrl env (:mod:`rad_envs.torchrl.buttons_rooms`), the single-agent Gymnasium ``RadToken-v0``
+(:mod:`rad_envs.envs.token`) and the rerun recorder are adapters over it.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from gymnasium import spaces
 
 from rad_envs import _core
 from rad_envs._core import DFA
+from rad_envs.engines._engine import Engine
 from rad_envs.samplers import Sampler
 from rad_envs.spaces import task_space
 
@@ -60,24 +61,7 @@ def parse_layout(layout: str) -> dict[str, Any]:
     return _core.parse_layout(layout)
 
 
-def _seed_or_entropy(seed: int | None) -> int:
-    if seed is None:
-        return int(np.random.SeedSequence().entropy % (1 << 63))
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed: expected a non-negative int or None, got {seed!r}")
-    return int(seed)
-
-
-def _as_actions(actions: Any, shape: tuple[int, int]) -> np.ndarray:
-    arr = np.asarray(actions)
-    if arr.dtype.kind not in "iu":
-        raise TypeError(f"actions: expected integers in 0..4, got dtype {arr.dtype}")
-    if arr.shape != shape:
-        raise ValueError(f"actions: expected shape {shape}, got {arr.shape}")
-    return np.ascontiguousarray(arr, dtype=np.int64)
-
-
-class ButtonsRooms:
+class ButtonsRoomsEngine(Engine):
     """``num_envs`` batched copies of a buttons-and-rooms world, in Rust, with a numpy API.
 
     ## Description
@@ -133,7 +117,15 @@ class ButtonsRooms:
     ``finished="act"`` (default) lets finished agents keep acting until the episode ends (they
     can still press buttons and hold doors, as ACC-MARL's helper agents do), ``"stop"`` freezes
     them in place. The episode ends when every agent has terminated, or is truncated after
-    ``max_steps`` (100) steps. Nothing resets automatically: call :meth:`reset` with a mask.
+    ``max_episode_steps`` (100) steps.
+
+    ## Outputs
+    Flat dicts (:meth:`layout`): the observation ``grid``, ``transitions``, ``accepting``,
+    ``n_states`` (``[N, A, ...]``); per agent ``reward``, ``terminated``, ``truncated``,
+    ``label`` (the token under the agent), ``task_changed``, ``episode_return`` (``[N, A]``);
+    per copy ``env_terminated``, ``env_truncated``, ``stepped``, ``success`` (every task
+    accepted), ``episode_length`` (``[N]``); ``final_*`` for same-step autoreset. A copy's
+    episode ends with ``env_terminated`` or ``env_truncated``; autoreset modes act on copies.
 
     dfa-gym's ``collision_reward`` option is not offered: its authors mark that path unfinished
     (colliding agents die and keep overlapping cells); collisions here always just block.
@@ -143,8 +135,11 @@ class ButtonsRooms:
     and the paper names ``rad/Buttons2-v0``, ``rad/Rooms2-v0``, ``rad/Buttons4-v0``,
     ``rad/Rooms4-v0`` (after ``import rad_envs.pettingzoo``).
 
-    Seeding: copy ``i`` draws from stream ``i`` of the seed (``reset(seed=s)``), and keeps
-    drawing from it in later episodes, so rollouts do not depend on ``num_envs``.
+    Seeding follows :class:`~rad_envs.engines.Engine`: copy ``i`` draws from stream
+    ``first_index + i`` of the seed (``reset(seed=s)``), and keeps drawing from it in later
+    episodes, so rollouts do not depend on ``num_envs``.
+
+    Thread safety: not safe to share between threads (see :class:`~rad_envs.engines.Engine`).
     """
 
     def __init__(
@@ -157,7 +152,7 @@ class ButtonsRooms:
         n_tokens: int = 10,
         n_token_repeat: int = 2,
         fixed_map_seed: int | None = None,
-        max_steps: int = 100,
+        max_episode_steps: int | None = 100,
         sampler: Sampler | None = None,
         tasks: Sequence[DFA] | None = None,
         trivial_tasks: bool = True,
@@ -167,7 +162,7 @@ class ButtonsRooms:
         finished: str = "act",
         phantom_padding: bool = False,
         wall_channels: bool | None = None,
-        seed: int | None = None,
+        first_index: int = 0,
     ) -> None:
         """Builds the engine; every argument is described in the class docstring."""
         for name, value in (
@@ -175,7 +170,6 @@ class ButtonsRooms:
             ("n_agents", n_agents),
             ("n_tokens", n_tokens),
             ("n_token_repeat", n_token_repeat),
-            ("max_steps", max_steps),
         ):
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
                 raise ValueError(f"{name}: expected a non-negative int, got {value!r}")
@@ -191,48 +185,44 @@ class ButtonsRooms:
         if fixed_map_seed is not None:
             if layout is not None:
                 raise ValueError("fixed_map_seed: only for random maps (layout=None)")
-            fixed_map_seed = _seed_or_entropy(fixed_map_seed)
-        self._seed = _seed_or_entropy(seed)
-        self._core = _core.ButtonsEnv(
-            int(num_envs),
-            layout,
-            n_agents=int(n_agents),
-            grid_shape=(int(gshape[0]), int(gshape[1])),
-            n_tokens=int(n_tokens),
-            n_token_repeat=int(n_token_repeat),
-            fixed_map_seed=fixed_map_seed,
-            max_steps=int(max_steps),
-            sampler=None if sampler is None else sampler._core,
-            tasks=None if tasks is None else list(tasks),
-            trivial_tasks=bool(trivial_tasks),
-            max_states=max_states,
-            binary_reward=bool(binary_reward),
-            gamma=None if gamma is None else float(gamma),
-            finished=finished,
-            phantom_padding=bool(phantom_padding),
-            wall_channels=wall_channels,
-            seed=self._seed,
+            if (
+                isinstance(fixed_map_seed, bool)
+                or not isinstance(fixed_map_seed, int | np.integer)
+                or fixed_map_seed < 0
+            ):
+                raise ValueError(
+                    f"fixed_map_seed: expected a non-negative int, got {fixed_map_seed!r}"
+                )
+        super().__init__(
+            _core.ButtonsVec(
+                int(num_envs),
+                layout,
+                n_agents=int(n_agents),
+                grid_shape=(int(gshape[0]), int(gshape[1])),
+                n_tokens=int(n_tokens),
+                n_token_repeat=int(n_token_repeat),
+                fixed_map_seed=None if fixed_map_seed is None else int(fixed_map_seed),
+                max_episode_steps=max_episode_steps,
+                sampler=None if sampler is None else sampler.native,
+                tasks=None if tasks is None else list(tasks),
+                trivial_tasks=bool(trivial_tasks),
+                max_states=max_states,
+                binary_reward=bool(binary_reward),
+                gamma=None if gamma is None else float(gamma),
+                finished=finished,
+                phantom_padding=bool(phantom_padding),
+                wall_channels=wall_channels,
+                first_index=first_index,
+            )
         )
-        c = self._core
-        h, w = c.grid_shape
-        self.n_agents: int = c.n_agents
-        self.num_envs: int = c.num_envs
-        self.layout: str | None = layout
-        self.observation_space = spaces.Dict(
-            {
-                "grid": spaces.Box(0, 1, (c.n_channels, h, w), dtype=np.uint8),
-                "task": task_space(c.max_states, c.n_tokens, (c.n_agents,)),
-            }
-        )
-        self.action_space = spaces.Discrete(len(ACTIONS))
-        self._shapes = {
-            "grid": (self.num_envs, self.n_agents, c.n_channels, h, w),
-            "transitions": (self.num_envs, self.n_agents, self.n_agents, c.max_states, c.n_tokens),
-            "accepting": (self.num_envs, self.n_agents, self.n_agents, c.max_states),
-            "n_states": (self.num_envs, self.n_agents, self.n_agents),
-        }
+        self.layout_name: str | None = layout
 
     # -- properties ---------------------------------------------------------------------------
+
+    @property
+    def n_agents(self) -> int:
+        """Agents per copy ``A``."""
+        return self._core.n_agents
 
     @property
     def n_channels(self) -> int:
@@ -267,108 +257,54 @@ class ButtonsRooms:
         return self._core.max_states
 
     @property
-    def max_steps(self) -> int:
-        """The time limit."""
-        return self._core.max_steps
+    def max_episode_steps(self) -> int | None:
+        """The time limit (None: none)."""
+        return self._core.max_episode_steps
 
     @property
     def finished(self) -> str:
         """``"act"`` or ``"stop"``: what finished agents do."""
         return self._core.finished
 
-    # -- episodes -----------------------------------------------------------------------------
+    @property
+    def random_map(self) -> bool:
+        """Whether maps are drawn afresh every episode."""
+        return self._core.random_map
 
-    def _empty_obs(self, zero: bool) -> dict[str, np.ndarray]:
-        # u8 planes need no zeroing when every row is written; booleans always start valid.
-        alloc = np.zeros if zero else np.empty
-        return {
-            "grid": alloc(self._shapes["grid"], np.uint8),
-            "transitions": alloc(self._shapes["transitions"], np.uint8),
-            "accepting": np.zeros(self._shapes["accepting"], np.bool_),
-            "n_states": np.zeros(self._shapes["n_states"], np.int64),
-        }
+    @property
+    def first_index(self) -> int:
+        """The stream index of copy 0."""
+        return self._core.first_index
+
+    @property
+    def observation_space(self) -> spaces.Dict:
+        """One agent's observation: ``grid`` and every agent's ``task``, own first."""
+        h, w = self.grid_shape
+        return spaces.Dict(
+            {
+                "grid": spaces.Box(0, 1, (self.n_channels, h, w), dtype=np.uint8),
+                "task": task_space(self.max_states, self.n_tokens, (self.n_agents,)),
+            }
+        )
+
+    @property
+    def action_space(self) -> spaces.Discrete:
+        """One agent's actions (:data:`ACTIONS`)."""
+        return spaces.Discrete(len(ACTIONS))
 
     @staticmethod
-    def _nest(flat: dict[str, np.ndarray]) -> dict[str, Any]:
+    def observation(out: dict[str, np.ndarray], prefix: str = "") -> dict[str, Any]:
+        """The nested observation (``grid``, ``task``; ``[N, A, ...]``) in a flat output dict."""
         return {
-            "grid": flat["grid"],
-            "task": {k: flat[k] for k in ("transitions", "accepting", "n_states")},
+            "grid": out[prefix + "grid"],
+            "task": {k: out[prefix + k] for k in ("transitions", "accepting", "n_states")},
         }
 
-    def _mask(self, mask: Any) -> np.ndarray:
-        m = np.asarray(mask)
-        if m.dtype != np.bool_:
-            raise TypeError(f"reset_mask: expected a bool array, got dtype {m.dtype}")
-        if m.shape != (self.num_envs,):
-            raise ValueError(f"reset_mask: expected shape ({self.num_envs},), got {m.shape}")
-        return np.ascontiguousarray(m)
-
-    def reset(self, seed: int | None = None, mask: Any = None) -> dict[str, Any]:
-        """Resets the copies of ``mask`` (all if None); returns every copy's observation.
-
-        With ``seed``, every copy is first reseeded (copy ``i``: stream ``i`` of ``seed``).
-        Copies outside the mask report their current observation.
-        """
-        m = None if mask is None else self._mask(mask)
-        s = None if seed is None else _seed_or_entropy(seed)
-        grid, t, a, n = self._core.reset(m, s, True)
-        return {"grid": grid, "task": {"transitions": t, "accepting": a, "n_states": n}}
-
-    def reset_into(self, obs: dict[str, Any], mask: Any = None, seed: int | None = None) -> None:
-        """Resets the copies of ``mask`` and writes only their rows of ``obs`` (as returned by
-        :meth:`reset`/:meth:`step`), leaving the other rows as they are: the fast path.
-        """  # noqa: D205
-        m = None if mask is None else self._mask(mask)
-        s = None if seed is None else _seed_or_entropy(seed)
-        task = obs["task"]
-        self._core.reset_into(
-            obs["grid"], task["transitions"], task["accepting"], task["n_states"], m, s
-        )
-
-    def step(
-        self, actions: Any
-    ) -> tuple[dict[str, Any], np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-        """Steps every copy once with ``actions`` (integers ``[N, A]`` in ``0..4``); no reset.
-
-        Returns ``(obs, rewards float32 [N, A], terminated bool [N, A], truncated bool [N, A],
-        info)`` with ``info["labels"]`` (``int64 [N, A]``, the token under each agent, −1 for
-        none), ``info["env_terminated"]`` and ``info["env_truncated"]`` (``bool [N]``). Fresh
-        arrays every call.
-
-        Raises:
-            TypeError: for non-integer actions.
-            ValueError: for a wrong shape or an action outside ``0..4``; the env is unchanged.
-        """
-        a = _as_actions(actions, (self.num_envs, self.n_agents))
-        flat = self._empty_obs(zero=False)
-        n, k = self.num_envs, self.n_agents
-        rewards = np.empty((n, k), np.float32)
-        terminated = np.zeros((n, k), np.bool_)
-        truncated = np.zeros((n, k), np.bool_)
-        env_terminated = np.zeros(n, np.bool_)
-        env_truncated = np.zeros(n, np.bool_)
-        labels = np.empty((n, k), np.int64)
-        self._core.step_into(
-            a,
-            flat["grid"],
-            flat["transitions"],
-            flat["accepting"],
-            flat["n_states"],
-            rewards,
-            terminated,
-            truncated,
-            env_terminated,
-            env_truncated,
-            labels,
-        )
-        info = {"labels": labels, "env_terminated": env_terminated, "env_truncated": env_truncated}
-        return self._nest(flat), rewards, terminated, truncated, info
+    # -- inspection and rendering -------------------------------------------------------------
 
     def ended(self) -> np.ndarray:
-        """``bool [N]``: whether each copy's episode has ended (it must be reset before use)."""
+        """``bool [N]``: whether each copy's last step ended its episode (not reset since)."""
         return self._core.ended()
-
-    # -- inspection and rendering -------------------------------------------------------------
 
     def state(self, i: int = 0) -> dict[str, Any]:
         """Copy ``i``'s state: ``positions int64 [A, 2]``, ``pressed bool [B]``, ``finished bool
@@ -396,7 +332,7 @@ class ButtonsRooms:
 
     def __repr__(self) -> str:
         return (
-            f"ButtonsRooms(num_envs={self.num_envs}, layout={self.layout!r}, "
+            f"ButtonsRoomsEngine(num_envs={self.num_envs}, layout={self.layout_name!r}, "
             f"n_agents={self.n_agents})"
         )
 
@@ -406,7 +342,7 @@ def agent_letter(i: int) -> str:
     return chr(ord("A") + i) if i < 26 else f"A{i}"
 
 
-def _cells(env: ButtonsRooms, i: int) -> list[list[list[str]]]:
+def _cells(env: ButtonsRoomsEngine, i: int) -> list[list[list[str]]]:
     st = env.state(i)
     lay = env.static_layout()
     h, w = env.grid_shape
@@ -434,13 +370,14 @@ def _cells(env: ButtonsRooms, i: int) -> list[list[list[str]]]:
     return cells
 
 
-def _ansi(env: ButtonsRooms, i: int) -> str:
+def _ansi(env: ButtonsRoomsEngine, i: int) -> str:
     cells = _cells(env, i)
     texts = [[",".join(c) for c in row] for row in cells]
     width = max(3, *(len(t) for row in texts for t in row))
     lines = ["".join(f"[{t:^{width}}]" for t in row) for row in texts]
     st = env.state(i)
-    lines.append(f"t = {st['time']}/{env.max_steps}")
+    limit = "" if env.max_episode_steps is None else f"/{env.max_episode_steps}"
+    lines.append(f"t = {st['time']}{limit}")
     for j in range(env.n_agents):
         d = env.task(i, j)
         status = (
@@ -471,7 +408,7 @@ _TOKEN_COLOURS = np.array(
 )
 
 
-def _rgb(env: ButtonsRooms, i: int, cell: int) -> np.ndarray:
+def _rgb(env: ButtonsRoomsEngine, i: int, cell: int) -> np.ndarray:
     st = env.state(i)
     lay = env.static_layout()
     h, w = env.grid_shape
