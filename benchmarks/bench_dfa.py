@@ -22,6 +22,7 @@ os.environ.setdefault("RAYON_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from rad_envs import RADSampler  # noqa: E402
+from rad_envs.interop import to_dfa  # noqa: E402
 
 ANCHOR = Path(os.environ.get("RAD_ANCHOR_VENV", "/root/.cache/rad_envs/venv-anchor")) / "bin/python"
 
@@ -69,7 +70,7 @@ def ours(seconds, sizes):
 
 
 def dfa_library(seconds):
-    dfas = [d.to_dfa() for d in RADSampler().sample_batch(200, seed=2)]
+    dfas = [to_dfa(d) for d in RADSampler().sample_batch(200, seed=2)]
     it = iter(range(10**9))
 
     def step():

@@ -12,13 +12,18 @@ from gymnasium import spaces
 
 
 def task_space(max_states: int, n_tokens: int, lead: tuple[int, ...] = ()) -> spaces.Dict:
-    """The space of a canonical DFA padded to ``max_states`` states (``lead``: leading dims)."""
+    """The space of a canonical DFA padded to ``max_states`` states (``lead``: leading dims).
+
+    A DFA has ``1..max_states`` states; the space admits 0 as well, the value of a zero-filled
+    placeholder row (torchrl, for one, zero-fills the final observations of the envs of a batch
+    whose episode did not end, and checks them against the space).
+    """
     return spaces.Dict(
         {
             "transitions": spaces.Box(
                 0, max_states - 1, (*lead, max_states, n_tokens), dtype=np.uint8
             ),
             "accepting": spaces.Box(0, 1, (*lead, max_states), dtype=np.bool_),
-            "n_states": spaces.Box(1, max_states, lead, dtype=np.int64),
+            "n_states": spaces.Box(0, max_states, lead, dtype=np.int64),
         }
     )

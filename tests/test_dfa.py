@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from reference import RefDFA
 
 from rad_envs import DFA
+from rad_envs.interop import from_dfa, to_dfa
 
 CORPUS = tomllib.loads((Path(__file__).parent / "data" / "dfa_cases.toml").read_text())
 
@@ -182,7 +183,7 @@ def test_dfa_round_trips(spec):
     for back in (
         pickle.loads(pickle.dumps(d)),
         DFA.from_dict(d.to_dict()),
-        DFA.from_dfa(d.to_dfa(), sink_accepting=False) if d.accepting_are_sinks else d,
+        from_dfa(to_dfa(d), sink_accepting=False) if d.accepting_are_sinks else d,
     ):
         assert back == d
     assert pickle.loads(pickle.dumps(d)).transitions.tolist() == d.transitions.tolist()
@@ -195,13 +196,13 @@ def test_dfa_from_dfa_library_object():
         label=lambda s: s == "done",
         transition=lambda s, c: "done" if s == "done" or (s == "idle" and c == "a") else s,
     )
-    d = DFA.from_dfa(lib)
+    d = from_dfa(lib)
     assert d.accepts([0]) and not d.accepts([1])
-    assert DFA.from_dfa(lib, tokens=["b", "a"]).accepts([1])
+    assert from_dfa(lib, tokens=["b", "a"]).accepts([1])
     with pytest.raises(ValueError, match="tokens"):
-        DFA.from_dfa(lib, tokens=["a"])
+        from_dfa(lib, tokens=["a"])
     with pytest.raises(TypeError, match="obj"):
-        DFA.from_dfa(object())
+        from_dfa(object())
 
 
 def test_dfa_attributes_are_read_only_numpy():

@@ -13,7 +13,9 @@ the same contract (the Rust ``rad_core::env`` docs):
   stepping it otherwise raises :class:`gymnasium.error.ResetNeeded` with nothing changed.
 - Arguments are validated once, in the Rust binding, with errors naming the argument.
 
-Engines pickle and deep-copy: the copy continues bit-identically.
+Engines pickle and deep-copy: the copy continues bit-identically (the constructor arguments
+and every env's state, random generators included, are saved; a tampered state is refused with a
+``ValueError``).
 """
 
 from __future__ import annotations
@@ -24,6 +26,11 @@ import numpy as np
 from gymnasium.error import ResetNeeded
 
 from rad_envs import _core
+
+
+def arguments(frame_locals: dict[str, Any]) -> dict[str, Any]:
+    """A constructor's arguments from its ``locals()`` (called first thing), for pickling."""
+    return {k: v for k, v in frame_locals.items() if k not in ("self", "__class__")}
 
 
 def entropy_seed() -> int:
@@ -39,13 +46,22 @@ class Engine:
     ``RuntimeError`` (the object is borrowed).
     """
 
-    def __init__(self, core: Any) -> None:
+    def __init__(self, core: Any, init: dict[str, Any]) -> None:
         self._core = core
+        self._init = init
         self._seeded = False
         self._layout: dict[str, tuple[str, tuple[int, ...], str]] = {
             name: (dtype, tuple(shape), group)
             for name, (dtype, shape, group) in core.buffers().items()
         }
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"init": self._init, "state": self._core.save_state(), "seeded": self._seeded}
+
+    def __setstate__(self, saved: dict[str, Any]) -> None:
+        type(self).__init__(self, **saved["init"])
+        self._core.load_state(saved["state"])
+        self._seeded = saved["seeded"]
 
     @property
     def num_envs(self) -> int:

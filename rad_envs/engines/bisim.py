@@ -15,7 +15,7 @@ from gymnasium import spaces
 
 from rad_envs import _core
 from rad_envs._core import DFA
-from rad_envs.engines._engine import Engine
+from rad_envs.engines._engine import Engine, arguments
 from rad_envs.samplers import Sampler
 from rad_envs.spaces import task_space
 
@@ -71,6 +71,7 @@ class BisimEngine(Engine):
         max_states: int | None = None,
         first_index: int = 0,
     ) -> None:
+        init = arguments(locals())
         if sampler is not None and not isinstance(sampler, Sampler):
             raise TypeError(f"sampler: expected a rad_envs Sampler, got {type(sampler).__name__}")
         if not isinstance(binary_reward, bool | np.bool_):
@@ -81,7 +82,8 @@ class BisimEngine(Engine):
             except TypeError:
                 raise TypeError("pairs: expected a sequence of (DFA, DFA) pairs") from None
         super().__init__(
-            _core.BisimVec(
+            init=init,
+            core=_core.BisimVec(
                 num_envs,
                 sampler=None if sampler is None else sampler.native,
                 pairs=pairs,
@@ -89,7 +91,7 @@ class BisimEngine(Engine):
                 binary_reward=bool(binary_reward),
                 max_episode_steps=max_episode_steps,
                 first_index=first_index,
-            )
+            ),
         )
         self.sampler = sampler
         self.pairs = pairs

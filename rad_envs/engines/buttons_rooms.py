@@ -16,7 +16,7 @@ from gymnasium import spaces
 
 from rad_envs import _core
 from rad_envs._core import DFA
-from rad_envs.engines._engine import Engine
+from rad_envs.engines._engine import Engine, arguments
 from rad_envs.samplers import Sampler
 from rad_envs.spaces import task_space
 
@@ -165,6 +165,7 @@ class ButtonsRoomsEngine(Engine):
         first_index: int = 0,
     ) -> None:
         """Builds the engine; every argument is described in the class docstring."""
+        init = arguments(locals())
         for name, value in (
             ("num_envs", num_envs),
             ("n_agents", n_agents),
@@ -194,7 +195,8 @@ class ButtonsRoomsEngine(Engine):
                     f"fixed_map_seed: expected a non-negative int, got {fixed_map_seed!r}"
                 )
         super().__init__(
-            _core.ButtonsVec(
+            init=init,
+            core=_core.ButtonsVec(
                 int(num_envs),
                 layout,
                 n_agents=int(n_agents),
@@ -213,7 +215,7 @@ class ButtonsRoomsEngine(Engine):
                 phantom_padding=bool(phantom_padding),
                 wall_channels=wall_channels,
                 first_index=first_index,
-            )
+            ),
         )
         self.layout_name: str | None = layout
 

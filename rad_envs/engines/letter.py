@@ -17,7 +17,7 @@ from gymnasium import spaces
 
 from rad_envs import _core
 from rad_envs._core import DFA
-from rad_envs.engines._engine import Engine
+from rad_envs.engines._engine import Engine, arguments
 from rad_envs.samplers import (
     ListSampler,
     ParitySampler,
@@ -126,6 +126,7 @@ class LetterEngine(Engine):
         max_states: int | None = None,
         first_index: int = 0,
     ) -> None:
+        init = arguments(locals())
         if not isinstance(fixed_map, bool | np.bool_):
             raise TypeError(f"fixed_map: expected a bool, got {type(fixed_map).__name__}")
         n_letters = _int("n_letters", n_letters)
@@ -133,7 +134,8 @@ class LetterEngine(Engine):
             raise ValueError(f"n_letters: must be in 1..={len(LETTERS)}, got {n_letters}")
         task_sampler = resolve_sampler(sampler, n_letters)
         super().__init__(
-            _core.LetterVec(
+            init=init,
+            core=_core.LetterVec(
                 _int("num_envs", num_envs),
                 task_sampler.native,
                 grid_size=_int("grid_size", grid_size),
@@ -145,7 +147,7 @@ class LetterEngine(Engine):
                 else _int("max_episode_steps", max_episode_steps),
                 max_states=None if max_states is None else _int("max_states", max_states),
                 first_index=_int("first_index", first_index),
-            )
+            ),
         )
         self.sampler = task_sampler
 

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 from gymnasium.vector import AutoresetMode
 
-from rad_envs._core import DFA
+from rad_envs import DFA
 from rad_envs.engines.bisim import DEFAULT_MAX_EPISODE_STEPS, BisimEngine
 from rad_envs.envs._adapter import EngineEnv, EngineVectorEnv
 from rad_envs.samplers import Sampler

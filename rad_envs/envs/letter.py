@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from rad_envs._core import DFA
+from rad_envs import DFA
 from rad_envs.engines.letter import ACTIONS, LetterEngine
 from rad_envs.envs._adapter import EngineEnv
 

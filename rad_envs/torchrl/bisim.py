@@ -10,7 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from rad_envs._core import DFA
+from rad_envs import DFA
 from rad_envs.engines.bisim import DEFAULT_MAX_EPISODE_STEPS, BisimEngine
 from rad_envs.samplers import Sampler
 from rad_envs.torchrl._specs import spec_from_space

@@ -442,6 +442,30 @@ fn finish<'py>(
     Ok(Some(dict))
 }
 
+/// Every env's state as a dict of fresh arrays named by the core's declaration (the generic
+/// body of every binding's `save_state`).
+pub fn save<'py, E: VecEnv>(py: Python<'py>, env: &E) -> PyResult<Bound<'py, PyDict>> {
+    let (n, d) = (env.num_envs(), env.dims());
+    let fields = E::State::fields(&d);
+    let mut g = groups(py, None, &[(&fields, "")], n)?;
+    env.save(g[0].view::<E::State<'_>>()?).py()?;
+    Ok(finish(py, None, g)?.expect("fresh arrays"))
+}
+
+/// Sets every env's state from `state` (as [`save`] returned it), checked by the core first
+/// (the generic body of every binding's `load_state`).
+pub fn load<'py, E: VecEnv>(
+    py: Python<'py>,
+    env: &mut E,
+    state: &Bound<'py, PyDict>,
+) -> PyResult<()> {
+    let (n, d) = (env.num_envs(), env.dims());
+    let fields = E::State::fields(&d);
+    let mut g = groups(py, Some(state), &[(&fields, "")], n)?;
+    let view = g[0].view::<E::State<'_>>()?;
+    env.load(view).py()
+}
+
 /// A benchmark loop (the generic body of every binding's `bench`): steps `env` once per row of
 /// `actions` (shape `(T, N, ...)`, row `t` holding step `t`'s actions) into buffers allocated
 /// once, in Rust with the GIL released; returns the seconds the steps took.

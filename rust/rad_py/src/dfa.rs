@@ -27,7 +27,7 @@ use crate::error::ToPyResult;
 /// ``==`` and ``hash`` follow bisimilarity (language equivalence): two DFAs are equal iff their
 /// canonical minimal forms (``minimize()``) are identical. DFAs are immutable; every operation
 /// returns a new one, in canonical form.
-#[pyclass(name = "DFA", module = "rad_envs", frozen)]
+#[pyclass(name = "DFA", module = "rad_envs._core", frozen)]
 pub struct PyDfa {
     pub(crate) dfa: Dfa,
     /// The canonical form, when `dfa` is not known to be canonical already.
@@ -446,29 +446,5 @@ impl PyDfa {
         let from_dict = py.get_type::<PyDfa>().getattr("from_dict")?;
         let args = PyTuple::new(py, [slf.get().to_dict(py)?])?;
         Ok((from_dict, args))
-    }
-
-    /// The equivalent ``dfa.DFA`` of the ``dfa`` library (PyPI ``dfa``), inputs ``0..n_tokens-1``.
-    fn to_dfa<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
-        slf.py()
-            .import("rad_envs._interop")?
-            .call_method1("to_dfa", (slf,))
-    }
-
-    /// Builds a DFA from a ``dfa.DFA``; ``tokens`` fixes the order of its inputs (sorted by
-    /// default). Its accepting states must be sinks unless ``sink_accepting``.
-    #[staticmethod]
-    #[pyo3(signature = (obj, tokens = None, *, sink_accepting = false))]
-    fn from_dfa<'py>(
-        py: Python<'py>,
-        obj: &Bound<'py, PyAny>,
-        tokens: Option<&Bound<'py, PyAny>>,
-        sink_accepting: bool,
-    ) -> PyResult<Bound<'py, PyAny>> {
-        let kwargs = PyDict::new(py);
-        kwargs.set_item("tokens", tokens)?;
-        kwargs.set_item("sink_accepting", sink_accepting)?;
-        py.import("rad_envs._interop")?
-            .call_method("from_dfa", (obj,), Some(&kwargs))
     }
 }

@@ -5,7 +5,7 @@ use pyo3::{create_exception, PyErr};
 use rad_core::Error;
 
 create_exception!(
-    _core,
+    rad_envs._core,
     ResetNeeded,
     PyRuntimeError,
     "An env was stepped before its first reset, or after its episode ended without a reset."

@@ -181,6 +181,17 @@ impl PyLetterVec {
         args::step(py, inner, actions, autoreset_mode, Some(buffers), scratch).map(drop)
     }
 
+    /// Every env's state (generators included) as a dict of fresh arrays, for pickling.
+    fn save_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        args::save(py, &self.inner)
+    }
+
+    /// Restores a state from ``save_state`` of a batch built alike; a malformed state raises
+    /// ``ValueError`` and changes nothing.
+    fn load_state<'py>(&mut self, py: Python<'py>, state: &Bound<'py, PyDict>) -> PyResult<()> {
+        args::load(py, &mut self.inner, state)
+    }
+
     /// Every buffer: ``{name: (dtype, shape, group)}`` with group ``"obs"``, ``"step"`` or
     /// ``"final"``.
     fn buffers<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {

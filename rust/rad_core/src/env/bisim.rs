@@ -45,7 +45,8 @@ use rand::RngExt;
 use super::buffers::Rows;
 use super::driver::{Chunked, CHUNK};
 use super::{
-    check_actions, check_mask, check_num_envs, AutoresetMode, Seeds, Status, StepOut, VecEnv,
+    check_actions, check_mask, check_num_envs, load_rng, load_task, save_rng, AutoresetMode, Seeds,
+    Status, StepOut, VecEnv, RNG_BYTES,
 };
 use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
 use crate::dfa::sampler::{SampleScratch, Sampler};
@@ -221,6 +222,32 @@ crate::buffers! {
         episode_return: f32 = [],
         /// `[N]` the episode's length so far, this step included.
         episode_length: i64 = [],
+    }
+}
+
+crate::buffers! {
+    /// The state of `N` games (see [`VecEnv::save`]).
+    StateMut / StateBuffers (d: Dims) {
+        /// `[N, 32]` each game's generator.
+        rng: u8 = [RNG_BYTES],
+        /// `[N]` [`Status::code`].
+        status: u8 = [],
+        /// `[N]` steps taken in the episode.
+        elapsed: i64 = [],
+        /// `[N]` the episode's return so far.
+        episode_return: i64 = [],
+        /// `[N, S, K]` the left DFA.
+        left_transitions: u8 = [d.max_states, d.n_tokens],
+        /// `[N, S]` its acceptance.
+        left_accepting: bool = [d.max_states],
+        /// `[N]` its state count.
+        left_n_states: i64 = [],
+        /// `[N, S, K]` the right DFA.
+        right_transitions: u8 = [d.max_states, d.n_tokens],
+        /// `[N, S]` its acceptance.
+        right_accepting: bool = [d.max_states],
+        /// `[N]` its state count.
+        right_n_states: i64 = [],
     }
 }
 
@@ -583,6 +610,80 @@ impl VecEnv for BisimVec {
     type Dims = Dims;
     type Obs<'a> = ObsMut<'a>;
     type Step<'a> = StepMut<'a>;
+    type State<'a> = StateMut<'a>;
+
+    fn save(&self, out: StateMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        out.check(n, &d)?;
+        let (s, k) = (d.max_states, d.n_tokens);
+        for i in 0..n {
+            let (c, j) = self.chunks.locate(i);
+            save_rng(&c.rng[j], &mut out.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+            out.status[i] = c.status[j].code();
+            out.elapsed[i] = i64::from(c.elapsed[j]);
+            out.episode_return[i] = i64::from(c.ret[j]);
+            c.left.copy_row(
+                j,
+                &mut out.left_transitions[i * s * k..(i + 1) * s * k],
+                &mut out.left_accepting[i * s..(i + 1) * s],
+                &mut out.left_n_states[i],
+            );
+            c.right.copy_row(
+                j,
+                &mut out.right_transitions[i * s * k..(i + 1) * s * k],
+                &mut out.right_accepting[i * s..(i + 1) * s],
+                &mut out.right_n_states[i],
+            );
+        }
+        Ok(())
+    }
+
+    fn load(&mut self, st: StateMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        st.check(n, &d)?;
+        let shape = Shape {
+            batch: n,
+            max_states: d.max_states,
+            n_tokens: d.n_tokens,
+        };
+        // Check everything first, so that a bad state changes nothing.
+        let mut games = Vec::with_capacity(n);
+        for i in 0..n {
+            let status = Status::from_code(st.status[i])?;
+            let bad = |what: &str, v: i64| {
+                Error::invalid("state", format!("game {i}: {what} {v} is out of range"))
+            };
+            let elapsed =
+                u32::try_from(st.elapsed[i]).map_err(|_| bad("elapsed", st.elapsed[i]))?;
+            let ret = i32::try_from(st.episode_return[i])
+                .map_err(|_| bad("episode_return", st.episode_return[i]))?;
+            let l = load_task(
+                shape,
+                st.left_transitions,
+                st.left_accepting,
+                st.left_n_states,
+                i,
+            )?;
+            let r = load_task(
+                shape,
+                st.right_transitions,
+                st.right_accepting,
+                st.right_n_states,
+                i,
+            )?;
+            games.push((status, elapsed, ret, l, r));
+        }
+        for (i, (status, elapsed, ret, l, r)) in games.into_iter().enumerate() {
+            let (c, j) = self.chunks.locate_mut(i);
+            c.rng[j] = load_rng(&st.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+            c.status[j] = status;
+            c.elapsed[j] = elapsed;
+            c.ret[j] = ret;
+            c.left.set_canonical(j, &l);
+            c.right.set_canonical(j, &r);
+        }
+        Ok(())
+    }
 
     fn num_envs(&self) -> usize {
         self.chunks.num_envs()

@@ -67,7 +67,8 @@ use rand::RngExt;
 use super::buffers::Rows;
 use super::driver::{Chunked, CHUNK};
 use super::{
-    check_actions, check_mask, check_num_envs, AutoresetMode, Seeds, Status, StepOut, VecEnv,
+    check_actions, check_mask, check_num_envs, load_rng, load_task, save_rng, AutoresetMode, Seeds,
+    Status, StepOut, VecEnv, RNG_BYTES,
 };
 use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
 use crate::dfa::sampler::{SampleScratch, Sampler};
@@ -276,6 +277,9 @@ pub struct Dims {
     pub max_states: usize,
     /// Task alphabet `K`.
     pub n_tokens: usize,
+    /// Token cells drawn per episode (random maps: `K` × repeats; 0 for layouts), part of the
+    /// saved state.
+    pub token_slots: usize,
 }
 
 crate::buffers! {
@@ -317,6 +321,30 @@ crate::buffers! {
         episode_return: f32 = [d.n_agents],
         /// `[N]` the episode's length so far, this step included.
         episode_length: i64 = [],
+    }
+}
+
+crate::buffers! {
+    /// The state of `N` copies (see [`VecEnv::save`]).
+    StateMut / StateBuffers (d: Dims) {
+        /// `[N, 32]` each copy's generator.
+        rng: u8 = [RNG_BYTES],
+        /// `[N]` [`Status::code`].
+        status: u8 = [],
+        /// `[N]` steps taken in the episode.
+        elapsed: i64 = [],
+        /// `[N, A]` each agent's cell, `row * W + col`.
+        position: i64 = [d.n_agents],
+        /// `[N, A]` each agent's return so far.
+        episode_return: f32 = [d.n_agents],
+        /// `[N, T]` the cells of this episode's tokens (random maps), token-major.
+        token_cells: i64 = [d.token_slots],
+        /// `[N, A, S, K]` every agent's task, in index order.
+        transitions: u8 = [d.n_agents, d.max_states, d.n_tokens],
+        /// `[N, A, S]` their acceptance.
+        accepting: bool = [d.n_agents, d.max_states],
+        /// `[N, A]` their state counts.
+        n_states: i64 = [d.n_agents],
     }
 }
 
@@ -514,6 +542,7 @@ impl World {
             width: geometry.width,
             max_states: s,
             n_tokens,
+            token_slots: random.map_or(0, |rep| n_tokens * rep),
         };
         let doors = (0..n_buttons)
             .map(|b| {
@@ -1113,6 +1142,116 @@ impl VecEnv for ButtonsVec {
     type Dims = Dims;
     type Obs<'a> = ObsMut<'a>;
     type Step<'a> = StepMut<'a>;
+    type State<'a> = StateMut<'a>;
+
+    fn save(&self, out: StateMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        out.check(n, &d)?;
+        let (a, s, k, t) = (d.n_agents, d.max_states, d.n_tokens, d.token_slots);
+        for i in 0..n {
+            let e = self.env(i);
+            save_rng(&e.rng, &mut out.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+            out.status[i] = e.status.code();
+            out.elapsed[i] = i64::from(e.time);
+            for (o, &p) in out.position[i * a..(i + 1) * a].iter_mut().zip(&e.pos) {
+                *o = i64::from(p);
+            }
+            out.episode_return[i * a..(i + 1) * a].copy_from_slice(&e.ret);
+            for (o, &c) in out.token_cells[i * t..(i + 1) * t]
+                .iter_mut()
+                .zip(&e.token_cells)
+            {
+                *o = i64::from(c);
+            }
+            let (tt, ta, tn) = e.tasks.buffers();
+            out.transitions[i * a * s * k..(i + 1) * a * s * k].copy_from_slice(tt);
+            out.accepting[i * a * s..(i + 1) * a * s].copy_from_slice(ta);
+            out.n_states[i * a..(i + 1) * a].copy_from_slice(tn);
+        }
+        Ok(())
+    }
+
+    fn load(&mut self, st: StateMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        st.check(n, &d)?;
+        let (a, t) = (d.n_agents, d.token_slots);
+        let cells = self.world.hw();
+        let shape = Shape {
+            batch: n * a,
+            max_states: d.max_states,
+            n_tokens: d.n_tokens,
+        };
+        let cell = |i: usize, what: &str, v: i64| -> Result<Cell> {
+            usize::try_from(v)
+                .ok()
+                .filter(|&c| c < cells)
+                .map(|c| c as Cell)
+                .ok_or_else(|| {
+                    Error::invalid(
+                        "state",
+                        format!("copy {i}: {what} {v} is outside the {cells} cells"),
+                    )
+                })
+        };
+        // Check everything first, so that a bad state changes nothing.
+        let mut copies = Vec::with_capacity(n);
+        for i in 0..n {
+            let status = Status::from_code(st.status[i])?;
+            let time = u32::try_from(st.elapsed[i]).map_err(|_| {
+                Error::invalid(
+                    "state",
+                    format!("copy {i}: elapsed {} is out of range", st.elapsed[i]),
+                )
+            })?;
+            let pos = (0..a)
+                .map(|j| cell(i, "agent cell", st.position[i * a + j]))
+                .collect::<Result<Vec<_>>>()?;
+            let tokens = (0..t)
+                .map(|j| cell(i, "token cell", st.token_cells[i * t + j]))
+                .collect::<Result<Vec<_>>>()?;
+            for (what, v) in [("agents", &pos), ("tokens", &tokens)] {
+                let mut sorted = v.clone();
+                sorted.sort_unstable();
+                if sorted.windows(2).any(|w| w[0] == w[1]) {
+                    return Err(Error::invalid(
+                        "state",
+                        format!("copy {i}: two {what} share a cell"),
+                    ));
+                }
+            }
+            let tasks = (0..a)
+                .map(|j| load_task(shape, st.transitions, st.accepting, st.n_states, i * a + j))
+                .collect::<Result<Vec<_>>>()?;
+            copies.push((status, time, pos, tokens, tasks));
+        }
+        let world = &self.world;
+        for (i, (status, time, pos, tokens, tasks)) in copies.into_iter().enumerate() {
+            let (c, j) = self.chunks.locate_mut(i);
+            let e = &mut c[j];
+            e.rng = load_rng(&st.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+            e.status = status;
+            e.time = time;
+            e.pos.copy_from_slice(&pos);
+            e.pressed = world.pressed(&e.pos);
+            e.ret
+                .copy_from_slice(&st.episode_return[i * a..(i + 1) * a]);
+            if let Some(rep) = world.random {
+                e.token_at.fill(-1);
+                for (k, &c) in tokens.iter().enumerate() {
+                    e.token_at[usize::from(c)] = (k / rep.max(1)) as i16;
+                }
+                e.token_cells.copy_from_slice(&tokens);
+            }
+            e.finished = 0;
+            for (agent, task) in tasks.iter().enumerate() {
+                e.tasks.set_canonical(agent, task);
+                if task.n_states() == 1 {
+                    e.finished |= 1 << agent;
+                }
+            }
+        }
+        Ok(())
+    }
 
     fn num_envs(&self) -> usize {
         self.chunks.num_envs()

@@ -69,7 +69,8 @@ use rand::RngExt;
 use super::buffers::Rows;
 use super::driver::{Chunked, CHUNK};
 use super::{
-    check_actions, check_mask, check_num_envs, AutoresetMode, Seeds, Status, StepOut, VecEnv,
+    check_actions, check_mask, check_num_envs, load_rng, load_task, save_rng, AutoresetMode, Seeds,
+    Status, StepOut, VecEnv, RNG_BYTES,
 };
 use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
 use crate::dfa::sampler::{Generator, Kind, SampleScratch, Sampler};
@@ -300,6 +301,30 @@ crate::buffers! {
         episode_return: f32 = [],
         /// `[N]` the episode's length so far, this step included.
         episode_length: i64 = [],
+    }
+}
+
+crate::buffers! {
+    /// The state of `N` envs (see [`VecEnv::save`]).
+    StateMut / StateBuffers (d: Dims) {
+        /// `[N, 32]` each env's generator.
+        rng: u8 = [RNG_BYTES],
+        /// `[N]` [`Status::code`].
+        status: u8 = [],
+        /// `[N]` the agent's cell, `row * G + col`.
+        position: i64 = [],
+        /// `[N]` steps taken in the episode.
+        elapsed: i64 = [],
+        /// `[N]` the episode's return so far.
+        episode_return: f32 = [],
+        /// `[N, G, G]` the map: the letter on each cell, −1 for none.
+        cells: i64 = [d.grid_size, d.grid_size],
+        /// `[N, S, K]` the task.
+        transitions: u8 = [d.max_states, d.n_tokens],
+        /// `[N, S]` the task's acceptance.
+        accepting: bool = [d.max_states],
+        /// `[N]` the task's state count.
+        n_states: i64 = [],
     }
 }
 
@@ -806,14 +831,29 @@ impl LetterVec {
         cfg.validate()?;
         check_num_envs(num_envs, first_index)?;
         let geo = Geo::new(cfg.grid_size);
-        let chunks = Chunked::new(num_envs, |_, len| Chunk::new(len, &cfg, &geo))?;
-        Ok(Self {
+        let chunks = Chunked::new(num_envs, |first, len| {
+            let mut c = Chunk::new(len, &cfg, &geo)?;
+            for (j, g) in c.rng.iter_mut().enumerate() {
+                *g = rng::stream(0, first_index + (first + j) as u64);
+            }
+            Ok(c)
+        })?;
+        let mut v = Self {
             cfg,
             geo,
             first_index,
             chunks,
             fixed: None,
-        })
+        };
+        // As if seeded with 0 until a reset says otherwise (the first reset may keep seeds).
+        if v.cfg.fixed_map {
+            let map = v.fixed_map(0);
+            for i in 0..num_envs {
+                let (c, j) = v.chunks.locate_mut(i);
+                c.set_map(j, &map);
+            }
+        }
+        Ok(v)
     }
 
     /// The options.
@@ -858,6 +898,7 @@ impl VecEnv for LetterVec {
     type Dims = Dims;
     type Obs<'a> = ObsMut<'a>;
     type Step<'a> = StepMut<'a>;
+    type State<'a> = StateMut<'a>;
 
     fn num_envs(&self) -> usize {
         self.chunks.num_envs()
@@ -937,9 +978,114 @@ impl VecEnv for LetterVec {
                 Ok(())
             })
     }
+
+    fn save(&self, out: StateMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        out.check(n, &d)?;
+        let (gg, s, k) = (self.geo.gg, d.max_states, d.n_tokens);
+        for i in 0..n {
+            let (c, j) = self.chunks.locate(i);
+            save_rng(&c.rng[j], &mut out.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+            out.status[i] = c.status[j].code();
+            out.position[i] = i64::from(c.pos[j]);
+            out.elapsed[i] = i64::from(c.t[j]);
+            out.episode_return[i] = c.ret[j];
+            for (o, &x) in out.cells[i * gg..(i + 1) * gg]
+                .iter_mut()
+                .zip(&c.cells[j * gg..(j + 1) * gg])
+            {
+                *o = i64::from(x);
+            }
+            c.tasks.copy_row(
+                j,
+                &mut out.transitions[i * s * k..(i + 1) * s * k],
+                &mut out.accepting[i * s..(i + 1) * s],
+                &mut out.n_states[i],
+            );
+        }
+        Ok(())
+    }
+
+    fn load(&mut self, st: StateMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        st.check(n, &d)?;
+        let (g, gg) = (self.geo.g, self.geo.gg);
+        let shape = Shape {
+            batch: n,
+            max_states: d.max_states,
+            n_tokens: d.n_tokens,
+        };
+        // Check everything first, so that a bad state changes nothing.
+        let mut envs = Vec::with_capacity(n);
+        for i in 0..n {
+            let status = Status::from_code(st.status[i])?;
+            let pos = st.position[i];
+            if !(0..gg as i64).contains(&pos) {
+                return Err(Error::invalid(
+                    "state",
+                    format!("env {i}: position {pos} is outside the {g}x{g} grid"),
+                ));
+            }
+            let elapsed = u32::try_from(st.elapsed[i]).map_err(|_| {
+                Error::invalid(
+                    "state",
+                    format!("env {i}: elapsed {} is out of range", st.elapsed[i]),
+                )
+            })?;
+            let map = self
+                .map_of(&st.cells[i * gg..(i + 1) * gg], status)
+                .map_err(|msg| Error::invalid("state", format!("env {i}: {msg}")))?;
+            let task = load_task(shape, st.transitions, st.accepting, st.n_states, i)?;
+            envs.push((status, pos as u16, elapsed, map, task));
+        }
+        for (i, (status, pos, elapsed, map, task)) in envs.into_iter().enumerate() {
+            let (c, j) = self.chunks.locate_mut(i);
+            c.rng[j] = load_rng(&st.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+            c.status[j] = status;
+            c.pos[j] = pos;
+            c.t[j] = elapsed;
+            c.ret[j] = st.episode_return[i];
+            c.set_map(j, &map);
+            c.tasks.set_canonical(j, &task);
+        }
+        Ok(())
+    }
 }
 
 impl LetterVec {
+    /// A saved map as a [`MapRow`]: each letter on exactly `repeats` cells and a valid map
+    /// (LetterWorld's check); a never-reset env of a per-episode-map batch may have no letters.
+    fn map_of(&self, cells: &[i64], status: Status) -> std::result::Result<MapRow, String> {
+        let (reps, nl) = (self.cfg.repeats, self.cfg.n_letters);
+        let mut map = MapRow::new(&self.geo, nl * reps);
+        if status == Status::Fresh && cells.iter().all(|&c| c == -1) {
+            return Ok(map);
+        }
+        let mut seen = vec![0usize; nl];
+        for (cell, &l) in cells.iter().enumerate() {
+            if l == -1 {
+                continue;
+            }
+            let l = usize::try_from(l)
+                .ok()
+                .filter(|&l| l < nl)
+                .ok_or_else(|| format!("cell {cell} holds letter {l}, outside -1..{nl}"))?;
+            if seen[l] == reps {
+                return Err(format!("letter {l} is on more than {reps} cells"));
+            }
+            map.inst[l * reps + seen[l]] = [self.geo.row[cell], self.geo.col[cell]];
+            map.cells[cell] = l as i8;
+            seen[l] += 1;
+        }
+        if seen.iter().any(|&c| c != reps) {
+            return Err(format!("every letter must be on exactly {reps} cells"));
+        }
+        if !is_valid_map(self.geo.g, &map.cells) {
+            return Err("the map fails the validity check (start cell, reachability)".into());
+        }
+        Ok(map)
+    }
+
     fn env(&self, i: usize) -> (&Chunk, usize) {
         self.chunks.locate(i)
     }

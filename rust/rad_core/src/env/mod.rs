@@ -220,6 +220,73 @@ pub fn check_actions(
     }
 }
 
+impl Status {
+    /// The status as one byte (saved states).
+    #[must_use]
+    pub fn code(self) -> u8 {
+        match self {
+            Status::Fresh => 0,
+            Status::Running => 1,
+            Status::Ended => 2,
+        }
+    }
+
+    /// The status of a saved byte.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `state` for a byte other than 0, 1 or 2.
+    pub fn from_code(code: u8) -> Result<Self> {
+        match code {
+            0 => Ok(Status::Fresh),
+            1 => Ok(Status::Running),
+            2 => Ok(Status::Ended),
+            _ => Err(Error::invalid(
+                "state",
+                format!("status {code} is not 0 (fresh), 1 (running) or 2 (ended)"),
+            )),
+        }
+    }
+}
+
+/// Bytes of a saved generator (its whole state).
+pub const RNG_BYTES: usize = 32;
+
+/// Writes `rng`'s state into `out` (`RNG_BYTES` bytes).
+pub(crate) fn save_rng(rng: &Rng, out: &mut [u8]) {
+    out.copy_from_slice(&rng.state());
+}
+
+/// The generator whose state `bytes` holds (`RNG_BYTES` bytes; all zeros, which no generator
+/// reaches, maps to the generator of seed 0).
+pub(crate) fn load_rng(bytes: &[u8]) -> Rng {
+    use rand::SeedableRng;
+    let mut seed = [0u8; RNG_BYTES];
+    seed.copy_from_slice(bytes);
+    Rng::from_seed(seed)
+}
+
+/// Task row `b` of a saved state: a valid canonical DFA of the batch's shape.
+///
+/// # Errors
+/// [`Error::Invalid`] naming `state` for a malformed or non-canonical row.
+pub(crate) fn load_task(
+    shape: crate::dfa::batch::Shape,
+    transitions: &[u8],
+    accepting: &[bool],
+    n_states: &[i64],
+    b: usize,
+) -> Result<crate::dfa::Dfa> {
+    let d = crate::dfa::batch::get(shape, transitions, accepting, n_states, b)
+        .map_err(|e| Error::invalid("state", format!("task {b}: {e}")))?;
+    if !d.is_canonical() {
+        return Err(Error::invalid(
+            "state",
+            format!("task {b} is not in canonical form"),
+        ));
+    }
+    Ok(d)
+}
+
 /// `N` copies of an environment stepped in one call: the contract of the [module](self).
 pub trait VecEnv {
     /// Per-env buffer sizes.
@@ -228,6 +295,9 @@ pub trait VecEnv {
     type Obs<'a>: buffers::Rows<'a, Dims = Self::Dims>;
     /// Borrowed step-output buffers.
     type Step<'a>: buffers::Rows<'a, Dims = Self::Dims>;
+    /// Borrowed buffers of the envs' state: everything later steps depend on (the generators
+    /// included), so that a saved and loaded batch continues bit-identically.
+    type State<'a>: buffers::Rows<'a, Dims = Self::Dims>;
 
     /// Number of envs `N`.
     fn num_envs(&self) -> usize;
@@ -258,6 +328,19 @@ pub trait VecEnv {
         mode: AutoresetMode,
         out: StepOut<Self::Obs<'_>, Self::Step<'_>>,
     ) -> Result<()>;
+
+    /// Writes every env's state into `out`.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] for a buffer of the wrong length.
+    fn save(&self, out: Self::State<'_>) -> Result<()>;
+
+    /// Sets every env's state from `state` (as [`save`](VecEnv::save) wrote it), after checking
+    /// all of it: a malformed state is refused with nothing changed.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `state` (or the buffer) for a malformed state.
+    fn load(&mut self, state: Self::State<'_>) -> Result<()>;
 }
 
 pub mod bisim;

@@ -1,4 +1,12 @@
-"""Conversion to and from the ``dfa`` library (PyPI ``dfa``): ``DFA.to_dfa``/``from_dfa``."""
+"""Conversion to and from the ``dfa`` library (PyPI ``dfa``, the ``interop`` extra).
+
+Examples:
+    >>> from rad_envs import DFA
+    >>> from rad_envs.interop import from_dfa, to_dfa
+    >>> d = DFA([[1, 0], [1, 1]], [False, True])
+    >>> from_dfa(to_dfa(d)) == d
+    True
+"""
 
 from __future__ import annotations
 
@@ -13,7 +21,7 @@ def _dfa_module() -> Any:
         import dfa
     except ImportError as e:  # pragma: no cover - depends on the environment
         raise ImportError(
-            "DFA.to_dfa/from_dfa need the 'dfa' library: pip install 'rad_envs[interop]'"
+            "rad_envs.interop needs the 'dfa' library: pip install 'rad_envs[interop]'"
         ) from e
     return dfa
 
