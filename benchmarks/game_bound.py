@@ -59,7 +59,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1_000_003)
     ap.add_argument("--max-steps", type=int, default=None)
     ap.add_argument("--classes", nargs="*", default=None)
+    ap.add_argument("--json", default=None, help="also write {class: solvable} as JSON")
     args = ap.parse_args()
+    out = {}
     classes = task_classes()
     print("| task class | pairs | max steps | solvable (best policy) | only a negative end |")
     print("|---|---|---|---|---|")
@@ -71,6 +73,12 @@ def main() -> None:
         print(
             f"| {name} | {args.pairs} | {steps} | {r['solvable']:.2%} | {r['only_negative']:.2%} |"
         )
+        out[name] = r["solvable"]
+    if args.json:
+        import json
+
+        with open(args.json, "w") as f:
+            json.dump({"pairs": args.pairs, "seed": args.seed, "solvable": out}, f, indent=2)
 
 
 if __name__ == "__main__":

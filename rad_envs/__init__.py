@@ -14,6 +14,7 @@ from rad_envs.batch import DFABatch
 from rad_envs.registration import register_envs
 from rad_envs.samplers import (
     ListSampler,
+    MixtureSampler,
     ParitySampler,
     RADSampler,
     ReachAvoidRedemptionSampler,
@@ -28,6 +29,7 @@ __all__ = [
     "DFA",
     "DFABatch",
     "ListSampler",
+    "MixtureSampler",
     "ParitySampler",
     "RADSampler",
     "ReachAvoidRedemptionSampler",

@@ -206,3 +206,37 @@ class ListSampler(Sampler):
 
     def __reduce__(self) -> tuple:
         return ListSampler, (self._dfas,)
+
+
+class MixtureSampler(Sampler):
+    """Each draw picks one of ``samplers`` with probability ``weights[i] / sum(weights)``.
+
+    The pick and the draw come from the same seed stream, so a mixture is as deterministic as
+    its components. In the bisimulation game both sides of a pair are independent draws, so a
+    pair may mix components (a Reach DFA against a Parity one).
+
+    Args:
+        samplers: the components (any samplers over one alphabet).
+        weights: positive weights, one per component (default: uniform).
+
+    Examples:
+        >>> mix = MixtureSampler([ReachSampler(), ParitySampler(min_size=11, max_size=19)])
+        >>> mix.max_states, mix.n_tokens
+        (19, 10)
+    """
+
+    def __init__(self, samplers: Sequence[Sampler], weights: Sequence[float] | None = None) -> None:
+        self.samplers = list(samplers)
+        bad = [type(s).__name__ for s in self.samplers if not isinstance(s, Sampler)]
+        if bad:
+            raise TypeError(f"samplers: expected rad_envs samplers, got {bad[0]}")
+        self.weights = (
+            [1.0] * len(self.samplers) if weights is None else [float(w) for w in weights]
+        )
+        super().__init__(_core.Sampler.mixture([s._core for s in self.samplers], self.weights))
+
+    def __repr__(self) -> str:
+        return f"MixtureSampler({self.samplers!r}, weights={self.weights!r})"
+
+    def __reduce__(self) -> tuple:
+        return MixtureSampler, (self.samplers, self.weights)

@@ -131,3 +131,40 @@ def test_relabelled_copy_is_bisimilar_and_not_minimal():
         t, a, s = relabelled_copy(d, rng)
         c = DFA(t, a, start=s)
         assert c.n_states == 2 * d.n_states and c == d
+
+
+def test_training_distributions_parse():
+    from rad_envs import MixtureSampler, ParitySampler, RADSampler
+
+    assert isinstance(P.parse_distribution("rad", 10), RADSampler)
+    mix = P.parse_distribution("rad, reach:2-20, parity:3-19*0.5", 12)
+    assert isinstance(mix, MixtureSampler) and mix.weights == [1.0, 1.0, 0.5]
+    assert mix.n_tokens == 12 and mix.max_states == 20
+    assert isinstance(mix.samplers[2], ParitySampler)
+    assert mix.samplers[2].params["max_size"] == 19
+    uniform = P.parse_distribution("rad_uniform:11-20", 10)
+    assert uniform.params["p"] is None and uniform.params["min_size"] == 11
+    for bad, match in [
+        ("", "empty distribution"),
+        ("radd", "expected names among"),
+        ("rad:3", "size range"),
+        ("rad*x", "a number after"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            P.parse_distribution(bad, 10)
+
+
+def test_pretraining_on_a_mixture_beats_the_random_policy():
+    # Both halves of a tiny mixture are learned: each class solved more often than at random.
+    from rad_envs import ReachSampler
+
+    cfg = dict(TINY, sampler="reach_avoid:3-4,reach:2-4", seed=5)
+    enc = P.pretrain(P.PretrainConfig(**cfg)).encoder
+    for name, sampler in [
+        ("ra", ReachAvoidSampler(n_tokens=4, max_size=4)),
+        ("reach", ReachSampler(n_tokens=4, max_size=4)),
+    ]:
+        res = evaluate_class(enc, name, sampler, n=400, seed=98)
+        random_rate = _random_solve_rate(sampler, 400, 98, res.max_steps)
+        assert res.accepted > random_rate, (name, res.accepted, random_rate)
+        assert res.bisimilar_zero == 400 and res.collisions == 0

@@ -7,6 +7,7 @@ from reference import RefDFA
 from rad_envs import (
     DFA,
     ListSampler,
+    MixtureSampler,
     ParitySampler,
     RADSampler,
     ReachAvoidRedemptionSampler,
@@ -150,3 +151,36 @@ def test_sampler_bad_seed_and_capacity():
         RADSampler().sample_batch(3, seed=0, max_states=5)
     with pytest.raises(ValueError, match="max_states: must be in 1..=256"):
         RADSampler(max_size=300).sample_batch(3, seed=0)
+
+
+def test_mixture_draws_each_component_in_proportion():
+    reach, parity = ReachSampler(max_size=5), ParitySampler(min_size=11, max_size=11)
+    mix = MixtureSampler([reach, parity], weights=[3, 1])
+    assert (mix.kind, mix.max_states, mix.n_tokens) == ("mixture", 11, 10)
+    batch = mix.sample_batch(4000, seed=1)
+    share = float((batch.n_states == 11).mean())  # only the parity component has 11 states
+    assert 0.22 < share < 0.28, share
+    # every draw is a canonical task of one of the components
+    for d in batch.to_dfas()[:200]:
+        assert d == d.minimize() and d.n_states in (2, 3, 4, 5, 11)
+    # same seed, same rows, whatever the batch size
+    assert mix.sample_batch(10, seed=1)[7] == batch[7]
+
+
+def test_mixture_pickles_and_checks_its_arguments():
+    import pickle
+
+    mix = MixtureSampler([RADSampler(), ReachSampler()])
+    assert mix.weights == [1.0, 1.0]
+    back = pickle.loads(pickle.dumps(mix))
+    assert all(back.sample(s) == mix.sample(s) for s in range(20))
+    with pytest.raises(ValueError, match="samplers: sampler 1 draws DFAs over 4 tokens"):
+        MixtureSampler([RADSampler(), RADSampler(n_tokens=4)])
+    with pytest.raises(ValueError, match="weights: must be positive"):
+        MixtureSampler([RADSampler()], weights=[-1])
+    with pytest.raises(ValueError, match="weights: expected 1 weights"):
+        MixtureSampler([RADSampler()], weights=[1, 2])
+    with pytest.raises(ValueError, match="samplers: a mixture needs at least one"):
+        MixtureSampler([])
+    with pytest.raises(TypeError, match="samplers: expected rad_envs samplers"):
+        MixtureSampler([RADSampler(), "rad"])

@@ -7,9 +7,11 @@
 - :class:`RadEmbedding`, a torchrl ``Transform`` (specs updated, applied on reset too).
 
 Each replaces the task entries of an observation (the ``transitions``/``accepting``/``n_states``
-dicts: ``"task"`` in the grid envs, ``"left"`` and ``"right"`` in the bisimulation game) with a
-``float32 [..., encoder_dim]`` embedding. By default every such entry is replaced and the
-encoder is the shipped :meth:`RadEncoder.pretrained`.
+dicts: ``"task"`` in the grid envs, ``"left"`` and ``"right"`` in the bisimulation game,
+``("agents", "task")`` in buttons-and-rooms) with a ``float32 [..., encoder_dim]`` embedding.
+By default every such entry is replaced and the encoder is the shipped default for the env's
+alphabet (:meth:`RadEncoder.pretrained` with ``n_tokens``); where none is shipped, the error
+names the ``rad-envs pretrain`` command that trains one.
 """
 
 from __future__ import annotations
@@ -40,11 +42,13 @@ class EmbeddingCache:
 
     Args:
         encoder: the encoder (made frozen: ``eval()``, no gradients); default
-            :meth:`RadEncoder.pretrained`.
+            the shipped default for ``n_tokens`` (:meth:`RadEncoder.pretrained`).
         max_entries: when the cache would grow beyond this, it is emptied first.
         freeze: make the encoder frozen (``eval()``, no gradients). ``False`` is for a cache
             that lives only while the parameters stay fixed, cleared after each change (as
             pretraining does between updates).
+        n_tokens: without ``encoder``, the alphabet size whose default encoder to load
+            (default 10).
     """
 
     def __init__(
@@ -52,8 +56,9 @@ class EmbeddingCache:
         encoder: RadEncoder | None = None,
         max_entries: int = 1_000_000,
         freeze: bool = True,
+        n_tokens: int | None = None,
     ) -> None:
-        encoder = encoder if encoder is not None else RadEncoder.pretrained()
+        encoder = encoder if encoder is not None else RadEncoder.pretrained(n_tokens=n_tokens)
         self.encoder = encoder.requires_grad_(False).eval() if freeze else encoder
         self.max_entries = int(max_entries)
         self.hits = 0
@@ -169,6 +174,24 @@ def _task_keys(space: spaces.Space, keys: Sequence[str] | None) -> list[str] | N
     return list(keys)
 
 
+def _space_tokens(space: spaces.Space, keys: list[str] | None) -> int:
+    """The alphabet size of the task entries ``keys`` of ``space`` (they must agree)."""
+    tasks = [space] if keys is None else [space.spaces[k] for k in keys]
+    sizes = sorted({int(t.spaces["transitions"].shape[-1]) for t in tasks})
+    if len(sizes) != 1:
+        raise ValueError(f"keys: the task entries have different alphabets {sizes}")
+    return sizes[0]
+
+
+def _default_cache(
+    space: spaces.Space, keys: list[str] | None, encoder: RadEncoder | None
+) -> EmbeddingCache:
+    # Without an encoder, the shipped default for the env's alphabet.
+    if encoder is not None:
+        return EmbeddingCache(encoder)
+    return EmbeddingCache(n_tokens=_space_tokens(space, keys))
+
+
 def _embedded_space(task: spaces.Dict, cache: EmbeddingCache) -> spaces.Box:
     t = task.spaces["transitions"]
     if t.dtype != np.uint8:
@@ -207,7 +230,8 @@ class RadEmbeddingWrapper(gymnasium.ObservationWrapper):
 
     Args:
         env: any env whose observation is a task Dict or a Dict holding task Dicts.
-        encoder: a frozen encoder (default: the shipped :meth:`RadEncoder.pretrained`).
+        encoder: a frozen encoder (default: the shipped default for the env's alphabet,
+            :meth:`RadEncoder.pretrained`).
         keys: which entries to replace (default: every task entry).
         cache: an :class:`EmbeddingCache` to share between wrappers (overrides ``encoder``).
 
@@ -229,8 +253,10 @@ class RadEmbeddingWrapper(gymnasium.ObservationWrapper):
         cache: EmbeddingCache | None = None,
     ) -> None:
         super().__init__(env)
-        self.cache = cache if cache is not None else EmbeddingCache(encoder)
         self.keys = _task_keys(env.observation_space, keys)
+        if cache is None:
+            cache = _default_cache(env.observation_space, self.keys, encoder)
+        self.cache = cache
         self.observation_space = _transform_space(env.observation_space, self.keys, self.cache)
 
     @property
@@ -269,8 +295,10 @@ class RadEmbeddingVectorWrapper(VectorObservationWrapper):
             )
         super().__init__(env)
         self.autoreset_mode = getattr(env, "autoreset_mode", mode)
-        self.cache = cache if cache is not None else EmbeddingCache(encoder)
         self.keys = _task_keys(env.single_observation_space, keys)
+        if cache is None:
+            cache = _default_cache(env.single_observation_space, self.keys, encoder)
+        self.cache = cache
         self.single_observation_space = _transform_space(
             env.single_observation_space, self.keys, self.cache
         )
@@ -294,9 +322,12 @@ class RadEmbedding(Transform):
 
     Args:
         in_keys: task entries (each a sub-tensordict with ``transitions``/``accepting``/
-            ``n_states``), e.g. ``["task"]`` or ``["left", "right"]``; default ``["task"]``.
+            ``n_states``), e.g. ``["task"]``, ``["left", "right"]`` or
+            ``[("agents", "task")]``; default: every task entry of the observation spec (or,
+            applied to data without an env, of the first tensordict it sees).
         out_keys: where the embeddings go (default: in place of the tasks).
-        encoder: a frozen encoder (default: the shipped :meth:`RadEncoder.pretrained`).
+        encoder: a frozen encoder (default: the shipped default for the tasks' alphabet,
+            :meth:`RadEncoder.pretrained`, chosen once the alphabet is known).
         cache: an :class:`EmbeddingCache` to share (overrides ``encoder``).
 
     The observation spec is updated (``Unbounded float32 [*batch, *lead, encoder_dim]``) and
@@ -305,7 +336,10 @@ class RadEmbedding(Transform):
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
-        >>> env = TransformedEnv(base, RadEmbedding(["left", "right"]))  # doctest: +SKIP
+        >>> from rad_envs.torchrl.bisim import BisimTorchEnv
+        >>> env = TransformedEnv(BisimTorchEnv(4, seed=0), RadEmbedding())
+        >>> env.reset()["left"].shape
+        torch.Size([4, 32])
     """
 
     def __init__(
@@ -315,19 +349,53 @@ class RadEmbedding(Transform):
         encoder: RadEncoder | None = None,
         cache: EmbeddingCache | None = None,
     ) -> None:
-        in_keys = ["task"] if in_keys is None else list(in_keys)
+        self._auto_keys = in_keys is None
+        if self._auto_keys and out_keys is not None:
+            raise ValueError("out_keys: give in_keys too (the default in_keys are found later)")
+        in_keys = [] if in_keys is None else list(in_keys)
         out_keys = list(in_keys) if out_keys is None else list(out_keys)
         if len(out_keys) != len(in_keys):
             raise ValueError(f"out_keys: expected {len(in_keys)} keys, got {len(out_keys)}")
         super().__init__(in_keys=in_keys, out_keys=out_keys)
-        self.cache = cache if cache is not None else EmbeddingCache(encoder)
+        if cache is None and encoder is not None:
+            cache = EmbeddingCache(encoder)
+        self._cache = cache  # None: the alphabet's default, loaded once the tasks are seen
+
+    @property
+    def cache(self) -> EmbeddingCache:
+        """The embedding cache (the alphabet's default encoder unless one was given)."""
+        if self._cache is None:
+            raise RuntimeError(
+                "cache: the default encoder is chosen from the tasks' alphabet, which this "
+                "transform has not seen yet (attach it to an env or call it on data first)"
+            )
+        return self._cache
 
     @property
     def hit_rate(self) -> float:
         """The cache's hit rate."""
         return self.cache.hit_rate
 
+    def _resolve(self, tasks: Any) -> None:
+        """Finds the task entries (if not given) and the default encoder for their alphabet.
+
+        ``tasks`` is an observation spec or a tensordict: both map keys to sub-entries.
+        """
+        if self._auto_keys and not self.in_keys:
+            found = _find_task_keys(tasks)
+            if not found:
+                raise KeyError(f"{type(self).__name__}: no task entry found in {tasks}")
+            self.in_keys = found
+            self.out_keys = list(found)
+        if self._cache is None and self.in_keys:
+            sizes = sorted({int(tasks[k]["transitions"].shape[-1]) for k in self.in_keys})
+            if len(sizes) != 1:
+                raise ValueError(f"in_keys: the task entries have different alphabets {sizes}")
+            self._cache = EmbeddingCache(n_tokens=sizes[0])
+
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self._cache is None or not self.in_keys:
+            self._resolve(next_tensordict)
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
             task = next_tensordict.get(in_key, None)
             if task is None:
@@ -350,6 +418,8 @@ class RadEmbedding(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         """Swaps each task spec for the spec of its embedding."""
+        if self._cache is None or not self.in_keys:
+            self._resolve(observation_spec)
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
             task = observation_spec[in_key]
             t = task["transitions"]
@@ -366,3 +436,19 @@ class RadEmbedding(Transform):
                 shape=shape, dtype=torch.float32, device=observation_spec.device
             )
         return observation_spec
+
+
+def _find_task_keys(tasks: Any, prefix: tuple = ()) -> list:
+    """The keys (nested as tuples) of every task entry of a spec or tensordict, in order."""
+    found: list = []
+    for k in list(tasks.keys()):
+        sub = tasks[k]
+        if not hasattr(sub, "keys"):
+            continue
+        keys = set(sub.keys())
+        key = (*prefix, k)
+        if set(TASK_KEYS) <= keys:
+            found.append(key[0] if len(key) == 1 else key)
+        else:
+            found.extend(_find_task_keys(sub, key))
+    return found

@@ -54,7 +54,14 @@ NODE_FEATURES = 4
 #: float32 machine epsilon, the ``eps`` of the JAX ``distance`` (``jnp.finfo(jnp.float32).eps``).
 EPS = float(np.finfo(np.float32).eps)
 
-_PRETRAINED = "rad_encoder"
+#: The encoders shipped in ``rad_envs/data``: name -> file stem. ``rad-paper`` is the paper's
+#: recipe (the authors' PPO settings on ``RADSampler()`` pairs over 10 tokens), kept for
+#: comparisons with the authors' results; the others are the defaults for their alphabets.
+SHIPPED = {
+    "rad-paper": "rad_encoder",
+}
+#: The default shipped encoder for each alphabet size (``RadEncoder.pretrained(n_tokens=K)``).
+DEFAULT_FOR_TOKENS: dict[int, str] = {10: "rad-paper"}
 
 
 @dataclass(frozen=True)
@@ -433,24 +440,43 @@ class RadEncoder(nn.Module):
         return enc
 
     @classmethod
-    def pretrained(cls) -> RadEncoder:
-        """The encoder shipped with rad_envs (frozen, in eval mode).
+    def pretrained(cls, name: str | None = None, n_tokens: int | None = None) -> RadEncoder:
+        """A shipped encoder (frozen, in eval mode): by ``name``, or the default for an alphabet.
 
-        Trained on the bisimulation game over ``RADSampler()`` pairs (up to 10 states, 10
-        tokens, ternary reward, the JAX anchor's PPO hyperparameters), from the repository
-        root, by::
+        Args:
+            name: one of :data:`SHIPPED`. ``"rad-paper"`` is the paper's recipe, trained on
+                the bisimulation game over ``RADSampler()`` pairs (up to 10 states, 10 tokens,
+                ternary reward, the JAX anchor's PPO hyperparameters), from the repository root,
+                by ``rad-envs pretrain --steps 1000000 --seed 0 --output rad_envs/data
+                --no-progress`` (its learning curve is kept in ``benchmarks/pretrain/``).
+            n_tokens: without ``name``, the default encoder for DFAs over this many tokens
+                (:data:`DEFAULT_FOR_TOKENS`; 10 when both are ``None``).
 
-            rad-envs pretrain --steps 1000000 --seed 0 --output rad_envs/data --no-progress
+        Each file's JSON ``metadata`` records the exact command that trained it, the training
+        time and the final return.
 
-        which wrote ``rad_envs/data/rad_encoder.safetensors`` and ``rad_encoder.json`` (its
-        ``metadata`` records the command, the training time and the final return; the learning
-        curve it wrote is kept in ``benchmarks/pretrain/``).
+        Raises:
+            ValueError: an unknown name, or no shipped encoder for ``n_tokens`` (the message
+                names the ``rad-envs pretrain`` command that trains one).
         """
-        ref = resources.files("rad_envs") / "data" / f"{_PRETRAINED}.safetensors"
+        if name is None:
+            k = 10 if n_tokens is None else int(n_tokens)
+            if k not in DEFAULT_FOR_TOKENS:
+                raise ValueError(no_encoder_message(k))
+            name = DEFAULT_FOR_TOKENS[k]
+        if name not in SHIPPED:
+            raise ValueError(f"name: expected one of {sorted(SHIPPED)}, got {name!r}")
+        ref = resources.files("rad_envs") / "data" / f"{SHIPPED[name]}.safetensors"
         with resources.as_file(ref) as p:
             if not p.exists():
                 raise FileNotFoundError(f"the shipped encoder is missing: {p}")
             enc = cls.load(p)
+        if n_tokens is not None and enc.n_tokens != n_tokens:
+            raise ValueError(
+                f"n_tokens: the shipped encoder {name!r} reads {enc.n_tokens} tokens, not "
+                f"{n_tokens}"
+            )
+        enc.name = name
         return enc.requires_grad_(False).eval()
 
     @classmethod
@@ -641,6 +667,16 @@ def _pack(
     n_e = torch.searchsorted(src, c_out)
     plan = list(zip(c_out.tolist(), c_in.tolist(), n_e.tolist(), strict=True))
     return _Graph(nf, ef, src, tgt, index[:, 0], plan)
+
+
+def no_encoder_message(n_tokens: int) -> str:
+    """Why no shipped encoder fits DFAs over ``n_tokens`` tokens, and how to train one."""
+    sizes = ", ".join(str(k) for k in sorted(DEFAULT_FOR_TOKENS))
+    return (
+        f"no shipped RAD encoder reads {n_tokens} tokens (the shipped ones read {sizes}); train "
+        f"one with `rad-envs pretrain --n-tokens {n_tokens} --output rad_pretrain_{n_tokens}` "
+        f"and pass encoder=RadEncoder.load('rad_pretrain_{n_tokens}/rad_encoder.safetensors')"
+    )
 
 
 def row_keys(transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray) -> np.ndarray:

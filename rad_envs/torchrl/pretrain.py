@@ -54,16 +54,59 @@ from rad_envs.batch import DFABatch
 from rad_envs.torchrl._update import ppo_update
 from rad_envs.torchrl.bisim import BisimTorchEnv
 from rad_envs.torchrl.embedding import EmbeddingCache
-from rad_envs.torchrl.encoder import RadEncoder, task_arrays
+from rad_envs.torchrl.encoder import NODE_FEATURES, RadEncoder, task_arrays
 
-#: Sampler names accepted by :class:`PretrainConfig` and the CLI.
+#: Sampler names accepted by :class:`PretrainConfig` and the CLI (``rad_uniform``: RAD with a
+#: uniform chain size, ``p=None``, as the evaluation's "RAD 11-20" class).
 SAMPLERS = {
     "rad": _samplers.RADSampler,
+    "rad_uniform": lambda **kw: _samplers.RADSampler(p=None, **kw),
     "reach": _samplers.ReachSampler,
     "reach_avoid": _samplers.ReachAvoidSampler,
     "parity": _samplers.ParitySampler,
     "reach_avoid_redemption": _samplers.ReachAvoidRedemptionSampler,
 }
+
+
+def parse_distribution(
+    spec: str, n_tokens: int, min_size: int | None = None, max_size: int = 10
+) -> _samplers.Sampler:
+    """The training distribution named by ``spec``: one sampler, or a mixture of several.
+
+    ``spec`` is a comma-separated list of components ``name[:lo-hi][*weight]``: a name of
+    :data:`SAMPLERS`, an optional size range (default ``min_size``/``max_size``; ``min_size``
+    ``None`` is the sampler's own), and an optional weight (default 1). Examples: ``"rad"``
+    (the paper's), ``"rad,reach,parity:3-19*0.5"``.
+
+    Raises:
+        ValueError: an unknown name or a malformed component.
+    """
+    parts = [c.strip() for c in spec.split(",") if c.strip()]
+    if not parts:
+        raise ValueError(f"sampler: empty distribution {spec!r}")
+    samplers, weights = [], []
+    for part in parts:
+        body, _, weight = part.partition("*")
+        name, _, sizes = body.partition(":")
+        if name not in SAMPLERS:
+            raise ValueError(f"sampler: expected names among {sorted(SAMPLERS)}, got {name!r}")
+        kw: dict[str, Any] = {"n_tokens": n_tokens, "max_size": max_size}
+        if min_size is not None:
+            kw["min_size"] = min_size
+        if sizes:
+            lo, sep, hi = sizes.partition("-")
+            if not sep or not lo.isdigit() or not hi.isdigit():
+                raise ValueError(f"sampler: expected a size range lo-hi in {part!r}")
+            kw["min_size"], kw["max_size"] = int(lo), int(hi)
+        try:
+            w = float(weight) if weight else 1.0
+        except ValueError:
+            raise ValueError(f"sampler: expected a number after '*' in {part!r}") from None
+        samplers.append(SAMPLERS[name](**kw))
+        weights.append(w)
+    if len(samplers) == 1:
+        return samplers[0]
+    return _samplers.MixtureSampler(samplers, weights)
 
 
 @dataclass
@@ -73,6 +116,12 @@ class PretrainConfig:
     ``value_coef`` weighs ``½·max(MSE, clipped MSE)`` as in the anchor's PureJaxRL loss
     (torchrl's ``l2`` critic loss has no ½, so ``critic_coeff = value_coef / 2``). Advantages
     are normalised per minibatch, as the anchor does.
+
+    ``sampler`` is a distribution spec (:func:`parse_distribution`): one family or a weighted
+    mixture of families and size ranges. ``bootstrap_truncated=False`` treats a truncated
+    episode's last step as terminal, as PureJaxRL's GAE does with ``done``; ``True``
+    (torchrl's GAE) bootstraps from the value of the next state. ``init`` starts from the
+    weights of a saved encoder (a curriculum's next stage) instead of random ones.
     """
 
     total_steps: int = 1_000_000
@@ -96,6 +145,8 @@ class PretrainConfig:
     max_size: int = 10
     encoder_dim: int = 32
     n_heads: int = 4
+    bootstrap_truncated: bool = True
+    init: str | None = None
     seed: int = 0
     threads: int = 1
 
@@ -111,12 +162,7 @@ class PretrainConfig:
 
     def make_sampler(self) -> _samplers.Sampler:
         """The task sampler both DFAs of a game are drawn from."""
-        if self.sampler not in SAMPLERS:
-            raise ValueError(f"sampler: expected one of {sorted(SAMPLERS)}, got {self.sampler!r}")
-        kw: dict[str, Any] = {"n_tokens": self.n_tokens, "max_size": self.max_size}
-        if self.min_size is not None:
-            kw["min_size"] = self.min_size
-        return SAMPLERS[self.sampler](**kw)
+        return parse_distribution(self.sampler, self.n_tokens, self.min_size, self.max_size)
 
     def validate(self) -> None:
         """Raises ``ValueError`` naming the first bad field."""
@@ -250,6 +296,7 @@ CURVE_FIELDS = [
     "return_mean",
     "return_mean_last",
     "ep_len_mean",
+    "truncated",
     "loss_objective",
     "loss_critic",
     "entropy",
@@ -285,7 +332,18 @@ def pretrain(
         max_episode_steps=config.max_episode_steps,
         seed=config.seed,
     )
-    encoder = RadEncoder(config.n_tokens, config.encoder_dim, config.n_heads)
+    if config.init is not None:
+        encoder = RadEncoder.load(config.init)
+        if encoder.n_tokens > config.n_tokens:
+            raise ValueError(
+                f"init: the encoder reads {encoder.n_tokens} tokens, more than n_tokens = "
+                f"{config.n_tokens}"
+            )
+        if encoder.n_tokens < config.n_tokens:
+            encoder = widen_tokens(encoder, config.n_tokens, config.seed)
+        encoder.requires_grad_(True).train()
+    else:
+        encoder = RadEncoder(config.n_tokens, config.encoder_dim, config.n_heads)
     embed, actor, critic = make_modules(encoder)
     loss = ClipPPOLoss(
         actor,
@@ -334,6 +392,8 @@ def pretrain(
             critic(data["next"])
             data = data.exclude("emb_left", "emb_right")
             data["next"] = data["next"].exclude("emb_left", "emb_right")
+            if not config.bootstrap_truncated:
+                data["next", "terminated"] = data["next", "done"].clone()
             gae(data)
         hit_rate = embed.cache.hit_rate
         embed.cache.clear()
@@ -368,6 +428,10 @@ def pretrain(
             "return_mean": float(ep_returns.mean()) if len(ep_returns) else math.nan,
             "return_mean_last": float(np.mean(returns)) if returns else math.nan,
             "ep_len_mean": float(ep_lengths.mean()) if len(ep_lengths) else math.nan,
+            # the share of this update's ended episodes that ran into max_episode_steps
+            "truncated": float(data["next", "truncated"].squeeze(-1)[done].float().mean())
+            if len(ep_lengths)
+            else math.nan,
             "loss_objective": logs["loss_objective"],
             "loss_critic": logs["loss_critic"],
             "entropy": logs["entropy"] if config.entropy_coef > 0 else _entropy(data),
@@ -384,6 +448,31 @@ def pretrain(
     result.load_average = (load_start, load_end)
     encoder.eval()
     return result
+
+
+def widen_tokens(encoder: RadEncoder, n_tokens: int, seed: int) -> RadEncoder:
+    """A copy of ``encoder`` for a larger alphabet, to start training on it from.
+
+    Every sampler treats tokens symmetrically (each step shuffles them), so a learned token's
+    input column of ``linear_e`` and its row of the policy head are a fitting start for a new
+    token: new token ``j`` copies old token ``j mod K`` plus a little noise (1% of that
+    column's scale) that breaks the tie between the copies.
+    """
+    c = encoder.config
+    k, g = c.n_tokens, torch.Generator().manual_seed(seed)
+    out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds)
+    state = {key: v.detach().clone() for key, v in encoder.state_dict().items()}
+    nf = NODE_FEATURES
+    w = state["linear_e.weight"]  # [hidden, nf + K + nf]: [h_src, tokens, h_tgt]
+    src = [j % k for j in range(n_tokens)]
+    tok = w[:, nf : nf + k][:, src]
+    tok[:, k:] += 0.01 * tok[:, k:].std() * torch.randn(tok[:, k:].shape, generator=g)
+    state["linear_e.weight"] = torch.cat([w[:, :nf], tok, w[:, nf + k :]], dim=1)
+    head_w, head_b = state["policy_head.weight"][src], state["policy_head.bias"][src]
+    head_w[k:] += 0.01 * head_w[k:].std() * torch.randn(head_w[k:].shape, generator=g)
+    state["policy_head.weight"], state["policy_head.bias"] = head_w, head_b
+    out.load_state_dict(state)
+    return out
 
 
 def _entropy(data: TensorDictBase) -> float:
@@ -464,7 +553,12 @@ def add_arguments(parser: Any) -> None:
     """The ``rad-envs pretrain`` options."""
     d = PretrainConfig()
     parser.add_argument("--steps", dest="total_steps", type=int, default=d.total_steps)
-    parser.add_argument("--sampler", choices=sorted(SAMPLERS), default=d.sampler)
+    parser.add_argument(
+        "--sampler",
+        default=d.sampler,
+        help="training distribution: comma-separated name[:lo-hi][*weight] components, names "
+        f"among {', '.join(sorted(SAMPLERS))} (default {d.sampler!r})",
+    )
     parser.add_argument("--n-tokens", type=int, default=d.n_tokens)
     parser.add_argument("--min-size", type=int, default=None, help="sampler default if unset")
     parser.add_argument("--max-size", type=int, default=d.max_size)
@@ -477,7 +571,21 @@ def add_arguments(parser: Any) -> None:
     parser.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
     parser.add_argument("--clip-epsilon", type=float, default=d.clip_epsilon)
     parser.add_argument("--binary-reward", action="store_true")
+    parser.add_argument("--entropy-coef", type=float, default=d.entropy_coef)
+    parser.add_argument("--max-episode-steps", type=int, default=d.max_episode_steps)
+    parser.add_argument(
+        "--no-bootstrap-truncated",
+        dest="bootstrap_truncated",
+        action="store_false",
+        help="treat truncation as terminal in GAE (PureJaxRL's done)",
+    )
+    parser.add_argument(
+        "--init",
+        default=None,
+        help="start from this saved encoder (one over fewer tokens is widened: widen_tokens)",
+    )
     parser.add_argument("--encoder-dim", type=int, default=d.encoder_dim)
+    parser.add_argument("--n-heads", type=int, default=d.n_heads)
     parser.add_argument("--seed", type=int, default=d.seed)
     parser.add_argument("--threads", type=int, default=d.threads, help="torch threads")
     parser.add_argument("--output", default="rad_pretrain", help="output directory")
@@ -525,4 +633,11 @@ if __name__ == "__main__":  # pragma: no cover
     sys.exit(run_cli(p.parse_args()))
 
 
-__all__ = ["PretrainConfig", "PretrainResult", "make_modules", "pretrain", "save_run"]
+__all__ = [
+    "PretrainConfig",
+    "PretrainResult",
+    "make_modules",
+    "parse_distribution",
+    "pretrain",
+    "save_run",
+]

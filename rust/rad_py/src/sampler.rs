@@ -64,12 +64,28 @@ impl PySampler {
         })
     }
 
-    /// The family name (``"list"`` for a list sampler).
+    /// A mixture: each draw picks ``samplers[i]`` with probability ``weights[i] / sum(weights)``.
+    #[staticmethod]
+    fn mixture(samplers: Vec<Bound<'_, PyAny>>, weights: Vec<f64>) -> PyResult<Self> {
+        let mut components = Vec::with_capacity(samplers.len());
+        for (i, s) in samplers.iter().enumerate() {
+            let s = s.cast::<PySampler>().map_err(|_| {
+                PyTypeError::new_err(format!("samplers: item {i} is not a Sampler"))
+            })?;
+            components.push(s.get().inner.clone());
+        }
+        Ok(Self {
+            inner: Sampler::mixture(components, &weights).py()?,
+        })
+    }
+
+    /// The family name (``"list"`` for a list sampler, ``"mixture"`` for a mixture).
     #[getter]
     fn kind(&self) -> &'static str {
         match &self.inner {
             Sampler::Generated(g) => g.kind.name(),
             Sampler::List(_) => "list",
+            Sampler::Mixture(_) => "mixture",
         }
     }
 

@@ -372,13 +372,54 @@ impl Default for SampleScratch {
     }
 }
 
-/// Any source of task DFAs: a generated family or a fixed list.
+/// Any source of task DFAs: a generated family, a fixed list, or a mixture of sources.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Sampler {
     /// One of the generated families.
     Generated(Generator),
     /// Uniform draws from a non-empty list (stored in canonical form).
     List(Vec<Dfa>),
+    /// Each draw picks a component with probability proportional to its weight, then draws
+    /// from it (see [`Sampler::mixture`]).
+    Mixture(Mixture),
+}
+
+/// The components of a [`Sampler::Mixture`] and their cumulative weights.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mixture {
+    components: Vec<Sampler>,
+    /// `cumulative[i]`: the sum of the weights of components `0..=i`.
+    cumulative: Vec<f64>,
+}
+
+impl Mixture {
+    /// The components, in order.
+    #[must_use]
+    pub fn components(&self) -> &[Sampler] {
+        &self.components
+    }
+
+    /// The weights, in the order of the components (normalised to sum to 1).
+    #[must_use]
+    pub fn weights(&self) -> Vec<f64> {
+        let total = self.cumulative.last().copied().unwrap_or(1.0);
+        let mut prev = 0.0;
+        self.cumulative
+            .iter()
+            .map(|&c| {
+                let w = (c - prev) / total;
+                prev = c;
+                w
+            })
+            .collect()
+    }
+
+    fn pick(&self, rng: &mut Rng) -> &Sampler {
+        let total = *self.cumulative.last().expect("a mixture is never empty");
+        let u = rng.random::<f64>() * total;
+        let i = self.cumulative.partition_point(|&c| c <= u);
+        &self.components[i.min(self.components.len() - 1)]
+    }
 }
 
 impl Sampler {
@@ -403,12 +444,68 @@ impl Sampler {
         Ok(Sampler::List(dfas.iter().map(Dfa::minimize).collect()))
     }
 
+    /// A mixture: each draw picks `components[i]` with probability `weights[i] / Σ weights`
+    /// (one draw from the generator), then draws from it with the same generator. Pairs of the
+    /// bisimulation game are two independent draws, so their sides may come from different
+    /// components.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if there are no components, the lengths differ, a weight is not a
+    /// positive finite number, or the components' alphabets differ.
+    pub fn mixture(components: Vec<Sampler>, weights: &[f64]) -> Result<Self> {
+        if components.is_empty() {
+            return Err(Error::invalid(
+                "samplers",
+                "a mixture needs at least one sampler",
+            ));
+        }
+        if weights.len() != components.len() {
+            return Err(Error::invalid(
+                "weights",
+                format!(
+                    "expected {} weights (one per sampler), got {}",
+                    components.len(),
+                    weights.len()
+                ),
+            ));
+        }
+        if let Some(w) = weights.iter().find(|w| !(**w > 0.0 && w.is_finite())) {
+            return Err(Error::invalid(
+                "weights",
+                format!("must be positive finite numbers, got {w}"),
+            ));
+        }
+        let k = components[0].n_tokens();
+        if let Some(i) = components.iter().position(|c| c.n_tokens() != k) {
+            return Err(Error::invalid(
+                "samplers",
+                format!(
+                    "sampler {i} draws DFAs over {} tokens, sampler 0 over {k}",
+                    components[i].n_tokens()
+                ),
+            ));
+        }
+        let mut total = 0.0;
+        let cumulative = weights
+            .iter()
+            .map(|w| {
+                total += w;
+                total
+            })
+            .collect();
+        Ok(Sampler::Mixture(Mixture {
+            components,
+            cumulative,
+        }))
+    }
+
     /// Size of the alphabet of every sample.
     #[must_use]
     pub fn n_tokens(&self) -> usize {
         match self {
             Sampler::Generated(g) => g.n_tokens,
             Sampler::List(l) => l[0].n_tokens(),
+            Sampler::Mixture(m) => m.components[0].n_tokens(),
         }
     }
 
@@ -418,6 +515,12 @@ impl Sampler {
         match self {
             Sampler::Generated(g) => g.max_size,
             Sampler::List(l) => l.iter().map(Dfa::n_states).max().unwrap_or(1),
+            Sampler::Mixture(m) => m
+                .components
+                .iter()
+                .map(Sampler::max_states)
+                .max()
+                .unwrap_or(1),
         }
     }
 
@@ -431,6 +534,7 @@ impl Sampler {
         match self {
             Sampler::Generated(g) => g.sample_into(rng, scratch),
             Sampler::List(l) => &l[rng.random_range(0..l.len())],
+            Sampler::Mixture(m) => m.pick(rng).sample_into(rng, scratch),
         }
     }
 }
@@ -491,6 +595,45 @@ mod tests {
                 assert!([11, 13, 15, 17, 19].contains(&n), "{kind:?}: {n}");
             }
         }
+    }
+
+    #[test]
+    fn mixture_draws_every_component_in_proportion() {
+        let reach = Sampler::Generated(Generator::new(Kind::Reach, 6));
+        let mut parity = Generator::new(Kind::Parity, 6);
+        parity.min_size = 11;
+        parity.max_size = 11;
+        let m = Sampler::mixture(vec![reach, Sampler::Generated(parity)], &[3.0, 1.0]).unwrap();
+        assert_eq!(m.max_states(), 11);
+        assert_eq!(m.n_tokens(), 6);
+        let mut s = SampleScratch::default();
+        let big = (0..4000)
+            .filter(|&i| m.sample(&mut rng::stream(2, i), &mut s).n_states() == 11)
+            .count();
+        // Reach has at most 10 states, so the 11-state draws are the parity ones: about 1/4.
+        assert!((900..1100).contains(&big), "{big}");
+        let a = m.sample(&mut rng::stream(9, 1), &mut s);
+        assert_eq!(
+            a,
+            m.sample(&mut rng::stream(9, 1), &mut SampleScratch::default())
+        );
+    }
+
+    #[test]
+    fn mixture_checks_its_arguments() {
+        let g = |k| Sampler::Generated(Generator::new(Kind::Rad, k));
+        let arg = |r: Result<Sampler>| match r {
+            Err(Error::Invalid { arg, .. }) => arg,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(arg(Sampler::mixture(vec![], &[])), "samplers");
+        assert_eq!(arg(Sampler::mixture(vec![g(4)], &[1.0, 2.0])), "weights");
+        assert_eq!(arg(Sampler::mixture(vec![g(4)], &[0.0])), "weights");
+        assert_eq!(arg(Sampler::mixture(vec![g(4)], &[f64::NAN])), "weights");
+        assert_eq!(
+            arg(Sampler::mixture(vec![g(4), g(5)], &[1.0, 1.0])),
+            "samplers"
+        );
     }
 
     #[test]

@@ -180,6 +180,8 @@ impl LetterConfig {
         }
         match &self.sampler {
             Sampler::Generated(gen) => gen.validate()?,
+            // Built by `Sampler::mixture` from samplers that were checked when they were made.
+            Sampler::Mixture(_) => {}
             Sampler::List(list) => {
                 for (i, d) in list.iter().enumerate() {
                     if d.n_states() < 2 {
