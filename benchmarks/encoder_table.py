@@ -30,7 +30,8 @@ def main() -> None:
     print("|---|" + "---:|" * len(classes) + "---:|---:|")
     for name, path in zip(names, args.results, strict=True):
         with open(path) as f:
-            rows = {r["task_class"]: r for r in json.load(f)}
+            # "RAD (masked)" is the RAD class played by another policy
+            rows = {r["task_class"].split(" (")[0]: r for r in json.load(f)}
         cells = []
         for c in classes:
             r = rows.get(c)

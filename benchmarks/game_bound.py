@@ -1,6 +1,6 @@
 """The best solve rate any policy can reach on bisimulation-game pairs (exhaustive search).
 
-    python benchmarks/game_bound.py [--pairs 10000] [--max-steps 10]
+    python benchmarks/game_bound.py [--pairs 10000] [--max-steps 10] [--n-tokens 10]
 
 For each pair (drawn as ``rad-envs evaluate-encoder`` draws them) a breadth-first search over
 the product of the two DFAs finds whether some word of at most ``max_steps`` tokens ends the
@@ -60,9 +60,10 @@ def main() -> None:
     ap.add_argument("--max-steps", type=int, default=None)
     ap.add_argument("--classes", nargs="*", default=None)
     ap.add_argument("--json", default=None, help="also write {class: solvable} as JSON")
+    ap.add_argument("--n-tokens", type=int, default=10, help="the classes' alphabet size")
     args = ap.parse_args()
     out = {}
-    classes = task_classes()
+    classes = task_classes(args.n_tokens)
     print("| task class | pairs | max steps | solvable (best policy) | only a negative end |")
     print("|---|---|---|---|---|")
     for name in args.classes or list(classes):

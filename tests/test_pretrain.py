@@ -168,3 +168,17 @@ def test_pretraining_on_a_mixture_beats_the_random_policy():
         random_rate = _random_solve_rate(sampler, 400, 98, res.max_steps)
         assert res.accepted > random_rate, (name, res.accepted, random_rate)
         assert res.bisimilar_zero == 400 and res.collisions == 0
+
+
+def test_noop_masked_policy_never_plays_a_noop():
+    from rad_envs.torchrl.bisim import BisimTorchEnv
+
+    run = P.pretrain(P.PretrainConfig(**dict(TINY, total_steps=2 * 512, noop_mask=True)))
+    _, actor, _ = P.make_modules(run.encoder, noop_mask=True)
+    env = BisimTorchEnv(64, sampler=ReachAvoidSampler(n_tokens=4, max_size=4), seed=1)
+    with torch.no_grad():
+        roll = env.rollout(6, actor, break_when_any_done=False)
+    a = roll["action"]  # [64, 6]
+    tl = roll["left", "transitions"][..., 0, :].gather(-1, a[..., None])[..., 0]
+    tr = roll["right", "transitions"][..., 0, :].gather(-1, a[..., None])[..., 0]
+    assert not ((tl == 0) & (tr == 0)).any()

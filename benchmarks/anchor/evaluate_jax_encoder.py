@@ -34,9 +34,9 @@ from rad_embeddings.encoder import ActorCritic
 CHUNK = 256
 
 
-def make_fns(S: int, n_tokens: int):
+def make_fns(S: int, n_tokens: int, masked: bool = False):
     module = EncoderModule(max_size=S)
-    ac = ActorCritic(action_dim=n_tokens, encoder=module, deterministic=True)
+    ac = ActorCritic(action_dim=n_tokens, encoder=module, deterministic=not masked)
 
     def create(t, a, s):
         return DFAx.create(start=s, transitions=t, labels=a)
@@ -45,8 +45,12 @@ def make_fns(S: int, n_tokens: int):
     def policy(ac_params, tl, al, sl, tr, ar, sr):
         gl = jax.vmap(lambda t, a, s: create(t, a, s).to_graph())(tl, al, sl)
         gr = jax.vmap(lambda t, a, s: create(t, a, s).to_graph())(tr, ar, sr)
-        action, _ = ac.apply(ac_params, {"graph_l": gl, "graph_r": gr})
-        return action
+        out, _ = ac.apply(ac_params, {"graph_l": gl, "graph_r": gr})
+        if not masked:
+            return out  # the argmax action (deterministic=True)
+        # the argmax among the tokens that change at least one DFA (canonical start 0)
+        noop = (tl[:, 0, :] == 0) & (tr[:, 0, :] == 0)
+        return jnp.argmax(jnp.where(noop, -1e9, out.logits), axis=-1)
 
     @jax.jit
     def embed(enc_params, t, a, s):
@@ -94,13 +98,13 @@ def distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(((na - nb) ** 2).sum(-1))
 
 
-def evaluate(data, name: str, ac_params, enc_params, limit: int | None):
+def evaluate(data, name: str, ac_params, enc_params, limit: int | None, masked: bool = False):
     g = lambda k: data[f"{name}/{k}"]  # noqa: E731
     tl, al = g("left_transitions").astype(np.int32), g("left_accepting")
     tr, ar = g("right_transitions").astype(np.int32), g("right_accepting")
     n, S, K = tl.shape
     max_steps = int(g("max_steps")) if limit is None else limit
-    policy, embed, step, minimize = make_fns(S, K)
+    policy, embed, step, minimize = make_fns(S, K, masked)
     zeros = np.zeros(n, np.int32)
     t0 = time.perf_counter()
     zl = chunked(lambda t, a, s: embed(enc_params, t, a, s), tl, al, zeros)[0]
@@ -155,6 +159,12 @@ def main() -> None:
     p.add_argument("--limit", type=int, default=None, help="pairs per class (default: all)")
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--json", default=None)
+    p.add_argument(
+        "--masked",
+        action="store_true",
+        help="the argmax among the tokens that change a DFA (rad-envs evaluate-encoder "
+        "--policy masked) instead of the plain argmax",
+    )
     args = p.parse_args()
     data = dict(np.load(args.pairs))
     names = list(dict.fromkeys(k.split("/")[0] for k in data))
@@ -168,11 +178,12 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|---|")
     results = []
+    tag = "JAX, masked" if args.masked else "JAX"
     for name in names:
-        r = evaluate(data, name, ac_params, enc_params, args.max_steps)
+        r = evaluate(data, name, ac_params, enc_params, args.max_steps, args.masked)
         results.append(r)
         print(
-            f"| {name} (JAX) | {r['pairs']} | {r['max_steps']} | {r['accepted']:.2%} | "
+            f"| {name} ({tag}) | {r['pairs']} | {r['max_steps']} | {r['accepted']:.2%} | "
             f"{r['rejected']:.2%} | {r['undecided']:.2%} | {r['bisimilar_zero']}/{r['pairs']} | "
             f"{r['collisions'] / r['pairs']:.2%} ({r['collisions']}) | {r['min_distance']:.3g} |",
             flush=True,

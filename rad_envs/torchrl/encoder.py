@@ -51,6 +51,9 @@ from rad_envs import DFA, DFABatch, _core
 TASK_KEYS = ("transitions", "accepting", "n_states")
 #: Node feature columns: initial, accepting, rejecting, other.
 NODE_FEATURES = 4
+#: The logit of a masked token (finite, so entropies and log-probabilities stay finite; its
+#: probability is exactly 0 in float32).
+NOOP_LOGIT = -1e9
 #: float32 machine epsilon, the ``eps`` of the JAX ``distance`` (``jnp.finfo(jnp.float32).eps``).
 EPS = float(np.finfo(np.float32).eps)
 
@@ -370,9 +373,16 @@ class RadEncoder(nn.Module):
         d = _normalize(left) - _normalize(right)
         return torch.sqrt((d * d).sum(-1) + EPS)
 
-    def logits(self, left: Tensor, right: Tensor) -> Tensor:
-        """The game policy's logits: the linear head on ``left − right`` embeddings."""
-        return self.policy_head(left - right)
+    def logits(self, left: Tensor, right: Tensor, noop: Tensor | None = None) -> Tensor:
+        """The game policy's logits: the linear head on ``left − right`` embeddings.
+
+        ``noop`` (bool ``[..., n_tokens]``, from :func:`noop_tokens`) masks the tokens that
+        change neither DFA: their logit becomes ``NOOP_LOGIT``, so they are never chosen.
+        """
+        out = self.policy_head(left - right)
+        if noop is not None:
+            out = out.masked_fill(noop.to(out.device), NOOP_LOGIT)
+        return out
 
     def greedy_action(self, left: Any, right: Any) -> Tensor:
         """The greedy move (a token, ``int64 [B]``) of the bisimulation game on DFA pairs.
@@ -667,6 +677,20 @@ def _pack(
     n_e = torch.searchsorted(src, c_out)
     plan = list(zip(c_out.tolist(), c_in.tolist(), n_e.tolist(), strict=True))
     return _Graph(nf, ef, src, tgt, index[:, 0], plan)
+
+
+def noop_tokens(left: Any, right: Any) -> np.ndarray:
+    """``bool [B, K]``: the tokens that leave both canonical DFAs of each pair unchanged.
+
+    Such a move gives the same game state back (the initial state is 0 in canonical form, so
+    it is a self-loop there on both sides), so it can never help, and a deterministic
+    (greedy) player that picks it once repeats it forever. An undecided pair always has a
+    token that is not a no-op: were both initial states sinks, both DFAs would have ended the
+    game (a non-accepting sink rejects).
+    """
+    tl = np.asarray(left["transitions"])
+    tr = np.asarray(right["transitions"])
+    return (tl[..., 0, :] == 0) & (tr[..., 0, :] == 0)
 
 
 def no_encoder_message(n_tokens: int) -> str:

@@ -31,10 +31,15 @@ from rad_envs import DFA, DFABatch
 from rad_envs import samplers as _s
 from rad_envs.envs.bisim import BisimVectorEnv
 from rad_envs.torchrl.embedding import EmbeddingCache
-from rad_envs.torchrl.encoder import RadEncoder
+from rad_envs.torchrl.encoder import NOOP_LOGIT, RadEncoder, noop_tokens
 
 #: Collision threshold on the distance of two non-bisimilar DFAs.
 COLLISION = 1e-6
+#: The evaluated players: ``"head"`` the argmax of the linear head (the authors' ``solve``),
+#: ``"masked"`` the same argmax among the tokens that change at least one DFA
+#: (:func:`~rad_envs.torchrl.encoder.noop_tokens`), ``"lookahead"`` the paper's one-step value
+#: lookahead.
+POLICIES = ("head", "masked", "lookahead")
 
 
 def task_classes(n_tokens: int = 10) -> dict[str, _s.Sampler]:
@@ -125,8 +130,8 @@ def play(
     ``argmax_σ R(A, A′, σ) + γ V(A/σ, A′/σ)`` with ``V`` the distance of the embeddings (0 once
     the game ends).
     """  # noqa: D205
-    if policy not in ("head", "lookahead"):
-        raise ValueError(f"policy: expected 'head' or 'lookahead', got {policy!r}")
+    if policy not in POLICIES:
+        raise ValueError(f"policy: expected one of {POLICIES}, got {policy!r}")
     env = BisimVectorEnv(
         n,
         sampler=sampler,
@@ -147,9 +152,13 @@ def play(
         if len(idx):
             sub = {s: {k: v[idx] for k, v in obs[s].items()} for s in ("left", "right")}
             with torch.inference_mode():
-                if policy == "head":
+                if policy in ("head", "masked"):
                     zl, zr = cache(sub["left"]), cache(sub["right"])
-                    actions[idx] = ((zl - zr) @ head_w.T + head_b).argmax(-1).numpy()
+                    logits = (zl - zr) @ head_w.T + head_b
+                    if policy == "masked":
+                        noop = torch.from_numpy(noop_tokens(sub["left"], sub["right"]))
+                        logits = logits.masked_fill(noop, NOOP_LOGIT)
+                    actions[idx] = logits.argmax(-1).numpy()
                 else:
                     actions[idx] = _lookahead(cache, sub, gamma, binary_reward)
         obs, reward, term, trunc, _ = env.step(actions)
@@ -242,7 +251,7 @@ def evaluate_class(
             }
         )
     return ClassResult(
-        task_class=name if policy == "head" else f"{name} (lookahead)",
+        task_class=name if policy == "head" else f"{name} ({policy})",
         pairs=n,
         max_steps=max_steps,
         accepted=float(acc.mean()),
@@ -291,10 +300,10 @@ def add_arguments(parser: Any) -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument(
         "--policy",
-        choices=["head", "lookahead", "both"],
+        choices=[*POLICIES, "all"],
         default="head",
-        help="greedy policy: the linear head (the authors' solve), the paper's one-step "
-        "value lookahead, or both",
+        help="greedy policy: the linear head (the authors' solve), the head among the tokens "
+        "that change a DFA (masked), the paper's one-step value lookahead, or all three",
     )
 
 
@@ -306,7 +315,7 @@ def run_cli(args: Any) -> int:
     export: dict[str, np.ndarray] | None = {} if args.export else None
     print(HEADER)
     results = []
-    policies = ["head", "lookahead"] if args.policy == "both" else [args.policy]
+    policies = list(POLICIES) if args.policy == "all" else [args.policy]
     for name in args.classes or list(task_classes(encoder.n_tokens)):
         for i, pol in enumerate(policies):
             ex = export if i == 0 else None

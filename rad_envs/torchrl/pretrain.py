@@ -122,6 +122,8 @@ class PretrainConfig:
     episode's last step as terminal, as PureJaxRL's GAE does with ``done``; ``True``
     (torchrl's GAE) bootstraps from the value of the next state. ``init`` starts from the
     weights of a saved encoder (a curriculum's next stage) instead of random ones.
+    ``noop_mask`` keeps the policy from playing tokens that change neither DFA (the
+    ``masked`` player of :mod:`rad_envs.torchrl.evaluate`).
     """
 
     total_steps: int = 1_000_000
@@ -146,6 +148,7 @@ class PretrainConfig:
     encoder_dim: int = 32
     n_heads: int = 4
     bootstrap_truncated: bool = True
+    noop_mask: bool = False
     init: str | None = None
     seed: int = 0
     threads: int = 1
@@ -241,8 +244,17 @@ class _PolicyHead(nn.Module):
         super().__init__()
         self.encoder = encoder
 
-    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
-        return self.encoder.logits(left, right)
+    def forward(
+        self,
+        left: torch.Tensor,
+        right: torch.Tensor,
+        left_t: torch.Tensor | None = None,
+        right_t: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        if left_t is None:
+            return self.encoder.logits(left, right)
+        noop = (left_t[..., 0, :] == 0) & (right_t[..., 0, :] == 0)
+        return self.encoder.logits(left, right, noop)
 
 
 class _ValueHead(nn.Module):
@@ -251,13 +263,18 @@ class _ValueHead(nn.Module):
 
 
 def make_modules(
-    encoder: RadEncoder,
+    encoder: RadEncoder, noop_mask: bool = False
 ) -> tuple[PairEmbedding, ProbabilisticActor, TensorDictSequential]:
-    """The shared embedding module, the actor and the critic of the game."""
+    """The shared embedding module, the actor and the critic of the game.
+
+    With ``noop_mask``, the policy never plays a token that changes neither DFA
+    (:func:`~rad_envs.torchrl.encoder.noop_tokens`).
+    """
     embed = PairEmbedding(encoder)
-    head = TensorDictModule(
-        _PolicyHead(encoder), in_keys=["emb_left", "emb_right"], out_keys=["logits"]
-    )
+    keys = ["emb_left", "emb_right"]
+    if noop_mask:
+        keys += [("left", "transitions"), ("right", "transitions")]
+    head = TensorDictModule(_PolicyHead(encoder), in_keys=keys, out_keys=["logits"])
     actor = ProbabilisticActor(
         TensorDictSequential(embed, head),
         in_keys=["logits"],
@@ -344,7 +361,7 @@ def pretrain(
         encoder.requires_grad_(True).train()
     else:
         encoder = RadEncoder(config.n_tokens, config.encoder_dim, config.n_heads)
-    embed, actor, critic = make_modules(encoder)
+    embed, actor, critic = make_modules(encoder, config.noop_mask)
     loss = ClipPPOLoss(
         actor,
         critic,
@@ -580,6 +597,11 @@ def add_arguments(parser: Any) -> None:
         help="treat truncation as terminal in GAE (PureJaxRL's done)",
     )
     parser.add_argument(
+        "--noop-mask",
+        action="store_true",
+        help="never play a token that changes neither DFA (masked logits)",
+    )
+    parser.add_argument(
         "--init",
         default=None,
         help="start from this saved encoder (one over fewer tokens is widened: widen_tokens)",
@@ -630,7 +652,9 @@ if __name__ == "__main__":  # pragma: no cover
 
     p = argparse.ArgumentParser(prog="python -m rad_envs.torchrl.pretrain")
     add_arguments(p)
-    sys.exit(run_cli(p.parse_args()))
+    cli_args = p.parse_args()
+    cli_args.argv = sys.argv[1:]  # the recorded command (sys.argv[2:] would drop one option)
+    sys.exit(run_cli(cli_args))
 
 
 __all__ = [
