@@ -49,11 +49,12 @@ def main() -> None:
     p.add_argument("--pairs", type=int, default=2000)
     p.add_argument("--seed", type=int, default=1_000_003)
     p.add_argument("--json", default=None)
+    p.add_argument("--policy", default="masked", choices=["head", "masked", "lookahead"])
     args = p.parse_args()
     torch.set_num_threads(1)
     enc = restrict(RadEncoder.load(args.encoder), args.tokens)
     print(HEADER)
-    results = evaluate(enc, None, args.pairs, args.seed)
+    results = evaluate(enc, None, args.pairs, args.seed, policy=args.policy)
     for r in results:
         print(r.row())
     if args.json:

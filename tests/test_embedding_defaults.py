@@ -21,7 +21,7 @@ from rad_envs.torchrl.embedding import (  # noqa: E402
     RadEmbeddingVectorWrapper,
     RadEmbeddingWrapper,
 )
-from rad_envs.torchrl.encoder import DEFAULT_FOR_TOKENS, SHIPPED, RadEncoder  # noqa: E402
+from rad_envs.torchrl.encoder import DEFAULT, SHIPPED, RadEncoder  # noqa: E402
 from rad_envs.torchrl.letter import LetterTorchEnv  # noqa: E402
 
 GYM_IDS = sorted(
@@ -51,7 +51,8 @@ def test_every_registered_id_is_covered():
 def test_default_wrapper_on_the_registered_env(env_id):
     base = gymnasium.make(env_id)
     env = RadEmbeddingWrapper(base)
-    assert env.cache.encoder.name == DEFAULT_FOR_TOKENS[_alphabet(base.observation_space)]
+    assert env.cache.encoder.name == DEFAULT
+    assert env.cache.encoder.n_tokens == _alphabet(base.observation_space)
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     for _ in range(5):
@@ -88,15 +89,39 @@ def test_default_transform_on_buttons_and_rooms(layout):
 
 
 def test_no_fitting_encoder_names_the_alphabet_and_the_command():
-    with pytest.raises(ValueError, match="reads 7 tokens") as e:
-        RadEmbeddingWrapper(gymnasium.make("RadLetter-v0", n_letters=7))
+    from rad_envs import RADSampler
+
+    big = RADSampler(n_tokens=14)
+    with pytest.raises(ValueError, match="reads 14 tokens") as e:
+        RadEmbeddingWrapper(gymnasium.make("RadBisim-v0", sampler=big))
     msg = str(e.value)
-    sizes = ", ".join(str(k) for k in sorted(DEFAULT_FOR_TOKENS))
-    assert f"the shipped ones read {sizes}" in msg and "rad-envs pretrain --n-tokens 7" in msg
-    with pytest.raises(ValueError, match="reads 7 tokens"):
-        TransformedEnv(LetterTorchEnv(2, n_letters=7), RadEmbedding()).reset()
+    assert "serve alphabets of 1 to 12 tokens" in msg
+    assert "rad-envs pretrain --n-tokens 14" in msg
+    with pytest.raises(ValueError, match="reads 14 tokens"):
+        TransformedEnv(BisimTorchEnv(2, sampler=big), RadEmbedding()).reset()
     with pytest.raises(ValueError, match="name: expected one of"):
         RadEncoder.pretrained("no-such-encoder")
+    with pytest.raises(ValueError, match="reads 12 tokens"):
+        RadEncoder.pretrained("rad-paper", n_tokens=12)
+
+
+def test_restricted_encoder_drops_the_missing_tokens():
+    from rad_envs import RADSampler
+
+    enc = RadEncoder.pretrained(n_tokens=12)
+    small = enc.restricted(10)
+    assert small.n_tokens == 10 and small.policy_head.weight.shape == (10, 32)
+    w, ws = enc.linear_e.weight, small.linear_e.weight  # columns [h_src(4), tokens, h_tgt(4)]
+    assert torch.equal(ws[:, :14], w[:, :14]) and torch.equal(ws[:, 14:], w[:, 16:])
+    assert torch.equal(small.policy_head.weight, enc.policy_head.weight[:10])
+    assert torch.equal(small.gatv2.W_a.weight, enc.gatv2.W_a.weight)
+    assert torch.equal(enc.restricted(12).linear_e.weight, w)
+    # the default for 10 tokens is exactly this restriction, and it stays exact
+    batch = RADSampler(n_tokens=10).sample_batch(64, seed=3)
+    with torch.no_grad():
+        assert torch.equal(RadEncoder.pretrained()(batch), small(batch))
+    with pytest.raises(ValueError, match="n_tokens: the encoder reads 12 tokens"):
+        enc.restricted(13)
 
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))
@@ -104,7 +129,8 @@ def test_shipped_files_match_their_docstring(name):
     ref = resources.files("rad_envs") / "data" / f"{SHIPPED[name]}.safetensors"
     digest = hashlib.sha256(ref.read_bytes()).hexdigest()
     doc = " ".join(RadEncoder.pretrained.__doc__.split())
-    enc = RadEncoder.pretrained(name)
+    with resources.as_file(ref) as path:
+        enc = RadEncoder.load(path)  # at its own alphabet (pretrained() restricts to 10)
     # the docstring's table row: name, sha256 prefix, alphabet, the exact command
     assert f"``{name}``" in doc and digest[:16] in doc, (name, digest)
     assert f"{enc.n_tokens} tokens" in doc.split(f"``{name}``", 1)[1].split("``rad-", 1)[0]

@@ -311,7 +311,7 @@ def test_save_load_round_trip(tmp_path):
 def test_the_shipped_encoder():
     from rad_envs.torchrl.evaluate import evaluate_class
 
-    enc = RadEncoder.pretrained()
+    enc = RadEncoder.pretrained("rad-paper")
     assert not enc.training and not any(p.requires_grad for p in enc.parameters())
     assert enc.metadata["trained_by"].startswith("rad-envs pretrain --steps 1000000 --seed 0")
     res = evaluate_class(enc, "RAD", RADSampler(), n=1000, seed=5)

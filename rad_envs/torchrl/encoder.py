@@ -57,14 +57,16 @@ NOOP_LOGIT = -1e9
 #: float32 machine epsilon, the ``eps`` of the JAX ``distance`` (``jnp.finfo(jnp.float32).eps``).
 EPS = float(np.finfo(np.float32).eps)
 
-#: The encoders shipped in ``rad_envs/data``: name -> file stem. ``rad-paper`` is the paper's
-#: recipe (the authors' PPO settings on ``RADSampler()`` pairs over 10 tokens), kept for
-#: comparisons with the authors' results; the others are the defaults for their alphabets.
+#: The encoders shipped in ``rad_envs/data``: name -> file stem (the table of
+#: :meth:`RadEncoder.pretrained` says how each was trained).
 SHIPPED = {
+    "rad-12": "rad_12",
     "rad-paper": "rad_encoder",
 }
-#: The default shipped encoder for each alphabet size (``RadEncoder.pretrained(n_tokens=K)``).
-DEFAULT_FOR_TOKENS: dict[int, str] = {10: "rad-paper"}
+#: The default encoder. It reads 12 tokens and serves every alphabet of ``k <= 12`` tokens:
+#: a DFA over ``k`` tokens is embedded as if tokens ``k..11`` did not exist
+#: (:meth:`RadEncoder.restricted`).
+DEFAULT = "rad-12"
 
 
 @dataclass(frozen=True)
@@ -451,29 +453,42 @@ class RadEncoder(nn.Module):
 
     @classmethod
     def pretrained(cls, name: str | None = None, n_tokens: int | None = None) -> RadEncoder:
-        """A shipped encoder (frozen, in eval mode): by ``name``, or the default for an alphabet.
+        """A shipped encoder (frozen, in eval mode), for DFAs over ``n_tokens`` tokens.
 
         Args:
-            name: one of :data:`SHIPPED`. ``"rad-paper"`` is the paper's recipe, trained on
-                the bisimulation game over ``RADSampler()`` pairs (up to 10 states, 10 tokens,
-                ternary reward, the JAX anchor's PPO hyperparameters), from the repository root,
-                by ``rad-envs pretrain --steps 1000000 --seed 0 --output rad_envs/data
-                --no-progress`` (its learning curve is kept in ``benchmarks/pretrain/``).
-            n_tokens: without ``name``, the default encoder for DFAs over this many tokens
-                (:data:`DEFAULT_FOR_TOKENS`; 10 when both are ``None``).
+            name: one of :data:`SHIPPED` (default :data:`DEFAULT`).
+            n_tokens: the alphabet size of the DFAs to embed (default 10, the alphabet of
+                ``RadBisim-v0``, ``RadToken-v0`` and buttons-and-rooms). An encoder over more
+                tokens is :meth:`restricted` to ``n_tokens``.
 
-        Each file's JSON ``metadata`` records the exact command that trained it, the training
-        time and the final return.
+        The shipped encoders (files in ``rad_envs/data``; each JSON's ``metadata`` records the
+        command, the training time and the final return; figures in ``benchmarks/README.md``):
+
+        - ``rad-12`` (the default; 12 tokens, sha256 ``15d737cc0ce2e3e7``): the paper's recipe
+          with seed 1 for 500k steps (``rad-envs pretrain --steps 500000 --seed 1 --output
+          rad_10``), widened to 12 tokens and trained 245,760 more steps on a mixture of every
+          task class up to 20 states by
+
+          ``rad-envs pretrain --steps 250000 --seed 12 --n-tokens 12 --init rad_10/rad_encoder.safetensors --sampler rad*2,rad_uniform:3-20,reach:2-10,reach:11-20*0.5,reach_avoid:3-10,parity:3-9,parity:11-19*0.5,reach_avoid_redemption:3-9,reach_avoid_redemption:11-19*0.5 --max-episode-steps 40 --lr 5e-4 --output rad_12 --no-progress``
+
+          Greedy solve rate over 10 tokens with the no-op mask (``rad-envs evaluate-encoder
+          --policy masked``, 10,000 pairs per class): RAD 94.93%, Reach 95.50%, ReachAvoid
+          97.95%, Parity 84.10%, ReachAvoidRedemption 86.60%, RAD 11-20 86.70% (97.9%, 100.0%,
+          98.1%, 84.3%, 86.6%, 86.8% of the best possible).
+        - ``rad-paper`` (10 tokens, sha256 ``81ac5e33b1361f38``): the paper's recipe, kept for
+          comparisons with the authors' results: the bisimulation game over ``RADSampler()``
+          pairs (up to 10 states, ternary reward, the JAX anchor's PPO hyperparameters),
+          trained from the repository root by ``rad-envs pretrain --steps 1000000 --seed 0
+          --output rad_envs/data --no-progress`` (its learning curve is kept in
+          ``benchmarks/pretrain/``). Greedy solve rate (plain head, 10,000 pairs per class):
+          RAD 88.42%, Reach 63.04%, ReachAvoid 97.07%, Parity 59.98%, ReachAvoidRedemption
+          60.36%, RAD 11-20 59.54%.
 
         Raises:
-            ValueError: an unknown name, or no shipped encoder for ``n_tokens`` (the message
-                names the ``rad-envs pretrain`` command that trains one).
-        """
-        if name is None:
-            k = 10 if n_tokens is None else int(n_tokens)
-            if k not in DEFAULT_FOR_TOKENS:
-                raise ValueError(no_encoder_message(k))
-            name = DEFAULT_FOR_TOKENS[k]
+            ValueError: an unknown name, or an alphabet larger than the encoder's (the
+                message names the ``rad-envs pretrain`` command that trains one).
+        """  # noqa: E501
+        name = DEFAULT if name is None else name
         if name not in SHIPPED:
             raise ValueError(f"name: expected one of {sorted(SHIPPED)}, got {name!r}")
         ref = resources.files("rad_envs") / "data" / f"{SHIPPED[name]}.safetensors"
@@ -481,13 +496,38 @@ class RadEncoder(nn.Module):
             if not p.exists():
                 raise FileNotFoundError(f"the shipped encoder is missing: {p}")
             enc = cls.load(p)
-        if n_tokens is not None and enc.n_tokens != n_tokens:
-            raise ValueError(
-                f"n_tokens: the shipped encoder {name!r} reads {enc.n_tokens} tokens, not "
-                f"{n_tokens}"
-            )
+        k = 10 if n_tokens is None else int(n_tokens)
+        if k > enc.n_tokens:
+            raise ValueError(no_encoder_message(k))
+        if k < enc.n_tokens:
+            meta = enc.metadata
+            enc = enc.restricted(k)
+            enc.metadata = meta
         enc.name = name
         return enc.requires_grad_(False).eval()
+
+    def restricted(self, n_tokens: int) -> RadEncoder:
+        """This encoder for DFAs over its first ``n_tokens`` tokens (a copy).
+
+        A DFA over ``k`` tokens is embedded as if tokens ``k..K-1`` did not exist: their
+        columns of the edge features would be zero, which is the same as dropping those input
+        columns of ``linear_e``, and their rows of the policy head. The embedding is still a
+        function of the canonical DFA, so bisimilar DFAs keep identical embeddings.
+        """
+        c = self.config
+        if isinstance(n_tokens, bool) or not isinstance(n_tokens, int) or n_tokens < 1:
+            raise ValueError(f"n_tokens: expected a positive int, got {n_tokens!r}")
+        if n_tokens > c.n_tokens:
+            raise ValueError(f"n_tokens: the encoder reads {c.n_tokens} tokens, got {n_tokens}")
+        out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds)
+        state = {k: v.detach().clone() for k, v in self.state_dict().items()}
+        w = state["linear_e.weight"]  # [hidden, 4 + K + 4]: [h_src, tokens, h_tgt]
+        keep = [*range(NODE_FEATURES + n_tokens), *range(NODE_FEATURES + c.n_tokens, w.shape[1])]
+        state["linear_e.weight"] = w[:, keep].contiguous()
+        state["policy_head.weight"] = state["policy_head.weight"][:n_tokens].contiguous()
+        state["policy_head.bias"] = state["policy_head.bias"][:n_tokens].contiguous()
+        out.load_state_dict(state)
+        return out
 
     @classmethod
     def from_jax_msgpack(cls, path: str | os.PathLike, max_rounds: int | None = None) -> RadEncoder:
@@ -695,11 +735,11 @@ def noop_tokens(left: Any, right: Any) -> np.ndarray:
 
 def no_encoder_message(n_tokens: int) -> str:
     """Why no shipped encoder fits DFAs over ``n_tokens`` tokens, and how to train one."""
-    sizes = ", ".join(str(k) for k in sorted(DEFAULT_FOR_TOKENS))
     return (
-        f"no shipped RAD encoder reads {n_tokens} tokens (the shipped ones read {sizes}); train "
-        f"one with `rad-envs pretrain --n-tokens {n_tokens} --output rad_pretrain_{n_tokens}` "
-        f"and pass encoder=RadEncoder.load('rad_pretrain_{n_tokens}/rad_encoder.safetensors')"
+        f"no shipped RAD encoder reads {n_tokens} tokens (the shipped ones serve alphabets of "
+        f"1 to 12 tokens); train one with `rad-envs pretrain --n-tokens {n_tokens} --output "
+        f"rad_pretrain_{n_tokens}` and pass "
+        f"encoder=RadEncoder.load('rad_pretrain_{n_tokens}/rad_encoder.safetensors')"
     )
 
 

@@ -31,7 +31,7 @@ from rad_envs import DFA, DFABatch
 from rad_envs import samplers as _s
 from rad_envs.envs.bisim import BisimVectorEnv
 from rad_envs.torchrl.embedding import EmbeddingCache
-from rad_envs.torchrl.encoder import NOOP_LOGIT, RadEncoder, noop_tokens
+from rad_envs.torchrl.encoder import NOOP_LOGIT, SHIPPED, RadEncoder, noop_tokens
 
 #: Collision threshold on the distance of two non-bisimilar DFAs.
 COLLISION = 1e-6
@@ -289,7 +289,13 @@ def evaluate(
 def add_arguments(parser: Any) -> None:
     """The ``rad-envs evaluate-encoder`` options."""
     parser.add_argument(
-        "--encoder", default=None, help="a .safetensors checkpoint (default: the shipped one)"
+        "--encoder",
+        default=None,
+        help="a .safetensors checkpoint, or the name of a shipped encoder (default: the "
+        "default shipped encoder, over --n-tokens tokens)",
+    )
+    parser.add_argument(
+        "--n-tokens", type=int, default=None, help="the classes' alphabet (default: the encoder's)"
     )
     parser.add_argument("--pairs", type=int, default=10_000, help="pairs per task class")
     parser.add_argument("--seed", type=int, default=1_000_003)
@@ -310,7 +316,12 @@ def add_arguments(parser: Any) -> None:
 def run_cli(args: Any) -> int:
     """``rad-envs evaluate-encoder``."""
     torch.set_num_threads(args.threads)
-    encoder = RadEncoder.pretrained() if args.encoder is None else RadEncoder.load(args.encoder)
+    if args.encoder is None or args.encoder in SHIPPED:
+        encoder = RadEncoder.pretrained(args.encoder, n_tokens=args.n_tokens)
+    else:
+        encoder = RadEncoder.load(args.encoder)
+        if args.n_tokens is not None and args.n_tokens != encoder.n_tokens:
+            encoder = encoder.restricted(args.n_tokens)
     encoder.requires_grad_(False).eval()
     export: dict[str, np.ndarray] | None = {} if args.export else None
     print(HEADER)

@@ -325,7 +325,10 @@ def make_agent(
     for ``"scratch"``), trained with the rest.
     """
     if encoder is None and config.encoder != "frozen":
-        encoder = RadEncoder.pretrained() if config.encoder == "finetune" else RadEncoder()
+        if config.encoder == "finetune":
+            encoder = RadEncoder.pretrained(n_tokens=config.n_letters)
+        else:
+            encoder = RadEncoder(config.n_letters)
     if encoder is not None:
         encoder.train().requires_grad_(True)
     trunk = Trunk(channels, config.grid_size, encoder)
@@ -631,7 +634,7 @@ def train(
     channels = probe.observation_spec["grid"].shape[-3]
     probe.close()
     agent = make_agent(config, channels)
-    cache = EmbeddingCache() if config.encoder == "frozen" else None
+    cache = EmbeddingCache(n_tokens=config.n_letters) if config.encoder == "frozen" else None
     loss = ClipPPOLoss(
         agent.actor,
         agent.critic,
