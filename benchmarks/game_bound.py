@@ -1,6 +1,6 @@
 """The best solve rate any policy can reach on bisimulation-game pairs (exhaustive search).
 
-    python benchmarks/game_bound.py [--pairs 10000] [--max-steps 10]
+    python benchmarks/game_bound.py [--pairs 10000] [--max-steps 10] [--n-tokens 10]
 
 For each pair (drawn as ``rad-envs evaluate-encoder`` draws them) a breadth-first search over
 the product of the two DFAs finds whether some word of at most ``max_steps`` tokens ends the
@@ -59,8 +59,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1_000_003)
     ap.add_argument("--max-steps", type=int, default=None)
     ap.add_argument("--classes", nargs="*", default=None)
+    ap.add_argument("--json", default=None, help="also write {class: solvable} as JSON")
+    ap.add_argument("--n-tokens", type=int, default=10, help="the classes' alphabet size")
     args = ap.parse_args()
-    classes = task_classes()
+    out = {}
+    classes = task_classes(args.n_tokens)
     print("| task class | pairs | max steps | solvable (best policy) | only a negative end |")
     print("|---|---|---|---|---|")
     for name in args.classes or list(classes):
@@ -71,6 +74,12 @@ def main() -> None:
         print(
             f"| {name} | {args.pairs} | {steps} | {r['solvable']:.2%} | {r['only_negative']:.2%} |"
         )
+        out[name] = r["solvable"]
+    if args.json:
+        import json
+
+        with open(args.json, "w") as f:
+            json.dump({"pairs": args.pairs, "seed": args.seed, "solvable": out}, f, indent=2)
 
 
 if __name__ == "__main__":

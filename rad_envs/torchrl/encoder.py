@@ -51,10 +51,22 @@ from rad_envs import DFA, DFABatch, _core
 TASK_KEYS = ("transitions", "accepting", "n_states")
 #: Node feature columns: initial, accepting, rejecting, other.
 NODE_FEATURES = 4
+#: The logit of a masked token (finite, so entropies and log-probabilities stay finite; its
+#: probability is exactly 0 in float32).
+NOOP_LOGIT = -1e9
 #: float32 machine epsilon, the ``eps`` of the JAX ``distance`` (``jnp.finfo(jnp.float32).eps``).
 EPS = float(np.finfo(np.float32).eps)
 
-_PRETRAINED = "rad_encoder"
+#: The encoders shipped in ``rad_envs/data``: name -> file stem (the table of
+#: :meth:`RadEncoder.pretrained` says how each was trained).
+SHIPPED = {
+    "rad-12": "rad_12",
+    "rad-paper": "rad_encoder",
+}
+#: The default encoder. It reads 12 tokens and serves every alphabet of ``k <= 12`` tokens:
+#: a DFA over ``k`` tokens is embedded as if tokens ``k..11`` did not exist
+#: (:meth:`RadEncoder.restricted`).
+DEFAULT = "rad-12"
 
 
 @dataclass(frozen=True)
@@ -363,9 +375,16 @@ class RadEncoder(nn.Module):
         d = _normalize(left) - _normalize(right)
         return torch.sqrt((d * d).sum(-1) + EPS)
 
-    def logits(self, left: Tensor, right: Tensor) -> Tensor:
-        """The game policy's logits: the linear head on ``left − right`` embeddings."""
-        return self.policy_head(left - right)
+    def logits(self, left: Tensor, right: Tensor, noop: Tensor | None = None) -> Tensor:
+        """The game policy's logits: the linear head on ``left − right`` embeddings.
+
+        ``noop`` (bool ``[..., n_tokens]``, from :func:`noop_tokens`) masks the tokens that
+        change neither DFA: their logit becomes ``NOOP_LOGIT``, so they are never chosen.
+        """
+        out = self.policy_head(left - right)
+        if noop is not None:
+            out = out.masked_fill(noop.to(out.device), NOOP_LOGIT)
+        return out
 
     def greedy_action(self, left: Any, right: Any) -> Tensor:
         """The greedy move (a token, ``int64 [B]``) of the bisimulation game on DFA pairs.
@@ -433,25 +452,82 @@ class RadEncoder(nn.Module):
         return enc
 
     @classmethod
-    def pretrained(cls) -> RadEncoder:
-        """The encoder shipped with rad_envs (frozen, in eval mode).
+    def pretrained(cls, name: str | None = None, n_tokens: int | None = None) -> RadEncoder:
+        """A shipped encoder (frozen, in eval mode), for DFAs over ``n_tokens`` tokens.
 
-        Trained on the bisimulation game over ``RADSampler()`` pairs (up to 10 states, 10
-        tokens, ternary reward, the JAX anchor's PPO hyperparameters), from the repository
-        root, by::
+        Args:
+            name: one of :data:`SHIPPED` (default :data:`DEFAULT`).
+            n_tokens: the alphabet size of the DFAs to embed (default 10, the alphabet of
+                ``RadBisim-v0``, ``RadToken-v0`` and buttons-and-rooms). An encoder over more
+                tokens is :meth:`restricted` to ``n_tokens``.
 
-            rad-envs pretrain --steps 1000000 --seed 0 --output rad_envs/data --no-progress
+        The shipped encoders (files in ``rad_envs/data``; each JSON's ``metadata`` records the
+        command, the training time and the final return; figures in ``benchmarks/README.md``):
 
-        which wrote ``rad_envs/data/rad_encoder.safetensors`` and ``rad_encoder.json`` (its
-        ``metadata`` records the command, the training time and the final return; the learning
-        curve it wrote is kept in ``benchmarks/pretrain/``).
-        """
-        ref = resources.files("rad_envs") / "data" / f"{_PRETRAINED}.safetensors"
+        - ``rad-12`` (the default; 12 tokens, sha256 ``15d737cc0ce2e3e7``): the paper's recipe
+          with seed 1 for 500k steps (``rad-envs pretrain --steps 500000 --seed 1 --output
+          rad_10``), widened to 12 tokens and trained 245,760 more steps on a mixture of every
+          task class up to 20 states by
+
+          ``rad-envs pretrain --steps 250000 --seed 12 --n-tokens 12 --init rad_10/rad_encoder.safetensors --sampler rad*2,rad_uniform:3-20,reach:2-10,reach:11-20*0.5,reach_avoid:3-10,parity:3-9,parity:11-19*0.5,reach_avoid_redemption:3-9,reach_avoid_redemption:11-19*0.5 --max-episode-steps 40 --lr 5e-4 --output rad_12 --no-progress``
+
+          Greedy solve rate over 10 tokens with the no-op mask (``rad-envs evaluate-encoder
+          --policy masked``, 10,000 pairs per class): RAD 94.93%, Reach 95.50%, ReachAvoid
+          97.95%, Parity 84.10%, ReachAvoidRedemption 86.60%, RAD 11-20 86.70% (97.9%, 100.0%,
+          98.1%, 84.3%, 86.6%, 86.8% of the best possible).
+        - ``rad-paper`` (10 tokens, sha256 ``81ac5e33b1361f38``): the paper's recipe, kept for
+          comparisons with the authors' results: the bisimulation game over ``RADSampler()``
+          pairs (up to 10 states, ternary reward, the JAX anchor's PPO hyperparameters),
+          trained from the repository root by ``rad-envs pretrain --steps 1000000 --seed 0
+          --output rad_envs/data --no-progress`` (its learning curve is kept in
+          ``benchmarks/pretrain/``). Greedy solve rate (plain head, 10,000 pairs per class):
+          RAD 88.42%, Reach 63.04%, ReachAvoid 97.07%, Parity 59.98%, ReachAvoidRedemption
+          60.36%, RAD 11-20 59.54%.
+
+        Raises:
+            ValueError: an unknown name, or an alphabet larger than the encoder's (the
+                message names the ``rad-envs pretrain`` command that trains one).
+        """  # noqa: E501
+        name = DEFAULT if name is None else name
+        if name not in SHIPPED:
+            raise ValueError(f"name: expected one of {sorted(SHIPPED)}, got {name!r}")
+        ref = resources.files("rad_envs") / "data" / f"{SHIPPED[name]}.safetensors"
         with resources.as_file(ref) as p:
             if not p.exists():
                 raise FileNotFoundError(f"the shipped encoder is missing: {p}")
             enc = cls.load(p)
+        k = 10 if n_tokens is None else int(n_tokens)
+        if k > enc.n_tokens:
+            raise ValueError(no_encoder_message(k))
+        if k < enc.n_tokens:
+            meta = enc.metadata
+            enc = enc.restricted(k)
+            enc.metadata = meta
+        enc.name = name
         return enc.requires_grad_(False).eval()
+
+    def restricted(self, n_tokens: int) -> RadEncoder:
+        """This encoder for DFAs over its first ``n_tokens`` tokens (a copy).
+
+        A DFA over ``k`` tokens is embedded as if tokens ``k..K-1`` did not exist: their
+        columns of the edge features would be zero, which is the same as dropping those input
+        columns of ``linear_e``, and their rows of the policy head. The embedding is still a
+        function of the canonical DFA, so bisimilar DFAs keep identical embeddings.
+        """
+        c = self.config
+        if isinstance(n_tokens, bool) or not isinstance(n_tokens, int) or n_tokens < 1:
+            raise ValueError(f"n_tokens: expected a positive int, got {n_tokens!r}")
+        if n_tokens > c.n_tokens:
+            raise ValueError(f"n_tokens: the encoder reads {c.n_tokens} tokens, got {n_tokens}")
+        out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds)
+        state = {k: v.detach().clone() for k, v in self.state_dict().items()}
+        w = state["linear_e.weight"]  # [hidden, 4 + K + 4]: [h_src, tokens, h_tgt]
+        keep = [*range(NODE_FEATURES + n_tokens), *range(NODE_FEATURES + c.n_tokens, w.shape[1])]
+        state["linear_e.weight"] = w[:, keep].contiguous()
+        state["policy_head.weight"] = state["policy_head.weight"][:n_tokens].contiguous()
+        state["policy_head.bias"] = state["policy_head.bias"][:n_tokens].contiguous()
+        out.load_state_dict(state)
+        return out
 
     @classmethod
     def from_jax_msgpack(cls, path: str | os.PathLike, max_rounds: int | None = None) -> RadEncoder:
@@ -641,6 +717,30 @@ def _pack(
     n_e = torch.searchsorted(src, c_out)
     plan = list(zip(c_out.tolist(), c_in.tolist(), n_e.tolist(), strict=True))
     return _Graph(nf, ef, src, tgt, index[:, 0], plan)
+
+
+def noop_tokens(left: Any, right: Any) -> np.ndarray:
+    """``bool [B, K]``: the tokens that leave both canonical DFAs of each pair unchanged.
+
+    Such a move gives the same game state back (the initial state is 0 in canonical form, so
+    it is a self-loop there on both sides), so it can never help, and a deterministic
+    (greedy) player that picks it once repeats it forever. An undecided pair always has a
+    token that is not a no-op: were both initial states sinks, both DFAs would have ended the
+    game (a non-accepting sink rejects).
+    """
+    tl = np.asarray(left["transitions"])
+    tr = np.asarray(right["transitions"])
+    return (tl[..., 0, :] == 0) & (tr[..., 0, :] == 0)
+
+
+def no_encoder_message(n_tokens: int) -> str:
+    """Why no shipped encoder fits DFAs over ``n_tokens`` tokens, and how to train one."""
+    return (
+        f"no shipped RAD encoder reads {n_tokens} tokens (the shipped ones serve alphabets of "
+        f"1 to 12 tokens); train one with `rad-envs pretrain --n-tokens {n_tokens} --output "
+        f"rad_pretrain_{n_tokens}` and pass "
+        f"encoder=RadEncoder.load('rad_pretrain_{n_tokens}/rad_encoder.safetensors')"
+    )
 
 
 def row_keys(transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray) -> np.ndarray:
