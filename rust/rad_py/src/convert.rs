@@ -1,9 +1,196 @@
 //! Conversions from Python values to core inputs, with the checks that give clear errors.
+//!
+//! # Caller buffers
+//! Every numpy array that Rust reads or writes in place goes through [`c_slice`] or
+//! [`c_slice_mut`], which enforce one rule: the array is C-contiguous, aligned, in native byte
+//! order, of exactly the element type, of the expected shape, and writable where it is written.
+//! Anything else is refused with a `TypeError` (wrong type or dtype) or `ValueError` (layout,
+//! shape, read-only) naming the argument; nothing is silently copied or reinterpreted. (numpy's
+//! own `as_slice` also accepts Fortran-ordered arrays, which a flat read would then scramble.)
 
-use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use std::ops::{Deref, DerefMut};
+
+use numpy::{
+    BorrowError, Element, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn,
+    PyReadwriteArrayDyn, PyUntypedArray, PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict};
+
+/// The axis lengths a caller buffer must have.
+#[derive(Clone, Copy, Debug)]
+pub enum Dims<'a> {
+    /// Any number of axes of any lengths (the core checks the length of the flat slice).
+    Any,
+    /// Exactly `len()` axes; `Some(n)` must be `n` long, `None` may have any length.
+    Exact(&'a [Option<usize>]),
+}
+
+impl<'a, const N: usize> From<&'a [Option<usize>; N]> for Dims<'a> {
+    fn from(dims: &'a [Option<usize>; N]) -> Self {
+        Dims::Exact(dims)
+    }
+}
+
+impl<'a> From<&'a [Option<usize>]> for Dims<'a> {
+    fn from(dims: &'a [Option<usize>]) -> Self {
+        Dims::Exact(dims)
+    }
+}
+
+/// A caller's array borrowed read-only as a flat row-major slice (see [`c_slice`]).
+pub struct CSlice<'py, T: Element> {
+    arr: PyReadonlyArrayDyn<'py, T>,
+}
+
+/// A caller's array borrowed for writing as a flat row-major slice (see [`c_slice_mut`]).
+pub struct CSliceMut<'py, T: Element> {
+    arr: PyReadwriteArrayDyn<'py, T>,
+}
+
+impl<T: Element> CSlice<'_, T> {
+    /// The array's shape.
+    pub fn shape(&self) -> &[usize] {
+        self.arr.shape()
+    }
+}
+
+impl<T: Element> CSliceMut<'_, T> {
+    /// The array's shape.
+    pub fn shape(&self) -> &[usize] {
+        self.arr.shape()
+    }
+}
+
+impl<T: Element> Deref for CSlice<'_, T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        // `check_buffer` proved the array C-contiguous, so numpy's view cannot fail.
+        self.arr.as_slice().expect("checked C-contiguous")
+    }
+}
+
+impl<T: Element> Deref for CSliceMut<'_, T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        self.arr.as_slice().expect("checked C-contiguous")
+    }
+}
+
+impl<T: Element> DerefMut for CSliceMut<'_, T> {
+    fn deref_mut(&mut self) -> &mut [T] {
+        self.arr.as_slice_mut().expect("checked C-contiguous")
+    }
+}
+
+fn fmt_dims(dims: &[Option<usize>]) -> String {
+    let parts: Vec<String> = dims
+        .iter()
+        .map(|d| d.map_or_else(|| "*".to_string(), |n| n.to_string()))
+        .collect();
+    format!("[{}]", parts.join(", "))
+}
+
+/// The one check of the caller-buffer rule (module docs): returns the array typed as `T`.
+fn check_buffer<'py, T: Element>(
+    obj: &Bound<'py, PyAny>,
+    name: &str,
+    dims: Dims<'_>,
+) -> PyResult<Bound<'py, PyArrayDyn<T>>> {
+    let py = obj.py();
+    let want = numpy::dtype::<T>(py);
+    let arr = obj.cast::<PyUntypedArray>().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "{name}: expected a numpy array of dtype {want}, got {}",
+            type_name(obj)
+        ))
+    })?;
+    let got = arr.dtype();
+    if got.is_native_byteorder() == Some(false) {
+        return Err(PyValueError::new_err(format!(
+            "{name}: must be in native byte order, got dtype {}",
+            got.str()?
+        )));
+    }
+    if !got.is_equiv_to(&want) {
+        return Err(PyTypeError::new_err(format!(
+            "{name}: expected dtype {want}, got {got}"
+        )));
+    }
+    if let Dims::Exact(dims) = dims {
+        let shape = arr.shape();
+        let fits = shape.len() == dims.len()
+            && shape
+                .iter()
+                .zip(dims)
+                .all(|(&n, d)| d.is_none_or(|d| d == n));
+        if !fits {
+            return Err(PyValueError::new_err(format!(
+                "{name}: expected shape {}, got {shape:?}",
+                fmt_dims(dims)
+            )));
+        }
+    }
+    if !arr.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!(
+            "{name}: must be C-contiguous (np.ascontiguousarray makes a C-ordered copy)"
+        )));
+    }
+    if !arr.is_aligned() {
+        return Err(PyValueError::new_err(format!(
+            "{name}: must be aligned for dtype {want}"
+        )));
+    }
+    Ok(arr.cast::<PyArrayDyn<T>>()?.clone())
+}
+
+fn in_use(name: &str) -> PyErr {
+    PyRuntimeError::new_err(format!(
+        "{name}: the array is being written by another call (shared between threads?)"
+    ))
+}
+
+/// Borrows `obj` read-only as the flat row-major slice of a caller buffer.
+///
+/// `obj` must be a numpy array that is C-contiguous, aligned, in native byte order, of dtype
+/// `T` exactly and of shape `dims` (module docs); `name` is the argument named in errors.
+///
+/// # Errors
+/// `TypeError` for a non-array or another dtype; `ValueError` for another shape, a
+/// non-C-contiguous, misaligned or byte-swapped array; `RuntimeError` while another call of
+/// this binding holds it for writing.
+pub fn c_slice<'py, 'd, T: Element>(
+    obj: &Bound<'py, PyAny>,
+    name: &str,
+    dims: impl Into<Dims<'d>>,
+) -> PyResult<CSlice<'py, T>> {
+    let arr = check_buffer::<T>(obj, name, dims.into())?;
+    let arr = arr.try_readonly().map_err(|_| in_use(name))?;
+    Ok(CSlice { arr })
+}
+
+/// Borrows `obj` for writing as the flat row-major slice of a caller buffer.
+///
+/// The same rule as [`c_slice`], and the array must be writable.
+///
+/// # Errors
+/// As [`c_slice`]; also `ValueError` for a read-only array, and `RuntimeError` while another
+/// call of this binding holds it.
+pub fn c_slice_mut<'py, 'd, T: Element>(
+    obj: &Bound<'py, PyAny>,
+    name: &str,
+    dims: impl Into<Dims<'d>>,
+) -> PyResult<CSliceMut<'py, T>> {
+    let arr = check_buffer::<T>(obj, name, dims.into())?;
+    let arr = arr.try_readwrite().map_err(|e| match e {
+        BorrowError::NotWriteable => PyValueError::new_err(format!(
+            "{name}: the array is read-only and this call writes it in place"
+        )),
+        _ => in_use(name),
+    })?;
+    Ok(CSliceMut { arr })
+}
 
 /// `obj` as an integer array: its values and shape. Floats, bools and objects are a `TypeError`.
 pub fn int_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<i64>, Vec<usize>)> {
@@ -33,11 +220,9 @@ pub fn int_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<i64>, Vec<
             )));
         }
     }
-    let arr = arr.call_method1("astype", ("int64",))?;
-    let arr = arr.cast::<PyArrayDyn<i64>>()?;
-    let shape = arr.shape().to_vec();
-    let values = arr.readonly().as_array().iter().copied().collect();
-    Ok((values, shape))
+    let arr = np.call_method1("ascontiguousarray", (arr, "int64"))?;
+    let arr = c_slice::<i64>(&arr, name, Dims::Any)?;
+    Ok((arr.to_vec(), arr.shape().to_vec()))
 }
 
 /// `obj` as a boolean mask: a bool array, or integers that are all 0 or 1.
@@ -47,10 +232,9 @@ pub fn bool_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<bool>, Ve
     let arr = np.call_method1("asarray", (obj,))?;
     let kind: String = arr.getattr("dtype")?.getattr("kind")?.extract()?;
     if kind == "b" {
-        let arr = arr.call_method1("astype", ("bool",))?;
-        let arr = arr.cast::<PyArrayDyn<bool>>()?;
-        let shape = arr.shape().to_vec();
-        return Ok((arr.readonly().as_array().iter().copied().collect(), shape));
+        let arr = np.call_method1("ascontiguousarray", (arr, "bool"))?;
+        let arr = c_slice::<bool>(&arr, name, Dims::Any)?;
+        return Ok((arr.to_vec(), arr.shape().to_vec()));
     }
     let (values, shape) = int_array(&arr, name).map_err(|_| {
         PyTypeError::new_err(format!("{name}: expected booleans (or 0/1 integers)"))
