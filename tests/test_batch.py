@@ -121,7 +121,7 @@ def test_batch_from_dfas_and_back():
         ),
         (lambda t, a, n: (t, a.astype(np.uint8), n), TypeError, "accepting: expected dtype bool"),
         (lambda t, a, n: (t[0], a, n), ValueError, "transitions: expected 3 dimensions"),
-        (lambda t, a, n: (t, a[:2], n), ValueError, "do not match transitions"),
+        (lambda t, a, n: (t, a[:2], n), ValueError, r"accepting: expected shape \[256, 10\]"),
         (lambda t, a, n: (t, a, n * 0), ValueError, "n_states: row 0 has n_states 0"),
         (
             lambda t, a, n: (t, a, n + 20),

@@ -1,61 +1,90 @@
 //! Batched DFA functions on caller-owned numpy buffers (see `rad_core::dfa::batch`).
 
-use numpy::{
-    IntoPyArray, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
-    PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3, PyUntypedArrayMethods,
-};
+use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use rad_core::dfa::batch::{self, BatchMut, Shape};
 use rad_core::dfa::graph;
 
+use crate::convert::{c_slice, c_slice_mut, CSlice, CSliceMut};
 use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
 
-fn shape_of(t: &[usize], a: &[usize], n: &[usize]) -> PyResult<Shape> {
+/// The three buffers of a caller's batch, borrowed for writing (see `convert::c_slice_mut`).
+pub struct BatchBuffers<'py> {
+    shape: Shape,
+    transitions: CSliceMut<'py, u8>,
+    accepting: CSliceMut<'py, bool>,
+    n_states: CSliceMut<'py, i64>,
+}
+
+impl BatchBuffers<'_> {
+    /// The checked mutable view of the batch.
+    pub fn view(&mut self) -> PyResult<BatchMut<'_>> {
+        BatchMut::new(
+            self.shape,
+            &mut self.transitions,
+            &mut self.accepting,
+            &mut self.n_states,
+        )
+        .py()
+    }
+}
+
+fn shape_of(t: &[usize]) -> PyResult<Shape> {
     let shape = Shape {
         batch: t[0],
         max_states: t[1],
         n_tokens: t[2],
     };
-    if a != [t[0], t[1]] || n != [t[0]] {
-        return Err(PyValueError::new_err(format!(
-            "accepting / n_states: shapes {a:?} / {n:?} do not match transitions {t:?} \
-             (expected [B, S] and [B])"
-        )));
-    }
     shape.validate().py()?;
     Ok(shape)
 }
 
-fn contiguous<'a, T>(
-    r: Result<&'a mut [T], numpy::AsSliceError>,
-    name: &str,
-) -> PyResult<&'a mut [T]> {
-    r.map_err(|_| PyValueError::new_err(format!("{name}: must be C-contiguous")))
+/// Borrows `transitions uint8 [B, S, K]`, `accepting bool [B, S]` and `n_states int64 [B]`
+/// for writing.
+pub fn batch_buffers<'py>(
+    transitions: &Bound<'py, PyAny>,
+    accepting: &Bound<'py, PyAny>,
+    n_states: &Bound<'py, PyAny>,
+) -> PyResult<BatchBuffers<'py>> {
+    let t = c_slice_mut::<u8>(transitions, "transitions", &[None, None, None])?;
+    let shape = shape_of(t.shape())?;
+    let (b, s) = (Some(shape.batch), Some(shape.max_states));
+    Ok(BatchBuffers {
+        shape,
+        transitions: t,
+        accepting: c_slice_mut::<bool>(accepting, "accepting", &[b, s])?,
+        n_states: c_slice_mut::<i64>(n_states, "n_states", &[b])?,
+    })
 }
 
-/// A checked mutable view of three numpy buffers.
-pub fn batch_view<'a>(
-    t: &'a mut PyReadwriteArray3<'_, u8>,
-    a: &'a mut PyReadwriteArray2<'_, bool>,
-    n: &'a mut PyReadwriteArray1<'_, i64>,
-) -> PyResult<BatchMut<'a>> {
-    let shape = shape_of(t.shape(), a.shape(), n.shape())?;
-    let t = contiguous(t.as_slice_mut(), "transitions")?;
-    let a = contiguous(a.as_slice_mut(), "accepting")?;
-    let n = contiguous(n.as_slice_mut(), "n_states")?;
-    BatchMut::new(shape, t, a, n).py()
+/// The three buffers of a caller's batch, borrowed read-only.
+pub type BatchSlices<'py> = (Shape, CSlice<'py, u8>, CSlice<'py, bool>, CSlice<'py, i64>);
+
+/// Borrows the three buffers of a batch read-only (the rule of [`batch_buffers`]).
+pub fn batch_slices<'py>(
+    transitions: &Bound<'py, PyAny>,
+    accepting: &Bound<'py, PyAny>,
+    n_states: &Bound<'py, PyAny>,
+) -> PyResult<BatchSlices<'py>> {
+    let t = c_slice::<u8>(transitions, "transitions", &[None, None, None])?;
+    let shape = shape_of(t.shape())?;
+    let (b, s) = (Some(shape.batch), Some(shape.max_states));
+    let a = c_slice::<bool>(accepting, "accepting", &[b, s])?;
+    let n = c_slice::<i64>(n_states, "n_states", &[b])?;
+    Ok((shape, t, a, n))
 }
 
 /// Checks every row of a batch; ``ValueError`` names the first bad row.
 #[pyfunction]
 pub fn batch_validate(
-    mut transitions: PyReadwriteArray3<'_, u8>,
-    mut accepting: PyReadwriteArray2<'_, bool>,
-    mut n_states: PyReadwriteArray1<'_, i64>,
+    transitions: &Bound<'_, PyAny>,
+    accepting: &Bound<'_, PyAny>,
+    n_states: &Bound<'_, PyAny>,
 ) -> PyResult<()> {
-    batch_view(&mut transitions, &mut accepting, &mut n_states)?
+    batch_buffers(transitions, accepting, n_states)?
+        .view()?
         .validate_rows()
         .py()
 }
@@ -64,15 +93,15 @@ pub fn batch_validate(
 #[pyfunction]
 pub fn batch_advance(
     py: Python<'_>,
-    mut transitions: PyReadwriteArray3<'_, u8>,
-    mut accepting: PyReadwriteArray2<'_, bool>,
-    mut n_states: PyReadwriteArray1<'_, i64>,
-    tokens: PyReadonlyArray1<'_, i64>,
+    transitions: &Bound<'_, PyAny>,
+    accepting: &Bound<'_, PyAny>,
+    n_states: &Bound<'_, PyAny>,
+    tokens: &Bound<'_, PyAny>,
 ) -> PyResult<()> {
-    let tokens = tokens
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("tokens: must be C-contiguous"))?;
-    let mut b = batch_view(&mut transitions, &mut accepting, &mut n_states)?;
+    let mut buffers = batch_buffers(transitions, accepting, n_states)?;
+    let tokens = c_slice::<i64>(tokens, "tokens", &[Some(buffers.shape.batch)])?;
+    let tokens: &[i64] = &tokens;
+    let mut b = buffers.view()?;
     b.validate_rows().py()?;
     py.detach(|| b.advance(tokens)).py()
 }
@@ -81,11 +110,12 @@ pub fn batch_advance(
 #[pyfunction]
 pub fn batch_canonicalize(
     py: Python<'_>,
-    mut transitions: PyReadwriteArray3<'_, u8>,
-    mut accepting: PyReadwriteArray2<'_, bool>,
-    mut n_states: PyReadwriteArray1<'_, i64>,
+    transitions: &Bound<'_, PyAny>,
+    accepting: &Bound<'_, PyAny>,
+    n_states: &Bound<'_, PyAny>,
 ) -> PyResult<()> {
-    let mut b = batch_view(&mut transitions, &mut accepting, &mut n_states)?;
+    let mut buffers = batch_buffers(transitions, accepting, n_states)?;
+    let mut b = buffers.view()?;
     b.validate_rows().py()?;
     py.detach(|| b.canonicalize());
     Ok(())
@@ -130,28 +160,19 @@ pub fn batch_from_dfas<'py>(
 /// Row ``b`` of a batch as a DFA.
 #[pyfunction]
 pub fn batch_get(
-    transitions: PyReadonlyArray3<'_, u8>,
-    accepting: PyReadonlyArray2<'_, bool>,
-    n_states: PyReadonlyArray1<'_, i64>,
+    transitions: &Bound<'_, PyAny>,
+    accepting: &Bound<'_, PyAny>,
+    n_states: &Bound<'_, PyAny>,
     b: usize,
 ) -> PyResult<PyDfa> {
-    let shape = shape_of(transitions.shape(), accepting.shape(), n_states.shape())?;
+    let (shape, t, a, n) = batch_slices(transitions, accepting, n_states)?;
     if b >= shape.batch {
         return Err(PyValueError::new_err(format!(
             "b: {b} is outside 0..{}",
             shape.batch
         )));
     }
-    let t = transitions
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("transitions: must be C-contiguous"))?;
-    let a = accepting
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("accepting: must be C-contiguous"))?;
-    let n = n_states
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("n_states: must be C-contiguous"))?;
-    Ok(PyDfa::raw(batch::get(shape, t, a, n, b).py()?))
+    Ok(PyDfa::raw(batch::get(shape, &t, &a, &n, b).py()?))
 }
 
 type Features<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);
@@ -161,11 +182,12 @@ type Features<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);
 #[pyfunction]
 pub fn batch_featurize<'py>(
     py: Python<'py>,
-    mut transitions: PyReadwriteArray3<'py, u8>,
-    mut accepting: PyReadwriteArray2<'py, bool>,
-    mut n_states: PyReadwriteArray1<'py, i64>,
+    transitions: &Bound<'py, PyAny>,
+    accepting: &Bound<'py, PyAny>,
+    n_states: &Bound<'py, PyAny>,
 ) -> PyResult<Features<'py>> {
-    let view = batch_view(&mut transitions, &mut accepting, &mut n_states)?;
+    let mut buffers = batch_buffers(transitions, accepting, n_states)?;
+    let view = buffers.view()?;
     view.validate_rows().py()?;
     let Shape {
         batch: b,
@@ -203,10 +225,10 @@ pub fn batch_featurize<'py>(
 #[allow(clippy::type_complexity)]
 pub fn batch_featurize_conjunctions<'py>(
     py: Python<'py>,
-    mut transitions: PyReadwriteArray3<'py, u8>,
-    mut accepting: PyReadwriteArray2<'py, bool>,
-    mut n_states: PyReadwriteArray1<'py, i64>,
-    group: PyReadonlyArray1<'py, i64>,
+    transitions: &Bound<'py, PyAny>,
+    accepting: &Bound<'py, PyAny>,
+    n_states: &Bound<'py, PyAny>,
+    group: &Bound<'py, PyAny>,
     n_groups: usize,
     max_nodes: usize,
 ) -> PyResult<(
@@ -215,11 +237,10 @@ pub fn batch_featurize_conjunctions<'py>(
     Bound<'py, PyAny>,
     Bound<'py, PyAny>,
 )> {
-    let view = batch_view(&mut transitions, &mut accepting, &mut n_states)?;
+    let mut buffers = batch_buffers(transitions, accepting, n_states)?;
+    let group = c_slice::<i64>(group, "group", &[Some(buffers.shape.batch)])?;
+    let view = buffers.view()?;
     view.validate_rows().py()?;
-    let group = group
-        .as_slice()
-        .map_err(|_| PyValueError::new_err("group: must be C-contiguous"))?;
     let (g, nn, k) = (n_groups, max_nodes, view.shape.n_tokens);
     let mut nf = vec![0f32; g * nn * graph::CONJ_NODE_FEATURES];
     let mut et = vec![0f32; g * nn * nn * k];
@@ -230,7 +251,7 @@ pub fn batch_featurize_conjunctions<'py>(
         view.transitions,
         view.accepting,
         view.n_states,
-        group,
+        &group,
         g,
         nn,
         &mut nf,

@@ -1,21 +1,18 @@
 //! `rad_envs._core.Encoder`: the binding of [`rad_core::encoder::Encoder`] (RAD encoder inference).
 
-use numpy::{
-    IntoPyArray, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
-    PyReadonlyArrayDyn, PyUntypedArrayMethods,
-};
-use pyo3::exceptions::PyValueError;
+use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
-use rad_core::dfa::batch::Shape;
 use rad_core::encoder::train::{self, RoundWeights, Rounds};
 use rad_core::encoder::{Encoder, EncoderShape, Weights};
 
+use crate::batch::batch_slices;
+use crate::convert::{c_slice, CSlice, Dims};
 use crate::error::ToPyResult;
 
-fn slice<'a>(a: &'a PyReadonlyArrayDyn<'_, f32>, name: &str) -> PyResult<&'a [f32]> {
-    a.as_slice()
-        .map_err(|_| PyValueError::new_err(format!("{name}: must be C-contiguous")))
+/// A float32 weight or activation of any shape (the core checks its length).
+fn weights<'py>(a: &Bound<'py, PyAny>, name: &str) -> PyResult<CSlice<'py, f32>> {
+    c_slice::<f32>(a, name, Dims::Any)
 }
 
 /// Inference of a trained RAD encoder on padded batches of canonical DFAs (GIL released).
@@ -39,12 +36,12 @@ impl PyEncoder {
         heads: usize,
         dim: usize,
         max_rounds: Option<usize>,
-        linear_h: PyReadonlyArrayDyn<'_, f32>,
-        linear_e: PyReadonlyArrayDyn<'_, f32>,
-        w_a: PyReadonlyArrayDyn<'_, f32>,
-        w_m: PyReadonlyArrayDyn<'_, f32>,
-        a: PyReadonlyArrayDyn<'_, f32>,
-        g_embed: PyReadonlyArrayDyn<'_, f32>,
+        linear_h: &Bound<'_, PyAny>,
+        linear_e: &Bound<'_, PyAny>,
+        w_a: &Bound<'_, PyAny>,
+        w_m: &Bound<'_, PyAny>,
+        a: &Bound<'_, PyAny>,
+        g_embed: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
         let shape = EncoderShape {
             n_tokens,
@@ -53,13 +50,19 @@ impl PyEncoder {
             dim,
             max_rounds,
         };
+        let (linear_h, linear_e) = (
+            weights(linear_h, "linear_h")?,
+            weights(linear_e, "linear_e")?,
+        );
+        let (w_a, w_m) = (weights(w_a, "w_a")?, weights(w_m, "w_m")?);
+        let (a, g_embed) = (weights(a, "a")?, weights(g_embed, "g_embed")?);
         let w = Weights {
-            linear_h: slice(&linear_h, "linear_h")?,
-            linear_e: slice(&linear_e, "linear_e")?,
-            w_a: slice(&w_a, "w_a")?,
-            w_m: slice(&w_m, "w_m")?,
-            a: slice(&a, "a")?,
-            g_embed: slice(&g_embed, "g_embed")?,
+            linear_h: &linear_h,
+            linear_e: &linear_e,
+            w_a: &w_a,
+            w_m: &w_m,
+            a: &a,
+            g_embed: &g_embed,
         };
         Ok(Self {
             inner: Encoder::new(shape, w).py()?,
@@ -71,31 +74,12 @@ impl PyEncoder {
     fn embed<'py>(
         &self,
         py: Python<'py>,
-        transitions: PyReadonlyArray3<'py, u8>,
-        accepting: PyReadonlyArray2<'py, bool>,
-        n_states: PyReadonlyArray1<'py, i64>,
+        transitions: &Bound<'py, PyAny>,
+        accepting: &Bound<'py, PyAny>,
+        n_states: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let ts = transitions.shape();
-        let shape = Shape {
-            batch: ts[0],
-            max_states: ts[1],
-            n_tokens: ts[2],
-        };
-        if accepting.shape() != [ts[0], ts[1]] || n_states.shape() != [ts[0]] {
-            return Err(PyValueError::new_err(format!(
-                "accepting / n_states: shapes {:?} / {:?} do not match transitions {ts:?} \
-                 (expected [B, S] and [B])",
-                accepting.shape(),
-                n_states.shape()
-            )));
-        }
-        let contiguous =
-            |name: &str| PyValueError::new_err(format!("{name}: must be C-contiguous"));
-        let t = transitions
-            .as_slice()
-            .map_err(|_| contiguous("transitions"))?;
-        let acc = accepting.as_slice().map_err(|_| contiguous("accepting"))?;
-        let n = n_states.as_slice().map_err(|_| contiguous("n_states"))?;
+        let (shape, t, acc, n) = batch_slices(transitions, accepting, n_states)?;
+        let (t, acc, n): (&[u8], &[bool], &[i64]) = (&t, &acc, &n);
         let dim = self.inner.shape().dim;
         let mut out = vec![0f32; shape.batch * dim];
         py.detach(|| self.inner.embed(shape, t, acc, n, &mut out))
@@ -116,32 +100,35 @@ impl PyEncoder {
     }
 }
 
-type F32In<'py> = PyReadonlyArrayDyn<'py, f32>;
+type F32In<'a, 'py> = &'a Bound<'py, PyAny>;
 
 #[allow(clippy::too_many_arguments)]
 fn rounds_of<'a>(
     n_nodes: usize,
     hidden: usize,
     heads: usize,
-    src: &'a PyReadonlyArray1<'_, i64>,
-    tgt: &'a PyReadonlyArray1<'_, i64>,
-    plan: &PyReadonlyArray2<'_, i64>,
+    src: &'a [i64],
+    tgt: &'a [i64],
+    plan: &Bound<'_, PyAny>,
     rounds: &'a mut Vec<[i64; 3]>,
 ) -> PyResult<Rounds<'a>> {
-    let contiguous = |name: &str| PyValueError::new_err(format!("{name}: must be C-contiguous"));
-    if plan.shape()[1] != 3 {
-        return Err(PyValueError::new_err("plan: expected shape [R, 3]"));
-    }
-    let flat = plan.as_slice().map_err(|_| contiguous("plan"))?;
+    let flat = c_slice::<i64>(plan, "plan", &[None, Some(3)])?;
     *rounds = flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     Ok(Rounds {
         n_nodes,
         hidden,
         heads,
-        src: src.as_slice().map_err(|_| contiguous("src"))?,
-        tgt: tgt.as_slice().map_err(|_| contiguous("tgt"))?,
+        src,
+        tgt,
         plan: rounds,
     })
+}
+
+/// `h0 [N, hidden]` as a slice with its two lengths.
+fn states0<'py>(h0: &Bound<'py, PyAny>) -> PyResult<(CSlice<'py, f32>, usize, usize)> {
+    let h0 = c_slice::<f32>(h0, "h0", &[None, None])?;
+    let (n, hid) = (h0.shape()[0], h0.shape()[1]);
+    Ok((h0, n, hid))
 }
 
 /// Forward of the encoder's message passing for training, from the initial states
@@ -152,31 +139,30 @@ fn rounds_of<'a>(
 #[allow(clippy::too_many_arguments)]
 pub fn train_forward<'py>(
     py: Python<'py>,
-    h0: F32In<'py>,
-    e: F32In<'py>,
-    w_s: F32In<'py>,
-    w_tm: F32In<'py>,
-    w_c: F32In<'py>,
-    a: F32In<'py>,
-    src: PyReadonlyArray1<'py, i64>,
-    tgt: PyReadonlyArray1<'py, i64>,
-    plan: PyReadonlyArray2<'py, i64>,
+    h0: F32In<'_, 'py>,
+    e: F32In<'_, 'py>,
+    w_s: F32In<'_, 'py>,
+    w_tm: F32In<'_, 'py>,
+    w_c: F32In<'_, 'py>,
+    a: F32In<'_, 'py>,
+    src: &Bound<'py, PyAny>,
+    tgt: &Bound<'py, PyAny>,
+    plan: &Bound<'py, PyAny>,
     heads: usize,
 ) -> PyResult<Bound<'py, PyTuple>> {
-    let hs = h0.shape();
-    if hs.len() != 2 {
-        return Err(PyValueError::new_err("h0: expected shape [N, hidden]"));
-    }
-    let (n, hid) = (hs[0], hs[1]);
+    let (h0, n, hid) = states0(h0)?;
+    let src = c_slice::<i64>(src, "src", &[None])?;
+    let tgt = c_slice::<i64>(tgt, "tgt", &[None])?;
     let mut rounds = Vec::new();
-    let g = rounds_of(n, hid, heads, &src, &tgt, &plan, &mut rounds)?;
-    let (h0s, es) = (slice(&h0, "h0")?, slice(&e, "e")?);
-    let (ws, wtm, wc, aa) = (
-        slice(&w_s, "w_s")?,
-        slice(&w_tm, "w_tm")?,
-        slice(&w_c, "w_c")?,
-        slice(&a, "a")?,
+    let g = rounds_of(n, hid, heads, &src, &tgt, plan, &mut rounds)?;
+    let (e, w_s) = (weights(e, "e")?, weights(w_s, "w_s")?);
+    let (w_tm, w_c, a) = (
+        weights(w_tm, "w_tm")?,
+        weights(w_c, "w_c")?,
+        weights(a, "a")?,
     );
+    let (h0s, es): (&[f32], &[f32]) = (&h0, &e);
+    let (ws, wtm, wc, aa): (&[f32], &[f32], &[f32], &[f32]) = (&w_s, &w_tm, &w_c, &a);
     let (att, msg, saved) = py
         .detach(|| -> rad_core::Result<_> {
             let (att, msg) = train::constants_forward(&g, h0s, es, wc)?;
@@ -213,42 +199,45 @@ pub fn train_forward<'py>(
 #[allow(clippy::too_many_arguments)]
 pub fn train_backward<'py>(
     py: Python<'py>,
-    states: F32In<'py>,
-    proj: F32In<'py>,
-    att: F32In<'py>,
-    msg: F32In<'py>,
-    h0: F32In<'py>,
-    e: F32In<'py>,
-    w_s: F32In<'py>,
-    w_tm: F32In<'py>,
-    w_c: F32In<'py>,
-    a: F32In<'py>,
-    src: PyReadonlyArray1<'py, i64>,
-    tgt: PyReadonlyArray1<'py, i64>,
-    plan: PyReadonlyArray2<'py, i64>,
+    states: F32In<'_, 'py>,
+    proj: F32In<'_, 'py>,
+    att: F32In<'_, 'py>,
+    msg: F32In<'_, 'py>,
+    h0: F32In<'_, 'py>,
+    e: F32In<'_, 'py>,
+    w_s: F32In<'_, 'py>,
+    w_tm: F32In<'_, 'py>,
+    w_c: F32In<'_, 'py>,
+    a: F32In<'_, 'py>,
+    src: &Bound<'py, PyAny>,
+    tgt: &Bound<'py, PyAny>,
+    plan: &Bound<'py, PyAny>,
     heads: usize,
-    d_out: F32In<'py>,
+    d_out: F32In<'_, 'py>,
 ) -> PyResult<Bound<'py, PyTuple>> {
-    let hs = h0.shape();
-    if hs.len() != 2 {
-        return Err(PyValueError::new_err("h0: expected shape [N, hidden]"));
-    }
-    let (n, hid) = (hs[0], hs[1]);
+    let (h0, n, hid) = states0(h0)?;
+    let src = c_slice::<i64>(src, "src", &[None])?;
+    let tgt = c_slice::<i64>(tgt, "tgt", &[None])?;
     let mut rounds = Vec::new();
-    let g = rounds_of(n, hid, heads, &src, &tgt, &plan, &mut rounds)?;
-    let w = RoundWeights {
-        att: slice(&att, "att")?,
-        msg: slice(&msg, "msg")?,
-        w_s: slice(&w_s, "w_s")?,
-        w_tm: slice(&w_tm, "w_tm")?,
-        a: slice(&a, "a")?,
-    };
-    let (st, pr, d) = (
-        slice(&states, "states")?,
-        slice(&proj, "proj")?,
-        slice(&d_out, "d_out")?,
+    let g = rounds_of(n, hid, heads, &src, &tgt, plan, &mut rounds)?;
+    let (att, msg) = (weights(att, "att")?, weights(msg, "msg")?);
+    let (w_s, w_tm, a) = (
+        weights(w_s, "w_s")?,
+        weights(w_tm, "w_tm")?,
+        weights(a, "a")?,
     );
-    let (h0s, es, wc) = (slice(&h0, "h0")?, slice(&e, "e")?, slice(&w_c, "w_c")?);
+    let w = RoundWeights {
+        att: &att,
+        msg: &msg,
+        w_s: &w_s,
+        w_tm: &w_tm,
+        a: &a,
+    };
+    let (states, proj) = (weights(states, "states")?, weights(proj, "proj")?);
+    let d_out = weights(d_out, "d_out")?;
+    let (st, pr, d): (&[f32], &[f32], &[f32]) = (&states, &proj, &d_out);
+    let (e, w_c) = (weights(e, "e")?, weights(w_c, "w_c")?);
+    let (h0s, es, wc): (&[f32], &[f32], &[f32]) = (&h0, &e, &w_c);
     let (grads, (dh0c, de, dwc)) = py
         .detach(|| -> rad_core::Result<_> {
             let grads = train::rounds_backward(&g, (st, pr), &w, d)?;

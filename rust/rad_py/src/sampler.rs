@@ -1,12 +1,11 @@
 //! `rad_envs._core.Sampler`: the binding of [`rad_core::dfa::sampler::Sampler`].
 
-use numpy::{PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray3};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use rad_core::dfa::sampler::{Generator, Kind, SampleScratch, Sampler};
 use rad_core::rng;
 
-use crate::batch::batch_view;
+use crate::batch::batch_buffers;
 use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
 
@@ -100,13 +99,14 @@ impl PySampler {
         &self,
         py: Python<'_>,
         seed: i64,
-        mut transitions: PyReadwriteArray3<'_, u8>,
-        mut accepting: PyReadwriteArray2<'_, bool>,
-        mut n_states: PyReadwriteArray1<'_, i64>,
+        transitions: &Bound<'_, PyAny>,
+        accepting: &Bound<'_, PyAny>,
+        n_states: &Bound<'_, PyAny>,
         offset: u64,
     ) -> PyResult<()> {
         let seed = seed_of(seed)?;
-        let mut batch = batch_view(&mut transitions, &mut accepting, &mut n_states)?;
+        let mut buffers = batch_buffers(transitions, accepting, n_states)?;
+        let mut batch = buffers.view()?;
         py.detach(|| batch.sample(&self.inner, seed, offset)).py()
     }
 }
