@@ -108,6 +108,13 @@ class DFABatch:
             raise TypeError(f"tokens: expected integers, got dtype {tokens.dtype}")
         if tokens.shape != (self.batch_size,):
             raise ValueError(f"tokens: expected shape ({self.batch_size},), got {tokens.shape}")
+        if tokens.dtype.kind == "u" and tokens.size and tokens.max() > np.iinfo(np.int64).max:
+            # Casting would wrap them to negative values, i.e. "no token".
+            b = int(np.argmax(tokens > np.iinfo(np.int64).max))
+            raise ValueError(
+                f"tokens: token {tokens[b]} for row {b} is outside 0..{self.n_tokens} "
+                "(negative means no token)"
+            )
         _core.batch_advance(
             self.transitions, self.accepting, self.n_states, tokens.astype(np.int64, copy=False)
         )

@@ -152,3 +152,16 @@ def test_batch_bad_tokens_leave_batch_unchanged(batch):
     with pytest.raises(TypeError, match="tokens: expected integers"):
         batch.advance(np.zeros(256))
     assert np.array_equal(before, batch.transitions)
+
+
+def test_batch_advance_rejects_huge_unsigned_tokens(batch):
+    before = batch.transitions.copy()
+    tokens = np.zeros(256, np.uint64)
+    tokens[1] = 2**63
+    with pytest.raises(ValueError, match="tokens: token 9223372036854775808 for row 1 is outside"):
+        batch.advance(tokens)
+    with pytest.raises(ValueError, match="word: value 9223372036854775808 is too large"):
+        batch[0].advance(tokens[1:2])
+    assert np.array_equal(before, batch.transitions)
+    tokens[1] = 9  # large-but-valid unsigned tokens still work
+    batch.advance(tokens)
