@@ -62,6 +62,12 @@ pub fn batch_buffers<'py>(
 /// The three buffers of a caller's batch, borrowed read-only.
 pub type BatchSlices<'py> = (Shape, CSlice<'py, u8>, CSlice<'py, bool>, CSlice<'py, i64>);
 
+/// Private copies of a batch's buffers, for work done without the GIL: another thread may
+/// write the caller's arrays meanwhile, and the core checks and reads only these copies.
+pub fn owned(b: BatchSlices<'_>) -> (Shape, Vec<u8>, Vec<bool>, Vec<i64>) {
+    (b.0, b.1.to_vec(), b.2.to_vec(), b.3.to_vec())
+}
+
 /// Borrows the three buffers of a batch read-only (the rule of [`batch_buffers`]).
 pub fn batch_slices<'py>(
     transitions: &Bound<'py, PyAny>,
@@ -117,8 +123,7 @@ pub fn batch_canonicalize(
     let mut buffers = batch_buffers(transitions, accepting, n_states)?;
     let mut b = buffers.view()?;
     b.validate_rows().py()?;
-    py.detach(|| b.canonicalize());
-    Ok(())
+    py.detach(|| b.canonicalize()).py()
 }
 
 /// Writes DFAs (canonicalised) into fresh padded arrays ``(transitions, accepting, n_states)``.
@@ -186,29 +191,17 @@ pub fn batch_featurize<'py>(
     accepting: &Bound<'py, PyAny>,
     n_states: &Bound<'py, PyAny>,
 ) -> PyResult<Features<'py>> {
-    let mut buffers = batch_buffers(transitions, accepting, n_states)?;
-    let view = buffers.view()?;
-    view.validate_rows().py()?;
+    let (shape, t, a, n) = owned(batch_slices(transitions, accepting, n_states)?);
     let Shape {
         batch: b,
         max_states: s,
         n_tokens: k,
-    } = view.shape;
+    } = shape;
     let mut nf = vec![0f32; b * s * graph::NODE_FEATURES];
     let mut et = vec![0f32; b * s * s * k];
     let mut em = vec![false; b * s * s];
-    py.detach(|| {
-        graph::featurize(
-            view.shape,
-            view.transitions,
-            view.accepting,
-            view.n_states,
-            &mut nf,
-            &mut et,
-            &mut em,
-        )
-    })
-    .py()?;
+    py.detach(|| graph::featurize(shape, &t, &a, &n, &mut nf, &mut et, &mut em))
+        .py()?;
     Ok((
         nf.into_pyarray(py)
             .reshape([b, s, graph::NODE_FEATURES])?
@@ -237,28 +230,28 @@ pub fn batch_featurize_conjunctions<'py>(
     Bound<'py, PyAny>,
     Bound<'py, PyAny>,
 )> {
-    let mut buffers = batch_buffers(transitions, accepting, n_states)?;
-    let group = c_slice::<i64>(group, "group", &[Some(buffers.shape.batch)])?;
-    let view = buffers.view()?;
-    view.validate_rows().py()?;
-    let (g, nn, k) = (n_groups, max_nodes, view.shape.n_tokens);
+    let (shape, t, a, n) = owned(batch_slices(transitions, accepting, n_states)?);
+    let group = c_slice::<i64>(group, "group", &[Some(shape.batch)])?.to_vec();
+    let (g, nn, k) = (n_groups, max_nodes, shape.n_tokens);
     let mut nf = vec![0f32; g * nn * graph::CONJ_NODE_FEATURES];
     let mut et = vec![0f32; g * nn * nn * k];
     let mut em = vec![false; g * nn * nn];
     let mut counts = vec![0i64; g];
-    graph::featurize_conjunctions(
-        view.shape,
-        view.transitions,
-        view.accepting,
-        view.n_states,
-        &group,
-        g,
-        nn,
-        &mut nf,
-        &mut et,
-        &mut em,
-        &mut counts,
-    )
+    py.detach(|| {
+        graph::featurize_conjunctions(
+            shape,
+            &t,
+            &a,
+            &n,
+            &group,
+            g,
+            nn,
+            &mut nf,
+            &mut et,
+            &mut em,
+            &mut counts,
+        )
+    })
     .py()?;
     Ok((
         nf.into_pyarray(py)

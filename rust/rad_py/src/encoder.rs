@@ -6,7 +6,7 @@ use pyo3::types::PyTuple;
 use rad_core::encoder::train::{self, RoundWeights, Rounds};
 use rad_core::encoder::{Encoder, EncoderShape, Weights};
 
-use crate::batch::batch_slices;
+use crate::batch::{batch_slices, owned};
 use crate::convert::{c_slice, CSlice, Dims};
 use crate::error::ToPyResult;
 
@@ -78,11 +78,10 @@ impl PyEncoder {
         accepting: &Bound<'py, PyAny>,
         n_states: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let (shape, t, acc, n) = batch_slices(transitions, accepting, n_states)?;
-        let (t, acc, n): (&[u8], &[bool], &[i64]) = (&t, &acc, &n);
+        let (shape, t, acc, n) = owned(batch_slices(transitions, accepting, n_states)?);
         let dim = self.inner.shape().dim;
         let mut out = vec![0f32; shape.batch * dim];
-        py.detach(|| self.inner.embed(shape, t, acc, n, &mut out))
+        py.detach(|| self.inner.embed(shape, &t, &acc, &n, &mut out))
             .py()?;
         Ok(out.into_pyarray(py).reshape([shape.batch, dim])?.into_any())
     }

@@ -122,29 +122,7 @@ impl<'a> BatchMut<'a> {
     /// # Errors
     /// [`Error::Invalid`] naming the first bad row.
     pub fn validate_rows(&self) -> Result<()> {
-        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
-        for b in 0..self.shape.batch {
-            let n = self.n_states[b];
-            if n < 1 || n as usize > s {
-                return Err(Error::invalid(
-                    "n_states",
-                    format!("row {b} has n_states {n}, outside 1..={s}"),
-                ));
-            }
-            let used = &self.transitions[b * s * k..(b * s + n as usize) * k];
-            if let Some(i) = used.iter().position(|&t| i64::from(t) >= n) {
-                return Err(Error::invalid(
-                    "transitions",
-                    format!(
-                        "row {b}: state {} on token {} goes to {}, outside 0..{n}",
-                        i / k,
-                        i % k,
-                        used[i]
-                    ),
-                ));
-            }
-        }
-        Ok(())
+        validate_rows(self.shape, self.transitions, self.n_states)
     }
 
     fn rows(&mut self) -> impl IndexedParallelIterator<Item = RowMut<'_>> {
@@ -160,18 +138,17 @@ impl<'a> BatchMut<'a> {
             })
     }
 
-    fn for_each_row<T: Default + Send>(
+    /// Runs `op` on every row, in parallel for large batches; stops at the first error.
+    fn try_for_each_row<T: Default + Send>(
         &mut self,
-        op: impl Fn(usize, &mut RowMut<'_>, &mut T) + Send + Sync,
-    ) {
+        op: impl Fn(usize, &mut RowMut<'_>, &mut T) -> Result<()> + Send + Sync,
+    ) -> Result<()> {
         let shape = self.shape;
         if shape.batch >= PAR_THRESHOLD {
             self.rows()
                 .enumerate()
                 .with_min_len(PAR_CHUNK)
-                .for_each_init(T::default, |t, (b, mut row)| {
-                    op(b, &mut row, t);
-                });
+                .try_for_each_init(T::default, |t, (b, mut row)| op(b, &mut row, t))
         } else {
             let mut t = T::default();
             let (s, k) = (shape.max_states, shape.n_tokens);
@@ -190,8 +167,9 @@ impl<'a> BatchMut<'a> {
                         n_states,
                     },
                     &mut t,
-                );
+                )?;
             }
+            Ok(())
         }
     }
 
@@ -224,20 +202,36 @@ impl<'a> BatchMut<'a> {
             ));
         }
         let s = self.shape.max_states;
-        self.for_each_row(|b, row, scratch: &mut RowScratch| {
-            if tokens[b] >= 0 {
-                advance_row(row, tokens[b] as usize, s, k, scratch);
+        self.try_for_each_row(|b, row, scratch: &mut RowScratch| {
+            if tokens[b] < 0 || row.transitions[tokens[b] as usize] == 0 {
+                return Ok(()); // No token, or a stutter: the canonical form is unchanged.
             }
-        });
-        Ok(())
+            let n = copy_checked(row, b, s, k, &mut scratch.input)?;
+            let t = &scratch.input;
+            let start = t[tokens[b] as usize] as usize;
+            let m = minimize::renumber(n, k, start, |q, a| t[q * k + a] as usize, &mut scratch.min);
+            write_quotient_from(
+                row,
+                m,
+                s,
+                k,
+                Some(&scratch.input),
+                &scratch.min,
+                &mut scratch.out,
+            );
+            Ok(())
+        })
     }
 
     /// Minimises every row into canonical form, in place (rows may be any DFA started at 0).
-    pub fn canonicalize(&mut self) {
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming a row that is malformed (see [`BatchMut::validate_rows`]).
+    pub fn canonicalize(&mut self) -> Result<()> {
         let (s, k) = (self.shape.max_states, self.shape.n_tokens);
-        self.for_each_row(|_, row, scratch: &mut RowScratch| {
-            let n = *row.n_states as usize;
-            let t = &*row.transitions;
+        self.try_for_each_row(|b, row, scratch: &mut RowScratch| {
+            let n = copy_checked(row, b, s, k, &mut scratch.input)?;
+            let t = &scratch.input;
             let acc = &*row.accepting;
             let m = minimize::canonical(
                 n,
@@ -247,8 +241,17 @@ impl<'a> BatchMut<'a> {
                 |q| acc[q],
                 &mut scratch.min,
             );
-            write_quotient(row, m, s, k, scratch);
-        });
+            write_quotient_from(
+                row,
+                m,
+                s,
+                k,
+                Some(&scratch.input),
+                &scratch.min,
+                &mut scratch.out,
+            );
+            Ok(())
+        })
     }
 
     /// Fills row `b` with a sample drawn from stream `offset + b` of `seed`.
@@ -275,11 +278,11 @@ impl<'a> BatchMut<'a> {
                 ),
             ));
         }
-        self.for_each_row(|b, row, scratch: &mut SampleScratch| {
+        self.try_for_each_row(|b, row, scratch: &mut SampleScratch| {
             let d = sampler.sample_into(&mut rng::stream(seed, offset + b as u64), scratch);
             write_row(d, row, s, k);
-        });
-        Ok(())
+            Ok(())
+        })
     }
 
     /// Writes `dfa` in canonical form into row `b`.
@@ -297,6 +300,31 @@ impl<'a> BatchMut<'a> {
         write_row(dfa, &mut row, s, k);
         Ok(())
     }
+}
+
+/// Checks every row of a batch's buffers: `1 <= n_states <= S` and every used transition stays
+/// below `n_states`. Buffer lengths must match `shape`.
+///
+/// # Errors
+/// [`Error::Invalid`] naming the first bad row.
+pub fn validate_rows(shape: Shape, transitions: &[u8], n_states: &[i64]) -> Result<()> {
+    let (s, k) = (shape.max_states, shape.n_tokens);
+    for (b, &n) in n_states.iter().enumerate().take(shape.batch) {
+        let n = checked_n(n, b, s)?;
+        check_targets(&transitions[b * s * k..(b * s + n) * k], b, n, k)?;
+    }
+    Ok(())
+}
+
+/// `n_states` of row `b`, checked to lie in `1..=s`.
+fn checked_n(n: i64, b: usize, s: usize) -> Result<usize> {
+    if n < 1 || n as usize > s {
+        return Err(Error::invalid(
+            "n_states",
+            format!("row {b} has n_states {n}, outside 1..={s}"),
+        ));
+    }
+    Ok(n as usize)
 }
 
 /// Checks that a canonical `dfa` fits a row of capacity `s` over `k` tokens.
@@ -334,14 +362,7 @@ pub fn get(
     b: usize,
 ) -> Result<Dfa> {
     let (s, k) = (shape.max_states, shape.n_tokens);
-    let n = n_states[b];
-    if n < 1 || n as usize > s {
-        return Err(Error::invalid(
-            "n_states",
-            format!("row {b} has n_states {n}, outside 1..={s}"),
-        ));
-    }
-    let n = n as usize;
+    let n = checked_n(n_states[b], b, s)?;
     let t = transitions[b * s * k..(b * s + n) * k]
         .iter()
         .map(|&x| u32::from(x))
@@ -353,8 +374,51 @@ pub fn get(
 #[derive(Default, Debug, Clone)]
 pub struct RowScratch {
     min: Scratch,
+    /// A checked private copy of a caller's row (see [`copy_checked`]).
+    input: Vec<u8>,
+    out: Quotient,
+}
+
+/// The rewritten row, built before it is copied back.
+#[derive(Default, Debug, Clone)]
+struct Quotient {
     table: Vec<u8>,
     accepting: Vec<bool>,
+}
+
+/// Copies the used part of a caller's row into `copy` and checks it there.
+///
+/// The caller's buffers may be written by another thread while we work without the GIL, so
+/// everything read as an index comes from this private, checked copy: a racing writer can make
+/// the call fail or leave a row from either version, never index out of bounds.
+fn copy_checked(
+    row: &RowMut<'_>,
+    b: usize,
+    s: usize,
+    k: usize,
+    copy: &mut Vec<u8>,
+) -> Result<usize> {
+    let n = checked_n(*row.n_states, b, s)?;
+    copy.clear();
+    copy.extend_from_slice(&row.transitions[..n * k]);
+    check_targets(copy, b, n, k)?;
+    Ok(n)
+}
+
+/// Checks that every transition of a row's `n` used states stays below `n`.
+fn check_targets(used: &[u8], b: usize, n: usize, k: usize) -> Result<()> {
+    match used.iter().position(|&t| usize::from(t) >= n) {
+        None => Ok(()),
+        Some(i) => Err(Error::invalid(
+            "transitions",
+            format!(
+                "row {b}: state {} on token {} goes to {}, outside 0..{n}",
+                i / k,
+                i % k,
+                used[i]
+            ),
+        )),
+    }
 }
 
 fn advance_row(row: &mut RowMut<'_>, token: usize, s: usize, k: usize, scratch: &mut RowScratch) {
@@ -365,25 +429,34 @@ fn advance_row(row: &mut RowMut<'_>, token: usize, s: usize, k: usize, scratch: 
     let n = *row.n_states as usize;
     let t = &*row.transitions;
     let m = minimize::renumber(n, k, start, |q, a| t[q * k + a] as usize, &mut scratch.min);
-    write_quotient(row, m, s, k, scratch);
+    write_quotient_from(row, m, s, k, None, &scratch.min, &mut scratch.out);
 }
 
-/// Rewrites a row from `scratch.min` (`rep`, `map`) into `m` states plus padding.
-fn write_quotient(row: &mut RowMut<'_>, m: usize, s: usize, k: usize, scratch: &mut RowScratch) {
-    let min = &scratch.min;
-    scratch.table.clear();
-    scratch.accepting.clear();
-    for &rep in &min.rep[..m] {
-        let rep = rep as usize;
-        scratch.accepting.push(row.accepting[rep]);
-        for a in 0..k {
-            scratch
-                .table
-                .push(min.map[row.transitions[rep * k + a] as usize] as u8);
+/// Rewrites a row from `min` (`rep`, `map`) into `m` states plus padding; the old table is read
+/// from `input` when given (a checked copy), else from the row itself.
+fn write_quotient_from(
+    row: &mut RowMut<'_>,
+    m: usize,
+    s: usize,
+    k: usize,
+    input: Option<&[u8]>,
+    min: &Scratch,
+    out: &mut Quotient,
+) {
+    out.table.clear();
+    out.accepting.clear();
+    {
+        let t = input.unwrap_or(&*row.transitions);
+        for &rep in &min.rep[..m] {
+            let rep = rep as usize;
+            out.accepting.push(row.accepting[rep]);
+            for a in 0..k {
+                out.table.push(min.map[t[rep * k + a] as usize] as u8);
+            }
         }
     }
-    row.transitions[..m * k].copy_from_slice(&scratch.table);
-    row.accepting[..m].copy_from_slice(&scratch.accepting);
+    row.transitions[..m * k].copy_from_slice(&out.table);
+    row.accepting[..m].copy_from_slice(&out.accepting);
     pad(row, m, s, k);
 }
 
@@ -586,5 +659,35 @@ mod tests {
             assert_eq!(got, want, "row {b}");
         }
         assert!(batch.advance(&vec![10; 64]).is_err());
+    }
+
+    #[test]
+    fn bad_rows_are_errors_not_panics() {
+        // Rows are re-checked on a private copy, so rows that skipped `validate_rows` (or changed
+        // after it) give an error.
+        let shape = Shape {
+            batch: 2,
+            max_states: 3,
+            n_tokens: 2,
+        };
+        let mut t = vec![1u8, 0, 1, 1, 2, 2, 1, 0, 255, 1, 2, 2];
+        let (mut acc, mut n) = (vec![false, true, false, false, true, false], vec![2i64, 2]);
+        let mut batch = BatchMut::new(shape, &mut t, &mut acc, &mut n).unwrap();
+        assert!(matches!(
+            batch.canonicalize(),
+            Err(Error::Invalid {
+                arg: "transitions",
+                ..
+            })
+        ));
+        assert!(batch.advance(&[-1, 0]).is_err());
+        batch.n_states[1] = 7;
+        assert!(matches!(
+            batch.advance(&[-1, 0]),
+            Err(Error::Invalid {
+                arg: "n_states",
+                ..
+            })
+        ));
     }
 }

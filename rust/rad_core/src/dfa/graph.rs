@@ -11,7 +11,7 @@
 //! fifth feature column set) with an edge to each DFA's initial state, followed by the DFAs'
 //! states; no product is built.
 
-use super::batch::Shape;
+use super::batch::{validate_rows, Shape};
 use crate::error::{Error, Result};
 
 /// Width of a plain DFA's node features.
@@ -38,11 +38,15 @@ pub fn featurize(
     check_len("node_features", node_features.len(), b * s * NODE_FEATURES)?;
     check_len("edge_tokens", edge_tokens.len(), b * s * s * k)?;
     check_len("edge_mask", edge_mask.len(), b * s * s)?;
+    check_len("transitions", transitions.len(), b * s * k)?;
+    check_len("accepting", accepting.len(), b * s)?;
+    check_len("n_states", n_states.len(), b)?;
+    validate_rows(shape, transitions, n_states)?;
     node_features.fill(0.0);
     edge_tokens.fill(0.0);
     edge_mask.fill(false);
     for r in 0..b {
-        let n = n_states[r].clamp(0, s as i64) as usize;
+        let n = n_states[r] as usize;
         let t = &transitions[r * s * k..(r + 1) * s * k];
         let acc = &accepting[r * s..(r + 1) * s];
         write_dfa(
@@ -129,6 +133,10 @@ pub fn featurize_conjunctions(
     let (b, s, k) = (shape.batch, shape.max_states, shape.n_tokens);
     let nn = max_nodes;
     check_len("group", group.len(), b)?;
+    check_len("transitions", transitions.len(), b * s * k)?;
+    check_len("accepting", accepting.len(), b * s)?;
+    check_len("n_states", n_states.len(), b)?;
+    validate_rows(shape, transitions, n_states)?;
     check_len(
         "node_features",
         node_features.len(),
@@ -145,7 +153,7 @@ pub fn featurize_conjunctions(
                 format!("entry {r} is {g}, outside 0..{n_groups}"),
             ));
         }
-        n_nodes[g as usize] += n_states[r].clamp(0, s as i64);
+        n_nodes[g as usize] += n_states[r];
     }
     if let Some(g) = n_nodes.iter().position(|&n| n == 1) {
         return Err(Error::invalid(
@@ -172,7 +180,7 @@ pub fn featurize_conjunctions(
     }
     for (r, &g) in group.iter().enumerate() {
         let g = g as usize;
-        let n = n_states[r].clamp(0, s as i64) as usize;
+        let n = n_states[r] as usize;
         let off = next_free[g];
         next_free[g] += n;
         edge_mask[g * nn * nn + off] = true; // AND -> this DFA's initial state

@@ -292,26 +292,7 @@ impl Encoder {
         check("accepting", accepting.len(), b * s)?;
         check("n_states", n_states.len(), b)?;
         check("out", out.len(), b * self.shape.dim)?;
-        for (r, &n) in n_states.iter().enumerate() {
-            if n < 1 || n as usize > s {
-                return Err(Error::invalid(
-                    "n_states",
-                    format!("row {r} has n_states {n}, outside 1..={s}"),
-                ));
-            }
-            let used = &transitions[r * s * k..(r * s + n as usize) * k];
-            if let Some(i) = used.iter().position(|&t| i64::from(t) >= n) {
-                return Err(Error::invalid(
-                    "transitions",
-                    format!(
-                        "row {r}: state {} on token {} goes to {}, outside 0..{n}",
-                        i / k,
-                        i % k,
-                        used[i]
-                    ),
-                ));
-            }
-        }
+        crate::dfa::batch::validate_rows(shape, transitions, n_states)?;
         let dim = self.shape.dim;
         let rows = Rows {
             s,
