@@ -33,7 +33,14 @@ class DFABatch:
     def __init__(
         self, transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray
     ) -> None:
-        """Wraps three arrays (dtypes uint8 / bool / int64) after checking every row."""
+        """Wraps three arrays (dtypes uint8 / bool / int64) after checking every row.
+
+        Raises:
+            TypeError: for a wrong dtype.
+            ValueError: for a wrong shape, or a row that breaks the layout: ``n_states`` outside
+                ``1..max_states``, a transition past ``n_states``, an accepting state that is
+                not a sink, or a padding state that is accepting or not a self-loop.
+        """
         self.transitions = _checked(transitions, np.uint8, 3, "transitions")
         self.accepting = _checked(accepting, np.bool_, 2, "accepting")
         self.n_states = _checked(n_states, np.int64, 1, "n_states")
@@ -57,6 +64,9 @@ class DFABatch:
     ) -> DFABatch:
         """Packs DFAs (canonicalised) into a batch; ``max_states`` defaults to the largest."""
         dfas = list(dfas)
+        for i, d in enumerate(dfas):
+            if not isinstance(d, DFA):
+                raise TypeError(f"dfas: item {i} is not a DFA (got {type(d).__name__})")
         if n_tokens is None:
             if not dfas:
                 raise ValueError("n_tokens: required for an empty list of DFAs")

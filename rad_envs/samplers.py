@@ -51,7 +51,13 @@ class Sampler:
         """
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
             raise ValueError(f"n: expected a non-negative int, got {n!r}")
-        batch = DFABatch.empty(int(n), max_states or self.max_states, self.n_tokens)
+        if max_states is None:
+            max_states = self.max_states
+        elif isinstance(max_states, bool) or not isinstance(max_states, int | np.integer):
+            raise TypeError(f"max_states: expected an int or None, got {max_states!r}")
+        elif max_states < 1:  # DFABatch.empty and the core check the other bounds
+            raise ValueError(f"max_states: must be in 1..=256, got {max_states}")
+        batch = DFABatch.empty(int(n), int(max_states), self.n_tokens)
         self._core.sample_into(seed, batch.transitions, batch.accepting, batch.n_states)
         return batch
 
@@ -148,7 +154,8 @@ class RADSampler(_Generated):
     2. At each step one token moves on, an avoid token (a coin flip decides whether the step has
        one) goes to fail, and every other token stays with probability ``prob_stutter``, else
        moves on or fails (½ each). The chain is minimised.
-    3. ``m ~ U{0..max_mutations}`` mutations: redirect a uniform (state, token) to a uniform
+    3. ``m ~ U{0..max_mutations}`` mutations (``max_mutations <= 1000``, each costs one
+       minimisation): redirect a uniform (state, token) to a uniform
        state, make accepting states sinks, minimise; keep the result unless it is trivial.
 
     Differences from dfax: our RNG (xoshiro256++) differs from JAX's, so samples differ one by one

@@ -165,3 +165,33 @@ def test_batch_advance_rejects_huge_unsigned_tokens(batch):
     assert np.array_equal(before, batch.transitions)
     tokens[1] = 9  # large-but-valid unsigned tokens still work
     batch.advance(tokens)
+
+
+def test_batch_from_dfas_names_a_non_dfa_item():
+    d = DFA([[1, 0], [1, 1]], [False, True])
+    with pytest.raises(TypeError, match="dfas: item 1 is not a DFA \\(got str\\)"):
+        DFABatch.from_dfas([d, "x"])
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        # Row 0 of the fixture batch: a padding state made accepting, or not a self-loop.
+        (lambda t, a, n: a.__setitem__((0, 9), True), "accepting: row 0: padding state 9"),
+        (
+            lambda t, a, n: t.__setitem__((0, 9, 3), 0),
+            "transitions: row 0: padding state 9 .* goes to 0 on token 3",
+        ),
+        # An accepting state that is not a sink.
+        (
+            lambda t, a, n: t.__setitem__((0, int(np.flatnonzero(a[0])[0]), 2), 0),
+            r"transitions: row 0: accepting state \d+ goes to 0 on token 2; it must loop",
+        ),
+    ],
+)
+def test_batch_constructor_checks_padding_and_accepting_sinks(edit, match):
+    b = RADSampler(max_size=9).sample_batch(4, seed=0, max_states=10)
+    t, a, n = b.transitions.copy(), b.accepting.copy(), b.n_states.copy()
+    edit(t, a, n)
+    with pytest.raises(ValueError, match=match):
+        DFABatch(t, a, n)

@@ -150,3 +150,19 @@ def test_sampler_bad_seed_and_capacity():
         RADSampler().sample_batch(3, seed=0, max_states=5)
     with pytest.raises(ValueError, match="max_states: must be in 1..=256"):
         RADSampler(max_size=300).sample_batch(3, seed=0)
+
+
+def test_sample_batch_rejects_bad_max_states():
+    s = RADSampler()
+    for bad in (0, -3, 257):
+        with pytest.raises(ValueError, match=f"max_states: must be in 1..=256, got {bad}"):
+            s.sample_batch(2, seed=0, max_states=bad)
+    with pytest.raises(TypeError, match="max_states: expected an int or None"):
+        s.sample_batch(2, seed=0, max_states=True)
+    assert s.sample_batch(2, seed=0, max_states=12).max_states == 12
+
+
+def test_max_mutations_is_bounded():
+    with pytest.raises(ValueError, match=r"max_mutations: must be in 0..=1000, got 1000000000"):
+        RADSampler(max_mutations=10**9)
+    RADSampler(max_mutations=1000).sample(0)

@@ -82,17 +82,16 @@ pub fn batch_slices<'py>(
     Ok((shape, t, a, n))
 }
 
-/// Checks every row of a batch; ``ValueError`` names the first bad row.
+/// Checks every row of a batch: sizes, targets, accepting sinks and padding; ``ValueError``
+/// names the first bad row.
 #[pyfunction]
 pub fn batch_validate(
     transitions: &Bound<'_, PyAny>,
     accepting: &Bound<'_, PyAny>,
     n_states: &Bound<'_, PyAny>,
 ) -> PyResult<()> {
-    batch_buffers(transitions, accepting, n_states)?
-        .view()?
-        .validate_rows()
-        .py()
+    let (shape, t, a, n) = batch_slices(transitions, accepting, n_states)?;
+    batch::validate_layout(shape, &t, &a, &n).py()
 }
 
 /// Progresses every row by its token in place (negative tokens leave a row unchanged).

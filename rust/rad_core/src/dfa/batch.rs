@@ -316,6 +316,53 @@ pub fn validate_rows(shape: Shape, transitions: &[u8], n_states: &[i64]) -> Resu
     Ok(())
 }
 
+/// Checks the whole layout of every row (the [buffer contract](self)): [`validate_rows`], every
+/// accepting state a sink, and every padding state a non-accepting self-loop.
+///
+/// # Errors
+/// [`Error::Invalid`] naming the first bad row and state.
+pub fn validate_layout(
+    shape: Shape,
+    transitions: &[u8],
+    accepting: &[bool],
+    n_states: &[i64],
+) -> Result<()> {
+    validate_rows(shape, transitions, n_states)?;
+    let (s, k) = (shape.max_states, shape.n_tokens);
+    for (b, &n) in n_states.iter().enumerate().take(shape.batch) {
+        let t = &transitions[b * s * k..(b + 1) * s * k];
+        let acc = &accepting[b * s..(b + 1) * s];
+        for q in 0..s {
+            let padding = q >= n as usize;
+            if padding && acc[q] {
+                return Err(Error::invalid(
+                    "accepting",
+                    format!("row {b}: padding state {q} (n_states = {n}) is accepting"),
+                ));
+            }
+            if !(padding || acc[q]) {
+                continue;
+            }
+            let row = &t[q * k..(q + 1) * k];
+            if let Some(a) = row.iter().position(|&x| usize::from(x) != q) {
+                let what = if padding {
+                    format!("padding state {q} (n_states = {n})")
+                } else {
+                    format!("accepting state {q}")
+                };
+                return Err(Error::invalid(
+                    "transitions",
+                    format!(
+                        "row {b}: {what} goes to {} on token {a}; it must loop to itself",
+                        row[a]
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// `n_states` of row `b`, checked to lie in `1..=s`.
 fn checked_n(n: i64, b: usize, s: usize) -> Result<usize> {
     if n < 1 || n as usize > s {

@@ -25,6 +25,9 @@ use crate::rng::Rng;
 
 /// The largest `max_size` a sampler accepts.
 pub const MAX_SAMPLER_SIZE: usize = 4096;
+/// The largest `max_mutations` a RAD sampler accepts (dfax uses 5). Each mutation minimises the
+/// candidate once, so this bounds the cost of one sample.
+pub const MAX_MUTATIONS: usize = 1000;
 
 /// A family of generated task DFAs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -193,6 +196,12 @@ impl Generator {
                     format!("must be a positive number, got {p}"),
                 ));
             }
+        }
+        if self.max_mutations > MAX_MUTATIONS {
+            return Err(Error::invalid(
+                "max_mutations",
+                format!("must be in 0..={MAX_MUTATIONS}, got {}", self.max_mutations),
+            ));
         }
         if !(0.0..=1.0).contains(&self.prob_stutter) {
             return Err(Error::invalid(
