@@ -195,3 +195,28 @@ def test_batch_constructor_checks_padding_and_accepting_sinks(edit, match):
     edit(t, a, n)
     with pytest.raises(ValueError, match=match):
         DFABatch(t, a, n)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"max_nodes": 10**6}, ValueError, r"max_nodes: must be in 1..=65536, got 1000000"),
+        ({"max_nodes": 2**32}, ValueError, r"max_nodes: must be in 1..=65536"),
+        ({"n_groups": 10**12, "max_nodes": 21}, ValueError, "n_groups: 1000000000000 conj"),
+        # Within the bounds but beyond any address space (156 TiB): MemoryError, not an abort.
+        ({"max_nodes": 65536}, MemoryError, "edge_tokens: cannot allocate"),
+    ],
+)
+def test_featurize_conjunctions_huge_sizes_raise(kwargs, error, match):
+    b = RADSampler().sample_batch(1024, seed=0)
+    with pytest.raises(error, match=match):
+        b.featurize_conjunctions(np.arange(1024), **kwargs)
+
+
+def test_huge_products_are_bounded():
+    from rad_envs import _core
+
+    d = DFA([[1, 0], [1, 1]], [False, True])
+    # The bound is clamped to the largest DFA, whatever the caller asks.
+    assert d.product(d, "and", max_states=2**63).n_states == 2
+    assert _core.DEFAULT_MAX_PRODUCT_STATES == 65536

@@ -35,6 +35,17 @@ pub enum Error {
         /// `n_tokens` of the right operand.
         right: usize,
     },
+    /// A buffer sized by an argument could not be allocated.
+    #[error("{arg}: cannot allocate {bytes} bytes")]
+    OutOfMemory {
+        /// The argument that sized the buffer.
+        arg: &'static str,
+        /// The bytes asked for.
+        bytes: u128,
+    },
+    /// The caller asked a long computation to stop (in Python: Ctrl-C).
+    #[error("interrupted")]
+    Interrupted,
     /// A product grew past its state bound.
     #[error("max_states: the reachable product has more than {bound} states")]
     TooLarge {

@@ -6,7 +6,8 @@
 //! 2. [`encoder`]: the RAD encoder (the GATv2 DFA encoder): inference and the gradient of its
 //!    message-passing rounds, on batches of DFAs.
 //! 3. [`rng`]: the seeding rule every random stream follows.
-//! 4. [`error`]: the error type every fallible function returns.
+//! 4. [`error`]: the error type every fallible function returns; [`mem`]: checked sizes and
+//!    fallible allocation for buffers sized by a caller.
 //! 5. [`grid`]: layouts, actions and movement rules of the buttons-and-rooms grid worlds.
 //! 6. [`env`](mod@env): vectorised environments (letterworld, buttons-and-rooms, the bisimulation
 //!    game).
@@ -16,6 +17,7 @@ pub mod encoder;
 pub mod env;
 pub mod error;
 pub mod grid;
+pub mod mem;
 pub mod rng;
 
 pub use error::{Error, Result};

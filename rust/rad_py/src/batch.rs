@@ -5,6 +5,7 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use rad_core::dfa::batch::{self, BatchMut, Shape};
 use rad_core::dfa::graph;
+use rad_core::mem::{copied, len_of, zeroed};
 
 use crate::convert::{c_slice, c_slice_mut, CSlice, CSliceMut};
 use crate::dfa::PyDfa;
@@ -62,10 +63,21 @@ pub fn batch_buffers<'py>(
 /// The three buffers of a caller's batch, borrowed read-only.
 pub type BatchSlices<'py> = (Shape, CSlice<'py, u8>, CSlice<'py, bool>, CSlice<'py, i64>);
 
+/// A batch's three buffers, copied.
+pub type OwnedBatch = (Shape, Vec<u8>, Vec<bool>, Vec<i64>);
+
 /// Private copies of a batch's buffers, for work done without the GIL: another thread may
 /// write the caller's arrays meanwhile, and the core checks and reads only these copies.
-pub fn owned(b: BatchSlices<'_>) -> (Shape, Vec<u8>, Vec<bool>, Vec<i64>) {
-    (b.0, b.1.to_vec(), b.2.to_vec(), b.3.to_vec())
+///
+/// # Errors
+/// `MemoryError` when the copies cannot be allocated.
+pub fn owned(b: BatchSlices<'_>) -> PyResult<OwnedBatch> {
+    Ok((
+        b.0,
+        copied(&b.1, "transitions").py()?,
+        copied(&b.2, "accepting").py()?,
+        copied(&b.3, "n_states").py()?,
+    ))
 }
 
 /// Borrows the three buffers of a batch read-only (the rule of [`batch_buffers`]).
@@ -140,9 +152,9 @@ pub fn batch_from_dfas<'py>(
     };
     shape.validate().py()?;
     let (s, k) = (max_states, n_tokens);
-    let mut t = vec![0u8; dfas.len() * s * k];
-    let mut a = vec![false; dfas.len() * s];
-    let mut n = vec![0i64; dfas.len()];
+    let mut t = zeroed::<u8>(len_of("dfas", &[dfas.len(), s, k]).py()?, "dfas").py()?;
+    let mut a = zeroed::<bool>(dfas.len() * s, "dfas").py()?;
+    let mut n = zeroed::<i64>(dfas.len(), "dfas").py()?;
     {
         let mut view = BatchMut::new(shape, &mut t, &mut a, &mut n).py()?;
         for (i, d) in dfas.iter().enumerate() {
@@ -190,15 +202,16 @@ pub fn batch_featurize<'py>(
     accepting: &Bound<'py, PyAny>,
     n_states: &Bound<'py, PyAny>,
 ) -> PyResult<Features<'py>> {
-    let (shape, t, a, n) = owned(batch_slices(transitions, accepting, n_states)?);
+    let (shape, t, a, n) = owned(batch_slices(transitions, accepting, n_states)?)?;
     let Shape {
         batch: b,
         max_states: s,
         n_tokens: k,
     } = shape;
-    let mut nf = vec![0f32; b * s * graph::NODE_FEATURES];
-    let mut et = vec![0f32; b * s * s * k];
-    let mut em = vec![false; b * s * s];
+    let [nf_len, et_len, em_len] = graph::feature_sizes(shape).py()?;
+    let mut nf = zeroed::<f32>(nf_len, "node_features").py()?;
+    let mut et = zeroed::<f32>(et_len, "edge_tokens").py()?;
+    let mut em = zeroed::<bool>(em_len, "edge_mask").py()?;
     py.detach(|| graph::featurize(shape, &t, &a, &n, &mut nf, &mut et, &mut em))
         .py()?;
     Ok((
@@ -229,13 +242,18 @@ pub fn batch_featurize_conjunctions<'py>(
     Bound<'py, PyAny>,
     Bound<'py, PyAny>,
 )> {
-    let (shape, t, a, n) = owned(batch_slices(transitions, accepting, n_states)?);
-    let group = c_slice::<i64>(group, "group", &[Some(shape.batch)])?.to_vec();
+    let (shape, t, a, n) = owned(batch_slices(transitions, accepting, n_states)?)?;
+    let group = copied(
+        &c_slice::<i64>(group, "group", &[Some(shape.batch)])?,
+        "group",
+    )
+    .py()?;
     let (g, nn, k) = (n_groups, max_nodes, shape.n_tokens);
-    let mut nf = vec![0f32; g * nn * graph::CONJ_NODE_FEATURES];
-    let mut et = vec![0f32; g * nn * nn * k];
-    let mut em = vec![false; g * nn * nn];
-    let mut counts = vec![0i64; g];
+    let [nf_len, et_len, em_len, _] = graph::conjunction_sizes(shape, g, nn).py()?;
+    let mut nf = zeroed::<f32>(nf_len, "node_features").py()?;
+    let mut et = zeroed::<f32>(et_len, "edge_tokens").py()?;
+    let mut em = zeroed::<bool>(em_len, "edge_mask").py()?;
+    let mut counts = zeroed::<i64>(g, "n_groups").py()?;
     py.detach(|| {
         graph::featurize_conjunctions(
             shape,

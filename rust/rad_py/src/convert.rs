@@ -14,7 +14,7 @@ use numpy::{
     BorrowError, Element, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn,
     PyReadwriteArrayDyn, PyUntypedArray, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict};
 
@@ -192,6 +192,19 @@ pub fn c_slice_mut<'py, 'd, T: Element>(
     Ok(CSliceMut { arr })
 }
 
+/// A copy of `src`, allocated fallibly: `MemoryError` naming `name` instead of an abort.
+pub fn to_vec<T: Clone>(src: &[T], name: &str) -> PyResult<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(src.len()).map_err(|_| {
+        PyMemoryError::new_err(format!(
+            "{name}: cannot allocate {} bytes",
+            src.len() as u128 * std::mem::size_of::<T>() as u128
+        ))
+    })?;
+    v.extend_from_slice(src);
+    Ok(v)
+}
+
 /// `obj` as an integer array: its values and shape. Floats, bools and objects are a `TypeError`.
 pub fn int_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<i64>, Vec<usize>)> {
     let py = obj.py();
@@ -222,7 +235,7 @@ pub fn int_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<i64>, Vec<
     }
     let arr = np.call_method1("ascontiguousarray", (arr, "int64"))?;
     let arr = c_slice::<i64>(&arr, name, Dims::Any)?;
-    Ok((arr.to_vec(), arr.shape().to_vec()))
+    Ok((to_vec(&arr, name)?, arr.shape().to_vec()))
 }
 
 /// `obj` as a boolean mask: a bool array, or integers that are all 0 or 1.
@@ -234,7 +247,7 @@ pub fn bool_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<bool>, Ve
     if kind == "b" {
         let arr = np.call_method1("ascontiguousarray", (arr, "bool"))?;
         let arr = c_slice::<bool>(&arr, name, Dims::Any)?;
-        return Ok((arr.to_vec(), arr.shape().to_vec()));
+        return Ok((to_vec(&arr, name)?, arr.shape().to_vec()));
     }
     let (values, shape) = int_array(&arr, name).map_err(|_| {
         PyTypeError::new_err(format!("{name}: expected booleans (or 0/1 integers)"))

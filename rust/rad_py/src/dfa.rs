@@ -127,7 +127,16 @@ pub fn build(
             "start: {start} is outside 0..{n}"
         )));
     }
-    let t = t.into_iter().map(|v| v as u32).collect();
+    // Targets were checked to lie in 0..n <= i64::MAX above; the core bounds n further.
+    let mut t32: Vec<u32> = Vec::new();
+    t32.try_reserve_exact(t.len()).map_err(|_| {
+        pyo3::exceptions::PyMemoryError::new_err(format!(
+            "transitions: cannot allocate {} bytes",
+            4 * t.len() as u128
+        ))
+    })?;
+    t32.extend(t.into_iter().map(|v| v as u32));
+    let t = t32;
     let mut dfa = Dfa::new(k, t, acc, start as usize).py()?;
     if sink_accepting {
         dfa.make_accepting_sinks();

@@ -78,9 +78,10 @@ impl PyEncoder {
         accepting: &Bound<'py, PyAny>,
         n_states: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let (shape, t, acc, n) = owned(batch_slices(transitions, accepting, n_states)?);
+        let (shape, t, acc, n) = owned(batch_slices(transitions, accepting, n_states)?)?;
         let dim = self.inner.shape().dim;
-        let mut out = vec![0f32; shape.batch * dim];
+        let out_len = rad_core::mem::len_of("transitions", &[shape.batch, dim]).py()?;
+        let mut out = rad_core::mem::zeroed::<f32>(out_len, "transitions").py()?;
         py.detach(|| self.inner.embed(shape, &t, &acc, &n, &mut out))
             .py()?;
         Ok(out.into_pyarray(py).reshape([shape.batch, dim])?.into_any())

@@ -14,10 +14,57 @@
 use super::batch::{validate_rows, Shape};
 use crate::error::{Error, Result};
 
+/// The largest `max_nodes` of a conjunction graph. Each graph holds `max_nodes² × K` edge
+/// floats, so larger graphs could not be stored anyway.
+pub const MAX_GRAPH_NODES: usize = 1 << 16;
+
 /// Width of a plain DFA's node features.
 pub const NODE_FEATURES: usize = 4;
 /// Width of node features in a conjunction graph (the extra column marks the AND node).
 pub const CONJ_NODE_FEATURES: usize = 5;
+
+/// The lengths of [`featurize`]'s three outputs for `shape`: `[B*S*4, B*S*S*K, B*S*S]`.
+///
+/// # Errors
+/// [`Error::Invalid`] when a length overflows.
+pub fn feature_sizes(shape: Shape) -> Result<[usize; 3]> {
+    let (b, s, k) = (shape.batch, shape.max_states, shape.n_tokens);
+    Ok([
+        crate::mem::len_of("node_features", &[b, s, NODE_FEATURES])?,
+        crate::mem::len_of("edge_tokens", &[b, s, s, k])?,
+        crate::mem::len_of("edge_mask", &[b, s, s])?,
+    ])
+}
+
+/// The lengths of [`featurize_conjunctions`]'s four outputs: `[G*N*5, G*N*N*K, G*N*N, G]`.
+///
+/// # Errors
+/// [`Error::Invalid`] if `n_groups` exceeds the batch size (every conjunction needs a DFA),
+/// `max_nodes` is 0 or above [`MAX_GRAPH_NODES`], or a length overflows.
+pub fn conjunction_sizes(shape: Shape, n_groups: usize, max_nodes: usize) -> Result<[usize; 4]> {
+    if n_groups > shape.batch {
+        return Err(Error::invalid(
+            "n_groups",
+            format!(
+                "{n_groups} conjunctions need at least one DFA each; the batch has {}",
+                shape.batch
+            ),
+        ));
+    }
+    if !(1..=MAX_GRAPH_NODES).contains(&max_nodes) {
+        return Err(Error::invalid(
+            "max_nodes",
+            format!("must be in 1..={MAX_GRAPH_NODES}, got {max_nodes}"),
+        ));
+    }
+    let (g, nn, k) = (n_groups, max_nodes, shape.n_tokens);
+    Ok([
+        crate::mem::len_of("node_features", &[g, nn, CONJ_NODE_FEATURES])?,
+        crate::mem::len_of("edge_tokens", &[g, nn, nn, k])?,
+        crate::mem::len_of("edge_mask", &[g, nn, nn])?,
+        g,
+    ])
+}
 
 /// Writes the features of the batch's rows, rows in canonical form (start 0).
 ///
@@ -35,9 +82,10 @@ pub fn featurize(
     edge_mask: &mut [bool],
 ) -> Result<()> {
     let (b, s, k) = (shape.batch, shape.max_states, shape.n_tokens);
-    check_len("node_features", node_features.len(), b * s * NODE_FEATURES)?;
-    check_len("edge_tokens", edge_tokens.len(), b * s * s * k)?;
-    check_len("edge_mask", edge_mask.len(), b * s * s)?;
+    let [nf, et, em] = feature_sizes(shape)?;
+    check_len("node_features", node_features.len(), nf)?;
+    check_len("edge_tokens", edge_tokens.len(), et)?;
+    check_len("edge_mask", edge_mask.len(), em)?;
     check_len("transitions", transitions.len(), b * s * k)?;
     check_len("accepting", accepting.len(), b * s)?;
     check_len("n_states", n_states.len(), b)?;
@@ -115,7 +163,8 @@ fn write_dfa(
 ///
 /// # Errors
 /// [`Error::Invalid`] if a group index is out of range, a group is empty or needs more than
-/// `max_nodes` nodes, or a buffer has the wrong length.
+/// `max_nodes` nodes, a bound of [`conjunction_sizes`] is broken, or a buffer has the wrong
+/// length.
 #[allow(clippy::too_many_arguments)]
 pub fn featurize_conjunctions(
     shape: Shape,
@@ -137,14 +186,11 @@ pub fn featurize_conjunctions(
     check_len("accepting", accepting.len(), b * s)?;
     check_len("n_states", n_states.len(), b)?;
     validate_rows(shape, transitions, n_states)?;
-    check_len(
-        "node_features",
-        node_features.len(),
-        n_groups * nn * CONJ_NODE_FEATURES,
-    )?;
-    check_len("edge_tokens", edge_tokens.len(), n_groups * nn * nn * k)?;
-    check_len("edge_mask", edge_mask.len(), n_groups * nn * nn)?;
-    check_len("n_nodes", n_nodes.len(), n_groups)?;
+    let [nf, et, em, gs] = conjunction_sizes(shape, n_groups, max_nodes)?;
+    check_len("node_features", node_features.len(), nf)?;
+    check_len("edge_tokens", edge_tokens.len(), et)?;
+    check_len("edge_mask", edge_mask.len(), em)?;
+    check_len("n_nodes", n_nodes.len(), gs)?;
     n_nodes.fill(1);
     for (r, &g) in group.iter().enumerate() {
         if g < 0 || g as usize >= n_groups {

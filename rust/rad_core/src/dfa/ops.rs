@@ -5,6 +5,7 @@ use std::collections::VecDeque;
 
 use super::Dfa;
 use crate::error::{Error, Result};
+use crate::mem;
 
 /// The default bound on the number of states a product may reach.
 pub const DEFAULT_MAX_PRODUCT_STATES: usize = 1 << 16;
@@ -83,11 +84,16 @@ impl PairIds {
 
 /// The reachable part of the product of `l` and `r`, accepting by `op`, in canonical form.
 ///
+/// At most `max_states` product states are explored, and never more than
+/// [`MAX_STATES`](super::MAX_STATES) (a larger product could not be a [`Dfa`]).
+///
 /// # Errors
 /// [`Error::AlphabetMismatch`] for different alphabets; [`Error::TooLarge`] when more than
-/// `max_states` product states are reachable.
+/// `max_states` product states are reachable; [`Error::OutOfMemory`] when the table being
+/// built cannot grow.
 pub fn product(l: &Dfa, r: &Dfa, op: BoolOp, max_states: usize) -> Result<Dfa> {
     same_alphabet(l, r)?;
+    let bound = max_states.min(super::MAX_STATES);
     let k = l.n_tokens();
     let mut ids = PairIds::new(l.n_states(), r.n_states());
     let mut pairs: Vec<(u32, u32)> = vec![(l.start() as u32, r.start() as u32)];
@@ -97,15 +103,17 @@ pub fn product(l: &Dfa, r: &Dfa, op: BoolOp, max_states: usize) -> Result<Dfa> {
     while head < pairs.len() {
         let (p, q) = pairs[head];
         head += 1;
+        mem::reserve(&mut transitions, k, "max_states")?;
         for a in 0..k {
             let (p2, q2) = (l.next_state(p as usize, a), r.next_state(q as usize, a));
             let fresh = pairs.len() as u32;
             let id = match ids.get_or_insert(p2, q2, fresh) {
                 Some(id) => id,
                 None => {
-                    if pairs.len() >= max_states {
-                        return Err(Error::TooLarge { bound: max_states });
+                    if pairs.len() >= bound {
+                        return Err(Error::TooLarge { bound });
                     }
+                    mem::reserve(&mut pairs, 1, "max_states")?;
                     pairs.push((p2 as u32, q2 as u32));
                     fresh
                 }
