@@ -240,3 +240,31 @@ def test_default_encoder_is_the_shipped_one():
     with torch.no_grad():
         want = RadEncoder.pretrained()(raw["left"])
     assert torch.equal(td["left"], want)
+
+
+def test_cache_shared_by_threads_returns_each_dfas_own_embedding(encoder):
+    import threading
+
+    batches = [RADSampler().sample_batch(64, seed=s) for s in range(8)]
+    with torch.inference_mode():
+        want = [encoder.embed_batch(b) for b in batches]
+    for max_entries in (1_000_000, 300):  # 300: clears race with lookups too
+        cache = EmbeddingCache(encoder, max_entries=max_entries)
+        errors = []
+
+        def work(j, cache=cache, errors=errors):
+            for _ in range(6):
+                for i in range(j, j + 8):
+                    z = cache(batches[i % 8])
+                    if not torch.equal(z, want[i % 8]):
+                        errors.append(i % 8)
+
+        threads = [threading.Thread(target=work, args=(j,)) for j in range(4)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        assert not errors, f"wrong embeddings for batches {sorted(set(errors))}"
+        for i in range(8):  # and the cache is not left corrupted
+            assert torch.equal(cache(batches[i]), want[i])
+        assert cache.hits + cache.misses == 4 * 6 * 8 * 64 + 8 * 64

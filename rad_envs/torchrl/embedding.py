@@ -14,6 +14,7 @@ encoder is the shipped :meth:`RadEncoder.pretrained`.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -38,6 +39,9 @@ class EmbeddingCache:
     together in one batched pass under ``torch.inference_mode``. Canonical rows of bisimilar DFAs
     are byte-identical, so a hit returns exactly what the encoder would compute.
 
+    Thread safety: safe to share between threads and wrappers. A lock guards the table; the
+    encoder runs outside it, so threads embed their misses in parallel.
+
     Args:
         encoder: the encoder (made frozen: ``eval()``, no gradients); default
             :meth:`RadEncoder.pretrained`.
@@ -58,6 +62,7 @@ class EmbeddingCache:
         self.max_entries = int(max_entries)
         self.hits = 0
         self.misses = 0
+        self._lock = threading.Lock()
         self.clear()
 
     @property
@@ -91,12 +96,17 @@ class EmbeddingCache:
 
     def clear(self) -> None:
         """Drops every cached embedding (the statistics are kept)."""
+        with self._lock:
+            self._clear()
+
+    def _clear(self) -> None:
         self._index: dict[bytes, int] = {}
         self._table = torch.empty(1024, self.dim)  # rows past len(self) are free capacity
 
     def reset_stats(self) -> None:
         """Zeroes the hit and miss counters."""
-        self.hits = self.misses = 0
+        with self._lock:
+            self.hits = self.misses = 0
 
     def __call__(self, task: Any) -> torch.Tensor:
         """Embeddings ``float32 [*lead, dim]`` of a task observation with leading shape ``lead``.
@@ -111,35 +121,50 @@ class EmbeddingCache:
             t, a, n, lead = task_arrays(task, self.n_tokens)
         B = t.shape[0]
         keys = row_keys(t, a, n).tolist()
-        get = self._index.get
-        idx = np.array([get(k, -1) for k in keys], dtype=np.int64)
-        misses = np.flatnonzero(idx < 0)
-        if len(misses):
-            self._fill(keys, idx, misses, t, a, n)
-        self.hits += B - len(misses)
-        self.misses += len(misses)
-        return self._table[torch.from_numpy(idx)].reshape(*lead, self.dim)
+        # Rows embedded by this call: the table may be cleared by another thread between the
+        # encoder call (made without the lock) and the lookup, so they are kept here too.
+        mine: dict[bytes, torch.Tensor] = {}
+        first_round = True
+        while True:
+            with self._lock:
+                get = self._index.get
+                idx = np.array([get(k, -1) for k in keys], dtype=np.int64)
+                todo = [i for i in np.flatnonzero(idx < 0).tolist() if keys[i] not in mine]
+                if first_round:
+                    self.hits += B - len(todo)
+                    self.misses += len(todo)
+                    first_round = False
+                if not todo:
+                    out = self._table[torch.from_numpy(np.maximum(idx, 0))]
+                    for i in np.flatnonzero(idx < 0).tolist():
+                        out[i] = mine[keys[i]]
+                    return out.reshape(*lead, self.dim)
+            first: dict[bytes, int] = {}
+            for i in todo:
+                first.setdefault(keys[i], i)
+            rows = np.fromiter(first.values(), np.int64, len(first))
+            batch = DFABatch(t[rows], a[rows], n[rows])
+            with torch.inference_mode():
+                z = self.encoder.embed_batch(batch, dedup=False).to(torch.float32)
+            mine.update(zip(first, z, strict=True))
+            with self._lock:
+                self._insert(first, z)
 
-    def _fill(self, keys, idx, misses, t, a, n) -> None:
-        if len(self._index) + len(misses) > self.max_entries:
-            self.clear()  # every row of this call must be (re)computed
-            misses = np.arange(len(keys))
-        first: dict[bytes, int] = {}
-        for i in misses.tolist():
-            first.setdefault(keys[i], i)
-        rows = np.fromiter(first.values(), np.int64, len(first))
-        batch = DFABatch(t[rows], a[rows], n[rows])
-        with torch.inference_mode():
-            z = self.encoder.embed_batch(batch, dedup=False).to(torch.float32)
+    def _insert(self, keys: dict[bytes, int], z: torch.Tensor) -> None:
+        """Stores embeddings ``z`` of ``keys`` not stored yet (the caller holds the lock)."""
+        new = [j for j, k in enumerate(keys) if k not in self._index]
+        if len(self._index) + len(new) > self.max_entries:
+            self._clear()
+            new = list(range(len(keys)))
         base = len(self._index)
-        if base + len(z) > len(self._table):  # grow geometrically: appends stay O(1) amortised
-            grown = torch.empty(max(2 * len(self._table), base + len(z)), self.dim)
+        if base + len(new) > len(self._table):  # grow geometrically: appends stay O(1) amortised
+            grown = torch.empty(max(2 * len(self._table), base + len(new)), self.dim)
             grown[:base] = self._table[:base]
             self._table = grown
-        self._table[base : base + len(z)] = z
-        for j, k in enumerate(first):
-            self._index[k] = base + j
-        idx[misses] = [self._index[keys[i]] for i in misses.tolist()]
+        self._table[base : base + len(new)] = z[new]
+        all_keys = list(keys)
+        for j, row in enumerate(new):
+            self._index[all_keys[row]] = base + j
 
 
 # ----------------------------------------------------------------------------------- Gymnasium
