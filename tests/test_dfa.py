@@ -7,7 +7,7 @@ from pathlib import Path
 import dfa as dfalib
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference import RefDFA
 
@@ -250,3 +250,111 @@ def test_dfa_product_bound():
         chain & DFA([[0]], [True])
     with pytest.raises(TypeError, match="expected a DFA"):
         chain & 3
+
+
+@st.composite
+def large_dfas(draw):
+    """DFAs of 65..90 states (past the size where minimisation switches algorithm), built as
+    chains with random extra edges so that most states are reachable and some merge."""
+    n = draw(st.integers(65, 90))
+    k = draw(st.integers(1, 3))
+    jumps = draw(st.lists(st.integers(0, n - 1), min_size=n * k, max_size=n * k))
+    use_jump = draw(st.lists(st.booleans(), min_size=n * k, max_size=n * k))
+    table = [
+        [jumps[q * k + a] if use_jump[q * k + a] else min(q + 1, n - 1) for a in range(k)]
+        for q in range(n)
+    ]
+    accepting = draw(st.lists(st.booleans(), min_size=n, max_size=n))
+    return table, accepting, 0
+
+
+@settings(max_examples=10)
+@given(large_dfas())
+def test_dfa_minimize_large_matches_reference(spec):
+    d = DFA.from_dict({"transitions": spec[0], "accepting": spec[1], "start": spec[2]})
+    ref = RefDFA.of(*spec)
+    m, rm = d.minimize(), ref.minimize()
+    assert m.transitions.tolist() == [list(r) for r in rm.transitions]
+    assert m.accepting.tolist() == list(rm.accepting)
+
+
+def test_dfa_minimize_long_chain_is_fast_and_exact():
+    # 40k states: 16 s with the old quadratic refinement; the canonical form is the chain.
+    n = 40_000
+    t = np.stack([np.minimum(np.arange(n) + 1, n - 1), np.arange(n)], 1)
+    a = np.zeros(n, bool)
+    a[-1] = True
+    d = DFA(t, a)
+    m = d.minimize()
+    assert m.transitions.tolist() == t.tolist()
+    assert d == m and hash(d) == hash(m)
+    assert d.advance([0] * (n - 2)).n_states == 2
+
+
+def test_dfa_minimize_releases_the_gil():
+    import threading
+    import time
+
+    n = 400_000
+    t = np.stack([np.minimum(np.arange(n) + 1, n - 1), np.arange(n)], 1)
+    a = np.zeros(n, bool)
+    a[-1] = True
+    d = DFA(t, a)
+    ticks = []
+    stop = threading.Event()
+
+    def tick():
+        while not stop.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    th = threading.Thread(target=tick)
+    th.start()
+    time.sleep(0.01)
+    t0 = time.perf_counter()
+    d.minimize()
+    t1 = time.perf_counter()
+    stop.set()
+    th.join()
+    during = [x for x in ticks if t0 < x < t1]
+    # With the GIL held the other thread could not run at all during the call.
+    assert len(during) >= 2, (t1 - t0, len(during))
+
+
+def test_dfa_ctrl_c_interrupts_a_long_product():
+    import os
+    import signal
+    import threading
+    import time
+
+    # Two random 3000-state DFAs: their product has millions of reachable states, far more
+    # work than the interrupt allows (the product loop asks for signals every 4096 states).
+    rng = np.random.default_rng(0)
+    left = DFA.from_dict(
+        {
+            "transitions": rng.integers(0, 3000, (3000, 2)),
+            "accepting": rng.random(3000) < 0.5,
+            "start": 0,
+        }
+    )
+    right = DFA.from_dict(
+        {
+            "transitions": rng.integers(0, 3000, (3000, 2)),
+            "accepting": rng.random(3000) < 0.5,
+            "start": 0,
+        }
+    )
+    sent = []
+
+    def interrupt():
+        time.sleep(0.3)
+        sent.append(time.perf_counter())
+        os.kill(os.getpid(), signal.SIGINT)
+
+    th = threading.Thread(target=interrupt)
+    th.start()
+    with pytest.raises(KeyboardInterrupt):
+        left.product(right, "xor", max_states=10**7)
+    caught = time.perf_counter()
+    th.join()
+    assert caught - sent[0] < 2.0, "the product did not stop soon after Ctrl-C"

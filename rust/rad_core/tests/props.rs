@@ -175,3 +175,77 @@ proptest! {
         }
     }
 }
+
+/// A larger total DFA (up to 300 states, so both refinements of `minimize` run), with few
+/// distinct targets per state so that many states merge.
+fn any_big_dfa() -> impl Strategy<Value = Dfa> {
+    (1usize..=300, 1usize..=4, 1usize..=6).prop_flat_map(|(n, k, spread)| {
+        (
+            proptest::collection::vec(0..spread.min(n) as u32, n * k),
+            proptest::collection::vec(0..n as u32, n),
+            proptest::collection::vec(any::<bool>(), n),
+            0..n,
+        )
+            .prop_map(move |(offsets, jumps, acc, start)| {
+                // Targets near a per-state jump: chains, cycles and shared suffixes.
+                let t = offsets
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &o)| (jumps[i / k] + o) % n as u32)
+                    .collect();
+                Dfa::new(k, t, acc, start).unwrap()
+            })
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(400))]
+
+    /// Valmari–Lehtinen's refinement and Moore's (the old algorithm, kept as the oracle) give
+    /// the identical canonical table, on DFAs on both sides of the size threshold.
+    #[test]
+    fn prop_minimize_algorithms_agree(d in prop_oneof![any_dfa(), any_big_dfa()]) {
+        use rad_core::dfa::minimize::{never, Algorithm};
+        let moore = d.minimize_by(Algorithm::Moore, &mut never()).unwrap();
+        let vl = d.minimize_by(Algorithm::ValmariLehtinen, &mut never()).unwrap();
+        prop_assert_eq!(&vl, &moore);
+        prop_assert_eq!(&d.minimize(), &moore);
+        prop_assert_eq!(&vl.minimize(), &vl);
+        prop_assert!(ops::is_bisimilar(&d, &vl));
+    }
+}
+
+#[test]
+fn minimize_long_chain_both_ways() {
+    use rad_core::dfa::minimize::{never, Algorithm};
+    // A chain of 2000 states: the worst case of Moore's refinement (one round per state).
+    let n = 2000usize;
+    let t = (0..n)
+        .flat_map(|q| [(q + 1).min(n - 1) as u32, q as u32])
+        .collect();
+    let mut acc = vec![false; n];
+    acc[n - 1] = true;
+    let d = Dfa::new(2, t, acc, 0).unwrap();
+    let vl = d
+        .minimize_by(Algorithm::ValmariLehtinen, &mut never())
+        .unwrap();
+    assert_eq!(vl.n_states(), n);
+    assert_eq!(vl, d.minimize_by(Algorithm::Moore, &mut never()).unwrap());
+    assert_eq!(vl, d, "a chain is its own canonical form");
+    let mut calls = 0;
+    let mut stop = || {
+        calls += 1;
+        true
+    };
+    let big: Vec<u32> = (0..200_000usize)
+        .flat_map(|q| [(q + 1).min(199_999) as u32, q as u32])
+        .collect();
+    let mut acc = vec![false; 200_000];
+    acc[199_999] = true;
+    let big = Dfa::new(2, big, acc, 0).unwrap();
+    assert_eq!(
+        big.minimize_with(&mut stop),
+        Err(rad_core::Error::Interrupted)
+    );
+    assert_eq!(calls, 1);
+}

@@ -161,7 +161,7 @@ pub fn batch_from_dfas<'py>(
             let d = d
                 .cast::<PyDfa>()
                 .map_err(|_| PyTypeError::new_err(format!("dfas: item {i} is not a DFA")))?;
-            view.set(i, d.get().canon())
+            view.set(i, d.get().canon_py(py)?)
                 .map_err(|e| PyValueError::new_err(format!("dfas: item {i}: {e}")))?;
         }
     }

@@ -10,6 +10,7 @@ use pyo3::basic::CompareOp;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
+use rad_core::dfa::minimize::{never, Interrupt};
 use rad_core::dfa::ops::{self, BoolOp, DEFAULT_MAX_PRODUCT_STATES};
 use rad_core::dfa::Dfa;
 
@@ -54,13 +55,31 @@ impl PyDfa {
         }
     }
 
-    /// The canonical form (computed once).
+    /// The canonical form (computed once; large DFAs without the GIL).
     pub fn canon(&self) -> &Dfa {
         if self.is_canon {
-            &self.dfa
-        } else {
-            self.canon.get_or_init(|| self.dfa.minimize())
+            return &self.dfa;
         }
+        self.canon.get_or_init(|| {
+            if detach(&self.dfa) {
+                Python::attach(|py| py.detach(|| self.dfa.minimize()))
+            } else {
+                self.dfa.minimize()
+            }
+        })
+    }
+
+    /// [`PyDfa::canon`], interruptible by Ctrl-C on large DFAs (`KeyboardInterrupt`).
+    pub fn canon_py(&self, py: Python<'_>) -> PyResult<&Dfa> {
+        if self.is_canon {
+            return Ok(&self.dfa);
+        }
+        if let Some(c) = self.canon.get() {
+            return Ok(c);
+        }
+        let c = interruptible(py, &self.dfa, |d, stop| d.minimize_with(stop))?;
+        // Another thread may have won the race; both results are equal.
+        Ok(self.canon.get_or_init(|| c))
     }
 
     fn combine(&self, other: &Bound<'_, PyAny>, op: BoolOp, max_states: usize) -> PyResult<Self> {
@@ -70,12 +89,49 @@ impl PyDfa {
                 convert::type_name(other)
             ))
         })?;
-        let (l, r) = (self.canon(), other.get().canon());
-        let d = other
-            .py()
-            .detach(|| ops::product(l, r, op, max_states))
-            .py()?;
+        let py = other.py();
+        let (l, r) = (self.canon_py(py)?, other.get().canon_py(py)?);
+        let d = interruptible(py, l, |l, stop| {
+            ops::product_with(l, r, op, max_states, stop)
+        })?;
         Ok(Self::canonical(d))
+    }
+}
+
+/// DFAs with more transitions than this are minimised and combined without the GIL.
+const DETACH_ABOVE: usize = 1 << 12;
+
+fn detach(d: &Dfa) -> bool {
+    d.transitions().len() > DETACH_ABOVE
+}
+
+/// Runs `work` on `d`, without the GIL when `d` is large; `work` gets an interrupt callback
+/// that re-acquires the GIL to run pending signal handlers, so Ctrl-C stops it with
+/// `KeyboardInterrupt` (docs/guarantees.md#interrupts).
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    d: &Dfa,
+    work: impl FnOnce(&Dfa, Interrupt<'_>) -> rad_core::Result<T> + Send,
+) -> PyResult<T> {
+    if !detach(d) {
+        return work(d, &mut never()).py();
+    }
+    let mut raised: Option<PyErr> = None;
+    let result = py.detach(|| {
+        let mut stop = || {
+            Python::attach(|py| match py.check_signals() {
+                Ok(()) => false,
+                Err(e) => {
+                    raised = Some(e);
+                    true
+                }
+            })
+        };
+        work(d, &mut stop)
+    });
+    match (result, raised) {
+        (Err(rad_core::Error::Interrupted), Some(e)) => Err(e),
+        (result, _) => result.py(),
     }
 }
 
@@ -235,14 +291,14 @@ impl PyDfa {
     }
 
     /// Whether this DFA is already in canonical minimal form.
-    fn is_canonical(&self) -> bool {
-        self.is_canon || *self.canon() == self.dfa
+    fn is_canonical(&self, py: Python<'_>) -> PyResult<bool> {
+        Ok(self.is_canon || *self.canon_py(py)? == self.dfa)
     }
 
     /// The canonical minimal DFA: states renumbered by breadth-first search from the start,
     /// tokens in order. Bisimilar DFAs have identical canonical forms.
-    fn minimize(&self) -> Self {
-        Self::canonical(self.canon().clone())
+    fn minimize(&self, py: Python<'_>) -> PyResult<Self> {
+        Ok(Self::canonical(self.canon_py(py)?.clone()))
     }
 
     /// A copy with every accepting state made a sink (it changes the language of a DFA whose
@@ -259,7 +315,7 @@ impl PyDfa {
     /// minimised once.
     fn advance(&self, word: &Bound<'_, PyAny>) -> PyResult<Self> {
         let w = convert::word(word, "word")?;
-        let c = self.canon();
+        let c = self.canon_py(word.py())?;
         c.check_word(&w).py()?;
         let mut scratch = rad_core::dfa::minimize::Scratch::default();
         let mut out = Dfa::placeholder(c.n_tokens());
@@ -276,19 +332,23 @@ impl PyDfa {
     /// The task reward: +1 if the DFA accepts everything (A⊤), −1 if it accepts nothing (A⊥;
     /// 0 when ``binary``), else 0.
     #[pyo3(signature = (binary = false))]
-    fn reward(&self, binary: bool) -> i32 {
-        let c = self.canon();
-        rad_core::dfa::batch::row_reward(c.n_states() as i64, c.accepting()[0], binary)
+    fn reward(&self, py: Python<'_>, binary: bool) -> PyResult<i32> {
+        let c = self.canon_py(py)?;
+        Ok(rad_core::dfa::batch::row_reward(
+            c.n_states() as i64,
+            c.accepting()[0],
+            binary,
+        ))
     }
 
     /// Whether the DFA accepts every word (it is bisimilar to A⊤).
-    fn is_accepting(&self) -> bool {
-        self.reward(false) == 1
+    fn is_accepting(&self, py: Python<'_>) -> PyResult<bool> {
+        Ok(self.reward(py, false)? == 1)
     }
 
     /// Whether the DFA accepts no word (it is bisimilar to A⊥).
-    fn is_rejecting(&self) -> bool {
-        self.reward(false) == -1
+    fn is_rejecting(&self, py: Python<'_>) -> PyResult<bool> {
+        Ok(self.reward(py, false)? == -1)
     }
 
     /// Whether the two DFAs accept the same language (Hopcroft–Karp, no product built).
@@ -337,17 +397,19 @@ impl PyDfa {
     }
 
     /// The complement. Its accepting states are generally not sinks.
-    fn __invert__(&self) -> Self {
-        Self::canonical(ops::complement(self.canon()))
+    fn __invert__(&self, py: Python<'_>) -> PyResult<Self> {
+        let c = self.canon_py(py)?;
+        let d = interruptible(py, c, ops::complement_with)?;
+        Ok(Self::canonical(d))
     }
 
-    fn __richcmp__(&self, other: &Bound<'_, PyAny>, op: CompareOp) -> Py<PyAny> {
+    fn __richcmp__(&self, other: &Bound<'_, PyAny>, op: CompareOp) -> PyResult<Py<PyAny>> {
         let py = other.py();
         let Ok(other) = other.cast::<PyDfa>() else {
-            return py.NotImplemented();
+            return Ok(py.NotImplemented());
         };
-        let eq = self.canon() == other.get().canon();
-        match op {
+        let eq = self.canon_py(py)? == other.get().canon_py(py)?;
+        Ok(match op {
             CompareOp::Eq => eq.into_pyobject(py).unwrap().to_owned().into_any().unbind(),
             CompareOp::Ne => (!eq)
                 .into_pyobject(py)
@@ -356,13 +418,13 @@ impl PyDfa {
                 .into_any()
                 .unbind(),
             _ => py.NotImplemented(),
-        }
+        })
     }
 
-    fn __hash__(&self) -> u64 {
+    fn __hash__(&self, py: Python<'_>) -> PyResult<u64> {
         let mut h = DefaultHasher::new();
-        self.canon().hash(&mut h);
-        h.finish()
+        self.canon_py(py)?.hash(&mut h);
+        Ok(h.finish())
     }
 
     fn __repr__(&self) -> String {

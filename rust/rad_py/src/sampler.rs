@@ -50,13 +50,13 @@ impl PySampler {
 
     /// A sampler drawing uniformly from a list of DFAs.
     #[staticmethod]
-    fn from_list(dfas: Vec<Bound<'_, PyAny>>) -> PyResult<Self> {
+    fn from_list(py: Python<'_>, dfas: Vec<Bound<'_, PyAny>>) -> PyResult<Self> {
         let mut list = Vec::with_capacity(dfas.len());
         for (i, d) in dfas.iter().enumerate() {
             let d = d
                 .cast::<PyDfa>()
                 .map_err(|_| PyTypeError::new_err(format!("dfas: item {i} is not a DFA")))?;
-            list.push(d.get().canon().clone());
+            list.push(d.get().canon_py(py)?.clone());
         }
         Ok(Self {
             inner: Sampler::list(&list).py()?,

@@ -1,6 +1,6 @@
 //! [`Dfa`]: a total DFA stored as a dense transition table.
 
-use super::minimize::{self, Scratch};
+use super::minimize::{self, Algorithm, Interrupt, Scratch};
 use crate::error::{Error, Result};
 
 /// The largest number of tokens a DFA may have.
@@ -314,6 +314,36 @@ impl Dfa {
         let mut out = Dfa::placeholder(self.n_tokens);
         self.minimize_into(self.start(), &mut Scratch::default(), &mut out);
         out
+    }
+
+    /// [`Dfa::minimize`] that asks `interrupt` every so often whether to stop (long DFAs).
+    ///
+    /// # Errors
+    /// [`Error::Interrupted`] when `interrupt` returns `true`.
+    pub fn minimize_with(&self, interrupt: Interrupt<'_>) -> Result<Dfa> {
+        self.minimize_by(Algorithm::Auto, interrupt)
+    }
+
+    /// [`Dfa::minimize_with`] by a chosen refinement (tests and benchmarks compare them).
+    ///
+    /// # Errors
+    /// [`Error::Interrupted`] when `interrupt` returns `true`.
+    pub fn minimize_by(&self, algorithm: Algorithm, interrupt: Interrupt<'_>) -> Result<Dfa> {
+        let k = self.n_tokens;
+        let mut scratch = Scratch::default();
+        let m = minimize::canonical_by(
+            algorithm,
+            self.n_states(),
+            k,
+            self.start(),
+            |s, a| self.transitions[s * k + a] as usize,
+            |s| self.accepting[s],
+            &mut scratch,
+            interrupt,
+        )?;
+        let mut out = Dfa::placeholder(k);
+        self.write_quotient(m, &scratch, &mut out);
+        Ok(out)
     }
 
     /// [`Dfa::minimize`] of this DFA started at `start`, written into `out` (its buffers reused).

@@ -3,8 +3,12 @@
 use std::collections::HashMap;
 use std::collections::VecDeque;
 
+use super::minimize::{self, Interrupt};
 use super::Dfa;
 use crate::error::{Error, Result};
+
+/// Long loops ask their interrupt callback every this many product states.
+const INTERRUPT_EVERY: usize = 1 << 12;
 use crate::mem;
 
 /// The default bound on the number of states a product may reach.
@@ -92,6 +96,20 @@ impl PairIds {
 /// `max_states` product states are reachable; [`Error::OutOfMemory`] when the table being
 /// built cannot grow.
 pub fn product(l: &Dfa, r: &Dfa, op: BoolOp, max_states: usize) -> Result<Dfa> {
+    product_with(l, r, op, max_states, &mut minimize::never())
+}
+
+/// [`product`] that asks `interrupt` every so often whether to stop (large products).
+///
+/// # Errors
+/// As [`product`], and [`Error::Interrupted`] when `interrupt` returns `true`.
+pub fn product_with(
+    l: &Dfa,
+    r: &Dfa,
+    op: BoolOp,
+    max_states: usize,
+    interrupt: Interrupt<'_>,
+) -> Result<Dfa> {
     same_alphabet(l, r)?;
     let bound = max_states.min(super::MAX_STATES);
     let k = l.n_tokens();
@@ -103,6 +121,9 @@ pub fn product(l: &Dfa, r: &Dfa, op: BoolOp, max_states: usize) -> Result<Dfa> {
     while head < pairs.len() {
         let (p, q) = pairs[head];
         head += 1;
+        if head % INTERRUPT_EVERY == 0 && interrupt() {
+            return Err(Error::Interrupted);
+        }
         mem::reserve(&mut transitions, k, "max_states")?;
         for a in 0..k {
             let (p2, q2) = (l.next_state(p as usize, a), r.next_state(q as usize, a));
@@ -125,12 +146,20 @@ pub fn product(l: &Dfa, r: &Dfa, op: BoolOp, max_states: usize) -> Result<Dfa> {
         .iter()
         .map(|&(p, q)| op.apply(l.accepting()[p as usize], r.accepting()[q as usize]))
         .collect();
-    Ok(Dfa::from_parts(k, transitions, accepting, 0).minimize())
+    Dfa::from_parts(k, transitions, accepting, 0).minimize_with(interrupt)
 }
 
 /// The complement (`~`): same table, acceptance flipped, in canonical form.
 #[must_use]
 pub fn complement(d: &Dfa) -> Dfa {
+    complement_with(d, &mut minimize::never()).expect("never() does not interrupt")
+}
+
+/// [`complement`] that asks `interrupt` every so often whether to stop.
+///
+/// # Errors
+/// [`Error::Interrupted`] when `interrupt` returns `true`.
+pub fn complement_with(d: &Dfa, interrupt: Interrupt<'_>) -> Result<Dfa> {
     let accepting = d.accepting().iter().map(|&a| !a).collect();
     Dfa::from_parts(
         d.n_tokens(),
@@ -138,7 +167,7 @@ pub fn complement(d: &Dfa) -> Dfa {
         accepting,
         d.start() as u32,
     )
-    .minimize()
+    .minimize_with(interrupt)
 }
 
 fn find(parent: &mut [u32], mut x: usize) -> usize {
