@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator, Sequence
 
 import numpy as np
@@ -21,6 +22,10 @@ class DFABatch:
 
     The same layout is the task observation of every rad_envs environment. Methods that change
     the batch do so in place, in one Rust call, without a Python loop over DFAs.
+
+    Thread safety: methods may be called from several threads; a lock serialises them. Writing
+    the arrays from another thread during a call is a data race: the call then raises
+    ``ValueError`` or sees either version of a row, but never crashes.
 
     Examples:
         >>> from rad_envs import RADSampler
@@ -44,7 +49,17 @@ class DFABatch:
         self.transitions = _checked(transitions, np.uint8, 3, "transitions")
         self.accepting = _checked(accepting, np.bool_, 2, "accepting")
         self.n_states = _checked(n_states, np.int64, 1, "n_states")
+        self._lock = threading.Lock()
         _core.batch_validate(self.transitions, self.accepting, self.n_states)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        del state["_lock"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     @classmethod
     def empty(cls, batch: int, max_states: int, n_tokens: int) -> DFABatch:
@@ -98,7 +113,8 @@ class DFABatch:
         """Row ``b`` as a :class:`DFA`."""
         if b < 0:
             b += self.batch_size
-        return _core.batch_get(self.transitions, self.accepting, self.n_states, b)
+        with self._lock:
+            return _core.batch_get(self.transitions, self.accepting, self.n_states, b)
 
     def __iter__(self) -> Iterator[DFA]:
         return (self[b] for b in range(self.batch_size))
@@ -125,13 +141,14 @@ class DFABatch:
                 f"tokens: token {tokens[b]} for row {b} is outside 0..{self.n_tokens} "
                 "(negative means no token)"
             )
-        _core.batch_advance(
-            self.transitions, self.accepting, self.n_states, tokens.astype(np.int64, copy=False)
-        )
+        tokens = tokens.astype(np.int64, copy=False)
+        with self._lock:
+            _core.batch_advance(self.transitions, self.accepting, self.n_states, tokens)
 
     def canonicalize(self) -> None:
         """Minimises every row into canonical form in place (after editing the arrays by hand)."""
-        _core.batch_canonicalize(self.transitions, self.accepting, self.n_states)
+        with self._lock:
+            _core.batch_canonicalize(self.transitions, self.accepting, self.n_states)
 
     def rewards(self, binary: bool = False) -> np.ndarray:
         """The task reward of every row: +1 accepting, −1 rejecting (0 if ``binary``), else 0."""
@@ -147,7 +164,8 @@ class DFABatch:
         accepting, rejecting, other), ``edge_tokens float32 [B, S, S, K]`` (multi-hot tokens
         of each (source, target) pair) and ``edge_mask bool [B, S, S]``.
         """  # noqa: D205
-        return _core.batch_featurize(self.transitions, self.accepting, self.n_states)
+        with self._lock:
+            return _core.batch_featurize(self.transitions, self.accepting, self.n_states)
 
     def featurize_conjunctions(
         self,
@@ -169,9 +187,10 @@ class DFABatch:
         if max_nodes is None:
             counts = np.bincount(group, weights=self.n_states, minlength=n_groups)
             max_nodes = int(counts.max()) + 1 if n_groups else 1
-        return _core.batch_featurize_conjunctions(
-            self.transitions, self.accepting, self.n_states, group, n_groups, max_nodes
-        )
+        with self._lock:
+            return _core.batch_featurize_conjunctions(
+                self.transitions, self.accepting, self.n_states, group, n_groups, max_nodes
+            )
 
     def __repr__(self) -> str:
         return (

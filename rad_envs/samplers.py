@@ -20,7 +20,11 @@ from rad_envs.batch import DFABatch
 
 
 class Sampler:
-    """A seeded source of canonical task DFAs; the base of every sampler here."""
+    """A seeded source of canonical task DFAs; the base of every sampler here.
+
+    Thread safety: immutable (a sample is a function of the seed alone); safe to share, and
+    ``sample_batch`` releases the GIL while it fills the batch.
+    """
 
     def __init__(self, core: _core.Sampler) -> None:
         self._core = core

@@ -55,3 +55,93 @@ def test_writer_thread_cannot_make_rust_panic(op):
     if op != "advance":  # advance changed n_states under the restored table
         # Canonical rows are left as they were: nothing was torn.
         _core.batch_validate(t, a, n)
+
+
+def _in_threads(fn, n_threads=4):
+    """Runs ``fn(j)`` in ``n_threads`` threads at once; returns the results, re-raising errors."""
+    results, errors = [None] * n_threads, []
+    barrier = threading.Barrier(n_threads)
+
+    def run(j):
+        barrier.wait()
+        try:
+            results[j] = fn(j)
+        except BaseException as e:  # noqa: BLE001 - re-raised in the main thread
+            errors.append(e)
+
+    threads = [threading.Thread(target=run, args=(j,)) for j in range(n_threads)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    if errors:
+        raise errors[0]
+    return results
+
+
+def test_dfa_is_safe_to_share():
+    from rad_envs import DFA
+
+    n = 20_000  # large enough to be minimised without the GIL
+    t = np.stack([np.minimum(np.arange(n) + 1, n - 1), np.arange(n)], 1)
+    a = np.zeros(n, bool)
+    a[-1] = True
+    shared = [DFA(t, a) for _ in range(3)]  # canonical forms not computed yet
+    want = DFA(t, a).minimize()
+
+    def work(j):
+        return [(d == want, hash(d), d.advance([0] * j).n_states) for d in shared]
+
+    results = _in_threads(work)
+    for j, res in enumerate(results):
+        assert res == [(True, hash(want), n - j)] * 3
+
+
+def test_dfa_batch_methods_are_serialised():
+    # Each thread advances its own quarter of the rows (-1 elsewhere): serialised calls give a
+    # result that does not depend on the interleaving. Concurrent unserialised calls on the
+    # same arrays are refused by the binding (the arrays are in use).
+    big = RADSampler().sample_batch(20_000, seed=2)
+    serial = big.copy()
+    words = np.random.default_rng(0).integers(0, 10, (4, 5))
+    quarter = np.arange(len(big)) * 4 // len(big)
+
+    def tokens(j, step):
+        return np.where(quarter == j, words[j, step], -1)
+
+    for step in range(5):
+        for j in range(4):
+            serial.advance(tokens(j, step))
+
+    def work(j):
+        for step in range(5):
+            big.advance(tokens(j, step))
+            big[j]  # a reader between the writers
+
+    _in_threads(work)
+    assert np.array_equal(big.transitions, serial.transitions)
+    assert np.array_equal(big.n_states, serial.n_states)
+
+
+def test_samplers_are_safe_to_share():
+    s = RADSampler()
+    want = [s.sample_batch(3000, seed=j) for j in range(4)]
+    got = _in_threads(lambda j: s.sample_batch(3000, seed=j))
+    for w, g in zip(want, got, strict=True):
+        assert np.array_equal(w.transitions, g.transitions)
+
+
+def test_encoder_inference_is_safe_to_share():
+    import torch
+
+    enc = RadEncoder.pretrained()
+    batches = [RADSampler().sample_batch(200, seed=j) for j in range(4)]
+    with torch.inference_mode():
+        want = [enc.embed_batch(b) for b in batches]
+
+        def work(j):
+            return enc.embed_batch(batches[j])
+
+        got = _in_threads(work)
+    for w, g in zip(want, got, strict=True):
+        assert torch.equal(w, g)

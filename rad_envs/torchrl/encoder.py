@@ -99,6 +99,10 @@ class RadEncoder(nn.Module):
     ``[B, encoder_dim]`` (or ``[*lead, encoder_dim]``). Rows must be in canonical form, as every
     rad_envs sampler and environment emits them; then bisimilar DFAs get identical embeddings.
 
+    Thread safety: inference (without gradients, e.g. under ``torch.inference_mode``) may run
+    from several threads at once while the weights stay fixed; training, or changing the
+    weights while another thread embeds, is not thread-safe (as for any ``nn.Module``).
+
     Examples:
         >>> from rad_envs import RADSampler
         >>> enc = RadEncoder.pretrained()

@@ -28,6 +28,9 @@ use crate::error::ToPyResult;
 /// ``==`` and ``hash`` follow bisimilarity (language equivalence): two DFAs are equal iff their
 /// canonical minimal forms (``minimize()``) are identical. DFAs are immutable; every operation
 /// returns a new one, in canonical form.
+///
+/// Thread safety: immutable, safe to share between threads; minimising and combining large
+/// DFAs release the GIL and stop on Ctrl-C (``KeyboardInterrupt``).
 #[pyclass(name = "DFA", module = "rad_envs", frozen)]
 pub struct PyDfa {
     pub(crate) dfa: Dfa,
@@ -155,51 +158,14 @@ pub fn build(
             "transitions: a DFA needs at least one state",
         ));
     }
-    if k == 0 {
-        return Err(PyValueError::new_err(
-            "transitions: the alphabet is empty (n_tokens = 0)",
-        ));
-    }
     let (acc, acc_shape) = convert::bool_array(accepting, "accepting")?;
     if acc_shape.len() != 1 || acc_shape[0] != n {
         return Err(PyValueError::new_err(format!(
             "accepting: expected a mask of n_states = {n} booleans, got shape {acc_shape:?}"
         )));
     }
-    if let Some((i, v)) = t
-        .iter()
-        .enumerate()
-        .find(|(_, &v)| v < 0 || v as u64 >= n as u64)
-    {
-        return Err(PyValueError::new_err(format!(
-            "transitions: state {} on token {} goes to {v}, outside 0..{n}",
-            i / k,
-            i % k
-        )));
-    }
     let start = convert::int(start, "start")?;
-    if start < 0 || start as u64 >= n as u64 {
-        return Err(PyValueError::new_err(format!(
-            "start: {start} is outside 0..{n}"
-        )));
-    }
-    // Targets were checked to lie in 0..n <= i64::MAX above; the core bounds n further.
-    let mut t32: Vec<u32> = Vec::new();
-    t32.try_reserve_exact(t.len()).map_err(|_| {
-        pyo3::exceptions::PyMemoryError::new_err(format!(
-            "transitions: cannot allocate {} bytes",
-            4 * t.len() as u128
-        ))
-    })?;
-    t32.extend(t.into_iter().map(|v| v as u32));
-    let t = t32;
-    let mut dfa = Dfa::new(k, t, acc, start as usize).py()?;
-    if sink_accepting {
-        dfa.make_accepting_sinks();
-    } else if require_sinks {
-        dfa.check_sinks().py()?;
-    }
-    Ok(dfa)
+    Dfa::from_table(k, &t, acc, start, sink_accepting, require_sinks).py()
 }
 
 fn op_of(name: &str) -> PyResult<BoolOp> {
