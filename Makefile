@@ -56,8 +56,38 @@ test-rust: ## Rust unit, property and doc tests (no Python needed)
 test-python: build ## pytest over tests/ and the package doctests
 	$(PY) -m pytest -q tests --doctest-modules rad_envs --doctest-glob=README.md README.md
 
+# cargo fuzz passes -Z flags to rustc: the nightly toolchain where one is installed, else the
+# stable compiler with RUSTC_BOOTSTRAP (no sanitizer is needed for this safe-Rust core).
+FUZZ_DIR := rust/rad_core/fuzz
+FUZZ_TARGETS := dfa_ops from_dict layout
+FUZZ_RUNS ?= 10000000
+FUZZ_SMOKE_S ?= 15
+FUZZ_CARGO := $(shell cargo +nightly --version >/dev/null 2>&1 && echo "cargo +nightly" || echo "env RUSTC_BOOTSTRAP=1 cargo")
+CARGO_FUZZ_VERSION := 0.13.2
+
+.PHONY: fuzz-tools
+fuzz-tools: ## Install cargo-fuzz if missing (kept in ~/.cargo/bin between runs)
+	@cargo fuzz --version 2>/dev/null | grep -q $(CARGO_FUZZ_VERSION) || \
+		cargo install -q cargo-fuzz --version $(CARGO_FUZZ_VERSION) --locked
+
+.PHONY: fuzz
+fuzz: fuzz-tools ## Fuzz each target for FUZZ_RUNS executions, one after another (see benchmarks/README.md)
+	cd $(FUZZ_DIR) && set -o pipefail && for t in $(FUZZ_TARGETS); do \
+		mkdir -p corpus/$$t && \
+		$(FUZZ_CARGO) fuzz run --sanitizer none $$t corpus/$$t seeds/$$t -- \
+			-runs=$(FUZZ_RUNS) -print_final_stats=1 || exit 1; \
+	done
+
+.PHONY: fuzz-smoke
+fuzz-smoke: fuzz-tools ## A short run (FUZZ_SMOKE_S seconds) of every fuzz target from its seeds
+	cd $(FUZZ_DIR) && set -o pipefail && for t in $(FUZZ_TARGETS); do \
+		mkdir -p corpus/$$t && \
+		$(FUZZ_CARGO) fuzz run --sanitizer none $$t corpus/$$t seeds/$$t -- \
+			-max_total_time=$(FUZZ_SMOKE_S) -print_final_stats=1 2>&1 | tail -4 || exit 1; \
+	done
+
 .PHONY: test
-test: venv lint test-rust test-python ## Set up and run every check CI runs
+test: venv lint test-rust test-python fuzz-smoke ## Set up and run every check CI runs
 
 .PHONY: demo
 demo: build ## Set up and run the main job on its defaults

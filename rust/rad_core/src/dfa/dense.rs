@@ -88,6 +88,79 @@ impl Dfa {
         })
     }
 
+    /// Builds a DFA from a caller's raw table, as `DFA(...)` and `DFA.from_dict` receive it:
+    /// `transitions` row-major `[n_states * n_tokens]` of any integers, `accepting` one flag
+    /// per state, `start` any integer. With `sink_accepting` the accepting states are made
+    /// sinks; otherwise, with `require_sinks`, they must already be.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming the argument for an empty table or alphabet, a mask of the
+    /// wrong length, a target or start outside `0..n_states`, or a size over [`MAX_STATES`] /
+    /// [`MAX_TOKENS`]; [`Error::AcceptingNotSink`] when sinks are required and missing;
+    /// [`Error::OutOfMemory`] if the table cannot be copied.
+    pub fn from_table(
+        n_tokens: usize,
+        transitions: &[i64],
+        accepting: Vec<bool>,
+        start: i64,
+        sink_accepting: bool,
+        require_sinks: bool,
+    ) -> Result<Self> {
+        let n = accepting.len();
+        if n == 0 || transitions.is_empty() && n_tokens > 0 {
+            return Err(Error::invalid(
+                "transitions",
+                "a DFA needs at least one state",
+            ));
+        }
+        if n_tokens == 0 {
+            return Err(Error::invalid(
+                "transitions",
+                "the alphabet is empty (n_tokens = 0)",
+            ));
+        }
+        if transitions.len() / n_tokens != n || transitions.len() % n_tokens != 0 {
+            return Err(Error::invalid(
+                "accepting",
+                format!(
+                    "expected a mask of n_states = {} booleans, got {n}",
+                    transitions.len() / n_tokens
+                ),
+            ));
+        }
+        if let Some((i, v)) = transitions
+            .iter()
+            .enumerate()
+            .find(|(_, &v)| v < 0 || v as u64 >= n as u64)
+        {
+            return Err(Error::invalid(
+                "transitions",
+                format!(
+                    "state {} on token {} goes to {v}, outside 0..{n}",
+                    i / n_tokens,
+                    i % n_tokens
+                ),
+            ));
+        }
+        if start < 0 || start as u64 >= n as u64 {
+            return Err(Error::invalid(
+                "start",
+                format!("{start} is outside 0..{n}"),
+            ));
+        }
+        let mut t: Vec<u32> = Vec::new();
+        crate::mem::reserve(&mut t, transitions.len(), "transitions")?;
+        // Every target is in 0..n; `Dfa::new` bounds n by MAX_STATES < 2^32.
+        t.extend(transitions.iter().map(|&v| v as u32));
+        let mut dfa = Dfa::new(n_tokens, t, accepting, start as usize)?;
+        if sink_accepting {
+            dfa.make_accepting_sinks();
+        } else if require_sinks {
+            dfa.check_sinks()?;
+        }
+        Ok(dfa)
+    }
+
     /// Builds a DFA from parts already known to be valid (ops inside the crate).
     pub(crate) fn from_parts(
         n_tokens: usize,
