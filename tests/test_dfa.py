@@ -351,10 +351,15 @@ def test_dfa_ctrl_c_interrupts_a_long_product():
         sent.append(time.perf_counter())
         os.kill(os.getpid(), signal.SIGINT)
 
+    # Other tests' libraries may have replaced the handler: use Python's default one here.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     th = threading.Thread(target=interrupt)
     th.start()
-    with pytest.raises(KeyboardInterrupt):
-        left.product(right, "xor", max_states=10**7)
-    caught = time.perf_counter()
-    th.join()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            left.product(right, "xor", max_states=10**7)
+        caught = time.perf_counter()
+    finally:
+        th.join()
+        signal.signal(signal.SIGINT, previous)
     assert caught - sent[0] < 2.0, "the product did not stop soon after Ctrl-C"
