@@ -52,7 +52,7 @@ def test_the_issue_example_of_a_fortran_step_into():
 
 
 def swapped(b, k):
-    """The buffer in the other byte order (one-byte dtypes have none)."""
+    """The buffer in the other byte order (one-byte dtypes have none: another dtype then)."""
     if b[k].itemsize == 1:
         return b[k].astype(np.float64)
     return b[k].astype(b[k].dtype.newbyteorder())
@@ -61,9 +61,9 @@ def swapped(b, k):
 @pytest.mark.parametrize(
     "mutate, error, match",
     [
-        (swapped, TypeError, "dtype"),
+        (swapped, (TypeError, ValueError), "byte order|dtype"),
         (lambda b, k: b[k][..., :-1] if b[k].ndim > 1 else b[k][:-1], ValueError, "shape"),
-        (lambda b, k: np.lib.stride_tricks.as_strided(b[k]), ValueError, "writable"),
+        (lambda b, k: np.lib.stride_tricks.as_strided(b[k]), ValueError, "read-only"),
         (lambda b, k: b[k].astype(np.float64), TypeError, "dtype"),
     ],
 )
@@ -74,7 +74,7 @@ def test_every_caller_buffer_follows_one_rule(family, mutate, error, match):
     buffers = env.make_buffers(final=False)  # no same-step autoreset: no final observations
     for name in buffers:
         bad = mutate(buffers, name)
-        if match == "writable":
+        if match == "read-only":
             bad.flags.writeable = False
         with pytest.raises(error, match=match):
             env.step_into(np.zeros(shape, np.int64), {**buffers, name: bad})

@@ -121,7 +121,7 @@ def test_batch_from_dfas_and_back():
         ),
         (lambda t, a, n: (t, a.astype(np.uint8), n), TypeError, "accepting: expected dtype bool"),
         (lambda t, a, n: (t[0], a, n), ValueError, "transitions: expected 3 dimensions"),
-        (lambda t, a, n: (t, a[:2], n), ValueError, "do not match transitions"),
+        (lambda t, a, n: (t, a[:2], n), ValueError, r"accepting: expected shape \[256, 10\]"),
         (lambda t, a, n: (t, a, n * 0), ValueError, "n_states: row 0 has n_states 0"),
         (
             lambda t, a, n: (t, a, n + 20),
@@ -152,3 +152,71 @@ def test_batch_bad_tokens_leave_batch_unchanged(batch):
     with pytest.raises(TypeError, match="tokens: expected integers"):
         batch.advance(np.zeros(256))
     assert np.array_equal(before, batch.transitions)
+
+
+def test_batch_advance_rejects_huge_unsigned_tokens(batch):
+    before = batch.transitions.copy()
+    tokens = np.zeros(256, np.uint64)
+    tokens[1] = 2**63
+    with pytest.raises(ValueError, match="tokens: token 9223372036854775808 for row 1 is outside"):
+        batch.advance(tokens)
+    with pytest.raises(ValueError, match="word: value 9223372036854775808 is too large"):
+        batch[0].advance(tokens[1:2])
+    assert np.array_equal(before, batch.transitions)
+    tokens[1] = 9  # large-but-valid unsigned tokens still work
+    batch.advance(tokens)
+
+
+def test_batch_from_dfas_names_a_non_dfa_item():
+    d = DFA([[1, 0], [1, 1]], [False, True])
+    with pytest.raises(TypeError, match="dfas: item 1 is not a DFA \\(got str\\)"):
+        DFABatch.from_dfas([d, "x"])
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        # Row 0 of the fixture batch: a padding state made accepting, or not a self-loop.
+        (lambda t, a, n: a.__setitem__((0, 9), True), "accepting: row 0: padding state 9"),
+        (
+            lambda t, a, n: t.__setitem__((0, 9, 3), 0),
+            "transitions: row 0: padding state 9 .* goes to 0 on token 3",
+        ),
+        # An accepting state that is not a sink.
+        (
+            lambda t, a, n: t.__setitem__((0, int(np.flatnonzero(a[0])[0]), 2), 0),
+            r"transitions: row 0: accepting state \d+ goes to 0 on token 2; it must loop",
+        ),
+    ],
+)
+def test_batch_constructor_checks_padding_and_accepting_sinks(edit, match):
+    b = RADSampler(max_size=9).sample_batch(4, seed=0, max_states=10)
+    t, a, n = b.transitions.copy(), b.accepting.copy(), b.n_states.copy()
+    edit(t, a, n)
+    with pytest.raises(ValueError, match=match):
+        DFABatch(t, a, n)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"max_nodes": 10**6}, ValueError, r"max_nodes: must be in 1..=65536, got 1000000"),
+        ({"max_nodes": 2**32}, ValueError, r"max_nodes: must be in 1..=65536"),
+        ({"n_groups": 10**12, "max_nodes": 21}, ValueError, "n_groups: 1000000000000 conj"),
+        # Within the bounds but beyond any address space (156 TiB): MemoryError, not an abort.
+        ({"max_nodes": 65536}, MemoryError, "edge_tokens: cannot allocate"),
+    ],
+)
+def test_featurize_conjunctions_huge_sizes_raise(kwargs, error, match):
+    b = RADSampler().sample_batch(1024, seed=0)
+    with pytest.raises(error, match=match):
+        b.featurize_conjunctions(np.arange(1024), **kwargs)
+
+
+def test_huge_products_are_bounded():
+    from rad_envs import _core
+
+    d = DFA([[1, 0], [1, 1]], [False, True])
+    # The bound is clamped to the largest DFA, whatever the caller asks.
+    assert d.product(d, "and", max_states=2**63).n_states == 2
+    assert _core.DEFAULT_MAX_PRODUCT_STATES == 65536

@@ -453,7 +453,7 @@ def test_step_into_rejects_bad_buffers():
         engine.step_into(zeros, out)
     out = engine.make_buffers()
     out["left_transitions"] = np.zeros((4, 10, 9), np.uint8)
-    with pytest.raises(ValueError, match=r"left_transitions.*shape \(4, 10, 10\)"):
+    with pytest.raises(ValueError, match=r"left_transitions.*shape \[4, 10, 10\]"):
         engine.step_into(zeros, out)
     out = engine.make_buffers()
     out["left_transitions"] = np.asfortranarray(out["left_transitions"])

@@ -184,3 +184,19 @@ def test_mixture_pickles_and_checks_its_arguments():
         MixtureSampler([])
     with pytest.raises(TypeError, match="samplers: expected rad_envs samplers"):
         MixtureSampler([RADSampler(), "rad"])
+
+
+def test_sample_batch_rejects_bad_max_states():
+    s = RADSampler()
+    for bad in (0, -3, 257):
+        with pytest.raises(ValueError, match=f"max_states: must be in 1..=256, got {bad}"):
+            s.sample_batch(2, seed=0, max_states=bad)
+    with pytest.raises(TypeError, match="max_states: expected an int or None"):
+        s.sample_batch(2, seed=0, max_states=True)
+    assert s.sample_batch(2, seed=0, max_states=12).max_states == 12
+
+
+def test_max_mutations_is_bounded():
+    with pytest.raises(ValueError, match=r"max_mutations: must be in 0..=1000, got 1000000000"):
+        RADSampler(max_mutations=10**9)
+    RADSampler(max_mutations=1000).sample(0)

@@ -3,21 +3,18 @@
 //!
 //! Outputs are returned as a dict keyed by the buffer names the core declares
 //! ([`Rows::fields`]); the final observations of same-step autoreset are the observation
-//! names with a `final_` prefix. Caller-owned buffers follow one rule ([`writable`]):
-//! a numpy array of exactly the declared dtype and shape, C-contiguous, aligned, in native byte
-//! order and writable.
+//! names with a `final_` prefix. Caller-owned buffers follow the one rule of
+//! [`convert::c_slice_mut`] (C-contiguous, aligned, native byte order, exact dtype and shape,
+//! writable).
 
-use numpy::npyffi::flags::NPY_ARRAY_ALIGNED;
-use numpy::{
-    Element, PyArray, PyArrayDyn, PyArrayMethods, PyReadwriteArrayDyn, PyUntypedArrayMethods,
-};
+use numpy::{Element, PyArray, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rad_core::env::buffers::{Dtype, Field, Rows, SliceMut};
 use rad_core::env::{AutoresetMode, Seeds, StepOut, VecEnv, NO_TIME_LIMIT};
 
-use crate::convert;
+use crate::convert::{self, CSliceMut};
 use crate::error::ToPyResult;
 
 /// The autoreset mode named `name` (Gymnasium's `"next_step"`, `"same_step"`, `"disabled"`).
@@ -164,85 +161,42 @@ pub fn with_actions<R>(
     f(scratch)
 }
 
-/// `buffers[name]` as a writable array of element type `T` and exactly `shape`, under the one
-/// rule for caller-owned buffers: C-contiguous, aligned, native byte order, writable, and not
-/// shared with another buffer of the same call.
+/// `buffers[name]` as a caller buffer of element type `T` and exactly `shape`, under the one
+/// rule of [`convert::c_slice_mut`].
 pub fn writable<'py, T: Element>(
     buffers: &Bound<'py, PyDict>,
     name: &str,
     shape: &[usize],
-) -> PyResult<PyReadwriteArrayDyn<'py, T>> {
+) -> PyResult<CSliceMut<'py, T>> {
     let obj = buffers
         .get_item(name)?
         .ok_or_else(|| PyValueError::new_err(format!("buffers: missing key {name:?}")))?;
-    // The cast checks the dtype, byte order included (a '>i8' array is not an int64 array).
-    let arr = obj.cast::<PyArrayDyn<T>>().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "buffers[{name:?}]: expected a numpy array of dtype {}, got {}",
-            dtype_name::<T>(),
-            describe(&obj)
-        ))
-    })?;
-    if arr.shape() != shape {
-        return Err(PyValueError::new_err(format!(
-            "buffers[{name:?}]: expected shape {}, got {}",
-            shape_str(shape),
-            shape_str(arr.shape())
-        )));
-    }
-    // SAFETY: the pointer is a live array object, read while the GIL is held.
-    let aligned = unsafe { (*arr.as_array_ptr()).fields.flags & NPY_ARRAY_ALIGNED != 0 };
-    if !arr.is_c_contiguous() || !aligned {
-        return Err(PyValueError::new_err(format!(
-            "buffers[{name:?}]: must be C-contiguous and aligned (use np.ascontiguousarray)"
-        )));
-    }
-    arr.try_readwrite().map_err(|e| {
-        PyValueError::new_err(format!(
-            "buffers[{name:?}]: not writable or shared with another buffer ({e})"
-        ))
-    })
-}
-
-fn dtype_name<T: Element>() -> String {
-    let name = std::any::type_name::<T>();
-    match name {
-        "u8" => "uint8".into(),
-        "bool" => "bool".into(),
-        "i64" => "int64".into(),
-        "f32" => "float32".into(),
-        other => other.into(),
-    }
-}
-
-fn describe(obj: &Bound<'_, PyAny>) -> String {
-    match obj.getattr("dtype") {
-        Ok(d) => format!(
-            "dtype {}",
-            d.str().map_or_else(|_| "?".into(), |s| s.to_string())
-        ),
-        Err(_) => convert::type_name(obj),
-    }
+    let dims: Vec<Option<usize>> = shape.iter().copied().map(Some).collect();
+    convert::c_slice_mut(&obj, &format!("buffers[{name:?}]"), dims.as_slice())
 }
 
 /// A numpy array lent to the core as one buffer.
 enum Lent<'py> {
-    U8(PyReadwriteArrayDyn<'py, u8>),
-    Bool(PyReadwriteArrayDyn<'py, bool>),
-    I64(PyReadwriteArrayDyn<'py, i64>),
-    F32(PyReadwriteArrayDyn<'py, f32>),
+    U8(CSliceMut<'py, u8>),
+    Bool(CSliceMut<'py, bool>),
+    I64(CSliceMut<'py, i64>),
+    F32(CSliceMut<'py, f32>),
 }
 
 impl Lent<'_> {
     fn part(&mut self) -> SliceMut<'_> {
-        // `writable` and `fresh` only lend C-contiguous arrays.
         match self {
-            Lent::U8(a) => SliceMut::U8(a.as_slice_mut().expect("C-contiguous")),
-            Lent::Bool(a) => SliceMut::Bool(a.as_slice_mut().expect("C-contiguous")),
-            Lent::I64(a) => SliceMut::I64(a.as_slice_mut().expect("C-contiguous")),
-            Lent::F32(a) => SliceMut::F32(a.as_slice_mut().expect("C-contiguous")),
+            Lent::U8(a) => SliceMut::U8(a),
+            Lent::Bool(a) => SliceMut::Bool(a),
+            Lent::I64(a) => SliceMut::I64(a),
+            Lent::F32(a) => SliceMut::F32(a),
         }
     }
+}
+
+/// A fresh array lent as a caller buffer (it passes the rule by construction).
+fn lend<'py, T: Element>(a: &Bound<'py, PyArrayDyn<T>>) -> PyResult<CSliceMut<'py, T>> {
+    convert::c_slice_mut(a.as_any(), "output", convert::Dims::Any)
 }
 
 /// One group of buffers (the observation, the step outputs, the final observations): the
@@ -290,19 +244,19 @@ impl<'py> Group<'py> {
             let (any, lent) = match f.dtype {
                 Dtype::U8 => {
                     let a = fresh::<u8>(py, shape, false);
-                    (a.clone().into_any(), Lent::U8(a.readwrite()))
+                    (a.clone().into_any(), Lent::U8(lend(&a)?))
                 }
                 Dtype::Bool => {
                     let a = fresh::<bool>(py, shape, true);
-                    (a.clone().into_any(), Lent::Bool(a.readwrite()))
+                    (a.clone().into_any(), Lent::Bool(lend(&a)?))
                 }
                 Dtype::I64 => {
                     let a = fresh::<i64>(py, shape, false);
-                    (a.clone().into_any(), Lent::I64(a.readwrite()))
+                    (a.clone().into_any(), Lent::I64(lend(&a)?))
                 }
                 Dtype::F32 => {
                     let a = fresh::<f32>(py, shape, false);
-                    (a.clone().into_any(), Lent::F32(a.readwrite()))
+                    (a.clone().into_any(), Lent::F32(lend(&a)?))
                 }
             };
             g.arrays.push((format!("{prefix}{}", f.name), any));

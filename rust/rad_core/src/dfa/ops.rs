@@ -3,8 +3,13 @@
 use std::collections::HashMap;
 use std::collections::VecDeque;
 
+use super::minimize::{self, Interrupt};
 use super::Dfa;
 use crate::error::{Error, Result};
+
+/// Long loops ask their interrupt callback every this many product states.
+const INTERRUPT_EVERY: usize = 1 << 12;
+use crate::mem;
 
 /// The default bound on the number of states a product may reach.
 pub const DEFAULT_MAX_PRODUCT_STATES: usize = 1 << 16;
@@ -83,11 +88,30 @@ impl PairIds {
 
 /// The reachable part of the product of `l` and `r`, accepting by `op`, in canonical form.
 ///
+/// At most `max_states` product states are explored, and never more than
+/// [`MAX_STATES`](super::MAX_STATES) (a larger product could not be a [`Dfa`]).
+///
 /// # Errors
 /// [`Error::AlphabetMismatch`] for different alphabets; [`Error::TooLarge`] when more than
-/// `max_states` product states are reachable.
+/// `max_states` product states are reachable; [`Error::OutOfMemory`] when the table being
+/// built cannot grow.
 pub fn product(l: &Dfa, r: &Dfa, op: BoolOp, max_states: usize) -> Result<Dfa> {
+    product_with(l, r, op, max_states, &mut minimize::never())
+}
+
+/// [`product`] that asks `interrupt` every so often whether to stop (large products).
+///
+/// # Errors
+/// As [`product`], and [`Error::Interrupted`] when `interrupt` returns `true`.
+pub fn product_with(
+    l: &Dfa,
+    r: &Dfa,
+    op: BoolOp,
+    max_states: usize,
+    interrupt: Interrupt<'_>,
+) -> Result<Dfa> {
     same_alphabet(l, r)?;
+    let bound = max_states.min(super::MAX_STATES);
     let k = l.n_tokens();
     let mut ids = PairIds::new(l.n_states(), r.n_states());
     let mut pairs: Vec<(u32, u32)> = vec![(l.start() as u32, r.start() as u32)];
@@ -97,15 +121,20 @@ pub fn product(l: &Dfa, r: &Dfa, op: BoolOp, max_states: usize) -> Result<Dfa> {
     while head < pairs.len() {
         let (p, q) = pairs[head];
         head += 1;
+        if head % INTERRUPT_EVERY == 0 && interrupt() {
+            return Err(Error::Interrupted);
+        }
+        mem::reserve(&mut transitions, k, "max_states")?;
         for a in 0..k {
             let (p2, q2) = (l.next_state(p as usize, a), r.next_state(q as usize, a));
             let fresh = pairs.len() as u32;
             let id = match ids.get_or_insert(p2, q2, fresh) {
                 Some(id) => id,
                 None => {
-                    if pairs.len() >= max_states {
-                        return Err(Error::TooLarge { bound: max_states });
+                    if pairs.len() >= bound {
+                        return Err(Error::TooLarge { bound });
                     }
+                    mem::reserve(&mut pairs, 1, "max_states")?;
                     pairs.push((p2 as u32, q2 as u32));
                     fresh
                 }
@@ -117,12 +146,20 @@ pub fn product(l: &Dfa, r: &Dfa, op: BoolOp, max_states: usize) -> Result<Dfa> {
         .iter()
         .map(|&(p, q)| op.apply(l.accepting()[p as usize], r.accepting()[q as usize]))
         .collect();
-    Ok(Dfa::from_parts(k, transitions, accepting, 0).minimize())
+    Dfa::from_parts(k, transitions, accepting, 0).minimize_with(interrupt)
 }
 
 /// The complement (`~`): same table, acceptance flipped, in canonical form.
 #[must_use]
 pub fn complement(d: &Dfa) -> Dfa {
+    complement_with(d, &mut minimize::never()).expect("never() does not interrupt")
+}
+
+/// [`complement`] that asks `interrupt` every so often whether to stop.
+///
+/// # Errors
+/// [`Error::Interrupted`] when `interrupt` returns `true`.
+pub fn complement_with(d: &Dfa, interrupt: Interrupt<'_>) -> Result<Dfa> {
     let accepting = d.accepting().iter().map(|&a| !a).collect();
     Dfa::from_parts(
         d.n_tokens(),
@@ -130,7 +167,7 @@ pub fn complement(d: &Dfa) -> Dfa {
         accepting,
         d.start() as u32,
     )
-    .minimize()
+    .minimize_with(interrupt)
 }
 
 fn find(parent: &mut [u32], mut x: usize) -> usize {
