@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium.error import ResetNeeded
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
@@ -109,6 +110,10 @@ class ButtonsRoomsTorchEnv(EnvBase):
         )
 
         self._pending_seed = seed
+        # Worlds that ended on the last step (already reset in the core) and every world's
+        # observation after that reset.
+        self._pending = np.zeros(n, np.bool_)
+        self._after_reset: dict[str, Any] = {}
 
     @property
     def engine(self) -> ButtonsRoomsEngine:
@@ -127,11 +132,22 @@ class ButtonsRoomsTorchEnv(EnvBase):
         return TensorDict({"agents": group, **root}, batch_size=(n,), device=dev)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._pending.any():
+            raise ResetNeeded(
+                f"worlds {np.flatnonzero(self._pending).tolist()} ended; reset them first "
+                "(env.reset with a '_reset' mask, or step_and_maybe_reset)"
+            )
         actions = tensordict.get(("agents", "action")).cpu().numpy()
-        out = self._engine.step(actions, "disabled")
-        obs = self._engine.observation(out)
+        # One call per step: the core resets the worlds that ended in place (same-step
+        # autoreset) and reports every world's observation before the reset in ``final_*``.
+        # That is the step's observation; the new episodes' one waits in ``_after_reset`` for
+        # the reset torchrl asks for next.
+        out = self._engine.step(actions, "same_step")
+        obs = self._engine.observation(out, "final_")
         env_term = torch.from_numpy(out["env_terminated"]).unsqueeze(-1)
         env_trunc = torch.from_numpy(out["env_truncated"]).unsqueeze(-1)
+        self._pending = out["env_terminated"] | out["env_truncated"]
+        self._after_reset = self._engine.observation(out)
         term_t = torch.from_numpy(out["terminated"]).unsqueeze(-1)
         trunc_t = torch.from_numpy(out["truncated"]).unsqueeze(-1)
         agents = {
@@ -142,6 +158,23 @@ class ButtonsRoomsTorchEnv(EnvBase):
         }
         root = {"done": env_term | env_trunc, "terminated": env_term, "truncated": env_trunc}
         return self._td(obs, agents, root)
+
+    def _reset_worlds(self, mask: np.ndarray | None, seed: int | None) -> dict[str, Any]:
+        """Resets the worlds of ``mask`` (all if None); returns every world's observation.
+
+        The worlds that ended on the last step were reset by the core already; only the
+        others of the mask (or every world of it, to reseed) go through the engine.
+        """
+        if seed is not None or mask is None:
+            obs = self._engine.observation(self._engine.reset(seed=seed, reset_mask=mask))
+            self._pending = np.zeros_like(self._pending) if mask is None else self._pending & ~mask
+            return obs
+        others = mask & ~self._pending
+        self._pending = self._pending & ~mask
+        if others.any():
+            return self._engine.observation(self._engine.reset(reset_mask=others))
+        # Every world's current observation (the core's state, whatever the pending rows).
+        return self._after_reset
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         n, a = self.batch_size[0], self.n_agents
@@ -157,7 +190,7 @@ class ButtonsRoomsTorchEnv(EnvBase):
             mask = np.zeros(n, np.bool_)
         else:
             mask = None
-        obs = self._engine.observation(self._engine.reset(seed=seed, reset_mask=mask))
+        obs = self._reset_worlds(mask, seed)
         flags = ("done", "terminated", "truncated")
         agents = {k: torch.zeros((n, a, 1), dtype=torch.bool) for k in flags}
         return self._td(obs, agents, {k: torch.zeros((n, 1), dtype=torch.bool) for k in flags})
@@ -166,8 +199,8 @@ class ButtonsRoomsTorchEnv(EnvBase):
         """Resets the worlds whose root ``"done"`` is set, as ``EnvBase.maybe_reset`` does.
 
         Same result as the generic path (``_reset`` then a masked merge with ``torch.where``
-        over every observation), without the merge: the engine's masked reset already returns
-        every world's observation (the reset worlds' new one, the others' current one).
+        over every observation), without the merge and without a second call into the
+        core: the step has reset those worlds already and kept every world's observation.
         """
         done = tensordict.get("done", None)
         agents = tensordict.get("agents", None)
@@ -177,7 +210,7 @@ class ButtonsRoomsTorchEnv(EnvBase):
             return tensordict
         n = self.batch_size[0]
         mask = done.reshape(n).cpu().numpy()
-        obs = self._engine.observation(self._engine.reset(reset_mask=mask))
+        obs = self._reset_worlds(mask, None)
         keep = torch.from_numpy(~mask).to(self.device)
         # New containers throughout: the input's tensors may be referenced by stored rollouts.
         out = tensordict.apply(lambda x: x)

@@ -82,6 +82,30 @@ macro_rules! contract_tests {
             }
 
             #[test]
+            fn same_step_final_obs_is_every_envs_observation_before_autoreset() {
+                let n = 6;
+                let (mut same, mut off) = ($make(n), $make(n));
+                let d = same.dims();
+                let (mut bs, mut bo) = ($family::Buffers::new(n, &d), $family::Buffers::new(n, &d));
+                same.reset(None, Seeds::All(8), bs.obs.view()).unwrap();
+                off.reset(None, Seeds::All(8), bo.obs.view()).unwrap();
+                let mut ended = 0;
+                for t in 0..150 {
+                    let a = actions(t, n);
+                    same.step(&a, AutoresetMode::SameStep, bs.out()).unwrap();
+                    off.step(&a, AutoresetMode::Disabled, bo.out()).unwrap();
+                    assert_eq!(bs.final_obs, bo.obs, "step {t}");
+                    let done: Vec<bool> = (0..n).map(|i| off.save_ended(i)).collect();
+                    if done.iter().any(|&x| x) {
+                        ended += 1;
+                        off.reset(Some(&done), Seeds::Keep, bo.obs.view()).unwrap();
+                        assert_eq!(bs.obs, bo.obs, "step {t}: the new episodes");
+                    }
+                }
+                assert!(ended > 0);
+            }
+
+            #[test]
             fn stepping_needs_a_reset_first() {
                 let n = 2;
                 let mut env = $make(n);
@@ -97,6 +121,26 @@ macro_rules! contract_tests {
         }
     };
 }
+
+/// Whether env `i`'s episode has ended, read through the saved state (every family has it).
+trait Ended {
+    fn save_ended(&self, i: usize) -> bool;
+}
+
+macro_rules! ended_via_state {
+    ($ty:ty, $family:ident) => {
+        impl Ended for $ty {
+            fn save_ended(&self, i: usize) -> bool {
+                let mut st = $family::StateBuffers::new(self.num_envs(), &self.dims());
+                self.save(st.view()).unwrap();
+                st.status[i] == 2
+            }
+        }
+    };
+}
+ended_via_state!(LetterVec, letter);
+ended_via_state!(BisimVec, bisim);
+ended_via_state!(ButtonsVec, buttons);
 
 fn letterworld(n: usize) -> LetterVec {
     let cfg = LetterConfig {

@@ -421,7 +421,8 @@ impl Chunk {
             st.success[j] = terminated && reward > 0;
             st.episode_return[j] = self.ret[j] as f32;
             st.episode_length[j] = i64::from(self.elapsed[j]);
-            if terminated || truncated {
+            let done = terminated || truncated;
+            if done {
                 self.status[j] = Status::Ended;
                 if mode == AutoresetMode::SameStep {
                     if let Some(f) = out.final_obs.as_mut() {
@@ -431,6 +432,11 @@ impl Chunk {
                 }
             }
             out.obs.write(j, self, d);
+            if !done && mode == AutoresetMode::SameStep {
+                if let Some(f) = out.final_obs.as_mut() {
+                    f.copy_row_from(&out.obs, j, d);
+                }
+            }
         }
         Ok(())
     }

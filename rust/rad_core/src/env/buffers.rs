@@ -195,6 +195,18 @@ macro_rules! buffers {
             }
         }
 
+        impl $Mut<'_> {
+            /// Copies row `j` of every buffer of `src` into this view.
+            #[allow(clippy::identity_op, unused_variables, dead_code)]
+            pub fn copy_row_from(&mut self, src: &$Mut<'_>, j: usize, $d: &$Dims) {
+                $(
+                    let len = 1 $(* $dim)*;
+                    self.$field[j * len..(j + 1) * len]
+                        .copy_from_slice(&src.$field[j * len..(j + 1) * len]);
+                )*
+            }
+        }
+
         impl<'a> $crate::env::buffers::Rows<'a> for $Mut<'a> {
             type Dims = $Dims;
 
@@ -242,8 +254,9 @@ pub struct StepOut<O, S> {
     pub obs: O,
     /// The step's other outputs (rewards, flags, labels, episode statistics).
     pub step: S,
-    /// Same-step autoreset only (required there): the final observation of every env whose
-    /// episode ended, in its row; other rows are left untouched.
+    /// Same-step autoreset only (required there): the observation before autoreset — the final
+    /// observation of every env whose episode ended, and a copy of the observation in the other
+    /// rows (so that it is every env's next observation, as torchrl wants it).
     pub final_obs: Option<O>,
 }
 

@@ -731,8 +731,8 @@ impl World {
         }
     }
 
-    /// Writes the observations of every agent of copy `e` (`obs` holds one copy).
-    fn write_obs(&self, e: &EnvState, obs: &mut ObsMut<'_>) {
+    /// Writes the observations of every agent of copy `e` into row `j` of `obs`.
+    fn write_obs(&self, e: &EnvState, obs: &mut ObsMut<'_>, j: usize) {
         let d = &self.dims;
         let a = d.n_agents;
         let (chw, sk, s) = (
@@ -741,17 +741,20 @@ impl World {
             d.max_states,
         );
         let (tt, ta, tn) = e.tasks.buffers();
+        let (grid, trans) = (
+            &mut obs.grid[j * a * chw..],
+            &mut obs.transitions[j * a * a * sk..],
+        );
+        let (acc, ns) = (
+            &mut obs.accepting[j * a * a * s..],
+            &mut obs.n_states[j * a * a..],
+        );
         for i in 0..a {
-            self.write_grid(e, i, &mut obs.grid[i * chw..(i + 1) * chw]);
+            self.write_grid(e, i, &mut grid[i * chw..(i + 1) * chw]);
             // Own task first, then the others in increasing index: rows i, 0..i, i+1..a.
-            copy_own_first(
-                tt,
-                &mut obs.transitions[i * a * sk..(i + 1) * a * sk],
-                i,
-                sk,
-            );
-            copy_own_first(ta, &mut obs.accepting[i * a * s..(i + 1) * a * s], i, s);
-            copy_own_first(tn, &mut obs.n_states[i * a..(i + 1) * a], i, 1);
+            copy_own_first(tt, &mut trans[i * a * sk..(i + 1) * a * sk], i, sk);
+            copy_own_first(ta, &mut acc[i * a * s..(i + 1) * a * s], i, s);
+            copy_own_first(tn, &mut ns[i * a..(i + 1) * a], i, 1);
         }
     }
 
@@ -868,25 +871,33 @@ impl World {
         p
     }
 
-    /// One step of copy `e` under `mode`; `out` holds that copy's rows.
-    fn step_env(&self, e: &mut EnvState, actions: &[i64], mode: AutoresetMode, out: &mut Out<'_>) {
+    /// One step of copy `e` under `mode`, written into row `j` of `out`.
+    fn step_env(
+        &self,
+        e: &mut EnvState,
+        actions: &[i64],
+        mode: AutoresetMode,
+        out: &mut Out<'_>,
+        j: usize,
+    ) {
         let a = self.n_agents;
         let st = &mut out.step;
+        let agents = j * a..(j + 1) * a;
         if e.status == Status::Ended {
             // Only next-step autoreset gets here (checked): reset, ignoring the actions.
             self.reset_env(e);
-            st.reward.fill(0.0);
-            st.terminated.fill(false);
-            st.truncated.fill(false);
-            st.label.fill(-1);
-            st.task_changed.fill(false);
-            st.env_terminated[0] = false;
-            st.env_truncated[0] = false;
-            st.stepped[0] = false;
-            st.success[0] = false;
-            st.episode_return.fill(0.0);
-            st.episode_length[0] = 0;
-            self.write_obs(e, &mut out.obs);
+            st.reward[agents.clone()].fill(0.0);
+            st.terminated[agents.clone()].fill(false);
+            st.truncated[agents.clone()].fill(false);
+            st.label[agents.clone()].fill(-1);
+            st.task_changed[agents.clone()].fill(false);
+            st.env_terminated[j] = false;
+            st.env_truncated[j] = false;
+            st.stepped[j] = false;
+            st.success[j] = false;
+            st.episode_return[agents].fill(0.0);
+            st.episode_length[j] = 0;
+            self.write_obs(e, &mut out.obs, j);
             return;
         }
         let before = e.finished;
@@ -913,7 +924,7 @@ impl World {
         e.time = e.time.saturating_add(1);
         for i in 0..a {
             let label = self.token_at(e, e.pos[i]);
-            st.label[i] = label;
+            st.label[j * a + i] = label;
             let mut changed = false;
             if before >> i & 1 == 0 {
                 if label >= 0 {
@@ -923,7 +934,7 @@ impl World {
                     e.finished |= 1 << i;
                 }
             }
-            st.task_changed[i] = changed;
+            st.task_changed[j * a + i] = changed;
         }
         let all = if a == 64 { u64::MAX } else { (1u64 << a) - 1 };
         let all_finished = e.finished == all;
@@ -946,26 +957,31 @@ impl World {
                 }
             }
             e.ret[i] += r;
-            st.reward[i] = r;
-            st.terminated[i] = bit;
-            st.truncated[i] = time_up && !bit;
-            st.episode_return[i] = e.ret[i];
+            st.reward[j * a + i] = r;
+            st.terminated[j * a + i] = bit;
+            st.truncated[j * a + i] = time_up && !bit;
+            st.episode_return[j * a + i] = e.ret[i];
         }
-        st.env_terminated[0] = all_finished;
-        st.env_truncated[0] = time_up && !all_finished;
-        st.stepped[0] = true;
-        st.success[0] = ended && team > 0.0;
-        st.episode_length[0] = i64::from(e.time);
+        st.env_terminated[j] = all_finished;
+        st.env_truncated[j] = time_up && !all_finished;
+        st.stepped[j] = true;
+        st.success[j] = ended && team > 0.0;
+        st.episode_length[j] = i64::from(e.time);
         if ended {
             e.status = Status::Ended;
             if mode == AutoresetMode::SameStep {
                 if let Some(f) = out.final_obs.as_mut() {
-                    self.write_obs(e, f);
+                    self.write_obs(e, f, j);
                 }
                 self.reset_env(e);
             }
         }
-        self.write_obs(e, &mut out.obs);
+        self.write_obs(e, &mut out.obs, j);
+        if !ended && mode == AutoresetMode::SameStep {
+            if let Some(f) = out.final_obs.as_mut() {
+                f.copy_row_from(&out.obs, j, &self.dims);
+            }
+        }
     }
 }
 
@@ -974,21 +990,6 @@ fn copy_own_first<T: Copy>(rows: &[T], out: &mut [T], i: usize, len: usize) {
     out[..len].copy_from_slice(&rows[i * len..(i + 1) * len]);
     out[len..(i + 1) * len].copy_from_slice(&rows[..i * len]);
     out[(i + 1) * len..].copy_from_slice(&rows[(i + 1) * len..]);
-}
-
-/// Runs `op(j, copy j of the chunk, its rows)` over the copies of one chunk.
-fn each_env<B>(
-    envs: &mut [EnvState],
-    out: B,
-    split: impl Fn(B, usize) -> (B, B),
-    mut op: impl FnMut(usize, &mut EnvState, &mut B),
-) {
-    let mut rest = out;
-    for (j, e) in envs.iter_mut().enumerate() {
-        let (mut one, r) = split(rest, 1);
-        op(j, e, &mut one);
-        rest = r;
-    }
 }
 
 impl ButtonsVec {
@@ -1274,22 +1275,17 @@ impl VecEnv for ButtonsVec {
         self.chunks.run(
             out,
             &|o: ObsMut<'_>, k| o.split_at(k, &d),
-            &|c, first, o| {
-                each_env(
-                    c,
-                    o,
-                    |b, k| b.split_at(k, &d),
-                    |j, e, b| {
-                        let i = first + j;
-                        if mask.is_none_or(|m| m[i]) {
-                            if let Some(g) = seeds.stream(i, first_index + i as u64) {
-                                e.rng = g;
-                            }
-                            world.reset_env(e);
+            &|c, first, mut o| {
+                for (j, e) in c.iter_mut().enumerate() {
+                    let i = first + j;
+                    if mask.is_none_or(|m| m[i]) {
+                        if let Some(g) = seeds.stream(i, first_index + i as u64) {
+                            e.rng = g;
                         }
-                        world.write_obs(e, b);
-                    },
-                );
+                        world.reset_env(e);
+                    }
+                    world.write_obs(e, &mut o, j);
+                }
                 Ok(())
             },
         )
@@ -1313,19 +1309,17 @@ impl VecEnv for ButtonsVec {
             }
         }
         let world = &self.world;
-        self.chunks
-            .run(out, &|o: Out<'_>, k| o.split_at(k, &d), &|c, first, o| {
-                each_env(
-                    c,
-                    o,
-                    |b, k| b.split_at(k, &d),
-                    |j, e, b| {
-                        let i = first + j;
-                        world.step_env(e, &actions[i * a..(i + 1) * a], mode, b);
-                    },
-                );
+        self.chunks.run(
+            out,
+            &|o: Out<'_>, k| o.split_at(k, &d),
+            &|c, first, mut o| {
+                for (j, e) in c.iter_mut().enumerate() {
+                    let i = first + j;
+                    world.step_env(e, &actions[i * a..(i + 1) * a], mode, &mut o, j);
+                }
                 Ok(())
-            })
+            },
+        )
     }
 }
 

@@ -809,6 +809,11 @@ impl Chunk {
                 }
             }
             self.write_obs(j, ctx, &mut out.obs);
+            if !done && mode == AutoresetMode::SameStep {
+                if let Some(fin) = out.final_obs.as_mut() {
+                    fin.copy_row_from(&out.obs, j, &ctx.dims);
+                }
+            }
         }
     }
 }

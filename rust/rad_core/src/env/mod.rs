@@ -8,8 +8,7 @@
 //! - **Buffers** ([`buffers`]): `reset` writes an `ObsMut`, `step` a [`StepOut`] of `ObsMut` +
 //!   `StepMut` (+ final observations); every family declares its buffers with the same names
 //!   (`ObsMut`/`ObsBuffers`, `StepMut`/`StepBuffers`) and writes **every element** of every
-//!   buffer it is given (final observations: the rows of ended envs), so buffers may start
-//!   uninitialised. Rows are env-major: env `i` owns row `i`. Nothing is allocated per step.
+//!   buffer it is given, so buffers may start uninitialised. Rows are env-major: env `i` owns row `i`. Nothing is allocated per step.
 //! - **Seeding** ([`Seeds`]): env `i`'s stream index is `first_index + i`; a reset with seed `s`
 //!   gives it [`rng::stream`](crate::rng::stream)`(s, first_index + i)`, and its later episodes
 //!   keep drawing from it. Rollouts therefore depend on the seed, the env's index and the
