@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from rad_envs import DFABatch, RADSampler
-from rad_envs.torchrl.embedding import EmbeddingCache
+from rad_envs.embedding import EmbeddingCache
 from rad_envs.torchrl.encoder import RadEncoder
 
 

@@ -576,7 +576,7 @@ class TrainedPolicy:
         grid = torch.from_numpy(np.stack([r["grid"] for r in rows]))[None]
         task = {k: np.stack([r["task"][k] for r in rows])[None] for k in rows[0]["task"]}
         with torch.no_grad():
-            emb = self.cache(task)
+            emb = torch.from_numpy(self.cache(task))
             feats = self.agent.trunk(grid, emb)
             logits = self.agent.policy_head(feats)
             acts = torch.multinomial(logits.softmax(-1)[0], 1, generator=self.gen)[:, 0]

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import gymnasium
 import numpy as np
 import pytest
@@ -11,13 +13,14 @@ from torchrl.envs import GymWrapper, TransformedEnv  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from rad_envs import DFA, DFABatch, RADSampler, ReachSampler  # noqa: E402
-from rad_envs.spaces import task_space  # noqa: E402
-from rad_envs.torchrl.embedding import (  # noqa: E402
+from rad_envs.embedding import (  # noqa: E402
     EmbeddingCache,
-    RadEmbedding,
+    Encoder,
     RadEmbeddingVectorWrapper,
     RadEmbeddingWrapper,
 )
+from rad_envs.spaces import task_space  # noqa: E402
+from rad_envs.torchrl.embedding import RadEmbedding  # noqa: E402
 from rad_envs.torchrl.encoder import RadEncoder  # noqa: E402
 
 
@@ -74,15 +77,14 @@ def test_cache_is_exact_and_counts_hits(encoder):
     with torch.no_grad():
         want = encoder(batch)
     z = cache(_as_obs(batch))
-    assert torch.equal(z, want)
+    assert isinstance(z, np.ndarray) and np.array_equal(z, want.numpy())
     distinct = len(np.unique(batch.transitions.reshape(64, -1), axis=0))
     assert len(cache) <= distinct and cache.misses == 64 and cache.hits == 0
-    assert torch.equal(cache(batch), want)  # a DFABatch works too, all hits now
+    assert np.array_equal(cache(batch), want)  # a DFABatch works too, all hits now
     assert cache.hits == 64 and cache.hit_rate == 0.5
     # torch tensors and leading dims
     tobs = {k: torch.from_numpy(v).reshape(4, 16, *v.shape[1:]) for k, v in _as_obs(batch).items()}
-    assert torch.equal(cache(tobs), want.reshape(4, 16, 32))
-    assert not cache(batch).requires_grad
+    assert np.array_equal(cache(tobs), want.reshape(4, 16, 32))
 
 
 def test_cache_bisimilar_copies_share_the_entry(encoder):
@@ -99,7 +101,7 @@ def test_cache_bisimilar_copies_share_the_entry(encoder):
     z = cache(DFABatch.from_dfas([copy], max_states=10))
     assert cache.hits == 1 and len(cache) == 1
     with torch.no_grad():
-        assert torch.equal(z, encoder([d]))
+        assert np.array_equal(z, encoder([d]))
 
 
 def test_cache_eviction_keeps_results_exact(encoder):
@@ -107,7 +109,7 @@ def test_cache_eviction_keeps_results_exact(encoder):
     with torch.no_grad():
         for seed in range(4):
             batch = RADSampler().sample_batch(8, seed=seed)
-            assert torch.equal(cache(batch), encoder(batch))
+            assert np.array_equal(cache(batch), encoder(batch))
             assert len(cache) <= 10
 
 
@@ -256,7 +258,7 @@ def test_cache_shared_by_threads_returns_each_dfas_own_embedding(encoder):
             for _ in range(6):
                 for i in range(j, j + 8):
                     z = cache(batches[i % 8])
-                    if not torch.equal(z, want[i % 8]):
+                    if not np.array_equal(z, want[i % 8]):
                         errors.append(i % 8)
 
         threads = [threading.Thread(target=work, args=(j,)) for j in range(4)]
@@ -266,5 +268,85 @@ def test_cache_shared_by_threads_returns_each_dfas_own_embedding(encoder):
             th.join()
         assert not errors, f"wrong embeddings for batches {sorted(set(errors))}"
         for i in range(8):  # and the cache is not left corrupted
-            assert torch.equal(cache(batches[i]), want[i])
+            assert np.array_equal(cache(batches[i]), want[i])
         assert cache.hits + cache.misses == 4 * 6 * 8 * 64 + 8 * 64
+
+
+def test_numpy_encoder_matches_the_torch_encoder_bitwise():
+    batch = RADSampler().sample_batch(64, seed=3)
+    for name in ("rad-12", "rad-paper"):
+        for k in (10, 4):
+            want = RadEncoder.pretrained(name, n_tokens=k)
+            got = Encoder.pretrained(name, n_tokens=k)
+            b = RADSampler(n_tokens=k).sample_batch(64, seed=3) if k != 10 else batch
+            with torch.no_grad():
+                assert np.array_equal(got.embed_batch(b), want.embed_batch(b).numpy())
+            assert np.array_equal(got.bound, want.bound)
+
+
+def test_shared_cache_gives_wrapper_and_transform_the_same_embeddings():
+    from rad_envs.torchrl.bisim import BisimTorchEnv
+
+    cache = EmbeddingCache(n_tokens=10)
+    td = TransformedEnv(BisimTorchEnv(4, seed=5), RadEmbedding(cache=cache)).reset()
+    raw = BisimTorchEnv(4, seed=5).reset()
+    left = {k: raw["left", k].numpy() for k in ("transitions", "accepting", "n_states")}
+    assert np.array_equal(td["left"].numpy(), cache(left)) and cache.hits >= 4
+    # The Gymnasium wrapper over the same cache embeds the same pairs identically.
+    env = RadEmbeddingWrapper(TaskPairEnv(left), cache=cache)
+    assert np.array_equal(env.reset()[0]["left"], td["left"].numpy())
+    # And a fresh cache (a fresh numpy encoder) agrees bit for bit.
+    assert np.array_equal(EmbeddingCache(n_tokens=10)(left), td["left"].numpy())
+
+
+class TaskPairEnv(gymnasium.Env):
+    """Serves fixed task rows as the ``"left"`` entry, to feed a wrapper known inputs."""
+
+    def __init__(self, left):
+        self.left = left
+        b, s, k = left["transitions"].shape
+        self.observation_space = gymnasium.spaces.Dict({"left": task_space(s, k, (b,))})
+        self.action_space = gymnasium.spaces.Discrete(k)
+
+    def reset(self, *, seed=None, options=None):
+        return {"left": self.left}, {}
+
+    def step(self, action):
+        return {"left": self.left}, 0.0, True, False, {}
+
+
+def test_embedding_needs_no_torch(tmp_path):
+    """The Gymnasium wrappers run in a process where importing torch fails."""
+    import subprocess
+    import sys
+
+    script = """
+import sys
+sys.modules["torch"] = None  # any `import torch` now raises ImportError
+import gymnasium as gym
+import numpy as np
+from rad_envs.embedding import Encoder, RadEmbeddingVectorWrapper, RadEmbeddingWrapper
+for env_id in ("RadLetter-v0", "RadToken-v0", "RadBisim-v0"):
+    env = RadEmbeddingWrapper(gym.make(env_id))
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs), env_id
+        if terminated or truncated:
+            obs, _ = env.reset()
+venv = RadEmbeddingVectorWrapper(gym.make_vec("RadLetter-v0", num_envs=4))
+obs, _ = venv.reset(seed=0)
+assert obs["task"].shape == (4, 32) and obs["task"].dtype == np.float32
+assert Encoder.pretrained().name == "rad-12"
+assert "torch" not in [m for m in sys.modules if sys.modules[m] is not None]
+print("ok")
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=Path(__file__).parent.parent,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().endswith("ok")

@@ -13,14 +13,11 @@ from torchrl.envs import GymWrapper, TransformedEnv  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 import rad_envs  # noqa: E402, F401  (registers the ids)
+from rad_envs.embedding import Encoder, RadEmbeddingVectorWrapper, RadEmbeddingWrapper  # noqa: E402
 from rad_envs.registration import PETTINGZOO_BUTTONS_ROOMS  # noqa: E402
 from rad_envs.torchrl import ButtonsRoomsTorchEnv  # noqa: E402
 from rad_envs.torchrl.bisim import BisimTorchEnv  # noqa: E402
-from rad_envs.torchrl.embedding import (  # noqa: E402
-    RadEmbedding,
-    RadEmbeddingVectorWrapper,
-    RadEmbeddingWrapper,
-)
+from rad_envs.torchrl.embedding import RadEmbedding  # noqa: E402
 from rad_envs.torchrl.encoder import DEFAULT, SHIPPED, RadEncoder  # noqa: E402
 from rad_envs.torchrl.letter import LetterTorchEnv  # noqa: E402
 
@@ -103,6 +100,10 @@ def test_no_fitting_encoder_names_the_alphabet_and_the_command():
         RadEncoder.pretrained("no-such-encoder")
     with pytest.raises(ValueError, match="reads 12 tokens"):
         RadEncoder.pretrained("rad-paper", n_tokens=12)
+    with pytest.raises(ValueError, match="reads 12 tokens"):
+        Encoder.pretrained("rad-paper", n_tokens=12)
+    with pytest.raises(ValueError, match="name: expected one of"):
+        Encoder.pretrained("no-such-encoder")
 
 
 def test_restricted_encoder_drops_the_missing_tokens():

@@ -38,7 +38,6 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
-from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -46,42 +45,26 @@ import torch
 from torch import Tensor, nn
 
 from rad_envs import DFA, DFABatch, _core
+from rad_envs.embedding.encoder import (  # noqa: F401 (re-exported for the trainers)
+    DEFAULT,
+    DEFAULT_TOKENS,
+    NODE_FEATURES,
+    SHIPPED,
+    TASK_KEYS,
+    EncoderConfig,
+    embedding_bound,
+    keep_columns,
+    no_encoder_message,
+    row_keys,
+    shipped_path,
+    task_arrays,
+)
 
-#: The entries of a task observation (the layout of :class:`~rad_envs.DFABatch`).
-TASK_KEYS = ("transitions", "accepting", "n_states")
-#: Node feature columns: initial, accepting, rejecting, other.
-NODE_FEATURES = 4
 #: The logit of a masked token (finite, so entropies and log-probabilities stay finite; its
 #: probability is exactly 0 in float32).
 NOOP_LOGIT = -1e9
 #: float32 machine epsilon, the ``eps`` of the JAX ``distance`` (``jnp.finfo(jnp.float32).eps``).
 EPS = float(np.finfo(np.float32).eps)
-
-#: The encoders shipped in ``rad_envs/data``: name -> file stem (the table of
-#: :meth:`RadEncoder.pretrained` says how each was trained).
-SHIPPED = {
-    "rad-12": "rad_12",
-    "rad-paper": "rad_encoder",
-}
-#: The default encoder. It reads 12 tokens and serves every alphabet of ``k <= 12`` tokens:
-#: a DFA over ``k`` tokens is embedded as if tokens ``k..11`` did not exist
-#: (:meth:`RadEncoder.restricted`).
-DEFAULT = "rad-12"
-
-
-@dataclass(frozen=True)
-class EncoderConfig:
-    """Hyperparameters of a :class:`RadEncoder` (stored next to its weights as JSON)."""
-
-    n_tokens: int = 10
-    encoder_dim: int = 32
-    n_heads: int = 4
-    max_rounds: int | None = None
-
-    @property
-    def hidden_dim(self) -> int:
-        """Width of node states: twice the embedding size, as in the JAX encoder."""
-        return 2 * self.encoder_dim
 
 
 class GATv2Conv(nn.Module):
@@ -237,6 +220,21 @@ class RadEncoder(nn.Module):
             )
         z = parts[0] if len(parts) == 1 else torch.cat(parts)
         return z[torch.from_numpy(rank[inverse]).to(w.device)]
+
+    def embed_numpy(self, batch: DFABatch, dedup: bool = True) -> np.ndarray:
+        """:meth:`embed_batch` without gradients, as ``float32`` numpy on the CPU.
+
+        The interface of :class:`rad_envs.embedding.EmbeddingCache` (with CPU float32 weights
+        it runs the Rust kernel, as :class:`rad_envs.embedding.Encoder` does).
+        """
+        with torch.inference_mode():
+            z = self.embed_batch(batch, dedup=dedup)
+        return z.to(torch.float32).cpu().numpy()
+
+    @property
+    def bound(self) -> np.ndarray:
+        """``float32 [encoder_dim]`` bounds on the embeddings' absolute values."""
+        return embedding_bound(self.g_embed.weight.detach().cpu().numpy())
 
     def _params(self) -> list[Tensor]:
         g = self.gatv2
@@ -493,14 +491,8 @@ class RadEncoder(nn.Module):
                 message names the ``rad-envs pretrain`` command that trains one).
         """  # noqa: E501
         name = DEFAULT if name is None else name
-        if name not in SHIPPED:
-            raise ValueError(f"name: expected one of {sorted(SHIPPED)}, got {name!r}")
-        ref = resources.files("rad_envs") / "data" / f"{SHIPPED[name]}.safetensors"
-        with resources.as_file(ref) as p:
-            if not p.exists():
-                raise FileNotFoundError(f"the shipped encoder is missing: {p}")
-            enc = cls.load(p)
-        k = 10 if n_tokens is None else int(n_tokens)
+        enc = cls.load(shipped_path(name))
+        k = DEFAULT_TOKENS if n_tokens is None else int(n_tokens)
         if k > enc.n_tokens:
             raise ValueError(no_encoder_message(k))
         if k < enc.n_tokens:
@@ -526,8 +518,7 @@ class RadEncoder(nn.Module):
         out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds)
         state = {k: v.detach().clone() for k, v in self.state_dict().items()}
         w = state["linear_e.weight"]  # [hidden, 4 + K + 4]: [h_src, tokens, h_tgt]
-        keep = [*range(NODE_FEATURES + n_tokens), *range(NODE_FEATURES + c.n_tokens, w.shape[1])]
-        state["linear_e.weight"] = w[:, keep].contiguous()
+        state["linear_e.weight"] = w[:, keep_columns(c, n_tokens)].contiguous()
         state["policy_head.weight"] = state["policy_head.weight"][:n_tokens].contiguous()
         state["policy_head.bias"] = state["policy_head.bias"][:n_tokens].contiguous()
         out.load_state_dict(state)
@@ -737,71 +728,6 @@ def noop_tokens(left: Any, right: Any) -> np.ndarray:
     return (tl[..., 0, :] == 0) & (tr[..., 0, :] == 0)
 
 
-def no_encoder_message(n_tokens: int) -> str:
-    """Why no shipped encoder fits DFAs over ``n_tokens`` tokens, and how to train one."""
-    return (
-        f"no shipped RAD encoder reads {n_tokens} tokens (the shipped ones serve alphabets of "
-        f"1 to 12 tokens); train one with `rad-envs pretrain --n-tokens {n_tokens} --output "
-        f"rad_pretrain_{n_tokens}` and pass "
-        f"encoder=RadEncoder.load('rad_pretrain_{n_tokens}/rad_encoder.safetensors')"
-    )
-
-
-def row_keys(transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray) -> np.ndarray:
-    """One exact byte key per DFA row (``void`` dtype ``[B]``): its padded table, accepting
-    mask and size. Canonical rows are equal iff their DFAs are bisimilar.
-    """  # noqa: D205
-    B = transitions.shape[0]
-    rows = np.concatenate(
-        [
-            transitions.reshape(B, -1),
-            accepting.reshape(B, -1).view(np.uint8),
-            n_states.astype("<u2").view(np.uint8).reshape(B, 2),
-        ],
-        axis=1,
-    )
-    return rows.view(np.dtype((np.void, rows.shape[1]))).reshape(B)
-
-
-def task_arrays(task: Any, n_tokens: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
-    """Flattens a task observation to ``([B,S,K], [B,S], [B], lead)`` numpy arrays, checked.
-
-    ``task`` maps ``transitions``/``accepting``/``n_states`` to numpy arrays or tensors of
-    shapes ``[*lead, S, K]``, ``[*lead, S]`` and ``[*lead]`` (or ``[*lead, 1]``).
-    """
-    try:
-        t, a, n = (_to_numpy(task[k], k) for k in TASK_KEYS)
-    except KeyError as e:
-        raise KeyError(f"task: expected the entries {TASK_KEYS}, missing {e}") from None
-    if t.dtype != np.uint8:
-        raise TypeError(f"transitions: expected dtype uint8, got {t.dtype}")
-    if a.dtype != np.bool_:
-        raise TypeError(f"accepting: expected dtype bool, got {a.dtype}")
-    if n.dtype != np.int64:
-        raise TypeError(f"n_states: expected dtype int64, got {n.dtype}")
-    if t.ndim < 2:
-        raise ValueError(f"transitions: expected shape [..., S, K], got {t.shape}")
-    lead, (S, K) = t.shape[:-2], t.shape[-2:]
-    if K != n_tokens:
-        raise ValueError(
-            f"transitions: the DFAs have {K} tokens, the encoder was built for {n_tokens}"
-        )
-    if n.shape == (*lead, 1):
-        n = n[..., 0]  # torchrl's GymWrapper gives 0-d Boxes a trailing dim of 1
-    if a.shape != (*lead, S) or n.shape != lead:
-        raise ValueError(
-            f"accepting, n_states: expected shapes {(*lead, S)} and {lead}, got {a.shape} and "
-            f"{n.shape}"
-        )
-    B = int(np.prod(lead, dtype=np.int64))
-    return (
-        np.ascontiguousarray(t).reshape(B, S, K),
-        np.ascontiguousarray(a).reshape(B, S),
-        np.ascontiguousarray(n).reshape(B),
-        tuple(lead),
-    )
-
-
 def _normalize(x: Tensor) -> Tensor:
     return x / torch.sqrt((x * x).sum(-1, keepdim=True) + EPS)
 
@@ -819,17 +745,6 @@ def _is_mapping(x: Any) -> bool:
     except ImportError:  # pragma: no cover - tensordict comes with torchrl
         return False
     return isinstance(x, TensorDictBase)
-
-
-def _to_numpy(v: Any, name: str) -> np.ndarray:
-    if isinstance(v, Tensor):
-        v = v.detach()
-        if v.device.type != "cpu":
-            v = v.cpu()
-        return v.numpy()
-    if isinstance(v, np.ndarray | np.generic):
-        return np.asarray(v)
-    raise TypeError(f"{name}: expected a numpy array or a torch tensor, got {type(v).__name__}")
 
 
 def _lecun_normal_(w: Tensor, generator: torch.Generator | None) -> None:

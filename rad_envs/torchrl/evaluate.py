@@ -29,8 +29,8 @@ import torch
 
 from rad_envs import DFA, DFABatch
 from rad_envs import samplers as _s
+from rad_envs.embedding import EmbeddingCache
 from rad_envs.envs.bisim import BisimVectorEnv
-from rad_envs.torchrl.embedding import EmbeddingCache
 from rad_envs.torchrl.encoder import NOOP_LOGIT, SHIPPED, RadEncoder, noop_tokens
 
 #: Collision threshold on the distance of two non-bisimilar DFAs.
@@ -153,7 +153,7 @@ def play(
             sub = {s: {k: v[idx] for k, v in obs[s].items()} for s in ("left", "right")}
             with torch.inference_mode():
                 if policy in ("head", "masked"):
-                    zl, zr = cache(sub["left"]), cache(sub["right"])
+                    zl, zr = _embed(cache, sub["left"]), _embed(cache, sub["right"])
                     logits = (zl - zr) @ head_w.T + head_b
                     if policy == "masked":
                         noop = torch.from_numpy(noop_tokens(sub["left"], sub["right"]))
@@ -172,6 +172,10 @@ def play(
     return final, steps, first
 
 
+def _embed(cache: EmbeddingCache, task: Any) -> torch.Tensor:
+    return torch.from_numpy(cache(task))
+
+
 def _lookahead(cache: EmbeddingCache, obs: dict, gamma: float, binary: bool) -> np.ndarray:
     # One step of the value-based policy for every pair: all successors in one batch.
     sides = []
@@ -188,7 +192,7 @@ def _lookahead(cache: EmbeddingCache, obs: dict, gamma: float, binary: bool) -> 
     left, right = sides
     rl, rr = left.rewards(binary), right.rewards(binary)
     done = (rl != 0) | (rr != 0)
-    v = RadEncoder.distance(cache(left), cache(right)).numpy()
+    v = RadEncoder.distance(_embed(cache, left), _embed(cache, right)).numpy()
     q = (rl - rr) + gamma * np.where(done, 0.0, v)
     return q.reshape(B, K).argmax(1)
 
@@ -212,7 +216,7 @@ def evaluate_class(
     cache = EmbeddingCache(encoder)
     left, right = draw_pairs(sampler, n, seed)
     with torch.inference_mode():
-        zl, zr = cache(left), cache(right)
+        zl, zr = _embed(cache, left), _embed(cache, right)
         d = RadEncoder.distance(zl, zr).numpy()
     rng = np.random.default_rng(seed)
     dfas = left.to_dfas()

@@ -60,8 +60,9 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from rad_envs import samplers as _samplers
 from rad_envs.batch import DFABatch
+from rad_envs.embedding import EmbeddingCache
 from rad_envs.torchrl._update import ppo_update
-from rad_envs.torchrl.embedding import EmbeddingCache, RadEmbedding
+from rad_envs.torchrl.embedding import RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder, task_arrays
 from rad_envs.torchrl.letter import LetterTorchEnv
 
@@ -196,7 +197,7 @@ class Trunk(TensorDictModuleBase):
         self.in_keys = ["grid", "task_embedding" if encoder is None else "task"]
         self.out_keys = ["features"]
         self.out_dim = self.cnn.out_dim + (32 if encoder is None else encoder.encoder_dim)
-        self.cache = None if encoder is None else EmbeddingCache(encoder, freeze=False)
+        self.cache = None if encoder is None else EmbeddingCache(encoder)
         self._cache_key: tuple | None = None
         self._share = False
         self._last: torch.Tensor | None = None
@@ -221,7 +222,7 @@ class Trunk(TensorDictModuleBase):
             if key != self._cache_key:
                 self.cache.clear()
                 self._cache_key = key
-            z = self.cache(batch)
+            z = torch.from_numpy(self.cache(batch))
         return z.reshape(*lead, -1)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -390,7 +391,7 @@ class _EmbedTask(TensorDictModuleBase):
         self.out_keys = ["task_embedding"]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict.set("task_embedding", self.cache(tensordict.get("task")))
+        tensordict.set("task_embedding", torch.from_numpy(self.cache(tensordict.get("task"))))
         return tensordict
 
 

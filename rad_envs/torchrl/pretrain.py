@@ -51,9 +51,9 @@ from torchrl.objectives.value import GAE
 
 from rad_envs import samplers as _samplers
 from rad_envs.batch import DFABatch
+from rad_envs.embedding import EmbeddingCache
 from rad_envs.torchrl._update import ppo_update
 from rad_envs.torchrl.bisim import BisimTorchEnv
-from rad_envs.torchrl.embedding import EmbeddingCache
 from rad_envs.torchrl.encoder import NODE_FEATURES, RadEncoder, task_arrays
 
 #: Sampler names accepted by :class:`PretrainConfig` and the CLI (``rad_uniform``: RAD with a
@@ -226,7 +226,7 @@ class PairEmbedding(TensorDictModuleBase):
             np.concatenate([tl, tr]), np.concatenate([al, ar]), np.concatenate([nl, nr])
         )
         if self.cache is not None and not torch.is_grad_enabled():
-            z = self.cache(batch)
+            z = torch.from_numpy(self.cache(batch)).to(self.encoder.linear_h.weight.device)
         else:
             z = self.encoder.embed_batch(batch)
         B = len(tl)
@@ -383,7 +383,7 @@ def pretrain(
         sampler=SamplerWithoutReplacement(),
         batch_size=mb_size,
     )
-    embed.cache = EmbeddingCache(encoder, freeze=False)
+    embed.cache = EmbeddingCache(encoder)
     collector = Collector(
         env,
         actor,

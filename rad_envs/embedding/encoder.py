@@ -1,0 +1,303 @@
+"""The shipped RAD encoders on numpy: the Rust inference kernel over safetensors weights.
+
+:class:`Encoder` computes exactly what :class:`rad_envs.torchrl.RadEncoder` computes without
+gradients (both call ``rad_envs._core.Encoder``), from the same files, with numpy and
+``safetensors`` only: a Gymnasium user embeds tasks without installing torch.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rad_envs import _core
+from rad_envs.batch import DFABatch
+
+#: The entries of a task observation (the layout of :class:`~rad_envs.DFABatch`).
+TASK_KEYS = ("transitions", "accepting", "n_states")
+#: Node feature columns: initial, accepting, rejecting, other.
+NODE_FEATURES = 4
+#: The encoders shipped in ``rad_envs/data``: name -> file stem (``docs/encoder.md`` and
+#: :meth:`rad_envs.torchrl.RadEncoder.pretrained` say how each was trained).
+SHIPPED = {
+    "rad-12": "rad_12",
+    "rad-paper": "rad_encoder",
+}
+#: The default encoder. It reads 12 tokens and serves every alphabet of ``k <= 12`` tokens:
+#: a DFA over ``k`` tokens is embedded as if tokens ``k..11`` did not exist
+#: (:meth:`Encoder.restricted`).
+DEFAULT = "rad-12"
+#: The alphabet assumed when none is given (``RadBisim-v0``, ``RadToken-v0``, buttons-and-rooms).
+DEFAULT_TOKENS = 10
+#: The weights the inference kernel reads, in its argument order (``[in, out]`` each).
+KERNEL_WEIGHTS = (
+    "linear_h.weight",
+    "linear_e.weight",
+    "gatv2.W_a.weight",
+    "gatv2.W_m.weight",
+    "gatv2.a.weight",
+    "g_embed.weight",
+)
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """Hyperparameters of a RAD encoder (stored next to its weights as JSON)."""
+
+    n_tokens: int = 10
+    encoder_dim: int = 32
+    n_heads: int = 4
+    max_rounds: int | None = None
+
+    @property
+    def hidden_dim(self) -> int:
+        """Width of node states: twice the embedding size, as in the JAX encoder."""
+        return 2 * self.encoder_dim
+
+
+class Encoder:
+    """A frozen RAD encoder: DFAs in, ``float32 [B, encoder_dim]`` embeddings out, on numpy.
+
+    Load one with :meth:`pretrained` (the shipped files) or :meth:`load` (a file written by
+    ``RadEncoder.save`` or ``rad-envs pretrain``).
+
+    Thread safety: immutable, safe to share between threads.
+
+    Args:
+        config: the architecture.
+        weights: ``{name: float32 array}`` in torch's ``[out, in]`` layout (a ``state_dict``
+            or a safetensors file; at least :data:`KERNEL_WEIGHTS`).
+        metadata: free-form (how it was trained).
+        name: the shipped name, if any.
+
+    Examples:
+        >>> from rad_envs import RADSampler
+        >>> enc = Encoder.pretrained(n_tokens=10)
+        >>> enc.embed_batch(RADSampler().sample_batch(3, seed=0)).shape
+        (3, 32)
+    """
+
+    def __init__(
+        self,
+        config: EncoderConfig,
+        weights: Mapping[str, np.ndarray],
+        metadata: Mapping[str, Any] | None = None,
+        name: str | None = None,
+    ) -> None:
+        missing = [k for k in KERNEL_WEIGHTS if k not in weights]
+        if missing:
+            raise ValueError(f"weights: missing {missing}")
+        self.config = config
+        self.weights = {k: np.asarray(weights[k], dtype=np.float32) for k in KERNEL_WEIGHTS}
+        self.metadata = dict(metadata or {})
+        self.name = name
+        c = config
+        arrays = [np.ascontiguousarray(self.weights[k].T) for k in KERNEL_WEIGHTS]
+        self._kernel = _core.Encoder(
+            c.n_tokens, c.hidden_dim, c.n_heads, c.encoder_dim, c.max_rounds, *arrays
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Encoder:
+        """An encoder from ``path`` (``.safetensors``) and its ``.json`` config beside it."""
+        from safetensors.numpy import load_file
+
+        path = Path(path)
+        info = json.loads(path.with_suffix(".json").read_text())
+        return cls(EncoderConfig(**info["config"]), load_file(path), info.get("metadata"))
+
+    @classmethod
+    def pretrained(cls, name: str | None = None, n_tokens: int | None = None) -> Encoder:
+        """A shipped encoder for DFAs over ``n_tokens`` tokens (default 10).
+
+        Args:
+            name: one of :data:`SHIPPED` (default :data:`DEFAULT`; ``docs/encoder.md`` gives
+                each one's training command and solve rates).
+            n_tokens: the alphabet size of the DFAs to embed; an encoder over more tokens is
+                :meth:`restricted` to it.
+
+        Raises:
+            ValueError: an unknown name, or an alphabet larger than the encoder's (the
+                message names the ``rad-envs pretrain`` command that trains one).
+        """
+        name = DEFAULT if name is None else name
+        enc = cls.load(shipped_path(name))
+        enc.name = name
+        k = DEFAULT_TOKENS if n_tokens is None else n_tokens
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 1:
+            raise ValueError(f"n_tokens: expected a positive int, got {n_tokens!r}")
+        if k > enc.n_tokens:
+            raise ValueError(no_encoder_message(int(k)))
+        return enc.restricted(int(k)) if k < enc.n_tokens else enc
+
+    @property
+    def n_tokens(self) -> int:
+        """Alphabet size the encoder reads."""
+        return self.config.n_tokens
+
+    @property
+    def encoder_dim(self) -> int:
+        """Embedding size."""
+        return self.config.encoder_dim
+
+    @property
+    def bound(self) -> np.ndarray:
+        """``float32 [encoder_dim]`` bounds on the embeddings' absolute values."""
+        return embedding_bound(self.weights["g_embed.weight"])
+
+    def restricted(self, n_tokens: int) -> Encoder:
+        """This encoder for DFAs over its first ``n_tokens`` tokens.
+
+        A DFA over ``k`` tokens is embedded as if tokens ``k..K-1`` did not exist: their
+        columns of the edge features would be zero, which is the same as dropping those input
+        columns of ``linear_e``. Bisimilar DFAs keep identical embeddings.
+        """
+        c = self.config
+        if isinstance(n_tokens, bool) or not isinstance(n_tokens, int) or n_tokens < 1:
+            raise ValueError(f"n_tokens: expected a positive int, got {n_tokens!r}")
+        if n_tokens > c.n_tokens:
+            raise ValueError(f"n_tokens: the encoder reads {c.n_tokens} tokens, got {n_tokens}")
+        weights = dict(self.weights)
+        weights["linear_e.weight"] = weights["linear_e.weight"][:, keep_columns(c, n_tokens)]
+        config = EncoderConfig(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds)
+        return Encoder(config, weights, self.metadata, self.name)
+
+    def embed_batch(self, batch: DFABatch, dedup: bool = True) -> np.ndarray:
+        """Embeddings ``float32 [B, encoder_dim]`` of the canonical rows of ``batch``.
+
+        Identical rows are embedded once (``dedup``), so they get bitwise-identical embeddings.
+        """
+        if batch.n_tokens != self.n_tokens:
+            raise ValueError(
+                f"transitions: the DFAs have {batch.n_tokens} tokens, the encoder was built for "
+                f"{self.n_tokens}"
+            )
+        t, a, n = batch.transitions, batch.accepting, batch.n_states
+        if batch.batch_size == 0:
+            return np.zeros((0, self.encoder_dim), np.float32)
+        if not dedup:
+            return self._kernel.embed(t, a, n)
+        _, first, inverse = np.unique(row_keys(t, a, n), return_index=True, return_inverse=True)
+        return self._kernel.embed(t[first], a[first], n[first])[inverse.reshape(-1)]
+
+    embed_numpy = embed_batch
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON side of the file format (config and metadata)."""
+        return {"config": asdict(self.config), "metadata": self.metadata}
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (
+            f"Encoder(name={self.name!r}, n_tokens={c.n_tokens}, encoder_dim={c.encoder_dim}, "
+            f"n_heads={c.n_heads}, max_rounds={c.max_rounds})"
+        )
+
+
+def shipped_path(name: str) -> Path:
+    """The ``.safetensors`` file of the shipped encoder ``name``."""
+    if name not in SHIPPED:
+        raise ValueError(f"name: expected one of {sorted(SHIPPED)}, got {name!r}")
+    path = Path(str(resources.files("rad_envs") / "data" / f"{SHIPPED[name]}.safetensors"))
+    if not path.exists():
+        raise FileNotFoundError(f"the shipped encoder is missing: {path}")
+    return path
+
+
+def keep_columns(config: EncoderConfig, n_tokens: int) -> list[int]:
+    """The input columns of ``linear_e`` (``[h_src, tokens, h_tgt]``) over ``n_tokens`` tokens."""
+    return [
+        *range(NODE_FEATURES + n_tokens),
+        *range(NODE_FEATURES + config.n_tokens, 2 * NODE_FEATURES + config.n_tokens),
+    ]
+
+
+def embedding_bound(g_embed: np.ndarray) -> np.ndarray:
+    """``float32 [dim]`` bounds on ``|z|`` for readout weights ``g_embed [dim, hidden]``.
+
+    The readout is linear in node states that lie in ``[-1, 1]`` (after ``tanh``), so
+    ``|z_j| <= Σ_i |W_g[j, i]|`` (with a margin for float32 rounding).
+    """
+    w = np.abs(np.asarray(g_embed, np.float64)).sum(1)
+    return (w * (1 + 1e-5) + 1e-6).astype(np.float32)
+
+
+def no_encoder_message(n_tokens: int) -> str:
+    """Why no shipped encoder fits DFAs over ``n_tokens`` tokens, and how to train one."""
+    return (
+        f"no shipped RAD encoder reads {n_tokens} tokens (the shipped ones serve alphabets of "
+        f"1 to 12 tokens); train one with `rad-envs pretrain --n-tokens {n_tokens} --output "
+        f"rad_pretrain_{n_tokens}` and pass "
+        f"encoder=Encoder.load('rad_pretrain_{n_tokens}/rad_encoder.safetensors')"
+    )
+
+
+def row_keys(transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray) -> np.ndarray:
+    """One exact byte key per DFA row (``void`` dtype ``[B]``): its padded table, accepting
+    mask and size. Canonical rows are equal iff their DFAs are bisimilar.
+    """  # noqa: D205
+    B = transitions.shape[0]
+    rows = np.concatenate(
+        [
+            transitions.reshape(B, -1),
+            accepting.reshape(B, -1).view(np.uint8),
+            n_states.astype("<u2").view(np.uint8).reshape(B, 2),
+        ],
+        axis=1,
+    )
+    return rows.view(np.dtype((np.void, rows.shape[1]))).reshape(B)
+
+
+def task_arrays(task: Any, n_tokens: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
+    """Flattens a task observation to ``([B,S,K], [B,S], [B], lead)`` numpy arrays, checked.
+
+    ``task`` maps ``transitions``/``accepting``/``n_states`` to numpy arrays or tensors of
+    shapes ``[*lead, S, K]``, ``[*lead, S]`` and ``[*lead]`` (or ``[*lead, 1]``).
+    """
+    try:
+        t, a, n = (_to_numpy(task[k], k) for k in TASK_KEYS)
+    except KeyError as e:
+        raise KeyError(f"task: expected the entries {TASK_KEYS}, missing {e}") from None
+    if t.dtype != np.uint8:
+        raise TypeError(f"transitions: expected dtype uint8, got {t.dtype}")
+    if a.dtype != np.bool_:
+        raise TypeError(f"accepting: expected dtype bool, got {a.dtype}")
+    if n.dtype != np.int64:
+        raise TypeError(f"n_states: expected dtype int64, got {n.dtype}")
+    if t.ndim < 2:
+        raise ValueError(f"transitions: expected shape [..., S, K], got {t.shape}")
+    lead, (S, K) = t.shape[:-2], t.shape[-2:]
+    if K != n_tokens:
+        raise ValueError(
+            f"transitions: the DFAs have {K} tokens, the encoder was built for {n_tokens}"
+        )
+    if n.shape == (*lead, 1):
+        n = n[..., 0]  # torchrl's GymWrapper gives 0-d Boxes a trailing dim of 1
+    if a.shape != (*lead, S) or n.shape != lead:
+        raise ValueError(
+            f"accepting, n_states: expected shapes {(*lead, S)} and {lead}, got {a.shape} and "
+            f"{n.shape}"
+        )
+    B = int(np.prod(lead, dtype=np.int64))
+    return (
+        np.ascontiguousarray(t).reshape(B, S, K),
+        np.ascontiguousarray(a).reshape(B, S),
+        np.ascontiguousarray(n).reshape(B),
+        tuple(lead),
+    )
+
+
+def _to_numpy(v: Any, name: str) -> np.ndarray:
+    if isinstance(v, np.ndarray | np.generic):
+        return np.asarray(v)
+    # A torch tensor, recognised without importing torch (this module must not need it).
+    if type(v).__module__.startswith("torch") and hasattr(v, "detach"):
+        return v.detach().cpu().numpy()
+    raise TypeError(f"{name}: expected a numpy array or a torch tensor, got {type(v).__name__}")
