@@ -42,11 +42,12 @@ format: venv ## Format Rust and Python code
 	ruff check --fix rad_envs tests benchmarks
 
 .PHONY: lint
-lint: venv ## cargo fmt --check, clippy -D warnings, ruff
+lint: build ## cargo fmt --check, clippy -D warnings, ruff, the _core stubs against the extension
 	cargo fmt --all -- --check
 	PYO3_PYTHON=$(PY) cargo clippy -q --workspace --all-targets -- -D warnings
 	ruff check rad_envs tests benchmarks
 	ruff format --check rad_envs tests benchmarks
+	$(PY) -m mypy.stubtest --mypy-config-file pyproject.toml rad_envs._core
 
 .PHONY: test-rust
 test-rust: ## Rust unit, property and doc tests (no Python needed)

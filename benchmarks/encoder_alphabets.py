@@ -21,7 +21,7 @@ from dataclasses import asdict
 import torch
 
 from rad_envs.torchrl.encoder import NODE_FEATURES, RadEncoder
-from rad_envs.torchrl.evaluate import HEADER, evaluate
+from rad_envs.train.evaluate import HEADER, evaluate
 
 
 def restrict(enc: RadEncoder, k: int) -> RadEncoder:

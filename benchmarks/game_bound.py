@@ -15,7 +15,7 @@ import argparse
 
 import numpy as np
 
-from rad_envs.torchrl.evaluate import draw_pairs, task_classes
+from rad_envs.train.evaluate import draw_pairs, task_classes
 
 
 def reward_of(t: np.ndarray, acc: np.ndarray) -> np.ndarray:

@@ -12,20 +12,8 @@ frames (one frame = one step of one world, all agents acting, as ACC-MARL counts
 with the untrained policy at frame 0 as the baseline, and the wall time and frames/s of the
 whole loop (collection, GAE, updates; evaluation excluded).
 
-Set-up, following ACC-MARL (env-specs §2.7) where a 2-core CPU allows:
-
-- env: :class:`rad_envs.torchrl.ButtonsRoomsTorchEnv` with ACC-MARL's defaults (RAD tasks of 3–5
-  states, stutter 0.9, a uniform number of agents given the trivial task), 200-step episodes,
-  binary team reward, PBRS shaping with ``gamma`` 0.99 for training (none for evaluation, so
-  the final reward *is* the team outcome);
-- every agent observes all agents' tasks, own first, as the frozen shipped RAD encoder's
-  32-d embeddings (:class:`rad_envs.torchrl.RadEmbedding` on ``("agents", "task")``);
-- one network shared by all agents with an agent-id embedding input (ACC-MARL's ActorCritic):
-  CNN on the egocentric grid, a task MLP over ``[id, grid features, task embeddings]``, then
-  policy and value heads; the value of an agent is computed from its own observation (IPPO);
-- torchrl ``Collector`` + ``GAE`` + ``ClipPPOLoss``; the root done/terminated flags are
-  copied to every agent before GAE, so an agent whose own task finished early (a helper that
-  keeps acting) still bootstraps until the team episode ends.
+The trainer and its set-up are :mod:`rad_envs.train.buttons_rooms` (``rad-envs train --env
+rad/Buttons2-v0`` runs one seed); this script runs several seeds and writes the tables.
 
 After training, ``--behaviour-episodes`` episodes of the PettingZoo env on fresh seeds are
 searched for *hold the door* (one agent on a button while another walks through that button's
@@ -36,16 +24,11 @@ replayed into a rerun ``.rrd``.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
-import math
 import os
-import platform
 import sys
 import time
-import warnings
-from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -56,489 +39,25 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from safetensors.torch import save_file  # noqa: E402
-from tensordict import TensorDictBase  # noqa: E402
-from tensordict.nn import TensorDictModule  # noqa: E402
-from torch import nn  # noqa: E402
 
-with warnings.catch_warnings():
-    # torchrl 0.15 warns, while importing its collectors, about one of its own classes
-    warnings.filterwarnings("ignore", r"Creating \w+ which inherits from WeightUpdaterBase")
-    from torchrl.collectors import Collector  # noqa: E402
-from torchrl.envs import TransformedEnv  # noqa: E402
-from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
-from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator  # noqa: E402
-from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
-
-from rad_envs import DFA  # noqa: E402
-from rad_envs.engines import ButtonsRoomsEngine  # noqa: E402
-from rad_envs.torchrl import ButtonsRoomsTorchEnv, EmbeddingCache, RadEmbedding  # noqa: E402
-from rad_envs.torchrl._update import ppo_update  # noqa: E402
+from rad_envs.embedding import EmbeddingCache  # noqa: E402
+from rad_envs.train.buttons_rooms import (  # noqa: E402
+    Agent,
+    Result,
+    TrainedPolicy,
+    env_options,
+    plot_curves,
+    save_agent,
+    summary,
+    train,
+    untrained_agent,
+    write_curve,
+)
+from rad_envs.train.buttons_rooms import ButtonsRoomsPPOConfig as Config  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "buttons_rooms"
-TASK_KEY = ("agents", "task")
-EMBED_KEY = ("agents", "task_embedding")
-GRID_KEY = ("agents", "grid")
-FEATURES_KEY = ("agents", "features")
-CURVE_FIELDS = [
-    "update",
-    "frames",
-    "seconds",
-    "train_seconds",
-    "frames_per_s",
-    "team_success",
-    "episode_length",
-    "train_team_success",
-    "train_episodes",
-    "loss_objective",
-    "loss_critic",
-    "entropy",
-    "cache_hit_rate",
-]
 #: Each ACC-MARL layout's PettingZoo id (for the rerun recording's description).
 PETTINGZOO_IDS = {"2buttons_2agents": "rad/Buttons2-v0", "2rooms_2agents": "rad/Rooms2-v0"}
-
-
-@dataclass
-class Config:
-    """One run. Defaults: ACC-MARL's PPO settings, with a smaller batch for a 2-core CPU."""
-
-    layout: str = "2buttons_2agents"
-    frames: int = 600_000
-    seed: int = 0
-    num_envs: int = 32  # ACC-MARL: 64
-    rollout: int = 128  # steps per world per update; ACC-MARL: 1024
-    epochs: int = 4  # ACC-MARL: 8
-    minibatches: int = 4  # ACC-MARL: 8
-    lr: float = 3e-4
-    adam_eps: float = 1e-5
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_epsilon: float = 0.2
-    entropy_coef: float = 0.02
-    value_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    max_steps: int = 200
-    shaping: bool = True  # ACC-MARL's PBRS (gamma); evaluation never shapes
-    hidden: int = 256  # the task MLP's width (ACC-MARL: 256)
-    conv: tuple[int, ...] = (16, 32, 64)  # the CNN's channels (ACC-MARL: 16, 32, 64)
-    tasks: str = "rad"  # "rad" (ACC-MARL's sampler) or "reach": fixed one-token tasks (tests)
-    eval_every: int = 50_000
-    eval_episodes: int = 200
-    eval_seed: int = 10_000  # the held-out tasks: the eval env's seed is seed + eval_seed
-    threads: int = 1
-
-    @property
-    def frames_per_batch(self) -> int:
-        """World steps per update."""
-        return self.num_envs * self.rollout
-
-    @property
-    def updates(self) -> int:
-        """Updates of the run (the budget rounded up to whole batches)."""
-        return max(1, math.ceil(self.frames / self.frames_per_batch))
-
-    def validate(self) -> None:
-        """Raises ``ValueError`` for settings the loop cannot run."""
-        if self.tasks not in ("rad", "reach"):
-            raise ValueError(f"tasks: expected 'rad' or 'reach', got {self.tasks!r}")
-        if self.frames_per_batch % self.minibatches:
-            raise ValueError("minibatches: must divide num_envs * rollout")
-        for name in ("frames", "num_envs", "rollout", "epochs", "eval_every", "eval_episodes"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name}: must be positive")
-
-
-# ----------------------------------------------------------------------------------- envs
-
-
-def reach_tasks(layout: str) -> list[DFA]:
-    """One fixed task per agent: reach the token nearest to the agent's start (tests)."""
-    info = ButtonsRoomsEngine(1, layout).static_layout()
-    tasks = []
-    for r, c in np.asarray(info["agents"]).tolist():
-        dist = [
-            min(abs(tr - r) + abs(tc - c) for tr, tc in cells.tolist()) for cells in info["tokens"]
-        ]
-        token = int(np.argmin(dist))
-        table = np.zeros((2, info["n_tokens"]), np.int64)
-        table[0, token] = 1
-        table[1, :] = 1
-        tasks.append(DFA(table, np.array([False, True])))
-    return tasks
-
-
-def env_options(config: Config, shaping: bool) -> dict[str, Any]:
-    """The ``ButtonsRoomsEngine`` options of a run's train (``shaping``) or eval env."""
-    opts: dict[str, Any] = {"max_episode_steps": config.max_steps, "binary_reward": True}
-    opts["gamma"] = config.gamma if shaping else None
-    if config.tasks == "reach":
-        opts["tasks"] = reach_tasks(config.layout)
-    return opts
-
-
-def make_env(
-    config: Config, num_envs: int, seed: int, shaping: bool, cache: EmbeddingCache
-) -> TransformedEnv:
-    """The batched torchrl env with the RAD embedding of every agent's view of all tasks."""
-    base = ButtonsRoomsTorchEnv(num_envs, config.layout, seed=seed, **env_options(config, shaping))
-    return TransformedEnv(base, RadEmbedding([TASK_KEY], [EMBED_KEY], cache=cache))
-
-
-# -------------------------------------------------------------------------------- networks
-
-
-def _orthogonal(m: nn.Module, gain: float = math.sqrt(2)) -> nn.Module:
-    if isinstance(m, nn.Linear | nn.Conv2d):
-        nn.init.orthogonal_(m.weight, gain)
-        nn.init.zeros_(m.bias)
-    return m
-
-
-class Trunk(nn.Module):
-    """ACC-MARL's shared features: agent id, grid CNN and a task MLP over all tasks.
-
-    ``forward(grid uint8 [*B, A, C, H, W], tasks float32 [*B, A, A, D])`` →
-    ``float32 [*B, A, out_dim]``; agent ``i`` of the ``A`` axis gets id ``i``.
-    """
-
-    def __init__(
-        self,
-        channels: int,
-        height: int,
-        width: int,
-        n_agents: int,
-        dim: int,
-        hidden: int,
-        conv: tuple[int, ...] = (16, 32, 64),
-    ) -> None:
-        super().__init__()
-        self.n_agents = n_agents
-        self.ids = nn.Embedding(n_agents, 32)
-        # 2x2 VALID convolutions (ACC-MARL: 16, 32, 64); no square-grid assumption.
-        layers: list[nn.Module] = []
-        for c_in, c_out in zip((channels, *conv[:-1]), conv, strict=True):
-            layers += [nn.Conv2d(c_in, c_out, 2), nn.ReLU()]
-        self.cnn = nn.Sequential(*layers, nn.Flatten())
-        self.cnn.apply(_orthogonal)
-        grid_dim = conv[-1] * (height - len(conv)) * (width - len(conv))
-        self.task_mlp = nn.Sequential(
-            nn.Linear(32 + grid_dim + n_agents * dim, hidden),
-            nn.Tanh(),
-            nn.Linear(hidden, hidden),
-            nn.Tanh(),
-            nn.Linear(hidden, 32),
-        )
-        self.task_mlp.apply(_orthogonal)
-        self.out_dim = 32 + grid_dim + 32
-
-    def forward(self, grid: torch.Tensor, tasks: torch.Tensor) -> torch.Tensor:
-        """See the class docstring."""
-        lead = grid.shape[:-3]
-        a = lead[-1]
-        ids = self.ids(torch.arange(a, device=grid.device)).expand(*lead, -1)
-        g = self.cnn(grid.reshape(-1, *grid.shape[-3:]).float()).reshape(*lead, -1)
-        t = tasks.reshape(*lead, -1)
-        task = self.task_mlp(torch.cat([ids, g, t], -1))
-        return torch.cat([ids, g, task], -1)
-
-
-def _head(d: int, out: int, layers: int, gain: float, act: type[nn.Module]) -> nn.Module:
-    mods: list[nn.Module] = []
-    for _ in range(layers):
-        mods += [_orthogonal(nn.Linear(d, 64)), act()]
-        d = 64
-    mods.append(_orthogonal(nn.Linear(d, out), gain))
-    return nn.Sequential(*mods)
-
-
-@dataclass
-class Agent:
-    """The shared-parameter actor-critic of a run."""
-
-    actor: Any  # ProbabilisticTensorDictSequential: trunk + policy head + Categorical
-    critic: Any  # TensorDictSequential: trunk + value head
-    trunk: Trunk
-    policy_head: nn.Module  # features -> logits
-    modules: nn.ModuleList = field(repr=False)
-    cache: EmbeddingCache | None = None  # the run's embedding cache, set by train()
-
-
-def make_agent(env: TransformedEnv, hidden: int, conv: tuple[int, ...]) -> Agent:
-    """ACC-MARL's ActorCritic as a torchrl ``ActorValueOperator``."""
-    grid = env.observation_spec[GRID_KEY]
-    emb = env.observation_spec[EMBED_KEY]
-    c, h, w = grid.shape[-3:]
-    n_agents = grid.shape[-4]
-    trunk = Trunk(c, h, w, n_agents, emb.shape[-1], hidden, tuple(conv))
-    common = TensorDictModule(trunk, in_keys=[GRID_KEY, EMBED_KEY], out_keys=[FEATURES_KEY])
-    pi = _head(trunk.out_dim, 5, 3, 0.01, nn.ReLU)
-    v = _head(trunk.out_dim, 1, 2, 1.0, nn.ReLU)
-    policy = ProbabilisticActor(
-        TensorDictModule(pi, in_keys=[FEATURES_KEY], out_keys=[("agents", "logits")]),
-        in_keys={"logits": ("agents", "logits")},
-        out_keys=[env.action_key],
-        distribution_class=torch.distributions.Categorical,
-        return_log_prob=True,
-    )
-    value = ValueOperator(v, in_keys=[FEATURES_KEY], out_keys=[("agents", "state_value")])
-    op = ActorValueOperator(common, policy, value)
-    return Agent(
-        actor=op.get_policy_operator(),
-        critic=op.get_value_operator(),
-        trunk=trunk,
-        policy_head=pi,
-        modules=nn.ModuleList([trunk, pi, v]),
-    )
-
-
-# ------------------------------------------------------------------------------ evaluation
-
-
-def evaluate(
-    config: Config, agent: Agent, cache: EmbeddingCache, episodes: int | None = None
-) -> dict[str, float]:
-    """Team success rate and mean episode length on the held-out tasks (sampled actions).
-
-    One episode per world of an eval env seeded ``seed + eval_seed``, unshaped, so the final
-    reward is the team outcome; the same tasks at every call, and a forked, seeded RNG, so
-    evaluation neither varies between checkpoints nor moves the training RNG.
-    """
-    n = episodes or config.eval_episodes
-    env = make_env(config, n, config.seed + config.eval_seed, False, cache)
-    success = np.zeros(n, bool)
-    length = np.zeros(n, np.int64)
-    over = np.zeros(n, bool)
-    with (
-        torch.random.fork_rng(),
-        torch.no_grad(),
-        set_exploration_type(ExplorationType.RANDOM),
-    ):
-        torch.manual_seed(config.seed + config.eval_seed)
-        td = env.reset()
-        for t in range(config.max_steps):
-            td = agent.actor(td)
-            td, td_next = env.step_and_maybe_reset(td)
-            nxt = td["next"]
-            done = nxt["done"].reshape(n).numpy()
-            new = done & ~over
-            won = nxt["agents", "reward"][:, 0, 0].numpy() > 0.5
-            success[new] = won[new]
-            length[new] = t + 1
-            over |= done
-            if over.all():
-                break
-            td = td_next
-    env.close()
-    return {"team_success": float(success.mean()), "episode_length": float(length.mean())}
-
-
-# -------------------------------------------------------------------------------- training
-
-
-@dataclass
-class Result:
-    """A finished run: its curve (one row per update, evaluations where made) and timings."""
-
-    config: Config
-    agent: Agent
-    curve: list[dict[str, float]] = field(default_factory=list)
-    seconds: float = 0.0
-    train_seconds: float = 0.0
-    load_average: tuple[float, ...] = ()
-    profile: dict[str, float] = field(default_factory=dict)
-
-
-def _loadavg() -> tuple[float, float, float]:
-    return os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
-
-
-def _minibatches(flat: TensorDictBase, config: Config) -> Iterator[TensorDictBase]:
-    """Epochs of shuffled minibatches, advantages normalised per minibatch (over agents too)."""
-    fpb = flat.shape[0]
-    mb_size = fpb // config.minibatches
-    for _ in range(config.epochs):
-        perm = torch.randperm(fpb)
-        for k in range(config.minibatches):
-            mb = flat[perm[k * mb_size : (k + 1) * mb_size]].clone()
-            adv = mb["agents", "advantage"]
-            mb.set(("agents", "advantage"), (adv - adv.mean()) / (adv.std() + 1e-8))
-            yield mb
-
-
-def train(config: Config, on_update: Callable[[dict], None] | None = None) -> Result:
-    """Trains one policy; seeded and single-process, so a run is reproducible."""
-    config.validate()
-    torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
-    np.random.seed(config.seed % 2**32)
-    cache = EmbeddingCache()
-    env = make_env(config, config.num_envs, config.seed, config.shaping, cache)
-    agent = make_agent(env, config.hidden, config.conv)
-    loss = ClipPPOLoss(
-        agent.actor,
-        agent.critic,
-        clip_epsilon=config.clip_epsilon,
-        entropy_coeff=config.entropy_coef,
-        critic_coeff=config.value_coef,
-        loss_critic_type="l2",
-        normalize_advantage=False,  # normalised per minibatch below, over agents and time
-    )
-    loss.set_keys(
-        reward=env.reward_key,
-        action=env.action_key,
-        value=("agents", "state_value"),
-        advantage=("agents", "advantage"),
-        value_target=("agents", "value_target"),
-        done=("agents", "done"),
-        terminated=("agents", "terminated"),
-    )
-    loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
-    gae = loss.value_estimator
-    params = list(agent.modules.parameters())
-    optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
-    fpb = config.frames_per_batch
-    collector = Collector(
-        env,
-        agent.actor,
-        frames_per_batch=fpb,
-        total_frames=config.updates * fpb,
-        split_trajs=False,
-        auto_register_policy_transforms=False,  # the policy is stateless: no InitTracker
-    )
-    result = Result(config=config, agent=agent)
-    load_start = _loadavg()
-    prof = {"collect": 0.0, "advantage": 0.0, "loss": 0.0, "evaluate": 0.0}
-    start = time.perf_counter()
-    frames = 0
-    next_eval = 0
-
-    def _eval() -> dict[str, float]:
-        nonlocal next_eval
-        t = time.perf_counter()
-        out = evaluate(config, agent, cache)
-        next_eval += config.eval_every
-        prof["evaluate"] += time.perf_counter() - t
-        return out
-
-    row0 = {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, "seed": config.seed}
-    row0.update(_eval())
-    result.curve.append(row0)
-    if on_update is not None:
-        on_update(row0)
-    t_mark = time.perf_counter()
-    for update, data in enumerate(collector):
-        t0 = time.perf_counter()
-        prof["collect"] += t0 - t_mark
-        frames += data.numel()
-        nxt = data["next"]
-        shape = nxt["agents", "reward"].shape
-        # The team episode decides bootstrapping: root flags to every agent (MAPPO tutorial).
-        nxt.set(("agents", "done"), nxt["done"].unsqueeze(-1).expand(shape))
-        nxt.set(("agents", "terminated"), nxt["terminated"].unsqueeze(-1).expand(shape))
-        with torch.no_grad():
-            gae(
-                data,
-                params=loss.critic_network_params,
-                target_params=loss.target_critic_network_params,
-            )
-        t1 = time.perf_counter()
-        prof["advantage"] += t1 - t0
-        done = nxt["done"].squeeze(-1)
-        team = nxt["agents", "reward"][..., 0, 0][done]  # shaped: > 0.5 only with the team reward
-        flat = data.reshape(-1)
-        logs = ppo_update(loss, _minibatches(flat, config), optim, params, config.max_grad_norm)
-        collector.update_policy_weights_()
-        t2 = time.perf_counter()
-        prof["loss"] += t2 - t1
-        row: dict[str, float] = {
-            "update": update + 1,
-            "frames": frames,
-            "train_team_success": float((team > 0.5).float().mean()) if len(team) else math.nan,
-            "train_episodes": int(done.sum()),
-            **logs,
-            "cache_hit_rate": round(cache.hit_rate, 4),
-        }
-        if frames >= next_eval or update + 1 == config.updates:
-            row.update(_eval())
-        t_mark = time.perf_counter()
-        row["seconds"] = round(t_mark - start, 3)
-        row["train_seconds"] = round(t_mark - start - prof["evaluate"], 3)
-        row["frames_per_s"] = round(frames / max(row["train_seconds"], 1e-9), 1)
-        result.curve.append(row)
-        if on_update is not None:
-            on_update(row)
-    collector.shutdown()
-    env.close()
-    result.seconds = time.perf_counter() - start
-    result.train_seconds = result.seconds - prof["evaluate"]
-    prof["other"] = result.seconds - sum(prof.values())
-    result.profile = prof
-    result.load_average = (*load_start, *_loadavg())
-    agent.cache = cache  # for the behaviour search
-    return result
-
-
-# --------------------------------------------------------------------------------- outputs
-
-
-def write_curve(curve: list[dict[str, float]], path: str | os.PathLike) -> None:
-    """The learning curve as CSV (empty cells where a row has no evaluation)."""
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
-        w.writeheader()
-        for row in curve:
-            w.writerow({k: row.get(k, "") for k in CURVE_FIELDS})
-
-
-def plot_curves(runs: dict[str, list[list[dict]]], path: str | os.PathLike, title: str) -> None:
-    """Held-out team success against frames, one line per seed and the seed mean per label."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for label, curves in runs.items():
-        for curve in curves:
-            seed = curve[0].get("seed", "?")
-            rows = [r for r in curve if r.get("team_success", "") != ""]
-            x = [r["frames"] for r in rows]
-            y = [r["team_success"] for r in rows]
-            ax.plot(x, y, marker="o", ms=3, label=f"{label}, seed {seed}")
-    ax.set_xlabel("frames (world steps)")
-    ax.set_ylabel("team success (held-out tasks)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def summary(result: Result) -> dict[str, Any]:
-    """The JSON summary of a run."""
-    last = result.curve[-1]
-    first = result.curve[0]
-    load = [round(x, 2) for x in result.load_average]
-    return {
-        "config": asdict(result.config),
-        "frames": last["frames"],
-        "team_success_frame0": first["team_success"],
-        "team_success_final": last["team_success"],
-        "episode_length_final": last["episode_length"],
-        "seconds": round(result.seconds, 1),
-        "train_seconds": round(result.train_seconds, 1),
-        "frames_per_s": round(last["frames"] / max(result.train_seconds, 1e-9), 1),
-        "profile_seconds": {k: round(v, 1) for k, v in result.profile.items()},
-        "torch": torch.__version__,
-        "machine": f"{platform.machine()} {platform.processor() or ''}".strip()
-        + f", {os.cpu_count()} cpus, torch threads {result.config.threads}",
-        "load_average_start_1_5_15": load[:3],
-        "load_average_end_1_5_15": load[3:],
-    }
 
 
 def markdown_row(s: dict[str, Any]) -> str:
@@ -558,29 +77,6 @@ MARKDOWN_HEADER = (
 
 
 # ------------------------------------------------------------------------- hold the door
-
-
-class TrainedPolicy:
-    """The trained actor as a PettingZoo callable (live agents' observations → actions).
-
-    Actions are sampled with its own seeded generator, so an episode is reproducible.
-    """
-
-    def __init__(self, agent: Agent, cache: EmbeddingCache, agents: list[str], seed: int):
-        self.agent, self.cache, self.agents = agent, cache, agents
-        self.gen = torch.Generator().manual_seed(seed)
-
-    def __call__(self, obs: dict[str, Any]) -> dict[str, int]:
-        """Samples one action per agent in ``obs`` (all agents act in ``finished="act"``)."""
-        rows = [obs[a] for a in self.agents]
-        grid = torch.from_numpy(np.stack([r["grid"] for r in rows]))[None]
-        task = {k: np.stack([r["task"][k] for r in rows])[None] for k in rows[0]["task"]}
-        with torch.no_grad():
-            emb = torch.from_numpy(self.cache(task))
-            feats = self.agent.trunk(grid, emb)
-            logits = self.agent.policy_head(feats)
-            acts = torch.multinomial(logits.softmax(-1)[0], 1, generator=self.gen)[:, 0]
-        return {a: int(acts[j]) for j, a in enumerate(self.agents) if a in obs}
 
 
 def _rooms(walls: np.ndarray) -> np.ndarray:
@@ -699,18 +195,6 @@ def search_door_holding(
     return out
 
 
-def untrained_agent(config: Config) -> Agent:
-    """The policy a run starts from (same seed, same initialisation as :func:`train`)."""
-    torch.manual_seed(config.seed)
-    np.random.seed(config.seed % 2**32)
-    cache = EmbeddingCache()
-    env = make_env(config, 1, config.seed, config.shaping, cache)
-    agent = make_agent(env, config.hidden, config.conv)
-    env.close()
-    agent.cache = cache
-    return agent
-
-
 def best_episode(found: list[dict[str, Any]]) -> dict[str, Any]:
     """The episode to record: a team success if any, then the shortest, then the first."""
     return min(found, key=lambda e: (not e["team_success"], e["length"]))
@@ -747,7 +231,8 @@ def record_episode(config: Config, episode: dict[str, Any], path: str | os.PathL
         seed=episode["seed"],
         description=(
             f"env: {PETTINGZOO_IDS.get(config.layout, config.layout)} (max_episode_steps="
-            f"{config.max_steps}); trained IPPO policy, seed {episode['seed']}; hold the door: "
+            f"{config.max_episode_steps}); trained IPPO policy, seed {episode['seed']}; "
+            "hold the door: "
             f"agent_{ev['holder']} on button {chr(97 + ev['button'])} while agent_{ev['passer']}"
             f" enters door {ev['door']} at step {ev['step']} and leaves it into another room at "
             f"step {ev['exit_step']}"
@@ -776,8 +261,7 @@ def run(config: Config, output: Path, quiet: bool = False) -> tuple[Result, dict
     stem = f"{config.layout}_seed{config.seed}"
     write_curve(result.curve, output / f"{stem}.csv")
     s = summary(result)
-    state = {k: v.contiguous() for k, v in result.agent.modules.state_dict().items()}
-    save_file(state, str(output / f"{stem}.safetensors"))
+    save_agent(result.agent, config, output / f"{stem}.safetensors")
     with open(output / f"{stem}.json", "w") as f:
         json.dump(s, f, indent=2)
     return result, s
@@ -788,12 +272,19 @@ def main(argv: list[str] | None = None) -> None:
     d = Config()
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--layout", default=d.layout, choices=sorted(PETTINGZOO_IDS))
-    p.add_argument("--frames", type=int, default=d.frames)
+    p.add_argument("--frames", dest="total_frames", type=int, default=d.total_frames)
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--output", type=Path, default=RESULTS)
     p.add_argument("--eval-every", type=int, default=d.eval_every)
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
-    for name in ("num_envs", "rollout", "epochs", "minibatches", "hidden", "max_steps"):
+    for name in (
+        "num_envs",
+        "steps_per_env",
+        "epochs",
+        "minibatches",
+        "hidden",
+        "max_episode_steps",
+    ):
         p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
     for name in ("lr", "entropy_coef"):
         p.add_argument("--" + name.replace("_", "-"), type=float, default=getattr(d, name))
@@ -816,7 +307,8 @@ def main(argv: list[str] | None = None) -> None:
     kw["shaping"] = not args.no_shaping
     kw["conv"] = tuple(args.conv)
     if args.smoke:
-        kw.update(tasks="reach", frames=2048, num_envs=8, rollout=32, max_steps=8, eval_every=1024)
+        kw.update(tasks="reach", total_frames=2048, num_envs=8, steps_per_env=32)
+        kw.update(max_episode_steps=8, eval_every=1024)
         kw.update(eval_episodes=32, hidden=64)
         args.behaviour_episodes = min(args.behaviour_episodes, 2)
     print(MARKDOWN_HEADER.split("\n")[0].replace("|---", ""), flush=True)

@@ -2,7 +2,7 @@
 
 The claim under test (cDFA, NeurIPS 2024; RAD, NeuS 2025): a policy conditioned on a frozen
 pretrained DFA encoder learns faster and better than one that learns the same encoder end to end
-from scratch. Every run is :func:`rad_envs.torchrl.ppo.train` (torchrl ``Collector`` + ``GAE`` +
+from scratch. Every run is :func:`rad_envs.train.letter.train` (torchrl ``Collector`` + ``GAE`` +
 ``ClipPPOLoss``) with the same settings except ``encoder``.
 
     python benchmarks/ppo_letter.py                       # 3 conditions × 3 seeds, 500k frames
@@ -16,7 +16,6 @@ Outputs in ``--output``: ``<condition>_seed<k>.csv`` (learning curve) and ``.jso
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import multiprocessing
@@ -25,12 +24,14 @@ import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
-from rad_envs.torchrl import ppo
+from rad_envs.cli import UsageError, parse_command
+from rad_envs.train import letter
 
 LABELS = {
     "frozen": "frozen RAD encoder",
@@ -39,12 +40,12 @@ LABELS = {
 }
 
 
-def run_one(config: ppo.LetterPPOConfig, output: str) -> dict:
+def run_one(config: letter.LetterPPOConfig, output: str) -> dict:
     """Trains one run and writes its CSV and JSON; returns the JSON summary."""
-    result = ppo.train(config)
+    result = letter.train(config)
     stem = Path(output) / f"{config.encoder}_seed{config.seed}"
-    ppo.write_curve(result.curve, stem.with_suffix(".csv"))
-    meta = ppo.run_metadata(result)
+    letter.write_curve(result.curve, stem.with_suffix(".csv"))
+    meta = letter.run_metadata(result)
     stem.with_suffix(".json").write_text(json.dumps(meta, indent=1))
     return meta
 
@@ -85,7 +86,7 @@ def summarize(output: Path, conditions: list[str], seeds: list[int]) -> str:
         LABELS[c]: [_read_curve(output / f"{c}_seed{s}.csv") for s in seeds] for c in conditions
     }
     frames = metas[conditions[0]][0]["frames"]
-    ppo.plot_curves(
+    letter.plot_curves(
         curves,
         output / "learning_curves.png",
         title=f"PPO on RadLetter-v0 (RAD tasks), {len(seeds)} seeds, {frames / 1e6:.2f}M frames",
@@ -136,16 +137,33 @@ def summarize(output: Path, conditions: list[str], seeds: list[int]) -> str:
     return text
 
 
+@dataclass
+class Options:
+    """The benchmark's own options (the trainer's follow)."""
+
+    conditions: tuple[Literal["frozen", "scratch", "finetune"], ...] = letter.ENCODER_MODES
+    """Task representations to compare."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """Seeds per condition."""
+    jobs: int = min(2, os.cpu_count() or 1)
+    """Runs in parallel."""
+    output: Path = Path("benchmarks/results/ppo_letter")
+    """Where runs and the table go."""
+
+
 def main(argv: list[str] | None = None) -> int:
     """Runs the grid of conditions × seeds, then writes the table and the plot."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ppo.add_arguments(p, ppo.LetterPPOConfig(total_frames=500_000, eval_every=25_000))
-    p.add_argument("--conditions", nargs="+", choices=ppo.ENCODER_MODES, default=ppo.ENCODER_MODES)
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="parallel runs")
-    p.add_argument("--output", default="benchmarks/results/ppo_letter")
-    args = p.parse_args(argv)
-    base = ppo.config_from_args(args)
+    default = letter.LetterPPOConfig(total_frames=500_000, eval_every=25_000)
+    try:
+        args, base = parse_command(
+            sys.argv[1:] if argv is None else argv,
+            "ppo_letter.py",
+            Options,
+            default,
+            __doc__.split("\n\n")[0],
+        )
+    except UsageError as e:
+        sys.exit(f"ppo_letter.py: error: {e}")
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     configs = [replace(base, encoder=c, seed=s) for c in args.conditions for s in args.seeds]

@@ -15,7 +15,7 @@ import os
 import sys
 from dataclasses import replace
 
-from rad_envs.torchrl import ppo
+from rad_envs.train import letter
 
 SETUPS = {
     "Collector, 1 thread": dict(threads=1, collectors=1),
@@ -29,9 +29,11 @@ def main(argv: list[str] | None = None) -> int:
     """Prints a markdown table of frames/s per setup and encoder mode."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=32768)
-    p.add_argument("--modes", nargs="+", default=["frozen", "scratch"], choices=ppo.ENCODER_MODES)
+    p.add_argument(
+        "--modes", nargs="+", default=["frozen", "scratch"], choices=letter.ENCODER_MODES
+    )
     args = p.parse_args(argv)
-    base = ppo.LetterPPOConfig(
+    base = letter.LetterPPOConfig(
         total_frames=args.frames, eval_every=10**12, eval_episodes=16, ood_episodes=16
     )
     print(f"load average at the start: {os.getloadavg()[0]:.2f}\n")
@@ -40,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, kw in SETUPS.items():
         cells = []
         for mode in args.modes:
-            result = ppo.train(replace(base, encoder=mode, **kw), ood=False)
+            result = letter.train(replace(base, encoder=mode, **kw), ood=False)
             # the collector's start-up is in the first update; the rate is over the rest
             first, last = result.curve[1], result.curve[-1]
             rate = (last["frames"] - first["frames"]) / (

@@ -23,6 +23,19 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def read(path: str) -> list[dict[str, float]]:
+    """Rows of a CSV table, or of a run log directory of torchrl's CSV logger.
+
+    A run log (``<output>/logs/pretrain`` of ``rad-envs pretrain``) holds one ``step,value``
+    file per metric under ``scalars/``; its rows are joined on the step.
+    """
+    scalars = os.path.join(path, "scalars")
+    if os.path.isdir(scalars):
+        rows: dict[int, dict[str, float]] = {}
+        for name in ("return_mean_last", "seconds"):
+            with open(os.path.join(scalars, name + ".csv")) as f:
+                for step, value in csv.reader(f):
+                    rows.setdefault(int(step), {"steps": float(step)})[name] = float(value)
+        return [rows[k] for k in sorted(rows)]
     with open(path) as f:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
@@ -33,7 +46,11 @@ def first_reaching(rows, key: str, level: float, x: str) -> float | None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("ours", nargs="+", help="learning_curve.csv files written by rad-envs pretrain")
+    p.add_argument(
+        "ours",
+        nargs="+",
+        help="run logs of rad-envs pretrain (<output>/logs/pretrain) or learning_curve.csv files",
+    )
     p.add_argument(
         "--anchor",
         default="/root/.cache/rad_envs/venv-anchor/lib/python3.11/site-packages/rad_embeddings/storage",

@@ -311,7 +311,7 @@ def batch_get(
 ) -> DFA: ...
 def batch_featurize(
     transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray
-) -> tuple[np.ndarray, ...]: ...
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
 def batch_featurize_conjunctions(
     transitions: np.ndarray,
     accepting: np.ndarray,
@@ -319,7 +319,7 @@ def batch_featurize_conjunctions(
     group: np.ndarray,
     n_groups: int,
     max_nodes: int,
-) -> tuple[np.ndarray, ...]: ...
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
 def train_forward(
     h0: np.ndarray,
     e: np.ndarray,

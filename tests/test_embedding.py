@@ -322,7 +322,11 @@ def test_embedding_needs_no_torch(tmp_path):
 
     script = """
 import sys
-sys.modules["torch"] = None  # any `import torch` now raises ImportError
+class _NoTorch:  # any `import torch` fails, as in an install without torch
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" or name.startswith("torch."):
+            raise ModuleNotFoundError(f"No module named {name!r}")
+sys.meta_path.insert(0, _NoTorch())
 import gymnasium as gym
 import numpy as np
 from rad_envs.embedding import Encoder, RadEmbeddingVectorWrapper, RadEmbeddingWrapper
@@ -338,7 +342,7 @@ venv = RadEmbeddingVectorWrapper(gym.make_vec("RadLetter-v0", num_envs=4))
 obs, _ = venv.reset(seed=0)
 assert obs["task"].shape == (4, 32) and obs["task"].dtype == np.float32
 assert Encoder.pretrained().name == "rad-12"
-assert "torch" not in [m for m in sys.modules if sys.modules[m] is not None]
+assert "torch" not in sys.modules
 print("ok")
 """
     out = subprocess.run(

@@ -309,7 +309,7 @@ def test_save_load_round_trip(tmp_path):
 
 
 def test_the_shipped_encoder():
-    from rad_envs.torchrl.evaluate import evaluate_class
+    from rad_envs.train.evaluate import evaluate_class
 
     enc = RadEncoder.pretrained("rad-paper")
     assert not enc.training and not any(p.requires_grad for p in enc.parameters())

@@ -1,4 +1,4 @@
-"""torchrl adapters of rad_envs: native batched ``EnvBase`` envs, the RAD encoder, pretraining and
+"""torchrl adapters of rad_envs: native batched ``EnvBase`` envs, the trainable RAD encoder and
 the embedding transform. Needs the ``torchrl`` extra: ``pip install 'rad_envs[torchrl]'``.
 """  # noqa: D205
 

@@ -531,7 +531,7 @@ class RadEncoder(nn.Module):
         Reads the flax msgpack format without JAX. Accepts the full ``ActorCritic`` tree
         (``params/encoder`` + ``params/policy_head``) or an encoder tree alone.
         """
-        from rad_envs.torchrl._msgpack import load_flax_msgpack
+        from rad_envs.torchrl._flax import load_flax_msgpack
 
         tree = load_flax_msgpack(os.fspath(path))
         tree = tree.get("params", tree)

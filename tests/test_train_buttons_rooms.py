@@ -12,19 +12,20 @@ pytest.importorskip("pettingzoo")
 from _scripts import load_script  # noqa: E402
 
 from rad_envs.engines import ButtonsRoomsEngine  # noqa: E402
+from rad_envs.train import buttons_rooms as T  # noqa: E402
 
 bench = load_script("ppo_buttons_rooms")
 
 # Rooms-2 with fixed one-token tasks (A: token 8, one step left; B: token 9, one step right)
 # and 8-step episodes: the untrained policy wins about a quarter of the time, a policy that
 # learned to step onto its token wins every time.
-REACH = bench.Config(
+REACH = T.ButtonsRoomsPPOConfig(
     layout="2rooms_2agents",
     tasks="reach",
-    frames=2048,
+    total_frames=2048,
     num_envs=8,
-    rollout=32,
-    max_steps=8,
+    steps_per_env=32,
+    max_episode_steps=8,
     hidden=64,
     conv=(16, 32),
     eval_every=1024,
@@ -67,21 +68,21 @@ def test_training_beats_the_untrained_policy(smoke_run):
 
 
 def test_training_is_deterministic():
-    config = replace(REACH, frames=256, eval_every=256, eval_episodes=8)
-    a, b = bench.train(config), bench.train(config)
+    config = replace(REACH, total_frames=256, eval_every=256, eval_episodes=8)
+    a, b = T.train(config), T.train(config)
     keys = ("team_success", "loss_objective", "loss_critic", "entropy")
     assert [[r.get(k) for k in keys] for r in a.curve] == [
         [r.get(k) for k in keys] for r in b.curve
     ]
     # Evaluation reuses the same held-out tasks and RNG: the same policy scores the same.
-    again = bench.evaluate(config, a.agent, a.agent.cache)
+    again = T.evaluate(config, a.agent, a.agent.cache)
     assert again["team_success"] == a.curve[-1]["team_success"]
 
 
 def _door_walk():
     """Rooms-2, scripted: B walks onto the right-room button, A walks through the door."""
     info = ButtonsRoomsEngine(1, "2rooms_2agents").static_layout()
-    env = ButtonsRoomsEngine(1, "2rooms_2agents", tasks=bench.reach_tasks("2rooms_2agents"))
+    env = ButtonsRoomsEngine(1, "2rooms_2agents", tasks=T.reach_tasks("2rooms_2agents"))
     env.reset(seed=0)
     right, noop = 1, 4
     # B (4,5) -> (4,6) -> (4,7) = button a; A (4,3) -> (4,4) = door -> (4,5), right room.
@@ -121,7 +122,7 @@ def test_record_episode_replays_exactly(tmp_path):
         "positions": positions,
         "events": bench.door_holds(positions, info),
     }
-    config = replace(REACH, max_steps=len(script))
+    config = replace(REACH, max_episode_steps=len(script))
     path = tmp_path / "door.rrd"
     assert bench.record_episode(config, episode, path) == 0
     assert path.stat().st_size > 0

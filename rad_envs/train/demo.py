@@ -1,10 +1,11 @@
 """``rad-envs demo``: the main job. PPO on RadLetter-v0 with the shipped RAD encoder, then proof.
 
 It trains a LetterWorld policy that observes its task as the frozen pretrained embedding
-(:mod:`rad_envs.torchrl.ppo`, ``encoder="frozen"``) for a few minutes on the CPU, evaluates it on
+(:mod:`rad_envs.train.letter`, ``encoder="frozen"``) for a few minutes on the CPU, evaluates it on
 fresh tasks of every family, and writes, in ``--output``:
 
-- ``learning_curve.csv`` / ``.png``: success rate and discounted return on held-out tasks;
+- ``learning_curve.png``: success rate and discounted return on held-out tasks (the numbers:
+  ``logs/demo/``, torchrl's CSV logger);
 - ``policy.safetensors`` (+ ``.json``: the config and results);
 - ``episodes.rrd``: evaluation episodes of the trained policy for the rerun viewer.
 """
@@ -13,37 +14,25 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from rad_envs.torchrl import ppo
+from rad_envs.train import letter
 
-DEFAULTS = ppo.LetterPPOConfig(
+DEFAULTS = letter.LetterPPOConfig(
     encoder="frozen", total_frames=300_000, eval_every=30_000, ood_episodes=256
 )
 
 
-def add_arguments(parser: Any) -> None:
-    """The ``rad-envs demo`` options."""
-    d = DEFAULTS
-    parser.add_argument(
-        "--frames", dest="total_frames", type=int, default=d.total_frames, help="training frames"
-    )
-    parser.add_argument("--eval-every", type=int, default=d.eval_every)
-    parser.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
-    parser.add_argument("--ood-episodes", type=int, default=d.ood_episodes)
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--threads", type=int, default=d.threads, help="torch threads")
-    parser.add_argument("--episodes", type=int, default=5, help="episodes in the recording")
-    parser.add_argument("--output", default="rad_demo", help="output directory")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+def run(opts: Any, config: letter.LetterPPOConfig) -> int:
+    """Train, evaluate, plot, save, record; print where everything is.
 
+    ``opts``: :class:`rad_envs.cli.DemoOptions` (output, logger, progress, episodes).
+    """
+    from rad_envs.train.loggers import RunLog, progress
 
-def run_cli(args: Any) -> int:
-    """Train, evaluate, plot, save, record; print where everything is."""
-    config = ppo.config_from_args(args)
-    config.encoder = "frozen"
-    out = Path(args.output)
+    out = Path(opts.output)
     out.mkdir(parents=True, exist_ok=True)
     print(
         f"Training PPO on RadLetter-v0 (7×7, {config.n_letters} letters, RAD tasks up to "
@@ -51,18 +40,25 @@ def run_cli(args: Any) -> int:
         f"{config.updates * config.frames_per_batch:,} frames.",
         flush=True,
     )
-    bar, on_update = ppo.progress_bar(config, disable=args.no_progress)
-    result = ppo.train(config, on_update=on_update)
-    bar.close()
-    ppo.write_curve(result.curve, out / "learning_curve.csv")
-    ppo.plot_curves(
+    log = RunLog(opts.logger, out, "demo")
+    log.hparams(asdict(config))
+    with progress(config.updates * config.frames_per_batch, "frame", not opts.progress) as bar:
+
+        def on_update(row: dict[str, float]) -> None:
+            bar.update(config.frames_per_batch if row["update"] else 0)
+            log.log(row, int(row["frames"]))
+            if "success_rate" in row:
+                bar.set_postfix(success=f"{row['success_rate']:.2f}")
+
+        result = letter.train(config, on_update=on_update)
+    letter.plot_curves(
         {"frozen RAD encoder": [result.curve]},
         out / "learning_curve.png",
         title="rad-envs demo: PPO on RadLetter-v0, held-out RAD tasks",
     )
-    meta = ppo.run_metadata(result)
+    meta = letter.run_metadata(result)
     agent = result.agent
-    ppo.save_agent(agent, config, out / "policy.safetensors")
+    letter.save_agent(agent, config, out / "policy.safetensors")
     (out / "policy.json").write_text(json.dumps(meta, indent=1))  # config and results
     first, last = result.curve[0], result.curve[-1]
     print(
@@ -79,8 +75,10 @@ def run_cli(args: Any) -> int:
     for family, r in result.ood.items():
         length = r["episode_length"]
         print(f"  {family:24s} success {r['success_rate']:.1%}, mean length {length:.0f}")
-    rrd = _record(agent, config, args.episodes, out / "episodes.rrd")
-    print(f"\nlearning curve: {out / 'learning_curve.png'} (data: {out / 'learning_curve.csv'})")
+    rrd = _record(agent, config, opts.episodes, out / "episodes.rrd")
+    print(f"\nlearning curve: {out / 'learning_curve.png'}")
+    if log.path is not None:
+        print(f"run log:        {log.path} (torchrl {log.kind} logger)")
     print(f"policy weights: {out / 'policy.safetensors'} (config and results: .json beside it)")
     if rrd is not None:
         print(f"recording:      {rrd} — open it with: rerun {rrd}")
@@ -88,7 +86,7 @@ def run_cli(args: Any) -> int:
 
 
 def _record(
-    agent: ppo.LetterAgent, config: ppo.LetterPPOConfig, episodes: int, path: Path
+    agent: letter.LetterAgent, config: letter.LetterPPOConfig, episodes: int, path: Path
 ) -> Path | None:
     """Evaluation episodes of the trained policy as an .rrd file (None without rerun)."""
     try:
@@ -98,11 +96,11 @@ def _record(
         return None
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    env_kwargs = ppo.gym_env_kwargs(config)
+    env_kwargs = letter.gym_env_kwargs(config)
     with set_exploration_type(ExplorationType.RANDOM):
         summaries = record(
             "RadLetter-v0",
-            ppo.observation_policy(agent),
+            letter.observation_policy(agent),
             episodes,
             path,
             seed=config.seed,
@@ -113,4 +111,4 @@ def _record(
     return path
 
 
-__all__ = ["DEFAULTS", "add_arguments", "run_cli"]
+__all__ = ["DEFAULTS", "run"]

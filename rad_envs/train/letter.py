@@ -30,13 +30,12 @@ import json
 import math
 import os
 import platform
-import sys
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -61,10 +60,11 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 from rad_envs import samplers as _samplers
 from rad_envs.batch import DFABatch
 from rad_envs.embedding import EmbeddingCache
-from rad_envs.torchrl._update import ppo_update
 from rad_envs.torchrl.embedding import RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder, task_arrays
 from rad_envs.torchrl.letter import LetterTorchEnv
+from rad_envs.train._update import ppo_update
+from rad_envs.train.config import PPOConfig
 
 #: How the task reaches the policy (see the module docstring).
 ENCODER_MODES = ("frozen", "scratch", "finetune")
@@ -81,52 +81,34 @@ EVAL_STREAM = 1 << 40
 
 
 @dataclass
-class LetterPPOConfig:
+class LetterPPOConfig(PPOConfig):
     """Everything a LetterWorld PPO run depends on (defaults: cDFA's LetterWorld PPO)."""
 
-    encoder: str = "frozen"
-    total_frames: int = 1_000_000
-    num_envs: int = 16
-    steps_per_env: int = 128
-    epochs: int = 4
+    encoder: Literal["frozen", "scratch", "finetune"] = "frozen"
+    """How the task is seen: frozen (the shipped RAD embedding), finetune, scratch."""
     minibatch_size: int = 256
-    lr: float = 3e-4
-    adam_eps: float = 1e-8
-    gamma: float = 0.94
-    gae_lambda: float = 0.95
-    clip_epsilon: float = 0.2
-    value_coef: float = 0.5
-    entropy_coef: float = 0.01
-    max_grad_norm: float = 0.5
-    # the world and its tasks
+    """Env steps per minibatch."""
     n_letters: int = 10
+    """Letters of the world (the tasks' alphabet)."""
     grid_size: int = 7
-    max_episode_steps: int = 75
+    """Side of the square world."""
     sampler: str = "rad"
+    """Task class of training."""
     min_size: int | None = None
+    """Smallest task (the sampler's default if unset)."""
     max_size: int = 10
-    # evaluation
+    """Largest task (states)."""
     eval_every: int = 100_000
+    """Frames between evaluations on held-out tasks."""
     eval_episodes: int = 256
+    """Episodes per evaluation."""
     ood_episodes: int = 512
-    # running
-    seed: int = 0
-    threads: int = 1
+    """Episodes per out-of-distribution task class after training."""
     collectors: int = 1
-    #: ``None``: ``collectors`` local processes (torchrl's ``MultiSyncCollector``); a launcher
-    #: name (``"mp"``, ``"submitit"``, ``"submitit_delayed"``): ``collectors`` nodes of
-    #: torchrl's ``DistributedCollector`` (:func:`make_distributed_collector`).
+    """Collector worker processes."""
     distributed: str | None = None
-
-    @property
-    def frames_per_batch(self) -> int:
-        """Env steps per PPO update (``num_envs × steps_per_env``)."""
-        return self.num_envs * self.steps_per_env
-
-    @property
-    def updates(self) -> int:
-        """Number of PPO updates."""
-        return max(1, self.total_frames // self.frames_per_batch)
+    """None: ``collectors`` local processes (torchrl's MultiSyncCollector); a launcher name
+    (mp, submitit, submitit_delayed): ``collectors`` nodes of torchrl's DistributedCollector."""
 
     def make_sampler(self, family: str | None = None) -> _samplers.Sampler:
         """The training sampler, or ``family``'s sampler over the same letters (its defaults)."""
@@ -142,19 +124,10 @@ class LetterPPOConfig:
 
     def validate(self) -> None:
         """Raises ``ValueError`` naming the first bad field."""
+        super().validate()
         if self.encoder not in ENCODER_MODES:
             raise ValueError(f"encoder: expected one of {ENCODER_MODES}, got {self.encoder!r}")
-        for name in (
-            "total_frames",
-            "num_envs",
-            "steps_per_env",
-            "epochs",
-            "minibatch_size",
-            "eval_every",
-            "eval_episodes",
-            "threads",
-            "collectors",
-        ):
+        for name in ("minibatch_size", "eval_every", "eval_episodes", "collectors"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
         if self.frames_per_batch % self.minibatch_size:
@@ -165,8 +138,6 @@ class LetterPPOConfig:
             raise ValueError(
                 f"collectors: must divide num_envs = {self.num_envs}, got {self.collectors}"
             )
-        if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
-            raise ValueError("gamma, gae_lambda: must lie in [0, 1]")
         if self.distributed not in (None, "mp", "submitit", "submitit_delayed"):
             raise ValueError(
                 "distributed: expected None, 'mp', 'submitit' or 'submitit_delayed', got "
@@ -627,7 +598,8 @@ def train(
     """Trains a LetterWorld policy with PPO; seeded (one collector process: reproducible).
 
     Evaluates at frame 0, every ``config.eval_every`` frames and at the end; with ``ood``, the
-    final policy also on every other task family. ``on_update`` gets each update's row.
+    final policy also on every other task family. ``on_update`` gets each row: the untrained
+    policy's evaluation (``update`` 0), then each update's.
     """
     config.validate()
     torch.set_num_threads(config.threads)
@@ -676,6 +648,8 @@ def train(
     result.curve.append(
         {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, **last_eval}
     )
+    if on_update is not None:
+        on_update(result.curve[0])
     t_mark = time.perf_counter()
     prof["collect"] -= t_mark - start - prof["evaluate"]  # the set-up is not collection
     for update, data in enumerate(collector):
@@ -821,62 +795,6 @@ def run_metadata(result: LetterPPOResult) -> dict[str, Any]:
         "machine": f"{platform.machine()}, {os.cpu_count()} cpus",
         "load_average_start_end": [round(x, 2) for x in result.load_average],
     }
-
-
-def config_from_args(args: Any) -> LetterPPOConfig:
-    """A :class:`LetterPPOConfig` from parsed CLI arguments (attributes named like its fields)."""
-    kw = {f.name: getattr(args, f.name) for f in fields(LetterPPOConfig) if hasattr(args, f.name)}
-    return LetterPPOConfig(**kw)
-
-
-def add_arguments(parser: Any, defaults: LetterPPOConfig | None = None) -> None:
-    """Options named like the :class:`LetterPPOConfig` fields."""
-    d = defaults or LetterPPOConfig()
-    parser.add_argument("--encoder", choices=ENCODER_MODES, default=d.encoder)
-    parser.add_argument("--frames", dest="total_frames", type=int, default=d.total_frames)
-    parser.add_argument("--num-envs", type=int, default=d.num_envs)
-    parser.add_argument("--steps-per-env", type=int, default=d.steps_per_env)
-    parser.add_argument("--epochs", type=int, default=d.epochs)
-    parser.add_argument("--minibatch-size", type=int, default=d.minibatch_size)
-    parser.add_argument("--lr", type=float, default=d.lr)
-    parser.add_argument("--gamma", type=float, default=d.gamma)
-    parser.add_argument("--entropy-coef", type=float, default=d.entropy_coef)
-    parser.add_argument("--sampler", choices=sorted(SAMPLERS), default=d.sampler)
-    parser.add_argument("--max-size", type=int, default=d.max_size)
-    parser.add_argument("--eval-every", type=int, default=d.eval_every)
-    parser.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
-    parser.add_argument("--ood-episodes", type=int, default=d.ood_episodes)
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--threads", type=int, default=d.threads, help="torch threads")
-    parser.add_argument(
-        "--collectors", type=int, default=d.collectors, help="collector worker processes"
-    )
-    parser.add_argument(
-        "--distributed",
-        choices=["mp", "submitit", "submitit_delayed"],
-        default=d.distributed,
-        help="collect with torchrl's DistributedCollector on --collectors nodes (launcher)",
-    )
-
-
-def progress_bar(config: LetterPPOConfig, disable: bool = False):
-    """A tqdm bar over frames and the ``on_update`` callback that advances it."""
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=config.updates * config.frames_per_batch,
-        unit="frame",
-        unit_scale=True,
-        disable=disable,
-        file=sys.stderr,
-    )
-
-    def on_update(row: dict[str, float]) -> None:
-        bar.update(config.frames_per_batch)
-        if "success_rate" in row:
-            bar.set_postfix(success=f"{row['success_rate']:.2f}")
-
-    return bar, on_update
 
 
 __all__ = [

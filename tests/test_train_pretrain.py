@@ -1,4 +1,3 @@
-import csv
 import json
 
 import numpy as np
@@ -9,13 +8,13 @@ pytest.importorskip("torchrl")
 
 from rad_envs import ReachAvoidSampler  # noqa: E402
 from rad_envs.envs.bisim import BisimVectorEnv  # noqa: E402
-from rad_envs.torchrl import pretrain as P  # noqa: E402
 from rad_envs.torchrl.encoder import RadEncoder  # noqa: E402
-from rad_envs.torchrl.evaluate import evaluate_class, relabelled_copy  # noqa: E402
+from rad_envs.train import pretrain as P  # noqa: E402
+from rad_envs.train.evaluate import evaluate_class, relabelled_copy  # noqa: E402
 
 # A small game that PPO learns within seconds: 4-state ReachAvoid tasks over 4 tokens.
 TINY = dict(
-    total_steps=12 * 512,
+    total_frames=12 * 512,
     num_envs=8,
     steps_per_env=64,
     minibatches=4,
@@ -60,7 +59,7 @@ def test_pretraining_learns_the_game(tiny_run):
 
 
 def test_pretraining_is_reproducible():
-    cfg = dict(TINY, total_steps=2 * 512)
+    cfg = dict(TINY, total_frames=2 * 512)
     a = P.pretrain(P.PretrainConfig(**cfg)).encoder.state_dict()
     b = P.pretrain(P.PretrainConfig(**cfg)).encoder.state_dict()
     for k in a:
@@ -78,9 +77,6 @@ def test_run_outputs_round_trip(tiny_run, tmp_path):
     assert info["config"]["n_tokens"] == 4
     assert info["metadata"]["trained_by"] == "rad-envs pretrain --test"
     assert info["metadata"]["pretrain_config"]["sampler"] == "reach_avoid"
-    with paths["curve"].open() as f:
-        rows = list(csv.DictReader(f))
-    assert len(rows) == 12 and float(rows[-1]["steps"]) == 12 * 512
     assert paths["plot"].read_bytes()[:4] == b"\x89PNG"
     batch = ReachAvoidSampler(n_tokens=4, max_size=4).sample_batch(32, seed=1)
     with torch.no_grad():
@@ -173,7 +169,7 @@ def test_pretraining_on_a_mixture_beats_the_random_policy():
 def test_noop_masked_policy_never_plays_a_noop():
     from rad_envs.torchrl.bisim import BisimTorchEnv
 
-    run = P.pretrain(P.PretrainConfig(**dict(TINY, total_steps=2 * 512, noop_mask=True)))
+    run = P.pretrain(P.PretrainConfig(**dict(TINY, total_frames=2 * 512, noop_mask=True)))
     _, actor, _ = P.make_modules(run.encoder, noop_mask=True)
     env = BisimTorchEnv(64, sampler=ReachAvoidSampler(n_tokens=4, max_size=4), seed=1)
     with torch.no_grad():

@@ -8,12 +8,12 @@ pytest.importorskip("torchrl")
 
 from _scripts import load_script  # noqa: E402
 
-from rad_envs.torchrl import ppo  # noqa: E402
 from rad_envs.torchrl.encoder import RadEncoder  # noqa: E402
+from rad_envs.train import letter  # noqa: E402
 
 # One-letter tasks ("eventually x"): a random walk already succeeds most of the time, so what
 # PPO must learn within a few thousand frames is to get there faster.
-REACH = ppo.LetterPPOConfig(
+REACH = letter.LetterPPOConfig(
     sampler="reach",
     min_size=2,
     max_size=2,
@@ -28,7 +28,7 @@ TINY = replace(REACH, total_frames=2048, eval_every=2048, eval_episodes=16, ood_
 
 @pytest.fixture(scope="module")
 def reach_run():
-    return ppo.train(REACH, ood=False)
+    return letter.train(REACH, ood=False)
 
 
 def test_training_beats_the_untrained_policy(reach_run):
@@ -42,7 +42,7 @@ def test_training_beats_the_untrained_policy(reach_run):
 
 
 def test_same_seed_same_run(reach_run):
-    again = ppo.train(replace(REACH, total_frames=4096), ood=False)
+    again = letter.train(replace(REACH, total_frames=4096), ood=False)
     keys = ("frames", "success_rate", "discounted_return", "loss_objective", "loss_critic")
     for a, b in zip(again.curve, reach_run.curve[: len(again.curve)], strict=True):
         assert {k: a.get(k) for k in keys} == {k: b.get(k) for k in keys}
@@ -52,7 +52,7 @@ def test_same_seed_same_run(reach_run):
 def test_end_to_end_modes_train_the_encoder(mode):
     config = replace(TINY, encoder=mode)
     torch.manual_seed(config.seed)
-    result = ppo.train(config, ood=False)
+    result = letter.train(config, ood=False)
     enc = result.agent.trunk.encoder
     shipped = RadEncoder.pretrained()
     moved = [
@@ -63,7 +63,7 @@ def test_end_to_end_modes_train_the_encoder(mode):
     if mode == "finetune":
         assert max(moved) < 0.1  # one update of lr 1e-3 from the shipped weights
     # the frozen encoder of the frozen mode is not in the optimiser
-    frozen = ppo.make_agent(replace(config, encoder="frozen"), 11)
+    frozen = letter.make_agent(replace(config, encoder="frozen"), 11)
     assert frozen.trunk.encoder is None
     assert len(frozen.params) + len(enc.encoder_parameters()) == len(result.agent.params)
 
@@ -77,36 +77,36 @@ def test_fingerprint_follows_weight_changes():
 
 
 def test_save_and_load_agent(tmp_path):
-    result = ppo.train(TINY, ood=False)
+    result = letter.train(TINY, ood=False)
     path = tmp_path / "policy.safetensors"
-    ppo.save_agent(result.agent, TINY, path)
-    agent, config = ppo.load_agent(path)
+    letter.save_agent(result.agent, TINY, path)
+    agent, config = letter.load_agent(path)
     assert config == TINY
-    env = ppo.make_env(TINY, 8)
+    env = letter.make_env(TINY, 8)
     td = env.reset()
     a = result.agent.actor(td.clone())["logits"]
     b = agent.actor(td.clone())["logits"]
     torch.testing.assert_close(a, b, rtol=0, atol=0)
     # raw observations, as rad_envs.rerun.record hands them over, work through the wrapper
-    raw = ppo.LetterTorchEnv(8, n_letters=10, sampler=TINY.make_sampler())
-    out = ppo.observation_policy(agent)(raw.reset())
+    raw = letter.LetterTorchEnv(8, n_letters=10, sampler=TINY.make_sampler())
+    out = letter.observation_policy(agent)(raw.reset())
     assert out["action"].shape == (8,)
 
 
 def test_bad_config_names_the_field():
     with pytest.raises(ValueError, match="encoder"):
-        ppo.LetterPPOConfig(encoder="gru").validate()
+        letter.LetterPPOConfig(encoder="gru").validate()
     with pytest.raises(ValueError, match="minibatch_size"):
-        ppo.LetterPPOConfig(minibatch_size=300).validate()
+        letter.LetterPPOConfig(minibatch_size=300).validate()
     with pytest.raises(ValueError, match="collectors"):
-        ppo.LetterPPOConfig(collectors=3).validate()
+        letter.LetterPPOConfig(collectors=3).validate()
     with pytest.raises(ValueError, match="sampler"):
-        ppo.LetterPPOConfig(sampler="ltl").validate()
+        letter.LetterPPOConfig(sampler="ltl").validate()
 
 
 def test_multiprocess_collectors_train():
     config = replace(TINY, total_frames=4096, collectors=2)
-    result = ppo.train(config, ood=False)
+    result = letter.train(config, ood=False)
     assert result.curve[-1]["frames"] == 4096
     assert result.curve[-1]["train_episodes"] > 0
 
@@ -119,7 +119,7 @@ def test_benchmark_script_writes_its_outputs(tmp_path):
     for name in ("frozen_seed0.csv", "frozen_seed0.json", "learning_curves.png", "results.md"):
         assert (tmp_path / name).stat().st_size > 0, name
     meta = json.loads((tmp_path / "frozen_seed0.json").read_text())
-    assert meta["frames"] == 2048 and set(meta["ood"]) == set(ppo.SAMPLERS)
+    assert meta["frames"] == 2048 and set(meta["ood"]) == set(letter.SAMPLERS)
     assert "| frozen RAD encoder |" in (tmp_path / "results.md").read_text()
 
 
@@ -130,11 +130,14 @@ def test_demo_writes_curve_weights_and_recording(tmp_path, capsys):
     args = ["demo", "--frames", "2048", "--eval-every", "2048", "--eval-episodes", "16"]
     args += ["--ood-episodes", "16", "--episodes", "2", "--no-progress"]
     assert main([*args, "--output", str(tmp_path)]) == 0
-    for name in ("learning_curve.png", "learning_curve.csv", "policy.safetensors", "episodes.rrd"):
+    for name in ("learning_curve.png", "policy.safetensors", "episodes.rrd", "config.json"):
         assert (tmp_path / name).stat().st_size > 0, name
+    # the run log: torchrl's CSV logger, one step,value file per metric
+    rows = (tmp_path / "logs" / "demo" / "scalars" / "success_rate.csv").read_text().split()
+    assert [int(r.split(",")[0]) for r in rows] == [0, 2048]
     out = capsys.readouterr().out
     assert f"rerun {tmp_path / 'episodes.rrd'}" in out
-    agent, config = ppo.load_agent(tmp_path / "policy.safetensors")
+    agent, config = letter.load_agent(tmp_path / "policy.safetensors")
     assert config.encoder == "frozen" and config.total_frames == 2048
     # the saved agent drives a recording
     rrd = tmp_path / "agent.rrd"

@@ -14,22 +14,20 @@ Two exact shortcuts keep it fast without changing what is computed:
 - in the loss, identical DFAs of a minibatch are embedded once (``embed_batch`` deduplicates),
   and the critic reuses the embeddings the actor has just computed in the same loss call.
 
-Run ``rad-envs pretrain --help`` (or ``python -m rad_envs.torchrl.pretrain``).
+Run ``rad-envs pretrain --help`` (or ``python -m rad_envs.train.pretrain``).
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
 import math
 import os
 import platform
-import sys
 import time
 import warnings
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,9 +50,10 @@ from torchrl.objectives.value import GAE
 from rad_envs import samplers as _samplers
 from rad_envs.batch import DFABatch
 from rad_envs.embedding import EmbeddingCache
-from rad_envs.torchrl._update import ppo_update
 from rad_envs.torchrl.bisim import BisimTorchEnv
 from rad_envs.torchrl.encoder import NODE_FEATURES, RadEncoder, task_arrays
+from rad_envs.train._update import ppo_update
+from rad_envs.train.config import Frames, PPOConfig
 
 #: Sampler names accepted by :class:`PretrainConfig` and the CLI (``rad_uniform``: RAD with a
 #: uniform chain size, ``p=None``, as the evaluation's "RAD 11-20" class).
@@ -110,7 +109,7 @@ def parse_distribution(
 
 
 @dataclass
-class PretrainConfig:
+class PretrainConfig(PPOConfig):
     """Everything a pretraining run depends on; defaults are the JAX anchor's (env-specs §3.7).
 
     ``value_coef`` weighs ``½·max(MSE, clipped MSE)`` as in the anchor's PureJaxRL loss
@@ -123,14 +122,12 @@ class PretrainConfig:
     (torchrl's GAE) bootstraps from the value of the next state. ``init`` starts from the
     weights of a saved encoder (a curriculum's next stage) instead of random ones.
     ``noop_mask`` keeps the policy from playing tokens that change neither DFA (the
-    ``masked`` player of :mod:`rad_envs.torchrl.evaluate`).
+    ``masked`` player of :mod:`rad_envs.train.evaluate`).
     """
 
-    total_steps: int = 1_000_000
-    num_envs: int = 16
+    total_frames: Frames = 1_000_000
     steps_per_env: int = 512
     epochs: int = 2
-    minibatches: int = 8
     lr: float = 1e-3
     adam_eps: float = 1e-5
     gamma: float = 0.9
@@ -138,30 +135,29 @@ class PretrainConfig:
     clip_epsilon: float = 0.1
     value_coef: float = 1.0
     entropy_coef: float = 0.0
-    max_grad_norm: float = 0.5
-    binary_reward: bool = False
     max_episode_steps: int = 100
+    minibatches: int = 8
+    """Minibatches per epoch."""
+    binary_reward: bool = False
+    """Reward 1/0 (instead of the ternary +1/0/-1) when a game ends."""
     sampler: str = "rad"
+    """Training distribution: comma-separated name[:lo-hi][*weight] components."""
     n_tokens: int = 10
+    """Alphabet of the tasks (and of the encoder)."""
     min_size: int | None = None
+    """Smallest task (the sampler's default if unset)."""
     max_size: int = 10
+    """Largest task (states)."""
     encoder_dim: int = 32
+    """Embedding size."""
     n_heads: int = 4
+    """Attention heads."""
     bootstrap_truncated: bool = True
+    """Bootstrap truncated episodes in GAE (False: treat truncation as terminal, as PureJaxRL)."""
     noop_mask: bool = False
+    """Never play a token that changes neither DFA (masked logits)."""
     init: str | None = None
-    seed: int = 0
-    threads: int = 1
-
-    @property
-    def frames_per_batch(self) -> int:
-        """Env steps per PPO update (``num_envs × steps_per_env``)."""
-        return self.num_envs * self.steps_per_env
-
-    @property
-    def updates(self) -> int:
-        """Number of PPO updates (the anchor's ``total // frames_per_batch``)."""
-        return max(1, self.total_steps // self.frames_per_batch)
+    """Start from this saved encoder (one over fewer tokens is widened)."""
 
     def make_sampler(self) -> _samplers.Sampler:
         """The task sampler both DFAs of a game are drawn from."""
@@ -169,17 +165,13 @@ class PretrainConfig:
 
     def validate(self) -> None:
         """Raises ``ValueError`` naming the first bad field."""
-        for name in ("total_steps", "num_envs", "steps_per_env", "epochs", "minibatches"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
+        super().validate()
+        if self.minibatches < 1:
+            raise ValueError(f"minibatches: must be positive, got {self.minibatches}")
         if self.frames_per_batch % self.minibatches:
             raise ValueError(
                 f"minibatches: must divide num_envs × steps_per_env = {self.frames_per_batch}"
             )
-        if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
-            raise ValueError("gamma, gae_lambda: must lie in [0, 1]")
-        if self.threads < 1:
-            raise ValueError(f"threads: must be positive, got {self.threads}")
         self.make_sampler()
 
 
@@ -504,13 +496,15 @@ def _entropy(data: TensorDictBase) -> float:
 
 
 def save_run(result: PretrainResult, output: str | os.PathLike, command: str) -> dict[str, Path]:
-    """Writes the encoder (safetensors + JSON), the learning curve (CSV) and its plot (PNG)."""
+    """Writes the encoder (safetensors + JSON) and the learning curve's plot (PNG).
+
+    The curve's numbers go to the run log (:class:`rad_envs.train.loggers.RunLog`).
+    """
     out = Path(output)
     out.mkdir(parents=True, exist_ok=True)
     paths = {
         "weights": out / "rad_encoder.safetensors",
         "config": out / "rad_encoder.json",
-        "curve": out / "learning_curve.csv",
         "plot": out / "learning_curve.png",
     }
     last = result.curve[-1] if result.curve else {}
@@ -526,11 +520,6 @@ def save_run(result: PretrainResult, output: str | os.PathLike, command: str) ->
         "load_average_start_end": [round(x, 2) for x in result.load_average],
     }
     result.encoder.save(paths["weights"], metadata=metadata)
-    with open(paths["curve"], "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
-        w.writeheader()
-        for row in result.curve:
-            w.writerow({k: row[k] for k in CURVE_FIELDS})
     plot_curve(result.curve, paths["plot"], title=f"RAD pretraining ({result.config.sampler})")
     return paths
 
@@ -558,103 +547,6 @@ def plot_curve(curve: list[dict[str, float]], path: str | os.PathLike, title: st
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
-
-
-def config_from_args(args: Any) -> PretrainConfig:
-    """A :class:`PretrainConfig` from parsed CLI arguments (attributes named like its fields)."""
-    kw = {f.name: getattr(args, f.name) for f in fields(PretrainConfig) if hasattr(args, f.name)}
-    return PretrainConfig(**kw)
-
-
-def add_arguments(parser: Any) -> None:
-    """The ``rad-envs pretrain`` options."""
-    d = PretrainConfig()
-    parser.add_argument("--steps", dest="total_steps", type=int, default=d.total_steps)
-    parser.add_argument(
-        "--sampler",
-        default=d.sampler,
-        help="training distribution: comma-separated name[:lo-hi][*weight] components, names "
-        f"among {', '.join(sorted(SAMPLERS))} (default {d.sampler!r})",
-    )
-    parser.add_argument("--n-tokens", type=int, default=d.n_tokens)
-    parser.add_argument("--min-size", type=int, default=None, help="sampler default if unset")
-    parser.add_argument("--max-size", type=int, default=d.max_size)
-    parser.add_argument("--num-envs", type=int, default=d.num_envs)
-    parser.add_argument("--steps-per-env", type=int, default=d.steps_per_env)
-    parser.add_argument("--epochs", type=int, default=d.epochs)
-    parser.add_argument("--minibatches", type=int, default=d.minibatches)
-    parser.add_argument("--lr", type=float, default=d.lr)
-    parser.add_argument("--gamma", type=float, default=d.gamma)
-    parser.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
-    parser.add_argument("--clip-epsilon", type=float, default=d.clip_epsilon)
-    parser.add_argument("--binary-reward", action="store_true")
-    parser.add_argument("--entropy-coef", type=float, default=d.entropy_coef)
-    parser.add_argument("--max-episode-steps", type=int, default=d.max_episode_steps)
-    parser.add_argument(
-        "--no-bootstrap-truncated",
-        dest="bootstrap_truncated",
-        action="store_false",
-        help="treat truncation as terminal in GAE (PureJaxRL's done)",
-    )
-    parser.add_argument(
-        "--noop-mask",
-        action="store_true",
-        help="never play a token that changes neither DFA (masked logits)",
-    )
-    parser.add_argument(
-        "--init",
-        default=None,
-        help="start from this saved encoder (one over fewer tokens is widened: widen_tokens)",
-    )
-    parser.add_argument("--encoder-dim", type=int, default=d.encoder_dim)
-    parser.add_argument("--n-heads", type=int, default=d.n_heads)
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--threads", type=int, default=d.threads, help="torch threads")
-    parser.add_argument("--output", default="rad_pretrain", help="output directory")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-def run_cli(args: Any) -> int:
-    """``rad-envs pretrain``: train, then write the weights, config, CSV and PNG."""
-    from tqdm import tqdm
-
-    config = config_from_args(args)
-    bar = tqdm(
-        total=config.updates * config.frames_per_batch,
-        unit="step",
-        unit_scale=True,
-        disable=args.no_progress,
-        file=sys.stderr,
-    )
-
-    def on_update(row: dict[str, float]) -> None:
-        bar.update(config.frames_per_batch)
-        bar.set_postfix(ret=f"{row['return_mean_last']:.3f}", len=f"{row['ep_len_mean']:.1f}")
-
-    result = pretrain(config, on_update=on_update)
-    bar.close()
-    command = "rad-envs pretrain " + " ".join(getattr(args, "argv", []) or sys.argv[2:])
-    paths = save_run(result, args.output, command.strip())
-    last = result.curve[-1]
-    print(
-        f"{last['steps']} steps in {result.seconds:.0f} s ({last['steps'] / result.seconds:.0f} "
-        f"steps/s); mean return over the last episodes {last['return_mean_last']:.3f}"
-    )
-    share = {k: v / result.seconds for k, v in result.profile.items()}
-    print("time: " + ", ".join(f"{k} {v:.0%}" for k, v in share.items()))
-    for name, p in paths.items():
-        print(f"{name}: {p}")
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    import argparse
-
-    p = argparse.ArgumentParser(prog="python -m rad_envs.torchrl.pretrain")
-    add_arguments(p)
-    cli_args = p.parse_args()
-    cli_args.argv = sys.argv[1:]  # the recorded command (sys.argv[2:] would drop one option)
-    sys.exit(run_cli(cli_args))
 
 
 __all__ = [

@@ -20,7 +20,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("torchrl")
 
 from rad_envs.torchrl.letter import LetterTorchEnv  # noqa: E402
-from rad_envs.torchrl.ppo import (  # noqa: E402
+from rad_envs.train.letter import (  # noqa: E402
     LetterPPOConfig,
     make_agent,
     make_distributed_collector,

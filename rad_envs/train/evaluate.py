@@ -290,35 +290,8 @@ def evaluate(
     ]
 
 
-def add_arguments(parser: Any) -> None:
-    """The ``rad-envs evaluate-encoder`` options."""
-    parser.add_argument(
-        "--encoder",
-        default=None,
-        help="a .safetensors checkpoint, or the name of a shipped encoder (default: the "
-        "default shipped encoder, over --n-tokens tokens)",
-    )
-    parser.add_argument(
-        "--n-tokens", type=int, default=None, help="the classes' alphabet (default: the encoder's)"
-    )
-    parser.add_argument("--pairs", type=int, default=10_000, help="pairs per task class")
-    parser.add_argument("--seed", type=int, default=1_000_003)
-    parser.add_argument("--classes", nargs="*", default=None, help="default: every class")
-    parser.add_argument("--max-steps", type=int, default=None, help="default: max DFA size")
-    parser.add_argument("--json", default=None, help="also write the results as JSON")
-    parser.add_argument("--export", default=None, help="write the pairs to this .npz")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    parser.add_argument(
-        "--policy",
-        choices=[*POLICIES, "all"],
-        default="head",
-        help="greedy policy: the linear head (the authors' solve), the head among the tokens "
-        "that change a DFA (masked), the paper's one-step value lookahead, or all three",
-    )
-
-
-def run_cli(args: Any) -> int:
-    """``rad-envs evaluate-encoder``."""
+def run(args: Any) -> int:
+    """``rad-envs evaluate-encoder`` (``args``: :class:`rad_envs.cli.EvaluateEncoder`)."""
     torch.set_num_threads(args.threads)
     if args.encoder is None or args.encoder in SHIPPED:
         encoder = RadEncoder.pretrained(args.encoder, n_tokens=args.n_tokens)
@@ -327,7 +300,7 @@ def run_cli(args: Any) -> int:
         if args.n_tokens is not None and args.n_tokens != encoder.n_tokens:
             encoder = encoder.restricted(args.n_tokens)
     encoder.requires_grad_(False).eval()
-    export: dict[str, np.ndarray] | None = {} if args.export else None
+    export: dict[str, np.ndarray] | None = {} if args.export is not None else None
     print(HEADER)
     results = []
     policies = list(POLICIES) if args.policy == "all" else [args.policy]
@@ -337,7 +310,7 @@ def run_cli(args: Any) -> int:
             (r,) = evaluate(encoder, [name], args.pairs, args.seed, args.max_steps, ex, pol)
             print(r.row(), flush=True)
             results.append(r)
-    if args.json:
+    if args.json is not None:
         with open(args.json, "w") as f:
             json.dump([asdict(r) for r in results], f, indent=2)
     if export is not None:

@@ -1,0 +1,583 @@
+"""Multi-agent PPO on buttons-and-rooms (IPPO with shared parameters, as ACC-MARL), on torchrl.
+
+``rad-envs train --env rad/Buttons2-v0`` (or any buttons-and-rooms id) runs :func:`train`; what it
+measures is the team success rate (every agent's task accepted when the episode ends) on held-out
+tasks (an eval env seeded apart from the training env) against training frames (one frame = one
+step of one world, all agents acting, as ACC-MARL counts timesteps).
+
+Set-up, following ACC-MARL (``docs/semantics.md``) where a 2-core CPU allows:
+
+- env: :class:`rad_envs.torchrl.ButtonsRoomsTorchEnv` with ACC-MARL's defaults (RAD tasks of 3–5
+  states, stutter 0.9, a uniform number of agents given the trivial task), 200-step episodes,
+  binary team reward, PBRS shaping with ``gamma`` 0.99 for training (none for evaluation, so
+  the final reward *is* the team outcome);
+- every agent observes all agents' tasks, own first, as the frozen shipped RAD encoder's
+  32-d embeddings (:class:`rad_envs.torchrl.RadEmbedding` on ``("agents", "task")``);
+- one network shared by all agents with an agent-id embedding input (ACC-MARL's ActorCritic):
+  CNN on the egocentric grid, a task MLP over ``[id, grid features, task embeddings]``, then
+  policy and value heads; the value of an agent is computed from its own observation (IPPO);
+- torchrl ``Collector`` + ``GAE`` + ``ClipPPOLoss``; the root done/terminated flags are
+  copied to every agent before GAE, so an agent whose own task finished early (a helper that
+  keeps acting) still bootstraps until the team episode ends.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import platform
+import time
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+with warnings.catch_warnings():
+    # torchrl 0.15 warns, while importing its collectors, about one of its own classes
+    warnings.filterwarnings("ignore", r"Creating \w+ which inherits from WeightUpdaterBase")
+    from torchrl.collectors import Collector
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
+
+from rad_envs import DFA
+from rad_envs.embedding import EmbeddingCache
+from rad_envs.engines import ButtonsRoomsEngine
+from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
+from rad_envs.train._update import ppo_update
+from rad_envs.train.config import Frames, PPOConfig
+
+TASK_KEY = ("agents", "task")
+EMBED_KEY = ("agents", "task_embedding")
+GRID_KEY = ("agents", "grid")
+FEATURES_KEY = ("agents", "features")
+CURVE_FIELDS = [
+    "update",
+    "frames",
+    "seconds",
+    "train_seconds",
+    "frames_per_s",
+    "team_success",
+    "episode_length",
+    "train_team_success",
+    "train_episodes",
+    "loss_objective",
+    "loss_critic",
+    "entropy",
+    "cache_hit_rate",
+]
+
+
+@dataclass
+class ButtonsRoomsPPOConfig(PPOConfig):
+    """One run. Defaults: ACC-MARL's PPO settings, with a smaller batch for a 2-core CPU."""
+
+    total_frames: Frames = 600_000
+    num_envs: int = 32
+    """Worlds stepped together (ACC-MARL: 64)."""
+    steps_per_env: int = 128
+    """Steps of each world per update (ACC-MARL: 1024)."""
+    epochs: int = 4
+    """Passes over each batch (ACC-MARL: 8)."""
+    adam_eps: float = 1e-5
+    gamma: float = 0.99
+    entropy_coef: float = 0.02
+    max_episode_steps: int = 200
+    layout: str = "2buttons_2agents"
+    """An ACC-MARL layout (rad_envs.engines.ButtonsRoomsEngine)."""
+    minibatches: int = 4
+    """Minibatches per epoch (ACC-MARL: 8)."""
+    shaping: bool = True
+    """ACC-MARL's potential-based shaping (gamma) in training; evaluation never shapes."""
+    hidden: int = 256
+    """Width of the task MLP (ACC-MARL: 256)."""
+    conv: tuple[int, ...] = (16, 32, 64)
+    """Channels of the CNN (ACC-MARL: 16, 32, 64)."""
+    tasks: str = "rad"
+    """rad (ACC-MARL's sampler) or reach (fixed one-token tasks, for tests)."""
+    eval_every: int = 50_000
+    """Frames between evaluations on held-out tasks."""
+    eval_episodes: int = 200
+    """Episodes per evaluation."""
+    eval_seed: int = 10_000
+    """The held-out tasks: the eval env's seed is seed + eval_seed."""
+
+    @property
+    def updates(self) -> int:
+        """Updates of the run (the budget rounded up to whole batches)."""
+        return max(1, math.ceil(self.total_frames / self.frames_per_batch))
+
+    def validate(self) -> None:
+        """Raises ``ValueError`` for settings the loop cannot run."""
+        super().validate()
+        if self.tasks not in ("rad", "reach"):
+            raise ValueError(f"tasks: expected 'rad' or 'reach', got {self.tasks!r}")
+        for name in ("minibatches", "hidden", "eval_every", "eval_episodes"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name}: must be positive")
+        if self.frames_per_batch % self.minibatches:
+            raise ValueError("minibatches: must divide num_envs * steps_per_env")
+        if not self.conv or min(self.conv) < 1:
+            raise ValueError(f"conv: expected positive channel counts, got {self.conv}")
+
+
+# ----------------------------------------------------------------------------------- envs
+
+
+def reach_tasks(layout: str) -> list[DFA]:
+    """One fixed task per agent: reach the token nearest to the agent's start (tests)."""
+    info = ButtonsRoomsEngine(1, layout).static_layout()
+    tasks = []
+    for r, c in np.asarray(info["agents"]).tolist():
+        dist = [
+            min(abs(tr - r) + abs(tc - c) for tr, tc in cells.tolist()) for cells in info["tokens"]
+        ]
+        token = int(np.argmin(dist))
+        table = np.zeros((2, info["n_tokens"]), np.int64)
+        table[0, token] = 1
+        table[1, :] = 1
+        tasks.append(DFA(table, np.array([False, True])))
+    return tasks
+
+
+def env_options(config: ButtonsRoomsPPOConfig, shaping: bool) -> dict[str, Any]:
+    """The ``ButtonsRoomsEngine`` options of a run's train (``shaping``) or eval env."""
+    opts: dict[str, Any] = {"max_episode_steps": config.max_episode_steps, "binary_reward": True}
+    opts["gamma"] = config.gamma if shaping else None
+    if config.tasks == "reach":
+        opts["tasks"] = reach_tasks(config.layout)
+    return opts
+
+
+def make_env(
+    config: ButtonsRoomsPPOConfig, num_envs: int, seed: int, shaping: bool, cache: EmbeddingCache
+) -> TransformedEnv:
+    """The batched torchrl env with the RAD embedding of every agent's view of all tasks."""
+    base = ButtonsRoomsTorchEnv(num_envs, config.layout, seed=seed, **env_options(config, shaping))
+    return TransformedEnv(base, RadEmbedding([TASK_KEY], [EMBED_KEY], cache=cache))
+
+
+# -------------------------------------------------------------------------------- networks
+
+
+def _orthogonal(m: nn.Module, gain: float = math.sqrt(2)) -> nn.Module:
+    if isinstance(m, nn.Linear | nn.Conv2d):
+        nn.init.orthogonal_(m.weight, gain)
+        nn.init.zeros_(m.bias)
+    return m
+
+
+class Trunk(nn.Module):
+    """ACC-MARL's shared features: agent id, grid CNN and a task MLP over all tasks.
+
+    ``forward(grid uint8 [*B, A, C, H, W], tasks float32 [*B, A, A, D])`` →
+    ``float32 [*B, A, out_dim]``; agent ``i`` of the ``A`` axis gets id ``i``.
+    """
+
+    def __init__(
+        self,
+        channels: int,
+        height: int,
+        width: int,
+        n_agents: int,
+        dim: int,
+        hidden: int,
+        conv: tuple[int, ...] = (16, 32, 64),
+    ) -> None:
+        super().__init__()
+        self.n_agents = n_agents
+        self.ids = nn.Embedding(n_agents, 32)
+        # 2x2 VALID convolutions (ACC-MARL: 16, 32, 64); no square-grid assumption.
+        layers: list[nn.Module] = []
+        for c_in, c_out in zip((channels, *conv[:-1]), conv, strict=True):
+            layers += [nn.Conv2d(c_in, c_out, 2), nn.ReLU()]
+        self.cnn = nn.Sequential(*layers, nn.Flatten())
+        self.cnn.apply(_orthogonal)
+        grid_dim = conv[-1] * (height - len(conv)) * (width - len(conv))
+        self.task_mlp = nn.Sequential(
+            nn.Linear(32 + grid_dim + n_agents * dim, hidden),
+            nn.Tanh(),
+            nn.Linear(hidden, hidden),
+            nn.Tanh(),
+            nn.Linear(hidden, 32),
+        )
+        self.task_mlp.apply(_orthogonal)
+        self.out_dim = 32 + grid_dim + 32
+
+    def forward(self, grid: torch.Tensor, tasks: torch.Tensor) -> torch.Tensor:
+        """See the class docstring."""
+        lead = grid.shape[:-3]
+        a = lead[-1]
+        ids = self.ids(torch.arange(a, device=grid.device)).expand(*lead, -1)
+        g = self.cnn(grid.reshape(-1, *grid.shape[-3:]).float()).reshape(*lead, -1)
+        t = tasks.reshape(*lead, -1)
+        task = self.task_mlp(torch.cat([ids, g, t], -1))
+        return torch.cat([ids, g, task], -1)
+
+
+def _head(d: int, out: int, layers: int, gain: float, act: type[nn.Module]) -> nn.Module:
+    mods: list[nn.Module] = []
+    for _ in range(layers):
+        mods += [_orthogonal(nn.Linear(d, 64)), act()]
+        d = 64
+    mods.append(_orthogonal(nn.Linear(d, out), gain))
+    return nn.Sequential(*mods)
+
+
+@dataclass
+class Agent:
+    """The shared-parameter actor-critic of a run."""
+
+    actor: Any  # ProbabilisticTensorDictSequential: trunk + policy head + Categorical
+    critic: Any  # TensorDictSequential: trunk + value head
+    trunk: Trunk
+    policy_head: nn.Module  # features -> logits
+    modules: nn.ModuleList = field(repr=False)
+    cache: EmbeddingCache | None = None  # the run's embedding cache, set by train()
+
+
+def make_agent(env: TransformedEnv, hidden: int, conv: tuple[int, ...]) -> Agent:
+    """ACC-MARL's ActorCritic as a torchrl ``ActorValueOperator``."""
+    grid = env.observation_spec[GRID_KEY]
+    emb = env.observation_spec[EMBED_KEY]
+    c, h, w = grid.shape[-3:]
+    n_agents = grid.shape[-4]
+    trunk = Trunk(c, h, w, n_agents, emb.shape[-1], hidden, tuple(conv))
+    common = TensorDictModule(trunk, in_keys=[GRID_KEY, EMBED_KEY], out_keys=[FEATURES_KEY])
+    pi = _head(trunk.out_dim, 5, 3, 0.01, nn.ReLU)
+    v = _head(trunk.out_dim, 1, 2, 1.0, nn.ReLU)
+    policy = ProbabilisticActor(
+        TensorDictModule(pi, in_keys=[FEATURES_KEY], out_keys=[("agents", "logits")]),
+        in_keys={"logits": ("agents", "logits")},
+        out_keys=[env.action_key],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+    )
+    value = ValueOperator(v, in_keys=[FEATURES_KEY], out_keys=[("agents", "state_value")])
+    op = ActorValueOperator(common, policy, value)
+    return Agent(
+        actor=op.get_policy_operator(),
+        critic=op.get_value_operator(),
+        trunk=trunk,
+        policy_head=pi,
+        modules=nn.ModuleList([trunk, pi, v]),
+    )
+
+
+# ------------------------------------------------------------------------------ evaluation
+
+
+def evaluate(
+    config: ButtonsRoomsPPOConfig, agent: Agent, cache: EmbeddingCache, episodes: int | None = None
+) -> dict[str, float]:
+    """Team success rate and mean episode length on the held-out tasks (sampled actions).
+
+    One episode per world of an eval env seeded ``seed + eval_seed``, unshaped, so the final
+    reward is the team outcome; the same tasks at every call, and a forked, seeded RNG, so
+    evaluation neither varies between checkpoints nor moves the training RNG.
+    """
+    n = episodes or config.eval_episodes
+    env = make_env(config, n, config.seed + config.eval_seed, False, cache)
+    success = np.zeros(n, bool)
+    length = np.zeros(n, np.int64)
+    over = np.zeros(n, bool)
+    with (
+        torch.random.fork_rng(),
+        torch.no_grad(),
+        set_exploration_type(ExplorationType.RANDOM),
+    ):
+        torch.manual_seed(config.seed + config.eval_seed)
+        td = env.reset()
+        for t in range(config.max_episode_steps):
+            td = agent.actor(td)
+            td, td_next = env.step_and_maybe_reset(td)
+            nxt = td["next"]
+            done = nxt["done"].reshape(n).numpy()
+            new = done & ~over
+            won = nxt["agents", "reward"][:, 0, 0].numpy() > 0.5
+            success[new] = won[new]
+            length[new] = t + 1
+            over |= done
+            if over.all():
+                break
+            td = td_next
+    env.close()
+    return {"team_success": float(success.mean()), "episode_length": float(length.mean())}
+
+
+# -------------------------------------------------------------------------------- training
+
+
+@dataclass
+class Result:
+    """A finished run: its curve (one row per update, evaluations where made) and timings."""
+
+    config: ButtonsRoomsPPOConfig
+    agent: Agent
+    curve: list[dict[str, float]] = field(default_factory=list)
+    seconds: float = 0.0
+    train_seconds: float = 0.0
+    load_average: tuple[float, ...] = ()
+    profile: dict[str, float] = field(default_factory=dict)
+
+
+def _loadavg() -> tuple[float, float, float]:
+    return os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+
+
+def _minibatches(flat: TensorDictBase, config: ButtonsRoomsPPOConfig) -> Iterator[TensorDictBase]:
+    """Epochs of shuffled minibatches, advantages normalised per minibatch (over agents too)."""
+    fpb = flat.shape[0]
+    mb_size = fpb // config.minibatches
+    for _ in range(config.epochs):
+        perm = torch.randperm(fpb)
+        for k in range(config.minibatches):
+            mb = flat[perm[k * mb_size : (k + 1) * mb_size]].clone()
+            adv = mb["agents", "advantage"]
+            mb.set(("agents", "advantage"), (adv - adv.mean()) / (adv.std() + 1e-8))
+            yield mb
+
+
+def train(config: ButtonsRoomsPPOConfig, on_update: Callable[[dict], None] | None = None) -> Result:
+    """Trains one policy; seeded and single-process, so a run is reproducible."""
+    config.validate()
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    np.random.seed(config.seed % 2**32)
+    cache = EmbeddingCache()
+    env = make_env(config, config.num_envs, config.seed, config.shaping, cache)
+    agent = make_agent(env, config.hidden, config.conv)
+    loss = ClipPPOLoss(
+        agent.actor,
+        agent.critic,
+        clip_epsilon=config.clip_epsilon,
+        entropy_coeff=config.entropy_coef,
+        critic_coeff=config.value_coef,
+        loss_critic_type="l2",
+        normalize_advantage=False,  # normalised per minibatch below, over agents and time
+    )
+    loss.set_keys(
+        reward=env.reward_key,
+        action=env.action_key,
+        value=("agents", "state_value"),
+        advantage=("agents", "advantage"),
+        value_target=("agents", "value_target"),
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
+    )
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
+    gae = loss.value_estimator
+    params = list(agent.modules.parameters())
+    optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
+    fpb = config.frames_per_batch
+    collector = Collector(
+        env,
+        agent.actor,
+        frames_per_batch=fpb,
+        total_frames=config.updates * fpb,
+        split_trajs=False,
+        auto_register_policy_transforms=False,  # the policy is stateless: no InitTracker
+    )
+    result = Result(config=config, agent=agent)
+    load_start = _loadavg()
+    prof = {"collect": 0.0, "advantage": 0.0, "loss": 0.0, "evaluate": 0.0}
+    start = time.perf_counter()
+    frames = 0
+    next_eval = 0
+
+    def _eval() -> dict[str, float]:
+        nonlocal next_eval
+        t = time.perf_counter()
+        out = evaluate(config, agent, cache)
+        next_eval += config.eval_every
+        prof["evaluate"] += time.perf_counter() - t
+        return out
+
+    row0 = {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, "seed": config.seed}
+    row0.update(_eval())
+    result.curve.append(row0)
+    if on_update is not None:
+        on_update(row0)
+    t_mark = time.perf_counter()
+    for update, data in enumerate(collector):
+        t0 = time.perf_counter()
+        prof["collect"] += t0 - t_mark
+        frames += data.numel()
+        nxt = data["next"]
+        shape = nxt["agents", "reward"].shape
+        # The team episode decides bootstrapping: root flags to every agent (MAPPO tutorial).
+        nxt.set(("agents", "done"), nxt["done"].unsqueeze(-1).expand(shape))
+        nxt.set(("agents", "terminated"), nxt["terminated"].unsqueeze(-1).expand(shape))
+        with torch.no_grad():
+            gae(
+                data,
+                params=loss.critic_network_params,
+                target_params=loss.target_critic_network_params,
+            )
+        t1 = time.perf_counter()
+        prof["advantage"] += t1 - t0
+        done = nxt["done"].squeeze(-1)
+        team = nxt["agents", "reward"][..., 0, 0][done]  # shaped: > 0.5 only with the team reward
+        flat = data.reshape(-1)
+        logs = ppo_update(loss, _minibatches(flat, config), optim, params, config.max_grad_norm)
+        collector.update_policy_weights_()
+        t2 = time.perf_counter()
+        prof["loss"] += t2 - t1
+        row: dict[str, float] = {
+            "update": update + 1,
+            "frames": frames,
+            "train_team_success": float((team > 0.5).float().mean()) if len(team) else math.nan,
+            "train_episodes": int(done.sum()),
+            **logs,
+            "cache_hit_rate": round(cache.hit_rate, 4),
+        }
+        if frames >= next_eval or update + 1 == config.updates:
+            row.update(_eval())
+        t_mark = time.perf_counter()
+        row["seconds"] = round(t_mark - start, 3)
+        row["train_seconds"] = round(t_mark - start - prof["evaluate"], 3)
+        row["frames_per_s"] = round(frames / max(row["train_seconds"], 1e-9), 1)
+        result.curve.append(row)
+        if on_update is not None:
+            on_update(row)
+    collector.shutdown()
+    env.close()
+    result.seconds = time.perf_counter() - start
+    result.train_seconds = result.seconds - prof["evaluate"]
+    prof["other"] = result.seconds - sum(prof.values())
+    result.profile = prof
+    result.load_average = (*load_start, *_loadavg())
+    agent.cache = cache  # for the behaviour search
+    return result
+
+
+# --------------------------------------------------------------------------------- outputs
+
+
+def write_curve(curve: list[dict[str, float]], path: str | os.PathLike) -> None:
+    """The learning curve as CSV (empty cells where a row has no evaluation)."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
+        w.writeheader()
+        for row in curve:
+            w.writerow({k: row.get(k, "") for k in CURVE_FIELDS})
+
+
+def plot_curves(runs: dict[str, list[list[dict]]], path: str | os.PathLike, title: str) -> None:
+    """Held-out team success against frames, one line per seed and the seed mean per label."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, curves in runs.items():
+        for curve in curves:
+            seed = curve[0].get("seed", "?")
+            rows = [r for r in curve if r.get("team_success", "") != ""]
+            x = [r["frames"] for r in rows]
+            y = [r["team_success"] for r in rows]
+            ax.plot(x, y, marker="o", ms=3, label=f"{label}, seed {seed}")
+    ax.set_xlabel("frames (world steps)")
+    ax.set_ylabel("team success (held-out tasks)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def summary(result: Result) -> dict[str, Any]:
+    """The JSON summary of a run."""
+    last = result.curve[-1]
+    first = result.curve[0]
+    load = [round(x, 2) for x in result.load_average]
+    return {
+        "config": asdict(result.config),
+        "frames": last["frames"],
+        "team_success_frame0": first["team_success"],
+        "team_success_final": last["team_success"],
+        "episode_length_final": last["episode_length"],
+        "seconds": round(result.seconds, 1),
+        "train_seconds": round(result.train_seconds, 1),
+        "frames_per_s": round(last["frames"] / max(result.train_seconds, 1e-9), 1),
+        "profile_seconds": {k: round(v, 1) for k, v in result.profile.items()},
+        "torch": torch.__version__,
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip()
+        + f", {os.cpu_count()} cpus, torch threads {result.config.threads}",
+        "load_average_start_1_5_15": load[:3],
+        "load_average_end_1_5_15": load[3:],
+    }
+
+
+# ----------------------------------------------------------------------------- saved agents
+
+
+def save_agent(agent: Agent, config: ButtonsRoomsPPOConfig, path: str | os.PathLike) -> None:
+    """Writes the agent's weights (safetensors) with its config in the file's metadata."""
+    state = {k: v.contiguous() for k, v in agent.modules.state_dict().items()}
+    cfg = asdict(config)
+    save_file(state, str(path), metadata={"kind": "buttons_rooms_ppo", "config": json.dumps(cfg)})
+
+
+def load_agent(path: str | os.PathLike) -> tuple[Agent, ButtonsRoomsPPOConfig]:
+    """An agent written by :func:`save_agent` and its config."""
+    from safetensors import safe_open
+
+    with safe_open(str(path), "pt") as f:
+        meta = f.metadata() or {}
+    if meta.get("kind") != "buttons_rooms_ppo":
+        raise ValueError(f"{path}: not a buttons-and-rooms agent (kind {meta.get('kind')!r})")
+    raw = json.loads(meta["config"])
+    raw["conv"] = tuple(raw["conv"])
+    config = ButtonsRoomsPPOConfig(**raw)
+    agent = untrained_agent(config)
+    agent.modules.load_state_dict(load_file(str(path)))
+    return agent, config
+
+
+def untrained_agent(config: ButtonsRoomsPPOConfig) -> Agent:
+    """The policy a run starts from (same seed, same initialisation as :func:`train`)."""
+    torch.manual_seed(config.seed)
+    np.random.seed(config.seed % 2**32)
+    cache = EmbeddingCache()
+    env = make_env(config, 1, config.seed, config.shaping, cache)
+    agent = make_agent(env, config.hidden, config.conv)
+    env.close()
+    agent.cache = cache
+    return agent
+
+
+class TrainedPolicy:
+    """The trained actor as a PettingZoo callable (live agents' observations → actions).
+
+    Actions are sampled with its own seeded generator, so an episode is reproducible.
+    """
+
+    def __init__(self, agent: Agent, cache: EmbeddingCache, agents: list[str], seed: int):
+        self.agent, self.cache, self.agents = agent, cache, agents
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def __call__(self, obs: dict[str, Any]) -> dict[str, int]:
+        """Samples one action per agent in ``obs`` (all agents act in ``finished="act"``)."""
+        rows = [obs[a] for a in self.agents]
+        grid = torch.from_numpy(np.stack([r["grid"] for r in rows]))[None]
+        task = {k: np.stack([r["task"][k] for r in rows])[None] for k in rows[0]["task"]}
+        with torch.no_grad():
+            emb = torch.from_numpy(self.cache(task))
+            feats = self.agent.trunk(grid, emb)
+            logits = self.agent.policy_head(feats)
+            acts = torch.multinomial(logits.softmax(-1)[0], 1, generator=self.gen)[:, 0]
+        return {a: int(acts[j]) for j, a in enumerate(self.agents) if a in obs}

@@ -1,0 +1,98 @@
+"""Run logs through torchrl's loggers, and progress bars that third-party log lines leave intact.
+
+Every trainer's per-update row (a dict of numbers) goes to a ``torchrl.record.loggers`` logger:
+``csv`` (default: one ``<name>.csv`` of ``step,value`` lines per metric under
+``<output>/logs/<run>/scalars/``), ``tensorboard`` (needs the ``tensorboard`` package) or
+``none``. The run's config is logged as hyperparameters.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import sys
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+#: The ``--logger`` choices.
+LoggerKind = Literal["csv", "tensorboard", "none"]
+
+
+class RunLog:
+    """One run's logger.
+
+    Args:
+        kind: ``"csv"``, ``"tensorboard"`` or ``"none"``.
+        output: the run's output directory; logs go to ``output/logs/<name>``.
+        name: the run's name (its folder under ``logs``).
+    """
+
+    def __init__(self, kind: LoggerKind, output: str | Path, name: str) -> None:
+        self.kind = kind
+        self.dir = Path(output) / "logs"
+        self.name = name
+        if kind == "none":
+            self.logger = None
+        elif kind == "csv":
+            from torchrl.record.loggers.csv import CSVLogger
+
+            self.logger = CSVLogger(exp_name=name, log_dir=str(self.dir))
+        elif kind == "tensorboard":
+            try:
+                from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+                self.logger = TensorboardLogger(exp_name=name, log_dir=str(self.dir))
+            except ImportError as e:
+                raise ValueError(
+                    f"logger: 'tensorboard' needs the tensorboard package (pip install "
+                    f"tensorboard): {e}"
+                ) from None
+        else:
+            raise ValueError(f"logger: expected 'csv', 'tensorboard' or 'none', got {kind!r}")
+
+    @property
+    def path(self) -> Path | None:
+        """Where this run's logs are (None with ``kind="none"``)."""
+        return None if self.logger is None else self.dir / self.name
+
+    def log(self, row: Mapping[str, Any], step: int) -> None:
+        """Logs every finite number of ``row`` at ``step`` (frames so far)."""
+        if self.logger is None:
+            return
+        for key, value in row.items():
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                continue
+            if math.isfinite(value):
+                self.logger.log_scalar(key, float(value), step=int(step))
+
+    def hparams(self, config: Mapping[str, Any]) -> None:
+        """Logs the run's config."""
+        if self.logger is not None:
+            self.logger.log_hparams({k: str(v) for k, v in config.items()})
+
+
+@contextlib.contextmanager
+def progress(total: int, unit: str, disable: bool = False) -> Iterator[Any]:
+    """A tqdm bar on stderr; torchrl's INFO lines are held back and its warnings printed above it.
+
+    torchrl logs ``INFO`` lines (e.g. "Initialized LazyTensorStorage") through its own stream
+    handler, which would write into the middle of the bar; tqdm's ``logging_redirect_tqdm``
+    routes them through ``tqdm.write`` instead.
+    """
+    from tqdm import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    torchrl_log = logging.getLogger("torchrl")
+    level = torchrl_log.level
+    torchrl_log.setLevel(max(level, logging.WARNING))
+    try:
+        with logging_redirect_tqdm(loggers=[torchrl_log]):
+            bar = tqdm(total=total, unit=unit, unit_scale=True, disable=disable, file=sys.stderr)
+            try:
+                yield bar
+            finally:
+                bar.close()
+    finally:
+        torchrl_log.setLevel(level)

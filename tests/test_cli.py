@@ -1,0 +1,159 @@
+"""The ``rad-envs`` command: generated options, usage errors, config files, every trainer."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rad_envs import __version__
+from rad_envs.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Prepended to a subprocess's code: importing torch fails there.
+NO_TORCH = """import sys
+class _NoTorch:  # any `import torch` fails, as in an install without torch
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" or name.startswith("torch."):
+            raise ModuleNotFoundError(f"No module named {name!r}")
+sys.meta_path.insert(0, _NoTorch())
+"""
+
+
+def _usage_error(capsys, argv):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2, argv
+    return capsys.readouterr().err
+
+
+def test_version_and_help(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"rad-envs {__version__}"
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for command in ("demo", "train", "pretrain", "evaluate-encoder", "explain", "record"):
+        assert f"  {command} " in out
+    assert "unknown command" in _usage_error(capsys, ["nope"])
+
+
+def test_help_shows_every_field_with_its_default(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["explain", "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "--n-tokens" in out and "(default: 10)" in out and "-n INT" in out
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["explain", "--n-tokens", "0"], "--n-tokens: expected 1 to 64, got 0"),
+        (["explain", "--n-tokens", "-5"], "--n-tokens: expected 1 to 64, got -5"),
+        (["explain", "--n-tokens", str(10**8)], "--n-tokens: expected 1 to 64"),
+        (["explain", "--seed", "-1"], "--seed: expected 0 to"),
+        (["explain", "--seed", str(2**64)], "--seed: expected 0 to"),
+        (["explain", "-n", "0"], "--n: expected 1 to 1000"),
+        (["record", "--seed", "-1"], "--seed: expected 0 to"),
+        (["record", "--env-kwargs", "[1]"], "--env-kwargs: expected a JSON object"),
+        (["pretrain", "--steps", "-5"], "total_frames: must be a positive int, got -5"),
+        (["pretrain", "--lr", "0"], "lr: must be positive"),
+        (["evaluate-encoder", "--encoder", "missing.safetensors"], "neither a file nor"),
+        (["evaluate-encoder", "--pairs", "0"], "--pairs: expected 1 to"),
+        (["train", "--env", "RadBisim-v0"], "rad-envs pretrain"),
+        (["train", "--env", "rad/Rooms2-v0", "--layout", "4rooms_4agents"], "--layout"),
+        (["train", "--config", "missing.toml"], "--config: cannot read missing.toml"),
+    ],
+)
+def test_bad_values_are_usage_errors(capsys, argv, message):
+    err = _usage_error(capsys, argv)
+    assert message in err and "Traceback" not in err, err
+
+
+def test_type_errors_are_usage_errors(capsys):
+    err = _usage_error(capsys, ["explain", "--seed", "x"])
+    assert "--seed" in err and "Traceback" not in err
+
+
+def test_explain_runs_without_torch():
+    code = NO_TORCH + (
+        "from rad_envs.cli import main\nsys.exit(main(['explain', '-n', '2', '--seed', '5']))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    assert "DFA 1:" in out.stdout and "shortest accepted word" in out.stdout
+
+
+TINY_LETTER = ["--frames", "1024", "--num-envs", "8", "--steps-per-env", "64"]
+TINY_LETTER += ["--minibatch-size", "256", "--eval-every", "1024", "--eval-episodes", "8"]
+TINY_LETTER += ["--ood-episodes", "8", "--no-progress"]
+
+
+def test_train_letter_config_file_round_trip(tmp_path, capsys):
+    pytest.importorskip("torchrl")
+    first = tmp_path / "first"
+    assert main(["train", *TINY_LETTER, "--seed", "3", "--output", str(first)]) == 0
+    config = json.loads((first / "config.json").read_text())
+    assert config["env"] == "RadLetter-v0" and config["seed"] == 3
+    assert config["total_frames"] == 1024 and config["logger"] == "csv"
+    for name in ("policy.safetensors", "policy.json", "learning_curve.png"):
+        assert (first / name).stat().st_size > 0, name
+    assert (first / "logs" / "letter" / "scalars" / "success_rate.csv").exists()
+    # The resolved config reruns the same run; the command line overrides it.
+    again = tmp_path / "again"
+    assert main(["train", "--config", str(first / "config.json"), "--output", str(again)]) == 0
+    assert json.loads((again / "config.json").read_text()) == {**config, "output": str(again)}
+    a = (first / "logs/letter/scalars/success_rate.csv").read_text()
+    b = (again / "logs/letter/scalars/success_rate.csv").read_text()
+    assert a == b  # same seed, same run
+    toml = tmp_path / "run.toml"
+    toml.write_text('seed = 4\nlogger = "none"\n')
+    third = tmp_path / "third"
+    args = ["train", "--config", str(toml), *TINY_LETTER, "--output", str(third)]
+    assert main(args) == 0
+    resolved = json.loads((third / "config.json").read_text())
+    assert resolved["seed"] == 4 and resolved["logger"] == "none"
+    assert not (third / "logs").exists()
+    toml.write_text("sed = 4\n")
+    assert "unknown keys ['sed']" in _usage_error(capsys, ["train", "--config", str(toml)])
+
+
+def test_train_buttons_rooms_and_record_its_agent(tmp_path, capsys):
+    pytest.importorskip("torchrl")
+    pytest.importorskip("rerun")
+    out = tmp_path / "rooms"
+    args = ["train", "--env", "rad/Rooms2-v0", "--tasks", "reach", "--frames", "512"]
+    args += ["--num-envs", "8", "--steps-per-env", "32", "--max-episode-steps", "8"]
+    args += ["--hidden", "32", "--conv", "8", "8", "--eval-every", "512", "--eval-episodes", "4"]
+    assert main([*args, "--no-progress", "--output", str(out)]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["layout"] == "2rooms_2agents" and config["conv"] == [8, 8]
+    assert (out / "logs" / "2rooms_2agents" / "scalars" / "team_success.csv").exists()
+    rrd = tmp_path / "rooms.rrd"
+    argv = ["record", "--agent", str(out / "policy.safetensors"), "--episodes", "2"]
+    assert main([*argv, "--out", str(rrd)]) == 0
+    assert rrd.stat().st_size > 0 and "episode 1:" in capsys.readouterr().out
+
+
+def test_pretrain_logs_through_torchrl_and_keeps_the_bar_clean(tmp_path):
+    pytest.importorskip("torchrl")
+    out = tmp_path / "pre"
+    code = (
+        "import sys\nfrom rad_envs.cli import main\n"
+        f"sys.exit(main(['pretrain', '--steps', '1024', '--num-envs', '4', '--steps-per-env',"
+        f" '256', '--minibatches', '4', '--sampler', 'reach', '--max-size', '4', '--n-tokens', "
+        f"'4', '--output', {str(out)!r}]))\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=600
+    )
+    assert run.returncode == 0, run.stderr
+    # torchrl's INFO lines (its replay buffer's "Initialized ...") never reach the bar's stream
+    assert "[torchrl][INFO]" not in run.stderr, run.stderr
+    info = json.loads((out / "rad_encoder.json").read_text())
+    assert info["metadata"]["trained_by"].startswith("rad-envs pretrain --steps 1024")
+    steps = (out / "logs" / "pretrain" / "scalars" / "return_mean_last.csv").read_text().split()
+    assert [int(r.split(",")[0]) for r in steps] == [1024]
