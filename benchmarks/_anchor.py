@@ -21,7 +21,10 @@ def available() -> bool:
 def run(script: str, *args: str) -> str:
     """Runs ``benchmarks/anchor/<script>`` under the anchor venv; returns its stdout."""
     if not available():
-        sys.exit(f"the anchor venv is missing ({ANCHOR_PYTHON}): see anchor-stack.md")
+        sys.exit(
+            f"the anchor venv is missing ({ANCHOR_PYTHON}): "
+            "see benchmarks/README.md#the-jax-anchor-stack"
+        )
     out = subprocess.run(
         [ANCHOR_PYTHON, str(HERE / "anchor" / script), *args],
         check=True,

@@ -104,7 +104,7 @@ def bench_rust(sizes: list[int], seconds: float) -> dict[int, float]:
 
 def bench_jax(sizes: list[int], seconds: float) -> tuple[dict[int, float], str]:
     if not ANCHOR_PY.exists():
-        return {}, f"anchor venv missing ({ANCHOR_PY}); see /work/shared/notes/anchor-stack.md"
+        return {}, f"anchor venv missing ({ANCHOR_PY}); see benchmarks/README.md (JAX anchor)"
     script = ROOT / "benchmarks" / "anchor" / "bench_bisim.py"
     cmd = [str(ANCHOR_PY), str(script), "--seconds", str(seconds), "--sizes", *map(str, sizes)]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True)

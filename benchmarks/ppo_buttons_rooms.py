@@ -12,7 +12,7 @@ frames (one frame = one step of one world, all agents acting, as ACC-MARL counts
 with the untrained policy at frame 0 as the baseline, and the wall time and frames/s of the
 whole loop (collection, GAE, updates; evaluation excluded).
 
-Set-up, following ACC-MARL (env-specs §2.7) where a 2-core CPU allows:
+Set-up, following ACC-MARL (docs/semantics.md#acc-marl-training) where a 2-core CPU allows:
 
 - env: :class:`rad_envs.torchrl.ButtonsRoomsTorchEnv` with ACC-MARL's defaults (RAD tasks of 3–5
   states, stutter 0.9, a uniform number of agents given the trivial task), 200-step episodes,

@@ -546,7 +546,7 @@ def test_bad_constructor_arguments_raise_clear_errors():
 # --- random-policy statistics -------------------------------------------------------------
 
 # The JAX DFABisimEnv under a uniform random policy: (episodes, P(return), mean length).
-# env-specs.md §3.2's table (300 episodes), and larger runs of
+# docs/semantics.md#bisimulation-game's table (300 episodes), and larger runs of
 # `benchmarks/anchor/bench_bisim.py --episodes 4096 --sizes 256 [--binary --episodes 2048]`
 # (the first episodes of each of 256 envs, so that long episodes are not left out).
 JAX_RANDOM_POLICY = {

@@ -48,7 +48,7 @@ def size_distribution(sampler, n=4000):
     return {int(s): float(np.mean(sizes == s)) for s in np.unique(sizes)}, float(sizes.mean())
 
 
-# Reachable-state distributions measured from dfax (env-specs.md §4.1, 2000 samples each).
+# Reachable-state distributions measured from dfax (docs/semantics.md#sampler-distributions).
 DFAX = {
     "RADSampler()": (
         RADSampler(),

@@ -171,7 +171,7 @@ class RerunVectorRecorder(VectorWrapper):
     starts the next episode; in ``SAME_STEP`` the final step is read from ``infos["final_obs"]``
     / ``infos["final_info"]`` and the next episode starts in the same step; in ``DISABLED`` a
     ``reset`` whose ``reset_mask`` selects the env starts it. The other envs of the batch cost
-    nothing; the recorded one costs the figures in ``benchmarks/README.md`` (issue 5).
+    nothing; the recorded one costs the figures in ``benchmarks/README.md``.
 
     Args:
         env: The vector env (must be a rad_envs one, possibly wrapped).

@@ -9,11 +9,11 @@ reaches the policy in one of three ways (``LetterPPOConfig.encoder``), everythin
 - ``"scratch"``: the same GATv2 encoder, randomly initialised and trained end to end with PPO;
 - ``"finetune"``: the pretrained encoder, trained further end to end.
 
-The network follows LTL2Action / cDFA (env-specs §1.1): a 2×2 CNN 16-32-64 over the grid,
+The network follows LTL2Action / cDFA: a 2×2 CNN 16-32-64 over the grid,
 concatenated with the 32-d task embedding, an actor MLP 64-64-64 and a critic 64-64 (tanh). PPO
 is torchrl's ``Collector`` + ``GAE`` + ``ClipPPOLoss`` with the cDFA LetterWorld settings
-(env-specs §3.7: 16 envs × 128 steps, 4 epochs, minibatch 256, lr 3e-4, γ 0.94, λ 0.95, clip
-0.2, entropy 0.01). Tasks are RAD DFAs over 10 letters (the shipped encoder reads 10 tokens)
+(16 envs × 128 steps, 4 epochs, minibatch 256, lr 3e-4, γ 0.94, λ 0.95, clip
+0.2, entropy 0.01; both in ``docs/semantics.md#training-hyperparameters``). Tasks are RAD DFAs over 10 letters (the shipped encoder reads 10 tokens)
 with at most 10 states, the distribution the encoder was pretrained on.
 
 Evaluation runs the stochastic policy for one episode in each of ``eval_episodes`` envs on the

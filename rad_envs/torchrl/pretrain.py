@@ -111,7 +111,9 @@ def parse_distribution(
 
 @dataclass
 class PretrainConfig:
-    """Everything a pretraining run depends on; defaults are the JAX anchor's (env-specs §3.7).
+    """Everything a pretraining run depends on; defaults are the JAX anchor's.
+
+    The anchor's settings are listed in ``docs/semantics.md#training-hyperparameters``.
 
     ``value_coef`` weighs ``½·max(MSE, clipped MSE)`` as in the anchor's PureJaxRL loss
     (torchrl's ``l2`` critic loss has no ½, so ``critic_coeff = value_coef / 2``). Advantages

@@ -256,7 +256,7 @@ pub fn shortest_distinguishing_word(l: &Dfa, r: &Dfa) -> Result<Option<Vec<i64>>
 }
 
 /// A shortest word the DFA accepts (the empty word when the start accepts); `None` iff the
-/// language is empty. Fixes both bugs of dfax's `find_word` (env-specs §6.2 #1–2).
+/// language is empty. Fixes both bugs of dfax's `find_word` (`docs/semantics.md#shortest-words`).
 #[must_use]
 pub fn shortest_accepting_word(d: &Dfa) -> Option<Vec<i64>> {
     let one = Dfa::trivial(d.n_tokens(), false);

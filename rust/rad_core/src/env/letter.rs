@@ -10,7 +10,7 @@
 //!   masked `reset` is the primitive every front end builds on (torchrl's `"_reset"`,
 //!   Gymnasium's `reset_mask`).
 //!
-//! # The environment (LTL2Action `LetterEnv`, env-specs §1.1–1.2)
+//! # The environment (LTL2Action `LetterEnv`, `docs/semantics.md#letterworld`)
 //! - A `G × G` torus (`G` odd, default 7); moves wrap around, there are no walls.
 //! - `n_letters` letters (default 12, a–l), each on `repeats` cells (default 2). The agent starts
 //!   every episode at cell (0, 0), where no letter lies.
