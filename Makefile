@@ -38,15 +38,15 @@ build-inplace: venv ## Build the extension into rad_envs/ without installing (fo
 .PHONY: format
 format: venv ## Format Rust and Python code
 	cargo fmt --all
-	ruff format rad_envs tests benchmarks
-	ruff check --fix rad_envs tests benchmarks
+	ruff format rad_envs tests benchmarks docs
+	ruff check --fix rad_envs tests benchmarks docs
 
 .PHONY: lint
 lint: venv ## cargo fmt --check, clippy -D warnings, ruff
 	cargo fmt --all -- --check
 	PYO3_PYTHON=$(PY) cargo clippy -q --workspace --all-targets -- -D warnings
-	ruff check rad_envs tests benchmarks
-	ruff format --check rad_envs tests benchmarks
+	ruff check rad_envs tests benchmarks docs
+	ruff format --check rad_envs tests benchmarks docs
 
 .PHONY: test-rust
 test-rust: ## Rust unit, property and doc tests (no Python needed)
@@ -55,6 +55,11 @@ test-rust: ## Rust unit, property and doc tests (no Python needed)
 .PHONY: test-python
 test-python: build ## pytest over tests/ and the package doctests
 	$(PY) -m pytest -q tests --doctest-modules rad_envs --doctest-glob=README.md README.md
+
+# autodoc imports the package, so the docs need the built extension, as the Python tests do.
+.PHONY: docs
+docs: build ## Build the documentation into docs/_build/html (Sphinx; warnings are errors)
+	$(PY) -m sphinx -b html -W --keep-going -q docs docs/_build/html
 
 # cargo fuzz passes -Z flags to rustc: the nightly toolchain where one is installed, else the
 # stable compiler with RUSTC_BOOTSTRAP (no sanitizer is needed for this safe-Rust core).
@@ -87,7 +92,7 @@ fuzz-smoke: fuzz-tools ## A short run (FUZZ_SMOKE_S seconds) of every fuzz targe
 	done
 
 .PHONY: test
-test: venv lint test-rust test-python fuzz-smoke ## Set up and run every check CI runs
+test: venv lint test-rust test-python docs fuzz-smoke ## Set up and run every check CI runs
 
 .PHONY: demo
 demo: build ## Set up and run the main job on its defaults
