@@ -1,0 +1,28 @@
+"""The Python examples of the docs pages run against the code they document.
+
+Every ```python block of a page runs, in order, in one namespace per page (later blocks use
+earlier ones' names), except a block right after a ``<!-- not run: why -->`` comment.
+"""
+
+import re
+from pathlib import Path
+
+import pytest
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+BLOCK = re.compile(r"(<!-- not run:[^>]*-->\s*)?```python\n(.*?)```", re.S)
+PAGES = sorted(p.name for p in DOCS.glob("*.md") if "```python" in p.read_text())
+
+
+def test_pages_with_examples_are_found():
+    assert {"index.md", "letterworld.md", "bisim.md"} <= set(PAGES)
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_examples_run(page, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # anything an example writes lands here
+    blocks = [code for skip, code in BLOCK.findall((DOCS / page).read_text()) if not skip]
+    assert blocks, f"{page}: every example is marked not run"
+    namespace: dict = {}
+    for code in blocks:
+        exec(compile(code, f"docs/{page}", "exec"), namespace)
