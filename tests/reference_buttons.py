@@ -1,10 +1,11 @@
 """A slow, obviously-correct pure-Python buttons-and-rooms, for alignment tests only.
 
 It transcribes dfa-gym's ``TokenEnv.parse`` / ``step_env`` / ``get_obs`` / ``label_f`` and
-``DFAWrapper.step_env`` (``docs/semantics.md#buttons-and-rooms``) literally, with positions as ``(row, col)`` tuples, token
-and button repeats padded with ``(-1, -1)`` as dfa-gym pads them, and the egocentric shift done
-by modular arithmetic on every entry, plus the documented rad_envs choices (finished agents,
-shaping after finishing, phantom padding off by default). Tasks are ``rad_envs.DFA`` objects
+``DFAWrapper.step_env`` (docs/semantics.md#buttons-and-rooms) literally, with positions as
+``(row, col)`` tuples, token and button repeats padded with ``(-1, -1)`` as dfa-gym pads them,
+and the egocentric shift done by modular arithmetic on every entry, plus the documented
+rad_envs choices (finished agents, shaping after finishing, phantom padding off by default).
+Tasks are ``rad_envs.DFA`` objects
 progressed with ``DFA.advance`` (the DFA engine has its own tests).
 """
 

@@ -26,7 +26,8 @@ def step(env: ButtonsRoomsEngine, actions, mode: str = "disabled"):
     return env.observation(out), out["reward"], out["terminated"], out["truncated"], out
 
 
-# docs/semantics.md#layouts: grid, agents, n_tokens, token repeat, buttons, button repeat, walls, channels.
+# docs/semantics.md#layouts: grid, agents, n_tokens, token repeat, buttons, button repeat, walls,
+# channels.
 ACC_MARL = {
     "2buttons_2agents": ((9, 9), [(2, 0), (6, 0)], 10, 2, 2, 6, 27, 20),
     "2rooms_2agents": ((9, 9), [(4, 3), (4, 5)], 10, 1, 1, 3, 39, 17),
@@ -207,7 +208,7 @@ def test_step_by_step_alignment_with_the_reference(layout, options, seed):
     assert ended >= n  # every copy saw at least one episode end (30-step limit)
 
 
-# -- micro-behaviours of the original (docs/semantics.md#micro-behaviours) ---------------------------------------
+# -- micro-behaviours of the original (docs/semantics.md#micro-behaviours) -----------------------
 
 
 def _micro(text: str, n_tokens: int = 2) -> ButtonsRoomsEngine:

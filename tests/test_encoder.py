@@ -53,7 +53,8 @@ def _mixed_batch(n_each=6, seed=0):
 def test_parameter_shapes_and_counts_match_the_jax_encoder():
     enc = RadEncoder()
     shapes = {k: tuple(v.shape) for k, v in enc.state_dict().items()}
-    # torch Linear stores [out, in]: the transposes of the JAX kernels (docs/semantics.md#encoder-architecture)
+    # torch Linear stores [out, in]: the transposes of the JAX kernels
+    # (docs/semantics.md#encoder-architecture)
     assert shapes == {
         "linear_h.weight": (64, 4),
         "linear_e.weight": (64, 18),

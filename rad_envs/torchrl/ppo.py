@@ -13,8 +13,9 @@ The network follows LTL2Action / cDFA: a 2×2 CNN 16-32-64 over the grid,
 concatenated with the 32-d task embedding, an actor MLP 64-64-64 and a critic 64-64 (tanh). PPO
 is torchrl's ``Collector`` + ``GAE`` + ``ClipPPOLoss`` with the cDFA LetterWorld settings
 (16 envs × 128 steps, 4 epochs, minibatch 256, lr 3e-4, γ 0.94, λ 0.95, clip
-0.2, entropy 0.01; both in ``docs/semantics.md#training-hyperparameters``). Tasks are RAD DFAs over 10 letters (the shipped encoder reads 10 tokens)
-with at most 10 states, the distribution the encoder was pretrained on.
+0.2, entropy 0.01; both in ``docs/semantics.md#training-hyperparameters``). Tasks are RAD DFAs
+over 10 letters (the shipped encoder reads 10 tokens) with at most 10 states, the distribution
+the encoder was pretrained on.
 
 Evaluation runs the stochastic policy for one episode in each of ``eval_episodes`` envs on the
 training map with tasks from streams the training envs never use; success means the task DFA
