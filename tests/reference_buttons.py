@@ -5,8 +5,8 @@ It transcribes dfa-gym's ``TokenEnv.parse`` / ``step_env`` / ``get_obs`` / ``lab
 ``(row, col)`` tuples, token and button repeats padded with ``(-1, -1)`` as dfa-gym pads them,
 and the egocentric shift done by modular arithmetic on every entry, plus the documented
 rad_envs choices (finished agents, shaping after finishing, phantom padding off by default).
-Tasks are ``rad_envs.DFA`` objects
-progressed with ``DFA.advance`` (the DFA engine has its own tests).
+Tasks are ``rad_envs.DFA`` objects progressed with ``DFA.advance`` (the DFA engine has its own
+tests).
 """
 
 from __future__ import annotations
