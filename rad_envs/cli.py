@@ -603,5 +603,16 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(2) from None
 
 
+__all__ = [
+    "EvaluateEncoder",
+    "Explain",
+    "Record",
+    "RunOptions",
+    "UsageError",
+    "main",
+    "parse_command",
+]
+
+
 if __name__ == "__main__":
     sys.exit(main())

@@ -581,3 +581,18 @@ class TrainedPolicy:
             logits = self.agent.policy_head(feats)
             acts = torch.multinomial(logits.softmax(-1)[0], 1, generator=self.gen)[:, 0]
         return {a: int(acts[j]) for j, a in enumerate(self.agents) if a in obs}
+
+
+__all__ = [
+    "Agent",
+    "ButtonsRoomsPPOConfig",
+    "Result",
+    "TrainedPolicy",
+    "evaluate",
+    "load_agent",
+    "make_agent",
+    "make_env",
+    "save_agent",
+    "train",
+    "untrained_agent",
+]

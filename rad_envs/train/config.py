@@ -86,3 +86,6 @@ class PPOConfig:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
         if self.seed < 0:
             raise ValueError(f"seed: must be >= 0, got {self.seed}")
+
+
+__all__ = ["Frames", "PPOConfig"]

@@ -96,3 +96,6 @@ def progress(total: int, unit: str, disable: bool = False) -> Iterator[Any]:
                 bar.close()
     finally:
         torchrl_log.setLevel(level)
+
+
+__all__ = ["LoggerKind", "RunLog", "progress"]

@@ -110,7 +110,9 @@ def parse_distribution(
 
 @dataclass
 class PretrainConfig(PPOConfig):
-    """Everything a pretraining run depends on; defaults are the JAX anchor's (env-specs §3.7).
+    """Everything a pretraining run depends on; defaults are the JAX anchor's.
+
+    The anchor's settings are listed in ``docs/semantics.md#training-hyperparameters``.
 
     ``value_coef`` weighs ``½·max(MSE, clipped MSE)`` as in the anchor's PureJaxRL loss
     (torchrl's ``l2`` critic loss has no ½, so ``critic_coeff = value_coef / 2``). Advantages
@@ -141,7 +143,7 @@ class PretrainConfig(PPOConfig):
     binary_reward: bool = False
     """Reward 1/0 (instead of the ternary +1/0/-1) when a game ends."""
     sampler: str = "rad"
-    """Training distribution: comma-separated name[:lo-hi][*weight] components."""
+    """Training distribution: comma-separated ``name[:lo-hi][*weight]`` components."""
     n_tokens: int = 10
     """Alphabet of the tasks (and of the encoder)."""
     min_size: int | None = None
