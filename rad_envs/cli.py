@@ -535,7 +535,7 @@ def _agent_policy(path: Path, env: str) -> tuple[Any, Any, dict[str, Any], int, 
         agent, config = letter.load_agent(path)
     except (OSError, ValueError, KeyError) as e:
         raise UsageError(f"--agent: cannot load {path}: {e}") from None
-    policy = letter.observation_policy(agent)
+    policy = letter.observation_policy(agent, config=config)
     return "RadLetter-v0", policy, letter.gym_env_kwargs(config), config.seed, mode
 
 

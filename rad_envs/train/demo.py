@@ -100,7 +100,7 @@ def _record(
     with set_exploration_type(ExplorationType.RANDOM):
         summaries = record(
             "RadLetter-v0",
-            letter.observation_policy(agent),
+            letter.observation_policy(agent, config=config),
             episodes,
             path,
             seed=config.seed,

@@ -60,7 +60,7 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from rad_envs import samplers as _samplers
 from rad_envs.batch import DFABatch
-from rad_envs.embedding import EmbeddingCache
+from rad_envs.embedding import SHIPPED, EmbeddingCache, Encoder
 from rad_envs.torchrl.embedding import RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder, task_arrays
 from rad_envs.torchrl.letter import LetterTorchEnv
@@ -89,6 +89,8 @@ class LetterPPOConfig(PPOConfig):
     """How the task is seen: frozen (the shipped RAD embedding), finetune, scratch."""
     minibatch_size: int = 256
     """Env steps per minibatch."""
+    pretrained: str = "rad-12"
+    """The shipped encoder of the frozen and finetune modes (rad-12, the default; rad-paper)."""
     n_letters: int = 10
     """Letters of the world (the tasks' alphabet)."""
     grid_size: int = 7
@@ -128,6 +130,10 @@ class LetterPPOConfig(PPOConfig):
         super().validate()
         if self.encoder not in ENCODER_MODES:
             raise ValueError(f"encoder: expected one of {ENCODER_MODES}, got {self.encoder!r}")
+        if self.pretrained not in SHIPPED:
+            raise ValueError(
+                f"pretrained: expected one of {sorted(SHIPPED)}, got {self.pretrained!r}"
+            )
         for name in ("minibatch_size", "eval_every", "eval_episodes", "collectors"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
@@ -299,7 +305,7 @@ def make_agent(
     """
     if encoder is None and config.encoder != "frozen":
         if config.encoder == "finetune":
-            encoder = RadEncoder.pretrained(n_tokens=config.n_letters)
+            encoder = RadEncoder.pretrained(config.pretrained, n_tokens=config.n_letters)
         else:
             encoder = RadEncoder(config.n_letters)
     if encoder is not None:
@@ -367,16 +373,24 @@ class _EmbedTask(TensorDictModuleBase):
         return tensordict
 
 
-def observation_policy(agent: LetterAgent, cache: EmbeddingCache | None = None):
+def observation_policy(
+    agent: LetterAgent,
+    cache: EmbeddingCache | None = None,
+    config: LetterPPOConfig | None = None,
+):
     """The actor as a module reading raw observations (``"grid"``, ``"task"``).
 
-    In frozen mode it embeds the task first (``cache``: default a new one for the shipped
-    encoder); use it where no :class:`RadEmbedding` transform sits in front, e.g. with
-    :func:`rad_envs.rerun.record`.
+    In frozen mode it embeds the task first (``cache``: default a new one for the run's
+    shipped encoder, ``config.pretrained`` over ``config.n_letters`` letters; without
+    ``config``, the defaults); use it where no :class:`RadEmbedding` transform sits in front,
+    e.g. with :func:`rad_envs.rerun.record`.
     """
     if agent.trunk.encoder is not None:
         return agent.actor
-    embed = _EmbedTask(cache if cache is not None else EmbeddingCache())
+    if cache is None:
+        c = config if config is not None else LetterPPOConfig()
+        cache = EmbeddingCache(Encoder.pretrained(c.pretrained, n_tokens=c.n_letters))
+    embed = _EmbedTask(cache)
     return TensorDictSequential(embed, agent.actor)
 
 
@@ -610,7 +624,9 @@ def train(
     channels = probe.observation_spec["grid"].shape[-3]
     probe.close()
     agent = make_agent(config, channels)
-    cache = EmbeddingCache(n_tokens=config.n_letters) if config.encoder == "frozen" else None
+    cache = None
+    if config.encoder == "frozen":
+        cache = EmbeddingCache(Encoder.pretrained(config.pretrained, n_tokens=config.n_letters))
     loss = ClipPPOLoss(
         agent.actor,
         agent.critic,
