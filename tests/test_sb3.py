@@ -160,14 +160,19 @@ def test_vec_env_attributes_methods_and_render():
 def test_vec_env_bad_input():
     with pytest.raises(ValueError, match="obs"):
         RadVecEnv("RadLetter-v0", obs="nested")
-    with pytest.raises(ValueError, match="SAME_STEP"):
-        RadVecEnv(gym.make_vec("RadLetter-v0", num_envs=2))
+    with pytest.raises(TypeError, match="native vector env"):
+        RadVecEnv(gym.make_vec("RadLetter-v0", num_envs=2, vectorization_mode="sync"))
     same_step = gym.make_vec("RadLetter-v0", num_envs=2, autoreset_mode=AutoresetMode.SAME_STEP)
     with pytest.raises(TypeError, match="kwargs"):
         RadVecEnv(same_step, grid_size=5)
     with pytest.raises(TypeError, match="env"):
         RadVecEnv(gym.make("RadLetter-v0"))
     venv = RadVecEnv(same_step)
+    venv.reset()
+    with pytest.raises(ValueError, match="one per env"):
+        venv.step(np.zeros(3, np.int64))
+    with pytest.raises(ValueError, match="action"):
+        venv.step(np.array([0, 4]))
     with pytest.raises(RuntimeError, match="step_async"):
         venv.step_wait()
     venv.set_options({"foo": 1})

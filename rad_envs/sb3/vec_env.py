@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
+from rad_envs.engines import Engine
 from rad_envs.sb3.observation import FlatLayout, default_cache
 
 _OBS_MODES = ("flat", "embedding")
@@ -22,9 +23,10 @@ _OBS_MODES = ("flat", "embedding")
 class RadVecEnv(VecEnv):
     """A Stable-Baselines3 ``VecEnv`` over ``gym.make_vec(env_id, num_envs=N)``.
 
-    The native vector env runs in Gymnasium's ``SAME_STEP`` autoreset mode, which is SB3's
-    contract: the Rust core resets an env inside the step that ended its episode and writes
-    the final observation beside the new one, so no second call is needed.
+    Each step is one call of the vector env's engine in same-step autoreset mode, which is
+    SB3's contract: the Rust core resets an env inside the step that ended its episode and
+    writes the final observation beside the new one, so no second call is needed, and no
+    Python runs per env except for the ``infos`` of the envs whose episode ended.
 
     - ``reset()`` returns the observations only; seeds come from :meth:`seed` (SB3's
       ``seed + i`` for env ``i``), used at the next reset only. Env ``i`` seeded ``s`` replays
@@ -45,7 +47,8 @@ class RadVecEnv(VecEnv):
 
     Args:
         env: A registered id with a native vector env (``"RadLetter-v0"``, ``"RadBisim-v0"``,
-            ``"RadToken-v0"``), or a Gymnasium ``VectorEnv`` built in ``SAME_STEP`` mode.
+            ``"RadToken-v0"``), or such a vector env already built (``gym.make_vec(id)``; it
+            is stepped in same-step mode whatever its ``autoreset_mode``).
         num_envs: Number of envs (with an id).
         obs: ``"flat"`` or ``"embedding"`` (needs the ``torchrl`` extra).
         cache: The ``EmbeddingCache`` for ``obs="embedding"`` (default: the shipped encoder for
@@ -53,7 +56,9 @@ class RadVecEnv(VecEnv):
         **kwargs: Options of the env (``max_episode_steps``, ``render_mode``, ``grid_size``, …).
 
     Raises:
-        ValueError: For an unknown ``obs`` or a vector env not in ``SAME_STEP`` mode.
+        ValueError: For an unknown ``obs``.
+        TypeError: For an env that is not a rad_envs native vector env, or options given
+            with a built one.
 
     Examples:
         >>> venv = RadVecEnv("RadLetter-v0", num_envs=4)
@@ -89,12 +94,17 @@ class RadVecEnv(VecEnv):
             raise TypeError(f"env: expected an env id or a gymnasium VectorEnv, got {type(env)}")
         elif kwargs:
             raise TypeError(f"kwargs: options {sorted(kwargs)} need an env id, not a vector env")
-        mode = getattr(env, "autoreset_mode", env.metadata.get("autoreset_mode"))
-        if mode != AutoresetMode.SAME_STEP:
-            raise ValueError(
-                f"env: expected a vector env in autoreset mode SAME_STEP (SB3's), got {mode}"
-            )
+        engine = getattr(env, "engine", None)
+        if not isinstance(engine, Engine):
+            raise TypeError(f"env: expected a rad_envs native vector env, got {type(env).__name__}")
         self.vector_env = env
+        self._engine = engine
+        self._final_keys = [k for k, (*_, group) in engine.layout().items() if group == "final"]
+        # Actions as the engine takes them: one per agent for the one-agent token world.
+        self._action_shape = (
+            env.num_envs,
+            *((engine.n_agents,) if hasattr(engine, "n_agents") else ()),
+        )
         if obs == "embedding" and cache is None:
             cache = default_cache(env.single_observation_space)
         self.layout = FlatLayout(
@@ -130,46 +140,50 @@ class RadVecEnv(VecEnv):
         self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
-        """Steps every env; returns ``(obs, rewards, dones, infos)`` (see the class docs)."""
+        """Steps every env; returns ``(obs, rewards, dones, infos)`` (see the class docs).
+
+        Raises:
+            RuntimeError: Without a :meth:`step_async` first.
+            ValueError: For not one action per env, or invalid actions (the envs unchanged).
+        """
         if self._actions is None:
             raise RuntimeError("step_wait: call step_async(actions) first")
-        actions, self._actions = self._actions, None
-        obs, reward, terminated, truncated, info = self.vector_env.step(actions)
+        actions, self._actions = np.asarray(self._actions), None
+        n = self.num_envs
+        if actions.size != n:
+            raise ValueError(f"actions: expected one per env ({n}), got shape {actions.shape}")
+        # The engine's own same-step autoreset: one Rust call writes the new episodes'
+        # observations and, beside them, the final ones (fresh arrays, so SB3 may keep them).
+        out = self._engine.step(actions.reshape(self._action_shape), "same_step")
+        terminated, truncated = out["terminated"].reshape(n), out["truncated"].reshape(n)
         dones = terminated | truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        infos: list[dict[str, Any]] = [{} for _ in range(n)]
         ended = np.flatnonzero(dones)
         if ended.size:
-            self._end_episodes(infos, ended, info, terminated, truncated)
-        return (
-            self.layout.flatten(obs, (self.num_envs,)),
-            reward.astype(np.float32, copy=False),
-            dones,
-            infos,
-        )
+            self._end_episodes(infos, ended, out, terminated, truncated)
+        obs = self.layout.flatten(self._engine.observation(out), (n,))
+        return obs, out["reward"].reshape(n).astype(np.float32, copy=False), dones, infos
 
     def _end_episodes(
         self,
         infos: list[dict[str, Any]],
         ended: np.ndarray,
-        info: dict[str, Any],
+        out: dict[str, np.ndarray],
         terminated: np.ndarray,
         truncated: np.ndarray,
     ) -> None:
         """Puts the SB3 keys on the rows of the envs whose episode ended."""
-        final_obs = info["final_obs"]
-        # The final rows in one batch: one embedding lookup for all of them.
-        batch = _stack([final_obs[i] for i in ended])
-        terminal = self.layout.flatten(batch, (ended.size,))
-        time_limit = truncated & ~terminated
-        success = info.get("final_info", {}).get("success")
+        # The ended rows of the final observations, gathered: one embedding lookup for all.
+        final = {k: out[k].take(ended, 0) for k in self._final_keys}
+        terminal = self.layout.flatten(self._engine.observation(final, "final_"), (ended.size,))
+        time_limit = (truncated & ~terminated)[ended].tolist()
+        success = out["success"].reshape(self.num_envs)[ended].tolist()
         for j, i in enumerate(ended.tolist()):
-            row = {
+            infos[i] = {
                 "terminal_observation": {k: v[j] for k, v in terminal.items()},
-                "TimeLimit.truncated": bool(time_limit[i]),
+                "TimeLimit.truncated": time_limit[j],
+                "is_success": success[j],
             }
-            if success is not None:
-                row["is_success"] = bool(success[i])
-            infos[i] = row
 
     def close(self) -> None:
         """Closes the native vector env."""
@@ -216,11 +230,3 @@ class RadVecEnv(VecEnv):
 
     def __repr__(self) -> str:
         return f"RadVecEnv({self.vector_env!r}, num_envs={self.num_envs})"
-
-
-def _stack(rows: list[Any]) -> Any:
-    """Rows of nested dicts of arrays stacked into one nested dict of batches."""
-    first = rows[0]
-    if isinstance(first, dict):
-        return {k: _stack([r[k] for r in rows]) for k in first}
-    return np.stack(rows)
