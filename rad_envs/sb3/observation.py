@@ -30,9 +30,11 @@ TASK_KEYS = frozenset({"transitions", "accepting", "n_states"})
 
 
 def embedding_module() -> Any:
-    """The module with ``EmbeddingCache`` and ``RadEmbeddingWrapper`` (needs torch).
+    """The module with ``EmbeddingCache`` (needs torch here).
 
-    The one place this package imports the embedding from, so that it can move.
+    The one place this package imports the embedding from, so that it can move. Only
+    ``EmbeddingCache(n_tokens=K)`` and its ``n_tokens``, ``dim``, ``bound`` and ``__call__``
+    (task arrays to ``float32 [*lead, dim]``, numpy or CPU torch) are used.
     """
     from rad_envs.torchrl import embedding
 
@@ -107,7 +109,8 @@ class FlatLayout:
             for key in path:
                 value = value[key]
             if is_task:
-                flat[name] = self.cache(value).numpy().reshape(*lead, -1)
+                # np.asarray: the cache may give a CPU torch tensor or a numpy array.
+                flat[name] = np.asarray(self.cache(value)).reshape(*lead, -1)
             else:
                 flat[name] = np.asarray(value).reshape(*lead, -1)
         return flat
