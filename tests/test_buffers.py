@@ -34,10 +34,10 @@ def test_sample_into_refuses_fortran_buffers():
     b = DFABatch.empty(3, 10, 10)
     t = np.asfortranarray(b.transitions)
     with pytest.raises(ValueError, match="transitions: must be C-contiguous"):
-        s._core.sample_into(0, t, b.accepting, b.n_states)
+        s.native.sample_into(0, t, b.accepting, b.n_states)
     acc = np.asfortranarray(b.accepting)
     with pytest.raises(ValueError, match="accepting: must be C-contiguous"):
-        s._core.sample_into(0, b.transitions, acc, b.n_states)
+        s.native.sample_into(0, b.transitions, acc, b.n_states)
 
 
 def test_strided_byteswapped_misaligned_and_readonly_buffers():
