@@ -762,13 +762,14 @@ def plot_curves(
 ) -> None:
     """Success rate and discounted return against frames, one line per label.
 
-    ``runs`` maps a label to the curves of its seeds; the band is the mean ± 1.96 standard
-    errors over seeds (none for one seed).
+    ``runs`` maps a label to the curves of its seeds; the band is the 95% t-interval of the mean
+    over seeds (``scipy.stats``; none for one seed).
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from scipy import stats
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for label, curves in runs.items():
@@ -781,8 +782,8 @@ def plot_curves(
             seeds = f"{len(curves)} seed" + ("s" if len(curves) > 1 else "")
             (line,) = ax.plot(x, mean, label=f"{label} ({seeds})")
             if len(curves) > 1:
-                half = 1.96 * y.std(0, ddof=1) / math.sqrt(len(curves))
-                ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+                lo, hi = stats.t.interval(0.95, len(curves) - 1, mean, stats.sem(y, axis=0))
+                ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
     for ax, name in zip(axes, ("success rate", "discounted return"), strict=True):
         ax.set_xlabel("frames")
         ax.set_ylabel(name)
