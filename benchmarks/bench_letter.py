@@ -8,7 +8,7 @@ Run from the repository root (``make build-inplace`` first):
 What it measures, per ``num_envs`` (random actions drawn beforehand; full observations, NEXT_STEP
 autoreset everywhere; warm-up and JAX compilation excluded):
 
-- **Rust batch call**: ``_core.LetterVec.bench``, the core's ``step`` looped in Rust into one
+- **Rust batch call**: ``env.engine.bench``, the core's ``step`` looped in Rust into one
   set of buffers (no Python per step).
 - **Python vector API**: ``gymnasium.make_vec("RadLetter-v0", num_envs=N).step(actions)``,
   fresh arrays and the Gymnasium info dict every step.
