@@ -414,7 +414,7 @@ def parse_command(
     parsed = tyro.cli(combined, args=argv, prog=prog, config=(tyro.conf.OmitArgPrefixes,))
     try:
         parsed.trainer.validate()
-    except ValueError as e:
+    except (ValueError, TypeError) as e:  # TypeError: a config file's value of the wrong type
         raise UsageError(str(e)) from None
     return parsed.run, parsed.trainer
 
@@ -432,7 +432,10 @@ def _apply(opts: Any, values: dict[str, Any], path: str, config: Any) -> tuple:
         raise UsageError(f"--config: {path} has unknown keys {unknown}")
     for k, v in values.items():
         if isinstance(v, list):
-            values[k] = tuple(v)  # JSON/TOML arrays are the tuple fields (conv, classes)
+            values[k] = v = tuple(v)  # JSON/TOML arrays are the tuple fields (conv, classes)
+        default = getattr(opts if k in names else config, k)
+        if not _same_kind(v, default):
+            raise UsageError(f"--config: {path}: {k}: expected a value like {default!r}, got {v!r}")
     opt_values = {k: v for k, v in values.items() if k in names}
     if "output" in opt_values:
         opt_values["output"] = Path(opt_values["output"])
@@ -443,6 +446,19 @@ def _apply(opts: Any, values: dict[str, Any], path: str, config: Any) -> tuple:
         )
     except TypeError as e:
         raise UsageError(f"--config: {path}: {e}") from None
+
+
+def _same_kind(value: Any, default: Any) -> bool:
+    """Whether a config file's ``value`` can stand for a field whose default is ``default``."""
+    if default is None or value is None:
+        return True  # optional fields: any value is checked by the config's validate()
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(value, bool) and isinstance(default, bool)
+    if isinstance(default, float):
+        return isinstance(value, int | float)
+    if isinstance(default, Path):
+        return isinstance(value, str)
+    return isinstance(value, type(default))
 
 
 def _read_config_file(path: str) -> dict[str, Any]:

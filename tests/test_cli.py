@@ -157,3 +157,16 @@ def test_pretrain_logs_through_torchrl_and_keeps_the_bar_clean(tmp_path):
     assert info["metadata"]["trained_by"].startswith("rad-envs pretrain --steps 1024")
     steps = (out / "logs" / "pretrain" / "scalars" / "return_mean_last.csv").read_text().split()
     assert [int(r.split(",")[0]) for r in steps] == [1024]
+
+
+def test_config_file_values_of_the_wrong_kind_are_usage_errors(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('seed = "abc"\n')
+    err = _usage_error(capsys, ["pretrain", "--config", str(bad)])
+    assert "seed: expected a value like 0, got 'abc'" in err
+    bad.write_text("progress = 1\n")
+    assert "progress: expected a value like True" in _usage_error(
+        capsys, ["pretrain", "--config", str(bad)]
+    )
+    bad.write_text("[table\n")
+    assert "is not valid toml" in _usage_error(capsys, ["pretrain", "--config", str(bad)])
