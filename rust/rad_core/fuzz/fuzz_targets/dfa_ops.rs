@@ -8,44 +8,32 @@ use libfuzzer_sys::fuzz_target;
 use rad_core::dfa::minimize::{never, Algorithm};
 use rad_core::dfa::ops::{self, BoolOp};
 use rad_core::dfa::Dfa;
+use rad_core_fuzz::Bytes;
 
-/// Reads bytes one at a time, then zeros.
-struct Bytes<'a>(&'a [u8]);
-
-impl Bytes<'_> {
-    fn next(&mut self) -> u8 {
-        let (b, rest) = self.0.split_first().map_or((0, &[][..]), |(b, r)| (*b, r));
-        self.0 = rest;
-        b
-    }
-
-    /// A DFA over `k` tokens of at most `max_n` states, targets mostly near the state (long
-    /// chains), sometimes anywhere.
-    fn dfa(&mut self, k: usize, max_n: usize) -> Dfa {
-        let n = 1 + usize::from(self.next()) % max_n;
-        let mut t = Vec::with_capacity(n * k);
-        for q in 0..n {
-            for _ in 0..k {
-                let b = self.next();
-                let target = if b & 0x80 == 0 {
-                    (q + usize::from(b & 3)) % n // next few states: chains and loops
-                } else {
-                    usize::from(b & 0x7f) % n
-                };
-                t.push(target as u32);
-            }
+/// A DFA over `k` tokens of at most `max_n` states, targets mostly near the state (long
+/// chains), sometimes anywhere.
+fn dfa(b: &mut Bytes<'_>, k: usize, max_n: usize) -> Dfa {
+    let n = 1 + usize::from(b.next()) % max_n;
+    let mut t = Vec::with_capacity(n * k);
+    for q in 0..n {
+        for _ in 0..k {
+            let x = b.next();
+            let target = if x & 0x80 == 0 {
+                (q + usize::from(x & 3)) % n // next few states: chains and loops
+            } else {
+                usize::from(x & 0x7f) % n
+            };
+            t.push(target as u32);
         }
-        let acc = (0..n).map(|_| self.next() & 1 == 1).collect();
-        let start = usize::from(self.next()) % n;
-        Dfa::new(k, t, acc, start).expect("a valid table")
     }
+    let acc = (0..n).map(|_| b.next() & 1 == 1).collect();
+    let start = usize::from(b.next()) % n;
+    Dfa::new(k, t, acc, start).expect("a valid table")
+}
 
-    fn word(&mut self, k: usize) -> Vec<i64> {
-        let len = usize::from(self.next()) % 12;
-        (0..len)
-            .map(|_| i64::from(self.next()) % k as i64)
-            .collect()
-    }
+fn word(b: &mut Bytes<'_>, k: usize) -> Vec<i64> {
+    let len = usize::from(b.next()) % 12;
+    (0..len).map(|_| i64::from(b.next()) % k as i64).collect()
 }
 
 /// `d` with its states renumbered by `perm` (from the bytes): a bisimilar copy.
@@ -69,11 +57,14 @@ fn shuffled(d: &Dfa, b: &mut Bytes<'_>) -> Dfa {
 fuzz_target!(|data: &[u8]| {
     let mut b = Bytes(data);
     let k = 1 + usize::from(b.next()) % 3;
-    // `l` may pass the size where minimisation switches refinement (64 reachable states);
-    // products and pair searches use the small `r`.
-    let (l, r) = (b.dfa(k, 80), b.dfa(k, 10));
+    // Sizes are bounded so that an execution takes well under a millisecond (Moore's
+    // refinement needs up to `n` rounds on a chain): both refinements run explicitly on `l`,
+    // and the products (up to 16 × 5 states) pass the size where `minimize` switches from
+    // Moore's to Valmari-Lehtinen's (64 reachable states).
+    let (l, r) = (dfa(&mut b, k, 16), dfa(&mut b, k, 5));
     let l2 = shuffled(&l, &mut b);
-    let words: Vec<Vec<i64>> = (0..6).map(|_| b.word(k)).collect();
+    let words: Vec<Vec<i64>> = (0..4).map(|_| word(&mut b, k)).collect();
+    let checked = usize::from(b.next()) % 4;
 
     let ml = l.minimize();
     let mr = r.minimize();
@@ -108,9 +99,8 @@ fuzz_target!(|data: &[u8]| {
         .iter()
         .map(|&op| ops::product(&ml, &r, op, 1 << 16).unwrap())
         .collect();
-    for p in &products {
-        assert!(p.is_canonical());
-    }
+    // One product's canonical form per execution (each check minimises it again).
+    assert!(products[checked].is_canonical());
     let not_l = ops::complement(&l);
     for w in &words {
         let (a, c) = (l.accepts(w).unwrap(), r.accepts(w).unwrap());

@@ -508,6 +508,32 @@ impl Sampler {
         }))
     }
 
+    /// Checks a sampler that may have been built field by field (the enum's variants are
+    /// public): every generator's parameters, and lists that are non-empty over one alphabet.
+    /// An env validates its sampler with this before drawing from it.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] from [`Generator::validate`], or naming `dfas` for a bad list.
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            Sampler::Generated(g) => g.validate(),
+            Sampler::List(l) => {
+                let k = l
+                    .first()
+                    .ok_or_else(|| Error::invalid("dfas", "the list is empty"))?
+                    .n_tokens();
+                match l.iter().position(|d| d.n_tokens() != k) {
+                    None => Ok(()),
+                    Some(i) => Err(Error::invalid(
+                        "dfas",
+                        format!("DFA {i} has {} tokens, DFA 0 has {k}", l[i].n_tokens()),
+                    )),
+                }
+            }
+            Sampler::Mixture(m) => m.components.iter().try_for_each(Sampler::validate),
+        }
+    }
+
     /// Size of the alphabet of every sample.
     #[must_use]
     pub fn n_tokens(&self) -> usize {

@@ -75,9 +75,11 @@ impl PairSource {
     /// Pairs drawn from `sampler`, redrawn while bisimilar (as the JAX `DFABisimEnv` does).
     ///
     /// # Errors
-    /// [`Error::Invalid`] (`sampler`) if a probe of the sampler draws only one DFA up to
-    /// bisimulation (for instance a list of one DFA), since no pair could ever be drawn.
+    /// [`Error::Invalid`] from [`Sampler::validate`], or naming `sampler` if a probe of the
+    /// sampler draws only one DFA up to bisimulation (for instance a list of one DFA), since no
+    /// pair could ever be drawn.
     pub fn sampler(sampler: Sampler) -> Result<Self> {
+        sampler.validate()?;
         let mut scratch = SampleScratch::default();
         let first = sampler.sample(&mut rng::stream(0x5EED, 0), &mut scratch);
         let differs = (1..PROBE_SAMPLES)
@@ -989,6 +991,21 @@ mod tests {
         cfg.max_episode_steps = 0;
         assert!(BisimVec::new(src.clone(), cfg, 2, 0).is_err());
         assert!(BisimVec::new(src, BisimConfig::default(), 0, 0).is_err());
+        // A generator built field by field is checked before the probe draws from it (found by
+        // the `env` fuzz target: max_size 0 underflowed while drawing).
+        let mut g = Generator::new(Kind::Parity, 2);
+        g.max_size = 0;
+        assert!(matches!(
+            PairSource::sampler(Sampler::Generated(g)),
+            Err(Error::Invalid {
+                arg: "max_size",
+                ..
+            })
+        ));
+        assert!(matches!(
+            PairSource::sampler(Sampler::List(Vec::new())),
+            Err(Error::Invalid { arg: "dfas", .. })
+        ));
     }
 
     #[test]

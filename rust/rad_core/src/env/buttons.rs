@@ -493,6 +493,7 @@ impl World {
         .validate()?;
         match &cfg.tasks {
             TaskSpec::Sampler { sampler, .. } => {
+                sampler.validate()?;
                 if sampler.n_tokens() != n_tokens {
                     return Err(Error::invalid(
                         "sampler",
@@ -1210,7 +1211,12 @@ impl VecEnv for ButtonsVec {
             let tokens = (0..t)
                 .map(|j| cell(i, "token cell", st.token_cells[i * t + j]))
                 .collect::<Result<Vec<_>>>()?;
+            // A never-reset copy of a random map has no tokens placed yet (all slots read 0).
+            let placed = status != Status::Fresh;
             for (what, v) in [("agents", &pos), ("tokens", &tokens)] {
+                if what == "tokens" && !placed {
+                    continue;
+                }
                 let mut sorted = v.clone();
                 sorted.sort_unstable();
                 if sorted.windows(2).any(|w| w[0] == w[1]) {
@@ -1412,6 +1418,53 @@ mod tests {
         let (t1, g1) = (b1.obs.transitions.len(), b1.obs.grid.len());
         assert_eq!(b1.obs.transitions[..], bn.obs.transitions[..t1]);
         assert_eq!(b1.obs.grid[..], bn.obs.grid[..g1]);
+    }
+
+    #[test]
+    fn a_fresh_random_map_saves_and_loads() {
+        // Found by the `env` fuzz target: the unplaced tokens of a never-reset copy all read
+        // cell 0, which `load` took for two tokens sharing a cell.
+        let map = MapSpec::Random {
+            geometry: Geometry {
+                height: 4,
+                width: 4,
+            },
+            n_agents: 2,
+            n_tokens: 3,
+            n_token_repeat: 2,
+        };
+        let mut env = ButtonsVec::new(Config::new(map).unwrap(), 2, 0).unwrap();
+        let mut st = StateBuffers::new(2, &env.dims());
+        env.save(st.view()).unwrap();
+        env.load(st.view()).unwrap();
+        let mut bufs = Buffers::new(2, &env.dims());
+        env.reset(None, Seeds::All(1), bufs.obs.view()).unwrap();
+        env.save(st.view()).unwrap();
+        st.token_cells[1] = st.token_cells[0];
+        assert!(env.load(st.view()).is_err(), "placed tokens must differ");
+    }
+
+    #[test]
+    fn samplers_built_field_by_field_are_checked() {
+        let map = MapSpec::Layout(Layout::named("2rooms_2agents").unwrap());
+        let k = Config::new(map.clone()).unwrap().map.n_tokens();
+        let mut g = crate::dfa::sampler::Generator::new(crate::dfa::sampler::Kind::Rad, k);
+        g.min_size = 0;
+        let tasks = TaskSpec::Sampler {
+            sampler: Sampler::Generated(g),
+            trivial: false,
+        };
+        let e = ButtonsVec::new(Config::with_tasks(map, tasks, 10), 1, 0).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::Invalid {
+                    arg: "min_size",
+                    ..
+                }
+            ),
+            "{e}"
+        );
     }
 
     #[test]

@@ -167,6 +167,7 @@ impl LetterConfig {
                 "must be at least 1, got 0",
             ));
         }
+        self.sampler.validate()?;
         if self.sampler.n_tokens() != self.n_letters {
             return Err(Error::invalid(
                 "sampler",
@@ -178,9 +179,7 @@ impl LetterConfig {
             ));
         }
         match &self.sampler {
-            Sampler::Generated(gen) => gen.validate()?,
-            // Built by `Sampler::mixture` from samplers that were checked when they were made.
-            Sampler::Mixture(_) => {}
+            Sampler::Generated(_) | Sampler::Mixture(_) => {}
             Sampler::List(list) => {
                 for (i, d) in list.iter().enumerate() {
                     if d.n_states() < 2 {
@@ -1255,6 +1254,35 @@ mod tests {
                 arg: "n_letters",
                 ..
             }
+        ));
+    }
+
+    #[test]
+    fn samplers_built_field_by_field_are_checked() {
+        let mut g = Generator::new(Kind::Rad, 12);
+        g.max_size = 0;
+        let cfg = LetterConfig {
+            sampler: Sampler::Generated(g),
+            ..LetterConfig::default()
+        };
+        let e = cfg.validate().unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::Invalid {
+                    arg: "max_size",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let cfg = LetterConfig {
+            sampler: Sampler::List(Vec::new()),
+            ..LetterConfig::default()
+        };
+        assert!(matches!(
+            cfg.validate(),
+            Err(Error::Invalid { arg: "dfas", .. })
         ));
     }
 
