@@ -178,7 +178,14 @@ pub fn canonical_by(
             valmari_lehtinen(k, r, c, &next, s, interrupt)?
         }
     };
-    Ok(number_classes(k, start, n_classes, &next, s))
+    let m = if n_classes == r {
+        // Every reachable state is its own class: the quotient is the reachable DFA, and the
+        // breadth-first search of `bfs` already numbered it canonically (`map`).
+        bfs_numbering(r, s)
+    } else {
+        number_classes(k, start, n_classes, &next, s)
+    };
+    Ok(m)
 }
 
 /// Moore's refinement of the `r` reachable states in `s.order`: leaves each state's class in
@@ -270,17 +277,38 @@ fn moore(
     (n_classes, true)
 }
 
-/// One round of Moore's refinement for large DFAs: states are sorted by a hash of their
-/// signature, then by the signature itself (compared only on hash ties, so equal signatures
-/// stay adjacent whatever the collisions), without storing the signatures. States are visited
-/// in id order so the table is read sequentially. Writes `s.next_class`, sorts `s.order` and
-/// returns the largest new class id.
+/// One round of Moore's refinement for large DFAs. States are grouped by a hash of their
+/// signature (sorted by the hash alone, so the sort never reads the table), then every state is
+/// checked against its group's first state, in id order: the table is read sequentially and
+/// the few group representatives stay in cache. Only if some group holds two signatures (a
+/// hash collision) does the round sort by the signatures themselves. Writes `s.next_class`,
+/// leaves the reachable states in `s.order` (in some order) and returns the largest new class
+/// id.
 fn hashed_round(
     n: usize,
     k: usize,
     r: usize,
     next: &impl Fn(usize, usize) -> usize,
     s: &mut Scratch,
+) -> u32 {
+    hashed_round_with(n, k, r, next, s, |class, q| {
+        let mut h = u64::from(class[q]).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        for a in 0..k {
+            h = (h.rotate_left(5) ^ u64::from(class[next(q, a)]))
+                .wrapping_mul(0x517c_c1b7_2722_0a95);
+        }
+        h
+    })
+}
+
+/// [`hashed_round`] with the signature hash `hash(class, q)` given (tests pass a colliding one).
+fn hashed_round_with(
+    n: usize,
+    k: usize,
+    r: usize,
+    next: &impl Fn(usize, usize) -> usize,
+    s: &mut Scratch,
+    hash: impl Fn(&[u32], usize) -> u64,
 ) -> u32 {
     let class = &s.class;
     let sig_cmp = |x: u32, y: u32| {
@@ -294,17 +322,34 @@ fn hashed_round(
     };
     s.keyed.clear();
     for q in 0..n {
-        if s.map[q] == NONE {
-            continue; // unreachable
+        if s.map[q] != NONE {
+            s.keyed.push((hash(class, q), q as u32)); // reachable
         }
-        let mut h = u64::from(class[q]).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-        for a in 0..k {
-            h = (h.rotate_left(5) ^ u64::from(class[next(q, a)]))
-                .wrapping_mul(0x517c_c1b7_2722_0a95);
-        }
-        s.keyed.push((h, q as u32));
     }
     debug_assert_eq!(s.keyed.len(), r);
+    s.keyed.sort_unstable_by_key(|x| x.0);
+    // Group `g` is a run of equal hashes; `class_rep[g]` its first state.
+    s.class_rep.clear();
+    for i in 0..r {
+        let (h, q) = s.keyed[i];
+        if i == 0 || s.keyed[i - 1].0 != h {
+            s.class_rep.push(q);
+        }
+        s.next_class[q as usize] = (s.class_rep.len() - 1) as u32;
+        s.order[i] = q;
+    }
+    let reps = &s.class_rep;
+    let next_class = &s.next_class;
+    let collided = (0..n).any(|q| {
+        s.map[q] != NONE && {
+            let q0 = reps[next_class[q] as usize];
+            q0 != q as u32 && sig_cmp(q0, q as u32).is_ne()
+        }
+    });
+    if !collided {
+        return (s.class_rep.len() - 1) as u32;
+    }
+    // Rare: sort by hash, then signature, so that equal signatures are adjacent.
     s.keyed
         .sort_unstable_by(|x, y| x.0.cmp(&y.0).then_with(|| sig_cmp(x.1, y.1)));
     let mut count = 0u32;
@@ -431,16 +476,20 @@ fn valmari_lehtinen(
     interrupt: Interrupt<'_>,
 ) -> Result<usize> {
     let m = r * k;
-    // Dense ids: positions in `order` (which Moore's rounds may have sorted).
+    // Dense ids: positions in `order` (which Moore's rounds may have sorted). They live in
+    // `class_new`, free until the classes are numbered, so that `map` keeps the BFS indices.
+    let dense = &mut s.class_new;
+    dense.clear();
+    dense.resize(s.map.len(), NONE);
     for (i, &q) in s.order.iter().enumerate() {
-        s.map[q as usize] = i as u32;
+        dense[q as usize] = i as u32;
     }
     let vl = &mut s.vl;
     vl.head.clear();
     vl.head.reserve(m);
     for &q in &s.order {
         for a in 0..k {
-            vl.head.push(s.map[next(q as usize, a)]);
+            vl.head.push(dense[next(q as usize, a)]);
         }
     }
     // Incoming transitions of each state, by counting sort on the heads.
@@ -554,6 +603,19 @@ fn valmari_lehtinen(
     Ok(n_classes)
 }
 
+/// The canonical numbering of a DFA whose `r` reachable states are pairwise inequivalent: the
+/// discovery order of [`bfs`], whose indices `s.map` still holds; fills `s.rep` and returns `r`.
+fn bfs_numbering(r: usize, s: &mut Scratch) -> usize {
+    s.rep.clear();
+    s.rep.resize(r, 0);
+    for (q, &j) in s.map.iter().enumerate() {
+        if j != NONE {
+            s.rep[j as usize] = q as u32;
+        }
+    }
+    r
+}
+
 /// Numbers the classes left in `s.class` by a breadth-first search over the quotient from the
 /// start's class, tokens in order; fills `s.rep` and `s.map` and returns the number of classes.
 fn number_classes(
@@ -626,6 +688,54 @@ mod tests {
         assert_eq!(d.minimize(), Dfa::trivial(2, false));
         let d = Dfa::new(1, vec![1, 1], vec![true, true], 0).unwrap();
         assert_eq!(d.minimize(), Dfa::trivial(1, true));
+    }
+
+    #[test]
+    fn hash_collisions_do_not_merge_classes() {
+        // A random DFA whose reachable states get classes from one hashed round with the real
+        // hash and with hashes that collide all the time: the partitions must be the same.
+        let (n, k) = (300usize, 3usize);
+        let mut x = 7u64;
+        let t: Vec<u32> = (0..n * k)
+            .map(|_| {
+                x = crate::rng::mix64(x);
+                (x % n as u64) as u32
+            })
+            .collect();
+        let next = |q: usize, a: usize| t[q * k + a] as usize;
+        let partition = |hash: &dyn Fn(&[u32], usize) -> u64| {
+            let mut s = super::Scratch::default();
+            let r = super::bfs(n, k, 0, &next, &mut s);
+            s.class = (0..n as u32).map(|q| q % 3).collect();
+            s.next_class = vec![0; n];
+            let c = super::hashed_round_with(n, k, r, &next, &mut s, hash);
+            let ids: Vec<u32> = (0..n)
+                .filter(|&q| s.map[q] != super::NONE)
+                .collect::<Vec<_>>()
+                .iter()
+                .map(|&q| s.next_class[q])
+                .collect();
+            (c, ids)
+        };
+        let real = partition(&|class, q| {
+            let mut h = u64::from(class[q]);
+            for a in 0..k {
+                h = h.wrapping_mul(1_000_003) ^ u64::from(class[next(q, a)]);
+            }
+            h
+        });
+        for weak in [
+            &(|_: &[u32], _: usize| 0u64) as &dyn Fn(&[u32], usize) -> u64,
+            &|c, q| u64::from(c[q] % 2),
+        ] {
+            let got = partition(weak);
+            assert_eq!(got.0, real.0, "same number of classes");
+            // Same partition: class ids correspond one to one.
+            let mut to = std::collections::HashMap::new();
+            for (a, b) in real.1.iter().zip(&got.1) {
+                assert_eq!(*to.entry(*a).or_insert(*b), *b);
+            }
+        }
     }
 
     #[test]
