@@ -2,6 +2,10 @@
 
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
+from hypothesis import settings
+from hypothesis import strategies as hst
+from hypothesis.stateful import RuleBasedStateMachine, initialize, precondition, rule
 from reference_buttons import RefEnv, RefLayout, parse
 
 from rad_envs import DFA, RADSampler, ReachSampler
@@ -546,3 +550,113 @@ def test_render_ansi_and_rgb():
     assert text.splitlines()[2].startswith("[ A ]") and "#,a" in text
     img = env.render_rgb(cell=8)
     assert img.shape == (72, 72, 3) and img.dtype == np.uint8
+
+
+# -- random call sequences against the reference (hypothesis state machine) ---------------------
+
+# Short episodes, so that random call sequences reach the time limit and the team reward.
+LIMIT = 3
+MACHINE_CASES = [
+    ("2rooms_2agents", {"finished": "stop", "binary_reward": False}),
+    ("2buttons_2agents", {"gamma": 0.9}),
+    (None, {"n_agents": 2, "grid_shape": (4, 4), "n_tokens": 3, "n_token_repeat": 1}),
+]
+
+
+class ButtonsRoomsMachine(RuleBasedStateMachine):
+    """The engine under random resets (all or masked, seeded or not), steps into fresh arrays
+    or into ``make_buffers``, invalid actions and steps that need a reset, every copy checked
+    against :class:`RefEnv` (autoreset disabled: the caller resets ended copies)."""
+
+    @initialize(n=hst.integers(1, 3), case=hst.sampled_from(MACHINE_CASES))
+    def setup(self, n, case):
+        layout, options = case
+        self.n = n
+        self.env = ButtonsRoomsEngine(n, layout, max_episode_steps=LIMIT, **options)
+        h, w = self.env.grid_shape
+        self.lay = RefLayout(h, w, [], [], [], []) if layout is None else parse(layout_text(layout))
+        self.ref_kw = {
+            "max_steps": LIMIT,
+            "binary": options.get("binary_reward", True),
+            "gamma": options.get("gamma"),
+            "finished_mode": options.get("finished", "act"),
+            "phantom": options.get("phantom_padding", False),
+        }
+        self.buffers = self.env.make_buffers()
+        self.refs: list = [None] * n
+        self.ended = np.zeros(n, bool)
+        self.started = False
+
+    @rule(seed=hst.none() | hst.integers(0, 2**32), masked=hst.booleans(), data=hst.data())
+    def reset(self, seed, masked, data):
+        if seed is None and not self.started:
+            seed = 0  # an unseeded first reset draws from the OS: hypothesis could not replay it
+        mask = None
+        if masked:
+            mask = np.array(data.draw(hst.lists(hst.booleans(), min_size=self.n, max_size=self.n)))
+            if not self.started and not mask.all():
+                with pytest.raises(ValueError, match="first reset must include every env"):
+                    self.env.reset(seed=seed, reset_mask=mask)
+                return
+        obs = reset(self.env, seed=seed, mask=mask)
+        for i in range(self.n):
+            if mask is None or mask[i]:
+                self.refs[i] = _ref(self.env, i, self.lay, **self.ref_kw)
+                self.ended[i] = False
+        _compare_obs(self.env, obs, self.refs)
+        self.started = True
+
+    def actions(self, data):
+        shape = (self.n, self.env.n_agents)
+        flat = data.draw(
+            hst.lists(
+                hst.integers(0, 4), min_size=shape[0] * shape[1], max_size=shape[0] * shape[1]
+            ),
+            label="actions",
+        )
+        return np.array(flat, np.int64).reshape(shape)
+
+    def can_step(self) -> bool:
+        return self.started and not self.ended.any()
+
+    @precondition(lambda self: self.can_step())
+    @rule(data=hst.data(), into=hst.booleans())
+    def step(self, data, into):
+        actions = self.actions(data)
+        if into:
+            self.env.step_into(actions, self.buffers)
+            out = self.buffers
+            obs = self.env.observation(out)
+        else:
+            obs, _, _, _, out = step(self.env, actions)
+        for i, ref in enumerate(self.refs):
+            want = ref.step(actions[i].tolist())
+            np.testing.assert_array_equal(out["label"][i], want["labels"])
+            np.testing.assert_allclose(out["reward"][i], want["rewards"], rtol=1e-6)
+            np.testing.assert_array_equal(out["terminated"][i], want["terminated"])
+            np.testing.assert_array_equal(out["truncated"][i], want["truncated"])
+            assert out["env_terminated"][i] == want["env_terminated"]
+            assert out["env_truncated"][i] == want["env_truncated"]
+        _compare_obs(self.env, obs, self.refs)
+        self.ended = np.asarray(out["env_terminated"] | out["env_truncated"]).copy()
+        assert (self.ended == self.env.ended()).all()
+
+    @precondition(lambda self: not self.can_step())
+    @rule(data=hst.data())
+    def step_needs_reset(self, data):
+        with pytest.raises(ResetNeeded):
+            self.env.step(self.actions(data), "disabled")
+
+    @precondition(lambda self: self.can_step())
+    @rule(data=hst.data(), bad=hst.sampled_from([-1, 5, 2**40]))
+    def invalid_action_changes_nothing(self, data, bad):
+        actions = self.actions(data)
+        actions[data.draw(hst.integers(0, self.n - 1)), 0] = bad
+        with pytest.raises(ValueError, match="action"):
+            self.env.step(actions, "disabled")
+
+
+TestButtonsRoomsEngine = ButtonsRoomsMachine.TestCase
+TestButtonsRoomsEngine.settings = settings(
+    max_examples=max(settings.default.max_examples // 10, 10), stateful_step_count=30
+)
