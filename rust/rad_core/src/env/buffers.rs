@@ -148,7 +148,7 @@ pub trait Rows<'a>: Sized + Send {
 /// [module docs](crate::env::buffers)). Each field gives its element type and the shape of
 /// one env's row as expressions over the dims binding:
 ///
-/// ```ignore
+/// ```text
 /// buffers! {
 ///     /// Observation buffers.
 ///     ObsMut / ObsBuffers (d: Dims) {
