@@ -280,21 +280,11 @@ def _train(argv: list[str], prog: str) -> int:
 
 def _run_letter(opts: TrainOptions, config: Any, argv: list[str], prog: str) -> int:
     from rad_envs.train import letter
-    from rad_envs.train.loggers import RunLog, progress
+    from rad_envs.train.loggers import run_logged, show
 
     out = _output(opts, config)
-    log = RunLog(opts.logger, out, "letter")
-    log.hparams(dataclasses.asdict(config))
-    total = config.updates * config.frames_per_batch
-    with progress(total, "frame", disable=not opts.progress) as bar:
-
-        def on_update(row: dict[str, float]) -> None:
-            bar.update(config.frames_per_batch if row["update"] else 0)
-            log.log(row, int(row["frames"]))
-            if "success_rate" in row:
-                bar.set_postfix(success=f"{row['success_rate']:.2f}")
-
-        result = letter.train(config, on_update=on_update)
+    postfix = show(success="success_rate")
+    result, log = run_logged(letter.train, config, opts, "letter", postfix=postfix)
     letter.plot_curves({"PPO": [result.curve]}, out / "learning_curve.png", title=opts.env)
     letter.save_agent(result.agent, config, out / "policy.safetensors")
     meta = letter.run_metadata(result)
@@ -310,20 +300,11 @@ def _run_letter(opts: TrainOptions, config: Any, argv: list[str], prog: str) -> 
 
 def _run_buttons_rooms(opts: TrainOptions, config: Any, argv: list[str], prog: str) -> int:
     from rad_envs.train import buttons_rooms
-    from rad_envs.train.loggers import RunLog, progress
+    from rad_envs.train.loggers import run_logged, show
 
     out = _output(opts, config)
-    log = RunLog(opts.logger, out, config.layout)
-    log.hparams(dataclasses.asdict(config))
-    with progress(config.updates * config.frames_per_batch, "frame", not opts.progress) as bar:
-
-        def on_update(row: dict[str, float]) -> None:
-            bar.update(config.frames_per_batch if row["update"] else 0)
-            log.log(row, int(row["frames"]))
-            if "team_success" in row:
-                bar.set_postfix(team_success=f"{row['team_success']:.2f}")
-
-        result = buttons_rooms.train(config, on_update=on_update)
+    postfix = show(team_success="team_success")
+    result, log = run_logged(buttons_rooms.train, config, opts, config.layout, postfix=postfix)
     buttons_rooms.plot_curves({"IPPO": [result.curve]}, out / "learning_curve.png", opts.env)
     buttons_rooms.save_agent(result.agent, config, out / "policy.safetensors")
     summary = buttons_rooms.summary(result)
@@ -340,20 +321,17 @@ def _run_buttons_rooms(opts: TrainOptions, config: Any, argv: list[str], prog: s
 def _pretrain(argv: list[str], prog: str) -> int:
     """``rad-envs pretrain``: RAD encoder pretraining on the bisimulation game."""
     from rad_envs.train import pretrain
-    from rad_envs.train.loggers import RunLog, progress
+    from rad_envs.train.loggers import run_logged
 
     opts, config = parse_command(argv, prog, PretrainOptions, pretrain.PretrainConfig())
     out = _output(opts, config)
-    log = RunLog(opts.logger, out, "pretrain")
-    log.hparams(dataclasses.asdict(config))
-    with progress(config.updates * config.frames_per_batch, "step", not opts.progress) as bar:
 
-        def on_update(row: dict[str, float]) -> None:
-            bar.update(config.frames_per_batch)
-            log.log(row, int(row["steps"]))
-            bar.set_postfix(ret=f"{row['return_mean_last']:.3f}", len=f"{row['ep_len_mean']:.1f}")
+    def postfix(row: Any) -> dict[str, str]:
+        return {"ret": f"{row['return_mean_last']:.3f}", "len": f"{row['ep_len_mean']:.1f}"}
 
-        result = pretrain.pretrain(config, on_update=on_update)
+    result, log = run_logged(
+        pretrain.pretrain, config, opts, "pretrain", step="steps", unit="step", postfix=postfix
+    )
     command = " ".join(["rad-envs", "pretrain", *argv])
     paths = pretrain.save_run(result, out, command)
     last = result.curve[-1]

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,7 @@ def run(opts: Any, config: letter.LetterPPOConfig) -> int:
 
     ``opts``: :class:`rad_envs.cli.DemoOptions` (output, logger, progress, episodes).
     """
-    from rad_envs.train.loggers import RunLog, progress
+    from rad_envs.train.loggers import run_logged, show
 
     out = Path(opts.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -40,17 +39,8 @@ def run(opts: Any, config: letter.LetterPPOConfig) -> int:
         f"{config.updates * config.frames_per_batch:,} frames.",
         flush=True,
     )
-    log = RunLog(opts.logger, out, "demo")
-    log.hparams(asdict(config))
-    with progress(config.updates * config.frames_per_batch, "frame", not opts.progress) as bar:
-
-        def on_update(row: dict[str, float]) -> None:
-            bar.update(config.frames_per_batch if row["update"] else 0)
-            log.log(row, int(row["frames"]))
-            if "success_rate" in row:
-                bar.set_postfix(success=f"{row['success_rate']:.2f}")
-
-        result = letter.train(config, on_update=on_update)
+    postfix = show(success="success_rate")
+    result, log = run_logged(letter.train, config, opts, "demo", postfix=postfix)
     letter.plot_curves(
         {"frozen RAD encoder": [result.curve]},
         out / "learning_curve.png",

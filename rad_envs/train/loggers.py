@@ -9,10 +9,11 @@ Every trainer's per-update row (a dict of numbers) goes to a ``torchrl.record.lo
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -98,4 +99,41 @@ def progress(total: int, unit: str, disable: bool = False) -> Iterator[Any]:
         torchrl_log.setLevel(level)
 
 
-__all__ = ["LoggerKind", "RunLog", "progress"]
+def run_logged(
+    train: Callable[..., Any],
+    config: Any,
+    opts: Any,
+    name: str,
+    *,
+    step: str = "frames",
+    unit: str = "frame",
+    postfix: Callable[[Mapping[str, Any]], dict[str, str]] | None = None,
+) -> tuple[Any, RunLog]:
+    """``train(config, on_update=...)`` with a progress bar and a :class:`RunLog`.
+
+    ``opts`` gives ``output``, ``logger`` and ``progress`` (a run-options dataclass); every row
+    the trainer reports is logged at ``row[step]``; a row with ``update`` 0 (the untrained
+    policy's evaluation) does not advance the bar; ``postfix(row)`` is shown beside it.
+    """
+    log = RunLog(opts.logger, opts.output, name)
+    log.hparams(dataclasses.asdict(config))
+    fpb = config.frames_per_batch
+    with progress(config.updates * fpb, unit, disable=not opts.progress) as bar:
+
+        def on_update(row: dict[str, Any]) -> None:
+            bar.update(fpb if row.get("update", 1) else 0)
+            log.log(row, int(row[step]))
+            shown = postfix(row) if postfix is not None else None
+            if shown:
+                bar.set_postfix(shown)
+
+        result = train(config, on_update=on_update)
+    return result, log
+
+
+def show(**keys: str) -> Callable[[Mapping[str, Any]], dict[str, str]]:
+    """A ``postfix`` for :func:`run_logged`: ``label=row[key]`` for the keys a row has."""
+    return lambda row: {label: f"{row[k]:.2f}" for label, k in keys.items() if k in row}
+
+
+__all__ = ["LoggerKind", "RunLog", "progress", "run_logged", "show"]
