@@ -23,7 +23,7 @@ def run(script: str, *args: str) -> str:
     if not available():
         sys.exit(
             f"the anchor venv is missing ({ANCHOR_PYTHON}): "
-            "see benchmarks/README.md#the-jax-anchor-stack"
+            "see benchmarks/README.md#the-authors-jax-stack"
         )
     out = subprocess.run(
         [ANCHOR_PYTHON, str(HERE / "anchor" / script), *args],

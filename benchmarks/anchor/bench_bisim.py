@@ -1,6 +1,6 @@
 """Env steps/s of the authors' JAX ``DFABisimEnv`` (dfa-gym), vmapped, compile excluded.
 
-Runs in the anchor venv (benchmarks/README.md#the-jax-anchor-stack), never in the project's own:
+Runs in the anchor venv (benchmarks/README.md#the-authors-jax-stack), never in the project's own:
 
     /root/.cache/rad_envs/venv-anchor/bin/python benchmarks/anchor/bench_bisim.py --sizes 16 256
 

@@ -1,6 +1,6 @@
 """Env steps/s of the authors' JAX ``TokenEnv(layout=...)`` + ``DFAWrapper`` (dfa-gym), vmapped.
 
-Runs in the anchor venv (benchmarks/README.md#the-jax-anchor-stack), never in the project's own:
+Runs in the anchor venv (benchmarks/README.md#the-authors-jax-stack), never in the project's own:
 
     /root/.cache/rad_envs/venv-anchor/bin/python benchmarks/anchor/bench_buttons.py \
         --layouts 2buttons_2agents --sizes 1 64

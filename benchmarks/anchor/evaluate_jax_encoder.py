@@ -1,6 +1,6 @@
 """The authors' shipped JAX encoder on the pairs of ``rad-envs evaluate-encoder --export``.
 
-Runs ONLY under the anchor virtualenv (benchmarks/README.md#the-jax-anchor-stack):
+Runs ONLY under the anchor virtualenv (benchmarks/README.md#the-authors-jax-stack):
 
     rad-envs evaluate-encoder --export pairs.npz          # the project's venv: our numbers
     /root/.cache/rad_envs/venv-anchor/bin/python benchmarks/anchor/evaluate_jax_encoder.py \

@@ -1,6 +1,6 @@
 """The authors' JAX encoder (``rad-embeddings``) on DFAs exported by rad_envs: embeddings and speed.
 
-Runs ONLY under the anchor venv (benchmarks/README.md#the-jax-anchor-stack), never the project's:
+Runs ONLY under the anchor venv (benchmarks/README.md#the-authors-jax-stack), never the project's:
 
     /root/.cache/rad_envs/venv-anchor/bin/python benchmarks/anchor/jax_encoder.py embed \
         --input dfas.npz --output emb.npz
