@@ -11,30 +11,10 @@ from rad_envs.torchrl import RadEncoder
 
 
 def _race(call, t, n_calls=3000):
-    """Runs ``call`` while another thread keeps scribbling 255s over ``t`` and restoring it."""
-    good = t.copy()
-    stop = threading.Event()
-
-    def scribble():
-        while not stop.is_set():
-            t[...] = 255
-            t[...] = good
-
-    writer = threading.Thread(target=scribble)
-    writer.start()
-    refused = 0
-    try:
-        for _ in range(n_calls):
-            try:
-                call()
-            except ValueError as e:  # a row seen mid-write is refused, never indexed
-                assert "transitions" in str(e) or "n_states" in str(e), e
-                refused += 1
-    finally:
-        stop.set()
-        writer.join()
-    t[...] = good
-    return refused
+    """Runs ``call`` while another thread keeps scribbling 255s over ``t`` and restoring it:
+    a row seen mid-write is refused (naming it), never indexed.
+    """  # noqa: D205
+    return _race_input(call, t, 255, n_calls, ["transitions", "n_states"])
 
 
 @pytest.mark.parametrize("op", ["canonicalize", "advance", "featurize", "conjunctions", "embed"])
@@ -145,3 +125,126 @@ def test_encoder_inference_is_safe_to_share():
         got = _in_threads(work)
     for w, g in zip(want, got, strict=True):
         assert torch.equal(w, g)
+
+
+# ---------------------------------------------------------------- inputs read without the GIL
+
+
+def _race_input(call, arr, bad, n_calls, names):
+    """Calls ``call`` ``n_calls`` times while another thread keeps rewriting the input ``arr``
+    between its good values and ``bad`` (out of range). Each call either works or refuses the
+    input with a ``ValueError`` naming one of ``names``; a Rust panic (``PanicException``, a
+    ``BaseException``) or any other error fails the test. Returns the number of refusals.
+    """  # noqa: D205
+    good = arr.copy()
+    stop = threading.Event()
+
+    def scribble():
+        while not stop.is_set():
+            arr[...] = bad
+            arr[...] = good
+
+    writer = threading.Thread(target=scribble)
+    writer.start()
+    refused = 0
+    try:
+        for _ in range(n_calls):
+            try:
+                call()
+            except ValueError as e:
+                assert any(name in str(e) for name in names), e
+                refused += 1
+    finally:
+        stop.set()
+        writer.join()
+    arr[...] = good
+    return refused
+
+
+def _captured_train_inputs(monkeypatch):
+    """The arguments of one real ``_core.train_forward`` call (an embedding with gradients)."""
+    import torch
+
+    from rad_envs.torchrl import encoder as torch_encoder
+
+    seen = {}
+    real = _core.train_forward
+
+    def capture(*args):
+        seen["args"] = args
+        return real(*args)
+
+    monkeypatch.setattr(torch_encoder._core, "train_forward", capture)
+    enc = RadEncoder(10)
+    with torch.enable_grad():
+        enc.embed_batch(RADSampler().sample_batch(32, seed=3)).sum()
+    monkeypatch.undo()
+    return seen["args"]
+
+
+def _entry(name, monkeypatch):
+    """``(call, input array, bad value, error names)`` of the entry point ``name``."""
+    from rad_envs.engines import BisimEngine, ButtonsRoomsEngine, LetterEngine
+
+    if name == "advance":
+        b = RADSampler().sample_batch(20_000, seed=1)
+        tok = np.zeros(len(b), np.int64)
+        call = lambda: _core.batch_advance(b.transitions, b.accepting, b.n_states, tok)  # noqa: E731
+        return call, tok, 2**40, ["tokens"]
+    if name == "conjunctions":
+        b = RADSampler().sample_batch(400, seed=1)
+        group = np.arange(len(b), dtype=np.int64) // 4  # conjunctions of 4 DFAs
+
+        def call():
+            t, a, n = b.transitions, b.accepting, b.n_states
+            return _core.batch_featurize_conjunctions(t, a, n, group, len(b) // 4, 4 * 10 + 1)
+
+        return call, group, 2**40, ["group"]
+    if name == "train_forward":
+        args = _captured_train_inputs(monkeypatch)
+        src = args[6]
+        return (lambda: _core.train_forward(*args)), src, 2**40, ["src", "tgt"]
+    engine_name, method = name.split(".")
+    engines = {
+        "letter": lambda: LetterEngine(256),
+        "bisim": lambda: BisimEngine(256),
+        "buttons": lambda: ButtonsRoomsEngine(256),
+    }
+    engine = engines[engine_name]()
+    engine.reset(seed=0)
+    core = engine._core
+    shape = (256, engine.n_agents) if engine_name == "buttons" else (256,)
+    acts = np.zeros(shape, np.int64)
+    names = ["actions"]
+    if method == "step":
+        return (lambda: core.step(acts, "next_step")), acts, 2**40, names
+    if method == "step_into":
+        buffers = engine.make_buffers()
+        return (lambda: core.step_into(acts, buffers, "next_step")), acts, 2**40, names
+    rows = np.zeros((20, *shape), np.int64)  # bench: T steps of actions
+    return (lambda: core.bench(rows, "next_step")), rows, 2**40, names
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "advance",
+        "conjunctions",
+        "train_forward",
+        "letter.step",
+        "letter.step_into",
+        "letter.bench",
+        "bisim.step",
+        "bisim.step_into",
+        "bisim.bench",
+        "buttons.step",
+        "buttons.step_into",
+        "buttons.bench",
+    ],
+)
+def test_inputs_rewritten_during_a_call_never_panic(name, monkeypatch):
+    # Every input a call reads with the GIL released is copied first: a second thread that
+    # rewrites it mid-call gets the call to use its values from before or after the write,
+    # or a ValueError naming it, never a Rust panic.
+    call, arr, bad, names = _entry(name, monkeypatch)
+    _race_input(call, arr, bad, n_calls=200, names=names)

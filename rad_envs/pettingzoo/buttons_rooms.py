@@ -5,6 +5,7 @@ conversion. Import the versioned alias :mod:`rad_envs.pettingzoo.buttons_rooms_v
 from __future__ import annotations
 
 import copy
+import threading
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,12 @@ class ButtonsRoomsEnv(ParallelEnv):
     finished meanwhile. With ``finished="stop"`` an agent terminates (and leaves ``agents``) in
     the step its task is accepted or rejected, and its body stays still until the episode ends;
     agents that left receive no later reward (the team reward goes to the agents still live).
+
+    ## Thread safety
+    ``reset``, ``step`` and ``state`` hold one lock per env, so calls from several threads run
+    one at a time and leave the env as some sequential order of them would: like a Gymnasium
+    env, it is not made for concurrent stepping (the order of two threads' steps is up to
+    the scheduler); give each thread its own env.
 
     ## Registered ids
     ``pettingzoo.make("parallel", "rad/ButtonsRooms-v0")`` (and ``"aec"``), and the paper's
@@ -118,6 +125,16 @@ class ButtonsRoomsEnv(ParallelEnv):
         low[n_states[0] : n_states[0] + n_states[1][0]] = 1
         self.state_space = spaces.Box(low, high, dtype=np.int16)
         self._task: dict[str, np.ndarray] | None = None
+        self._lock = threading.Lock()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        del state["_lock"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     def observation_space(self, agent: str) -> spaces.Space:
         """The observation space of ``agent`` (the same object on every call)."""
@@ -142,6 +159,10 @@ class ButtonsRoomsEnv(ParallelEnv):
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, Any], dict[str, dict]]:
         """Starts an episode (``seed`` fixes it and the episodes after it)."""
+        with self._lock:
+            return self._reset(seed)
+
+    def _reset(self, seed: int | None) -> tuple[dict[str, Any], dict[str, dict]]:
         obs = self.engine.observation(self.engine.reset(seed=seed))
         self.agents = self.possible_agents[:]
         self._task = obs["task"]
@@ -161,6 +182,12 @@ class ButtonsRoomsEnv(ParallelEnv):
                 not in ``0..4``; the env is unchanged and usable.
             RuntimeError: if the episode is over (call ``reset``).
         """
+        with self._lock:
+            return self._step(actions)
+
+    def _step(
+        self, actions: dict[str, Any]
+    ) -> tuple[dict, dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]]:
         if not self.agents:
             raise RuntimeError("step: the episode is over (no live agents); call reset()")
         if not isinstance(actions, dict):
@@ -254,6 +281,10 @@ class ButtonsRoomsEnv(ParallelEnv):
         Raises:
             gymnasium.error.ResetNeeded: Before the first reset.
         """
+        with self._lock:
+            return self._state()
+
+    def _state(self) -> np.ndarray:
         if self._task is None:
             from gymnasium.error import ResetNeeded
 

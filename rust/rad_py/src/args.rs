@@ -78,8 +78,8 @@ impl SeedArg {
         let Some(obj) = obj.filter(|o| !o.is_none()) else {
             return Ok(Self::Keep);
         };
-        if convert::int(obj, "seed").is_ok() {
-            return Ok(Self::All(seed_value(obj)?));
+        if convert::is_int(obj) {
+            return Ok(Self::All(convert::seed(obj, "seed")?));
         }
         let items: Vec<Bound<'_, PyAny>> = obj
             .try_iter()
@@ -98,7 +98,7 @@ impl SeedArg {
         }
         let seeds = items
             .iter()
-            .map(|s| (!s.is_none()).then(|| seed_value(s)).transpose())
+            .map(|s| (!s.is_none()).then(|| convert::seed(s, "seed")).transpose())
             .collect::<PyResult<Vec<_>>>()?;
         Ok(Self::PerEnv(seeds))
     }
@@ -111,11 +111,6 @@ impl SeedArg {
             Self::PerEnv(v) => Seeds::PerEnv(v),
         }
     }
-}
-
-fn seed_value(obj: &Bound<'_, PyAny>) -> PyResult<u64> {
-    let v = convert::int(obj, "seed")?;
-    u64::try_from(v).map_err(|_| PyValueError::new_err(format!("seed: must be >= 0, got {v}")))
 }
 
 /// The reset mask: `None` (all envs) or one bool per env.
@@ -133,8 +128,9 @@ pub fn mask(obj: Option<&Bound<'_, PyAny>>, n: usize) -> PyResult<Option<Vec<boo
     Ok(Some(values))
 }
 
-/// Reads `actions` of shape `shape` as int64, without a copy when they already are a
-/// C-contiguous int64 array; `scratch` holds converted values otherwise.
+/// Reads `actions` of shape `shape` as int64 into `scratch` and runs `f` on them. Always a
+/// copy (into `scratch`'s reused allocation): the step reads them without the GIL, while
+/// another thread may rewrite the caller's array (`convert` module docs).
 pub fn with_actions<R>(
     actions: &Bound<'_, PyAny>,
     shape: &[usize],
@@ -145,7 +141,9 @@ pub fn with_actions<R>(
     if let Ok(arr) = actions.cast::<PyArrayDyn<i64>>() {
         if arr.shape() == shape && arr.is_c_contiguous() {
             let ro = arr.readonly();
-            return f(ro.as_slice().expect("C-contiguous"));
+            scratch.clear();
+            scratch.extend_from_slice(ro.as_slice().expect("C-contiguous"));
+            return f(scratch);
         }
     }
     let (values, got) = convert::int_array(actions, "actions")?;
@@ -445,8 +443,8 @@ pub fn bench<E: VecEnv + Send>(
                 .join(", ")
         )));
     }
-    let ro = arr.readonly();
-    let acts = ro.as_slice().expect("C-contiguous");
+    // Copied: the loop reads them without the GIL (`convert` module docs).
+    let acts = convert::to_vec(arr.readonly().as_slice().expect("C-contiguous"), "actions")?;
     let (obs_fields, step_fields) = (E::Obs::fields(&d), E::Step::fields(&d));
     let specs: [(&[Field], &str); 3] =
         [(&obs_fields, ""), (&step_fields, ""), (&obs_fields, FINAL)];

@@ -7,7 +7,7 @@ use rad_core::dfa::batch::{self, BatchMut, Shape};
 use rad_core::dfa::graph;
 use rad_core::mem::{copied, len_of, zeroed};
 
-use crate::convert::{c_slice, c_slice_mut, CSlice, CSliceMut};
+use crate::convert::{c_slice, c_slice_mut, c_vec, CSlice, CSliceMut};
 use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
 
@@ -116,7 +116,8 @@ pub fn batch_advance(
     tokens: &Bound<'_, PyAny>,
 ) -> PyResult<()> {
     let mut buffers = batch_buffers(transitions, accepting, n_states)?;
-    let tokens = c_slice::<i64>(tokens, "tokens", &[Some(buffers.shape.batch)])?;
+    // Copied: another thread may rewrite the caller's tokens while the GIL is released.
+    let (tokens, _) = c_vec::<i64>(tokens, "tokens", &[Some(buffers.shape.batch)])?;
     let tokens: &[i64] = &tokens;
     let mut b = buffers.view()?;
     b.validate_rows().py()?;
@@ -243,11 +244,7 @@ pub fn batch_featurize_conjunctions<'py>(
     Bound<'py, PyAny>,
 )> {
     let (shape, t, a, n) = owned(batch_slices(transitions, accepting, n_states)?)?;
-    let group = copied(
-        &c_slice::<i64>(group, "group", &[Some(shape.batch)])?,
-        "group",
-    )
-    .py()?;
+    let (group, _) = c_vec::<i64>(group, "group", &[Some(shape.batch)])?;
     let (g, nn, k) = (n_groups, max_nodes, shape.n_tokens);
     let [nf_len, et_len, em_len, _] = graph::conjunction_sizes(shape, g, nn).py()?;
     let mut nf = zeroed::<f32>(nf_len, "node_features").py()?;

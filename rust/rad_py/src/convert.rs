@@ -7,6 +7,13 @@
 //! Anything else is refused with a `TypeError` (wrong type or dtype) or `ValueError` (layout,
 //! shape, read-only) naming the argument; nothing is silently copied or reinterpreted. (numpy's
 //! own `as_slice` also accepts Fortran-ordered arrays, which a flat read would then scramble.)
+//!
+//! # Inputs read without the GIL
+//! Python code in another thread may write a caller's array while a call runs with the GIL
+//! released, and no borrow flag stops it. So every input such a call reads is copied before the
+//! release ([`c_vec`], [`to_vec`]) and checked on the copy; the only caller arrays read without
+//! the GIL are batches the call rewrites in place, and the core checks each value of those at
+//! the read it uses (a racing write gives an error or a wrong row, never a panic).
 
 use std::ops::{Deref, DerefMut};
 
@@ -192,6 +199,20 @@ pub fn c_slice_mut<'py, 'd, T: Element>(
     Ok(CSliceMut { arr })
 }
 
+/// A private copy of the caller buffer `obj` (the rule of [`c_slice`]) and its shape, for a
+/// call that reads it without the GIL (module docs).
+///
+/// # Errors
+/// As [`c_slice`]; `MemoryError` when the copy cannot be allocated.
+pub fn c_vec<'d, T: Element + Clone>(
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    dims: impl Into<Dims<'d>>,
+) -> PyResult<(Vec<T>, Vec<usize>)> {
+    let arr = c_slice::<T>(obj, name, dims)?;
+    Ok((to_vec(&arr, name)?, arr.shape().to_vec()))
+}
+
 /// A copy of `src`, allocated fallibly: `MemoryError` naming `name` instead of an abort.
 pub fn to_vec<T: Clone>(src: &[T], name: &str) -> PyResult<Vec<T>> {
     let mut v = Vec::new();
@@ -272,6 +293,31 @@ pub fn int(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<i64> {
     })?;
     idx.extract::<i64>()
         .map_err(|_| PyValueError::new_err(format!("{name}: {idx} does not fit in 64 bits")))
+}
+
+/// Whether `obj` is an integer (`__index__`, not a bool) of any size.
+pub fn is_int(obj: &Bound<'_, PyAny>) -> bool {
+    !obj.is_instance_of::<PyBool>() && obj.call_method0("__index__").is_ok()
+}
+
+/// A seed: a Python `int` (not a bool) in `0..=2**64-1`, the core's unsigned 64-bit seeds.
+pub fn seed(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<u64> {
+    if !is_int(obj) {
+        return Err(PyTypeError::new_err(format!(
+            "{name}: expected an int in 0..=2**64-1, got {}",
+            type_name(obj)
+        )));
+    }
+    let idx = obj.call_method0("__index__")?;
+    if let Ok(v) = idx.extract::<u64>() {
+        return Ok(v);
+    }
+    let what = if idx.lt(0)? {
+        "must be >= 0"
+    } else {
+        "must be at most 2**64-1"
+    };
+    Err(PyValueError::new_err(format!("{name}: {what}, got {idx}")))
 }
 
 /// A token or a sequence of tokens, as a word.

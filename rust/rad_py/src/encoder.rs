@@ -1,25 +1,30 @@
 //! `rad_envs._core.Encoder`: the binding of [`rad_core::encoder::Encoder`] (RAD encoder inference).
 
 use numpy::{IntoPyArray, PyArrayMethods};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 use rad_core::encoder::train::{self, RoundWeights, Rounds};
-use rad_core::encoder::{Encoder, EncoderShape, Weights};
+use rad_core::encoder::{Encoder, EncoderShape, Weights, NODE_FEATURES};
 
 use crate::batch::{batch_slices, owned};
-use crate::convert::{c_slice, CSlice, Dims};
+use crate::convert::{c_slice, c_vec, Dims};
 use crate::error::ToPyResult;
 
-/// A float32 weight or activation of any shape (the core checks its length).
-fn weights<'py>(a: &Bound<'py, PyAny>, name: &str) -> PyResult<CSlice<'py, f32>> {
-    c_slice::<f32>(a, name, Dims::Any)
+/// A copy of a float32 weight or activation of any shape (the core checks its length); a copy
+/// because the training passes read it without the GIL (`convert` module docs).
+fn weights(a: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f32>> {
+    Ok(c_vec::<f32>(a, name, Dims::Any)?.0)
 }
 
 /// Inference of a trained RAD encoder on padded batches of canonical DFAs (GIL released).
 ///
 /// ``Encoder(n_tokens, hidden, heads, dim, max_rounds, linear_h, linear_e, w_a, w_m, a,
-/// g_embed)`` takes float32 weights in the JAX ``EncoderModule`` layout (flax kernels
-/// ``[in, out]``); ``rad_envs.torchrl.RadEncoder`` builds one from its parameters.
+/// g_embed)`` takes finite float32 weights in the JAX ``EncoderModule`` layout (flax kernels
+/// ``[in, out]``), each of its exact shape (``F = heads * hidden``): ``linear_h [4, hidden]``,
+/// ``linear_e [n_tokens + 8, hidden]``, ``w_a [5 * hidden, F]``, ``w_m [3 * hidden, F]``,
+/// ``a [hidden, 1]``, ``g_embed [hidden, dim]``; ``rad_envs.torchrl.RadEncoder`` builds one
+/// from its parameters.
 #[pyclass(name = "Encoder", module = "rad_envs._core", frozen)]
 pub struct PyEncoder {
     inner: Encoder,
@@ -50,12 +55,26 @@ impl PyEncoder {
             dim,
             max_rounds,
         };
-        let (linear_h, linear_e) = (
-            weights(linear_h, "linear_h")?,
-            weights(linear_e, "linear_e")?,
+        // Each weight's exact [in, out] shape: equal element counts do not make a transposed
+        // or flattened weight right.
+        let too_big =
+            || PyValueError::new_err("hidden, heads: the weights would not fit in memory");
+        let f = heads.checked_mul(hidden).ok_or_else(too_big)?;
+        let (h5, h3) = (
+            hidden.checked_mul(5).ok_or_else(too_big)?,
+            hidden.checked_mul(3).ok_or_else(too_big)?,
         );
-        let (w_a, w_m) = (weights(w_a, "w_a")?, weights(w_m, "w_m")?);
-        let (a, g_embed) = (weights(a, "a")?, weights(g_embed, "g_embed")?);
+        let ef = n_tokens
+            .checked_add(2 * NODE_FEATURES)
+            .ok_or_else(too_big)?;
+        let exact = |obj, name, r: usize, c: usize| c_slice::<f32>(obj, name, &[Some(r), Some(c)]);
+        let linear_h = exact(linear_h, "linear_h", NODE_FEATURES, hidden)?;
+        let linear_e = exact(linear_e, "linear_e", ef, hidden)?;
+        let (w_a, w_m) = (exact(w_a, "w_a", h5, f)?, exact(w_m, "w_m", h3, f)?);
+        let (a, g_embed) = (
+            exact(a, "a", hidden, 1)?,
+            exact(g_embed, "g_embed", hidden, dim)?,
+        );
         let w = Weights {
             linear_h: &linear_h,
             linear_e: &linear_e,
@@ -124,11 +143,10 @@ fn rounds_of<'a>(
     })
 }
 
-/// `h0 [N, hidden]` as a slice with its two lengths.
-fn states0<'py>(h0: &Bound<'py, PyAny>) -> PyResult<(CSlice<'py, f32>, usize, usize)> {
-    let h0 = c_slice::<f32>(h0, "h0", &[None, None])?;
-    let (n, hid) = (h0.shape()[0], h0.shape()[1]);
-    Ok((h0, n, hid))
+/// A copy of `h0 [N, hidden]` with its two lengths.
+fn states0(h0: &Bound<'_, PyAny>) -> PyResult<(Vec<f32>, usize, usize)> {
+    let (h0, shape) = c_vec::<f32>(h0, "h0", &[None, None])?;
+    Ok((h0, shape[0], shape[1]))
 }
 
 /// Forward of the encoder's message passing for training, from the initial states
@@ -151,8 +169,8 @@ pub fn train_forward<'py>(
     heads: usize,
 ) -> PyResult<Bound<'py, PyTuple>> {
     let (h0, n, hid) = states0(h0)?;
-    let src = c_slice::<i64>(src, "src", &[None])?;
-    let tgt = c_slice::<i64>(tgt, "tgt", &[None])?;
+    let (src, _) = c_vec::<i64>(src, "src", &[None])?;
+    let (tgt, _) = c_vec::<i64>(tgt, "tgt", &[None])?;
     let mut rounds = Vec::new();
     let g = rounds_of(n, hid, heads, &src, &tgt, plan, &mut rounds)?;
     let (e, w_s) = (weights(e, "e")?, weights(w_s, "w_s")?);
@@ -216,8 +234,8 @@ pub fn train_backward<'py>(
     d_out: F32In<'_, 'py>,
 ) -> PyResult<Bound<'py, PyTuple>> {
     let (h0, n, hid) = states0(h0)?;
-    let src = c_slice::<i64>(src, "src", &[None])?;
-    let tgt = c_slice::<i64>(tgt, "tgt", &[None])?;
+    let (src, _) = c_vec::<i64>(src, "src", &[None])?;
+    let (tgt, _) = c_vec::<i64>(tgt, "tgt", &[None])?;
     let mut rounds = Vec::new();
     let g = rounds_of(n, hid, heads, &src, &tgt, plan, &mut rounds)?;
     let (att, msg) = (weights(att, "att")?, weights(msg, "msg")?);

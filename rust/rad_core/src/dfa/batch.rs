@@ -203,12 +203,23 @@ impl<'a> BatchMut<'a> {
         }
         let s = self.shape.max_states;
         self.try_for_each_row(|b, row, scratch: &mut RowScratch| {
-            if tokens[b] < 0 || row.transitions[tokens[b] as usize] == 0 {
-                return Ok(()); // No token, or a stutter: the canonical form is unchanged.
+            // Each token is read once and checked at that read, so a slice that changes under
+            // the call gives an error, never an index out of bounds.
+            let Ok(token) = usize::try_from(tokens[b]) else {
+                return Ok(()); // No token: the row is unchanged.
+            };
+            if token >= k {
+                return Err(Error::invalid(
+                    "tokens",
+                    format!("token {token} for row {b} is outside 0..{k}"),
+                ));
+            }
+            if row.transitions[token] == 0 {
+                return Ok(()); // A stutter: the canonical form is unchanged.
             }
             let n = copy_checked(row, b, s, k, &mut scratch.input)?;
             let t = &scratch.input;
-            let start = t[tokens[b] as usize] as usize;
+            let start = t[token] as usize;
             let m = minimize::renumber(n, k, start, |q, a| t[q * k + a] as usize, &mut scratch.min);
             write_quotient_from(
                 row,
