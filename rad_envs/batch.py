@@ -42,7 +42,8 @@ class DFABatch:
 
         Raises:
             TypeError: for a wrong dtype.
-            ValueError: for a wrong shape, or a row that breaks the layout: ``n_states`` outside
+            ValueError: for a read-only array (advance and canonicalize write in place), a
+                wrong shape, or a row that breaks the layout: ``n_states`` outside
                 ``1..max_states``, a transition past ``n_states``, an accepting state that is
                 not a sink, or a padding state that is accepting or not a self-loop.
         """
@@ -205,4 +206,11 @@ def _checked(arr: np.ndarray, dtype: type, ndim: int, name: str) -> np.ndarray:
         raise TypeError(f"{name}: expected dtype {np.dtype(dtype)}, got {arr.dtype}")
     if arr.ndim != ndim:
         raise ValueError(f"{name}: expected {ndim} dimensions, got shape {arr.shape}")
-    return np.ascontiguousarray(arr)
+    arr = np.ascontiguousarray(arr)
+    if not arr.flags.writeable:
+        # Refused here rather than at the first in-place call (advance, canonicalize).
+        raise ValueError(
+            f"{name}: the array is read-only, and a DFABatch is rewritten in place "
+            "(pass a copy: arr.copy())"
+        )
+    return arr

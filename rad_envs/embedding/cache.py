@@ -61,6 +61,13 @@ class EmbeddingCache:
         max_entries: int = 1_000_000,
         n_tokens: int | None = None,
     ) -> None:
+        if encoder is not None and not all(
+            hasattr(encoder, a) for a in ("n_tokens", "encoder_dim", "bound", "embed_numpy")
+        ):
+            raise TypeError(
+                "encoder: expected an Encoder, a torch RadEncoder or None (the shipped default; "
+                f"Encoder.pretrained(name) loads another), got {type(encoder).__name__}"
+            )
         self.encoder: Embedder = (
             encoder if encoder is not None else Encoder.pretrained(n_tokens=n_tokens)
         )
@@ -122,6 +129,8 @@ class EmbeddingCache:
         else:
             t, a, n, lead = task_arrays(task, self.n_tokens)
         B = t.shape[0]
+        if B == 0:  # as Encoder.embed_batch: no rows, no embeddings
+            return np.zeros((*lead, self.dim), np.float32)
         keys = row_keys(t, a, n).tolist()
         # Rows embedded by this call: the table may be cleared by another thread between the
         # encoder call (made without the lock) and the lookup, so they are kept here too.

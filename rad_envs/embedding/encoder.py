@@ -45,6 +45,8 @@ KERNEL_WEIGHTS = (
     "gatv2.a.weight",
     "g_embed.weight",
 )
+#: The bisimulation game's policy head: in every saved file, read only by the torch encoder.
+HEAD_WEIGHTS = ("policy_head.weight", "policy_head.bias")
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,63 @@ class EncoderConfig:
         return 2 * self.encoder_dim
 
 
+def weight_schema(config: EncoderConfig) -> dict[str, tuple[int, ...]]:
+    """The shape of every weight of an encoder file (torch's ``[out, in]`` layout), by name.
+
+    The one schema both :class:`Encoder` and ``rad_envs.torchrl.RadEncoder.load`` check
+    (:func:`check_weights`); it is ``RadEncoder``'s ``state_dict``.
+    """
+    h, k, d, heads = config.hidden_dim, config.n_tokens, config.encoder_dim, config.n_heads
+    return {
+        "linear_h.weight": (h, NODE_FEATURES),
+        "linear_e.weight": (h, k + 2 * NODE_FEATURES),
+        "gatv2.W_a.weight": (heads * h, 5 * h),
+        "gatv2.W_m.weight": (heads * h, 3 * h),
+        "gatv2.a.weight": (1, h),
+        "g_embed.weight": (d, h),
+        "policy_head.weight": (k, d),
+        "policy_head.bias": (k,),
+    }
+
+
+def check_weights(
+    config: EncoderConfig, weights: Mapping[str, Any], required: tuple[str, ...] = KERNEL_WEIGHTS
+) -> None:
+    """Checks ``weights`` (numpy arrays or torch tensors) against :func:`weight_schema`.
+
+    Every ``required`` name must be present, no name outside the schema may be, and each
+    present weight must have its exact shape, a floating dtype and only finite values.
+
+    Raises:
+        ValueError: naming the first bad tensor (or the missing and unknown names).
+    """
+    schema = weight_schema(config)
+    missing = [k for k in required if k not in weights]
+    if missing:
+        raise ValueError(f"weights: missing {missing}")
+    unknown = sorted(set(weights) - set(schema))
+    if unknown:
+        raise ValueError(f"weights: unknown tensors {unknown} (expected {sorted(schema)})")
+    for name, want in schema.items():
+        if name not in weights:
+            continue
+        w = weights[name]
+        shape = tuple(getattr(w, "shape", ()))
+        if shape != want:
+            raise ValueError(f"{name}: expected shape {want}, got {shape}")
+        torch_float = getattr(w, "is_floating_point", None)  # a torch tensor's
+        if callable(torch_float):
+            ok, values = torch_float(), w.detach().cpu().double().numpy() if torch_float() else None
+        else:
+            ok = np.issubdtype(np.asarray(w).dtype, np.floating)
+            values = np.asarray(w, np.float64) if ok else None
+        if not ok:
+            raise ValueError(f"{name}: expected floating-point weights, got dtype {w.dtype}")
+        bad = values[~np.isfinite(values)]
+        if bad.size:
+            raise ValueError(f"{name}: weights must be finite, found {bad[0]}")
+
+
 class Encoder:
     """A frozen RAD encoder: DFAs in, ``float32 [B, encoder_dim]`` embeddings out, on numpy.
 
@@ -72,8 +131,9 @@ class Encoder:
 
     Args:
         config: the architecture.
-        weights: ``{name: float32 array}`` in torch's ``[out, in]`` layout (a ``state_dict``
-            or a safetensors file; at least :data:`KERNEL_WEIGHTS`).
+        weights: ``{name: float array}`` in torch's ``[out, in]`` layout (a ``state_dict``
+            or a safetensors file): at least :data:`KERNEL_WEIGHTS`, each of the shape
+            :func:`weight_schema` gives, finite (:func:`check_weights`).
         metadata: free-form (how it was trained).
         name: the shipped name, if any.
 
@@ -91,9 +151,7 @@ class Encoder:
         metadata: Mapping[str, Any] | None = None,
         name: str | None = None,
     ) -> None:
-        missing = [k for k in KERNEL_WEIGHTS if k not in weights]
-        if missing:
-            raise ValueError(f"weights: missing {missing}")
+        check_weights(config, weights)
         self.config = config
         self.weights = {k: np.asarray(weights[k], dtype=np.float32) for k in KERNEL_WEIGHTS}
         self.metadata = dict(metadata or {})
@@ -173,7 +231,16 @@ class Encoder:
         """Embeddings ``float32 [B, encoder_dim]`` of the canonical rows of ``batch``.
 
         Identical rows are embedded once (``dedup``), so they get bitwise-identical embeddings.
+
+        Raises:
+            TypeError: ``batch`` is not a :class:`~rad_envs.DFABatch` (``DFABatch.from_dfas``
+                makes one from DFAs).
         """
+        if not isinstance(batch, DFABatch):
+            raise TypeError(
+                "batch: expected a DFABatch (DFABatch.from_dfas(dfas) makes one from DFAs), got "
+                f"{type(batch).__name__}"
+            )
         if batch.n_tokens != self.n_tokens:
             raise ValueError(
                 f"transitions: the DFAs have {batch.n_tokens} tokens, the encoder was built for "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -15,6 +17,31 @@ _DTYPES = {
     np.dtype(np.float32): torch.float32,
     np.dtype(np.bool_): torch.bool,
 }
+
+
+def actions_of(tensordict: Any, key: str | tuple[str, ...], shape: tuple[int, ...]) -> np.ndarray:
+    """The integer actions under ``key`` of a step's ``tensordict`` as int64 ``shape`` (numpy).
+
+    Raises:
+        ValueError: no entry ``key``, or one of another size than ``shape``.
+        TypeError: float or bool actions.
+    """
+    actions = tensordict.get(key, None)
+    if actions is None:
+        raise ValueError(
+            f"action: the step's tensordict has no {key!r} entry (env.rand_action(td) or a "
+            "policy writes it)"
+        )
+    if not isinstance(actions, torch.Tensor):
+        raise TypeError(f"action: expected a tensor under {key!r}, got {type(actions).__name__}")
+    if actions.dtype.is_floating_point or actions.dtype == torch.bool:
+        raise TypeError(f"action: expected integer actions, got dtype {actions.dtype}")
+    if actions.numel() != int(np.prod(shape)):
+        raise ValueError(
+            f"action: expected {int(np.prod(shape))} actions (shape {tuple(shape)}), got shape "
+            f"{tuple(actions.shape)}"
+        )
+    return actions.reshape(shape).to("cpu", torch.int64).numpy()
 
 
 def spec_from_space(

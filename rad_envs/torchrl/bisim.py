@@ -13,7 +13,7 @@ from torchrl.envs import EnvBase
 from rad_envs import DFA
 from rad_envs.engines.bisim import DEFAULT_MAX_EPISODE_STEPS, BisimEngine
 from rad_envs.samplers import Sampler
-from rad_envs.torchrl._specs import spec_from_space
+from rad_envs.torchrl._specs import actions_of, spec_from_space
 
 
 class BisimTorchEnv(EnvBase):
@@ -116,10 +116,7 @@ class BisimTorchEnv(EnvBase):
         return TensorDict(data, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = tensordict.get("action")
-        if actions.dtype.is_floating_point or actions.dtype == torch.bool:
-            raise TypeError(f"action: expected integer tokens, got dtype {actions.dtype}")
-        actions = actions.reshape(self.num_envs).to("cpu", torch.int64).numpy()
+        actions = actions_of(tensordict, "action", (self.num_envs,))
         out = self.engine.step(actions, "disabled")
         data = self._obs(out, out["episode_return"], out["episode_length"])
         terminated = self._tensor(out["terminated"].reshape(-1, 1))

@@ -12,7 +12,7 @@ from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from rad_envs.engines.buttons_rooms import ACTIONS, ButtonsRoomsEngine
-from rad_envs.torchrl._specs import spec_from_space
+from rad_envs.torchrl._specs import actions_of, spec_from_space
 
 
 class ButtonsRoomsTorchEnv(EnvBase):
@@ -137,7 +137,7 @@ class ButtonsRoomsTorchEnv(EnvBase):
                 f"worlds {np.flatnonzero(self._pending).tolist()} ended; reset them first "
                 "(env.reset with a '_reset' mask, or step_and_maybe_reset)"
             )
-        actions = tensordict.get(("agents", "action")).cpu().numpy()
+        actions = actions_of(tensordict, ("agents", "action"), (self.batch_size[0], self.n_agents))
         # One call per step: the core resets the worlds that ended in place (same-step
         # autoreset) and reports every world's observation before the reset in ``final_*``.
         # That is the step's observation; the new episodes' one waits in ``_after_reset`` for

@@ -52,12 +52,14 @@ from rad_envs.embedding.encoder import (  # noqa: F401 (re-exported for the trai
     SHIPPED,
     TASK_KEYS,
     EncoderConfig,
+    check_weights,
     embedding_bound,
     keep_columns,
     no_encoder_message,
     row_keys,
     shipped_path,
     task_arrays,
+    weight_schema,
 )
 
 #: The logit of a masked token (finite, so entropies and log-probabilities stay finite; its
@@ -449,7 +451,10 @@ class RadEncoder(nn.Module):
         with open(_json_path(path)) as f:
             info = json.load(f)
         enc = cls(**info["config"])
-        enc.load_state_dict(load_file(path))
+        state = load_file(path)
+        # The schema the numpy Encoder checks too: shapes, float dtypes, finite values.
+        check_weights(enc.config, state, required=tuple(weight_schema(enc.config)))
+        enc.load_state_dict(state)
         enc.metadata = info.get("metadata", {})
         return enc
 

@@ -11,7 +11,7 @@ from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from rad_envs.engines import LetterEngine
-from rad_envs.torchrl._specs import spec_from_space
+from rad_envs.torchrl._specs import actions_of, spec_from_space
 
 
 class LetterTorchEnv(EnvBase):
@@ -74,7 +74,7 @@ class LetterTorchEnv(EnvBase):
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = tensordict.get("action").reshape(self.batch_size).cpu().numpy()
+        actions = actions_of(tensordict, "action", tuple(self.batch_size))
         out = self.engine.step(actions, "disabled")
         data = self._obs(out)
         term, trunc = out["terminated"], out["truncated"]

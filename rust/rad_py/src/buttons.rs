@@ -17,7 +17,7 @@ use rad_core::rng;
 use crate::args;
 use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
-use crate::sampler::{seed_of, PySampler};
+use crate::sampler::PySampler;
 
 /// A layout given by name or as bracket-cell text.
 fn layout_of(layout: &str) -> PyResult<Layout> {
@@ -54,7 +54,7 @@ impl PyButtonsVec {
         grid_shape: (usize, usize),
         n_tokens: usize,
         n_token_repeat: usize,
-        fixed_map_seed: Option<i64>,
+        fixed_map_seed: Option<Bound<'_, PyAny>>,
         max_episode_steps: Option<i64>,
         sampler: Option<PyRef<'_, PySampler>>,
         tasks: Option<Vec<Bound<'_, PyAny>>>,
@@ -79,7 +79,7 @@ impl PyButtonsVec {
                     n_agents,
                     n_tokens,
                     n_token_repeat,
-                    &mut rng::stream(seed_of(s)?, 0),
+                    &mut rng::stream(crate::convert::seed(&s, "fixed_map_seed")?, 0),
                 )
                 .py()?,
             ),

@@ -1,6 +1,6 @@
 //! `rad_envs._core.Sampler`: the binding of [`rad_core::dfa::sampler::Sampler`].
 
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use rad_core::dfa::sampler::{Generator, Kind, SampleScratch, Sampler};
 use rad_core::rng;
@@ -15,9 +15,9 @@ pub struct PySampler {
     pub(crate) inner: Sampler,
 }
 
-pub fn seed_of(seed: i64) -> PyResult<u64> {
-    u64::try_from(seed)
-        .map_err(|_| PyValueError::new_err(format!("seed: must be >= 0, got {seed}")))
+/// A `seed` argument as the core's unsigned 64-bit seed (`convert::seed`).
+pub fn seed_of(seed: &Bound<'_, PyAny>) -> PyResult<u64> {
+    crate::convert::seed(seed, "seed")
 }
 
 #[pymethods]
@@ -101,7 +101,7 @@ impl PySampler {
     }
 
     /// One DFA drawn from stream 0 of ``seed``.
-    fn sample(&self, seed: i64) -> PyResult<PyDfa> {
+    fn sample(&self, seed: &Bound<'_, PyAny>) -> PyResult<PyDfa> {
         let d = self.inner.sample(
             &mut rng::stream(seed_of(seed)?, 0),
             &mut SampleScratch::default(),
@@ -114,7 +114,7 @@ impl PySampler {
     fn sample_into(
         &self,
         py: Python<'_>,
-        seed: i64,
+        seed: &Bound<'_, PyAny>,
         transitions: &Bound<'_, PyAny>,
         accepting: &Bound<'_, PyAny>,
         n_states: &Bound<'_, PyAny>,

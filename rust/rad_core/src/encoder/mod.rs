@@ -98,7 +98,8 @@ impl Encoder {
     /// Prepares an encoder from its weights.
     ///
     /// # Errors
-    /// [`Error::Invalid`] if a dimension is 0 or a weight has the wrong length.
+    /// [`Error::Invalid`] if a dimension is 0, a weight has the wrong length or a weight is
+    /// not finite.
     pub fn new(shape: EncoderShape, w: Weights<'_>) -> Result<Self> {
         let EncoderShape {
             n_tokens: k,
@@ -128,6 +129,22 @@ impl Encoder {
         check("w_m", w.w_m.len(), 3 * hid * f)?;
         check("a", w.a.len(), hid)?;
         check("g_embed", w.g_embed.len(), hid * dim)?;
+        for (name, m) in [
+            ("linear_h", w.linear_h),
+            ("linear_e", w.linear_e),
+            ("w_a", w.w_a),
+            ("w_m", w.w_m),
+            ("a", w.a),
+            ("g_embed", w.g_embed),
+        ] {
+            // A NaN or infinite weight would make every embedding NaN.
+            if let Some(i) = m.iter().position(|x| !x.is_finite()) {
+                return Err(Error::invalid(
+                    name,
+                    format!("entry {i} is {}, weights must be finite", m[i]),
+                ));
+            }
+        }
         let row = |m: &[f32], r: usize, width: usize| -> Vec<f64> {
             m[r * width..(r + 1) * width]
                 .iter()

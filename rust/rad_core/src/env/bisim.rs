@@ -45,8 +45,8 @@ use rand::RngExt;
 use super::buffers::Rows;
 use super::driver::{Chunked, CHUNK};
 use super::{
-    check_actions, check_mask, check_num_envs, load_rng, load_task, save_rng, AutoresetMode, Seeds,
-    Status, StepOut, VecEnv, RNG_BYTES,
+    check_actions, check_elapsed, check_mask, check_num_envs, load_rng, load_task, save_rng,
+    AutoresetMode, Seeds, Status, StepOut, VecEnv, RNG_BYTES,
 };
 use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
 use crate::dfa::sampler::{SampleScratch, Sampler};
@@ -662,7 +662,7 @@ impl VecEnv for BisimVec {
                 Error::invalid("state", format!("game {i}: {what} {v} is out of range"))
             };
             let elapsed =
-                u32::try_from(st.elapsed[i]).map_err(|_| bad("elapsed", st.elapsed[i]))?;
+                check_elapsed("game", i, status, st.elapsed[i], self.cfg.max_episode_steps)?;
             let ret = i32::try_from(st.episode_return[i])
                 .map_err(|_| bad("episode_return", st.episode_return[i]))?;
             let l = load_task(

@@ -67,8 +67,8 @@ use rand::RngExt;
 use super::buffers::Rows;
 use super::driver::{Chunked, CHUNK};
 use super::{
-    check_actions, check_mask, check_num_envs, load_rng, load_task, save_rng, AutoresetMode, Seeds,
-    Status, StepOut, VecEnv, RNG_BYTES,
+    check_actions, check_elapsed, check_mask, check_num_envs, load_rng, load_task, save_rng,
+    AutoresetMode, Seeds, Status, StepOut, VecEnv, RNG_BYTES,
 };
 use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
 use crate::dfa::sampler::{SampleScratch, Sampler};
@@ -1199,12 +1199,13 @@ impl VecEnv for ButtonsVec {
         let mut copies = Vec::with_capacity(n);
         for i in 0..n {
             let status = Status::from_code(st.status[i])?;
-            let time = u32::try_from(st.elapsed[i]).map_err(|_| {
-                Error::invalid(
-                    "state",
-                    format!("copy {i}: elapsed {} is out of range", st.elapsed[i]),
-                )
-            })?;
+            let time = check_elapsed(
+                "copy",
+                i,
+                status,
+                st.elapsed[i],
+                self.world.cfg.max_episode_steps,
+            )?;
             let pos = (0..a)
                 .map(|j| cell(i, "agent cell", st.position[i * a + j]))
                 .collect::<Result<Vec<_>>>()?;

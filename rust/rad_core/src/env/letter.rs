@@ -69,8 +69,8 @@ use rand::RngExt;
 use super::buffers::Rows;
 use super::driver::{Chunked, CHUNK};
 use super::{
-    check_actions, check_mask, check_num_envs, load_rng, load_task, save_rng, AutoresetMode, Seeds,
-    Status, StepOut, VecEnv, RNG_BYTES,
+    check_actions, check_elapsed, check_mask, check_num_envs, load_rng, load_task, save_rng,
+    AutoresetMode, Seeds, Status, StepOut, VecEnv, RNG_BYTES,
 };
 use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
 use crate::dfa::sampler::{Generator, Kind, SampleScratch, Sampler};
@@ -1032,12 +1032,8 @@ impl VecEnv for LetterVec {
                     format!("env {i}: position {pos} is outside the {g}x{g} grid"),
                 ));
             }
-            let elapsed = u32::try_from(st.elapsed[i]).map_err(|_| {
-                Error::invalid(
-                    "state",
-                    format!("env {i}: elapsed {} is out of range", st.elapsed[i]),
-                )
-            })?;
+            let elapsed =
+                check_elapsed("env", i, status, st.elapsed[i], self.cfg.max_episode_steps)?;
             let map = self
                 .map_of(&st.cells[i * gg..(i + 1) * gg], status)
                 .map_err(|msg| Error::invalid("state", format!("env {i}: {msg}")))?;

@@ -136,6 +136,39 @@ impl Status {
     }
 }
 
+/// A saved step count checked against the time limit `limit` for env `env` (`what`: "env",
+/// "game", "copy"): a running episode is below the limit (it would have been truncated), an
+/// ended or fresh one at most at it.
+///
+/// # Errors
+/// [`Error::Invalid`] naming `state`.
+pub fn check_elapsed(
+    what: &str,
+    env: usize,
+    status: Status,
+    elapsed: i64,
+    limit: u32,
+) -> Result<u32> {
+    let ok = u32::try_from(elapsed).ok().filter(|&t| match status {
+        Status::Running => t < limit,
+        Status::Fresh | Status::Ended => t <= limit,
+    });
+    ok.ok_or_else(|| {
+        let (kind, top) = match status {
+            Status::Running => ("running", u64::from(limit).saturating_sub(1)),
+            Status::Fresh => ("fresh", u64::from(limit)),
+            Status::Ended => ("ended", u64::from(limit)),
+        };
+        Error::invalid(
+            "state",
+            format!(
+                "{what} {env}: elapsed {elapsed} is out of range for a {kind} episode \
+                 (0..={top} under the time limit of {limit} steps)"
+            ),
+        )
+    })
+}
+
 /// A time limit of this many steps means none: a step counter saturates there (after more than
 /// four billion steps), so the limit is never reached in practice.
 pub const NO_TIME_LIMIT: u32 = u32::MAX;
