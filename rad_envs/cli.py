@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib.util
 import json
 import os
 import sys
@@ -56,14 +57,14 @@ class Explain:
     seed: int = 0
     """Seed of the first DFA (the i-th uses seed + i)."""
     n_tokens: int = 10
-    """Alphabet size (1 to 64)."""
+    """Alphabet size (2 to 64)."""
 
     def run(self) -> int:
         """Prints each DFA's states, moves and shortest accepted word."""
         from rad_envs import RADSampler
 
         _check_range("n", self.n, 1, 1000)
-        _check_range("n-tokens", self.n_tokens, 1, 64)
+        _check_range("n-tokens", self.n_tokens, 2, 64)
         _check_range("seed", self.seed, 0, MAX_SEED - self.n)
         sampler = RADSampler(n_tokens=self.n_tokens)
         print(f"{self.n} DFAs from {sampler!r}, seed {self.seed}:\n")
@@ -174,6 +175,17 @@ class RunOptions:
     progress: bool = True
     """Show a progress bar."""
 
+    def validate(self) -> None:
+        """Raises ``ValueError`` naming the first bad option (before any work starts)."""
+        from rad_envs.train.config import check_types
+
+        check_types(self)
+        if self.logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
+            raise ValueError(
+                "logger: tensorboard needs the tensorboard package (pip install tensorboard), "
+                "or use --logger csv"
+            )
+
 
 @dataclass
 class TrainOptions(RunOptions):
@@ -190,7 +202,13 @@ class DemoOptions(RunOptions):
 
     output: Path = Path("rad_demo")
     episodes: int = 5
-    """Episodes in the recording."""
+    """Episodes in the recording (1 to 1000)."""
+
+    def validate(self) -> None:
+        """As :meth:`RunOptions.validate`; also the number of recorded episodes."""
+        super().validate()
+        if not 1 <= self.episodes <= 1000:
+            raise ValueError(f"episodes: must be in 1..1000, got {self.episodes}")
 
 
 @dataclass
@@ -258,16 +276,15 @@ def _train(argv: list[str], prog: str) -> int:
     env = _peek(argv, "--env") or _config_file_value(argv, "env") or TrainOptions.env
     from rad_envs.registration import PETTINGZOO_BUTTONS_ROOMS
 
+    # The configs import without torch: --help and usage errors never load it.
+    from rad_envs.train import config as configs
+
     layouts = dict(PETTINGZOO_BUTTONS_ROOMS)
     if env == "RadLetter-v0":
-        from rad_envs.train import letter
-
-        opts, config = parse_command(argv, prog, TrainOptions, letter.LetterPPOConfig())
+        opts, config = parse_command(argv, prog, TrainOptions, configs.LetterPPOConfig())
         return _run_letter(opts, config, argv, prog)
     if env in layouts:
-        from rad_envs.train import buttons_rooms
-
-        default = buttons_rooms.ButtonsRoomsPPOConfig(layout=layouts[env])
+        default = configs.ButtonsRoomsPPOConfig(layout=layouts[env])
         opts, config = parse_command(argv, prog, TrainOptions, default)
         if config.layout != layouts[env]:
             raise UsageError(f"--layout: {env} is the layout {layouts[env]}, not {config.layout}")
@@ -320,10 +337,12 @@ def _run_buttons_rooms(opts: TrainOptions, config: Any, argv: list[str], prog: s
 
 def _pretrain(argv: list[str], prog: str) -> int:
     """``rad-envs pretrain``: RAD encoder pretraining on the bisimulation game."""
+    from rad_envs.train.config import PretrainConfig
+
+    opts, config = parse_command(argv, prog, PretrainOptions, PretrainConfig())
     from rad_envs.train import pretrain
     from rad_envs.train.loggers import run_logged
 
-    opts, config = parse_command(argv, prog, PretrainOptions, pretrain.PretrainConfig())
     out = _output(opts, config)
 
     def postfix(row: Any) -> dict[str, str]:
@@ -349,11 +368,13 @@ def _pretrain(argv: list[str], prog: str) -> int:
 
 def _demo(argv: list[str], prog: str) -> int:
     """``rad-envs demo``: the main job (``rad_envs.train.demo``)."""
-    from rad_envs.train import demo
+    from rad_envs.train.config import DEMO_DEFAULTS
 
-    opts, config = parse_command(argv, prog, DemoOptions, demo.DEFAULTS)
+    opts, config = parse_command(argv, prog, DemoOptions, DEMO_DEFAULTS)
     if config.encoder != "frozen":
         raise UsageError("--encoder: the demo trains on the frozen shipped encoder")
+    from rad_envs.train import demo
+
     _output(opts, config)
     return demo.run(opts, config)
 
@@ -368,7 +389,9 @@ def parse_command(
 
     ``default`` is the trainer config whose values are the defaults; ``--config FILE`` values
     replace the defaults of both, and the command line overrides them. The config is validated
-    (its ``validate()``); a bad value raises :class:`UsageError`.
+    (its ``validate()``), and so are the options (theirs, where they have one); a bad value
+    raises :class:`UsageError`. A budget that is not a whole number of batches is reported on
+    stderr with what it becomes.
     """
     argv = list(argv)
     opts_default = options()
@@ -376,6 +399,13 @@ def parse_command(
     if path is not None:
         values = _read_config_file(path)
         opts_default, default = _apply(opts_default, values, path, default)
+        from rad_envs.train.config import check_types
+
+        try:  # before tyro, which would only warn about a default of the wrong type
+            check_types(opts_default)
+            check_types(default)
+        except TypeError as e:
+            raise UsageError(f"--config: {path}: {e}") from None
     combined = dataclasses.make_dataclass(
         "Command",
         [
@@ -391,10 +421,27 @@ def parse_command(
     combined.__doc__ = doc or (COMMANDS[prog.split()[-1]][0] + ".")
     parsed = tyro.cli(combined, args=argv, prog=prog, config=(tyro.conf.OmitArgPrefixes,))
     try:
+        if hasattr(parsed.run, "validate"):
+            parsed.run.validate()
         parsed.trainer.validate()
     except (ValueError, TypeError) as e:  # TypeError: a config file's value of the wrong type
         raise UsageError(str(e)) from None
+    _note_budget(parsed.trainer)
     return parsed.run, parsed.trainer
+
+
+def _note_budget(config: Any) -> None:
+    """Says on stderr what a budget that is not a whole number of batches becomes."""
+    fpb = getattr(config, "frames_per_batch", None)
+    if fpb is None or config.total_frames % fpb == 0:
+        return
+    frames = config.updates * fpb
+    print(
+        f"note: --total-frames {config.total_frames} is not a whole number of batches of {fpb} "
+        f"(num_envs × steps_per_env): the run trains {frames} frames ({config.updates} "
+        f"update{'s' if config.updates != 1 else ''})",
+        file=sys.stderr,
+    )
 
 
 def _first_line(cls: type) -> str:
@@ -442,16 +489,31 @@ def _same_kind(value: Any, default: Any) -> bool:
 def _read_config_file(path: str) -> dict[str, Any]:
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise UsageError(f"--config: cannot read {path}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise UsageError(
+            f"--config: {path} is not UTF-8 text ({e.reason} at byte {e.start})"
+        ) from None
     try:
         values = tomllib.loads(text) if p.suffix == ".toml" else json.loads(text)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
         raise UsageError(f"--config: {path} is not valid {p.suffix[1:] or 'JSON'}: {e}") from None
     if not isinstance(values, dict):
         raise UsageError(f"--config: {path}: expected a table of option values")
-    return {k.replace("-", "_"): v for k, v in values.items()}
+    out: dict[str, Any] = {}
+    for key, v in values.items():
+        k = str(key).replace("-", "_")
+        k = CONFIG_ALIASES.get(k, k)
+        if k in out:
+            raise UsageError(f"--config: {path}: {key} repeats {k} (an alias of it)")
+        out[k] = v
+    return out
+
+
+#: The config-file spellings of the options' aliases (``--frames``, ``--steps``).
+CONFIG_ALIASES = {"frames": "total_frames", "steps": "total_frames"}
 
 
 def _config_file_value(argv: list[str], key: str) -> Any:
@@ -527,8 +589,11 @@ def _agent_policy(path: Path, env: str) -> tuple[Any, Any, dict[str, Any], int, 
         raise UsageError(f"--agent: a LetterWorld agent acts in RadLetter-v0, not {env}")
     try:
         agent, config = letter.load_agent(path)
-    except (OSError, ValueError, KeyError) as e:
-        raise UsageError(f"--agent: cannot load {path}: {e}") from None
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError) as e:
+        # An encoder's or another program's file: its JSON or tensors are not an agent's.
+        raise UsageError(
+            f"--agent: cannot load {path} as an agent of rad-envs train or demo: {e!r}"
+        ) from None
     policy = letter.observation_policy(agent, config=config)
     return "RadLetter-v0", policy, letter.gym_env_kwargs(config), config.seed, mode
 

@@ -49,16 +49,17 @@ def test_help_shows_every_field_with_its_default(capsys):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["explain", "--n-tokens", "0"], "--n-tokens: expected 1 to 64, got 0"),
-        (["explain", "--n-tokens", "-5"], "--n-tokens: expected 1 to 64, got -5"),
-        (["explain", "--n-tokens", str(10**8)], "--n-tokens: expected 1 to 64"),
+        (["explain", "--n-tokens", "0"], "--n-tokens: expected 2 to 64, got 0"),
+        (["explain", "--n-tokens", "-5"], "--n-tokens: expected 2 to 64, got -5"),
+        (["explain", "--n-tokens", str(10**8)], "--n-tokens: expected 2 to 64"),
+        (["explain", "-n", "1", "--n-tokens", "1"], "--n-tokens: expected 2 to 64, got 1"),
         (["explain", "--seed", "-1"], "--seed: expected 0 to"),
         (["explain", "--seed", str(2**64)], "--seed: expected 0 to"),
         (["explain", "-n", "0"], "--n: expected 1 to 1000"),
         (["record", "--seed", "-1"], "--seed: expected 0 to"),
         (["record", "--env-kwargs", "[1]"], "--env-kwargs: expected a JSON object"),
-        (["pretrain", "--steps", "-5"], "total_frames: must be a positive int, got -5"),
-        (["pretrain", "--lr", "0"], "lr: must be positive"),
+        (["pretrain", "--steps", "-5"], "total_frames: must be in 1..2**62, got -5"),
+        (["pretrain", "--lr", "0"], "lr: must be a finite number > 0"),
         (["evaluate-encoder", "--encoder", "missing.safetensors"], "neither a file nor"),
         (["evaluate-encoder", "--pairs", "0"], "--pairs: expected 1 to"),
         (["train", "--env", "RadBisim-v0"], "rad-envs pretrain"),
@@ -170,3 +171,108 @@ def test_config_file_values_of_the_wrong_kind_are_usage_errors(tmp_path, capsys)
     )
     bad.write_text("[table\n")
     assert "is not valid toml" in _usage_error(capsys, ["pretrain", "--config", str(bad)])
+
+
+#: Every --help of a trainer and a usage error of each: none may import torch.
+NO_TORCH_ARGVS = [
+    ["train", "--help"],
+    ["train", "--env", "rad/Rooms2-v0", "--help"],
+    ["pretrain", "--help"],
+    ["demo", "--help"],
+    ["train", "--num-envs", "0"],
+    ["train", "--grid-size", "4"],
+    ["train", "--env", "rad/Buttons2-v0", "--hidden", "-1"],
+    ["pretrain", "--max-size", "300"],
+    ["demo", "--episodes", "-1"],
+    ["train", "--bogus-option"],
+]
+
+
+def test_help_and_usage_errors_never_import_torch():
+    # One interpreter for all: torch imported by any of them stays in sys.modules.
+    code = (
+        "import sys\nfrom rad_envs.cli import main\n"
+        f"for argv in {NO_TORCH_ARGVS!r}:\n"
+        "    try:\n        main(argv)\n    except SystemExit as e:\n"
+        "        assert e.code in (0, 2), (argv, e.code)\n"
+        "    assert 'torch' not in sys.modules, argv\n"
+        "print('ok')\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300
+    )
+    assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]
+    assert "Traceback" not in run.stderr
+
+
+@pytest.mark.parametrize(
+    "argv, toml, message",
+    [
+        (["train", "--seed", str(2**64)], None, "seed: must be in 0..2**64-1"),
+        (["train", "--num-envs", str(2**40)], None, "num_envs: must be in 1..4096"),
+        (["train", "--eval-episodes", str(10**9)], None, "eval_episodes: must be in 1..4096"),
+        (["train", "--n-letters", "27"], None, "n_letters: must be in 2..26"),
+        (["train", "--grid-size", "4"], None, "grid_size"),
+        (["train"], "grid_size = 4\n", "grid_size"),
+        (["train"], 'logger = "bogus"\n', "logger: expected one of"),
+        (["train"], "seed = 18446744073709551616\n", "seed: must be in 0..2**64-1"),
+        (["pretrain", "--max-size", "300"], None, "max_size: must be in 1..255"),
+        (["demo", "--episodes", "-1"], None, "episodes: must be in 1..1000"),
+    ],
+)
+def test_config_bounds_are_usage_errors_before_any_work(tmp_path, capsys, argv, toml, message):
+    out = tmp_path / "run"
+    argv = [*argv, "--output", str(out)]
+    if toml is not None:
+        (tmp_path / "c.toml").write_text(toml)
+        argv += ["--config", str(tmp_path / "c.toml")]
+    err = _usage_error(capsys, argv)
+    assert message in err and "Traceback" not in err, err
+    assert not out.exists()  # nothing written: the check came first
+
+
+def test_config_file_that_is_not_utf8_is_a_usage_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b"seed = 1\n\xff\xfe\n")
+    err = _usage_error(capsys, ["train", "--config", str(bad)])
+    assert "is not UTF-8 text" in err and "Traceback" not in err
+
+
+def test_record_agent_given_an_encoder_file_is_a_usage_error(capsys):
+    pytest.importorskip("torchrl")
+    encoder = ROOT / "rad_envs" / "data" / "rad_12.safetensors"
+    err = _usage_error(capsys, ["record", "--agent", str(encoder), "--out", "/dev/null"])
+    assert "--agent: cannot load" in err and "Traceback" not in err
+
+
+def test_tensorboard_logger_without_tensorboard_is_a_usage_error(tmp_path, capsys, monkeypatch):
+    from rad_envs import cli
+
+    real = cli.importlib.util.find_spec
+    monkeypatch.setattr(
+        cli.importlib.util, "find_spec", lambda n, *a: None if n == "tensorboard" else real(n, *a)
+    )
+    out = tmp_path / "run"
+    err = _usage_error(capsys, ["train", "--logger", "tensorboard", "--output", str(out)])
+    assert "logger: tensorboard needs the tensorboard package" in err, err
+    assert "Traceback" not in err and not (out / "config.json").exists()
+
+
+def test_config_file_alias_frames_and_budget_note(tmp_path, capsys):
+    from rad_envs.cli import TrainOptions, parse_command
+    from rad_envs.train.config import LetterPPOConfig
+
+    toml = tmp_path / "run.toml"
+    toml.write_text("frames = 4096\n")
+    _, config = parse_command(
+        ["--config", str(toml)], "rad-envs train", TrainOptions, LetterPPOConfig()
+    )
+    assert config.total_frames == 4096
+    assert capsys.readouterr().err == ""  # a whole number of batches: nothing to say
+    toml.write_text("frames = 4096\ntotal_frames = 2048\n")
+    assert "repeats total_frames" in _usage_error(capsys, ["train", "--config", str(toml)])
+    # 3000 frames are one batch of 2048 and a part: the run says what it trains.
+    parse_command(["--frames", "3000"], "rad-envs train", TrainOptions, LetterPPOConfig())
+    err = capsys.readouterr().err
+    assert "--total-frames 3000 is not a whole number of batches of 2048" in err, err
+    assert "the run trains 2048 frames (1 update)" in err, err

@@ -55,7 +55,7 @@ from rad_envs.embedding import EmbeddingCache
 from rad_envs.engines import ButtonsRoomsEngine
 from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
 from rad_envs.train._update import ppo_update
-from rad_envs.train.config import Frames, PPOConfig
+from rad_envs.train.config import ButtonsRoomsPPOConfig
 
 TASK_KEY = ("agents", "task")
 EMBED_KEY = ("agents", "task_embedding")
@@ -76,59 +76,6 @@ CURVE_FIELDS = [
     "entropy",
     "cache_hit_rate",
 ]
-
-
-@dataclass
-class ButtonsRoomsPPOConfig(PPOConfig):
-    """One run. Defaults: ACC-MARL's PPO settings, with a smaller batch for a 2-core CPU."""
-
-    total_frames: Frames = 600_000
-    num_envs: int = 32
-    """Worlds stepped together (ACC-MARL: 64)."""
-    steps_per_env: int = 128
-    """Steps of each world per update (ACC-MARL: 1024)."""
-    epochs: int = 4
-    """Passes over each batch (ACC-MARL: 8)."""
-    adam_eps: float = 1e-5
-    gamma: float = 0.99
-    entropy_coef: float = 0.02
-    max_episode_steps: int = 200
-    layout: str = "2buttons_2agents"
-    """An ACC-MARL layout (rad_envs.engines.ButtonsRoomsEngine)."""
-    minibatches: int = 4
-    """Minibatches per epoch (ACC-MARL: 8)."""
-    shaping: bool = True
-    """ACC-MARL's potential-based shaping (gamma) in training; evaluation never shapes."""
-    hidden: int = 256
-    """Width of the task MLP (ACC-MARL: 256)."""
-    conv: tuple[int, ...] = (16, 32, 64)
-    """Channels of the CNN (ACC-MARL: 16, 32, 64)."""
-    tasks: str = "rad"
-    """rad (ACC-MARL's sampler) or reach (fixed one-token tasks, for tests)."""
-    eval_every: int = 50_000
-    """Frames between evaluations on held-out tasks."""
-    eval_episodes: int = 200
-    """Episodes per evaluation."""
-    eval_seed: int = 10_000
-    """The held-out tasks: the eval env's seed is seed + eval_seed."""
-
-    @property
-    def updates(self) -> int:
-        """Updates of the run (the budget rounded up to whole batches)."""
-        return max(1, math.ceil(self.total_frames / self.frames_per_batch))
-
-    def validate(self) -> None:
-        """Raises ``ValueError`` for settings the loop cannot run."""
-        super().validate()
-        if self.tasks not in ("rad", "reach"):
-            raise ValueError(f"tasks: expected 'rad' or 'reach', got {self.tasks!r}")
-        for name in ("minibatches", "hidden", "eval_every", "eval_episodes"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name}: must be positive")
-        if self.frames_per_batch % self.minibatches:
-            raise ValueError("minibatches: must divide num_envs * steps_per_env")
-        if not self.conv or min(self.conv) < 1:
-            raise ValueError(f"conv: expected positive channel counts, got {self.conv}")
 
 
 # ----------------------------------------------------------------------------------- envs

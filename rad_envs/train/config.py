@@ -1,18 +1,44 @@
-"""The config base every trainer shares: budget, batch, optimiser, PPO loss, episodes, seeding.
+"""The trainers' configs: the shared PPO base and each trainer's fields, importable without torch.
 
-Each trainer's config (:class:`~rad_envs.train.letter.LetterPPOConfig`,
-:class:`~rad_envs.train.buttons_rooms.ButtonsRoomsPPOConfig`,
-:class:`~rad_envs.train.pretrain.PretrainConfig`) extends :class:`PPOConfig` with its env's and
-network's fields and its own defaults; ``rad-envs train``/``pretrain`` build their options from
-these dataclasses (one option per field, named like it, with its docstring as help).
+Each trainer's config (:class:`LetterPPOConfig`, :class:`ButtonsRoomsPPOConfig`,
+:class:`PretrainConfig`; re-exported by :mod:`~rad_envs.train.letter`,
+:mod:`~rad_envs.train.buttons_rooms` and :mod:`~rad_envs.train.pretrain`) extends
+:class:`PPOConfig` with its env's and network's fields and its own defaults; ``rad-envs
+train``/``pretrain``/``demo`` build their options from these dataclasses (one option per field,
+named like it, with its docstring as help). They live here, apart from the trainers, so that
+``--help`` and a usage error never import torch.
+
+``validate()`` checks every bound a run relies on (types, ranges, the world the env builds, the
+encoder's alphabet) before any work, raising ``ValueError``/``TypeError`` that names the field
+(``docs/cli.md#errors``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import types
+import typing
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Any, Literal
 
 import tyro
+
+from rad_envs import samplers as _samplers
+from rad_envs.embedding.encoder import SHIPPED
+
+#: The largest seed (seeds are unsigned 64-bit in the core).
+MAX_SEED = 2**64 - 1
+#: The most envs stepped together, also the most episodes of one evaluation (one env each).
+MAX_ENVS = 4096
+#: The most env steps in one PPO batch (``num_envs × steps_per_env``), all held in memory.
+MAX_BATCH_FRAMES = 2**20
+#: The largest budget of env steps (torchrl counts frames in int64).
+MAX_FRAMES = 2**62
+#: The largest time limit (the core's limit is a u32 with one value meaning "none").
+MAX_EPISODE_STEPS = 2**32 - 2
+#: The most torch threads, epochs of one batch, and network width.
+MAX_THREADS, MAX_EPOCHS, MAX_WIDTH = 1024, 10_000, 4096
 
 #: ``total_frames`` on the command line: ``--total-frames``, ``--frames`` or ``--steps``.
 Frames = Annotated[int, tyro.conf.arg(aliases=("--frames", "--steps"))]
@@ -64,28 +90,477 @@ class PPOConfig:
         return max(1, self.total_frames // self.frames_per_batch)
 
     def validate(self) -> None:
-        """Raises ``ValueError`` naming the first bad shared field."""
-        for name in (
-            "total_frames",
-            "num_envs",
-            "steps_per_env",
-            "epochs",
-            "max_episode_steps",
-            "threads",
-        ):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name}: must be a positive int, got {v!r}")
-        if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
-            raise ValueError("gamma, gae_lambda: must lie in [0, 1]")
+        """Raises ``TypeError``/``ValueError`` naming the first bad field (types, then ranges)."""
+        check_types(self)
+        check_int("total_frames", self.total_frames, 1, MAX_FRAMES)
+        check_int("num_envs", self.num_envs, 1, MAX_ENVS)
+        check_int("steps_per_env", self.steps_per_env, 1, MAX_BATCH_FRAMES)
+        if self.frames_per_batch > MAX_BATCH_FRAMES:
+            raise ValueError(
+                f"num_envs, steps_per_env: num_envs × steps_per_env must be at most "
+                f"{MAX_BATCH_FRAMES}, got {self.frames_per_batch}"
+            )
+        check_int("epochs", self.epochs, 1, MAX_EPOCHS)
+        check_int("max_episode_steps", self.max_episode_steps, 1, MAX_EPISODE_STEPS)
+        check_int("threads", self.threads, 1, MAX_THREADS)
+        check_int("seed", self.seed, 0, MAX_SEED)
+        for name in ("gamma", "gae_lambda"):
+            check_float(name, getattr(self, name), 0.0, 1.0)
         for name in ("lr", "adam_eps", "clip_epsilon", "max_grad_norm"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: must be positive, got {getattr(self, name)!r}")
+            check_float(name, getattr(self, name), 0.0, math.inf, open_low=True)
         for name in ("value_coef", "entropy_coef"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
-        if self.seed < 0:
-            raise ValueError(f"seed: must be >= 0, got {self.seed}")
+            check_float(name, getattr(self, name), 0.0, math.inf)
 
 
-__all__ = ["Frames", "PPOConfig"]
+def check_int(name: str, v: int, lo: int, hi: int) -> None:
+    """Raises ``ValueError`` naming ``name`` unless ``lo <= v <= hi``."""
+    if not lo <= v <= hi:
+        raise ValueError(f"{name}: must be in {_num(lo)}..{_num(hi)}, got {v!r}")
+
+
+def _num(v: int) -> str:
+    """``v`` as written in messages: a large bound near a power of two as ``2**n-k``."""
+    for k in (0, 1, 2):
+        n = (v + k).bit_length() - 1
+        if n >= 32 and v + k == 2**n:
+            return f"2**{n}" + (f"-{k}" if k else "")
+    return str(v)
+
+
+def check_float(name: str, v: float, lo: float, hi: float, open_low: bool = False) -> None:
+    """Raises ``ValueError`` naming ``name`` unless ``v`` is finite and in ``[lo, hi]``
+    (``(lo, hi]`` with ``open_low``).
+    """  # noqa: D205
+    low_ok = v > lo if open_low else v >= lo
+    if not (math.isfinite(v) and low_ok and v <= hi):
+        if math.isinf(hi):
+            span = f"> {lo:g}" if open_low else f">= {lo:g}"
+        else:
+            span = f"in ({lo:g}, {hi:g}]" if open_low else f"in [{lo:g}, {hi:g}]"
+        raise ValueError(f"{name}: must be a finite number {span}, got {v!r}")
+
+
+def check_types(config: Any) -> None:
+    """Raises ``TypeError`` naming the first field of the dataclass ``config`` whose value is
+    not of its annotated type (a bool is no int; an int stands for a float).
+    """  # noqa: D205
+    hints = typing.get_type_hints(type(config), include_extras=True)
+    for f in dataclasses.fields(config):
+        v = getattr(config, f.name)
+        if not _is_instance(v, hints[f.name]):
+            raise TypeError(f"{f.name}: expected {_type_name(hints[f.name])}, got {v!r}")
+
+
+def _is_instance(v: Any, hint: Any) -> bool:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is Annotated:
+        return _is_instance(v, args[0])
+    if origin is Literal:
+        return any(v == a and type(v) is type(a) for a in args)
+    if origin in (typing.Union, types.UnionType):
+        return any(_is_instance(v, a) for a in args)
+    if origin is tuple:
+        return isinstance(v, tuple) and all(_is_instance(x, args[0]) for x in v)
+    if hint is type(None):
+        return v is None
+    if hint is float:
+        return isinstance(v, int | float) and not isinstance(v, bool)
+    if hint is int:
+        return isinstance(v, int) and not isinstance(v, bool)
+    return isinstance(v, hint)
+
+
+def _type_name(hint: Any) -> str:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is Annotated:
+        return _type_name(args[0])
+    if origin is Literal:
+        return "one of " + ", ".join(map(repr, args))
+    if origin is tuple:
+        return f"a tuple of {_type_name(args[0])}"
+    if args:
+        return " or ".join(_type_name(a) for a in args)
+    return "None" if hint is type(None) else hint.__name__
+
+
+# ------------------------------------------------------------------------------ LetterWorld
+
+
+#: How the task reaches the policy (see the module docstring).
+ENCODER_MODES = ("frozen", "scratch", "finetune")
+#: LetterWorld task families: training uses ``LetterPPOConfig.sampler``; the rest are out of
+#: distribution.
+LETTER_SAMPLERS = {
+    "rad": _samplers.RADSampler,
+    "reach": _samplers.ReachSampler,
+    "reach_avoid": _samplers.ReachAvoidSampler,
+    "parity": _samplers.ParitySampler,
+    "reach_avoid_redemption": _samplers.ReachAvoidRedemptionSampler,
+}
+
+
+@dataclass
+class LetterPPOConfig(PPOConfig):
+    """Everything a LetterWorld PPO run depends on (defaults: cDFA's LetterWorld PPO)."""
+
+    encoder: Literal["frozen", "scratch", "finetune"] = "frozen"
+    """How the task is seen: frozen (the shipped RAD embedding), finetune, scratch."""
+    minibatch_size: int = 256
+    """Env steps per minibatch."""
+    pretrained: str = "rad-12"
+    """The shipped encoder of the frozen and finetune modes (rad-12, the default; rad-paper)."""
+    n_letters: int = 10
+    """Letters of the world (the tasks' alphabet)."""
+    grid_size: int = 7
+    """Side of the square world."""
+    sampler: str = "rad"
+    """Task class of training."""
+    min_size: int | None = None
+    """Smallest task (the sampler's default if unset)."""
+    max_size: int = 10
+    """Largest task (states)."""
+    eval_every: int = 100_000
+    """Frames between evaluations on held-out tasks."""
+    eval_episodes: int = 256
+    """Episodes per evaluation."""
+    ood_episodes: int = 512
+    """Episodes per out-of-distribution task class after training."""
+    collectors: int = 1
+    """Collector worker processes."""
+    distributed: str | None = None
+    """None: ``collectors`` local processes (torchrl's MultiSyncCollector); a launcher name
+    (mp, submitit, submitit_delayed): ``collectors`` nodes of torchrl's DistributedCollector."""
+
+    def make_sampler(self, family: str | None = None) -> _samplers.Sampler:
+        """The training sampler, or ``family``'s sampler over the same letters (its defaults)."""
+        name = self.sampler if family is None else family
+        if name not in LETTER_SAMPLERS:
+            raise ValueError(f"sampler: expected one of {sorted(LETTER_SAMPLERS)}, got {name!r}")
+        if family is not None and family != self.sampler:
+            return LETTER_SAMPLERS[name](n_tokens=self.n_letters)
+        kw: dict[str, Any] = {"n_tokens": self.n_letters, "max_size": self.max_size}
+        if self.min_size is not None:
+            kw["min_size"] = self.min_size
+        return LETTER_SAMPLERS[name](**kw)
+
+    def validate(self) -> None:
+        """Raises ``TypeError``/``ValueError`` naming the first bad field.
+
+        Beyond the ranges, it builds what the run builds first, so that a run that validates
+        starts: the task sampler, a one-env world of the run's size and seed (the map must
+        fit), and in frozen and finetune modes the shipped encoder, whose alphabet must cover
+        the letters.
+        """
+        super().validate()
+        if self.pretrained not in SHIPPED:
+            raise ValueError(
+                f"pretrained: expected one of {sorted(SHIPPED)}, got {self.pretrained!r}"
+            )
+        # The samplers need two tokens (one to accept, one to avoid); the world's glyphs are
+        # the letters a..z.
+        check_int("n_letters", self.n_letters, 2, 26)
+        check_int("minibatch_size", self.minibatch_size, 1, self.frames_per_batch)
+        if self.frames_per_batch % self.minibatch_size:
+            raise ValueError(
+                f"minibatch_size: must divide num_envs × steps_per_env = {self.frames_per_batch}"
+            )
+        check_int("eval_every", self.eval_every, 1, MAX_FRAMES)
+        check_int("eval_episodes", self.eval_episodes, 1, MAX_ENVS)
+        check_int("ood_episodes", self.ood_episodes, 1, MAX_ENVS)
+        check_int("collectors", self.collectors, 1, self.num_envs)
+        if self.num_envs % self.collectors:
+            raise ValueError(
+                f"collectors: must divide num_envs = {self.num_envs}, got {self.collectors}"
+            )
+        if self.distributed not in (None, "mp", "submitit", "submitit_delayed"):
+            raise ValueError(
+                "distributed: expected None, 'mp', 'submitit' or 'submitit_delayed', got "
+                f"{self.distributed!r}"
+            )
+        if self.min_size is not None:
+            check_int("min_size", self.min_size, 1, self.max_size)
+        check_int("max_size", self.max_size, 1, 255)
+        sampler = _named("sampler, n_letters, min_size, max_size", self.make_sampler)
+        from rad_envs.engines import LetterEngine
+
+        world = _named(
+            "grid_size, n_letters",
+            LetterEngine,
+            1,
+            grid_size=self.grid_size,
+            n_letters=self.n_letters,
+            max_episode_steps=self.max_episode_steps,
+            sampler=sampler,
+        )
+        _named("grid_size, n_letters, seed (the map)", world.reset, seed=self.seed)
+        if self.encoder != "scratch":
+            from rad_envs.embedding import Encoder
+
+            k = Encoder.pretrained(self.pretrained).n_tokens
+            if self.n_letters > k:
+                raise ValueError(
+                    f"n_letters: the {self.encoder} encoder {self.pretrained} reads {k} tokens, "
+                    f"got {self.n_letters} letters (--encoder scratch trains one for any)"
+                )
+
+
+def _named(fields: str, build: Any, *args: Any, **kwargs: Any) -> Any:
+    """``build(*args, **kwargs)``, its ``ValueError`` prefixed by the config ``fields`` behind
+    it (the core names its own arguments, which need not be the config's).
+    """  # noqa: D205
+    try:
+        return build(*args, **kwargs)
+    except ValueError as e:
+        raise ValueError(f"{fields}: {e}") from None
+
+
+#: ``rad-envs demo``'s config: the LetterWorld defaults with a budget of a few CPU minutes.
+DEMO_DEFAULTS = LetterPPOConfig(
+    encoder="frozen", total_frames=300_000, eval_every=30_000, ood_episodes=256
+)
+
+# ------------------------------------------------------------------------ buttons-and-rooms
+
+
+@dataclass
+class ButtonsRoomsPPOConfig(PPOConfig):
+    """One run. Defaults: ACC-MARL's PPO settings, with a smaller batch for a 2-core CPU."""
+
+    total_frames: Frames = 600_000
+    num_envs: int = 32
+    """Worlds stepped together (ACC-MARL: 64)."""
+    steps_per_env: int = 128
+    """Steps of each world per update (ACC-MARL: 1024)."""
+    epochs: int = 4
+    """Passes over each batch (ACC-MARL: 8)."""
+    adam_eps: float = 1e-5
+    gamma: float = 0.99
+    entropy_coef: float = 0.02
+    max_episode_steps: int = 200
+    layout: str = "2buttons_2agents"
+    """An ACC-MARL layout (rad_envs.engines.ButtonsRoomsEngine)."""
+    minibatches: int = 4
+    """Minibatches per epoch (ACC-MARL: 8)."""
+    shaping: bool = True
+    """ACC-MARL's potential-based shaping (gamma) in training; evaluation never shapes."""
+    hidden: int = 256
+    """Width of the task MLP (ACC-MARL: 256)."""
+    conv: tuple[int, ...] = (16, 32, 64)
+    """Channels of the CNN (ACC-MARL: 16, 32, 64)."""
+    tasks: str = "rad"
+    """rad (ACC-MARL's sampler) or reach (fixed one-token tasks, for tests)."""
+    eval_every: int = 50_000
+    """Frames between evaluations on held-out tasks."""
+    eval_episodes: int = 200
+    """Episodes per evaluation."""
+    eval_seed: int = 10_000
+    """The held-out tasks: the eval env's seed is seed + eval_seed."""
+
+    @property
+    def updates(self) -> int:
+        """Updates of the run (the budget rounded up to whole batches)."""
+        return max(1, math.ceil(self.total_frames / self.frames_per_batch))
+
+    def validate(self) -> None:
+        """Raises ``TypeError``/``ValueError`` naming the first bad field; builds a one-world
+        engine of the layout (it must parse and fit) and checks that the CNN fits its grid.
+        """  # noqa: D205
+        super().validate()
+        if self.tasks not in ("rad", "reach"):
+            raise ValueError(f"tasks: expected 'rad' or 'reach', got {self.tasks!r}")
+        check_int("minibatches", self.minibatches, 1, self.frames_per_batch)
+        if self.frames_per_batch % self.minibatches:
+            raise ValueError(
+                f"minibatches: must divide num_envs × steps_per_env = {self.frames_per_batch}"
+            )
+        check_int("hidden", self.hidden, 1, MAX_WIDTH)
+        check_int("eval_every", self.eval_every, 1, MAX_FRAMES)
+        check_int("eval_episodes", self.eval_episodes, 1, MAX_ENVS)
+        check_int("eval_seed", self.eval_seed, 0, MAX_SEED - self.seed)
+        if not self.conv or not all(1 <= c <= MAX_WIDTH for c in self.conv):
+            raise ValueError(f"conv: expected channel counts in 1..{MAX_WIDTH}, got {self.conv}")
+        from rad_envs.engines.buttons_rooms import ButtonsRoomsEngine, parse_layout
+
+        _named(
+            "layout", ButtonsRoomsEngine, 1, self.layout, max_episode_steps=self.max_episode_steps
+        )
+        info = _named("layout", parse_layout, self.layout)
+        side = min(info["height"], info["width"])
+        if len(self.conv) >= side:
+            raise ValueError(
+                f"conv: each 2x2 layer shrinks the grid by one; {len(self.conv)} layers do not "
+                f"fit the {info['height']}x{info['width']} layout {self.layout}"
+            )
+
+
+# ------------------------------------------------------------------------------ pretraining
+
+
+#: Sampler names accepted by :class:`PretrainConfig` and the CLI (``rad_uniform``: RAD with a
+#: uniform chain size, ``p=None``, as the evaluation's "RAD 11-20" class).
+PRETRAIN_SAMPLERS = {
+    "rad": _samplers.RADSampler,
+    "rad_uniform": lambda **kw: _samplers.RADSampler(p=None, **kw),
+    "reach": _samplers.ReachSampler,
+    "reach_avoid": _samplers.ReachAvoidSampler,
+    "parity": _samplers.ParitySampler,
+    "reach_avoid_redemption": _samplers.ReachAvoidRedemptionSampler,
+}
+
+
+def parse_distribution(
+    spec: str, n_tokens: int, min_size: int | None = None, max_size: int = 10
+) -> _samplers.Sampler:
+    """The training distribution named by ``spec``: one sampler, or a mixture of several.
+
+    ``spec`` is a comma-separated list of components ``name[:lo-hi][*weight]``: a name of
+    :data:`PRETRAIN_SAMPLERS`, an optional size range (default ``min_size``/``max_size``;
+    ``min_size`` ``None`` is the sampler's own), and an optional weight (default 1). Examples:
+    ``"rad"`` (the paper's), ``"rad,reach,parity:3-19*0.5"``.
+
+    Raises:
+        ValueError: an unknown name or a malformed component.
+    """
+    parts = [c.strip() for c in spec.split(",") if c.strip()]
+    if not parts:
+        raise ValueError(f"sampler: empty distribution {spec!r}")
+    samplers, weights = [], []
+    for part in parts:
+        body, _, weight = part.partition("*")
+        name, _, sizes = body.partition(":")
+        if name not in PRETRAIN_SAMPLERS:
+            raise ValueError(
+                f"sampler: expected names among {sorted(PRETRAIN_SAMPLERS)}, got {name!r}"
+            )
+        kw: dict[str, Any] = {"n_tokens": n_tokens, "max_size": max_size}
+        if min_size is not None:
+            kw["min_size"] = min_size
+        if sizes:
+            lo, sep, hi = sizes.partition("-")
+            if not sep or not lo.isdigit() or not hi.isdigit():
+                raise ValueError(f"sampler: expected a size range lo-hi in {part!r}")
+            kw["min_size"], kw["max_size"] = int(lo), int(hi)
+        try:
+            w = float(weight) if weight else 1.0
+        except ValueError:
+            raise ValueError(f"sampler: expected a number after '*' in {part!r}") from None
+        samplers.append(PRETRAIN_SAMPLERS[name](**kw))
+        weights.append(w)
+    if len(samplers) == 1:
+        return samplers[0]
+    return _samplers.MixtureSampler(samplers, weights)
+
+
+@dataclass
+class PretrainConfig(PPOConfig):
+    """Everything a pretraining run depends on; defaults are the JAX anchor's.
+
+    The anchor's settings are listed in ``docs/semantics.md#training-hyperparameters``.
+
+    ``value_coef`` weighs ``½·max(MSE, clipped MSE)`` as in the anchor's PureJaxRL loss
+    (torchrl's ``l2`` critic loss has no ½, so ``critic_coeff = value_coef / 2``). Advantages
+    are normalised per minibatch, as the anchor does.
+
+    ``sampler`` is a distribution spec (:func:`parse_distribution`): one family or a weighted
+    mixture of families and size ranges. ``bootstrap_truncated=False`` treats a truncated
+    episode's last step as terminal, as PureJaxRL's GAE does with ``done``; ``True``
+    (torchrl's GAE) bootstraps from the value of the next state. ``init`` starts from the
+    weights of a saved encoder (a curriculum's next stage) instead of random ones.
+    ``noop_mask`` keeps the policy from playing tokens that change neither DFA (the
+    ``masked`` player of :mod:`rad_envs.train.evaluate`).
+    """
+
+    total_frames: Frames = 1_000_000
+    steps_per_env: int = 512
+    epochs: int = 2
+    lr: float = 1e-3
+    adam_eps: float = 1e-5
+    gamma: float = 0.9
+    gae_lambda: float = 0.0
+    clip_epsilon: float = 0.1
+    value_coef: float = 1.0
+    entropy_coef: float = 0.0
+    max_episode_steps: int = 100
+    minibatches: int = 8
+    """Minibatches per epoch."""
+    binary_reward: bool = False
+    """Reward 1/0 (instead of the ternary +1/0/-1) when a game ends."""
+    sampler: str = "rad"
+    """Training distribution: comma-separated ``name[:lo-hi][*weight]`` components."""
+    n_tokens: int = 10
+    """Alphabet of the tasks (and of the encoder)."""
+    min_size: int | None = None
+    """Smallest task (the sampler's default if unset)."""
+    max_size: int = 10
+    """Largest task (states)."""
+    encoder_dim: int = 32
+    """Embedding size."""
+    n_heads: int = 4
+    """Attention heads."""
+    bootstrap_truncated: bool = True
+    """Bootstrap truncated episodes in GAE (False: treat truncation as terminal, as PureJaxRL)."""
+    noop_mask: bool = False
+    """Never play a token that changes neither DFA (masked logits)."""
+    init: str | None = None
+    """Start from this saved encoder (one over fewer tokens is widened)."""
+
+    def make_sampler(self) -> _samplers.Sampler:
+        """The task sampler both DFAs of a game are drawn from."""
+        return parse_distribution(self.sampler, self.n_tokens, self.min_size, self.max_size)
+
+    def validate(self) -> None:
+        """Raises ``TypeError``/``ValueError`` naming the first bad field; builds the sampler,
+        a one-game env of the run's seed and, with ``init``, reads that encoder's config.
+        """  # noqa: D205
+        super().validate()
+        check_int("minibatches", self.minibatches, 1, self.frames_per_batch)
+        if self.frames_per_batch % self.minibatches:
+            raise ValueError(
+                f"minibatches: must divide num_envs × steps_per_env = {self.frames_per_batch}"
+            )
+        check_int("n_tokens", self.n_tokens, 2, 64)
+        check_int("encoder_dim", self.encoder_dim, 1, 1024)
+        check_int("n_heads", self.n_heads, 1, 64)
+        if self.min_size is not None:
+            check_int("min_size", self.min_size, 1, self.max_size)
+        check_int("max_size", self.max_size, 1, 255)
+        sampler = _named("sampler, n_tokens, min_size, max_size", self.make_sampler)
+        from rad_envs.envs.bisim import BisimVectorEnv
+
+        env = _named(
+            "sampler, max_size, max_episode_steps",
+            BisimVectorEnv,
+            1,
+            sampler=sampler,
+            binary_reward=self.binary_reward,
+            max_episode_steps=self.max_episode_steps,
+        )
+        _named("seed", env.reset, seed=self.seed)
+        if self.init is not None:
+            from rad_envs.embedding import Encoder
+
+            try:
+                k = Encoder.load(self.init).n_tokens
+            except (OSError, ValueError, KeyError) as e:
+                raise ValueError(f"init: cannot load the encoder {self.init}: {e}") from None
+            if k > self.n_tokens:
+                raise ValueError(
+                    f"init: the encoder reads {k} tokens, more than n_tokens = {self.n_tokens}"
+                )
+
+
+__all__ = [
+    "DEMO_DEFAULTS",
+    "ENCODER_MODES",
+    "MAX_ENVS",
+    "MAX_SEED",
+    "LETTER_SAMPLERS",
+    "PRETRAIN_SAMPLERS",
+    "ButtonsRoomsPPOConfig",
+    "Frames",
+    "LetterPPOConfig",
+    "PPOConfig",
+    "PretrainConfig",
+    "check_types",
+    "parse_distribution",
+]

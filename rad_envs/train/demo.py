@@ -18,10 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rad_envs.train import letter
-
-DEFAULTS = letter.LetterPPOConfig(
-    encoder="frozen", total_frames=300_000, eval_every=30_000, ood_episodes=256
-)
+from rad_envs.train.config import DEMO_DEFAULTS as DEFAULTS
 
 
 def run(opts: Any, config: letter.LetterPPOConfig) -> int:

@@ -36,7 +36,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
@@ -58,99 +58,18 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from rad_envs import samplers as _samplers
 from rad_envs.batch import DFABatch
-from rad_envs.embedding import SHIPPED, EmbeddingCache, Encoder
+from rad_envs.embedding import EmbeddingCache, Encoder
 from rad_envs.torchrl.embedding import RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder, task_arrays
 from rad_envs.torchrl.letter import LetterTorchEnv
 from rad_envs.train._update import ppo_update
-from rad_envs.train.config import PPOConfig
+from rad_envs.train.config import ENCODER_MODES, LETTER_SAMPLERS, LetterPPOConfig
 
-#: How the task reaches the policy (see the module docstring).
-ENCODER_MODES = ("frozen", "scratch", "finetune")
 #: Task families: training uses ``LetterPPOConfig.sampler``; the rest are out of distribution.
-SAMPLERS = {
-    "rad": _samplers.RADSampler,
-    "reach": _samplers.ReachSampler,
-    "reach_avoid": _samplers.ReachAvoidSampler,
-    "parity": _samplers.ParitySampler,
-    "reach_avoid_redemption": _samplers.ReachAvoidRedemptionSampler,
-}
+SAMPLERS = LETTER_SAMPLERS
 #: Evaluation envs draw tasks from streams ``seed, EVAL_STREAM + i``; training envs use ``i``.
 EVAL_STREAM = 1 << 40
-
-
-@dataclass
-class LetterPPOConfig(PPOConfig):
-    """Everything a LetterWorld PPO run depends on (defaults: cDFA's LetterWorld PPO)."""
-
-    encoder: Literal["frozen", "scratch", "finetune"] = "frozen"
-    """How the task is seen: frozen (the shipped RAD embedding), finetune, scratch."""
-    minibatch_size: int = 256
-    """Env steps per minibatch."""
-    pretrained: str = "rad-12"
-    """The shipped encoder of the frozen and finetune modes (rad-12, the default; rad-paper)."""
-    n_letters: int = 10
-    """Letters of the world (the tasks' alphabet)."""
-    grid_size: int = 7
-    """Side of the square world."""
-    sampler: str = "rad"
-    """Task class of training."""
-    min_size: int | None = None
-    """Smallest task (the sampler's default if unset)."""
-    max_size: int = 10
-    """Largest task (states)."""
-    eval_every: int = 100_000
-    """Frames between evaluations on held-out tasks."""
-    eval_episodes: int = 256
-    """Episodes per evaluation."""
-    ood_episodes: int = 512
-    """Episodes per out-of-distribution task class after training."""
-    collectors: int = 1
-    """Collector worker processes."""
-    distributed: str | None = None
-    """None: ``collectors`` local processes (torchrl's MultiSyncCollector); a launcher name
-    (mp, submitit, submitit_delayed): ``collectors`` nodes of torchrl's DistributedCollector."""
-
-    def make_sampler(self, family: str | None = None) -> _samplers.Sampler:
-        """The training sampler, or ``family``'s sampler over the same letters (its defaults)."""
-        name = self.sampler if family is None else family
-        if name not in SAMPLERS:
-            raise ValueError(f"sampler: expected one of {sorted(SAMPLERS)}, got {name!r}")
-        if family is not None and family != self.sampler:
-            return SAMPLERS[name](n_tokens=self.n_letters)
-        kw: dict[str, Any] = {"n_tokens": self.n_letters, "max_size": self.max_size}
-        if self.min_size is not None:
-            kw["min_size"] = self.min_size
-        return SAMPLERS[name](**kw)
-
-    def validate(self) -> None:
-        """Raises ``ValueError`` naming the first bad field."""
-        super().validate()
-        if self.encoder not in ENCODER_MODES:
-            raise ValueError(f"encoder: expected one of {ENCODER_MODES}, got {self.encoder!r}")
-        if self.pretrained not in SHIPPED:
-            raise ValueError(
-                f"pretrained: expected one of {sorted(SHIPPED)}, got {self.pretrained!r}"
-            )
-        for name in ("minibatch_size", "eval_every", "eval_episodes", "collectors"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
-        if self.frames_per_batch % self.minibatch_size:
-            raise ValueError(
-                f"minibatch_size: must divide num_envs × steps_per_env = {self.frames_per_batch}"
-            )
-        if self.num_envs % self.collectors:
-            raise ValueError(
-                f"collectors: must divide num_envs = {self.num_envs}, got {self.collectors}"
-            )
-        if self.distributed not in (None, "mp", "submitit", "submitit_delayed"):
-            raise ValueError(
-                "distributed: expected None, 'mp', 'submitit' or 'submitit_delayed', got "
-                f"{self.distributed!r}"
-            )
-        self.make_sampler()
 
 
 # ------------------------------------------------------------------------------ the modules
@@ -816,6 +735,8 @@ def run_metadata(result: LetterPPOResult) -> dict[str, Any]:
 
 
 __all__ = [
+    "ENCODER_MODES",
+    "SAMPLERS",
     "LetterAgent",
     "LetterPPOConfig",
     "LetterPPOResult",

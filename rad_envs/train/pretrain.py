@@ -29,7 +29,6 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -47,135 +46,13 @@ from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from rad_envs import samplers as _samplers
 from rad_envs.batch import DFABatch
 from rad_envs.embedding import EmbeddingCache
 from rad_envs.torchrl.bisim import BisimTorchEnv
 from rad_envs.torchrl.encoder import NODE_FEATURES, RadEncoder, task_arrays
 from rad_envs.train._update import ppo_update
-from rad_envs.train.config import Frames, PPOConfig
-
-#: Sampler names accepted by :class:`PretrainConfig` and the CLI (``rad_uniform``: RAD with a
-#: uniform chain size, ``p=None``, as the evaluation's "RAD 11-20" class).
-SAMPLERS = {
-    "rad": _samplers.RADSampler,
-    "rad_uniform": lambda **kw: _samplers.RADSampler(p=None, **kw),
-    "reach": _samplers.ReachSampler,
-    "reach_avoid": _samplers.ReachAvoidSampler,
-    "parity": _samplers.ParitySampler,
-    "reach_avoid_redemption": _samplers.ReachAvoidRedemptionSampler,
-}
-
-
-def parse_distribution(
-    spec: str, n_tokens: int, min_size: int | None = None, max_size: int = 10
-) -> _samplers.Sampler:
-    """The training distribution named by ``spec``: one sampler, or a mixture of several.
-
-    ``spec`` is a comma-separated list of components ``name[:lo-hi][*weight]``: a name of
-    :data:`SAMPLERS`, an optional size range (default ``min_size``/``max_size``; ``min_size``
-    ``None`` is the sampler's own), and an optional weight (default 1). Examples: ``"rad"``
-    (the paper's), ``"rad,reach,parity:3-19*0.5"``.
-
-    Raises:
-        ValueError: an unknown name or a malformed component.
-    """
-    parts = [c.strip() for c in spec.split(",") if c.strip()]
-    if not parts:
-        raise ValueError(f"sampler: empty distribution {spec!r}")
-    samplers, weights = [], []
-    for part in parts:
-        body, _, weight = part.partition("*")
-        name, _, sizes = body.partition(":")
-        if name not in SAMPLERS:
-            raise ValueError(f"sampler: expected names among {sorted(SAMPLERS)}, got {name!r}")
-        kw: dict[str, Any] = {"n_tokens": n_tokens, "max_size": max_size}
-        if min_size is not None:
-            kw["min_size"] = min_size
-        if sizes:
-            lo, sep, hi = sizes.partition("-")
-            if not sep or not lo.isdigit() or not hi.isdigit():
-                raise ValueError(f"sampler: expected a size range lo-hi in {part!r}")
-            kw["min_size"], kw["max_size"] = int(lo), int(hi)
-        try:
-            w = float(weight) if weight else 1.0
-        except ValueError:
-            raise ValueError(f"sampler: expected a number after '*' in {part!r}") from None
-        samplers.append(SAMPLERS[name](**kw))
-        weights.append(w)
-    if len(samplers) == 1:
-        return samplers[0]
-    return _samplers.MixtureSampler(samplers, weights)
-
-
-@dataclass
-class PretrainConfig(PPOConfig):
-    """Everything a pretraining run depends on; defaults are the JAX anchor's.
-
-    The anchor's settings are listed in ``docs/semantics.md#training-hyperparameters``.
-
-    ``value_coef`` weighs ``½·max(MSE, clipped MSE)`` as in the anchor's PureJaxRL loss
-    (torchrl's ``l2`` critic loss has no ½, so ``critic_coeff = value_coef / 2``). Advantages
-    are normalised per minibatch, as the anchor does.
-
-    ``sampler`` is a distribution spec (:func:`parse_distribution`): one family or a weighted
-    mixture of families and size ranges. ``bootstrap_truncated=False`` treats a truncated
-    episode's last step as terminal, as PureJaxRL's GAE does with ``done``; ``True``
-    (torchrl's GAE) bootstraps from the value of the next state. ``init`` starts from the
-    weights of a saved encoder (a curriculum's next stage) instead of random ones.
-    ``noop_mask`` keeps the policy from playing tokens that change neither DFA (the
-    ``masked`` player of :mod:`rad_envs.train.evaluate`).
-    """
-
-    total_frames: Frames = 1_000_000
-    steps_per_env: int = 512
-    epochs: int = 2
-    lr: float = 1e-3
-    adam_eps: float = 1e-5
-    gamma: float = 0.9
-    gae_lambda: float = 0.0
-    clip_epsilon: float = 0.1
-    value_coef: float = 1.0
-    entropy_coef: float = 0.0
-    max_episode_steps: int = 100
-    minibatches: int = 8
-    """Minibatches per epoch."""
-    binary_reward: bool = False
-    """Reward 1/0 (instead of the ternary +1/0/-1) when a game ends."""
-    sampler: str = "rad"
-    """Training distribution: comma-separated ``name[:lo-hi][*weight]`` components."""
-    n_tokens: int = 10
-    """Alphabet of the tasks (and of the encoder)."""
-    min_size: int | None = None
-    """Smallest task (the sampler's default if unset)."""
-    max_size: int = 10
-    """Largest task (states)."""
-    encoder_dim: int = 32
-    """Embedding size."""
-    n_heads: int = 4
-    """Attention heads."""
-    bootstrap_truncated: bool = True
-    """Bootstrap truncated episodes in GAE (False: treat truncation as terminal, as PureJaxRL)."""
-    noop_mask: bool = False
-    """Never play a token that changes neither DFA (masked logits)."""
-    init: str | None = None
-    """Start from this saved encoder (one over fewer tokens is widened)."""
-
-    def make_sampler(self) -> _samplers.Sampler:
-        """The task sampler both DFAs of a game are drawn from."""
-        return parse_distribution(self.sampler, self.n_tokens, self.min_size, self.max_size)
-
-    def validate(self) -> None:
-        """Raises ``ValueError`` naming the first bad field."""
-        super().validate()
-        if self.minibatches < 1:
-            raise ValueError(f"minibatches: must be positive, got {self.minibatches}")
-        if self.frames_per_batch % self.minibatches:
-            raise ValueError(
-                f"minibatches: must divide num_envs × steps_per_env = {self.frames_per_batch}"
-            )
-        self.make_sampler()
-
+from rad_envs.train.config import PRETRAIN_SAMPLERS as SAMPLERS
+from rad_envs.train.config import PretrainConfig, parse_distribution
 
 # ------------------------------------------------------------------------------ the modules
 
@@ -552,6 +429,7 @@ def plot_curve(curve: list[dict[str, float]], path: str | os.PathLike, title: st
 
 
 __all__ = [
+    "SAMPLERS",
     "PretrainConfig",
     "PretrainResult",
     "make_modules",
