@@ -145,3 +145,27 @@ def test_seeds_and_masks(family):
     env.reset(reset_mask=[True, False, 1])
     with pytest.raises(ValueError, match="autoreset_mode"):
         env.step(np.zeros(shape, np.int64), "sometimes")
+
+
+@pytest.mark.parametrize("env_id", ["RadLetter-v0", "RadBisim-v0"])
+def test_seeds_take_every_value_up_to_2_64_minus_1(env_id):
+    from rad_envs import RADSampler
+
+    env = gym.make(env_id)
+    for seed in (2**63 - 1, 2**63, 2**64 - 2, 2**64 - 1):
+        a, _ = env.reset(seed=seed)
+        b, _ = env.reset(seed=seed)
+        leaves = gym.spaces.utils.flatten(env.observation_space, a)
+        np.testing.assert_array_equal(leaves, gym.spaces.utils.flatten(env.observation_space, b))
+    vec = LetterEngine(2)
+    vec.reset(seed=[2**64 - 2, 2**64 - 1])
+    assert RADSampler().sample(2**64 - 1) == RADSampler().sample(2**64 - 1)
+    for bad, err, msg in [(2**64, ValueError, "at most 2\\*\\*64-1"), (-1, ValueError, ">= 0")]:
+        with pytest.raises(err, match=f"seed: must be {msg}"):
+            env.reset(seed=bad)
+        with pytest.raises(err, match=f"seed: must be {msg}"):
+            vec.reset(seed=[0, bad])
+        with pytest.raises(err, match=f"seed: must be {msg}"):
+            RADSampler().sample(bad)
+    with pytest.raises(TypeError, match="seed"):
+        vec.reset(seed=True)

@@ -220,3 +220,13 @@ def test_huge_products_are_bounded():
     # The bound is clamped to the largest DFA, whatever the caller asks.
     assert d.product(d, "and", max_states=2**63).n_states == 2
     assert _core.DEFAULT_MAX_PRODUCT_STATES == 65536
+
+
+@pytest.mark.parametrize("name", ["transitions", "accepting", "n_states"])
+def test_read_only_arrays_are_refused_at_construction(name):
+    b = RADSampler().sample_batch(3, seed=0)
+    arrays = {"transitions": b.transitions, "accepting": b.accepting, "n_states": b.n_states}
+    arrays = {k: v.copy() for k, v in arrays.items()}
+    arrays[name].setflags(write=False)
+    with pytest.raises(ValueError, match=f"{name}: the array is read-only"):
+        DFABatch(**arrays)

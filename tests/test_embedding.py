@@ -354,3 +354,17 @@ print("ok")
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().endswith("ok")
+
+
+def test_empty_batches_and_wrong_types_are_clear():
+    enc = Encoder.pretrained()
+    empty = DFABatch.empty(0, 10, 10)
+    assert enc.embed_batch(empty).shape == (0, 32)
+    assert EmbeddingCache(enc)(empty).shape == (0, 32)
+    task = {"transitions": np.zeros((3, 0, 4, 10), np.uint8)}
+    task |= {"accepting": np.zeros((3, 0, 4), bool), "n_states": np.ones((3, 0), np.int64)}
+    assert EmbeddingCache(enc)(task).shape == (3, 0, 32)
+    with pytest.raises(TypeError, match="batch: expected a DFABatch"):
+        enc.embed_batch([RADSampler().sample(0)])
+    with pytest.raises(TypeError, match="encoder: expected an Encoder, a torch RadEncoder or None"):
+        EmbeddingCache(encoder="rad-12")

@@ -1,3 +1,4 @@
+import re
 import struct
 
 import numpy as np
@@ -16,7 +17,9 @@ from rad_envs import (  # noqa: E402
     ReachAvoidRedemptionSampler,
     ReachAvoidSampler,
     ReachSampler,
+    _core,  # noqa: E402
 )
+from rad_envs.embedding.encoder import KERNEL_WEIGHTS  # noqa: E402
 from rad_envs.torchrl.encoder import EPS, RadEncoder  # noqa: E402
 
 BACKENDS = ["torch", "rust"]
@@ -318,3 +321,85 @@ def test_the_shipped_encoder():
     res = evaluate_class(enc, "RAD", RADSampler(), n=1000, seed=5)
     assert res.accepted > 0.8 and res.rejected < 0.01  # the random policy solves about 45%
     assert res.bisimilar_zero == 1000 and res.collisions == 0
+
+
+def _saved_encoder(tmp_path, change):
+    """The shipped default encoder saved to ``tmp_path`` with ``change(weights)`` applied."""
+    import json
+
+    from safetensors.numpy import load_file, save_file
+
+    from rad_envs.embedding.encoder import SHIPPED, shipped_path
+
+    src = shipped_path("rad-12")
+    weights = load_file(src)
+    change(weights)
+    path = tmp_path / f"{SHIPPED['rad-12']}.safetensors"
+    save_file(weights, path)
+    path.with_suffix(".json").write_text(
+        json.dumps(json.loads(src.with_suffix(".json").read_text()))
+    )
+    return path
+
+
+BAD_WEIGHTS = {
+    "transposed": (
+        lambda w: w.update({"g_embed.weight": w["g_embed.weight"].T.copy()}),
+        "g_embed.weight: expected shape (32, 64)",
+    ),
+    "flattened": (
+        lambda w: w.update({"linear_e.weight": w["linear_e.weight"].reshape(-1)}),
+        "linear_e.weight: expected shape",
+    ),
+    "nan": (
+        lambda w: w["gatv2.W_a.weight"].__setitem__((0, 0), np.nan),
+        "gatv2.W_a.weight: weights must be finite",
+    ),
+    "inf": (
+        lambda w: w["policy_head.bias"].__setitem__(0, np.inf),
+        "policy_head.bias: weights must be finite",
+    ),
+    "int dtype": (
+        lambda w: w.update({"gatv2.a.weight": w["gatv2.a.weight"].astype(np.int32)}),
+        "gatv2.a.weight: expected floating-point",
+    ),
+    "missing": (lambda w: w.pop("linear_h.weight"), "missing ['linear_h.weight']"),
+    "unknown": (
+        lambda w: w.update({"extra.weight": np.zeros(3, np.float32)}),
+        "unknown tensors ['extra.weight']",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_WEIGHTS))
+def test_weights_are_checked_against_one_schema_at_load(tmp_path, case):
+    # The numpy Encoder and torch's RadEncoder.load refuse the same files, naming the tensor.
+    from rad_envs.embedding import Encoder
+
+    change, message = BAD_WEIGHTS[case]
+    path = _saved_encoder(tmp_path, change)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        Encoder.load(path)
+    if case != "missing":  # torch's strict load_state_dict names a missing tensor itself
+        with pytest.raises(ValueError, match=re.escape(message)):
+            RadEncoder.load(path)
+    else:
+        with pytest.raises((ValueError, RuntimeError), match="linear_h.weight"):
+            RadEncoder.load(path)
+
+
+def test_kernel_takes_exact_shapes_and_finite_weights():
+    from rad_envs.embedding import Encoder
+
+    enc = Encoder.pretrained()
+    c = enc.config
+    arrays = [np.ascontiguousarray(enc.weights[k].T) for k in KERNEL_WEIGHTS]
+    args = (c.n_tokens, c.hidden_dim, c.n_heads, c.encoder_dim, c.max_rounds)
+    _core.Encoder(*args, *arrays)  # the right weights
+    flat = [a.reshape(-1) if i == 5 else a for i, a in enumerate(arrays)]
+    with pytest.raises(ValueError, match="g_embed: expected shape"):
+        _core.Encoder(*args, *flat)
+    arrays[2] = arrays[2].copy()
+    arrays[2][1, 1] = np.nan
+    with pytest.raises(ValueError, match="w_a.*finite"):
+        _core.Encoder(*args, *arrays)

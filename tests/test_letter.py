@@ -586,3 +586,26 @@ def test_rendering():
     frames.reset(seed=0)
     assert len(frames.render()) == 3
     assert LetterVectorEnv(2).render() is None
+
+
+@pytest.mark.parametrize("engine_name", ["letter", "bisim", "buttons_rooms"])
+def test_saved_state_with_impossible_elapsed_time_is_refused(engine_name):
+    # A running episode is below the time limit (it would have been truncated), so a saved
+    # state past it is refused whole, the engine unchanged; the largest possible count loads.
+    import pickle
+
+    from rad_envs.engines import BisimEngine, ButtonsRoomsEngine, LetterEngine
+
+    make = {"letter": LetterEngine, "bisim": BisimEngine, "buttons_rooms": ButtonsRoomsEngine}
+    engine = make[engine_name](2, max_episode_steps=50)
+    engine.reset(seed=0)
+    saved = engine.__getstate__()
+    for bad in (50, 10**9, -1):
+        state = {**saved, "state": {**saved["state"]}}
+        state["state"]["elapsed"] = np.full(2, bad, np.int64)
+        with pytest.raises(ValueError, match="elapsed .* is out of range for a running episode"):
+            pickle.loads(pickle.dumps(engine)).__setstate__(state)
+    state = {**saved, "state": {**saved["state"], "elapsed": np.full(2, 49, np.int64)}}
+    copy = pickle.loads(pickle.dumps(engine))
+    copy.__setstate__(state)
+    assert copy.__getstate__()["state"]["elapsed"].tolist() == [49, 49]

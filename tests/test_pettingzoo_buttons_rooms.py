@@ -135,3 +135,38 @@ def test_bad_actions_are_clear_and_the_env_stays_usable():
     assert par.engine.state(0)["time"] == 1
     with pytest.raises(ValueError, match="render_mode"):
         buttons_rooms_v0.parallel_env(render_mode="video")
+
+
+def test_two_threads_stepping_one_env_are_serialised():
+    # Every agent stands still, so any sequential order of the 2 × 300 steps gives one state:
+    # the shared env must end there, with no error in either thread (its lock serialises them).
+    import threading
+
+    env = buttons_rooms_v0.parallel_env(max_episode_steps=100_000)
+    twin = buttons_rooms_v0.parallel_env(max_episode_steps=100_000)
+    env.reset(seed=5)
+    twin.reset(seed=5)
+    noop = dict.fromkeys(env.possible_agents, 4)
+    errors = []
+    barrier = threading.Barrier(2)
+
+    def work():
+        barrier.wait()
+        try:
+            for _ in range(300):
+                env.step(noop)
+        except BaseException as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work) for _ in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert not errors, errors
+    for _ in range(600):
+        twin.step(noop)
+    elapsed = env.engine.__getstate__()["state"]["elapsed"]
+    assert elapsed.tolist() == [600] == twin.engine.__getstate__()["state"]["elapsed"].tolist()
+    np.testing.assert_array_equal(env.state(), twin.state())
+    assert env.agents == twin.agents

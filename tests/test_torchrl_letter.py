@@ -96,3 +96,16 @@ def test_seeded_rollouts_are_reproducible_and_match_the_gym_vector_env():
         done = term | trunc
         if done.any():
             obs, _ = gym_env.reset(options={"reset_mask": done})
+
+
+def test_step_without_an_action_names_it():
+    env = LetterTorchEnv(2)
+    td = env.reset()
+    with pytest.raises(ValueError, match="action: the step's tensordict has no 'action' entry"):
+        env.step(td)
+    td["action"] = torch.zeros(2, dtype=torch.float32)
+    with pytest.raises(TypeError, match="action: expected integer actions"):
+        env.step(td)
+    td["action"] = torch.zeros((2, 3), dtype=torch.int64)
+    with pytest.raises(ValueError, match="action: expected 2 actions"):
+        env.step(td)

@@ -134,7 +134,7 @@ def test_every_config_fails_validate_naming_a_field_or_starts(data, kind):
         ("pretrain", {"max_size": 300}, "max_size"),
         ("pretrain", {"n_tokens": 1}, "n_tokens"),
         ("pretrain", {"init": "missing.safetensors"}, "init"),
-        ("buttons_rooms", {"conv": (4,) * 7}, "conv"),
+        ("buttons_rooms", {"conv": (4,) * 9}, "conv"),  # a 9x9 layout
         ("buttons_rooms", {"layout": "bogus"}, "layout"),
         ("buttons_rooms", {"seed": 2**64 - 1}, "eval_seed"),
     ],

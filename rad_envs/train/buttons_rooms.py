@@ -55,7 +55,7 @@ from rad_envs.embedding import EmbeddingCache
 from rad_envs.engines import ButtonsRoomsEngine
 from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
 from rad_envs.train._update import ppo_update
-from rad_envs.train.config import ButtonsRoomsPPOConfig
+from rad_envs.train.config import ButtonsRoomsPPOConfig  # noqa: F401 (re-exported)
 
 TASK_KEY = ("agents", "task")
 EMBED_KEY = ("agents", "task_embedding")
@@ -532,7 +532,6 @@ class TrainedPolicy:
 
 __all__ = [
     "Agent",
-    "ButtonsRoomsPPOConfig",
     "Result",
     "TrainedPolicy",
     "evaluate",

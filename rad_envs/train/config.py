@@ -37,6 +37,8 @@ MAX_BATCH_FRAMES = 2**20
 MAX_FRAMES = 2**62
 #: The largest time limit (the core's limit is a u32 with one value meaning "none").
 MAX_EPISODE_STEPS = 2**32 - 2
+#: The largest step size, clip, epsilon or loss coefficient.
+MAX_COEF = 1e6
 #: The most torch threads, epochs of one batch, and network width.
 MAX_THREADS, MAX_EPOCHS, MAX_WIDTH = 1024, 10_000, 4096
 
@@ -106,10 +108,11 @@ class PPOConfig:
         check_int("seed", self.seed, 0, MAX_SEED)
         for name in ("gamma", "gae_lambda"):
             check_float(name, getattr(self, name), 0.0, 1.0)
+        # Generous upper bounds: torch takes these as C doubles (a huge int overflows there).
         for name in ("lr", "adam_eps", "clip_epsilon", "max_grad_norm"):
-            check_float(name, getattr(self, name), 0.0, math.inf, open_low=True)
+            check_float(name, getattr(self, name), 0.0, MAX_COEF, open_low=True)
         for name in ("value_coef", "entropy_coef"):
-            check_float(name, getattr(self, name), 0.0, math.inf)
+            check_float(name, getattr(self, name), 0.0, MAX_COEF)
 
 
 def check_int(name: str, v: int, lo: int, hi: int) -> None:
@@ -212,7 +215,7 @@ class LetterPPOConfig(PPOConfig):
     n_letters: int = 10
     """Letters of the world (the tasks' alphabet)."""
     grid_size: int = 7
-    """Side of the square world."""
+    """Side of the square world (odd, 5 to 63)."""
     sampler: str = "rad"
     """Task class of training."""
     min_size: int | None = None
@@ -259,6 +262,8 @@ class LetterPPOConfig(PPOConfig):
         # The samplers need two tokens (one to accept, one to avoid); the world's glyphs are
         # the letters a..z.
         check_int("n_letters", self.n_letters, 2, 26)
+        # The policy's three 2x2 convolutions shrink the grid by 3 (the world's side is odd).
+        check_int("grid_size", self.grid_size, 5, 63)
         check_int("minibatch_size", self.minibatch_size, 1, self.frames_per_batch)
         if self.frames_per_batch % self.minibatch_size:
             raise ValueError(

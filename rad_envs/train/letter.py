@@ -64,7 +64,7 @@ from rad_envs.torchrl.embedding import RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder, task_arrays
 from rad_envs.torchrl.letter import LetterTorchEnv
 from rad_envs.train._update import ppo_update
-from rad_envs.train.config import ENCODER_MODES, LETTER_SAMPLERS, LetterPPOConfig
+from rad_envs.train.config import ENCODER_MODES, LETTER_SAMPLERS, LetterPPOConfig  # noqa: F401 (re-exported)
 
 #: Task families: training uses ``LetterPPOConfig.sampler``; the rest are out of distribution.
 SAMPLERS = LETTER_SAMPLERS
@@ -735,10 +735,7 @@ def run_metadata(result: LetterPPOResult) -> dict[str, Any]:
 
 
 __all__ = [
-    "ENCODER_MODES",
-    "SAMPLERS",
     "LetterAgent",
-    "LetterPPOConfig",
     "LetterPPOResult",
     "Trunk",
     "evaluate",

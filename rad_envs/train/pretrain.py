@@ -51,8 +51,8 @@ from rad_envs.embedding import EmbeddingCache
 from rad_envs.torchrl.bisim import BisimTorchEnv
 from rad_envs.torchrl.encoder import NODE_FEATURES, RadEncoder, task_arrays
 from rad_envs.train._update import ppo_update
-from rad_envs.train.config import PRETRAIN_SAMPLERS as SAMPLERS
-from rad_envs.train.config import PretrainConfig, parse_distribution
+from rad_envs.train.config import PRETRAIN_SAMPLERS as SAMPLERS  # noqa: F401 (re-exported)
+from rad_envs.train.config import PretrainConfig, parse_distribution  # noqa: F401 (re-exported)
 
 # ------------------------------------------------------------------------------ the modules
 
@@ -429,11 +429,8 @@ def plot_curve(curve: list[dict[str, float]], path: str | os.PathLike, title: st
 
 
 __all__ = [
-    "SAMPLERS",
-    "PretrainConfig",
     "PretrainResult",
     "make_modules",
-    "parse_distribution",
     "pretrain",
     "save_run",
 ]
