@@ -126,6 +126,7 @@ def test_every_config_fails_validate_naming_a_field_or_starts(data, kind):
         ("letter", {"n_letters": 27}, "n_letters"),
         ("letter", {"n_letters": 1}, "n_letters"),
         ("letter", {"n_letters": 13, "encoder": "frozen"}, "n_letters"),
+        ("letter", {"n_letters": 11, "pretrained": "rad-paper"}, "n_letters"),
         ("letter", {"grid_size": 4}, "grid_size"),
         ("letter", {"lr": float("nan")}, "lr"),
         ("letter", {"gamma": float("inf")}, "gamma"),
@@ -144,3 +145,9 @@ def test_bounds_a_run_relies_on_fail_validate_naming_the_field(kind, values, fie
     with pytest.raises((ValueError, TypeError)) as e:
         config.validate()
     assert str(e.value).startswith(field) or f", {field}" in str(e.value).split(":")[0], e.value
+
+
+def test_frozen_encoders_serve_every_alphabet_they_cover():
+    # rad-12 reads 12 tokens, rad-paper 10: a world of that many letters validates.
+    dataclasses.replace(TINY["letter"], n_letters=12, pretrained="rad-12").validate()
+    dataclasses.replace(TINY["letter"], n_letters=10, pretrained="rad-paper").validate()

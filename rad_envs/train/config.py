@@ -299,9 +299,9 @@ class LetterPPOConfig(PPOConfig):
         )
         _named("grid_size, n_letters, seed (the map)", world.reset, seed=self.seed)
         if self.encoder != "scratch":
-            from rad_envs.embedding import Encoder
+            from rad_envs.embedding.encoder import Encoder, shipped_path
 
-            k = Encoder.pretrained(self.pretrained).n_tokens
+            k = Encoder.load(shipped_path(self.pretrained)).n_tokens  # unrestricted
             if self.n_letters > k:
                 raise ValueError(
                     f"n_letters: the {self.encoder} encoder {self.pretrained} reads {k} tokens, "
