@@ -404,7 +404,7 @@ def parse_command(
         try:  # before tyro, which would only warn about a default of the wrong type
             check_types(opts_default)
             check_types(default)
-        except TypeError as e:
+        except (TypeError, ValueError) as e:
             raise UsageError(f"--config: {path}: {e}") from None
     combined = dataclasses.make_dataclass(
         "Command",

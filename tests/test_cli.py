@@ -59,7 +59,7 @@ def test_help_shows_every_field_with_its_default(capsys):
         (["record", "--seed", "-1"], "--seed: expected 0 to"),
         (["record", "--env-kwargs", "[1]"], "--env-kwargs: expected a JSON object"),
         (["pretrain", "--steps", "-5"], "total_frames: must be in 1..2**62, got -5"),
-        (["pretrain", "--lr", "0"], "lr: must be a finite number > 0"),
+        (["pretrain", "--lr", "0"], "lr: must be a finite number in (0, 1e+06]"),
         (["evaluate-encoder", "--encoder", "missing.safetensors"], "neither a file nor"),
         (["evaluate-encoder", "--pairs", "0"], "--pairs: expected 1 to"),
         (["train", "--env", "RadBisim-v0"], "rad-envs pretrain"),

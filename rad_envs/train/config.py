@@ -145,13 +145,17 @@ def check_float(name: str, v: float, lo: float, hi: float, open_low: bool = Fals
 
 def check_types(config: Any) -> None:
     """Raises ``TypeError`` naming the first field of the dataclass ``config`` whose value is
-    not of its annotated type (a bool is no int; an int stands for a float).
+    not of its annotated type (a bool is no int; an int stands for a float), ``ValueError``
+    for a value of the right type that is not one of a ``Literal``'s choices.
     """  # noqa: D205
     hints = typing.get_type_hints(type(config), include_extras=True)
     for f in dataclasses.fields(config):
-        v = getattr(config, f.name)
-        if not _is_instance(v, hints[f.name]):
-            raise TypeError(f"{f.name}: expected {_type_name(hints[f.name])}, got {v!r}")
+        v, hint = getattr(config, f.name), hints[f.name]
+        if not _is_instance(v, hint):
+            # A value of the right type outside a Literal's choices is a bad value, not type.
+            choices = typing.get_args(hint) if typing.get_origin(hint) is Literal else ()
+            err = ValueError if any(type(v) is type(c) for c in choices) else TypeError
+            raise err(f"{f.name}: expected {_type_name(hint)}, got {v!r}")
 
 
 def _is_instance(v: Any, hint: Any) -> bool:
