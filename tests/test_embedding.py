@@ -1,5 +1,3 @@
-from pathlib import Path
-
 import gymnasium
 import numpy as np
 import pytest
@@ -7,6 +5,7 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("torchrl")
 
+from _scripts import run_without_torch  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 from gymnasium.vector import AutoresetMode, SyncVectorEnv  # noqa: E402
 from torchrl.envs import GymWrapper, TransformedEnv  # noqa: E402
@@ -315,18 +314,9 @@ class TaskPairEnv(gymnasium.Env):
         return {"left": self.left}, 0.0, True, False, {}
 
 
-def test_embedding_needs_no_torch(tmp_path):
+def test_embedding_needs_no_torch():
     """The Gymnasium wrappers run in a process where importing torch fails."""
-    import subprocess
-    import sys
-
     script = """
-import sys
-class _NoTorch:  # any `import torch` fails, as in an install without torch
-    def find_spec(self, name, path=None, target=None):
-        if name == "torch" or name.startswith("torch."):
-            raise ModuleNotFoundError(f"No module named {name!r}")
-sys.meta_path.insert(0, _NoTorch())
 import gymnasium as gym
 import numpy as np
 from rad_envs.embedding import Encoder, RadEmbeddingVectorWrapper, RadEmbeddingWrapper
@@ -342,15 +332,5 @@ venv = RadEmbeddingVectorWrapper(gym.make_vec("RadLetter-v0", num_envs=4))
 obs, _ = venv.reset(seed=0)
 assert obs["task"].shape == (4, 32) and obs["task"].dtype == np.float32
 assert Encoder.pretrained().name == "rad-12"
-assert "torch" not in sys.modules
-print("ok")
 """
-    out = subprocess.run(
-        [sys.executable, "-c", script],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=Path(__file__).parent.parent,
-    )
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().endswith("ok")
+    run_without_torch(script)

@@ -22,7 +22,11 @@ from rad_envs.embedding.encoder import (
     EncoderConfig,
     no_encoder_message,
 )
-from rad_envs.embedding.wrappers import RadEmbeddingVectorWrapper, RadEmbeddingWrapper
+from rad_envs.embedding.wrappers import (
+    RadEmbeddingVectorWrapper,
+    RadEmbeddingWrapper,
+    TaskEmbedding,
+)
 
 __all__ = [
     "DEFAULT",
@@ -34,5 +38,6 @@ __all__ = [
     "EncoderConfig",
     "RadEmbeddingVectorWrapper",
     "RadEmbeddingWrapper",
+    "TaskEmbedding",
     "no_encoder_message",
 ]

@@ -96,6 +96,20 @@ class EmbeddingCache:
     def __len__(self) -> int:
         return len(self._index)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # A copy (pickle, deepcopy, a worker process) gets the encoder, the statistics and the
+        # filled rows of the table; a lock cannot be copied, so it gets a fresh one.
+        with self._lock:
+            state = self.__dict__.copy()
+            state["_table"] = self._table[: len(self._index)].copy()
+            state["_index"] = dict(self._index)
+        del state["_lock"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
     def clear(self) -> None:
         """Drops every cached embedding (the statistics are kept)."""
         with self._lock:

@@ -1,7 +1,9 @@
 """Observing ``Ψ(task)`` instead of the DFA, in Gymnasium: the RAD embedding as a wrapper.
 
 - :class:`RadEmbeddingWrapper` (``gymnasium.ObservationWrapper``) and
-  :class:`RadEmbeddingVectorWrapper` (``gymnasium.vector.VectorObservationWrapper``).
+  :class:`RadEmbeddingVectorWrapper` (``gymnasium.vector.VectorObservationWrapper``);
+- :class:`TaskEmbedding`, what both do to one observation space, for other faces (the
+  PettingZoo wrappers of :mod:`rad_envs.pettingzoo.embedding`).
 
 Each replaces the task entries of an observation (the ``transitions``/``accepting``/``n_states``
 dicts: ``"task"`` in the grid envs, ``"left"`` and ``"right"`` in the bisimulation game) with a
@@ -101,6 +103,38 @@ def _transform_obs(obs: Any, keys: list[str] | None, cache: EmbeddingCache) -> A
     return out
 
 
+class TaskEmbedding:
+    """The task entries of one observation space replaced by their RAD embeddings.
+
+    Args:
+        space: the observation space: a task ``Dict`` or a ``Dict`` holding task ``Dict`` s.
+        encoder: a frozen encoder (default: the shipped default for the space's alphabet,
+            :meth:`Encoder.pretrained`).
+        keys: which entries to replace (default: every task entry).
+        cache: an :class:`EmbeddingCache` to share (overrides ``encoder``).
+
+    Attributes:
+        keys: the replaced entries (``None``: the observation is itself a task).
+        cache: the cache that embeds them.
+        observation_space: the space of the embedded observations.
+    """
+
+    def __init__(
+        self,
+        space: spaces.Space,
+        encoder: Embedder | None = None,
+        keys: Sequence[str] | None = None,
+        cache: EmbeddingCache | None = None,
+    ) -> None:
+        self.keys = _task_keys(space, keys)
+        self.cache = cache if cache is not None else _default_cache(space, self.keys, encoder)
+        self.observation_space = _transform_space(space, self.keys, self.cache)
+
+    def __call__(self, observation: Any) -> Any:
+        """The observation (one, or a batch) with each task replaced by its embedding."""
+        return _transform_obs(observation, self.keys, self.cache)
+
+
 class RadEmbeddingWrapper(gymnasium.ObservationWrapper):
     """Replaces the task entries of a Gymnasium env's observation with their RAD embeddings.
 
@@ -129,11 +163,9 @@ class RadEmbeddingWrapper(gymnasium.ObservationWrapper):
         cache: EmbeddingCache | None = None,
     ) -> None:
         super().__init__(env)
-        self.keys = _task_keys(env.observation_space, keys)
-        if cache is None:
-            cache = _default_cache(env.observation_space, self.keys, encoder)
-        self.cache = cache
-        self.observation_space = _transform_space(env.observation_space, self.keys, self.cache)
+        self.embedding = TaskEmbedding(env.observation_space, encoder, keys, cache)
+        self.keys, self.cache = self.embedding.keys, self.embedding.cache
+        self.observation_space = self.embedding.observation_space
 
     @property
     def hit_rate(self) -> float:
@@ -142,7 +174,7 @@ class RadEmbeddingWrapper(gymnasium.ObservationWrapper):
 
     def observation(self, observation: Any) -> Any:
         """The observation with each task replaced by its embedding."""
-        return _transform_obs(observation, self.keys, self.cache)
+        return self.embedding(observation)
 
 
 class RadEmbeddingVectorWrapper(VectorObservationWrapper):
@@ -171,13 +203,9 @@ class RadEmbeddingVectorWrapper(VectorObservationWrapper):
             )
         super().__init__(env)
         self.autoreset_mode = getattr(env, "autoreset_mode", mode)
-        self.keys = _task_keys(env.single_observation_space, keys)
-        if cache is None:
-            cache = _default_cache(env.single_observation_space, self.keys, encoder)
-        self.cache = cache
-        self.single_observation_space = _transform_space(
-            env.single_observation_space, self.keys, self.cache
-        )
+        self.embedding = TaskEmbedding(env.single_observation_space, encoder, keys, cache)
+        self.keys, self.cache = self.embedding.keys, self.embedding.cache
+        self.single_observation_space = self.embedding.observation_space
         self.observation_space = batch_space(self.single_observation_space, env.num_envs)
 
     @property
@@ -187,4 +215,4 @@ class RadEmbeddingVectorWrapper(VectorObservationWrapper):
 
     def observations(self, observations: Any) -> Any:
         """The batched observations with each task replaced by its embedding."""
-        return _transform_obs(observations, self.keys, self.cache)
+        return self.embedding(observations)

@@ -20,9 +20,14 @@ fn weights<'py>(a: &Bound<'py, PyAny>, name: &str) -> PyResult<CSlice<'py, f32>>
 /// ``Encoder(n_tokens, hidden, heads, dim, max_rounds, linear_h, linear_e, w_a, w_m, a,
 /// g_embed)`` takes float32 weights in the JAX ``EncoderModule`` layout (flax kernels
 /// ``[in, out]``); ``rad_envs.torchrl.RadEncoder`` builds one from its parameters.
+///
+/// It pickles (and deep-copies) by its constructor's arguments: the weights are kept as given,
+/// since the core repacks them, so a copy rebuilds the same kernel from the same bytes.
 #[pyclass(name = "Encoder", module = "rad_envs._core", frozen)]
 pub struct PyEncoder {
     inner: Encoder,
+    /// The six weights as given: values (row-major) and shape.
+    given: Vec<(Vec<f32>, Vec<usize>)>,
 }
 
 #[pymethods]
@@ -64,9 +69,34 @@ impl PyEncoder {
             a: &a,
             g_embed: &g_embed,
         };
-        Ok(Self {
-            inner: Encoder::new(shape, w).py()?,
-        })
+        let inner = Encoder::new(shape, w).py()?;
+        let given = [&linear_h, &linear_e, &w_a, &w_m, &a, &g_embed]
+            .iter()
+            .map(|x| (x.to_vec(), x.shape().to_vec()))
+            .collect();
+        Ok(Self { inner, given })
+    }
+
+    /// ``(Encoder, constructor arguments)``: pickling and ``copy.deepcopy`` rebuild the kernel
+    /// from the exact weights it was built from.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let me = slf.get();
+        let s = me.inner.shape();
+        let mut args: Vec<Bound<'py, PyAny>> = vec![
+            s.n_tokens.into_pyobject(py)?.into_any(),
+            s.hidden.into_pyobject(py)?.into_any(),
+            s.heads.into_pyobject(py)?.into_any(),
+            s.dim.into_pyobject(py)?.into_any(),
+            s.max_rounds.into_pyobject(py)?.into_any(),
+        ];
+        for (values, shape) in &me.given {
+            let arr = values.clone().into_pyarray(py).reshape(shape.as_slice())?;
+            args.push(arr.into_any());
+        }
+        Ok((py.get_type::<Self>().into_any(), PyTuple::new(py, args)?))
     }
 
     /// Embeddings ``float32 [B, dim]`` of canonical rows ``transitions uint8 [B, S, K]``,
