@@ -243,6 +243,55 @@ def test_torchrl_generic_gym_env(env_id):
         env.close()
 
 
+def replays_the_vector_env(td, venv, seed: int) -> None:
+    """``td`` (a torchrl rollout after ``set_seed(seed)``) equals ``venv`` stepped by hand."""
+    venv.reset(seed=seed)
+    obs, _ = venv.reset()  # the rollout's own first reset
+    actions = td["action"].argmax(-1).numpy()  # torchrl's one-hot Discrete actions
+    for t in range(actions.shape[1]):
+        same(obs, as_numpy(td, obs, t))
+        obs, reward, term, trunc, _ = venv.step(actions[:, t])
+        same(obs, as_numpy(td["next"], obs, t))
+        np.testing.assert_array_equal(td["next", "reward"][:, t, 0].numpy(), reward)
+        done = term | trunc
+        np.testing.assert_array_equal(td["next", "done"][:, t, 0].numpy(), done)
+        if done.any():
+            obs, _ = venv.reset(options={"reset_mask": done})
+
+
+def as_numpy(td, like: dict, t: int) -> dict:
+    """The entries of ``like`` at rollout step ``t`` of ``td``, as nested numpy arrays."""
+    return {
+        k: as_numpy(td[k], v, t) if isinstance(v, dict) else td[k][:, t].numpy().reshape(v.shape)
+        for k, v in like.items()
+    }
+
+
+@pytest.mark.parametrize("env_id", GYM_IDS)
+def test_torchrl_recipe_wraps_the_native_vector_env(env_id):
+    """The documented fast path (docs/torchrl.md): GymWrapper over the native vector env."""
+    pytest.importorskip("torchrl")
+    from torchrl.envs import GymWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    def make():
+        return gym.make_vec(
+            env_id, num_envs=3, vectorization_mode="vector_entry_point", autoreset_mode="Disabled"
+        )
+
+    env = GymWrapper(make())
+    check_env_specs(env)
+    env.set_seed(5)
+    td = env.rollout(120, break_when_any_done=False)
+    assert td["next", "done"].any()  # episodes ended and were reset inside the rollout
+    replays_the_vector_env(td, make(), seed=5)
+    from rad_envs.embedding import RadEmbeddingVectorWrapper
+
+    embedded = GymWrapper(RadEmbeddingVectorWrapper(make()))
+    check_env_specs(embedded)
+    assert embedded.rollout(5)["next", "task" if "task" in td.keys() else "left"].shape[-1] == 32
+
+
 # --- PettingZoo ids ------------------------------------------------------------------------
 
 
