@@ -57,6 +57,31 @@ test-rust: ## Rust unit, property and doc tests (no Python needed)
 test-python: build ## pytest over tests/ and the package doctests
 	$(PY) -m pytest -q tests --doctest-modules rad_envs --doctest-glob=README.md README.md
 
+# What a user without Rust installs: the abi3 wheel, built once. `test-wheel` installs it into a
+# fresh virtualenv whose PATH holds no cargo or rustc, with binary packages only (the pins where
+# they apply), and runs the smoke tests from an empty directory, so the installed copy is the
+# one imported.
+WHEEL_DIR := dist
+SMOKE_VENV ?= $(HOME)/.cache/rad_envs/smoke-venv
+SMOKE_PATH := $(SMOKE_VENV)/bin:/usr/local/bin:/usr/bin:/bin
+
+.PHONY: wheel
+wheel: venv ## Build the abi3 wheel into dist/ (maturin build --release)
+	rm -rf $(WHEEL_DIR)
+	maturin build --release --interpreter $(PY) --out $(WHEEL_DIR)
+
+.PHONY: test-wheel
+test-wheel: wheel ## Install the wheel into a fresh venv without cargo on PATH; run the smoke tests there
+	rm -rf $(SMOKE_VENV)
+	$(PY) -m venv $(SMOKE_VENV)
+	env PATH=$(SMOKE_PATH) bash -c '! command -v cargo && ! command -v rustc'
+	env PATH=$(SMOKE_PATH) $(SMOKE_VENV)/bin/pip install -q --only-binary=:all: -c $(PINS) \
+		"$$(ls $(WHEEL_DIR)/rad_envs-*-abi3-*.whl)[embedding,pettingzoo]" pytest
+	tmp=$$(mktemp -d) && cp tests/test_smoke.py $$tmp/ && cd $$tmp && \
+		env -u VIRTUAL_ENV PATH=$(SMOKE_PATH) timeout 900 $(SMOKE_VENV)/bin/python -m pytest -q \
+		-p no:cacheprovider -W error -o "markers=smoke: the installed-wheel smoke tests" \
+		-m smoke test_smoke.py; status=$$?; rm -rf $$tmp; exit $$status
+
 # autodoc imports the package, so the docs need the built extension, as the Python tests do.
 .PHONY: docs
 docs: build ## Build the documentation into docs/_build/html (Sphinx; warnings are errors)
@@ -93,7 +118,7 @@ fuzz-smoke: fuzz-tools ## A short run (FUZZ_SMOKE_S seconds) of every fuzz targe
 	done
 
 .PHONY: test
-test: venv lint test-rust test-python docs fuzz-smoke ## Set up and run every check CI runs
+test: venv lint test-rust test-python test-wheel docs fuzz-smoke ## Set up and run every check CI runs
 
 .PHONY: demo
 demo: build ## Set up and run the main job on its defaults

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from rad_envs import _core
+from rad_envs._extras import require
 from rad_envs.batch import DFABatch
 
 #: The entries of a task observation (the layout of :class:`~rad_envs.DFABatch`).
@@ -107,7 +108,7 @@ class Encoder:
     @classmethod
     def load(cls, path: str | os.PathLike) -> Encoder:
         """An encoder from ``path`` (``.safetensors``) and its ``.json`` config beside it."""
-        from safetensors.numpy import load_file
+        load_file = require("safetensors.numpy", "embedding", "Encoder.load").load_file
 
         path = Path(path)
         info = json.loads(path.with_suffix(".json").read_text())

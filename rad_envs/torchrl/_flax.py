@@ -9,8 +9,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import msgpack
 import numpy as np
+
+from rad_envs._extras import require
+
+msgpack = require("msgpack", "torchrl", "reading flax checkpoints")
 
 _EXT_NDARRAY = 1  # flax.serialization._MsgpackExtType.ndarray
 _EXT_NATIVE_COMPLEX = 2

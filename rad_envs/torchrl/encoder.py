@@ -45,6 +45,7 @@ import torch
 from torch import Tensor, nn
 
 from rad_envs import DFA, DFABatch, _core
+from rad_envs._extras import require
 from rad_envs.embedding.encoder import (  # noqa: F401 (re-exported for the trainers)
     DEFAULT,
     DEFAULT_TOKENS,
@@ -430,7 +431,7 @@ class RadEncoder(nn.Module):
 
         ``metadata`` (JSON-serialisable) is stored in the JSON file under ``"metadata"``.
         """
-        from safetensors.torch import save_file
+        save_file = require("safetensors.torch", "torchrl", "RadEncoder.save").save_file
 
         path = os.fspath(path)
         tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
@@ -443,7 +444,7 @@ class RadEncoder(nn.Module):
     @classmethod
     def load(cls, path: str | os.PathLike) -> RadEncoder:
         """An encoder saved by :meth:`save` (``path``: the ``.safetensors`` file)."""
-        from safetensors.torch import load_file
+        load_file = require("safetensors.torch", "torchrl", "RadEncoder.load").load_file
 
         path = os.fspath(path)
         with open(_json_path(path)) as f:
