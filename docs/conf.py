@@ -7,7 +7,21 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import rad_envs  # noqa: E402
+from sphinx.errors import ConfigError  # noqa: E402
+
+try:
+    import rad_envs  # noqa: E402
+except ModuleNotFoundError as e:
+    if e.name != "rad_envs._core":
+        raise
+    # Said first, on its own: Sphinx follows any configuration error with a crash report.
+    message = (
+        f"docs/conf.py: the docs import rad_envs from {ROOT}, whose Rust extension "
+        "(rad_envs/_core*.so) is not built. Run `make docs` (builds it, then the docs), or "
+        "`make build-inplace` once and then `python -m sphinx docs out`."
+    )
+    print(message, file=sys.stderr)
+    raise ConfigError(message) from None
 
 # The env pages show the envs' own renders, drawn from the code being documented at every build
 # (a second, seeded and cheap): nothing binary is committed, and the pictures cannot go stale.

@@ -1,8 +1,8 @@
 """Renders the pictures of the environment pages into ``docs/_static/`` (``make docs`` runs it).
 
 Each picture is the env's own ``rgb_array`` render after a seeded reset and a few seeded random
-steps, so the pages always show what the installed code draws. The bisimulation game has no
-image render; its ``ansi`` render is written as text and included verbatim.
+steps, so the pages always show what the installed code draws. The bisimulation game's ``ansi``
+render is written as text too and included verbatim.
 
 Run: ``python docs/make_figures.py [OUT_DIR]``.
 """
@@ -29,11 +29,11 @@ STEPS = 3
 MIN_WIDTH = 320  # pixels; small renders are enlarged by whole factors (nearest neighbour)
 
 
-def _gym_frame(env_id: str):
+def _gym_frame(env_id: str, steps: int = STEPS):
     env = gym.make(env_id, render_mode="rgb_array")
     env.reset(seed=0)
     env.action_space.seed(0)
-    for _ in range(STEPS):
+    for _ in range(steps):
         env.step(env.action_space.sample())
     return env.render()
 
@@ -50,6 +50,7 @@ def main(out: Path) -> None:
     frames = {
         "letterworld.png": _gym_frame("RadLetter-v0"),
         "token.png": _gym_frame("RadToken-v0"),
+        "bisim.png": _gym_frame("RadBisim-v0", steps=0),
     }
     for layout in ("2buttons_2agents", "2rooms_2agents", "4buttons_4agents", "4rooms_4agents"):
         frames[f"{layout}.png"] = _buttons_frame(layout)
@@ -57,6 +58,7 @@ def main(out: Path) -> None:
         factor = max(1, -(-MIN_WIDTH // frame.shape[1]))
         plt.imsave(out / name, np.repeat(np.repeat(frame, factor, axis=0), factor, axis=1))
 
+    # A game may end within a few random tokens: both renders show the start of one.
     game = gym.make("RadBisim-v0", render_mode="ansi")
     game.reset(seed=0)
     (out / "bisim.txt").write_text(game.render())

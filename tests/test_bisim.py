@@ -388,6 +388,51 @@ def test_render_ansi_shows_both_dfas():
     assert BisimEnv().render() is None
 
 
+def test_render_rgb_draws_both_dfas_as_graphs_with_their_current_states():
+    from rad_envs.envs.bisim import (
+        ACCEPTING,
+        CURRENT,
+        EDGE,
+        OTHER,
+        PANEL,
+        node_centres,
+        node_radius,
+        render_dfa,
+    )
+
+    env = BisimEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    img = env.render()
+    assert img.dtype == np.uint8 and img.shape == (PANEL + 8, 2 * PANEL + 4, 3)
+    for k, d in enumerate((env.left, env.right)):
+        panel = img[8:, k * (PANEL + 4) : k * (PANEL + 4) + PANEL]
+        np.testing.assert_array_equal(panel, render_dfa(d))
+        r = node_radius(d.n_states)
+        for q, (y, x) in enumerate(node_centres(d.n_states).round().astype(int)):
+            assert tuple(panel[y, x]) == (ACCEPTING if d.accepting[q] else OTHER)
+            ringed = tuple(panel[y - r + 2, x]) == CURRENT  # just inside the disc's edge
+            assert ringed == (q == d.start)
+    # A chain 0 -a-> 1 -a-> 2 (accepting sink), every other token a self-loop.
+    chain = DFA([[1, 0], [2, 1], [2, 2]], [False, False, True])
+    pic = render_dfa(chain)
+    c = node_centres(3)
+    assert tuple(pic[tuple(((c[0] + c[1]) / 2).round().astype(int))]) == EDGE
+    assert tuple(pic[tuple(((c[1] + c[2]) / 2).round().astype(int))]) == EDGE
+    assert tuple(pic[tuple(((c[0] + c[2]) / 2).round().astype(int))]) == (255, 255, 255)
+    assert tuple(pic[tuple(c[2].round().astype(int))]) == ACCEPTING
+    # The picture follows the game: it changes when a DFA progresses.
+    before = env.render()
+    for token in range(env.n_tokens):
+        _, _, term, trunc, info = env.step(token)
+        if info["task_changed"] or term or trunc:
+            break
+    assert not np.array_equal(env.render(), before)
+    vec = BisimVectorEnv(2, render_mode="rgb_array")
+    vec.reset(seed=0)
+    frames = vec.render()
+    assert len(frames) == 2 and all(f.shape == img.shape for f in frames)
+
+
 # --- buffers ------------------------------------------------------------------------------
 
 
@@ -540,7 +585,7 @@ def test_bad_constructor_arguments_raise_clear_errors():
     with pytest.raises(ValueError, match="autoreset_mode"):
         BisimVectorEnv(2, autoreset_mode="sometimes")
     with pytest.raises(ValueError, match="render_mode"):
-        BisimEnv(render_mode="rgb_array")
+        BisimEnv(render_mode="human")
 
 
 # --- random-policy statistics -------------------------------------------------------------

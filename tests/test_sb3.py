@@ -233,3 +233,22 @@ def test_ppo_learns_through_the_adapter():
     # Measured: random about 0.2, the learned policy about 0.9.
     assert random < 0.35
     assert learned > 0.7, (random, learned)
+
+
+def test_vec_normalize_with_norm_obs_keys_leaves_the_dfa_tables_alone():
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    plain = RadVecEnv("RadLetter-v0", num_envs=4)
+    norm = VecNormalize(RadVecEnv("RadLetter-v0", num_envs=4), norm_obs_keys=["grid"])
+    plain.seed(0)
+    norm.seed(0)
+    x, y = plain.reset(), norm.reset()
+    rng = np.random.default_rng(0)
+    tables = ("task_transitions", "task_accepting", "task_n_states")
+    for _ in range(60):
+        for k in tables:
+            np.testing.assert_array_equal(x[k], y[k])
+        assert not np.array_equal(x["grid"], y["grid"])  # the grid is normalised
+        actions = rng.integers(4, size=4)
+        x, *_ = plain.step(actions)
+        y, *_ = norm.step(actions)

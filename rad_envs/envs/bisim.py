@@ -2,13 +2,15 @@
 
 :class:`BisimEnv` is one game, :class:`BisimVectorEnv` ``N`` games stepped in one Rust call
 (a native Gymnasium ``VectorEnv``). Both are faces of :class:`rad_envs.engines.BisimEngine`; the
-native torchrl env is :class:`rad_envs.torchrl.bisim.BisimTorchEnv`.
+native torchrl env is :class:`rad_envs.torchrl.bisim.BisimTorchEnv`. :func:`render_rgb` draws a
+game: both DFAs as graphs, their current states marked (``render_mode="rgb_array"``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from rad_envs import DFA
@@ -63,11 +65,12 @@ class BisimEnv(EngineEnv):
         binary_reward: Binary instead of ternary reward.
         max_episode_steps: Truncation length (None: none).
         max_states: State capacity of the observed DFAs (default: the largest drawn).
-        render_mode: ``"ansi"`` or None.
+        render_mode: ``"ansi"`` (text), ``"rgb_array"`` (both DFAs as graphs,
+            :func:`render_rgb`) or None.
         env_index: Seed stream index (this env replays game ``env_index`` of a vector env).
     """
 
-    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
 
     def __init__(
         self,
@@ -109,8 +112,10 @@ class BisimEnv(EngineEnv):
         """The current right DFA ``A′``."""
         return self.engine.right(0)
 
-    def render(self) -> str | None:
-        """The ``ansi`` text of the game (None without a render mode)."""
+    def render(self) -> str | np.ndarray | None:
+        """The game as text (``ansi``) or an image (``rgb_array``); None without a render mode."""
+        if self.render_mode == "rgb_array":
+            return render_rgb(self.left, self.right)
         return self.engine.render_ansi(0) if self.render_mode == "ansi" else None
 
 
@@ -132,12 +137,12 @@ class BisimVectorEnv(EngineVectorEnv):
         binary_reward: Binary instead of ternary reward.
         max_episode_steps: Truncation length (``gym.make_vec`` passes the registered 100).
         max_states: State capacity of the observed DFAs.
-        render_mode: ``"ansi"`` or None.
+        render_mode: ``"ansi"``, ``"rgb_array"`` or None (as :class:`BisimEnv`).
         autoreset_mode: ``NEXT_STEP`` (default), ``SAME_STEP`` or ``DISABLED``.
     """
 
     metadata = {
-        "render_modes": ["ansi"],
+        "render_modes": ["ansi", "rgb_array"],
         "render_fps": 4,
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
@@ -179,8 +184,106 @@ class BisimVectorEnv(EngineVectorEnv):
         """The current right DFA of game ``i``."""
         return self.engine.right(i)
 
-    def render(self) -> tuple[str, ...] | None:
-        """The ``ansi`` text of every game (None without a render mode)."""
+    def render(self) -> tuple[str, ...] | tuple[np.ndarray, ...] | None:
+        """Every game's text (``ansi``) or image (``rgb_array``); None without a render mode."""
+        if self.render_mode == "rgb_array":
+            return tuple(render_rgb(self.left(i), self.right(i)) for i in range(self.num_envs))
         if self.render_mode != "ansi":
             return None
         return tuple(self.engine.render_ansi(i) for i in range(self.num_envs))
+
+
+# --- the rgb_array picture ----------------------------------------------------------------------
+
+#: Side of one DFA's square panel, in pixels.
+PANEL = 256
+#: Colours of the picture: the band above each panel (left, right), accepting and other states,
+#: transitions, the current state's ring.
+LEFT_BAND, RIGHT_BAND = (70, 110, 200), (230, 140, 40)
+ACCEPTING, OTHER = (120, 200, 120), (215, 215, 215)
+EDGE, CURRENT = (110, 110, 110), (0, 0, 0)
+
+
+def node_radius(n_states: int, size: int = PANEL) -> int:
+    """The radius of a state's disc in a panel of ``size`` pixels holding ``n_states`` states."""
+    return int(max(5, min(size // 12, size * 1.2 / (3 * max(n_states, 1)))))
+
+
+def node_centres(n_states: int, size: int = PANEL) -> np.ndarray:
+    """``float [n_states, 2]`` pixel centres ``(row, column)`` of the states in a panel.
+
+    The states lie on a circle, state 0 at the top and the others clockwise (one state: the
+    middle), far enough from the border for the self-loops drawn outside it.
+    """
+    mid = (size - 1) / 2
+    if n_states == 1:
+        return np.array([[mid, mid]])
+    r = mid - 3 * node_radius(n_states, size) - 2
+    angle = -np.pi / 2 + 2 * np.pi * np.arange(n_states) / n_states
+    return np.stack([mid + r * np.sin(angle), mid + r * np.cos(angle)], axis=1)
+
+
+def render_dfa(dfa: DFA, size: int = PANEL) -> np.ndarray:
+    """``uint8 [size, size, 3]``: ``dfa`` as a graph, its current state (``start``) ringed black.
+
+    States are discs (green: accepting, grey: not), transitions grey lines with a dot near the
+    target (one line per pair of states, whatever the tokens), self-loops small rings outside.
+    """
+    img = np.full((size, size, 3), 255, np.uint8)
+    n, table = dfa.n_states, dfa.transitions
+    centres, radius = node_centres(n, size), node_radius(n, size)
+    mid = np.array([(size - 1) / 2] * 2)
+    for q in range(n):
+        for t in sorted(set(table[q].tolist())):
+            if t == q:
+                out = centres[q] - mid
+                out = out / (np.linalg.norm(out) or 1.0) if n > 1 else np.array([-1.0, 0.0])
+                _ring(img, centres[q] + out * 1.6 * radius, 0.8 * radius, 2, EDGE)
+                continue
+            a, b = centres[q], centres[t]
+            _line(img, a, b, EDGE)
+            tip = b + (a - b) / np.linalg.norm(a - b) * (radius + 4)
+            _disc(img, tip, 3.5, EDGE)
+    accepting = dfa.accepting
+    for q in range(n):
+        _disc(img, centres[q], radius, ACCEPTING if accepting[q] else OTHER)
+        current = q == dfa.start
+        _ring(img, centres[q], radius, 4 if current else 1, CURRENT if current else EDGE)
+    return img
+
+
+def render_rgb(left: DFA, right: DFA, size: int = PANEL) -> np.ndarray:
+    """``uint8 [size + 8, 2 * size + 4, 3]``: the two DFAs side by side (:func:`render_dfa`),
+    under a blue band (left) and an orange band (right).
+    """  # noqa: D205
+    panels = []
+    for dfa, band in ((left, LEFT_BAND), (right, RIGHT_BAND)):
+        panel = np.full((size + 8, size, 3), 255, np.uint8)
+        panel[:6] = band
+        panel[8:] = render_dfa(dfa, size)
+        panels.append(panel)
+    gap = np.full((size + 8, 4, 3), 160, np.uint8)
+    return np.concatenate([panels[0], gap, panels[1]], axis=1)
+
+
+def _distance2(img: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    rows, cols = np.ogrid[: img.shape[0], : img.shape[1]]
+    return (rows - centre[0]) ** 2 + (cols - centre[1]) ** 2
+
+
+def _disc(img: np.ndarray, centre: np.ndarray, r: float, colour: tuple) -> None:
+    img[_distance2(img, centre) <= r * r] = colour
+
+
+def _ring(img: np.ndarray, centre: np.ndarray, r: float, width: float, colour: tuple) -> None:
+    d2 = _distance2(img, centre)
+    img[(d2 <= r * r) & (d2 > (r - width) ** 2)] = colour
+
+
+def _line(img: np.ndarray, a: np.ndarray, b: np.ndarray, colour: tuple) -> None:
+    n = int(np.abs(b - a).max()) + 1
+    points = np.linspace(a, b, n).round().astype(int)
+    for dr, dc in ((0, 0), (0, 1), (1, 0)):  # two pixels wide
+        rows = np.clip(points[:, 0] + dr, 0, img.shape[0] - 1)
+        cols = np.clip(points[:, 1] + dc, 0, img.shape[1] - 1)
+        img[rows, cols] = colour

@@ -32,6 +32,16 @@ Recipe, the single env with SB3's vector envs::
 
     venv = SubprocVecEnv([make(i) for i in range(16)])  # or DummyVecEnv
 
+Recipe, ``VecNormalize``: it normalises every ``Box`` entry unless told which, and a normalised
+DFA table is no longer a table, so name the others (``norm_obs_keys``), or normalise rewards only
+(``norm_obs=False``, for ``RadBisim-v0``, whose observation is two tables)::
+
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    venv = VecNormalize(RadVecEnv("RadLetter-v0", num_envs=16), norm_obs_keys=["grid"])
+    venv = VecNormalize(RadVecEnv("RadLetter-v0", num_envs=16, obs="embedding"),
+                        norm_obs_keys=["grid", "task"])  # embeddings may be normalised
+
 ``FlatObservation(env, embedding=True)`` embeds the task (``gymnasium.wrappers.FlattenObservation``
 also works, as one ``Box`` of every entry concatenated, but it is not ``RadVecEnv``'s layout).
 """
