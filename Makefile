@@ -62,7 +62,7 @@ test-python: build ## pytest over tests/ and the package doctests
 # they apply), and runs the smoke tests from an empty directory, so the installed copy is the
 # one imported.
 WHEEL_DIR := dist
-SMOKE_VENV ?= $(HOME)/.cache/rad_envs/smoke-venv
+SMOKE_VENV ?= $(CURDIR)/target/smoke-venv
 SMOKE_PATH := $(SMOKE_VENV)/bin:/usr/local/bin:/usr/bin:/bin
 
 .PHONY: wheel
@@ -74,7 +74,8 @@ wheel: venv ## Build the abi3 wheel into dist/ (maturin build --release)
 test-wheel: wheel ## Install the wheel into a fresh venv without cargo on PATH; run the smoke tests there
 	rm -rf $(SMOKE_VENV)
 	$(PY) -m venv $(SMOKE_VENV)
-	env PATH=$(SMOKE_PATH) bash -c '! command -v cargo && ! command -v rustc'
+	env PATH=$(SMOKE_PATH) bash -c 'if command -v cargo || command -v rustc; then \
+		echo "test-wheel: Rust is on the smoke PATH $(SMOKE_PATH)" >&2; exit 1; fi'
 	env PATH=$(SMOKE_PATH) $(SMOKE_VENV)/bin/pip install -q --only-binary=:all: -c $(PINS) \
 		"$$(ls $(WHEEL_DIR)/rad_envs-*-abi3-*.whl)[embedding,pettingzoo]" pytest
 	tmp=$$(mktemp -d) && cp tests/test_smoke.py $$tmp/ && cd $$tmp && \
