@@ -79,6 +79,8 @@ test-wheel: wheel ## Install the wheel into a fresh venv without cargo on PATH; 
 	env PATH=$(SMOKE_PATH) $(SMOKE_VENV)/bin/pip install -q --only-binary=:all: -c $(PINS) \
 		"$$(ls $(WHEEL_DIR)/rad_envs-*-abi3-*.whl)[embedding,pettingzoo]" pytest
 	tmp=$$(mktemp -d) && cp tests/test_smoke.py $$tmp/ && cd $$tmp && \
+		$(SMOKE_VENV)/bin/python -c 'import rad_envs, sys; p = rad_envs.__file__; \
+		print("test-wheel: rad_envs from", p); assert p.startswith(sys.prefix), p' && \
 		env -u VIRTUAL_ENV PATH=$(SMOKE_PATH) timeout 900 $(SMOKE_VENV)/bin/python -m pytest -q \
 		-p no:cacheprovider -W error -o "markers=smoke: the installed-wheel smoke tests" \
 		-m smoke test_smoke.py; status=$$?; rm -rf $$tmp; exit $$status
