@@ -182,6 +182,11 @@ class TrainOptions(RunOptions):
     env: str = "RadLetter-v0"
     """RadLetter-v0 (single-agent PPO) or a buttons-and-rooms id (multi-agent PPO:
     rad/Buttons2-v0, rad/Rooms2-v0, rad/Buttons4-v0, rad/Rooms4-v0, rad/ButtonsRooms-v0)."""
+    checkpoint_every: int = 0
+    """Frames between checkpoints (OUTPUT/checkpoint.pt, also written at the end; 0: none)."""
+    resume: Path | None = None
+    """A run directory to continue from its checkpoint to its --frames (its config.json gives
+    every other option; a larger --frames extends the run)."""
 
 
 @dataclass
@@ -255,6 +260,7 @@ class EvaluateEncoder:
 
 def _train(argv: list[str], prog: str) -> int:
     """``rad-envs train``: the trainer of ``--env`` with its config's options."""
+    argv = _resumed(argv)
     env = _peek(argv, "--env") or _config_file_value(argv, "env") or TrainOptions.env
     from rad_envs.registration import PETTINGZOO_BUTTONS_ROOMS
 
@@ -278,13 +284,38 @@ def _train(argv: list[str], prog: str) -> int:
     )
 
 
+def _resumed(argv: list[str]) -> list[str]:
+    """``argv`` with ``--resume DIR``'s config (``--config DIR/config.json``, first)."""
+    run = _peek(argv, "--resume")
+    if run is None:
+        return argv
+    saved = Path(run) / "config.json"
+    if not saved.is_file():
+        raise UsageError(f"--resume: {run} is not a run directory (it has no config.json)")
+    if _peek(argv, "--config") is not None:
+        raise UsageError("--resume: the run's config.json is its config; drop --config")
+    return ["--config", str(saved), *argv, "--output", run]
+
+
+def _checkpointing(opts: TrainOptions) -> dict[str, Any]:
+    """The trainers' checkpoint arguments for the run's options."""
+    _check_range("checkpoint-every", opts.checkpoint_every, 0, 2**62)
+    return {
+        "checkpoint_dir": opts.output,
+        "checkpoint_every": opts.checkpoint_every,
+        "resume": opts.resume is not None,
+    }
+
+
 def _run_letter(opts: TrainOptions, config: Any, argv: list[str], prog: str) -> int:
     from rad_envs.train import letter
     from rad_envs.train.loggers import run_logged, show
 
     out = _output(opts, config)
     postfix = show(success="success_rate")
-    result, log = run_logged(letter.train, config, opts, "letter", postfix=postfix)
+    result, log = run_logged(
+        letter.train, config, opts, "letter", postfix=postfix, **_checkpointing(opts)
+    )
     letter.plot_curves({"PPO": [result.curve]}, out / "learning_curve.png", title=opts.env)
     letter.save_agent(result.agent, config, out / "policy.safetensors")
     meta = letter.run_metadata(result)
@@ -304,7 +335,9 @@ def _run_buttons_rooms(opts: TrainOptions, config: Any, argv: list[str], prog: s
 
     out = _output(opts, config)
     postfix = show(team_success="team_success")
-    result, log = run_logged(buttons_rooms.train, config, opts, config.layout, postfix=postfix)
+    result, log = run_logged(
+        buttons_rooms.train, config, opts, config.layout, postfix=postfix, **_checkpointing(opts)
+    )
     buttons_rooms.plot_curves({"IPPO": [result.curve]}, out / "learning_curve.png", opts.env)
     buttons_rooms.save_agent(result.agent, config, out / "policy.safetensors")
     summary = buttons_rooms.summary(result)
@@ -415,8 +448,9 @@ def _apply(opts: Any, values: dict[str, Any], path: str, config: Any) -> tuple:
         if not _same_kind(v, default):
             raise UsageError(f"--config: {path}: {k}: expected a value like {default!r}, got {v!r}")
     opt_values = {k: v for k, v in values.items() if k in names}
-    if "output" in opt_values:
-        opt_values["output"] = Path(opt_values["output"])
+    for k in ("output", "resume"):
+        if opt_values.get(k) is not None:
+            opt_values[k] = Path(opt_values[k])
     try:
         return (
             dataclasses.replace(opts, **opt_values),

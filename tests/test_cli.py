@@ -170,3 +170,44 @@ def test_config_file_values_of_the_wrong_kind_are_usage_errors(tmp_path, capsys)
     )
     bad.write_text("[table\n")
     assert "is not valid toml" in _usage_error(capsys, ["pretrain", "--config", str(bad)])
+
+
+def test_train_resume_continues_an_interrupted_run(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("torchrl")
+    from safetensors.torch import load_file
+
+    from rad_envs.train import loggers
+
+    args = ["train", "--env", "rad/Rooms2-v0", "--frames", "768", "--num-envs", "4"]
+    args += ["--steps-per-env", "64", "--max-episode-steps", "40", "--hidden", "32"]
+    args += ["--conv", "8", "8", "--eval-every", "512", "--eval-episodes", "4", "--no-progress"]
+    assert main([*args, "--output", str(tmp_path / "straight")]) == 0
+
+    class Stop(Exception):
+        pass
+
+    log = loggers.RunLog.log
+
+    def stop_at_512(self, row, step):
+        log(self, row, step)
+        if step == 512:
+            raise Stop
+
+    run = tmp_path / "run"
+    monkeypatch.setattr(loggers.RunLog, "log", stop_at_512)
+    with pytest.raises(Stop):
+        main([*args, "--checkpoint-every", "256", "--output", str(run)])
+    monkeypatch.undo()
+    assert not (run / "policy.safetensors").exists()
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 0
+    a = load_file(str(tmp_path / "straight" / "policy.safetensors"))
+    b = load_file(str(run / "policy.safetensors"))
+    assert a.keys() == b.keys() and all(torch_equal(a[k], b[k]) for k in a)
+    err = _usage_error(capsys, ["train", "--resume", str(tmp_path / "nowhere")])
+    assert "--resume" in err and "no config.json" in err
+
+
+def torch_equal(a, b):
+    import torch
+
+    return torch.equal(a, b)

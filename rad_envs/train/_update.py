@@ -63,3 +63,34 @@ def ppo_update(
                 logs[k] += float(out[k].detach())
         n += 1
     return {k: v / max(n, 1) for k, v in logs.items()}
+
+
+class Rollout:
+    """``steps`` steps of a batched torchrl env under a policy per call, carrying the last
+    observation over (what torchrl's single-process ``Collector`` does, without its
+    bookkeeping), so that a checkpoint can save and restore the carry exactly.
+
+    Each call returns a tensordict of batch ``[*env.batch_size, steps]`` (time last, as the
+    collector's), actions sampled (``ExplorationType.RANDOM``), without gradients; ended envs
+    are reset by ``env.step_and_maybe_reset``.
+    """  # noqa: D205
+
+    def __init__(self, env: Any, policy: Callable[[TensorDictBase], Any], steps: int) -> None:
+        self.env, self.policy, self.steps = env, policy, steps
+        #: The observation the next step acts on (None: reset the env first).
+        self.carry: TensorDictBase | None = None
+
+    @torch.no_grad()
+    def __call__(self) -> TensorDictBase:
+        """One batch of ``steps`` steps of every env."""
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        td = self.env.reset() if self.carry is None else self.carry
+        out = []
+        with set_exploration_type(ExplorationType.RANDOM):
+            for _ in range(self.steps):
+                self.policy(td)
+                stepped, td = self.env.step_and_maybe_reset(td)
+                out.append(stepped)
+        self.carry = td
+        return torch.stack(out, dim=len(self.env.batch_size))

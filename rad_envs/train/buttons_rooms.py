@@ -16,7 +16,9 @@ Set-up, following ACC-MARL (``docs/semantics.md``) where a 2-core CPU allows:
 - one network shared by all agents with an agent-id embedding input (ACC-MARL's ActorCritic):
   CNN on the egocentric grid, a task MLP over ``[id, grid features, task embeddings]``, then
   policy and value heads; the value of an agent is computed from its own observation (IPPO);
-- torchrl ``Collector`` + ``GAE`` + ``ClipPPOLoss``; the root done/terminated flags are
+- collection in one process (:class:`~rad_envs.train._update.Rollout`, what torchrl's
+  single-process ``Collector`` does, with a carry a checkpoint can save) + torchrl's ``GAE`` +
+  ``ClipPPOLoss``; the root done/terminated flags are
   copied to every agent before GAE, so an agent whose own task finished early (a helper that
   keeps acting) still bootstraps until the team episode ends.
 """
@@ -29,7 +31,6 @@ import math
 import os
 import platform
 import time
-import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -40,11 +41,6 @@ from safetensors.torch import load_file, save_file
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
-
-with warnings.catch_warnings():
-    # torchrl 0.15 warns, while importing its collectors, about one of its own classes
-    warnings.filterwarnings("ignore", r"Creating \w+ which inherits from WeightUpdaterBase")
-    from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
@@ -54,7 +50,8 @@ from rad_envs import DFA
 from rad_envs.embedding import EmbeddingCache
 from rad_envs.engines import ButtonsRoomsEngine
 from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
-from rad_envs.train._update import ppo_update
+from rad_envs.train import checkpoint as ckpt
+from rad_envs.train._update import Rollout, ppo_update
 from rad_envs.train.config import Frames, PPOConfig
 
 TASK_KEY = ("agents", "task")
@@ -70,6 +67,9 @@ CURVE_FIELDS = [
     "team_success",
     "episode_length",
     "train_team_success",
+    "success_train",
+    "success_heldout",
+    "success_heldout_greedy",
     "train_episodes",
     "loss_objective",
     "loss_critic",
@@ -278,10 +278,16 @@ def make_agent(env: TransformedEnv, hidden: int, conv: tuple[int, ...]) -> Agent
 
 
 def evaluate(
-    config: ButtonsRoomsPPOConfig, agent: Agent, cache: EmbeddingCache, episodes: int | None = None
+    config: ButtonsRoomsPPOConfig,
+    agent: Agent,
+    cache: EmbeddingCache,
+    episodes: int | None = None,
+    *,
+    greedy: bool = False,
 ) -> dict[str, float]:
-    """Team success rate and mean episode length on the held-out tasks (sampled actions).
+    """Team success rate and mean episode length on the held-out tasks.
 
+    Actions are sampled (``greedy``: each agent's most likely action).
     One episode per world of an eval env seeded ``seed + eval_seed``, unshaped, so the final
     reward is the team outcome; the same tasks at every call, and a forked, seeded RNG, so
     evaluation neither varies between checkpoints nor moves the training RNG.
@@ -294,7 +300,7 @@ def evaluate(
     with (
         torch.random.fork_rng(),
         torch.no_grad(),
-        set_exploration_type(ExplorationType.RANDOM),
+        set_exploration_type(ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM),
     ):
         torch.manual_seed(config.seed + config.eval_seed)
         td = env.reset()
@@ -348,9 +354,27 @@ def _minibatches(flat: TensorDictBase, config: ButtonsRoomsPPOConfig) -> Iterato
             yield mb
 
 
-def train(config: ButtonsRoomsPPOConfig, on_update: Callable[[dict], None] | None = None) -> Result:
-    """Trains one policy; seeded and single-process, so a run is reproducible."""
+def train(
+    config: ButtonsRoomsPPOConfig,
+    on_update: Callable[[dict], None] | None = None,
+    *,
+    checkpoint_dir: str | os.PathLike | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
+) -> Result:
+    """Trains one policy; seeded and single-process, so a run is reproducible.
+
+    With ``checkpoint_dir`` and ``checkpoint_every`` frames, a checkpoint
+    (:mod:`rad_envs.train.checkpoint`) is written every that many frames and at the end; with
+    ``resume``, the run continues from the directory's checkpoint (if any) to
+    ``config.total_frames``, ending as the same run straight through would (same curve, same
+    weights). ``on_update`` gets only the rows made after the checkpoint.
+    """
     config.validate()
+    schedule = ckpt.Schedule(checkpoint_dir, checkpoint_every)
+    saved = (
+        ckpt.load(checkpoint_dir, "buttons_rooms", config) if resume and checkpoint_dir else None
+    )
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     np.random.seed(config.seed % 2**32)
@@ -379,37 +403,42 @@ def train(config: ButtonsRoomsPPOConfig, on_update: Callable[[dict], None] | Non
     gae = loss.value_estimator
     params = list(agent.modules.parameters())
     optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
-    fpb = config.frames_per_batch
-    collector = Collector(
-        env,
-        agent.actor,
-        frames_per_batch=fpb,
-        total_frames=config.updates * fpb,
-        split_trajs=False,
-        auto_register_policy_transforms=False,  # the policy is stateless: no InitTracker
-    )
+    rollout = Rollout(env, agent.actor, config.steps_per_env)
     result = Result(config=config, agent=agent)
     load_start = _loadavg()
     prof = {"collect": 0.0, "advantage": 0.0, "loss": 0.0, "evaluate": 0.0}
-    start = time.perf_counter()
     frames = 0
     next_eval = 0
+    first_update = 0
+    elapsed = 0.0
+    if saved is not None:
+        at, rollout.carry = ckpt.restore(saved, agent.modules, optim, env)
+        frames, next_eval, first_update = at.frames, at.next_eval, at.update
+        result.curve, elapsed = at.curve, at.seconds
+        prof.update(at.profile)
+        schedule.last = frames
+    start = time.perf_counter() - elapsed
 
     def _eval() -> dict[str, float]:
         nonlocal next_eval
         t = time.perf_counter()
         out = evaluate(config, agent, cache)
+        out["success_heldout"] = out["team_success"]
+        greedy = evaluate(config, agent, cache, greedy=True)
+        out["success_heldout_greedy"] = greedy["team_success"]
         next_eval += config.eval_every
         prof["evaluate"] += time.perf_counter() - t
         return out
 
-    row0 = {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, "seed": config.seed}
-    row0.update(_eval())
-    result.curve.append(row0)
-    if on_update is not None:
-        on_update(row0)
+    if saved is None:
+        row0 = {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, "seed": config.seed}
+        row0.update(_eval())
+        result.curve.append(row0)
+        if on_update is not None:
+            on_update(row0)
     t_mark = time.perf_counter()
-    for update, data in enumerate(collector):
+    for update in range(first_update, config.updates):
+        data = rollout()
         t0 = time.perf_counter()
         prof["collect"] += t0 - t_mark
         frames += data.numel()
@@ -430,27 +459,36 @@ def train(config: ButtonsRoomsPPOConfig, on_update: Callable[[dict], None] | Non
         team = nxt["agents", "reward"][..., 0, 0][done]  # shaped: > 0.5 only with the team reward
         flat = data.reshape(-1)
         logs = ppo_update(loss, _minibatches(flat, config), optim, params, config.max_grad_norm)
-        collector.update_policy_weights_()
         t2 = time.perf_counter()
         prof["loss"] += t2 - t1
+        success = float((team > 0.5).float().mean()) if len(team) else math.nan
         row: dict[str, float] = {
             "update": update + 1,
             "frames": frames,
-            "train_team_success": float((team > 0.5).float().mean()) if len(team) else math.nan,
+            "train_team_success": success,
+            "success_train": success,
             "train_episodes": int(done.sum()),
             **logs,
             "cache_hit_rate": round(cache.hit_rate, 4),
         }
-        if frames >= next_eval or update + 1 == config.updates:
+        final = update + 1 == config.updates
+        if frames >= next_eval or final:
             row.update(_eval())
         t_mark = time.perf_counter()
         row["seconds"] = round(t_mark - start, 3)
         row["train_seconds"] = round(t_mark - start - prof["evaluate"], 3)
         row["frames_per_s"] = round(frames / max(row["train_seconds"], 1e-9), 1)
         result.curve.append(row)
+        if schedule.due(frames, final):
+            at = ckpt.Progress(
+                update + 1, frames, next_eval, time.perf_counter() - start, result.curve, prof
+            )
+            state = ckpt.snapshot(
+                "buttons_rooms", config, at, agent.modules, optim, env, rollout.carry
+            )
+            schedule.write(frames, state)
         if on_update is not None:
             on_update(row)
-    collector.shutdown()
     env.close()
     result.seconds = time.perf_counter() - start
     result.train_seconds = result.seconds - prof["evaluate"]

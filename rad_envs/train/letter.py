@@ -64,7 +64,8 @@ from rad_envs.embedding import SHIPPED, EmbeddingCache, Encoder
 from rad_envs.torchrl.embedding import RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder, task_arrays
 from rad_envs.torchrl.letter import LetterTorchEnv
-from rad_envs.train._update import ppo_update
+from rad_envs.train import checkpoint as ckpt
+from rad_envs.train._update import Rollout, ppo_update
 from rad_envs.train.config import PPOConfig
 
 #: How the task reaches the policy (see the module docstring).
@@ -533,12 +534,13 @@ def evaluate(
     *,
     family: str | None = None,
     cache: EmbeddingCache | None = None,
+    greedy: bool = False,
 ) -> dict[str, float]:
     """One episode in each of ``episodes`` envs: success rate, discounted return, length.
 
     Tasks come from ``family`` (default: the training sampler) on the training map, drawn from
     the streams ``EVAL_STREAM + i`` of the run's seed, which training never uses; actions are
-    sampled from the policy.
+    sampled from the policy (``greedy``: its most likely action).
     """
     env = make_env(config, episodes, first_index=EVAL_STREAM, family=family, cache=cache)
     td = env.reset()
@@ -546,7 +548,8 @@ def evaluate(
     success = torch.zeros(episodes, dtype=torch.bool)
     disc = torch.zeros(episodes, dtype=torch.float64)
     length = torch.zeros(episodes, dtype=torch.int64)
-    with set_exploration_type(ExplorationType.RANDOM):
+    mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+    with set_exploration_type(mode):
         for t in range(config.max_episode_steps):
             agent.actor(td)
             # Ended envs are reset (their later episodes are not counted): an env is never
@@ -595,6 +598,9 @@ CURVE_FIELDS = [
     "frames_per_s",
     "train_return",
     "train_episodes",
+    "success_train",
+    "success_heldout",
+    "success_heldout_greedy",
     "success_rate",
     "discounted_return",
     "episode_length",
@@ -609,14 +615,29 @@ def train(
     config: LetterPPOConfig,
     on_update: Callable[[dict[str, float]], None] | None = None,
     ood: bool = True,
+    *,
+    checkpoint_dir: str | os.PathLike | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
 ) -> LetterPPOResult:
     """Trains a LetterWorld policy with PPO; seeded (one collector process: reproducible).
 
     Evaluates at frame 0, every ``config.eval_every`` frames and at the end; with ``ood``, the
     final policy also on every other task family. ``on_update`` gets each row: the untrained
     policy's evaluation (``update`` 0), then each update's.
+
+    With ``checkpoint_dir`` and ``checkpoint_every`` frames (one collector process only), a
+    checkpoint (:mod:`rad_envs.train.checkpoint`) is written every that many frames and at the
+    end; with ``resume``, the run continues from the directory's checkpoint (if any) to
+    ``config.total_frames``, ending as the same run straight through would (same curve, same
+    weights). ``on_update`` then gets only the rows made after the checkpoint.
     """
     config.validate()
+    schedule = ckpt.Schedule(checkpoint_dir, checkpoint_every)
+    one_process = config.collectors == 1 and config.distributed is None
+    if schedule.directory is not None and not one_process:
+        raise ValueError("checkpoint_every: checkpoints need collectors=1 and no distributed")
+    saved = ckpt.load(checkpoint_dir, "letter", config) if resume and checkpoint_dir else None
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     np.random.seed(config.seed % 2**32)
@@ -645,31 +666,51 @@ def train(
         sampler=SamplerWithoutReplacement(),
         batch_size=config.minibatch_size,
     )
-    collector = make_collector(config, agent, cache)
+    if one_process:
+        env = make_env(config, config.num_envs, cache=cache)
+        rollout = Rollout(env, agent.actor, config.steps_per_env)
+        batches: Any = (rollout() for _ in range(config.updates))
+    else:
+        collector = make_collector(config, agent, cache)
+        batches = iter(collector)
     result = LetterPPOResult(config=config, agent=agent)
     load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     prof = {"collect": 0.0, "advantage": 0.0, "loss": 0.0, "evaluate": 0.0}
-    start = time.perf_counter()
     frames = 0
     next_eval = 0
+    first_update = 0
+    elapsed = 0.0
     last_eval: dict[str, float] = {}
+    if saved is not None:
+        at, rollout.carry = ckpt.restore(saved, agent.network, optim, env)
+        frames, next_eval, first_update = at.frames, at.next_eval, at.update
+        result.curve, elapsed = at.curve, at.seconds
+        prof.update(at.profile)
+        schedule.last = frames
+        batches = (rollout() for _ in range(first_update, config.updates))
+    start = time.perf_counter() - elapsed
 
     def _eval() -> None:
         nonlocal next_eval, last_eval
         t = time.perf_counter()
         last_eval = evaluate(config, agent, config.eval_episodes, cache=cache)
+        last_eval["success_heldout"] = last_eval["success_rate"]
+        greedy = evaluate(config, agent, config.eval_episodes, cache=cache, greedy=True)
+        last_eval["success_heldout_greedy"] = greedy["success_rate"]
         next_eval += config.eval_every
         prof["evaluate"] += time.perf_counter() - t
 
-    _eval()
-    result.curve.append(
-        {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, **last_eval}
-    )
-    if on_update is not None:
-        on_update(result.curve[0])
+    if saved is None:
+        _eval()
+        result.curve.append(
+            {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, **last_eval}
+        )
+        if on_update is not None:
+            on_update(result.curve[0])
     t_mark = time.perf_counter()
-    prof["collect"] -= t_mark - start - prof["evaluate"]  # the set-up is not collection
-    for update, data in enumerate(collector):
+    if saved is None:
+        prof["collect"] -= t_mark - start - prof["evaluate"]  # the set-up is not collection
+    for update, data in enumerate(batches, start=first_update):
         t0 = time.perf_counter()
         prof["collect"] += t0 - t_mark
         data = data.reshape(-1, data.shape[-1]) if data.ndim > 2 else data
@@ -697,18 +738,24 @@ def train(
             config.max_grad_norm,
             context=agent.trunk.sharing,
         )
-        collector.update_policy_weights_()
+        if not one_process:
+            collector.update_policy_weights_()
         t2 = time.perf_counter()
         prof["loss"] += t2 - t1
         row: dict[str, float] = {
             "update": update + 1,
             "frames": frames,
             "train_return": float(ep_rewards.mean()) if len(ep_rewards) else math.nan,
+            # the authors' measure: the share of the episodes ended in this batch that succeeded
+            "success_train": float((ep_rewards > 0).double().mean())
+            if len(ep_rewards)
+            else math.nan,
             "train_episodes": int(done.sum()),
             **logs,
             "cache_hit_rate": (cache if cache is not None else agent.trunk.cache).hit_rate,
         }
-        if frames >= next_eval or update + 1 == config.updates:
+        final = update + 1 == config.updates
+        if frames >= next_eval or final:
             _eval()
             row.update(last_eval)
         t_mark = time.perf_counter()
@@ -716,9 +763,18 @@ def train(
         row["train_seconds"] = round(t_mark - start - prof["evaluate"], 3)
         row["frames_per_s"] = frames / max(row["train_seconds"], 1e-9)
         result.curve.append(row)
+        if schedule.due(frames, final):
+            at = ckpt.Progress(
+                update + 1, frames, next_eval, time.perf_counter() - start, result.curve, prof
+            )
+            state = ckpt.snapshot("letter", config, at, agent.network, optim, env, rollout.carry)
+            schedule.write(frames, state)
         if on_update is not None:
             on_update(row)
-    collector.shutdown()
+    if one_process:
+        env.close()
+    else:
+        collector.shutdown()
     if ood:
         t = time.perf_counter()
         for family in SAMPLERS:

@@ -108,8 +108,9 @@ def run_logged(
     step: str = "frames",
     unit: str = "frame",
     postfix: Callable[[Mapping[str, Any]], dict[str, str]] | None = None,
+    **train_kwargs: Any,
 ) -> tuple[Any, RunLog]:
-    """``train(config, on_update=...)`` with a progress bar and a :class:`RunLog`.
+    """``train(config, on_update=..., **train_kwargs)`` with a progress bar and a :class:`RunLog`.
 
     ``opts`` gives ``output``, ``logger`` and ``progress`` (a run-options dataclass); every row
     the trainer reports is logged at ``row[step]``; a row with ``update`` 0 (the untrained
@@ -121,13 +122,16 @@ def run_logged(
     with progress(config.updates * fpb, unit, disable=not opts.progress) as bar:
 
         def on_update(row: dict[str, Any]) -> None:
-            bar.update(fpb if row.get("update", 1) else 0)
+            if step == "frames":  # a resumed run's first row jumps to its frames
+                bar.update(int(row["frames"]) - bar.n)
+            else:
+                bar.update(fpb if row.get("update", 1) else 0)
             log.log(row, int(row[step]))
             shown = postfix(row) if postfix is not None else None
             if shown:
                 bar.set_postfix(shown)
 
-        result = train(config, on_update=on_update)
+        result = train(config, on_update=on_update, **train_kwargs)
     return result, log
 
 
