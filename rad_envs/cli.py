@@ -182,6 +182,11 @@ class TrainOptions(RunOptions):
     env: str = "RadLetter-v0"
     """RadLetter-v0 (single-agent PPO) or a buttons-and-rooms id (multi-agent PPO:
     rad/Buttons2-v0, rad/Rooms2-v0, rad/Buttons4-v0, rad/Rooms4-v0, rad/ButtonsRooms-v0)."""
+    preset: Literal["ac-rl", "acc-marl"] | None = None
+    """The authors' settings: ac-rl (--env RadToken-v0) or acc-marl (a buttons-and-rooms id);
+    the options given override them (docs/semantics.md lists every value)."""
+    print_config: bool = False
+    """Print the resolved config as JSON and exit."""
     checkpoint_every: int = 0
     """Frames between checkpoints (OUTPUT/checkpoint.pt, also written at the end; 0: none)."""
     resume: Path | None = None
@@ -268,20 +273,45 @@ def _train(argv: list[str], prog: str) -> int:
     if env == "RadLetter-v0":
         from rad_envs.train import letter
 
+        if _peek(argv, "--preset") is not None:
+            raise UsageError("--preset: ac-rl is for RadToken-v0, acc-marl for buttons-and-rooms")
         opts, config = parse_command(argv, prog, TrainOptions, letter.LetterPPOConfig())
+        if opts.print_config:
+            return _print_config(opts, config)
         return _run_letter(opts, config, argv, prog)
-    if env in layouts:
-        from rad_envs.train import buttons_rooms
+    if env in layouts or env == "RadToken-v0":
+        from rad_envs.train import buttons_rooms, presets
 
-        default = buttons_rooms.ButtonsRoomsPPOConfig(layout=layouts[env])
+        if env == "RadToken-v0":
+            layout, default = buttons_rooms.TOKEN, buttons_rooms.token_config()
+        else:
+            layout = layouts[env]
+            default = buttons_rooms.ButtonsRoomsPPOConfig(layout=layout)
+        preset = _peek(argv, "--preset") or _config_file_value(argv, "preset")
+        if preset is not None:
+            try:
+                default = presets.apply(preset, default)
+            except ValueError as e:
+                raise UsageError(str(e)) from None
         opts, config = parse_command(argv, prog, TrainOptions, default)
-        if config.layout != layouts[env]:
-            raise UsageError(f"--layout: {env} is the layout {layouts[env]}, not {config.layout}")
+        if config.layout != layout:
+            raise UsageError(f"--layout: {env} is the layout {layout}, not {config.layout}")
+        if opts.print_config:
+            return _print_config(opts, config)
         return _run_buttons_rooms(opts, config, argv, prog)
     raise UsageError(
-        f"--env: expected RadLetter-v0 or a buttons-and-rooms id ({', '.join(layouts)}), got "
+        f"--env: expected RadLetter-v0, RadToken-v0 or a buttons-and-rooms id "
+        f"({', '.join(layouts)}), got "
         f"{env!r} (the bisimulation game RadBisim-v0 trains encoders: rad-envs pretrain)"
     )
+
+
+def _print_config(opts: Any, config: Any) -> int:
+    """``--print-config``: the resolved options and config as JSON (what config.json holds)."""
+    resolved = {**_jsonable(dataclasses.asdict(opts)), **_jsonable(dataclasses.asdict(config))}
+    resolved["print_config"] = False  # so that the output is a --config file of the run
+    print(json.dumps(resolved, indent=1))
+    return 0
 
 
 def _resumed(argv: list[str]) -> list[str]:
@@ -551,7 +581,7 @@ def _agent_policy(path: Path, env: str) -> tuple[Any, Any, dict[str, Any], int, 
 
         agent, config = buttons_rooms.load_agent(path)
         world = buttons_rooms_v0.parallel_env(
-            layout=config.layout, **buttons_rooms.env_options(config, False)
+            layout=buttons_rooms.engine_layout(config), **buttons_rooms.env_options(config, False)
         )
         policy = buttons_rooms.TrainedPolicy(agent, agent.cache, world.possible_agents, config.seed)
         return world, policy, {}, config.seed, mode

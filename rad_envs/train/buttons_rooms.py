@@ -94,7 +94,8 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     entropy_coef: float = 0.02
     max_episode_steps: int = 200
     layout: str = "2buttons_2agents"
-    """An ACC-MARL layout (rad_envs.engines.ButtonsRoomsEngine)."""
+    """An ACC-MARL layout (rad_envs.engines.ButtonsRoomsEngine), or token: RadToken-v0, AC-RL's
+    single agent on a random 7x7 token map."""
     minibatches: int = 4
     """Minibatches per epoch (ACC-MARL: 8)."""
     shaping: bool = True
@@ -105,6 +106,18 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     """Channels of the CNN (ACC-MARL: 16, 32, 64)."""
     tasks: str = "rad"
     """rad (ACC-MARL's sampler) or reach (fixed one-token tasks, for tests)."""
+    binary_reward: bool = True
+    """Team reward 1/0 (ACC-MARL); False: -1 when a task is rejected (AC-RL)."""
+    fixed_map: bool = True
+    """token: one map per run, from its seed (AC-RL's fixed_map_seed); False: one per episode."""
+    agent_id: bool = True
+    """The agent-id embedding input (ACC-MARL); AC-RL has none."""
+    task_mlp: bool = True
+    """ACC-MARL's task MLP over [id, grid features, task embeddings]; False: the features are
+    [grid features, task embeddings] (AC-RL)."""
+    clip_value: bool = False
+    """Clip the value loss (max of the clipped and unclipped errors, clip_epsilon), as ACC-MARL
+    and AC-RL do."""
     eval_every: int = 50_000
     """Frames between evaluations on held-out tasks."""
     eval_episodes: int = 200
@@ -150,12 +163,46 @@ def reach_tasks(layout: str) -> list[DFA]:
     return tasks
 
 
+#: ``ButtonsRoomsPPOConfig.layout`` of ``RadToken-v0`` (one agent, random maps).
+TOKEN = "token"
+
+
+def token_config(**values: Any) -> ButtonsRoomsPPOConfig:
+    """Our settings for ``RadToken-v0``: its env as AC-RL trains on it (one agent, one map per
+    run, 100-step episodes, reward −1 for a rejected task, no shaping), AC-RL's batch shape and
+    entropy weight; ``values`` override them.
+    """  # noqa: D205
+    base: dict[str, Any] = {
+        "layout": TOKEN,
+        "total_frames": 500_000,
+        "num_envs": 16,
+        "steps_per_env": 128,
+        "max_episode_steps": 100,
+        "shaping": False,
+        "binary_reward": False,
+        "entropy_coef": 0.01,
+        "eval_every": 25_000,
+    }
+    return ButtonsRoomsPPOConfig(**{**base, **values})
+
+
+def engine_layout(config: ButtonsRoomsPPOConfig) -> str | None:
+    """The engine's ``layout`` argument (None: random maps, ``RadToken-v0``)."""
+    return None if config.layout == TOKEN else config.layout
+
+
 def env_options(config: ButtonsRoomsPPOConfig, shaping: bool) -> dict[str, Any]:
     """The ``ButtonsRoomsEngine`` options of a run's train (``shaping``) or eval env."""
-    opts: dict[str, Any] = {"max_episode_steps": config.max_episode_steps, "binary_reward": True}
+    opts: dict[str, Any] = {
+        "max_episode_steps": config.max_episode_steps,
+        "binary_reward": config.binary_reward,
+    }
     opts["gamma"] = config.gamma if shaping else None
+    if config.layout == TOKEN:
+        opts["n_agents"] = 1
+        opts["fixed_map_seed"] = config.seed if config.fixed_map else None
     if config.tasks == "reach":
-        opts["tasks"] = reach_tasks(config.layout)
+        opts["tasks"] = reach_tasks(engine_layout(config))
     return opts
 
 
@@ -163,7 +210,8 @@ def make_env(
     config: ButtonsRoomsPPOConfig, num_envs: int, seed: int, shaping: bool, cache: EmbeddingCache
 ) -> TransformedEnv:
     """The batched torchrl env with the RAD embedding of every agent's view of all tasks."""
-    base = ButtonsRoomsTorchEnv(num_envs, config.layout, seed=seed, **env_options(config, shaping))
+    opts = env_options(config, shaping)
+    base = ButtonsRoomsTorchEnv(num_envs, engine_layout(config), seed=seed, **opts)
     return TransformedEnv(base, RadEmbedding([TASK_KEY], [EMBED_KEY], cache=cache))
 
 
@@ -193,10 +241,12 @@ class Trunk(nn.Module):
         dim: int,
         hidden: int,
         conv: tuple[int, ...] = (16, 32, 64),
+        agent_id: bool = True,
+        task_mlp: bool = True,
     ) -> None:
         super().__init__()
         self.n_agents = n_agents
-        self.ids = nn.Embedding(n_agents, 32)
+        self.ids = nn.Embedding(n_agents, 32) if agent_id else None
         # 2x2 VALID convolutions (ACC-MARL: 16, 32, 64); no square-grid assumption.
         layers: list[nn.Module] = []
         for c_in, c_out in zip((channels, *conv[:-1]), conv, strict=True):
@@ -204,25 +254,32 @@ class Trunk(nn.Module):
         self.cnn = nn.Sequential(*layers, nn.Flatten())
         self.cnn.apply(_orthogonal)
         grid_dim = conv[-1] * (height - len(conv)) * (width - len(conv))
-        self.task_mlp = nn.Sequential(
-            nn.Linear(32 + grid_dim + n_agents * dim, hidden),
-            nn.Tanh(),
-            nn.Linear(hidden, hidden),
-            nn.Tanh(),
-            nn.Linear(hidden, 32),
-        )
-        self.task_mlp.apply(_orthogonal)
-        self.out_dim = 32 + grid_dim + 32
+        id_dim = 32 if agent_id else 0
+        self.task_mlp: nn.Module | None = None
+        if task_mlp:
+            self.task_mlp = nn.Sequential(
+                nn.Linear(id_dim + grid_dim + n_agents * dim, hidden),
+                nn.Tanh(),
+                nn.Linear(hidden, hidden),
+                nn.Tanh(),
+                nn.Linear(hidden, 32),
+            )
+            self.task_mlp.apply(_orthogonal)
+        self.out_dim = id_dim + grid_dim + (32 if task_mlp else n_agents * dim)
 
     def forward(self, grid: torch.Tensor, tasks: torch.Tensor) -> torch.Tensor:
         """See the class docstring."""
         lead = grid.shape[:-3]
         a = lead[-1]
-        ids = self.ids(torch.arange(a, device=grid.device)).expand(*lead, -1)
         g = self.cnn(grid.reshape(-1, *grid.shape[-3:]).float()).reshape(*lead, -1)
         t = tasks.reshape(*lead, -1)
-        task = self.task_mlp(torch.cat([ids, g, t], -1))
-        return torch.cat([ids, g, task], -1)
+        ids = []
+        if self.ids is not None:
+            ids = [self.ids(torch.arange(a, device=grid.device)).expand(*lead, -1)]
+        if self.task_mlp is None:
+            return torch.cat([*ids, g, t], -1)
+        task = self.task_mlp(torch.cat([*ids, g, t], -1))
+        return torch.cat([*ids, g, task], -1)
 
 
 def _head(d: int, out: int, layers: int, gain: float, act: type[nn.Module]) -> nn.Module:
@@ -246,13 +303,21 @@ class Agent:
     cache: EmbeddingCache | None = None  # the run's embedding cache, set by train()
 
 
-def make_agent(env: TransformedEnv, hidden: int, conv: tuple[int, ...]) -> Agent:
-    """ACC-MARL's ActorCritic as a torchrl ``ActorValueOperator``."""
+def make_agent(
+    env: TransformedEnv,
+    hidden: int,
+    conv: tuple[int, ...],
+    agent_id: bool = True,
+    task_mlp: bool = True,
+) -> Agent:
+    """ACC-MARL's ActorCritic as a torchrl ``ActorValueOperator`` (without ``agent_id`` and
+    ``task_mlp``: AC-RL's).
+    """  # noqa: D205
     grid = env.observation_spec[GRID_KEY]
     emb = env.observation_spec[EMBED_KEY]
     c, h, w = grid.shape[-3:]
     n_agents = grid.shape[-4]
-    trunk = Trunk(c, h, w, n_agents, emb.shape[-1], hidden, tuple(conv))
+    trunk = Trunk(c, h, w, n_agents, emb.shape[-1], hidden, tuple(conv), agent_id, task_mlp)
     common = TensorDictModule(trunk, in_keys=[GRID_KEY, EMBED_KEY], out_keys=[FEATURES_KEY])
     pi = _head(trunk.out_dim, 5, 3, 0.01, nn.ReLU)
     v = _head(trunk.out_dim, 1, 2, 1.0, nn.ReLU)
@@ -380,7 +445,7 @@ def train(
     np.random.seed(config.seed % 2**32)
     cache = EmbeddingCache()
     env = make_env(config, config.num_envs, config.seed, config.shaping, cache)
-    agent = make_agent(env, config.hidden, config.conv)
+    agent = make_agent(env, config.hidden, config.conv, config.agent_id, config.task_mlp)
     loss = ClipPPOLoss(
         agent.actor,
         agent.critic,
@@ -389,6 +454,7 @@ def train(
         critic_coeff=config.value_coef,
         loss_critic_type="l2",
         normalize_advantage=False,  # normalised per minibatch below, over agents and time
+        clip_value=config.clip_value,
     )
     loss.set_keys(
         reward=env.reward_key,
@@ -592,7 +658,7 @@ def untrained_agent(config: ButtonsRoomsPPOConfig) -> Agent:
     np.random.seed(config.seed % 2**32)
     cache = EmbeddingCache()
     env = make_env(config, 1, config.seed, config.shaping, cache)
-    agent = make_agent(env, config.hidden, config.conv)
+    agent = make_agent(env, config.hidden, config.conv, config.agent_id, config.task_mlp)
     env.close()
     agent.cache = cache
     return agent
@@ -631,6 +697,7 @@ __all__ = [
     "make_agent",
     "make_env",
     "save_agent",
+    "token_config",
     "train",
     "untrained_agent",
 ]
