@@ -33,7 +33,7 @@ import platform
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -44,13 +44,16 @@ from torch import nn
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
-from torchrl.objectives import ClipPPOLoss, ValueEstimators
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
 
 from rad_envs import DFA
 from rad_envs.embedding import EmbeddingCache
 from rad_envs.engines import ButtonsRoomsEngine
 from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
+from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.train import checkpoint as ckpt
+from rad_envs.train._embed import CachedEmbedding
 from rad_envs.train._update import Rollout, ppo_update
 from rad_envs.train.config import Frames, PPOConfig
 
@@ -115,6 +118,9 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     task_mlp: bool = True
     """ACC-MARL's task MLP over [id, grid features, task embeddings]; False: the features are
     [grid features, task embeddings] (AC-RL)."""
+    encoder: Literal["frozen", "scratch"] = "frozen"
+    """How tasks are seen: frozen (the shipped RAD encoder's embeddings; ACC-MARL's and AC-RL's
+    rad arm) or scratch (a RAD encoder trained end to end with the policy: their no-rad arm)."""
     clip_value: bool = False
     """Clip the value loss (max of the clipped and unclipped errors, clip_epsilon), as ACC-MARL
     and AC-RL do."""
@@ -207,11 +213,19 @@ def env_options(config: ButtonsRoomsPPOConfig, shaping: bool) -> dict[str, Any]:
 
 
 def make_env(
-    config: ButtonsRoomsPPOConfig, num_envs: int, seed: int, shaping: bool, cache: EmbeddingCache
-) -> TransformedEnv:
-    """The batched torchrl env with the RAD embedding of every agent's view of all tasks."""
+    config: ButtonsRoomsPPOConfig,
+    num_envs: int,
+    seed: int,
+    shaping: bool,
+    cache: EmbeddingCache | None,
+) -> TransformedEnv | ButtonsRoomsTorchEnv:
+    """The batched torchrl env; with a frozen encoder, with the RAD embedding (``cache``) of
+    every agent's view of all tasks.
+    """  # noqa: D205
     opts = env_options(config, shaping)
     base = ButtonsRoomsTorchEnv(num_envs, engine_layout(config), seed=seed, **opts)
+    if config.encoder == "scratch":
+        return base
     return TransformedEnv(base, RadEmbedding([TASK_KEY], [EMBED_KEY], cache=cache))
 
 
@@ -301,6 +315,17 @@ class Agent:
     policy_head: nn.Module  # features -> logits
     modules: nn.ModuleList = field(repr=False)
     cache: EmbeddingCache | None = None  # the run's embedding cache, set by train()
+    embed: CachedEmbedding | None = None  # the trained encoder's (scratch mode)
+
+
+class _EncodedTrunk(nn.Module):
+    # The trunk over a trainable encoder's embeddings of the raw tasks (scratch mode).
+    def __init__(self, trunk: Trunk, embed: CachedEmbedding) -> None:
+        super().__init__()
+        self.trunk, self.encoder, self.embed = trunk, embed.encoder, embed
+
+    def forward(self, grid: torch.Tensor, task: Any) -> torch.Tensor:
+        return self.trunk(grid, self.embed(task).to(grid.device))
 
 
 def make_agent(
@@ -309,16 +334,25 @@ def make_agent(
     conv: tuple[int, ...],
     agent_id: bool = True,
     task_mlp: bool = True,
+    encoder: RadEncoder | None = None,
 ) -> Agent:
     """ACC-MARL's ActorCritic as a torchrl ``ActorValueOperator`` (without ``agent_id`` and
-    ``task_mlp``: AC-RL's).
+    ``task_mlp``: AC-RL's); with ``encoder``, it embeds the raw tasks with it (trained with the
+    rest), else it reads the env's frozen embeddings.
     """  # noqa: D205
     grid = env.observation_spec[GRID_KEY]
-    emb = env.observation_spec[EMBED_KEY]
     c, h, w = grid.shape[-3:]
     n_agents = grid.shape[-4]
-    trunk = Trunk(c, h, w, n_agents, emb.shape[-1], hidden, tuple(conv), agent_id, task_mlp)
-    common = TensorDictModule(trunk, in_keys=[GRID_KEY, EMBED_KEY], out_keys=[FEATURES_KEY])
+    dim = env.observation_spec[EMBED_KEY].shape[-1] if encoder is None else encoder.encoder_dim
+    trunk = Trunk(c, h, w, n_agents, dim, hidden, tuple(conv), agent_id, task_mlp)
+    embed = None
+    if encoder is None:
+        common = TensorDictModule(trunk, in_keys=[GRID_KEY, EMBED_KEY], out_keys=[FEATURES_KEY])
+    else:
+        encoder.train().requires_grad_(True)
+        embed = CachedEmbedding(encoder)
+        both = _EncodedTrunk(trunk, embed)
+        common = TensorDictModule(both, in_keys=[GRID_KEY, TASK_KEY], out_keys=[FEATURES_KEY])
     pi = _head(trunk.out_dim, 5, 3, 0.01, nn.ReLU)
     v = _head(trunk.out_dim, 1, 2, 1.0, nn.ReLU)
     policy = ProbabilisticActor(
@@ -335,8 +369,26 @@ def make_agent(
         critic=op.get_value_operator(),
         trunk=trunk,
         policy_head=pi,
-        modules=nn.ModuleList([trunk, pi, v]),
+        modules=nn.ModuleList([trunk, pi, v] + ([] if encoder is None else [encoder])),
+        embed=embed,
     )
+
+
+def _agent(config: ButtonsRoomsPPOConfig, env: Any) -> Agent:
+    """The untrained agent of ``config`` on ``env`` (draws its weights from torch's RNG)."""
+    encoder = None
+    if config.encoder == "scratch":
+        n_tokens = env.observation_spec[TASK_KEY]["transitions"].shape[-1]
+        encoder = RadEncoder(n_tokens)
+    return make_agent(env, config.hidden, config.conv, config.agent_id, config.task_mlp, encoder)
+
+
+def _params(agent: Agent) -> list[nn.Parameter]:
+    """What the optimiser trains (not the unused head of a trainable encoder)."""
+    params = [p for m in list(agent.modules)[:3] for p in m.parameters()]
+    if agent.embed is not None:
+        params += agent.embed.encoder.encoder_parameters()
+    return params
 
 
 # ------------------------------------------------------------------------------ evaluation
@@ -345,7 +397,7 @@ def make_agent(
 def evaluate(
     config: ButtonsRoomsPPOConfig,
     agent: Agent,
-    cache: EmbeddingCache,
+    cache: EmbeddingCache | None,
     episodes: int | None = None,
     *,
     greedy: bool = False,
@@ -443,9 +495,9 @@ def train(
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     np.random.seed(config.seed % 2**32)
-    cache = EmbeddingCache()
+    cache = EmbeddingCache() if config.encoder == "frozen" else None
     env = make_env(config, config.num_envs, config.seed, config.shaping, cache)
-    agent = make_agent(env, config.hidden, config.conv, config.agent_id, config.task_mlp)
+    agent = _agent(config, env)
     loss = ClipPPOLoss(
         agent.actor,
         agent.critic,
@@ -465,9 +517,17 @@ def train(
         done=("agents", "done"),
         terminated=("agents", "terminated"),
     )
-    loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
-    gae = loss.value_estimator
-    params = list(agent.modules.parameters())
+    # Values computed once by the critic module (no vmap: a trainable encoder embeds in numpy).
+    gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
+    gae.set_keys(
+        reward=env.reward_key,
+        value=("agents", "state_value"),
+        advantage=("agents", "advantage"),
+        value_target=("agents", "value_target"),
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
+    )
+    params = _params(agent)
     optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
     rollout = Rollout(env, agent.actor, config.steps_per_env)
     result = Result(config=config, agent=agent)
@@ -514,11 +574,9 @@ def train(
         nxt.set(("agents", "done"), nxt["done"].unsqueeze(-1).expand(shape))
         nxt.set(("agents", "terminated"), nxt["terminated"].unsqueeze(-1).expand(shape))
         with torch.no_grad():
-            gae(
-                data,
-                params=loss.critic_network_params,
-                target_params=loss.target_critic_network_params,
-            )
+            agent.critic(data)
+            agent.critic(nxt)
+            gae(data)
         t1 = time.perf_counter()
         prof["advantage"] += t1 - t0
         done = nxt["done"].squeeze(-1)
@@ -535,7 +593,7 @@ def train(
             "success_train": success,
             "train_episodes": int(done.sum()),
             **logs,
-            "cache_hit_rate": round(cache.hit_rate, 4),
+            "cache_hit_rate": round((cache or agent.embed.cache).hit_rate, 4),
         }
         final = update + 1 == config.updates
         if frames >= next_eval or final:
@@ -656,9 +714,9 @@ def untrained_agent(config: ButtonsRoomsPPOConfig) -> Agent:
     """The policy a run starts from (same seed, same initialisation as :func:`train`)."""
     torch.manual_seed(config.seed)
     np.random.seed(config.seed % 2**32)
-    cache = EmbeddingCache()
+    cache = EmbeddingCache() if config.encoder == "frozen" else None
     env = make_env(config, 1, config.seed, config.shaping, cache)
-    agent = make_agent(env, config.hidden, config.conv, config.agent_id, config.task_mlp)
+    agent = _agent(config, env)
     env.close()
     agent.cache = cache
     return agent
@@ -680,7 +738,10 @@ class TrainedPolicy:
         grid = torch.from_numpy(np.stack([r["grid"] for r in rows]))[None]
         task = {k: np.stack([r["task"][k] for r in rows])[None] for k in rows[0]["task"]}
         with torch.no_grad():
-            emb = torch.from_numpy(self.cache(task))
+            if self.agent.embed is not None:
+                emb = self.agent.embed(task)
+            else:
+                emb = torch.from_numpy(self.cache(task))
             feats = self.agent.trunk(grid, emb)
             logits = self.agent.policy_head(feats)
             acts = torch.multinomial(logits.softmax(-1)[0], 1, generator=self.gen)[:, 0]

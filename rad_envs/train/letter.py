@@ -59,12 +59,12 @@ from torchrl.objectives.value import GAE
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from rad_envs import samplers as _samplers
-from rad_envs.batch import DFABatch
 from rad_envs.embedding import SHIPPED, EmbeddingCache, Encoder
 from rad_envs.torchrl.embedding import RadEmbedding
-from rad_envs.torchrl.encoder import RadEncoder, task_arrays
+from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.torchrl.letter import LetterTorchEnv
 from rad_envs.train import checkpoint as ckpt
+from rad_envs.train._embed import CachedEmbedding
 from rad_envs.train._update import Rollout, ppo_update
 from rad_envs.train.config import PPOConfig
 
@@ -176,8 +176,8 @@ class Trunk(TensorDictModuleBase):
         self.in_keys = ["grid", "task_embedding" if encoder is None else "task"]
         self.out_keys = ["features"]
         self.out_dim = self.cnn.out_dim + (32 if encoder is None else encoder.encoder_dim)
-        self.cache = None if encoder is None else EmbeddingCache(encoder)
-        self._cache_key: tuple | None = None
+        self._embed = None if encoder is None else CachedEmbedding(encoder)
+        self.cache = None if self._embed is None else self._embed.cache
         self._share = False
         self._last: torch.Tensor | None = None
 
@@ -192,17 +192,7 @@ class Trunk(TensorDictModuleBase):
 
     def embed(self, task: Any) -> torch.Tensor:
         """Embeddings ``float32 [*batch, dim]`` of a ``"task"`` sub-tensordict."""
-        t, a, n, lead = task_arrays(task, self.encoder.n_tokens)
-        batch = DFABatch(t, a, n)
-        if torch.is_grad_enabled():
-            z = self.encoder.embed_batch(batch)
-        else:
-            key = self.encoder.fingerprint()
-            if key != self._cache_key:
-                self.cache.clear()
-                self._cache_key = key
-            z = torch.from_numpy(self.cache(batch))
-        return z.reshape(*lead, -1)
+        return self._embed(task)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Adds ``"features"`` (``float32 [*batch, out_dim]``)."""
@@ -218,12 +208,6 @@ class Trunk(TensorDictModuleBase):
         if self._share:
             self._last = x
         return tensordict
-
-    def __getstate__(self) -> dict[str, Any]:
-        # A copy (a collector's worker) starts with an empty cache of its own.
-        state = self.__dict__.copy()
-        state["_cache_key"] = None
-        return state
 
 
 def _init_linear(m: nn.Module) -> None:
