@@ -88,7 +88,7 @@ def test_save_and_load_agent(tmp_path):
     b = agent.actor(td.clone())["logits"]
     torch.testing.assert_close(a, b, rtol=0, atol=0)
     # raw observations, as rad_envs.rerun.record hands them over, work through the wrapper
-    raw = letter.LetterTorchEnv(8, n_letters=10, sampler=TINY.make_sampler())
+    raw = letter.LetterTorchEnv(8, sampler=TINY.make_sampler())
     out = letter.observation_policy(agent)(raw.reset())
     assert out["action"].shape == (8,)
 
@@ -147,3 +147,30 @@ def test_demo_writes_curve_weights_and_recording(tmp_path, capsys):
     assert "episode 1:" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main([*args, "--out", str(rrd), "--policy", "x:y"])
+
+
+def test_defaults_are_the_envs(tmp_path):
+    import gymnasium as gym
+
+    import rad_envs  # noqa: F401 - registers the ids
+
+    config = letter.LetterPPOConfig()
+    env = gym.make("RadLetter-v0")
+    engine = env.unwrapped.engine
+    assert config.n_letters == engine.n_letters == 12
+    assert config.grid_size == engine.grid_size
+    assert config.max_episode_steps == env.spec.max_episode_steps
+    # a policy trained with the defaults acts in the default env, from its file alone
+    result = letter.train(replace(TINY, n_letters=config.n_letters), ood=False)
+    path = tmp_path / "policy.safetensors"
+    letter.save_agent(result.agent, result.config, path)
+    agent, saved = letter.load_agent(path)
+    obs, _ = env.reset(seed=0)
+    td = letter.make_env(saved, 1).reset()
+    policy = letter.observation_policy(agent, config=saved)
+    raw = {"grid": torch.from_numpy(obs["grid"])[None]}
+    raw["task"] = {k: torch.as_tensor(v)[None] for k, v in obs["task"].items()}
+    from tensordict import TensorDict
+
+    out = policy(TensorDict(raw, batch_size=[1]))
+    assert out["action"].shape == (1,) and td["grid"].shape[1:] == raw["grid"].shape[1:]

@@ -14,8 +14,8 @@ concatenated with the 32-d task embedding, an actor MLP 64-64-64 and a critic 64
 is torchrl's ``Collector`` + ``GAE`` + ``ClipPPOLoss`` with the cDFA LetterWorld settings
 (16 envs × 128 steps, 4 epochs, minibatch 256, lr 3e-4, γ 0.94, λ 0.95, clip
 0.2, entropy 0.01; both in ``docs/semantics.md#training-hyperparameters``). Tasks are RAD DFAs
-over 10 letters (the shipped encoder reads 10 tokens) with at most 10 states, the distribution
-the encoder was pretrained on.
+over the world's 12 letters (``gym.make("RadLetter-v0")``'s world and task sampler; the
+default shipped encoder, rad-12, reads 12 tokens) with at most 10 states.
 
 Evaluation runs the stochastic policy for one episode in each of ``eval_episodes`` envs on the
 training map with tasks from streams the training envs never use; success means the task DFA
@@ -92,8 +92,8 @@ class LetterPPOConfig(PPOConfig):
     """Env steps per minibatch."""
     pretrained: str = "rad-12"
     """The shipped encoder of the frozen and finetune modes (rad-12, the default; rad-paper)."""
-    n_letters: int = 10
-    """Letters of the world (the tasks' alphabet)."""
+    n_letters: int = 12
+    """Letters of the world (the tasks' alphabet; 12, as gym.make("RadLetter-v0"))."""
     grid_size: int = 7
     """Side of the square world."""
     sampler: str = "rad"
