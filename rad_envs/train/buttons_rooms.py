@@ -50,6 +50,7 @@ from torchrl.objectives.value import GAE
 from rad_envs import DFA
 from rad_envs.embedding import EmbeddingCache
 from rad_envs.engines import ButtonsRoomsEngine
+from rad_envs.samplers import ReachSampler
 from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.train import checkpoint as ckpt
@@ -108,7 +109,8 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     conv: tuple[int, ...] = (16, 32, 64)
     """Channels of the CNN (ACC-MARL: 16, 32, 64)."""
     tasks: str = "rad"
-    """rad (ACC-MARL's sampler) or reach (fixed one-token tasks, for tests)."""
+    """rad (ACC-MARL's sampler) or reach (one-token tasks, for tests: fixed per agent in the
+    layouts, uniform on token)."""
     binary_reward: bool = True
     """Team reward 1/0 (ACC-MARL); False: -1 when a task is rejected (AC-RL)."""
     fixed_map: bool = True
@@ -207,7 +209,10 @@ def env_options(config: ButtonsRoomsPPOConfig, shaping: bool) -> dict[str, Any]:
     if config.layout == TOKEN:
         opts["n_agents"] = 1
         opts["fixed_map_seed"] = config.seed if config.fixed_map else None
-    if config.tasks == "reach":
+    if config.tasks == "reach" and config.layout == TOKEN:
+        # "eventually token k", k uniform (random maps: no fixed token to reach)
+        opts["sampler"] = ReachSampler(n_tokens=10, min_size=2, max_size=2, prob_stutter=1.0)
+    elif config.tasks == "reach":
         opts["tasks"] = reach_tasks(engine_layout(config))
     return opts
 
