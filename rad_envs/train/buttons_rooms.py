@@ -25,6 +25,7 @@ Set-up, following ACC-MARL (``docs/semantics.md``) where a 2-core CPU allows:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -123,6 +124,10 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     encoder: Literal["frozen", "scratch"] = "frozen"
     """How tasks are seen: frozen (the shipped RAD encoder's embeddings; ACC-MARL's and AC-RL's
     rad arm) or scratch (a RAD encoder trained end to end with the policy: their no-rad arm)."""
+    shared_trunk: bool = True
+    """One trunk pass per minibatch for actor and critic (the critic reuses the actor's
+    features, with their gradients) and the collection's features for the values before GAE:
+    the same losses and gradients as separate passes (False, kept to compare), in fewer FLOPs."""
     clip_value: bool = False
     """Clip the value loss (max of the clipped and unclipped errors, clip_epsilon), as ACC-MARL
     and AC-RL do."""
@@ -321,6 +326,39 @@ class Agent:
     modules: nn.ModuleList = field(repr=False)
     cache: EmbeddingCache | None = None  # the run's embedding cache, set by train()
     embed: CachedEmbedding | None = None  # the trained encoder's (scratch mode)
+    features: SharedFeatures | None = None  # the trunk's module in actor and critic
+    value_head: nn.Module | None = None  # features -> value
+
+
+class SharedFeatures(TensorDictModule):
+    """The trunk as a ``TensorDictModule``; inside :meth:`sharing`, a second call on the
+    tensordict it has just written returns it unchanged, so the critic of a loss call uses the
+    actor's features (and their gradients) instead of a second trunk pass.
+    """  # noqa: D205
+
+    def __init__(self, module: nn.Module, in_keys: list, out_keys: list) -> None:
+        super().__init__(module, in_keys=in_keys, out_keys=out_keys)
+        self._share = False
+        self._last: torch.Tensor | None = None
+
+    @contextlib.contextmanager
+    def sharing(self) -> Iterator[None]:
+        """Within this context, features written by this module are reused."""
+        self._share, self._last = True, None
+        try:
+            yield
+        finally:
+            self._share, self._last = False, None
+
+    def forward(self, tensordict: TensorDictBase, *args: Any, **kwargs: Any) -> TensorDictBase:
+        """Writes ``FEATURES_KEY`` (unless it is this context's last output already)."""
+        key = self.out_keys[0]
+        if self._share and self._last is not None and tensordict.get(key, None) is self._last:
+            return tensordict
+        out = super().forward(tensordict, *args, **kwargs)
+        if self._share:
+            self._last = out.get(key)
+        return out
 
 
 class _EncodedTrunk(nn.Module):
@@ -352,12 +390,12 @@ def make_agent(
     trunk = Trunk(c, h, w, n_agents, dim, hidden, tuple(conv), agent_id, task_mlp)
     embed = None
     if encoder is None:
-        common = TensorDictModule(trunk, in_keys=[GRID_KEY, EMBED_KEY], out_keys=[FEATURES_KEY])
+        common = SharedFeatures(trunk, in_keys=[GRID_KEY, EMBED_KEY], out_keys=[FEATURES_KEY])
     else:
         encoder.train().requires_grad_(True)
         embed = CachedEmbedding(encoder)
         both = _EncodedTrunk(trunk, embed)
-        common = TensorDictModule(both, in_keys=[GRID_KEY, TASK_KEY], out_keys=[FEATURES_KEY])
+        common = SharedFeatures(both, in_keys=[GRID_KEY, TASK_KEY], out_keys=[FEATURES_KEY])
     pi = _head(trunk.out_dim, 5, 3, 0.01, nn.ReLU)
     v = _head(trunk.out_dim, 1, 2, 1.0, nn.ReLU)
     policy = ProbabilisticActor(
@@ -376,6 +414,8 @@ def make_agent(
         policy_head=pi,
         modules=nn.ModuleList([trunk, pi, v] + ([] if encoder is None else [encoder])),
         embed=embed,
+        features=common,
+        value_head=v,
     )
 
 
@@ -476,6 +516,62 @@ def _minibatches(flat: TensorDictBase, config: ButtonsRoomsPPOConfig) -> Iterato
             yield mb
 
 
+def make_loss(config: ButtonsRoomsPPOConfig, agent: Agent, env: Any) -> tuple[ClipPPOLoss, GAE]:
+    """The run's torchrl PPO loss and GAE (which reads the values :func:`advantages` writes)."""
+    loss = ClipPPOLoss(
+        agent.actor,
+        agent.critic,
+        clip_epsilon=config.clip_epsilon,
+        entropy_coeff=config.entropy_coef,
+        critic_coeff=config.value_coef,
+        loss_critic_type="l2",
+        normalize_advantage=False,  # normalised per minibatch below, over agents and time
+        clip_value=config.clip_value,
+    )
+    loss.set_keys(
+        reward=env.reward_key,
+        action=env.action_key,
+        value=("agents", "state_value"),
+        advantage=("agents", "advantage"),
+        value_target=("agents", "value_target"),
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
+    )
+    # Values computed by the critic module before GAE (no vmap: a trainable encoder embeds in
+    # numpy).
+    gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
+    gae.set_keys(
+        reward=env.reward_key,
+        value=("agents", "state_value"),
+        advantage=("agents", "advantage"),
+        value_target=("agents", "value_target"),
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
+    )
+    return loss, gae
+
+
+@torch.no_grad()
+def advantages(config: ButtonsRoomsPPOConfig, agent: Agent, gae: GAE, data: TensorDictBase) -> None:
+    """Values, advantages and value targets of a collected batch ``[N, T]``, in place.
+
+    The team episode decides bootstrapping: the root done/terminated flags go to every agent
+    (as torchrl's MAPPO tutorial). With ``shared_trunk`` the values of the batch's observations
+    come from the features the policy acted on (same weights), so only the next observations
+    go through the trunk.
+    """
+    nxt = data["next"]
+    shape = nxt["agents", "reward"].shape
+    nxt.set(("agents", "done"), nxt["done"].unsqueeze(-1).expand(shape))
+    nxt.set(("agents", "terminated"), nxt["terminated"].unsqueeze(-1).expand(shape))
+    if config.shared_trunk:
+        data.set(("agents", "state_value"), agent.value_head(data.get(FEATURES_KEY)))
+    else:
+        agent.critic(data)
+    agent.critic(nxt)
+    gae(data)
+
+
 def train(
     config: ButtonsRoomsPPOConfig,
     on_update: Callable[[dict], None] | None = None,
@@ -503,35 +599,7 @@ def train(
     cache = EmbeddingCache() if config.encoder == "frozen" else None
     env = make_env(config, config.num_envs, config.seed, config.shaping, cache)
     agent = _agent(config, env)
-    loss = ClipPPOLoss(
-        agent.actor,
-        agent.critic,
-        clip_epsilon=config.clip_epsilon,
-        entropy_coeff=config.entropy_coef,
-        critic_coeff=config.value_coef,
-        loss_critic_type="l2",
-        normalize_advantage=False,  # normalised per minibatch below, over agents and time
-        clip_value=config.clip_value,
-    )
-    loss.set_keys(
-        reward=env.reward_key,
-        action=env.action_key,
-        value=("agents", "state_value"),
-        advantage=("agents", "advantage"),
-        value_target=("agents", "value_target"),
-        done=("agents", "done"),
-        terminated=("agents", "terminated"),
-    )
-    # Values computed once by the critic module (no vmap: a trainable encoder embeds in numpy).
-    gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
-    gae.set_keys(
-        reward=env.reward_key,
-        value=("agents", "state_value"),
-        advantage=("agents", "advantage"),
-        value_target=("agents", "value_target"),
-        done=("agents", "done"),
-        terminated=("agents", "terminated"),
-    )
+    loss, gae = make_loss(config, agent, env)
     params = _params(agent)
     optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
     rollout = Rollout(env, agent.actor, config.steps_per_env)
@@ -574,20 +642,15 @@ def train(
         prof["collect"] += t0 - t_mark
         frames += data.numel()
         nxt = data["next"]
-        shape = nxt["agents", "reward"].shape
-        # The team episode decides bootstrapping: root flags to every agent (MAPPO tutorial).
-        nxt.set(("agents", "done"), nxt["done"].unsqueeze(-1).expand(shape))
-        nxt.set(("agents", "terminated"), nxt["terminated"].unsqueeze(-1).expand(shape))
-        with torch.no_grad():
-            agent.critic(data)
-            agent.critic(nxt)
-            gae(data)
+        advantages(config, agent, gae, data)
         t1 = time.perf_counter()
         prof["advantage"] += t1 - t0
         done = nxt["done"].squeeze(-1)
         team = nxt["agents", "reward"][..., 0, 0][done]  # shaped: > 0.5 only with the team reward
         flat = data.reshape(-1)
-        logs = ppo_update(loss, _minibatches(flat, config), optim, params, config.max_grad_norm)
+        share = agent.features.sharing if config.shared_trunk else contextlib.nullcontext
+        mbs = _minibatches(flat, config)
+        logs = ppo_update(loss, mbs, optim, params, config.max_grad_norm, context=share)
         t2 = time.perf_counter()
         prof["loss"] += t2 - t1
         success = float((team > 0.5).float().mean()) if len(team) else math.nan

@@ -1,0 +1,62 @@
+"""The faster loop keeps the maths: one trunk pass per minibatch and the collection's features
+for the values give the old path's values, advantages, losses and gradients.
+"""  # noqa: D205
+
+from dataclasses import replace
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("torchrl")
+
+from rad_envs.embedding import EmbeddingCache  # noqa: E402
+from rad_envs.train import buttons_rooms as T  # noqa: E402
+from rad_envs.train._update import LOSS_TERMS, Rollout  # noqa: E402
+
+CONFIG = T.ButtonsRoomsPPOConfig(
+    layout="2rooms_2agents", num_envs=4, hidden=32, conv=(8, 8), max_episode_steps=20
+)
+
+
+def _setup(config):
+    torch.manual_seed(0)
+    cache = EmbeddingCache() if config.encoder == "frozen" else None
+    env = T.make_env(config, config.num_envs, 0, True, cache)
+    agent = T._agent(config, env)
+    loss, gae = T.make_loss(config, agent, env)
+    data = Rollout(env, agent.actor, 24)()
+    return agent, loss, gae, data
+
+
+def _grads(agent, loss, mb, context):
+    calls = []
+    hook = agent.trunk.register_forward_hook(lambda *_: calls.append(1))
+    params = T._params(agent)
+    for p in params:
+        p.grad = None
+    with context():
+        out = loss(mb.clone())
+    total = sum(out[k] for k in LOSS_TERMS if k in out.keys())
+    total.backward()
+    hook.remove()
+    return {k: out[k].detach() for k in LOSS_TERMS}, [p.grad.clone() for p in params], len(calls)
+
+
+@pytest.mark.parametrize("encoder", ["frozen", "scratch"])
+@pytest.mark.parametrize("clip_value", [False, True])
+def test_shared_trunk_equals_separate_passes(encoder, clip_value):
+    config = replace(CONFIG, encoder=encoder, clip_value=clip_value)
+    agent, loss, gae, data = _setup(config)
+    new, old = data.clone(), data.clone()
+    T.advantages(replace(config, shared_trunk=True), agent, gae, new)
+    T.advantages(replace(config, shared_trunk=False), agent, gae, old)
+    for key in ("state_value", "advantage", "value_target"):
+        torch.testing.assert_close(new["agents", key], old["agents", key], rtol=1e-5, atol=1e-6)
+    mb = next(T._minibatches(new.reshape(-1), replace(config, epochs=1)))
+    loss_new, grads_new, calls_new = _grads(agent, loss, mb, agent.features.sharing)
+    loss_old, grads_old, calls_old = _grads(agent, loss, mb, T.contextlib.nullcontext)
+    assert (calls_new, calls_old) == (1, 2)  # the critic reused the actor's features
+    for k in LOSS_TERMS:
+        torch.testing.assert_close(loss_new[k], loss_old[k], rtol=1e-5, atol=1e-6)
+    for a, b in zip(grads_new, grads_old, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
