@@ -1,21 +1,40 @@
-"""Frames per second of the whole LetterWorld PPO loop, per way of using the cores.
+"""Frames per second of the whole PPO loop: LetterWorld per way of using the cores, and the
+faster loop against the old one for both trainers.
 
-    python benchmarks/ppo_throughput.py --frames 32768
+    python benchmarks/ppo_throughput.py --frames 32768            # LetterWorld setups
+    python benchmarks/ppo_throughput.py --compare --rounds 3      # old vs new loop, both trainers
 
-Runs, one after another in this process, the same short training (evaluation excluded from the
-timing) with: one collector process and 1 or 2 torch threads; torchrl's ``MultiSyncCollector``
-with 2 worker processes; torchrl's ``DistributedCollector`` with 2 local nodes (``"mp"``). Each
-for the frozen encoder and the end-to-end one.
-"""
+Without ``--compare`` it runs, one after another in this process, the same short LetterWorld
+training (evaluation excluded from the timing) with: one collector process and 1 or 2 torch
+threads; torchrl's ``MultiSyncCollector`` with 2 worker processes; torchrl's
+``DistributedCollector`` with 2 local nodes (``"mp"``). Each for the frozen encoder and the
+end-to-end one.
+
+With ``--compare`` it runs the old loop (``shared_trunk=False``: separate trunk passes for actor,
+critic and values) and the new one alternately, ``--rounds`` times each, at the trainers'
+default settings, so that both see the same machine load; it prints frames/s of each, their
+ratio, the FLOPs per frame of each (``torch.utils.flop_counter`` over one update: collection,
+values, every minibatch's forward and backward) and what share of this machine's measured
+float32 matmul peak (a 1024² ``torch.mm`` loop, one thread) the new loop's frames/s reach.
+"""  # noqa: D205
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
+import time
 from dataclasses import replace
+from pathlib import Path
 
-from rad_envs.train import letter
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import torch  # noqa: E402
+
+from rad_envs.train import buttons_rooms, letter  # noqa: E402
 
 SETUPS = {
     "Collector, 1 thread": dict(threads=1, collectors=1),
@@ -25,14 +44,83 @@ SETUPS = {
 }
 
 
+def matmul_peak(seconds: float = 1.0, n: int = 1024) -> float:
+    """float32 FLOP/s of a ``torch.mm`` loop on this machine with the current torch threads."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    torch.mm(a, b)
+    done, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        torch.mm(a, b)
+        done += 1
+    return 2 * n**3 * done / (time.perf_counter() - start)
+
+
+def _rate(curve: list[dict]) -> float:
+    # the first update holds the start-up; the rate is over the rest
+    first, last = curve[1], curve[-1]
+    return (last["frames"] - first["frames"]) / (last["train_seconds"] - first["train_seconds"])
+
+
+def _run(trainer: str, config, **kw) -> list[dict]:
+    if trainer == "letter":
+        return letter.train(replace(config, **kw), ood=False).curve
+    return buttons_rooms.train(replace(config, **kw)).curve
+
+
+def flops_per_frame(trainer: str, config) -> float:
+    """FLOPs per frame of one update (evaluation of a single episode subtracted)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    one = replace(config, total_frames=config.frames_per_batch, eval_episodes=1)
+    with FlopCounterMode(display=False) as counter:
+        _run(trainer, one)
+    return counter.get_total_flops() / one.frames_per_batch
+
+
+def compare(frames: int, rounds: int) -> None:
+    """Old vs new loop of both trainers, alternately in this process."""
+    configs = {
+        "letter": letter.LetterPPOConfig(eval_every=10**12, eval_episodes=4),
+        "buttons_rooms": buttons_rooms.ButtonsRoomsPPOConfig(eval_every=10**12, eval_episodes=4),
+    }
+    peak = matmul_peak()
+    print(f"load average at the start: {os.getloadavg()[0]:.2f}; matmul peak {peak / 1e9:.1f}")
+    print("GFLOP/s (float32, this torch thread count)\n")
+    print(
+        "| trainer | old frames/s | new frames/s | new/old | old FLOPs/frame | new FLOPs/frame "
+        "| new share of matmul peak |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for trainer, base in configs.items():
+        base = replace(base, total_frames=max(frames, 3 * base.frames_per_batch))
+        rates: dict[bool, list[float]] = {False: [], True: []}
+        for _ in range(rounds):
+            for shared in (False, True):
+                rates[shared].append(_rate(_run(trainer, base, shared_trunk=shared)))
+        old, new = (statistics.median(rates[k]) for k in (False, True))
+        f_old = flops_per_frame(trainer, replace(base, shared_trunk=False))
+        f_new = flops_per_frame(trainer, replace(base, shared_trunk=True))
+        print(
+            f"| {trainer} | {old:.0f} | {new:.0f} | {new / old:.2f} | {f_old / 1e6:.2f} M | "
+            f"{f_new / 1e6:.2f} M | {new * f_new / peak:.1%} |",
+            flush=True,
+        )
+    print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Prints a markdown table of frames/s per setup and encoder mode."""
+    """Prints a markdown table of frames/s per setup and encoder mode (or ``--compare``'s)."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=32768)
     p.add_argument(
         "--modes", nargs="+", default=["frozen", "scratch"], choices=letter.ENCODER_MODES
     )
+    p.add_argument("--compare", action="store_true", help="old vs new loop, both trainers")
+    p.add_argument("--rounds", type=int, default=3, help="--compare: runs of each loop")
     args = p.parse_args(argv)
+    if args.compare:
+        compare(args.frames, args.rounds)
+        return 0
     base = letter.LetterPPOConfig(
         total_frames=args.frames, eval_every=10**12, eval_episodes=16, ood_episodes=16
     )
@@ -42,12 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, kw in SETUPS.items():
         cells = []
         for mode in args.modes:
-            result = letter.train(replace(base, encoder=mode, **kw), ood=False)
-            # the collector's start-up is in the first update; the rate is over the rest
-            first, last = result.curve[1], result.curve[-1]
-            rate = (last["frames"] - first["frames"]) / (
-                last["train_seconds"] - first["train_seconds"]
-            )
+            rate = _rate(letter.train(replace(base, encoder=mode, **kw), ood=False).curve)
             cells.append(f"{rate:.0f}")
         print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
     print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")

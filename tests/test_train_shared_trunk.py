@@ -60,3 +60,27 @@ def test_shared_trunk_equals_separate_passes(encoder, clip_value):
         torch.testing.assert_close(loss_new[k], loss_old[k], rtol=1e-5, atol=1e-6)
     for a, b in zip(grads_new, grads_old, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("encoder", ["frozen", "scratch"])
+def test_letter_values_from_the_collection_features(encoder):
+    from rad_envs.embedding import SHIPPED, Encoder
+    from rad_envs.train import letter
+
+    config = letter.LetterPPOConfig(encoder=encoder, num_envs=4)
+    torch.manual_seed(0)
+    cache = None
+    if encoder == "frozen":
+        cache = EmbeddingCache(Encoder.pretrained(config.pretrained, n_tokens=config.n_letters))
+    assert config.pretrained in SHIPPED
+    env = letter.make_env(config, config.num_envs, cache=cache)
+    channels = env.observation_spec["grid"].shape[-3]
+    agent = letter.make_agent(config, channels)
+    data = Rollout(env, agent.actor, 24)()
+    assert "features" in data.keys()
+    new, old = data.clone(), data.clone()
+    letter.values(config, agent, new)
+    letter.values(replace(config, shared_trunk=False), agent, old)
+    torch.testing.assert_close(new["state_value"], old["state_value"], rtol=1e-5, atol=1e-6)
+    nxt = ("next", "state_value")
+    torch.testing.assert_close(new[nxt], old[nxt], rtol=0, atol=0)

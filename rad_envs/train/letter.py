@@ -108,6 +108,9 @@ class LetterPPOConfig(PPOConfig):
     """Episodes per evaluation."""
     ood_episodes: int = 512
     """Episodes per out-of-distribution task class after training."""
+    shared_trunk: bool = True
+    """Values before GAE from the features the policy acted on (same weights, so the same
+    values) instead of a second trunk pass (False, the old path, kept to compare)."""
     collectors: int = 1
     """Collector worker processes."""
     distributed: str | None = None
@@ -560,6 +563,20 @@ def evaluate(
 # ---------------------------------------------------------------------------------- training
 
 
+@torch.no_grad()
+def values(config: LetterPPOConfig, agent: LetterAgent, data: TensorDictBase) -> None:
+    """``"state_value"`` of a collected batch's observations and of the next ones, in place.
+
+    With ``shared_trunk`` the batch's values come from the features the policy acted on (the
+    same weights), so only the next observations go through the trunk.
+    """
+    if config.shared_trunk and "features" in data.keys():
+        data.set("state_value", agent.network["value"](data.get("features")))
+    else:
+        agent.critic(data.exclude("features"), tensordict_out=data)
+    agent.critic(data["next"])
+
+
 @dataclass
 class LetterPPOResult:
     """What :func:`train` returns."""
@@ -699,11 +716,9 @@ def train(
         prof["collect"] += t0 - t_mark
         data = data.reshape(-1, data.shape[-1]) if data.ndim > 2 else data
         frames += data.numel()
-        data = data.exclude("features")  # recomputed with gradients in the loss
         with torch.no_grad():
-            agent.critic(data)
-            agent.critic(data["next"])
-            data = data.exclude("features")
+            values(config, agent, data)
+            data = data.exclude("features")  # recomputed with gradients in the loss
             data["next"] = data["next"].exclude("features")
             gae(data)
         t1 = time.perf_counter()
