@@ -13,8 +13,8 @@ end-to-end one.
 With ``--compare`` it runs the old loop (``shared_trunk=False``: separate trunk passes for actor,
 critic and values) and the new one alternately, ``--rounds`` times each, at the trainers'
 default settings, so that both see the same machine load; it prints frames/s of each, their
-ratio, the FLOPs per frame of each (``torch.utils.flop_counter`` over one update: collection,
-values, every minibatch's forward and backward) and what share of this machine's measured
+ratio, the FLOPs per frame of each (the profiler's matmul and convolution counts over one
+update: collection, values, every minibatch's forward and backward) and what share of this machine's measured
 float32 matmul peak (a 1024² ``torch.mm`` loop, one thread) the new loop's frames/s reach.
 """  # noqa: D205
 
@@ -68,13 +68,18 @@ def _run(trainer: str, config, **kw) -> list[dict]:
 
 
 def flops_per_frame(trainer: str, config) -> float:
-    """FLOPs per frame of one update (evaluation of a single episode subtracted)."""
-    from torch.utils.flop_counter import FlopCounterMode
+    """FLOPs per frame of one update (collection, values, every minibatch's forward and
+    backward; two one-episode evaluations included), from the profiler's counts of the matmul
+    and convolution ops (``torch.utils.flop_counter.FlopCounterMode`` cannot walk tensordict
+    modules).
+    """  # noqa: D205
+    from torch.profiler import ProfilerActivity, profile
 
     one = replace(config, total_frames=config.frames_per_batch, eval_episodes=1)
-    with FlopCounterMode(display=False) as counter:
+    with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
         _run(trainer, one)
-    return counter.get_total_flops() / one.frames_per_batch
+    total = sum(e.flops for e in prof.events() if e.flops)
+    return total / one.frames_per_batch
 
 
 def compare(frames: int, rounds: int) -> None:

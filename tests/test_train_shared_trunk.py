@@ -84,3 +84,24 @@ def test_letter_values_from_the_collection_features(encoder):
     torch.testing.assert_close(new["state_value"], old["state_value"], rtol=1e-5, atol=1e-6)
     nxt = ("next", "state_value")
     torch.testing.assert_close(new[nxt], old[nxt], rtol=0, atol=0)
+
+
+def test_device_is_checked_and_cpu_goes_through_the_transfers(monkeypatch):
+    with pytest.raises(ValueError, match="device: not a torch device"):
+        replace(CONFIG, device="nope").validate()
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            replace(CONFIG, device="cuda").validate()
+    from rad_envs.train import _update
+
+    moves = []
+    real = _update.act
+
+    def counting(policy, td, device):
+        moves.append(device)
+        return real(policy, td, device)
+
+    monkeypatch.setattr(_update, "act", counting)
+    config = replace(CONFIG, device="cpu", steps_per_env=8, total_frames=32, eval_episodes=2)
+    T.train(replace(config, eval_every=10**6))
+    assert moves and all(d == torch.device("cpu") for d in moves)

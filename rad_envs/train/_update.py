@@ -72,11 +72,19 @@ class Rollout:
 
     Each call returns a tensordict of batch ``[*env.batch_size, steps]`` (time last, as the
     collector's), actions sampled (``ExplorationType.RANDOM``), without gradients; ended envs
-    are reset by ``env.step_and_maybe_reset``.
+    are reset by ``env.step_and_maybe_reset``. The env steps on the CPU, the policy on
+    ``device`` (see :func:`act`).
     """  # noqa: D205
 
-    def __init__(self, env: Any, policy: Callable[[TensorDictBase], Any], steps: int) -> None:
+    def __init__(
+        self,
+        env: Any,
+        policy: Callable[[TensorDictBase], Any],
+        steps: int,
+        device: torch.device | str = "cpu",
+    ) -> None:
         self.env, self.policy, self.steps = env, policy, steps
+        self.device = torch.device(device)
         #: The observation the next step acts on (None: reset the env first).
         self.carry: TensorDictBase | None = None
 
@@ -89,8 +97,19 @@ class Rollout:
         out = []
         with set_exploration_type(ExplorationType.RANDOM):
             for _ in range(self.steps):
-                self.policy(td)
+                td = act(self.policy, td, self.device)
                 stepped, td = self.env.step_and_maybe_reset(td)
                 out.append(stepped)
         self.carry = td
         return torch.stack(out, dim=len(self.env.batch_size))
+
+
+def act(
+    policy: Callable[[TensorDictBase], Any], td: TensorDictBase, device: torch.device
+) -> TensorDictBase:
+    """``policy`` on ``td`` (an env's CPU observation) on ``device``, the result on the CPU.
+
+    On the CPU both moves are no-ops and the policy writes into ``td``; the code path is the
+    same on every device.
+    """
+    return policy(td.to(device)).to("cpu")

@@ -56,7 +56,7 @@ from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.train import checkpoint as ckpt
 from rad_envs.train._embed import CachedEmbedding
-from rad_envs.train._update import Rollout, ppo_update
+from rad_envs.train._update import Rollout, act, ppo_update
 from rad_envs.train.config import Frames, PPOConfig
 
 TASK_KEY = ("agents", "task")
@@ -124,6 +124,9 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     encoder: Literal["frozen", "scratch"] = "frozen"
     """How tasks are seen: frozen (the shipped RAD encoder's embeddings; ACC-MARL's and AC-RL's
     rad arm) or scratch (a RAD encoder trained end to end with the policy: their no-rad arm)."""
+    device: str = "cpu"
+    """Where the policy and the update run (cpu, cuda, cuda:1, ...); the envs step in Rust on
+    the CPU and observations and actions cross once per step."""
     shared_trunk: bool = True
     """One trunk pass per minibatch for actor and critic (the critic reuses the actor's
     features, with their gradients) and the collection's features for the values before GAE:
@@ -155,6 +158,12 @@ class ButtonsRoomsPPOConfig(PPOConfig):
             raise ValueError("minibatches: must divide num_envs * steps_per_env")
         if not self.conv or min(self.conv) < 1:
             raise ValueError(f"conv: expected positive channel counts, got {self.conv}")
+        try:
+            device = torch.device(self.device)
+        except (RuntimeError, TypeError):
+            raise ValueError(f"device: not a torch device: {self.device!r}") from None
+        if device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"device: {self.device!r}, but torch sees no CUDA device here")
 
 
 # ----------------------------------------------------------------------------------- envs
@@ -467,7 +476,7 @@ def evaluate(
         torch.manual_seed(config.seed + config.eval_seed)
         td = env.reset()
         for t in range(config.max_episode_steps):
-            td = agent.actor(td)
+            td = act(agent.actor, td, torch.device(config.device))
             td, td_next = env.step_and_maybe_reset(td)
             nxt = td["next"]
             done = nxt["done"].reshape(n).numpy()
@@ -599,10 +608,12 @@ def train(
     cache = EmbeddingCache() if config.encoder == "frozen" else None
     env = make_env(config, config.num_envs, config.seed, config.shaping, cache)
     agent = _agent(config, env)
+    device = torch.device(config.device)
+    agent.modules.to(device)
     loss, gae = make_loss(config, agent, env)
     params = _params(agent)
     optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
-    rollout = Rollout(env, agent.actor, config.steps_per_env)
+    rollout = Rollout(env, agent.actor, config.steps_per_env, device)
     result = Result(config=config, agent=agent)
     load_start = _loadavg()
     prof = {"collect": 0.0, "advantage": 0.0, "loss": 0.0, "evaluate": 0.0}
@@ -637,7 +648,7 @@ def train(
             on_update(row0)
     t_mark = time.perf_counter()
     for update in range(first_update, config.updates):
-        data = rollout()
+        data = rollout().to(device)
         t0 = time.perf_counter()
         prof["collect"] += t0 - t_mark
         frames += data.numel()

@@ -32,16 +32,21 @@ RESUMABLE_CHANGES = ("total_frames",)
 
 def rng_state() -> dict[str, Any]:
     """Every global random stream a trainer draws from."""
-    return {
+    state = {
         "torch": torch.get_rng_state(),
         "numpy": np.random.get_state(),
         "python": random.getstate(),
     }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
 
 
 def set_rng_state(state: dict[str, Any]) -> None:
     """Restores what :func:`rng_state` saved."""
     torch.set_rng_state(state["torch"])
+    if "cuda" in state:
+        torch.cuda.set_rng_state_all(state["cuda"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
 
@@ -88,7 +93,7 @@ def load(directory: str | os.PathLike, kind: str, config: Any) -> dict[str, Any]
     path = path_in(directory)
     if not path.is_file():
         return None
-    state = torch.load(path, weights_only=False)
+    state = torch.load(path, weights_only=False, map_location="cpu")
     if state.get("kind") != kind:
         raise ValueError(f"resume: {path} is a {state.get('kind')!r} checkpoint, not {kind!r}")
     ours = asdict(config)
