@@ -14,8 +14,9 @@ With ``--compare`` it runs the old loop (``shared_trunk=False``: separate trunk 
 critic and values) and the new one alternately, ``--rounds`` times each, at the trainers'
 default settings, so that both see the same machine load; it prints frames/s of each, their
 ratio, the FLOPs per frame of each (the profiler's matmul and convolution counts over one
-update: collection, values, every minibatch's forward and backward) and what share of this machine's measured
-float32 matmul peak (a 1024² ``torch.mm`` loop, one thread) the new loop's frames/s reach.
+update: collection, values, every minibatch's forward and backward) and what share of this
+machine's measured float32 matmul peak (a 1024² ``torch.mm`` loop) the new loop's frames/s
+reach.
 """  # noqa: D205
 
 from __future__ import annotations
