@@ -54,7 +54,7 @@ def test_end_to_end_modes_train_the_encoder(mode):
     torch.manual_seed(config.seed)
     result = letter.train(config, ood=False)
     enc = result.agent.trunk.encoder
-    shipped = RadEncoder.pretrained()
+    shipped = RadEncoder.pretrained(n_tokens=config.n_letters)
     moved = [
         float((p - q).detach().abs().max())
         for p, q in zip(enc.encoder_parameters(), shipped.encoder_parameters(), strict=True)
