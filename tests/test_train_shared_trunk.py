@@ -87,11 +87,14 @@ def test_letter_values_from_the_collection_features(encoder):
 
 
 def test_device_is_checked_and_cpu_goes_through_the_transfers(monkeypatch):
-    with pytest.raises(ValueError, match="device: not a torch device"):
-        replace(CONFIG, device="nope").validate()
-    if not torch.cuda.is_available():
-        with pytest.raises(ValueError, match="no CUDA device"):
-            replace(CONFIG, device="cuda").validate()
+    from rad_envs.train import letter
+
+    for config in (CONFIG, letter.LetterPPOConfig()):
+        with pytest.raises(ValueError, match="device: not a torch device"):
+            replace(config, device="nope").validate()
+        if not torch.cuda.is_available():
+            with pytest.raises(ValueError, match="no CUDA device"):
+                replace(config, device="cuda").validate()
     from rad_envs.train import _update
 
     moves = []

@@ -56,7 +56,7 @@ from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.train import checkpoint as ckpt
 from rad_envs.train._embed import CachedEmbedding
-from rad_envs.train._update import Rollout, act, ppo_update
+from rad_envs.train._update import Rollout, act, check_device, ppo_update
 from rad_envs.train.config import Frames, PPOConfig
 
 TASK_KEY = ("agents", "task")
@@ -158,12 +158,7 @@ class ButtonsRoomsPPOConfig(PPOConfig):
             raise ValueError("minibatches: must divide num_envs * steps_per_env")
         if not self.conv or min(self.conv) < 1:
             raise ValueError(f"conv: expected positive channel counts, got {self.conv}")
-        try:
-            device = torch.device(self.device)
-        except (RuntimeError, TypeError):
-            raise ValueError(f"device: not a torch device: {self.device!r}") from None
-        if device.type == "cuda" and not torch.cuda.is_available():
-            raise ValueError(f"device: {self.device!r}, but torch sees no CUDA device here")
+        check_device(self.device)
 
 
 # ----------------------------------------------------------------------------------- envs

@@ -67,7 +67,7 @@ from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.torchrl.letter import LetterTorchEnv
 from rad_envs.train import checkpoint as ckpt
 from rad_envs.train._embed import CachedEmbedding
-from rad_envs.train._update import Rollout, ppo_update
+from rad_envs.train._update import Rollout, act, check_device, ppo_update
 from rad_envs.train.config import PPOConfig
 
 #: How the task reaches the policy (see the module docstring).
@@ -110,6 +110,9 @@ class LetterPPOConfig(PPOConfig):
     """Episodes per evaluation."""
     ood_episodes: int = 512
     """Episodes per out-of-distribution task class after training."""
+    device: str = "cpu"
+    """Where the policy and the update run (cpu, cuda, ...; one collector process); the envs
+    step in Rust on the CPU."""
     shared_trunk: bool = True
     """Values before GAE from the features the policy acted on (same weights, so the same
     values) instead of a second trunk pass (False, the old path, kept to compare)."""
@@ -151,6 +154,9 @@ class LetterPPOConfig(PPOConfig):
             raise ValueError(
                 f"collectors: must divide num_envs = {self.num_envs}, got {self.collectors}"
             )
+        check_device(self.device)
+        if self.device != "cpu" and (self.collectors != 1 or self.distributed is not None):
+            raise ValueError("device: a device other than cpu needs collectors=1")
         if self.distributed not in (None, "mp", "submitit", "submitit_delayed"):
             raise ValueError(
                 "distributed: expected None, 'mp', 'submitit' or 'submitit_delayed', got "
@@ -540,7 +546,7 @@ def evaluate(
     mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
     with set_exploration_type(mode):
         for t in range(config.max_episode_steps):
-            agent.actor(td)
+            td = act(agent.actor, td, torch.device(config.device))
             # Ended envs are reset (their later episodes are not counted): an env is never
             # stepped past the end of its episode.
             td, next_td = env.step_and_maybe_reset(td)
@@ -648,6 +654,8 @@ def train(
     channels = probe.observation_spec["grid"].shape[-3]
     probe.close()
     agent = make_agent(config, channels)
+    device = torch.device(config.device)
+    agent.network.to(device)
     cache = None
     if config.encoder == "frozen":
         cache = EmbeddingCache(Encoder.pretrained(config.pretrained, n_tokens=config.n_letters))
@@ -665,13 +673,13 @@ def train(
     optim = torch.optim.Adam(agent.params, lr=config.lr, eps=config.adam_eps)
     fpb = config.frames_per_batch
     buffer = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(fpb),
+        storage=LazyTensorStorage(fpb, device=device),
         sampler=SamplerWithoutReplacement(),
         batch_size=config.minibatch_size,
     )
     if one_process:
         env = make_env(config, config.num_envs, cache=cache)
-        rollout = Rollout(env, agent.actor, config.steps_per_env)
+        rollout = Rollout(env, agent.actor, config.steps_per_env, device)
         batches: Any = (rollout() for _ in range(config.updates))
     else:
         collector = make_collector(config, agent, cache)
@@ -717,6 +725,7 @@ def train(
         t0 = time.perf_counter()
         prof["collect"] += t0 - t_mark
         data = data.reshape(-1, data.shape[-1]) if data.ndim > 2 else data
+        data = data.to(device)
         frames += data.numel()
         with torch.no_grad():
             values(config, agent, data)
