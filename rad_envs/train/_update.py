@@ -63,3 +63,63 @@ def ppo_update(
                 logs[k] += float(out[k].detach())
         n += 1
     return {k: v / max(n, 1) for k, v in logs.items()}
+
+
+class Rollout:
+    """``steps`` steps of a batched torchrl env under a policy per call, carrying the last
+    observation over (what torchrl's single-process ``Collector`` does, without its
+    bookkeeping), so that a checkpoint can save and restore the carry exactly.
+
+    Each call returns a tensordict of batch ``[*env.batch_size, steps]`` (time last, as the
+    collector's), actions sampled (``ExplorationType.RANDOM``), without gradients; ended envs
+    are reset by ``env.step_and_maybe_reset``. The env steps on the CPU, the policy on
+    ``device`` (see :func:`act`).
+    """  # noqa: D205
+
+    def __init__(
+        self,
+        env: Any,
+        policy: Callable[[TensorDictBase], Any],
+        steps: int,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        self.env, self.policy, self.steps = env, policy, steps
+        self.device = torch.device(device)
+        #: The observation the next step acts on (None: reset the env first).
+        self.carry: TensorDictBase | None = None
+
+    @torch.no_grad()
+    def __call__(self) -> TensorDictBase:
+        """One batch of ``steps`` steps of every env."""
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        td = self.env.reset() if self.carry is None else self.carry
+        out = []
+        with set_exploration_type(ExplorationType.RANDOM):
+            for _ in range(self.steps):
+                td = act(self.policy, td, self.device)
+                stepped, td = self.env.step_and_maybe_reset(td)
+                out.append(stepped)
+        self.carry = td
+        return torch.stack(out, dim=len(self.env.batch_size))
+
+
+def act(
+    policy: Callable[[TensorDictBase], Any], td: TensorDictBase, device: torch.device
+) -> TensorDictBase:
+    """``policy`` on ``td`` (an env's CPU observation) on ``device``, the result on the CPU.
+
+    On the CPU both moves are no-ops and the policy writes into ``td``; the code path is the
+    same on every device.
+    """
+    return policy(td.to(device)).to("cpu")
+
+
+def check_device(device: str) -> None:
+    """Raises ``ValueError`` unless ``device`` names a torch device this machine has."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"device: not a torch device: {device!r}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device: {device!r}, but torch sees no CUDA device here")

@@ -16,23 +16,25 @@ Set-up, following ACC-MARL (``docs/semantics.md``) where a 2-core CPU allows:
 - one network shared by all agents with an agent-id embedding input (ACC-MARL's ActorCritic):
   CNN on the egocentric grid, a task MLP over ``[id, grid features, task embeddings]``, then
   policy and value heads; the value of an agent is computed from its own observation (IPPO);
-- torchrl ``Collector`` + ``GAE`` + ``ClipPPOLoss``; the root done/terminated flags are
+- collection in one process (:class:`~rad_envs.train._update.Rollout`, what torchrl's
+  single-process ``Collector`` does, with a carry a checkpoint can save) + torchrl's ``GAE`` +
+  ``ClipPPOLoss``; the root done/terminated flags are
   copied to every agent before GAE, so an agent whose own task finished early (a helper that
   keeps acting) still bootstraps until the team episode ends.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
 import os
 import platform
 import time
-import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -40,21 +42,21 @@ from safetensors.torch import load_file, save_file
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
-
-with warnings.catch_warnings():
-    # torchrl 0.15 warns, while importing its collectors, about one of its own classes
-    warnings.filterwarnings("ignore", r"Creating \w+ which inherits from WeightUpdaterBase")
-    from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
-from torchrl.objectives import ClipPPOLoss, ValueEstimators
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
 
 from rad_envs import DFA
 from rad_envs.embedding import EmbeddingCache
 from rad_envs.engines import ButtonsRoomsEngine
+from rad_envs.samplers import ReachSampler
 from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
-from rad_envs.train._update import ppo_update
+from rad_envs.torchrl.encoder import RadEncoder
+from rad_envs.train import checkpoint as ckpt
+from rad_envs.train._embed import CachedEmbedding
+from rad_envs.train._update import Rollout, act, check_device, ppo_update
 from rad_envs.train.config import Frames, PPOConfig
 
 TASK_KEY = ("agents", "task")
@@ -70,6 +72,9 @@ CURVE_FIELDS = [
     "team_success",
     "episode_length",
     "train_team_success",
+    "success_train",
+    "success_heldout",
+    "success_heldout_greedy",
     "train_episodes",
     "loss_objective",
     "loss_critic",
@@ -94,7 +99,8 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     entropy_coef: float = 0.02
     max_episode_steps: int = 200
     layout: str = "2buttons_2agents"
-    """An ACC-MARL layout (rad_envs.engines.ButtonsRoomsEngine)."""
+    """An ACC-MARL layout (rad_envs.engines.ButtonsRoomsEngine), or token: RadToken-v0, AC-RL's
+    single agent on a random 7x7 token map."""
     minibatches: int = 4
     """Minibatches per epoch (ACC-MARL: 8)."""
     shaping: bool = True
@@ -104,7 +110,30 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     conv: tuple[int, ...] = (16, 32, 64)
     """Channels of the CNN (ACC-MARL: 16, 32, 64)."""
     tasks: str = "rad"
-    """rad (ACC-MARL's sampler) or reach (fixed one-token tasks, for tests)."""
+    """rad (ACC-MARL's sampler) or reach (one-token tasks, for tests: fixed per agent in the
+    layouts, uniform on token)."""
+    binary_reward: bool = True
+    """Team reward 1/0 (ACC-MARL); False: -1 when a task is rejected (AC-RL)."""
+    fixed_map: bool = True
+    """token: one map per run, from its seed (AC-RL's fixed_map_seed); False: one per episode."""
+    agent_id: bool = True
+    """The agent-id embedding input (ACC-MARL); AC-RL has none."""
+    task_mlp: bool = True
+    """ACC-MARL's task MLP over [id, grid features, task embeddings]; False: the features are
+    [grid features, task embeddings] (AC-RL)."""
+    encoder: Literal["frozen", "scratch"] = "frozen"
+    """How tasks are seen: frozen (the shipped RAD encoder's embeddings; ACC-MARL's and AC-RL's
+    rad arm) or scratch (a RAD encoder trained end to end with the policy: their no-rad arm)."""
+    device: str = "cpu"
+    """Where the policy and the update run (cpu, cuda, cuda:1, ...); the envs step in Rust on
+    the CPU and observations and actions cross once per step."""
+    shared_trunk: bool = True
+    """One trunk pass per minibatch for actor and critic (the critic reuses the actor's
+    features, with their gradients) and the collection's features for the values before GAE:
+    the same losses and gradients as separate passes (False, kept to compare), in fewer FLOPs."""
+    clip_value: bool = False
+    """Clip the value loss (max of the clipped and unclipped errors, clip_epsilon), as ACC-MARL
+    and AC-RL do."""
     eval_every: int = 50_000
     """Frames between evaluations on held-out tasks."""
     eval_episodes: int = 200
@@ -129,6 +158,7 @@ class ButtonsRoomsPPOConfig(PPOConfig):
             raise ValueError("minibatches: must divide num_envs * steps_per_env")
         if not self.conv or min(self.conv) < 1:
             raise ValueError(f"conv: expected positive channel counts, got {self.conv}")
+        check_device(self.device)
 
 
 # ----------------------------------------------------------------------------------- envs
@@ -150,20 +180,66 @@ def reach_tasks(layout: str) -> list[DFA]:
     return tasks
 
 
+#: ``ButtonsRoomsPPOConfig.layout`` of ``RadToken-v0`` (one agent, random maps).
+TOKEN = "token"
+
+
+def token_config(**values: Any) -> ButtonsRoomsPPOConfig:
+    """Our settings for ``RadToken-v0``: its env as AC-RL trains on it (one agent, one map per
+    run, 100-step episodes, reward −1 for a rejected task, no shaping), AC-RL's batch shape and
+    entropy weight; ``values`` override them.
+    """  # noqa: D205
+    base: dict[str, Any] = {
+        "layout": TOKEN,
+        "total_frames": 500_000,
+        "num_envs": 16,
+        "steps_per_env": 128,
+        "max_episode_steps": 100,
+        "shaping": False,
+        "binary_reward": False,
+        "entropy_coef": 0.01,
+        "eval_every": 25_000,
+    }
+    return ButtonsRoomsPPOConfig(**{**base, **values})
+
+
+def engine_layout(config: ButtonsRoomsPPOConfig) -> str | None:
+    """The engine's ``layout`` argument (None: random maps, ``RadToken-v0``)."""
+    return None if config.layout == TOKEN else config.layout
+
+
 def env_options(config: ButtonsRoomsPPOConfig, shaping: bool) -> dict[str, Any]:
     """The ``ButtonsRoomsEngine`` options of a run's train (``shaping``) or eval env."""
-    opts: dict[str, Any] = {"max_episode_steps": config.max_episode_steps, "binary_reward": True}
+    opts: dict[str, Any] = {
+        "max_episode_steps": config.max_episode_steps,
+        "binary_reward": config.binary_reward,
+    }
     opts["gamma"] = config.gamma if shaping else None
-    if config.tasks == "reach":
-        opts["tasks"] = reach_tasks(config.layout)
+    if config.layout == TOKEN:
+        opts["n_agents"] = 1
+        opts["fixed_map_seed"] = config.seed if config.fixed_map else None
+    if config.tasks == "reach" and config.layout == TOKEN:
+        # "eventually token k", k uniform (random maps: no fixed token to reach)
+        opts["sampler"] = ReachSampler(n_tokens=10, min_size=2, max_size=2, prob_stutter=1.0)
+    elif config.tasks == "reach":
+        opts["tasks"] = reach_tasks(engine_layout(config))
     return opts
 
 
 def make_env(
-    config: ButtonsRoomsPPOConfig, num_envs: int, seed: int, shaping: bool, cache: EmbeddingCache
-) -> TransformedEnv:
-    """The batched torchrl env with the RAD embedding of every agent's view of all tasks."""
-    base = ButtonsRoomsTorchEnv(num_envs, config.layout, seed=seed, **env_options(config, shaping))
+    config: ButtonsRoomsPPOConfig,
+    num_envs: int,
+    seed: int,
+    shaping: bool,
+    cache: EmbeddingCache | None,
+) -> TransformedEnv | ButtonsRoomsTorchEnv:
+    """The batched torchrl env; with a frozen encoder, with the RAD embedding (``cache``) of
+    every agent's view of all tasks.
+    """  # noqa: D205
+    opts = env_options(config, shaping)
+    base = ButtonsRoomsTorchEnv(num_envs, engine_layout(config), seed=seed, **opts)
+    if config.encoder == "scratch":
+        return base
     return TransformedEnv(base, RadEmbedding([TASK_KEY], [EMBED_KEY], cache=cache))
 
 
@@ -193,10 +269,12 @@ class Trunk(nn.Module):
         dim: int,
         hidden: int,
         conv: tuple[int, ...] = (16, 32, 64),
+        agent_id: bool = True,
+        task_mlp: bool = True,
     ) -> None:
         super().__init__()
         self.n_agents = n_agents
-        self.ids = nn.Embedding(n_agents, 32)
+        self.ids = nn.Embedding(n_agents, 32) if agent_id else None
         # 2x2 VALID convolutions (ACC-MARL: 16, 32, 64); no square-grid assumption.
         layers: list[nn.Module] = []
         for c_in, c_out in zip((channels, *conv[:-1]), conv, strict=True):
@@ -204,25 +282,32 @@ class Trunk(nn.Module):
         self.cnn = nn.Sequential(*layers, nn.Flatten())
         self.cnn.apply(_orthogonal)
         grid_dim = conv[-1] * (height - len(conv)) * (width - len(conv))
-        self.task_mlp = nn.Sequential(
-            nn.Linear(32 + grid_dim + n_agents * dim, hidden),
-            nn.Tanh(),
-            nn.Linear(hidden, hidden),
-            nn.Tanh(),
-            nn.Linear(hidden, 32),
-        )
-        self.task_mlp.apply(_orthogonal)
-        self.out_dim = 32 + grid_dim + 32
+        id_dim = 32 if agent_id else 0
+        self.task_mlp: nn.Module | None = None
+        if task_mlp:
+            self.task_mlp = nn.Sequential(
+                nn.Linear(id_dim + grid_dim + n_agents * dim, hidden),
+                nn.Tanh(),
+                nn.Linear(hidden, hidden),
+                nn.Tanh(),
+                nn.Linear(hidden, 32),
+            )
+            self.task_mlp.apply(_orthogonal)
+        self.out_dim = id_dim + grid_dim + (32 if task_mlp else n_agents * dim)
 
     def forward(self, grid: torch.Tensor, tasks: torch.Tensor) -> torch.Tensor:
         """See the class docstring."""
         lead = grid.shape[:-3]
         a = lead[-1]
-        ids = self.ids(torch.arange(a, device=grid.device)).expand(*lead, -1)
         g = self.cnn(grid.reshape(-1, *grid.shape[-3:]).float()).reshape(*lead, -1)
         t = tasks.reshape(*lead, -1)
-        task = self.task_mlp(torch.cat([ids, g, t], -1))
-        return torch.cat([ids, g, task], -1)
+        ids = []
+        if self.ids is not None:
+            ids = [self.ids(torch.arange(a, device=grid.device)).expand(*lead, -1)]
+        if self.task_mlp is None:
+            return torch.cat([*ids, g, t], -1)
+        task = self.task_mlp(torch.cat([*ids, g, t], -1))
+        return torch.cat([*ids, g, task], -1)
 
 
 def _head(d: int, out: int, layers: int, gain: float, act: type[nn.Module]) -> nn.Module:
@@ -244,16 +329,77 @@ class Agent:
     policy_head: nn.Module  # features -> logits
     modules: nn.ModuleList = field(repr=False)
     cache: EmbeddingCache | None = None  # the run's embedding cache, set by train()
+    embed: CachedEmbedding | None = None  # the trained encoder's (scratch mode)
+    features: SharedFeatures | None = None  # the trunk's module in actor and critic
+    value_head: nn.Module | None = None  # features -> value
 
 
-def make_agent(env: TransformedEnv, hidden: int, conv: tuple[int, ...]) -> Agent:
-    """ACC-MARL's ActorCritic as a torchrl ``ActorValueOperator``."""
+class SharedFeatures(TensorDictModule):
+    """The trunk as a ``TensorDictModule``; inside :meth:`sharing`, a second call on the
+    tensordict it has just written returns it unchanged, so the critic of a loss call uses the
+    actor's features (and their gradients) instead of a second trunk pass.
+    """  # noqa: D205
+
+    def __init__(self, module: nn.Module, in_keys: list, out_keys: list) -> None:
+        super().__init__(module, in_keys=in_keys, out_keys=out_keys)
+        self._share = False
+        self._last: torch.Tensor | None = None
+
+    @contextlib.contextmanager
+    def sharing(self) -> Iterator[None]:
+        """Within this context, features written by this module are reused."""
+        self._share, self._last = True, None
+        try:
+            yield
+        finally:
+            self._share, self._last = False, None
+
+    def forward(self, tensordict: TensorDictBase, *args: Any, **kwargs: Any) -> TensorDictBase:
+        """Writes ``FEATURES_KEY`` (unless it is this context's last output already)."""
+        key = self.out_keys[0]
+        if self._share and self._last is not None and tensordict.get(key, None) is self._last:
+            return tensordict
+        out = super().forward(tensordict, *args, **kwargs)
+        if self._share:
+            self._last = out.get(key)
+        return out
+
+
+class _EncodedTrunk(nn.Module):
+    # The trunk over a trainable encoder's embeddings of the raw tasks (scratch mode).
+    def __init__(self, trunk: Trunk, embed: CachedEmbedding) -> None:
+        super().__init__()
+        self.trunk, self.encoder, self.embed = trunk, embed.encoder, embed
+
+    def forward(self, grid: torch.Tensor, task: Any) -> torch.Tensor:
+        return self.trunk(grid, self.embed(task).to(grid.device))
+
+
+def make_agent(
+    env: TransformedEnv,
+    hidden: int,
+    conv: tuple[int, ...],
+    agent_id: bool = True,
+    task_mlp: bool = True,
+    encoder: RadEncoder | None = None,
+) -> Agent:
+    """ACC-MARL's ActorCritic as a torchrl ``ActorValueOperator`` (without ``agent_id`` and
+    ``task_mlp``: AC-RL's); with ``encoder``, it embeds the raw tasks with it (trained with the
+    rest), else it reads the env's frozen embeddings.
+    """  # noqa: D205
     grid = env.observation_spec[GRID_KEY]
-    emb = env.observation_spec[EMBED_KEY]
     c, h, w = grid.shape[-3:]
     n_agents = grid.shape[-4]
-    trunk = Trunk(c, h, w, n_agents, emb.shape[-1], hidden, tuple(conv))
-    common = TensorDictModule(trunk, in_keys=[GRID_KEY, EMBED_KEY], out_keys=[FEATURES_KEY])
+    dim = env.observation_spec[EMBED_KEY].shape[-1] if encoder is None else encoder.encoder_dim
+    trunk = Trunk(c, h, w, n_agents, dim, hidden, tuple(conv), agent_id, task_mlp)
+    embed = None
+    if encoder is None:
+        common = SharedFeatures(trunk, in_keys=[GRID_KEY, EMBED_KEY], out_keys=[FEATURES_KEY])
+    else:
+        encoder.train().requires_grad_(True)
+        embed = CachedEmbedding(encoder)
+        both = _EncodedTrunk(trunk, embed)
+        common = SharedFeatures(both, in_keys=[GRID_KEY, TASK_KEY], out_keys=[FEATURES_KEY])
     pi = _head(trunk.out_dim, 5, 3, 0.01, nn.ReLU)
     v = _head(trunk.out_dim, 1, 2, 1.0, nn.ReLU)
     policy = ProbabilisticActor(
@@ -270,18 +416,44 @@ def make_agent(env: TransformedEnv, hidden: int, conv: tuple[int, ...]) -> Agent
         critic=op.get_value_operator(),
         trunk=trunk,
         policy_head=pi,
-        modules=nn.ModuleList([trunk, pi, v]),
+        modules=nn.ModuleList([trunk, pi, v] + ([] if encoder is None else [encoder])),
+        embed=embed,
+        features=common,
+        value_head=v,
     )
+
+
+def _agent(config: ButtonsRoomsPPOConfig, env: Any) -> Agent:
+    """The untrained agent of ``config`` on ``env`` (draws its weights from torch's RNG)."""
+    encoder = None
+    if config.encoder == "scratch":
+        n_tokens = env.observation_spec[TASK_KEY]["transitions"].shape[-1]
+        encoder = RadEncoder(n_tokens)
+    return make_agent(env, config.hidden, config.conv, config.agent_id, config.task_mlp, encoder)
+
+
+def _params(agent: Agent) -> list[nn.Parameter]:
+    """What the optimiser trains (not the unused head of a trainable encoder)."""
+    params = [p for m in list(agent.modules)[:3] for p in m.parameters()]
+    if agent.embed is not None:
+        params += agent.embed.encoder.encoder_parameters()
+    return params
 
 
 # ------------------------------------------------------------------------------ evaluation
 
 
 def evaluate(
-    config: ButtonsRoomsPPOConfig, agent: Agent, cache: EmbeddingCache, episodes: int | None = None
+    config: ButtonsRoomsPPOConfig,
+    agent: Agent,
+    cache: EmbeddingCache | None,
+    episodes: int | None = None,
+    *,
+    greedy: bool = False,
 ) -> dict[str, float]:
-    """Team success rate and mean episode length on the held-out tasks (sampled actions).
+    """Team success rate and mean episode length on the held-out tasks.
 
+    Actions are sampled (``greedy``: each agent's most likely action).
     One episode per world of an eval env seeded ``seed + eval_seed``, unshaped, so the final
     reward is the team outcome; the same tasks at every call, and a forked, seeded RNG, so
     evaluation neither varies between checkpoints nor moves the training RNG.
@@ -294,12 +466,12 @@ def evaluate(
     with (
         torch.random.fork_rng(),
         torch.no_grad(),
-        set_exploration_type(ExplorationType.RANDOM),
+        set_exploration_type(ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM),
     ):
         torch.manual_seed(config.seed + config.eval_seed)
         td = env.reset()
         for t in range(config.max_episode_steps):
-            td = agent.actor(td)
+            td = act(agent.actor, td, torch.device(config.device))
             td, td_next = env.step_and_maybe_reset(td)
             nxt = td["next"]
             done = nxt["done"].reshape(n).numpy()
@@ -348,15 +520,8 @@ def _minibatches(flat: TensorDictBase, config: ButtonsRoomsPPOConfig) -> Iterato
             yield mb
 
 
-def train(config: ButtonsRoomsPPOConfig, on_update: Callable[[dict], None] | None = None) -> Result:
-    """Trains one policy; seeded and single-process, so a run is reproducible."""
-    config.validate()
-    torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
-    np.random.seed(config.seed % 2**32)
-    cache = EmbeddingCache()
-    env = make_env(config, config.num_envs, config.seed, config.shaping, cache)
-    agent = make_agent(env, config.hidden, config.conv)
+def make_loss(config: ButtonsRoomsPPOConfig, agent: Agent, env: Any) -> tuple[ClipPPOLoss, GAE]:
+    """The run's torchrl PPO loss and GAE (which reads the values :func:`advantages` writes)."""
     loss = ClipPPOLoss(
         agent.actor,
         agent.critic,
@@ -365,6 +530,7 @@ def train(config: ButtonsRoomsPPOConfig, on_update: Callable[[dict], None] | Non
         critic_coeff=config.value_coef,
         loss_critic_type="l2",
         normalize_advantage=False,  # normalised per minibatch below, over agents and time
+        clip_value=config.clip_value,
     )
     loss.set_keys(
         reward=env.reward_key,
@@ -375,82 +541,152 @@ def train(config: ButtonsRoomsPPOConfig, on_update: Callable[[dict], None] | Non
         done=("agents", "done"),
         terminated=("agents", "terminated"),
     )
-    loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
-    gae = loss.value_estimator
-    params = list(agent.modules.parameters())
-    optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
-    fpb = config.frames_per_batch
-    collector = Collector(
-        env,
-        agent.actor,
-        frames_per_batch=fpb,
-        total_frames=config.updates * fpb,
-        split_trajs=False,
-        auto_register_policy_transforms=False,  # the policy is stateless: no InitTracker
+    # Values computed by the critic module before GAE (no vmap: a trainable encoder embeds in
+    # numpy).
+    gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
+    gae.set_keys(
+        reward=env.reward_key,
+        value=("agents", "state_value"),
+        advantage=("agents", "advantage"),
+        value_target=("agents", "value_target"),
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
     )
+    return loss, gae
+
+
+@torch.no_grad()
+def advantages(config: ButtonsRoomsPPOConfig, agent: Agent, gae: GAE, data: TensorDictBase) -> None:
+    """Values, advantages and value targets of a collected batch ``[N, T]``, in place.
+
+    The team episode decides bootstrapping: the root done/terminated flags go to every agent
+    (as torchrl's MAPPO tutorial). With ``shared_trunk`` the values of the batch's observations
+    come from the features the policy acted on (same weights), so only the next observations
+    go through the trunk.
+    """
+    nxt = data["next"]
+    shape = nxt["agents", "reward"].shape
+    nxt.set(("agents", "done"), nxt["done"].unsqueeze(-1).expand(shape))
+    nxt.set(("agents", "terminated"), nxt["terminated"].unsqueeze(-1).expand(shape))
+    if config.shared_trunk:
+        data.set(("agents", "state_value"), agent.value_head(data.get(FEATURES_KEY)))
+    else:
+        agent.critic(data)
+    agent.critic(nxt)
+    gae(data)
+
+
+def train(
+    config: ButtonsRoomsPPOConfig,
+    on_update: Callable[[dict], None] | None = None,
+    *,
+    checkpoint_dir: str | os.PathLike | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
+) -> Result:
+    """Trains one policy; seeded and single-process, so a run is reproducible.
+
+    With ``checkpoint_dir`` and ``checkpoint_every`` frames, a checkpoint
+    (:mod:`rad_envs.train.checkpoint`) is written every that many frames and at the end; with
+    ``resume``, the run continues from the directory's checkpoint (if any) to
+    ``config.total_frames``, ending as the same run straight through would (same curve, same
+    weights). ``on_update`` gets only the rows made after the checkpoint.
+    """
+    config.validate()
+    schedule = ckpt.Schedule(checkpoint_dir, checkpoint_every)
+    saved = (
+        ckpt.load(checkpoint_dir, "buttons_rooms", config) if resume and checkpoint_dir else None
+    )
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    np.random.seed(config.seed % 2**32)
+    cache = EmbeddingCache() if config.encoder == "frozen" else None
+    env = make_env(config, config.num_envs, config.seed, config.shaping, cache)
+    agent = _agent(config, env)
+    device = torch.device(config.device)
+    agent.modules.to(device)
+    loss, gae = make_loss(config, agent, env)
+    params = _params(agent)
+    optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
+    rollout = Rollout(env, agent.actor, config.steps_per_env, device)
     result = Result(config=config, agent=agent)
     load_start = _loadavg()
     prof = {"collect": 0.0, "advantage": 0.0, "loss": 0.0, "evaluate": 0.0}
-    start = time.perf_counter()
     frames = 0
     next_eval = 0
+    first_update = 0
+    elapsed = 0.0
+    if saved is not None:
+        at, rollout.carry = ckpt.restore(saved, agent.modules, optim, env)
+        frames, next_eval, first_update = at.frames, at.next_eval, at.update
+        result.curve, elapsed = at.curve, at.seconds
+        prof.update(at.profile)
+        schedule.last = frames
+    start = time.perf_counter() - elapsed
 
     def _eval() -> dict[str, float]:
         nonlocal next_eval
         t = time.perf_counter()
         out = evaluate(config, agent, cache)
+        out["success_heldout"] = out["team_success"]
+        greedy = evaluate(config, agent, cache, greedy=True)
+        out["success_heldout_greedy"] = greedy["team_success"]
         next_eval += config.eval_every
         prof["evaluate"] += time.perf_counter() - t
         return out
 
-    row0 = {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, "seed": config.seed}
-    row0.update(_eval())
-    result.curve.append(row0)
-    if on_update is not None:
-        on_update(row0)
+    if saved is None:
+        row0 = {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, "seed": config.seed}
+        row0.update(_eval())
+        result.curve.append(row0)
+        if on_update is not None:
+            on_update(row0)
     t_mark = time.perf_counter()
-    for update, data in enumerate(collector):
+    for update in range(first_update, config.updates):
+        data = rollout().to(device)
         t0 = time.perf_counter()
         prof["collect"] += t0 - t_mark
         frames += data.numel()
         nxt = data["next"]
-        shape = nxt["agents", "reward"].shape
-        # The team episode decides bootstrapping: root flags to every agent (MAPPO tutorial).
-        nxt.set(("agents", "done"), nxt["done"].unsqueeze(-1).expand(shape))
-        nxt.set(("agents", "terminated"), nxt["terminated"].unsqueeze(-1).expand(shape))
-        with torch.no_grad():
-            gae(
-                data,
-                params=loss.critic_network_params,
-                target_params=loss.target_critic_network_params,
-            )
+        advantages(config, agent, gae, data)
         t1 = time.perf_counter()
         prof["advantage"] += t1 - t0
         done = nxt["done"].squeeze(-1)
         team = nxt["agents", "reward"][..., 0, 0][done]  # shaped: > 0.5 only with the team reward
         flat = data.reshape(-1)
-        logs = ppo_update(loss, _minibatches(flat, config), optim, params, config.max_grad_norm)
-        collector.update_policy_weights_()
+        share = agent.features.sharing if config.shared_trunk else contextlib.nullcontext
+        mbs = _minibatches(flat, config)
+        logs = ppo_update(loss, mbs, optim, params, config.max_grad_norm, context=share)
         t2 = time.perf_counter()
         prof["loss"] += t2 - t1
+        success = float((team > 0.5).float().mean()) if len(team) else math.nan
         row: dict[str, float] = {
             "update": update + 1,
             "frames": frames,
-            "train_team_success": float((team > 0.5).float().mean()) if len(team) else math.nan,
+            "train_team_success": success,
+            "success_train": success,
             "train_episodes": int(done.sum()),
             **logs,
-            "cache_hit_rate": round(cache.hit_rate, 4),
+            "cache_hit_rate": round((cache or agent.embed.cache).hit_rate, 4),
         }
-        if frames >= next_eval or update + 1 == config.updates:
+        final = update + 1 == config.updates
+        if frames >= next_eval or final:
             row.update(_eval())
         t_mark = time.perf_counter()
         row["seconds"] = round(t_mark - start, 3)
         row["train_seconds"] = round(t_mark - start - prof["evaluate"], 3)
         row["frames_per_s"] = round(frames / max(row["train_seconds"], 1e-9), 1)
         result.curve.append(row)
+        if schedule.due(frames, final):
+            at = ckpt.Progress(
+                update + 1, frames, next_eval, time.perf_counter() - start, result.curve, prof
+            )
+            state = ckpt.snapshot(
+                "buttons_rooms", config, at, agent.modules, optim, env, rollout.carry
+            )
+            schedule.write(frames, state)
         if on_update is not None:
             on_update(row)
-    collector.shutdown()
     env.close()
     result.seconds = time.perf_counter() - start
     result.train_seconds = result.seconds - prof["evaluate"]
@@ -552,9 +788,9 @@ def untrained_agent(config: ButtonsRoomsPPOConfig) -> Agent:
     """The policy a run starts from (same seed, same initialisation as :func:`train`)."""
     torch.manual_seed(config.seed)
     np.random.seed(config.seed % 2**32)
-    cache = EmbeddingCache()
+    cache = EmbeddingCache() if config.encoder == "frozen" else None
     env = make_env(config, 1, config.seed, config.shaping, cache)
-    agent = make_agent(env, config.hidden, config.conv)
+    agent = _agent(config, env)
     env.close()
     agent.cache = cache
     return agent
@@ -576,7 +812,10 @@ class TrainedPolicy:
         grid = torch.from_numpy(np.stack([r["grid"] for r in rows]))[None]
         task = {k: np.stack([r["task"][k] for r in rows])[None] for k in rows[0]["task"]}
         with torch.no_grad():
-            emb = torch.from_numpy(self.cache(task))
+            if self.agent.embed is not None:
+                emb = self.agent.embed(task)
+            else:
+                emb = torch.from_numpy(self.cache(task))
             feats = self.agent.trunk(grid, emb)
             logits = self.agent.policy_head(feats)
             acts = torch.multinomial(logits.softmax(-1)[0], 1, generator=self.gen)[:, 0]
@@ -593,6 +832,7 @@ __all__ = [
     "make_agent",
     "make_env",
     "save_agent",
+    "token_config",
     "train",
     "untrained_agent",
 ]
