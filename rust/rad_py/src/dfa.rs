@@ -116,8 +116,17 @@ fn interruptible<T: Send>(
     d: &Dfa,
     work: impl FnOnce(&Dfa, Interrupt<'_>) -> rad_core::Result<T> + Send,
 ) -> PyResult<T> {
-    if !detach(d) {
-        return work(d, &mut never()).py();
+    interruptible_if(py, detach(d), |stop| work(d, stop))
+}
+
+/// [`interruptible`] for any work: without the GIL (and stopped by Ctrl-C) when `release`.
+pub fn interruptible_if<T: Send>(
+    py: Python<'_>,
+    release: bool,
+    work: impl FnOnce(Interrupt<'_>) -> rad_core::Result<T> + Send,
+) -> PyResult<T> {
+    if !release {
+        return work(&mut never()).py();
     }
     let mut raised: Option<PyErr> = None;
     let result = py.detach(|| {
@@ -130,7 +139,7 @@ fn interruptible<T: Send>(
                 }
             })
         };
-        work(d, &mut stop)
+        work(&mut stop)
     });
     match (result, raised) {
         (Err(rad_core::Error::Interrupted), Some(e)) => Err(e),

@@ -5,6 +5,7 @@ mod args;
 mod batch;
 mod bisim;
 mod buttons;
+mod cdfa;
 mod convert;
 mod dfa;
 mod encoder;
@@ -24,6 +25,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add_class::<dfa::PyDfa>()?;
     m.add_class::<sampler::PySampler>()?;
+    m.add_class::<cdfa::PyCdfa>()?;
+    m.add_class::<cdfa::PyCdfaBatch>()?;
+    m.add_class::<cdfa::PyCdfaSampler>()?;
     m.add_class::<letter::PyLetterVec>()?;
     m.add_class::<bisim::PyBisimVec>()?;
     m.add_class::<buttons::PyButtonsVec>()?;

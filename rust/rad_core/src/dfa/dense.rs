@@ -298,19 +298,7 @@ impl Dfa {
     /// # Errors
     /// [`Error::Invalid`] naming the position of the first bad token.
     pub fn check_word(&self, word: &[i64]) -> Result<()> {
-        match word
-            .iter()
-            .position(|&a| a < 0 || a as usize >= self.n_tokens)
-        {
-            None => Ok(()),
-            Some(i) => Err(Error::invalid(
-                "word",
-                format!(
-                    "token {} at position {i} is outside 0..{}",
-                    word[i], self.n_tokens
-                ),
-            )),
-        }
+        check_word(self.n_tokens, word)
     }
 
     /// The state reached from the start by `word` (tokens must be in range).
@@ -500,6 +488,20 @@ impl Dfa {
     pub fn set_transition(&mut self, state: usize, token: usize, target: usize) {
         assert!(target < self.n_states());
         self.transitions[state * self.n_tokens + token] = target as u32;
+    }
+}
+
+/// Checks that every token of `word` is in `0..n_tokens`.
+///
+/// # Errors
+/// [`Error::Invalid`] naming the position of the first bad token.
+pub(crate) fn check_word(n_tokens: usize, word: &[i64]) -> Result<()> {
+    match word.iter().position(|&a| a < 0 || a as usize >= n_tokens) {
+        None => Ok(()),
+        Some(i) => Err(Error::invalid(
+            "word",
+            format!("token {} at position {i} is outside 0..{n_tokens}", word[i]),
+        )),
     }
 }
 

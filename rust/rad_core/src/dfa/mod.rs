@@ -3,6 +3,7 @@
 //! # Overview
 //! - [`Dfa`]: a total DFA as a dense table; progression ([`Dfa::advance`]), canonical
 //!   minimisation ([`Dfa::minimize`]), acceptance and the paper's reward.
+//! - [`cdfa`]: conjunctions of DFAs kept as their conjuncts, their batches and samplers.
 //! - [`ops`]: Boolean products, bisimilarity without a product, shortest words.
 //! - [`sampler`]: Reach, ReachAvoid, RAD, Parity, ReachAvoidRedemption and list samplers.
 //! - [`batch`]: padded `u8` batches stepped in place, for environments and encoders.
@@ -19,6 +20,7 @@
 //! ```
 
 pub mod batch;
+pub mod cdfa;
 mod dense;
 pub mod graph;
 pub mod minimize;

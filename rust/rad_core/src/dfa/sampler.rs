@@ -221,21 +221,7 @@ impl Generator {
     }
 
     fn sample_in(&self, rng: &mut Rng, lo: usize, hi: usize) -> usize {
-        match self.p {
-            None => rng.random_range(lo..=hi),
-            Some(p) => {
-                // P(n) ∝ pⁿ, computed relative to p^lo to stay finite.
-                let total: f64 = (0..=hi - lo).map(|j| p.powi(j as i32)).sum();
-                let mut u = rng.random::<f64>() * total;
-                for j in 0..=hi - lo {
-                    u -= p.powi(j as i32);
-                    if u < 0.0 {
-                        return lo + j;
-                    }
-                }
-                hi
-            }
-        }
+        truncated_geometric(rng, lo, hi, self.p)
     }
 
     /// Draws one DFA in canonical form (a clone of [`Generator::sample_into`]'s result).
@@ -348,6 +334,26 @@ impl Generator {
             }
         }
         &s.candidate
+    }
+}
+
+/// A draw from `lo..=hi` with `P(n) ∝ pⁿ` (`Some(p)`, a truncated geometric law) or uniform
+/// (`None`).
+pub(crate) fn truncated_geometric(rng: &mut Rng, lo: usize, hi: usize, p: Option<f64>) -> usize {
+    match p {
+        None => rng.random_range(lo..=hi),
+        Some(p) => {
+            // P(n) ∝ pⁿ, computed relative to p^lo to stay finite.
+            let total: f64 = (0..=hi - lo).map(|j| p.powi(j as i32)).sum();
+            let mut u = rng.random::<f64>() * total;
+            for j in 0..=hi - lo {
+                u -= p.powi(j as i32);
+                if u < 0.0 {
+                    return lo + j;
+                }
+            }
+            hi
+        }
     }
 }
 

@@ -1,0 +1,1151 @@
+//! [`Cdfa`]: a conjunction of DFAs over one alphabet, kept as its conjuncts and multiplied out
+//! only on demand; [`CdfaBatch`]: padded batches of them stepped in place; [`CdfaSampler`]: the
+//! compositional task classes of the cDFA paper.
+//!
+//! The product of `k` DFAs of `n` states can have `nᵏ` states, so a conjunction is never
+//! multiplied out to be progressed or compared: every conjunct is progressed on its own. Only
+//! two questions need the product, and both explore it lazily with a bound on the number of
+//! product states: whether the conjunction's language is empty ([`Cdfa::is_empty`], which stops
+//! at the first word accepted by every conjunct) and the product DFA itself ([`Cdfa::to_dfa`]).
+//!
+//! # Canonical form
+//! Every conjunct is minimised (canonical numbering, [`Dfa::minimize`]); conjuncts that accept
+//! everything are dropped (so the conjunction accepting everything has no conjunct); a conjunct
+//! with an empty language makes the whole the rejecting task, one conjunct A⊥; duplicates are
+//! removed; the rest are sorted by (number of states, transition table, accepting mask).
+//! Conjunctions differing only by the order of their conjuncts, by bisimilar copies of a
+//! conjunct, or by conjuncts accepting everything have identical canonical forms, so `==` and
+//! `Hash` are structural. Two conjunctions whose product languages are equal but whose conjunct
+//! sets differ are not equal (compare [`Cdfa::to_dfa`] for that).
+//!
+//! # Example
+//! ```
+//! use rad_core::dfa::cdfa::Cdfa;
+//! use rad_core::dfa::Dfa;
+//! // Reach token 0, and reach token 1, in any order.
+//! let a = Dfa::new(2, vec![1, 0, 1, 1], vec![false, true], 0).unwrap();
+//! let b = Dfa::new(2, vec![0, 1, 1, 1], vec![false, true], 0).unwrap();
+//! let both = Cdfa::new(2, vec![a.clone(), b.clone()]).unwrap();
+//! assert_eq!(both, Cdfa::new(2, vec![b, a.clone(), a]).unwrap());
+//! assert_eq!(both.reward(false, 1 << 16).unwrap(), 0);
+//! assert_eq!(both.advance(&[0]).unwrap().n_conjuncts(), 1);
+//! assert!(both.advance(&[0, 1]).unwrap().is_accepting());
+//! assert_eq!(both.to_dfa(1 << 16).unwrap().n_states(), 4);
+//! ```
+
+use std::cmp::Ordering;
+use std::collections::HashMap;
+
+use super::batch::{DfaBatch, RowScratch, Shape};
+use super::dense::check_word;
+use super::minimize::{self, Interrupt};
+use super::sampler::{truncated_geometric, SampleScratch, Sampler};
+use super::Dfa;
+use crate::error::{Error, Result};
+use crate::{mem, rng};
+
+/// The largest number of conjuncts a sampler draws or a batch holds.
+pub const MAX_CONJUNCTS: usize = 64;
+/// A compositional sampler redraws a conjunction with an empty language at most this many times
+/// per sample before it reports an error.
+pub const MAX_REDRAWS: usize = 1000;
+/// Long product searches ask their interrupt callback every this many product states.
+const INTERRUPT_EVERY: usize = 1 << 12;
+
+/// The order of conjuncts in the canonical form: number of states, then table, then mask.
+fn conjunct_order(l: &Dfa, r: &Dfa) -> Ordering {
+    key_order(
+        (l.n_states(), l.transitions(), l.accepting()),
+        (r.n_states(), r.transitions(), r.accepting()),
+    )
+}
+
+/// [`conjunct_order`] on the parts of a conjunct; `T` is `u32` for [`Dfa`]s and `u8` for batch
+/// rows, whose values below 256 order alike.
+fn key_order<T: Ord>(l: (usize, &[T], &[bool]), r: (usize, &[T], &[bool])) -> Ordering {
+    l.0.cmp(&r.0)
+        .then_with(|| l.1.cmp(r.1))
+        .then_with(|| l.2.cmp(r.2))
+}
+
+/// Whether a minimal DFA accepts nothing (A⊥, one rejecting state).
+fn is_bottom(d: &Dfa) -> bool {
+    d.n_states() == 1 && !d.accepting()[0]
+}
+
+/// Whether a minimal DFA accepts everything (A⊤, one accepting state).
+fn is_top(d: &Dfa) -> bool {
+    d.n_states() == 1 && d.accepting()[0]
+}
+
+/// A conjunction of DFAs over the tokens `0..n_tokens`, in canonical form (module docs).
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Cdfa {
+    n_tokens: usize,
+    conjuncts: Vec<Dfa>,
+}
+
+impl Cdfa {
+    /// The conjunction of `conjuncts`, each over `n_tokens` tokens, in canonical form.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `n_tokens` when it is 0 or too large, or `dfas` when a
+    /// conjunct has another alphabet.
+    pub fn new(n_tokens: usize, conjuncts: Vec<Dfa>) -> Result<Self> {
+        Self::check_alphabet(n_tokens, &conjuncts)?;
+        Ok(Self::from_minimal(
+            n_tokens,
+            conjuncts.iter().map(Dfa::minimize).collect(),
+        ))
+    }
+
+    fn check_alphabet(n_tokens: usize, conjuncts: &[Dfa]) -> Result<()> {
+        if n_tokens == 0 || n_tokens > super::MAX_TOKENS {
+            return Err(Error::invalid(
+                "n_tokens",
+                format!(
+                    "the alphabet needs 1..={} tokens, got {n_tokens}",
+                    super::MAX_TOKENS
+                ),
+            ));
+        }
+        match conjuncts.iter().position(|d| d.n_tokens() != n_tokens) {
+            None => Ok(()),
+            Some(i) => Err(Error::invalid(
+                "dfas",
+                format!(
+                    "DFA {i} has {} tokens, the conjunction {n_tokens}; every conjunct needs \
+                     the same alphabet",
+                    conjuncts[i].n_tokens()
+                ),
+            )),
+        }
+    }
+
+    /// The canonical conjunction of conjuncts that are each already in canonical form.
+    ///
+    /// # Errors
+    /// As [`Cdfa::new`].
+    pub fn from_canonical(n_tokens: usize, conjuncts: Vec<Dfa>) -> Result<Self> {
+        Self::check_alphabet(n_tokens, &conjuncts)?;
+        debug_assert!(conjuncts.iter().all(Dfa::is_canonical));
+        Ok(Self::from_minimal(n_tokens, conjuncts))
+    }
+
+    /// Drops A⊤ conjuncts, collapses to A⊥ on an empty one, sorts and deduplicates.
+    fn from_minimal(n_tokens: usize, mut conjuncts: Vec<Dfa>) -> Self {
+        if conjuncts.iter().any(is_bottom) {
+            return Self::rejecting(n_tokens);
+        }
+        conjuncts.retain(|d| !is_top(d));
+        conjuncts.sort_by(conjunct_order);
+        conjuncts.dedup();
+        Self {
+            n_tokens,
+            conjuncts,
+        }
+    }
+
+    /// The conjunction of no conjunct: it accepts everything.
+    #[must_use]
+    pub fn accepting(n_tokens: usize) -> Self {
+        Self {
+            n_tokens,
+            conjuncts: Vec::new(),
+        }
+    }
+
+    /// The rejecting task: the one conjunct A⊥.
+    #[must_use]
+    pub fn rejecting(n_tokens: usize) -> Self {
+        Self {
+            n_tokens,
+            conjuncts: vec![Dfa::trivial(n_tokens, false)],
+        }
+    }
+
+    /// Size of the alphabet.
+    #[must_use]
+    pub fn n_tokens(&self) -> usize {
+        self.n_tokens
+    }
+
+    /// The conjuncts, canonical and in canonical order.
+    #[must_use]
+    pub fn conjuncts(&self) -> &[Dfa] {
+        &self.conjuncts
+    }
+
+    /// The number of conjuncts (0 for the conjunction accepting everything).
+    #[must_use]
+    pub fn n_conjuncts(&self) -> usize {
+        self.conjuncts.len()
+    }
+
+    /// The largest number of states of a conjunct (1 when there is none).
+    #[must_use]
+    pub fn max_states(&self) -> usize {
+        self.conjuncts.iter().map(Dfa::n_states).max().unwrap_or(1)
+    }
+
+    /// Whether the conjunction accepts every word (it has no conjunct).
+    #[must_use]
+    pub fn is_accepting(&self) -> bool {
+        self.conjuncts.is_empty()
+    }
+
+    /// Whether a conjunct has an empty language (the canonical form is then the one conjunct A⊥).
+    #[must_use]
+    pub fn has_empty_conjunct(&self) -> bool {
+        self.conjuncts.len() == 1 && is_bottom(&self.conjuncts[0])
+    }
+
+    /// Whether every conjunct accepts `word`.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if a token is outside the alphabet.
+    pub fn accepts(&self, word: &[i64]) -> Result<bool> {
+        check_word(self.n_tokens, word)?;
+        Ok(self.conjuncts.iter().all(|d| d.accepting()[d.run(word)]))
+    }
+
+    /// The progression by `word`: every conjunct progressed, in canonical form.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if a token is outside the alphabet.
+    pub fn advance(&self, word: &[i64]) -> Result<Self> {
+        check_word(self.n_tokens, word)?;
+        let mut scratch = minimize::Scratch::default();
+        let conjuncts = self
+            .conjuncts
+            .iter()
+            .map(|d| {
+                // A progression of a minimal DFA is minimal: prune and renumber only.
+                let mut out = Dfa::placeholder(self.n_tokens);
+                d.renumber_into(d.run(word), &mut scratch, &mut out);
+                out
+            })
+            .collect();
+        Ok(Self::from_minimal(self.n_tokens, conjuncts))
+    }
+
+    /// Whether no word is accepted by every conjunct.
+    ///
+    /// Decided without a product when the canonical form tells (no conjunct, an empty one, or a
+    /// single one); otherwise by a depth-first search of the product that skips the states where
+    /// a conjunct can no longer accept and stops at the first state where all accept.
+    ///
+    /// # Errors
+    /// [`Error::TooLarge`] when the search meets more than `max_states` product states before it
+    /// can decide.
+    pub fn is_empty(&self, max_states: usize) -> Result<bool> {
+        self.is_empty_with(max_states, &mut minimize::never())
+    }
+
+    /// [`Cdfa::is_empty`] that asks `interrupt` every so often whether to stop.
+    ///
+    /// # Errors
+    /// As [`Cdfa::is_empty`], and [`Error::Interrupted`] when `interrupt` returns `true`.
+    pub fn is_empty_with(&self, max_states: usize, interrupt: Interrupt<'_>) -> Result<bool> {
+        match self.conjuncts.len() {
+            0 => Ok(false),
+            1 => Ok(is_bottom(&self.conjuncts[0])),
+            _ => Ok(!Product::new(&self.conjuncts).has_common_word(max_states, interrupt)?),
+        }
+    }
+
+    /// The task reward: +1 when the conjunction accepts everything, −1 (0 with `binary`) when
+    /// its language is empty, else 0.
+    ///
+    /// # Errors
+    /// As [`Cdfa::is_empty`] (not when `binary`, which needs no product search).
+    pub fn reward(&self, binary: bool, max_states: usize) -> Result<i32> {
+        self.reward_with(binary, max_states, &mut minimize::never())
+    }
+
+    /// [`Cdfa::reward`] that asks `interrupt` every so often whether to stop.
+    ///
+    /// # Errors
+    /// As [`Cdfa::is_empty_with`].
+    pub fn reward_with(
+        &self,
+        binary: bool,
+        max_states: usize,
+        interrupt: Interrupt<'_>,
+    ) -> Result<i32> {
+        Ok(if self.is_accepting() {
+            1
+        } else if !binary && self.is_empty_with(max_states, interrupt)? {
+            -1
+        } else {
+            0
+        })
+    }
+
+    /// The product DFA (the conjunction multiplied out), in canonical form.
+    ///
+    /// # Errors
+    /// [`Error::TooLarge`] when more than `max_states` product states are reachable (the states
+    /// where some conjunct can no longer accept count as one); [`Error::OutOfMemory`] when the
+    /// table cannot grow.
+    pub fn to_dfa(&self, max_states: usize) -> Result<Dfa> {
+        self.to_dfa_with(max_states, &mut minimize::never())
+    }
+
+    /// [`Cdfa::to_dfa`] that asks `interrupt` every so often whether to stop.
+    ///
+    /// # Errors
+    /// As [`Cdfa::to_dfa`], and [`Error::Interrupted`] when `interrupt` returns `true`.
+    pub fn to_dfa_with(&self, max_states: usize, interrupt: Interrupt<'_>) -> Result<Dfa> {
+        match self.conjuncts.len() {
+            0 => Ok(Dfa::trivial(self.n_tokens, true)),
+            1 => Ok(self.conjuncts[0].clone()),
+            _ => Product::new(&self.conjuncts).build(self.n_tokens, max_states, interrupt),
+        }
+    }
+}
+
+/// The lazily explored product of several conjuncts.
+struct Product<'a> {
+    conjuncts: &'a [Dfa],
+    /// `live[j][q]`: state `q` of conjunct `j` can still reach an accepting state.
+    live: Vec<Vec<bool>>,
+}
+
+/// Interned product states (tuples of conjunct states): a mixed-radix `u128` key when the full
+/// product fits one, else the tuple itself.
+enum TupleIds {
+    Radix(HashMap<u128, u32>, Vec<u128>),
+    Tuple(HashMap<Box<[u32]>, u32>),
+}
+
+impl TupleIds {
+    fn new(conjuncts: &[Dfa]) -> Self {
+        let mut radix = Vec::with_capacity(conjuncts.len());
+        let mut total: u128 = 1;
+        for d in conjuncts {
+            radix.push(total);
+            match total.checked_mul(d.n_states() as u128) {
+                Some(t) => total = t,
+                None => return TupleIds::Tuple(HashMap::new()),
+            }
+        }
+        TupleIds::Radix(HashMap::new(), radix)
+    }
+
+    /// The id of `tuple`, or `None` after giving it id `fresh`.
+    fn get_or_insert(&mut self, tuple: &[u32], fresh: u32) -> Option<u32> {
+        use std::collections::hash_map::Entry;
+        match self {
+            TupleIds::Radix(m, radix) => {
+                let key = tuple
+                    .iter()
+                    .zip(radix.iter())
+                    .map(|(&q, &r)| u128::from(q) * r)
+                    .sum();
+                match m.entry(key) {
+                    Entry::Occupied(e) => Some(*e.get()),
+                    Entry::Vacant(e) => {
+                        e.insert(fresh);
+                        None
+                    }
+                }
+            }
+            TupleIds::Tuple(m) => match m.entry(tuple.into()) {
+                Entry::Occupied(e) => Some(*e.get()),
+                Entry::Vacant(e) => {
+                    e.insert(fresh);
+                    None
+                }
+            },
+        }
+    }
+}
+
+/// `live[q]`: whether state `q` of `d` reaches an accepting state (a backward search).
+fn live_states(d: &Dfa) -> Vec<bool> {
+    let (n, k) = (d.n_states(), d.n_tokens());
+    // Predecessor lists in compressed form: `start[t]..start[t + 1]` index `pred`.
+    let mut start = vec![0u32; n + 1];
+    for &t in d.transitions() {
+        start[t as usize + 1] += 1;
+    }
+    for t in 0..n {
+        start[t + 1] += start[t];
+    }
+    let mut fill = start.clone();
+    let mut pred = vec![0u32; n * k];
+    for (i, &t) in d.transitions().iter().enumerate() {
+        pred[fill[t as usize] as usize] = (i / k) as u32;
+        fill[t as usize] += 1;
+    }
+    let mut live = d.accepting().to_vec();
+    let mut stack: Vec<usize> = (0..n).filter(|&q| live[q]).collect();
+    while let Some(t) = stack.pop() {
+        for &p in &pred[start[t] as usize..start[t + 1] as usize] {
+            if !live[p as usize] {
+                live[p as usize] = true;
+                stack.push(p as usize);
+            }
+        }
+    }
+    live
+}
+
+impl<'a> Product<'a> {
+    fn new(conjuncts: &'a [Dfa]) -> Self {
+        Self {
+            conjuncts,
+            live: conjuncts.iter().map(live_states).collect(),
+        }
+    }
+
+    fn start(&self) -> Vec<u32> {
+        self.conjuncts.iter().map(|d| d.start() as u32).collect()
+    }
+
+    fn is_live(&self, tuple: &[u32]) -> bool {
+        tuple.iter().zip(&self.live).all(|(&q, l)| l[q as usize])
+    }
+
+    fn all_accept(&self, tuple: &[u32]) -> bool {
+        tuple
+            .iter()
+            .zip(self.conjuncts)
+            .all(|(&q, d)| d.accepting()[q as usize])
+    }
+
+    fn step(&self, tuple: &[u32], a: usize, out: &mut [u32]) {
+        for ((o, &q), d) in out.iter_mut().zip(tuple).zip(self.conjuncts) {
+            *o = d.next_state(q as usize, a) as u32;
+        }
+    }
+
+    /// Whether some word is accepted by every conjunct (depth-first, live states only).
+    fn has_common_word(&self, max_states: usize, interrupt: Interrupt<'_>) -> Result<bool> {
+        let c = self.conjuncts.len();
+        let k = self.conjuncts[0].n_tokens();
+        let first = self.start();
+        if !self.is_live(&first) {
+            return Ok(false);
+        }
+        let mut ids = TupleIds::new(self.conjuncts);
+        ids.get_or_insert(&first, 0);
+        let mut n_seen = 1usize;
+        let mut stack = first;
+        let mut next = vec![0u32; c];
+        while !stack.is_empty() {
+            let at = stack.len() - c;
+            let tuple = stack[at..].to_vec();
+            stack.truncate(at);
+            if self.all_accept(&tuple) {
+                return Ok(true);
+            }
+            for a in 0..k {
+                self.step(&tuple, a, &mut next);
+                if !self.is_live(&next) || ids.get_or_insert(&next, n_seen as u32).is_some() {
+                    continue;
+                }
+                if n_seen >= max_states {
+                    return Err(Error::TooLarge { bound: max_states });
+                }
+                n_seen += 1;
+                if n_seen % INTERRUPT_EVERY == 0 && interrupt() {
+                    return Err(Error::Interrupted);
+                }
+                mem::reserve(&mut stack, c, "max_states")?;
+                stack.extend_from_slice(&next);
+            }
+        }
+        Ok(false)
+    }
+
+    /// The product DFA: live tuples breadth first, every dead tuple merged into one sink.
+    fn build(&self, k: usize, max_states: usize, interrupt: Interrupt<'_>) -> Result<Dfa> {
+        let c = self.conjuncts.len();
+        let bound = max_states.min(super::MAX_STATES);
+        let mut ids = TupleIds::new(self.conjuncts);
+        let mut tuples = self.start();
+        let mut dead: Option<u32> = None;
+        if self.is_live(&tuples) {
+            ids.get_or_insert(&tuples, 0);
+        } else {
+            return Ok(Dfa::trivial(k, false));
+        }
+        let mut accepting = Vec::new();
+        let mut transitions: Vec<u32> = Vec::new();
+        let mut next = vec![0u32; c];
+        let mut head = 0;
+        // Product states are numbered in discovery order; the dead sink, if met, takes the next
+        // free number and its tuple slot holds a placeholder.
+        let mut n_states = 1usize;
+        let mut is_dead = vec![false];
+        while head < n_states {
+            if head % INTERRUPT_EVERY == INTERRUPT_EVERY - 1 && interrupt() {
+                return Err(Error::Interrupted);
+            }
+            mem::reserve(&mut transitions, k, "max_states")?;
+            if is_dead[head] {
+                accepting.push(false);
+                transitions.extend(std::iter::repeat_n(head as u32, k));
+                head += 1;
+                continue;
+            }
+            let tuple = tuples[head * c..(head + 1) * c].to_vec();
+            accepting.push(self.all_accept(&tuple));
+            for a in 0..k {
+                self.step(&tuple, a, &mut next);
+                let fresh = n_states as u32;
+                let id = if !self.is_live(&next) {
+                    match dead {
+                        Some(id) => id,
+                        None => {
+                            if n_states >= bound {
+                                return Err(Error::TooLarge { bound });
+                            }
+                            dead = Some(fresh);
+                            tuples.extend(std::iter::repeat_n(0, c));
+                            is_dead.push(true);
+                            n_states += 1;
+                            fresh
+                        }
+                    }
+                } else {
+                    match ids.get_or_insert(&next, fresh) {
+                        Some(id) => id,
+                        None => {
+                            if n_states >= bound {
+                                return Err(Error::TooLarge { bound });
+                            }
+                            mem::reserve(&mut tuples, c, "max_states")?;
+                            tuples.extend_from_slice(&next);
+                            is_dead.push(false);
+                            n_states += 1;
+                            fresh
+                        }
+                    }
+                };
+                transitions.push(id);
+            }
+            head += 1;
+        }
+        Dfa::from_parts(k, transitions, accepting, 0).minimize_with(interrupt)
+    }
+}
+
+/// The shape of a padded batch of conjunctions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CdfaShape {
+    /// Number of conjunctions `B`.
+    pub batch: usize,
+    /// Conjunct capacity `C` of every conjunction, in `1..=MAX_CONJUNCTS`.
+    pub max_conjuncts: usize,
+    /// State capacity `S` of every conjunct, in `1..=256`.
+    pub max_states: usize,
+    /// Alphabet size `K`.
+    pub n_tokens: usize,
+}
+
+impl CdfaShape {
+    /// Checks the capacity bounds.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `max_conjuncts`, `max_states` or `n_tokens`.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=MAX_CONJUNCTS).contains(&self.max_conjuncts) {
+            return Err(Error::invalid(
+                "max_conjuncts",
+                format!("must be in 1..={MAX_CONJUNCTS}, got {}", self.max_conjuncts),
+            ));
+        }
+        self.rows().validate()?;
+        mem::len_of(
+            "batch",
+            &[
+                self.batch,
+                self.max_conjuncts,
+                self.max_states,
+                self.n_tokens,
+            ],
+        )
+        .map(|_| ())
+    }
+
+    /// The shape of the underlying DFA batch: one row per conjunct slot.
+    fn rows(&self) -> Shape {
+        Shape {
+            batch: self.batch * self.max_conjuncts,
+            max_states: self.max_states,
+            n_tokens: self.n_tokens,
+        }
+    }
+}
+
+/// An owned padded batch of conjunctions: the task storage a task layer steps.
+///
+/// Conjunction `b` has `n_conjuncts[b]` conjuncts in rows `b * C .. b * C + n_conjuncts[b]` of a
+/// [`DfaBatch`] of `B * C` rows (tables `[B, C, S, K]`, masks `[B, C, S]`, state counts
+/// `[B, C]`), in canonical form and order; the unused rows hold A⊤, the neutral element of ∧, so
+/// a reader that ignores the counts still reads the right language.
+#[derive(Clone, Debug)]
+pub struct CdfaBatch {
+    shape: CdfaShape,
+    rows: DfaBatch,
+    n_conjuncts: Vec<i64>,
+}
+
+/// Buffers reused while stepping a [`CdfaBatch`].
+#[derive(Default, Debug, Clone)]
+pub struct CdfaScratch {
+    row: RowScratch,
+    order: Vec<usize>,
+    conjuncts: Vec<Dfa>,
+}
+
+impl CdfaBatch {
+    /// `batch` conjunctions accepting everything.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if the shape is out of bounds.
+    pub fn new(shape: CdfaShape) -> Result<Self> {
+        shape.validate()?;
+        let mut rows = DfaBatch::new(shape.rows())?;
+        for r in 0..shape.batch * shape.max_conjuncts {
+            rows.set_trivial(r, true);
+        }
+        Ok(Self {
+            shape,
+            rows,
+            n_conjuncts: vec![0; shape.batch],
+        })
+    }
+
+    /// Its shape.
+    #[must_use]
+    pub fn shape(&self) -> CdfaShape {
+        self.shape
+    }
+
+    /// Checks that `cdfa` fits a slot of this batch.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `n_tokens`, `max_conjuncts` or `max_states`.
+    pub fn check_fits(&self, cdfa: &Cdfa) -> Result<()> {
+        let s = self.shape;
+        if cdfa.n_tokens() != s.n_tokens {
+            return Err(Error::invalid(
+                "n_tokens",
+                format!(
+                    "a conjunction has {} tokens, the batch {}",
+                    cdfa.n_tokens(),
+                    s.n_tokens
+                ),
+            ));
+        }
+        if cdfa.n_conjuncts() > s.max_conjuncts {
+            return Err(Error::invalid(
+                "max_conjuncts",
+                format!(
+                    "a conjunction has {} conjuncts, more than max_conjuncts = {}",
+                    cdfa.n_conjuncts(),
+                    s.max_conjuncts
+                ),
+            ));
+        }
+        if cdfa.max_states() > s.max_states {
+            return Err(Error::invalid(
+                "max_states",
+                format!(
+                    "a conjunct has {} states, more than max_states = {}",
+                    cdfa.max_states(),
+                    s.max_states
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Slot `b` becomes `cdfa`.
+    ///
+    /// # Errors
+    /// As [`CdfaBatch::check_fits`]; [`Error::Invalid`] naming `index` when `b` is out of range.
+    pub fn set(&mut self, b: usize, cdfa: &Cdfa) -> Result<()> {
+        self.check_index(b)?;
+        self.check_fits(cdfa)?;
+        let c = self.shape.max_conjuncts;
+        for j in 0..c {
+            match cdfa.conjuncts().get(j) {
+                Some(d) => self.rows.set_canonical(b * c + j, d),
+                None => self.rows.set_trivial(b * c + j, true),
+            }
+        }
+        self.n_conjuncts[b] = cdfa.n_conjuncts() as i64;
+        Ok(())
+    }
+
+    fn check_index(&self, b: usize) -> Result<()> {
+        if b < self.shape.batch {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                "index",
+                format!("{b} is outside 0..{}", self.shape.batch),
+            ))
+        }
+    }
+
+    /// Slot `b` as a [`Cdfa`].
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `index` when `b` is out of range.
+    pub fn get(&self, b: usize) -> Result<Cdfa> {
+        self.check_index(b)?;
+        let c = self.shape.max_conjuncts;
+        let conjuncts = (0..self.n_conjuncts[b] as usize)
+            .map(|j| self.rows.get(b * c + j))
+            .collect();
+        // The rows are canonical and in canonical order already.
+        Ok(Cdfa {
+            n_tokens: self.shape.n_tokens,
+            conjuncts,
+        })
+    }
+
+    /// Progresses every conjunction by its token (`tokens[b] < 0` leaves slot `b` unchanged),
+    /// in place, keeping the canonical form.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `tokens` for a token `>= n_tokens` or a wrong number of tokens;
+    /// the batch is then unchanged.
+    pub fn advance(&mut self, tokens: &[i64], scratch: &mut CdfaScratch) -> Result<()> {
+        let (bs, k) = (self.shape.batch, self.shape.n_tokens);
+        if tokens.len() != bs {
+            return Err(Error::invalid(
+                "tokens",
+                format!(
+                    "expected {bs} tokens (one per conjunction), got {}",
+                    tokens.len()
+                ),
+            ));
+        }
+        if let Some(b) = tokens.iter().position(|&a| a >= k as i64) {
+            return Err(Error::invalid(
+                "tokens",
+                format!(
+                    "token {} for conjunction {b} is outside 0..{k} (negative means no token)",
+                    tokens[b]
+                ),
+            ));
+        }
+        for (b, &a) in tokens.iter().enumerate() {
+            if a >= 0 {
+                self.advance_slot(b, a as usize, scratch);
+            }
+        }
+        Ok(())
+    }
+
+    /// Progresses slot `b` by `token` (in range); returns whether it changed.
+    pub fn advance_slot(&mut self, b: usize, token: usize, scratch: &mut CdfaScratch) -> bool {
+        let c = self.shape.max_conjuncts;
+        let m = self.n_conjuncts[b] as usize;
+        let mut changed = false;
+        for j in 0..m {
+            changed |= self.rows.advance_row(b * c + j, token, &mut scratch.row);
+        }
+        if changed {
+            self.normalize_slot(b, scratch);
+        }
+        changed
+    }
+
+    /// Restores the canonical form of slot `b` after its rows were progressed (each row is
+    /// canonical): A⊥ wins, A⊤ rows go, the rest are sorted and deduplicated.
+    fn normalize_slot(&mut self, b: usize, scratch: &mut CdfaScratch) {
+        let (c, s, k) = (
+            self.shape.max_conjuncts,
+            self.shape.max_states,
+            self.shape.n_tokens,
+        );
+        let m = self.n_conjuncts[b] as usize;
+        let (t, acc, n) = self.rows.buffers();
+        let key = |j: usize| {
+            let r = b * c + j;
+            let ns = n[r] as usize;
+            (ns, &t[r * s * k..(r * s + ns) * k], &acc[r * s..r * s + ns])
+        };
+        let trivial = |j: usize, accepting: bool| key(j).0 == 1 && key(j).2[0] == accepting;
+        if (0..m).any(|j| trivial(j, false)) {
+            self.set(b, &Cdfa::rejecting(k))
+                .expect("A⊥ fits every batch");
+            return;
+        }
+        scratch.order.clear();
+        scratch.order.extend((0..m).filter(|&j| !trivial(j, true)));
+        scratch.order.sort_by(|&x, &y| key_order(key(x), key(y)));
+        scratch
+            .order
+            .dedup_by(|x, y| key_order(key(*x), key(*y)) == Ordering::Equal);
+        if scratch.order.len() == m && scratch.order.iter().enumerate().all(|(i, &j)| i == j) {
+            return; // Already in canonical order.
+        }
+        scratch.conjuncts.clear();
+        for &j in &scratch.order {
+            scratch.conjuncts.push(self.rows.get(b * c + j));
+        }
+        for j in 0..c {
+            match scratch.conjuncts.get(j) {
+                Some(d) => self.rows.set_canonical(b * c + j, d),
+                None => self.rows.set_trivial(b * c + j, true),
+            }
+        }
+        self.n_conjuncts[b] = scratch.conjuncts.len() as i64;
+    }
+
+    /// The reward of every conjunction ([`Cdfa::reward`]) into `out`.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `out` for a wrong length; [`Error::TooLarge`] as
+    /// [`Cdfa::is_empty`].
+    pub fn rewards(&self, binary: bool, max_states: usize, out: &mut [i32]) -> Result<()> {
+        crate::error::check_len("out", out.len(), self.shape.batch)?;
+        for (b, r) in out.iter_mut().enumerate() {
+            *r = self.reward(b, binary, max_states)?;
+        }
+        Ok(())
+    }
+
+    /// The reward of slot `b` ([`Cdfa::reward`]).
+    ///
+    /// # Errors
+    /// [`Error::TooLarge`] as [`Cdfa::is_empty`].
+    pub fn reward(&self, b: usize, binary: bool, max_states: usize) -> Result<i32> {
+        let c = self.shape.max_conjuncts;
+        let (_, acc, n) = self.rows.buffers();
+        let s = self.shape.max_states;
+        match self.n_conjuncts[b] {
+            0 => Ok(1),
+            1 if n[b * c] == 1 && !acc[b * c * s] => Ok(if binary { 0 } else { -1 }),
+            1 => Ok(0),
+            _ if binary => Ok(0),
+            _ => self
+                .get(b)
+                .expect("b is in range")
+                .reward(false, max_states),
+        }
+    }
+
+    /// Fills slot `b` with a sample drawn from stream `offset + b` of `seed`.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if the sampler's alphabet, conjunct count or conjunct size does not fit
+    /// the batch; errors of [`CdfaSampler::sample`].
+    pub fn sample(&mut self, sampler: &CdfaSampler, seed: u64, offset: u64) -> Result<()> {
+        let sh = self.shape;
+        if sampler.n_tokens() != sh.n_tokens {
+            return Err(Error::invalid(
+                "n_tokens",
+                format!(
+                    "the sampler has {} tokens, the batch {}",
+                    sampler.n_tokens(),
+                    sh.n_tokens
+                ),
+            ));
+        }
+        if sampler.max_conjuncts > sh.max_conjuncts {
+            return Err(Error::invalid(
+                "max_conjuncts",
+                format!(
+                    "the sampler draws up to {} conjuncts, the batch holds {}",
+                    sampler.max_conjuncts, sh.max_conjuncts
+                ),
+            ));
+        }
+        if sampler.max_states() > sh.max_states {
+            return Err(Error::invalid(
+                "max_states",
+                format!(
+                    "the sampler draws conjuncts of up to {} states, the batch holds {}",
+                    sampler.max_states(),
+                    sh.max_states
+                ),
+            ));
+        }
+        let mut scratch = SampleScratch::default();
+        for b in 0..sh.batch {
+            let cdfa = sampler.sample(&mut rng::stream(seed, offset + b as u64), &mut scratch)?;
+            self.set(b, &cdfa)?;
+        }
+        Ok(())
+    }
+
+    /// The buffers `(transitions [B*C*S*K], accepting [B*C*S], n_states [B*C], n_conjuncts
+    /// [B])`.
+    #[must_use]
+    pub fn buffers(&self) -> (&[u8], &[bool], &[i64], &[i64]) {
+        let (t, a, n) = self.rows.buffers();
+        (t, a, n, &self.n_conjuncts)
+    }
+}
+
+/// The default bound on the product states a compositional sampler explores to reject an
+/// empty conjunction.
+pub const DEFAULT_SAMPLER_PRODUCT_STATES: usize = 1 << 20;
+
+/// The cDFA paper's compositional task classes: `k` conjuncts drawn from one sampler, with
+/// `P(k) ∝ pᵏ` on `min_conjuncts..=max_conjuncts` (uniform when `p` is `None`); a conjunction
+/// whose language is empty is redrawn (docs/semantics.md#compositional-samplers).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CdfaSampler {
+    /// The sampler of every conjunct.
+    pub conjunct: Sampler,
+    /// Smallest number of conjuncts drawn.
+    pub min_conjuncts: usize,
+    /// Largest number of conjuncts drawn.
+    pub max_conjuncts: usize,
+    /// `Some(p)`: `P(k) ∝ pᵏ`; `None`: uniform.
+    pub p: Option<f64>,
+    /// Bound on the product states explored to decide emptiness.
+    pub max_product_states: usize,
+}
+
+impl CdfaSampler {
+    /// A sampler of `1..=5` conjuncts of `conjunct` with `P(k) ∝ 0.5ᵏ` (the cDFA paper's law).
+    #[must_use]
+    pub fn new(conjunct: Sampler) -> Self {
+        Self {
+            conjunct,
+            min_conjuncts: 1,
+            max_conjuncts: 5,
+            p: Some(0.5),
+            max_product_states: DEFAULT_SAMPLER_PRODUCT_STATES,
+        }
+    }
+
+    /// Checks every parameter.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming the parameter and its bound.
+    pub fn validate(&self) -> Result<()> {
+        self.conjunct.validate()?;
+        if !(1..=MAX_CONJUNCTS).contains(&self.min_conjuncts) {
+            return Err(Error::invalid(
+                "min_conjuncts",
+                format!("must be in 1..={MAX_CONJUNCTS}, got {}", self.min_conjuncts),
+            ));
+        }
+        if !(self.min_conjuncts..=MAX_CONJUNCTS).contains(&self.max_conjuncts) {
+            return Err(Error::invalid(
+                "max_conjuncts",
+                format!(
+                    "must be in min_conjuncts..={MAX_CONJUNCTS} ({}), got {}",
+                    self.min_conjuncts, self.max_conjuncts
+                ),
+            ));
+        }
+        if let Some(p) = self.p {
+            if !(p > 0.0 && p.is_finite()) {
+                return Err(Error::invalid(
+                    "p_conjuncts",
+                    format!("must be a positive number, got {p}"),
+                ));
+            }
+        }
+        if self.max_product_states == 0 {
+            return Err(Error::invalid(
+                "max_product_states",
+                "must be positive, got 0",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Size of the alphabet.
+    #[must_use]
+    pub fn n_tokens(&self) -> usize {
+        self.conjunct.n_tokens()
+    }
+
+    /// The largest number of states of a conjunct.
+    #[must_use]
+    pub fn max_states(&self) -> usize {
+        self.conjunct.max_states()
+    }
+
+    /// Draws one conjunction in canonical form. Drawn conjuncts that are bisimilar count once,
+    /// so a sample may have fewer than the `k` conjuncts drawn.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `max_product_states` when deciding emptiness needs a larger
+    /// product, or `sampler` when [`MAX_REDRAWS`] draws in a row had an empty language.
+    pub fn sample(&self, rng: &mut rng::Rng, scratch: &mut SampleScratch) -> Result<Cdfa> {
+        let k = self.n_tokens();
+        for _ in 0..MAX_REDRAWS {
+            let n = truncated_geometric(rng, self.min_conjuncts, self.max_conjuncts, self.p);
+            let conjuncts = (0..n)
+                .map(|_| self.conjunct.sample_into(rng, scratch).clone())
+                .collect();
+            let cdfa = Cdfa::from_minimal(k, conjuncts);
+            match cdfa.is_empty(self.max_product_states) {
+                Ok(false) => return Ok(cdfa),
+                Ok(true) => {}
+                Err(Error::TooLarge { bound }) => {
+                    return Err(Error::invalid(
+                        "max_product_states",
+                        format!(
+                            "deciding whether a sampled conjunction is empty needs more than \
+                             {bound} product states; raise the bound or draw smaller conjuncts"
+                        ),
+                    ))
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Err(Error::invalid(
+            "sampler",
+            format!(
+                "{MAX_REDRAWS} conjunctions in a row had an empty language; the conjunct \
+                 sampler's tasks cannot be satisfied together"
+            ),
+        ))
+    }
+
+    /// Draws a number of conjuncts as [`CdfaSampler::sample`] does (for tests of the law).
+    pub fn sample_count(&self, rng: &mut rng::Rng) -> usize {
+        truncated_geometric(rng, self.min_conjuncts, self.max_conjuncts, self.p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dfa::ops::{self, BoolOp};
+    use crate::dfa::sampler::{Generator, Kind};
+    use proptest::prelude::*;
+
+    fn reach(k: usize, token: u32) -> Dfa {
+        let mut t = vec![0; 2 * k];
+        t[token as usize] = 1;
+        t[k..].fill(1);
+        Dfa::new(k, t, vec![false, true], 0).unwrap()
+    }
+
+    /// Reach `good` without ever seeing `bad`.
+    fn reach_avoid(k: usize, good: u32, bad: u32) -> Dfa {
+        let mut t = vec![0; 3 * k];
+        t[good as usize] = 1;
+        t[bad as usize] = 2;
+        t[k..2 * k].fill(1);
+        t[2 * k..].fill(2);
+        Dfa::new(k, t, vec![false, true, false], 0).unwrap()
+    }
+
+    #[test]
+    fn canonical_form_drops_sorts_and_dedups() {
+        let (a, b) = (reach(3, 0), reach(3, 1));
+        let c1 = Cdfa::new(3, vec![a.clone(), b.clone(), Dfa::trivial(3, true)]).unwrap();
+        let c2 = Cdfa::new(3, vec![b.clone(), a.clone(), b.clone()]).unwrap();
+        assert_eq!(c1, c2);
+        assert_eq!(c1.n_conjuncts(), 2);
+        let empty = Cdfa::new(3, vec![a, Dfa::trivial(3, false)]).unwrap();
+        assert_eq!(empty, Cdfa::rejecting(3));
+        assert!(empty.has_empty_conjunct());
+        assert_eq!(empty.reward(false, 10).unwrap(), -1);
+        assert_eq!(empty.reward(true, 10).unwrap(), 0);
+        assert!(matches!(
+            Cdfa::new(3, vec![reach(2, 0)]),
+            Err(Error::Invalid { arg: "dfas", .. })
+        ));
+    }
+
+    #[test]
+    fn empty_product_is_found_and_bounded() {
+        // Reach 0 avoiding 1, and reach 1 avoiding 0: no word does both.
+        let c = Cdfa::new(3, vec![reach_avoid(3, 0, 1), reach_avoid(3, 1, 0)]).unwrap();
+        assert!(!c.has_empty_conjunct());
+        assert!(c.is_empty(100).unwrap());
+        assert_eq!(c.reward(false, 100).unwrap(), -1);
+        assert_eq!(c.to_dfa(100).unwrap(), Dfa::trivial(3, false));
+        let ok = Cdfa::new(3, vec![reach_avoid(3, 0, 2), reach_avoid(3, 1, 2)]).unwrap();
+        assert!(!ok.is_empty(100).unwrap());
+        assert_eq!(ok.reward(false, 100).unwrap(), 0);
+        assert_eq!(ok.to_dfa(1), Err(Error::TooLarge { bound: 1 }));
+        assert_eq!(ok.is_empty(1), Err(Error::TooLarge { bound: 1 }));
+    }
+
+    #[test]
+    fn batch_matches_cdfa() {
+        let g = Sampler::Generated(Generator::new(Kind::Rad, 6));
+        let s = CdfaSampler::new(g);
+        s.validate().unwrap();
+        let shape = CdfaShape {
+            batch: 40,
+            max_conjuncts: 5,
+            max_states: 10,
+            n_tokens: 6,
+        };
+        let mut batch = CdfaBatch::new(shape).unwrap();
+        batch.sample(&s, 3, 0).unwrap();
+        let mut want: Vec<Cdfa> = (0..40).map(|b| batch.get(b).unwrap()).collect();
+        let mut scratch = CdfaScratch::default();
+        for step in 0..12 {
+            let tokens: Vec<i64> = (0..40)
+                .map(|b| ((b * 7 + step * 3) % 7) as i64 - 1)
+                .collect();
+            batch.advance(&tokens, &mut scratch).unwrap();
+            for b in 0..40 {
+                if tokens[b] >= 0 {
+                    want[b] = want[b].advance(&[tokens[b]]).unwrap();
+                }
+                assert_eq!(batch.get(b).unwrap(), want[b], "step {step}, slot {b}");
+                assert_eq!(
+                    batch.reward(b, false, 1 << 16).unwrap(),
+                    want[b].reward(false, 1 << 16).unwrap()
+                );
+            }
+        }
+        assert!(batch.advance(&[6; 40], &mut scratch).is_err());
+    }
+
+    fn arb_dfa(k: usize) -> impl Strategy<Value = Dfa> {
+        (1usize..6).prop_flat_map(move |n| {
+            (
+                proptest::collection::vec(0..n as u32, n * k),
+                proptest::collection::vec(any::<bool>(), n),
+            )
+                .prop_map(move |(t, acc)| {
+                    let mut d = Dfa::new(k, t, acc, 0).unwrap();
+                    d.make_accepting_sinks();
+                    d
+                })
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn prop_cdfa_agrees_with_product(
+            dfas in proptest::collection::vec(arb_dfa(3), 1..4),
+            words in proptest::collection::vec(proptest::collection::vec(0i64..3, 0..8), 4),
+            order in any::<u64>(),
+        ) {
+            let c = Cdfa::new(3, dfas.clone()).unwrap();
+            let mut product = dfas[0].clone();
+            for d in &dfas[1..] {
+                product = ops::product(&product, d, BoolOp::And, 1 << 16).unwrap();
+            }
+            let product = product.minimize();
+            prop_assert_eq!(c.to_dfa(1 << 16).unwrap(), product.clone());
+            prop_assert_eq!(c.is_empty(1 << 16).unwrap(), product.is_rejecting());
+            prop_assert_eq!(c.reward(false, 1 << 16).unwrap(), product.reward(false));
+            for w in &words {
+                prop_assert_eq!(c.accepts(w).unwrap(), product.accepts(w).unwrap());
+                let (u, v) = w.split_at(w.len() / 2);
+                prop_assert_eq!(c.advance(u).unwrap().accepts(v).unwrap(), product.accepts(w).unwrap());
+            }
+            // Any order of the conjuncts gives the same canonical form.
+            let mut shuffled = dfas.clone();
+            shuffled.rotate_left((order as usize) % dfas.len());
+            prop_assert_eq!(Cdfa::new(3, shuffled).unwrap(), c);
+        }
+    }
+}
