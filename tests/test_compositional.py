@@ -1,6 +1,7 @@
 """The compositional samplers: the law of the number of conjuncts, no empty languages, seeds."""
 
 import pickle
+import threading
 
 import numpy as np
 import pytest
@@ -136,3 +137,36 @@ def test_product_bound_is_reported():
 def test_envs_refuse_compositional_samplers_clearly(make):
     with pytest.raises(TypeError, match="sampler"):
         make(CompositionalRADSampler(n_tokens=12))
+
+
+def test_sampler_and_cdfa_are_safe_to_share():
+    s = CompositionalRADSampler(n_tokens=6)
+    want = [s.sample_batch(300, seed=j) for j in range(4)]
+    results, errors = [None] * 4, []
+    barrier = threading.Barrier(4)
+    task = s.sample(0)
+
+    def work(j):
+        barrier.wait()
+        try:
+            results[j] = (s.sample_batch(300, seed=j), task.advance([j]), task.reward())
+        except BaseException as e:  # noqa: BLE001 - re-raised below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(j,)) for j in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert not errors, errors
+    for j, (batch, after, reward) in enumerate(results):
+        assert np.array_equal(batch.transitions, want[j].transitions)
+        assert np.array_equal(batch.n_conjuncts, want[j].n_conjuncts)
+        assert after == task.advance([j]) and reward == task.reward()
+
+
+def test_buttons_rooms_refuses_compositional_samplers_clearly():
+    from rad_envs.engines import ButtonsRoomsEngine
+
+    with pytest.raises(TypeError, match="sampler"):
+        ButtonsRoomsEngine(sampler=CompositionalRADSampler())
