@@ -1,9 +1,10 @@
-"""Compositional tasks: conjunctions of DFAs (:class:`CDFA`), their batches and samplers.
+"""Compositional tasks: conjunctions of DFAs (:class:`~rad_envs.CDFA`), batches and samplers.
 
 A task made of several objectives is a conjunction of DFAs over one alphabet. The product of
-``k`` DFAs of ``n`` states can have ``nᵏ`` states, so a :class:`CDFA` keeps its conjuncts and
-progresses each on its own; only the reward's emptiness test and :meth:`CDFA.to_dfa` explore
-the product, lazily and with a bound (``max_states``, ``ValueError`` past it).
+``k`` DFAs of ``n`` states can have ``nᵏ`` states, so a :class:`~rad_envs.CDFA` keeps its
+conjuncts and progresses each on its own; only the reward's emptiness test and
+``CDFA.to_dfa`` explore the product, lazily and with a bound (``max_states``, ``ValueError``
+past it).
 
 Canonical form (so ``==`` and ``hash`` are structural): every conjunct minimised, conjuncts that
 accept everything dropped (the conjunction accepting everything has no conjunct), any conjunct
@@ -49,9 +50,8 @@ from rad_envs.samplers import (
     Sampler,
 )
 
+# CDFA and CDFABatch are documented with the package (as DFA is); this module adds the samplers.
 __all__ = [
-    "CDFA",
-    "CDFABatch",
     "CompositionalParitySampler",
     "CompositionalRADSampler",
     "CompositionalReachAvoidRedemptionSampler",
@@ -141,7 +141,7 @@ class CompositionalSampler:
         max_conjuncts: int | None = None,
         max_states: int | None = None,
     ) -> CDFABatch:
-        """Draws ``n`` conjunctions into a padded :class:`CDFABatch`.
+        """Draws ``n`` conjunctions into a padded :class:`~rad_envs.CDFABatch`.
 
         The capacities default to the largest draw; conjunction ``i`` depends on ``seed`` and
         ``i`` only.
