@@ -1,6 +1,9 @@
 """The compositional samplers: the law of the number of conjuncts, no empty languages, seeds."""
 
+import os
 import pickle
+import subprocess
+import sys
 import threading
 
 import numpy as np
@@ -77,7 +80,8 @@ def test_empty_conjunctions_are_redrawn():
 
 def test_same_seed_same_batch():
     s = CompositionalRADSampler(n_tokens=8)
-    a, b = s.sample_batch(50, seed=9), s.sample_batch(20, seed=9)
+    # 600 conjunctions are drawn on several threads, 20 on one.
+    a, b = s.sample_batch(600, seed=9), s.sample_batch(20, seed=9)
     assert [a.get(i) for i in range(20)] == [b.get(i) for i in range(20)]
     assert s.sample(9) == a.get(0)
     assert s.sample_batch(50, seed=10).get(0) != a.get(0) or s.sample(11) != s.sample(12)
@@ -170,3 +174,20 @@ def test_buttons_rooms_refuses_compositional_samplers_clearly():
 
     with pytest.raises(TypeError, match="sampler"):
         ButtonsRoomsEngine(sampler=CompositionalRADSampler())
+
+
+def test_same_seed_same_batch_whatever_the_thread_count():
+    code = (
+        "import hashlib, rad_envs; "
+        "b = rad_envs.CompositionalRADSampler().sample_batch(2000, seed=4); "
+        "h = hashlib.sha256(b.transitions.tobytes() + b.n_conjuncts.tobytes()); "
+        "h.update(b.rewards().tobytes()); print(h.hexdigest())"
+    )
+    digests = set()
+    for threads in ("1", "3"):
+        env = {**os.environ, "RAYON_NUM_THREADS": threads}
+        out = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        )
+        digests.add(out.stdout.strip())
+    assert len(digests) == 1

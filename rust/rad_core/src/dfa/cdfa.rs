@@ -36,6 +36,8 @@
 use std::cmp::Ordering;
 use std::collections::HashMap;
 
+use rayon::prelude::*;
+
 use super::batch::{DfaBatch, RowScratch, Shape};
 use super::dense::check_word;
 use super::minimize::{self, Interrupt};
@@ -49,6 +51,9 @@ pub const MAX_CONJUNCTS: usize = 64;
 /// A compositional sampler redraws a conjunction with an empty language at most this many times
 /// per sample before it reports an error.
 pub const MAX_REDRAWS: usize = 1000;
+/// Batches of at least this many conjunctions are sampled and rewarded on several threads, in
+/// work items of this many slots.
+const PAR_SLOTS: usize = 256;
 /// Long product searches ask their interrupt callback every this many product states.
 const INTERRUPT_EVERY: usize = 1 << 12;
 
@@ -809,10 +814,18 @@ impl CdfaBatch {
     /// [`Cdfa::is_empty`].
     pub fn rewards(&self, binary: bool, max_states: usize, out: &mut [i32]) -> Result<()> {
         crate::error::check_len("out", out.len(), self.shape.batch)?;
-        for (b, r) in out.iter_mut().enumerate() {
+        let one = |(b, r): (usize, &mut i32)| {
             *r = self.reward(b, binary, max_states)?;
+            Ok(())
+        };
+        if self.shape.batch >= PAR_SLOTS {
+            out.par_iter_mut()
+                .enumerate()
+                .with_min_len(PAR_SLOTS)
+                .try_for_each(one)
+        } else {
+            out.iter_mut().enumerate().try_for_each(one)
         }
-        Ok(())
     }
 
     /// The reward of slot `b` ([`Cdfa::reward`]).
@@ -871,10 +884,24 @@ impl CdfaBatch {
                 ),
             ));
         }
-        let mut scratch = SampleScratch::default();
-        for b in 0..sh.batch {
-            let cdfa = sampler.sample(&mut rng::stream(seed, offset + b as u64), &mut scratch)?;
-            self.set(b, &cdfa)?;
+        // Slot b draws from its own stream, so the split across threads changes nothing.
+        let draw = |scratch: &mut SampleScratch, b: usize| {
+            sampler.sample(&mut rng::stream(seed, offset + b as u64), scratch)
+        };
+        let drawn: Vec<Cdfa> = if sh.batch >= PAR_SLOTS {
+            (0..sh.batch)
+                .into_par_iter()
+                .with_min_len(PAR_SLOTS)
+                .map_init(SampleScratch::default, draw)
+                .collect::<Result<_>>()?
+        } else {
+            let mut scratch = SampleScratch::default();
+            (0..sh.batch)
+                .map(|b| draw(&mut scratch, b))
+                .collect::<Result<_>>()?
+        };
+        for (b, cdfa) in drawn.iter().enumerate() {
+            self.set(b, cdfa)?;
         }
         Ok(())
     }
