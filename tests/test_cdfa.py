@@ -254,3 +254,7 @@ def test_batch_from_cdfas_and_errors():
         CDFABatch.from_cdfas([])
     with pytest.raises(ValueError, match="max_conjuncts"):
         CDFABatch(2, 0, 3, 2)
+    with pytest.raises(MemoryError, match="batch"):
+        CDFABatch(2**40, 64, 256, 8)
+    with pytest.raises(ValueError, match="batch"):
+        CDFABatch(2**50, 64, 256, 4096)

@@ -611,9 +611,15 @@ impl CdfaBatch {
     /// `batch` conjunctions accepting everything.
     ///
     /// # Errors
-    /// [`Error::Invalid`] if the shape is out of bounds.
+    /// [`Error::Invalid`] if the shape is out of bounds; [`Error::OutOfMemory`] if its buffers
+    /// cannot be allocated.
     pub fn new(shape: CdfaShape) -> Result<Self> {
         shape.validate()?;
+        // DfaBatch allocates infallibly: ask the allocator first, so that a huge shape is an
+        // error rather than an abort (the probe is never touched, so it costs no memory).
+        let s = shape.rows();
+        let bytes = mem::len_of("batch", &[s.batch, s.max_states, s.n_tokens + 1])?;
+        mem::reserve(&mut Vec::<u8>::new(), bytes, "batch")?;
         let mut rows = DfaBatch::new(shape.rows())?;
         for r in 0..shape.batch * shape.max_conjuncts {
             rows.set_trivial(r, true);
