@@ -98,6 +98,12 @@ def test_bad_input_is_a_clear_error():
         CDFA([], n_tokens=2).accepts([-1])
     with pytest.raises(TypeError, match="other"):
         CDFA([d]) & 3
+    with pytest.raises(TypeError, match="n_tokens"):
+        CDFA([d], n_tokens=True)
+    with pytest.raises(ValueError, match="max_states"):
+        CDFA([d, d.advance([1])]).to_dfa(max_states=2**70)
+    with pytest.raises(TypeError, match="max_states"):
+        CDFA([d]).reward(max_states="big")
 
 
 def test_conjunction_accepting_everything():

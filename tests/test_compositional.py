@@ -103,6 +103,8 @@ def test_bad_parameters_name_the_argument():
         CompositionalRADSampler(max_product_states=0)
     with pytest.raises(TypeError, match="min_conjuncts"):
         CompositionalRADSampler(min_conjuncts=1.5)
+    with pytest.raises(ValueError, match="max_conjuncts"):
+        CompositionalRADSampler(max_conjuncts=2**70)
     with pytest.raises(TypeError, match="conjunct"):
         CompositionalSampler("rad")
     with pytest.raises(ValueError, match="n_tokens"):
@@ -114,6 +116,10 @@ def test_bad_parameters_name_the_argument():
         s.sample_batch(4, seed=0, max_states=5)
     with pytest.raises(ValueError, match="seed"):
         s.sample(-1)
+    with pytest.raises(ValueError, match="n: "):
+        s.sample_batch(2**70, seed=0)
+    with pytest.raises(TypeError, match="max_states"):
+        s.sample_batch(2, seed=0, max_states=2.0)
 
 
 def test_product_bound_is_reported():

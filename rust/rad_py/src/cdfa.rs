@@ -23,7 +23,19 @@ use crate::sampler::{seed_of, PySampler};
 /// Product searches whose full product could exceed this many states run without the GIL.
 const DETACH_ABOVE: u128 = 1 << 12;
 
-/// A count argument that must lie in `lo..`, as `usize`.
+/// A count argument (a Python int, not a bool) that must lie in `lo..`, as `usize`.
+fn count_arg(obj: &Bound<'_, PyAny>, name: &str, lo: i64) -> PyResult<usize> {
+    count(convert::int(obj, name)?, name, lo)
+}
+
+/// [`count_arg`] of an optional argument.
+fn opt_count(obj: Option<&Bound<'_, PyAny>>, name: &str, lo: i64) -> PyResult<Option<usize>> {
+    obj.filter(|o| !o.is_none())
+        .map(|o| count_arg(o, name, lo))
+        .transpose()
+}
+
+/// A count that must lie in `lo..`, as `usize`.
 fn count(value: i64, name: &str, lo: i64) -> PyResult<usize> {
     if value < lo {
         return Err(PyValueError::new_err(format!(
@@ -117,10 +129,14 @@ fn conjuncts_of(py: Python<'_>, dfas: &Bound<'_, PyAny>) -> PyResult<Vec<Dfa>> {
 impl PyCdfa {
     #[new]
     #[pyo3(signature = (dfas, n_tokens = None))]
-    fn new(py: Python<'_>, dfas: &Bound<'_, PyAny>, n_tokens: Option<i64>) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        dfas: &Bound<'_, PyAny>,
+        n_tokens: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
         let conjuncts = conjuncts_of(py, dfas)?;
-        let k = match (n_tokens, conjuncts.first()) {
-            (Some(k), _) => count(k, "n_tokens", 1)?,
+        let k = match (opt_count(n_tokens, "n_tokens", 1)?, conjuncts.first()) {
+            (Some(k), _) => k,
             (None, Some(d)) => d.n_tokens(),
             (None, None) => {
                 return Err(PyValueError::new_err(
@@ -182,9 +198,14 @@ impl PyCdfa {
     /// The task reward: +1 if the conjunction accepts everything, −1 if its language is empty
     /// (0 when ``binary``), else 0; ``ValueError`` if deciding emptiness needs more than
     /// ``max_states`` product states.
-    #[pyo3(signature = (binary = false, max_states = DEFAULT_MAX_PRODUCT_STATES as i64))]
-    fn reward(&self, py: Python<'_>, binary: bool, max_states: i64) -> PyResult<i32> {
-        let bound = count(max_states, "max_states", 1)?;
+    #[pyo3(signature = (binary = false, max_states = None))]
+    fn reward(
+        &self,
+        py: Python<'_>,
+        binary: bool,
+        max_states: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<i32> {
+        let bound = opt_count(max_states, "max_states", 1)?.unwrap_or(DEFAULT_MAX_PRODUCT_STATES);
         interruptible_if(py, self.large(), |stop| {
             self.cdfa.reward_with(binary, bound, stop)
         })
@@ -196,9 +217,13 @@ impl PyCdfa {
     }
 
     /// Whether no word is accepted by every conjunct (bounded product search, see ``reward``).
-    #[pyo3(signature = (max_states = DEFAULT_MAX_PRODUCT_STATES as i64))]
-    fn is_rejecting(&self, py: Python<'_>, max_states: i64) -> PyResult<bool> {
-        let bound = count(max_states, "max_states", 1)?;
+    #[pyo3(signature = (max_states = None))]
+    fn is_rejecting(
+        &self,
+        py: Python<'_>,
+        max_states: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<bool> {
+        let bound = opt_count(max_states, "max_states", 1)?.unwrap_or(DEFAULT_MAX_PRODUCT_STATES);
         interruptible_if(py, self.large(), |stop| {
             self.cdfa.is_empty_with(bound, stop)
         })
@@ -212,9 +237,9 @@ impl PyCdfa {
 
     /// The product DFA (the conjunction multiplied out), in canonical form; ``ValueError`` past
     /// ``max_states`` reachable product states.
-    #[pyo3(signature = (max_states = DEFAULT_MAX_PRODUCT_STATES as i64))]
-    fn to_dfa(&self, py: Python<'_>, max_states: i64) -> PyResult<PyDfa> {
-        let bound = count(max_states, "max_states", 1)?;
+    #[pyo3(signature = (max_states = None))]
+    fn to_dfa(&self, py: Python<'_>, max_states: Option<&Bound<'_, PyAny>>) -> PyResult<PyDfa> {
+        let bound = opt_count(max_states, "max_states", 1)?.unwrap_or(DEFAULT_MAX_PRODUCT_STATES);
         let d = interruptible_if(py, self.large(), |stop| self.cdfa.to_dfa_with(bound, stop))?;
         Ok(PyDfa::canonical(d))
     }
@@ -310,12 +335,17 @@ fn cdfa_arg<'a, 'py>(obj: &'a Bound<'py, PyAny>, name: &str) -> PyResult<&'a Bou
 #[pymethods]
 impl PyCdfaBatch {
     #[new]
-    fn new(batch: i64, max_conjuncts: i64, max_states: i64, n_tokens: i64) -> PyResult<Self> {
+    fn new(
+        batch: &Bound<'_, PyAny>,
+        max_conjuncts: &Bound<'_, PyAny>,
+        max_states: &Bound<'_, PyAny>,
+        n_tokens: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
         Self::with_shape(CdfaShape {
-            batch: count(batch, "batch", 0)?,
-            max_conjuncts: count(max_conjuncts, "max_conjuncts", 1)?,
-            max_states: count(max_states, "max_states", 1)?,
-            n_tokens: count(n_tokens, "n_tokens", 1)?,
+            batch: count_arg(batch, "batch", 0)?,
+            max_conjuncts: count_arg(max_conjuncts, "max_conjuncts", 1)?,
+            max_states: count_arg(max_states, "max_states", 1)?,
+            n_tokens: count_arg(n_tokens, "n_tokens", 1)?,
         })
     }
 
@@ -324,8 +354,8 @@ impl PyCdfaBatch {
     #[pyo3(signature = (cdfas, max_conjuncts = None, max_states = None))]
     fn from_cdfas(
         cdfas: Vec<Bound<'_, PyAny>>,
-        max_conjuncts: Option<i64>,
-        max_states: Option<i64>,
+        max_conjuncts: Option<&Bound<'_, PyAny>>,
+        max_states: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let mut list = Vec::with_capacity(cdfas.len());
         for (i, c) in cdfas.iter().enumerate() {
@@ -340,12 +370,12 @@ impl PyCdfaBatch {
         let first = list
             .first()
             .ok_or_else(|| PyValueError::new_err("cdfas: the list is empty"))?;
-        let c = match max_conjuncts {
-            Some(c) => count(c, "max_conjuncts", 1)?,
+        let c = match opt_count(max_conjuncts, "max_conjuncts", 1)? {
+            Some(c) => c,
             None => list.iter().map(Cdfa::n_conjuncts).max().unwrap_or(1).max(1),
         };
-        let s = match max_states {
-            Some(s) => count(s, "max_states", 1)?,
+        let s = match opt_count(max_states, "max_states", 1)? {
+            Some(s) => s,
             None => list.iter().map(Cdfa::max_states).max().unwrap_or(1),
         };
         let mut out = Self::with_shape(CdfaShape {
@@ -430,14 +460,14 @@ impl PyCdfaBatch {
 
     /// The reward of every conjunction (see ``CDFA.reward``), ``int32 [batch]``, computed
     /// without the GIL.
-    #[pyo3(signature = (binary = false, max_states = DEFAULT_MAX_PRODUCT_STATES as i64))]
+    #[pyo3(signature = (binary = false, max_states = None))]
     fn rewards<'py>(
         &self,
         py: Python<'py>,
         binary: bool,
-        max_states: i64,
+        max_states: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let bound = count(max_states, "max_states", 1)?;
+        let bound = opt_count(max_states, "max_states", 1)?.unwrap_or(DEFAULT_MAX_PRODUCT_STATES);
         let mut out = vec![0i32; self.inner.shape().batch];
         py.detach(|| self.inner.rewards(binary, bound, &mut out))
             .py()?;
@@ -457,10 +487,10 @@ impl PyCdfaSampler {
     #[pyo3(signature = (conjunct, min_conjuncts, max_conjuncts, p, max_product_states))]
     fn new(
         conjunct: &Bound<'_, PyAny>,
-        min_conjuncts: i64,
-        max_conjuncts: i64,
+        min_conjuncts: &Bound<'_, PyAny>,
+        max_conjuncts: &Bound<'_, PyAny>,
         p: Option<f64>,
-        max_product_states: i64,
+        max_product_states: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
         let conjunct = conjunct.cast::<PySampler>().map_err(|_| {
             PyTypeError::new_err(format!(
@@ -470,10 +500,10 @@ impl PyCdfaSampler {
         })?;
         let inner = CdfaSampler {
             conjunct: conjunct.get().inner.clone(),
-            min_conjuncts: count(min_conjuncts, "min_conjuncts", 1)?,
-            max_conjuncts: count(max_conjuncts, "max_conjuncts", 1)?,
+            min_conjuncts: count_arg(min_conjuncts, "min_conjuncts", 1)?,
+            max_conjuncts: count_arg(max_conjuncts, "max_conjuncts", 1)?,
             p,
-            max_product_states: count(max_product_states, "max_product_states", 1)?,
+            max_product_states: count_arg(max_product_states, "max_product_states", 1)?,
         };
         inner.validate().py()?;
         Ok(Self { inner })
@@ -514,23 +544,18 @@ impl PyCdfaSampler {
     fn sample_batch(
         &self,
         py: Python<'_>,
-        n: i64,
+        n: &Bound<'_, PyAny>,
         seed: i64,
-        max_conjuncts: Option<i64>,
-        max_states: Option<i64>,
+        max_conjuncts: Option<&Bound<'_, PyAny>>,
+        max_states: Option<&Bound<'_, PyAny>>,
         offset: u64,
     ) -> PyResult<PyCdfaBatch> {
         let seed = seed_of(seed)?;
         let shape = CdfaShape {
-            batch: count(n, "n", 0)?,
-            max_conjuncts: match max_conjuncts {
-                Some(c) => count(c, "max_conjuncts", 1)?,
-                None => self.inner.max_conjuncts,
-            },
-            max_states: match max_states {
-                Some(s) => count(s, "max_states", 1)?,
-                None => self.inner.max_states(),
-            },
+            batch: count_arg(n, "n", 0)?,
+            max_conjuncts: opt_count(max_conjuncts, "max_conjuncts", 1)?
+                .unwrap_or(self.inner.max_conjuncts),
+            max_states: opt_count(max_states, "max_states", 1)?.unwrap_or(self.inner.max_states()),
             n_tokens: self.inner.n_tokens(),
         };
         let mut out = PyCdfaBatch::with_shape(shape)?;
