@@ -194,6 +194,16 @@ class TrainOptions(RunOptions):
     env: str = "RadLetter-v0"
     """RadLetter-v0 (single-agent PPO) or a buttons-and-rooms id (multi-agent PPO:
     rad/Buttons2-v0, rad/Rooms2-v0, rad/Buttons4-v0, rad/Rooms4-v0, rad/ButtonsRooms-v0)."""
+    preset: Literal["ac-rl", "acc-marl"] | None = None
+    """The authors' settings: ac-rl (--env RadToken-v0) or acc-marl (a buttons-and-rooms id);
+    the options given override them (docs/semantics.md lists every value)."""
+    print_config: bool = False
+    """Print the resolved config as JSON and exit."""
+    checkpoint_every: int = 0
+    """Frames between checkpoints (OUTPUT/checkpoint.pt, also written at the end; 0: none)."""
+    resume: Path | None = None
+    """A run directory to continue from its checkpoint to its --frames (its config.json gives
+    every other option; a larger --frames extends the run)."""
 
 
 @dataclass
@@ -273,6 +283,7 @@ class EvaluateEncoder:
 
 def _train(argv: list[str], prog: str) -> int:
     """``rad-envs train``: the trainer of ``--env`` with its config's options."""
+    argv = _resumed(argv)
     env = _peek(argv, "--env") or _config_file_value(argv, "env") or TrainOptions.env
     from rad_envs.registration import PETTINGZOO_BUTTONS_ROOMS
 
@@ -281,27 +292,78 @@ def _train(argv: list[str], prog: str) -> int:
 
     layouts = dict(PETTINGZOO_BUTTONS_ROOMS)
     if env == "RadLetter-v0":
+        if _peek(argv, "--preset") is not None:
+            raise UsageError("--preset: ac-rl is for RadToken-v0, acc-marl for buttons-and-rooms")
         opts, config = parse_command(argv, prog, TrainOptions, configs.LetterPPOConfig())
+        if opts.print_config:
+            return _print_config(opts, config)
         return _run_letter(opts, config, argv, prog)
-    if env in layouts:
-        default = configs.ButtonsRoomsPPOConfig(layout=layouts[env])
+    if env in layouts or env == "RadToken-v0":
+        from rad_envs.train import presets
+
+        if env == "RadToken-v0":
+            layout, default = configs.BUTTONS_TOKEN_LAYOUT, configs.token_config()
+        else:
+            layout = layouts[env]
+            default = configs.ButtonsRoomsPPOConfig(layout=layout)
+        preset = _peek(argv, "--preset") or _config_file_value(argv, "preset")
+        if preset is not None:
+            try:
+                default = presets.apply(preset, default)
+            except ValueError as e:
+                raise UsageError(str(e)) from None
         opts, config = parse_command(argv, prog, TrainOptions, default)
-        if config.layout != layouts[env]:
-            raise UsageError(f"--layout: {env} is the layout {layouts[env]}, not {config.layout}")
+        if config.layout != layout:
+            raise UsageError(f"--layout: {env} is the layout {layout}, not {config.layout}")
+        if opts.print_config:
+            return _print_config(opts, config)
         return _run_buttons_rooms(opts, config, argv, prog)
     raise UsageError(
-        f"--env: expected RadLetter-v0 or a buttons-and-rooms id ({', '.join(layouts)}), got "
+        f"--env: expected RadLetter-v0, RadToken-v0 or a buttons-and-rooms id "
+        f"({', '.join(layouts)}), got "
         f"{env!r} (the bisimulation game RadBisim-v0 trains encoders: rad-envs pretrain)"
     )
+
+
+def _print_config(opts: Any, config: Any) -> int:
+    """``--print-config``: the resolved options and config as JSON (what config.json holds)."""
+    resolved = {**_jsonable(dataclasses.asdict(opts)), **_jsonable(dataclasses.asdict(config))}
+    resolved["print_config"] = False  # so that the output is a --config file of the run
+    print(json.dumps(resolved, indent=1))
+    return 0
+
+
+def _resumed(argv: list[str]) -> list[str]:
+    """``argv`` with ``--resume DIR``'s config (``--config DIR/config.json``, first)."""
+    run = _peek(argv, "--resume")
+    if run is None:
+        return argv
+    saved = Path(run) / "config.json"
+    if not saved.is_file():
+        raise UsageError(f"--resume: {run} is not a run directory (it has no config.json)")
+    if _peek(argv, "--config") is not None:
+        raise UsageError("--resume: the run's config.json is its config; drop --config")
+    return ["--config", str(saved), *argv, "--output", run]
+
+
+def _checkpointing(opts: TrainOptions) -> dict[str, Any]:
+    """The trainers' checkpoint arguments for the run's options."""
+    _check_range("checkpoint-every", opts.checkpoint_every, 0, 2**62)
+    return {
+        "checkpoint_dir": opts.output,
+        "checkpoint_every": opts.checkpoint_every,
+        "resume": opts.resume is not None,
+    }
 
 
 def _run_letter(opts: TrainOptions, config: Any, argv: list[str], prog: str) -> int:
     from rad_envs.train import letter
     from rad_envs.train.loggers import run_logged, show
 
+    checkpointing = _checkpointing(opts)  # a usage error before the run's files are written
     out = _output(opts, config)
     postfix = show(success="success_rate")
-    result, log = run_logged(letter.train, config, opts, "letter", postfix=postfix)
+    result, log = run_logged(letter.train, config, opts, "letter", postfix=postfix, **checkpointing)
     letter.plot_curves({"PPO": [result.curve]}, out / "learning_curve.png", title=opts.env)
     letter.save_agent(result.agent, config, out / "policy.safetensors")
     meta = letter.run_metadata(result)
@@ -319,9 +381,12 @@ def _run_buttons_rooms(opts: TrainOptions, config: Any, argv: list[str], prog: s
     from rad_envs.train import buttons_rooms
     from rad_envs.train.loggers import run_logged, show
 
+    checkpointing = _checkpointing(opts)  # a usage error before the run's files are written
     out = _output(opts, config)
     postfix = show(team_success="team_success")
-    result, log = run_logged(buttons_rooms.train, config, opts, config.layout, postfix=postfix)
+    result, log = run_logged(
+        buttons_rooms.train, config, opts, config.layout, postfix=postfix, **checkpointing
+    )
     buttons_rooms.plot_curves({"IPPO": [result.curve]}, out / "learning_curve.png", opts.env)
     buttons_rooms.save_agent(result.agent, config, out / "policy.safetensors")
     summary = buttons_rooms.summary(result)
@@ -462,8 +527,9 @@ def _apply(opts: Any, values: dict[str, Any], path: str, config: Any) -> tuple:
         if not _same_kind(v, default):
             raise UsageError(f"--config: {path}: {k}: expected a value like {default!r}, got {v!r}")
     opt_values = {k: v for k, v in values.items() if k in names}
-    if "output" in opt_values:
-        opt_values["output"] = Path(opt_values["output"])
+    for k in ("output", "resume"):
+        if opt_values.get(k) is not None:
+            opt_values[k] = Path(opt_values[k])
     try:
         return (
             dataclasses.replace(opts, **opt_values),
@@ -579,7 +645,7 @@ def _agent_policy(path: Path, env: str) -> tuple[Any, Any, dict[str, Any], int, 
 
         agent, config = buttons_rooms.load_agent(path)
         world = buttons_rooms_v0.parallel_env(
-            layout=config.layout, **buttons_rooms.env_options(config, False)
+            layout=buttons_rooms.engine_layout(config), **buttons_rooms.env_options(config, False)
         )
         policy = buttons_rooms.TrainedPolicy(agent, agent.cache, world.possible_agents, config.seed)
         return world, policy, {}, config.seed, mode

@@ -216,8 +216,8 @@ class LetterPPOConfig(PPOConfig):
     """Env steps per minibatch."""
     pretrained: str = "rad-12"
     """The shipped encoder of the frozen and finetune modes (rad-12, the default; rad-paper)."""
-    n_letters: int = 10
-    """Letters of the world (the tasks' alphabet)."""
+    n_letters: int = 12
+    """Letters of the world (the tasks' alphabet; 12, as gym.make("RadLetter-v0"))."""
     grid_size: int = 7
     """Side of the square world (odd, 5 to 63)."""
     sampler: str = "rad"
@@ -232,6 +232,12 @@ class LetterPPOConfig(PPOConfig):
     """Episodes per evaluation."""
     ood_episodes: int = 512
     """Episodes per out-of-distribution task class after training."""
+    device: str = "cpu"
+    """Where the policy and the update run (cpu, cuda, ...; one collector process); the envs
+    step in Rust on the CPU."""
+    shared_trunk: bool = True
+    """Values before GAE from the features the policy acted on (same weights, so the same
+    values) instead of a second trunk pass (False, the old path, kept to compare)."""
     collectors: int = 1
     """Collector worker processes."""
     distributed: str | None = None
@@ -286,6 +292,9 @@ class LetterPPOConfig(PPOConfig):
                 "distributed: expected None, 'mp', 'submitit' or 'submitit_delayed', got "
                 f"{self.distributed!r}"
             )
+        check_device(self.device)
+        if self.device != "cpu" and (self.collectors != 1 or self.distributed is not None):
+            raise ValueError("device: a device other than cpu needs collectors=1")
         if self.min_size is not None:
             check_int("min_size", self.min_size, 1, self.max_size)
         check_int("max_size", self.max_size, 1, 255)
@@ -313,6 +322,17 @@ class LetterPPOConfig(PPOConfig):
                 )
 
 
+def check_device(device: str) -> None:
+    """Raises ``ValueError`` unless ``device`` names a torch device this machine has (torch is
+    imported only for a device other than the CPU, so that usage errors stay fast).
+    """  # noqa: D205
+    if device == "cpu":
+        return
+    from rad_envs.train._update import check_device as check
+
+    check(device)
+
+
 def _named(fields: str, build: Any, *args: Any, **kwargs: Any) -> Any:
     """``build(*args, **kwargs)``, its ``ValueError`` prefixed by the config ``fields`` behind
     it (the core names its own arguments, which need not be the config's).
@@ -329,6 +349,9 @@ DEMO_DEFAULTS = LetterPPOConfig(
 )
 
 # ------------------------------------------------------------------------ buttons-and-rooms
+
+#: ``ButtonsRoomsPPOConfig.layout`` of ``RadToken-v0`` (one agent, random maps).
+BUTTONS_TOKEN_LAYOUT = "token"
 
 
 @dataclass
@@ -347,7 +370,8 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     entropy_coef: float = 0.02
     max_episode_steps: int = 200
     layout: str = "2buttons_2agents"
-    """An ACC-MARL layout (rad_envs.engines.ButtonsRoomsEngine)."""
+    """An ACC-MARL layout (rad_envs.engines.ButtonsRoomsEngine), or token: RadToken-v0, AC-RL's
+    single agent on a random 7x7 token map."""
     minibatches: int = 4
     """Minibatches per epoch (ACC-MARL: 8)."""
     shaping: bool = True
@@ -357,7 +381,30 @@ class ButtonsRoomsPPOConfig(PPOConfig):
     conv: tuple[int, ...] = (16, 32, 64)
     """Channels of the CNN (ACC-MARL: 16, 32, 64)."""
     tasks: str = "rad"
-    """rad (ACC-MARL's sampler) or reach (fixed one-token tasks, for tests)."""
+    """rad (ACC-MARL's sampler) or reach (one-token tasks, for tests: fixed per agent in the
+    layouts, uniform on token)."""
+    binary_reward: bool = True
+    """Team reward 1/0 (ACC-MARL); False: -1 when a task is rejected (AC-RL)."""
+    fixed_map: bool = True
+    """token: one map per run, from its seed (AC-RL's fixed_map_seed); False: one per episode."""
+    agent_id: bool = True
+    """The agent-id embedding input (ACC-MARL); AC-RL has none."""
+    task_mlp: bool = True
+    """ACC-MARL's task MLP over [id, grid features, task embeddings]; False: the features are
+    [grid features, task embeddings] (AC-RL)."""
+    encoder: Literal["frozen", "scratch"] = "frozen"
+    """How tasks are seen: frozen (the shipped RAD encoder's embeddings; ACC-MARL's and AC-RL's
+    rad arm) or scratch (a RAD encoder trained end to end with the policy: their no-rad arm)."""
+    device: str = "cpu"
+    """Where the policy and the update run (cpu, cuda, cuda:1, ...); the envs step in Rust on
+    the CPU and observations and actions cross once per step."""
+    shared_trunk: bool = True
+    """One trunk pass per minibatch for actor and critic (the critic reuses the actor's
+    features, with their gradients) and the collection's features for the values before GAE:
+    the same losses and gradients as separate passes (False, kept to compare), in fewer FLOPs."""
+    clip_value: bool = False
+    """Clip the value loss (max of the clipped and unclipped errors, clip_epsilon), as ACC-MARL
+    and AC-RL do."""
     eval_every: int = 50_000
     """Frames between evaluations on held-out tasks."""
     eval_episodes: int = 200
@@ -388,18 +435,44 @@ class ButtonsRoomsPPOConfig(PPOConfig):
         check_int("eval_seed", self.eval_seed, 0, MAX_SEED - self.seed)
         if not self.conv or not all(1 <= c <= MAX_WIDTH for c in self.conv):
             raise ValueError(f"conv: expected channel counts in 1..{MAX_WIDTH}, got {self.conv}")
-        from rad_envs.engines.buttons_rooms import ButtonsRoomsEngine, parse_layout
+        check_device(self.device)
+        from rad_envs.engines.buttons_rooms import ButtonsRoomsEngine
 
-        _named(
-            "layout", ButtonsRoomsEngine, 1, self.layout, max_episode_steps=self.max_episode_steps
+        # The token layout is RadToken-v0: one agent on random maps (engine layout None).
+        token = self.layout == BUTTONS_TOKEN_LAYOUT
+        world = _named(
+            "layout",
+            ButtonsRoomsEngine,
+            1,
+            None if token else self.layout,
+            max_episode_steps=self.max_episode_steps,
+            **({"n_agents": 1} if token else {}),
         )
-        info = _named("layout", parse_layout, self.layout)
-        side = min(info["height"], info["width"])
-        if len(self.conv) >= side:
+        height, width = world.grid_shape
+        if len(self.conv) >= min(height, width):
             raise ValueError(
                 f"conv: each 2x2 layer shrinks the grid by one; {len(self.conv)} layers do not "
-                f"fit the {info['height']}x{info['width']} layout {self.layout}"
+                f"fit the {height}x{width} layout {self.layout}"
             )
+
+
+def token_config(**values: Any) -> ButtonsRoomsPPOConfig:
+    """Our settings for ``RadToken-v0``: its env as AC-RL trains on it (one agent, one map per
+    run, 100-step episodes, reward −1 for a rejected task, no shaping), AC-RL's batch shape and
+    entropy weight; ``values`` override them.
+    """  # noqa: D205
+    base: dict[str, Any] = {
+        "layout": BUTTONS_TOKEN_LAYOUT,
+        "total_frames": 500_000,
+        "num_envs": 16,
+        "steps_per_env": 128,
+        "max_episode_steps": 100,
+        "shaping": False,
+        "binary_reward": False,
+        "entropy_coef": 0.01,
+        "eval_every": 25_000,
+    }
+    return ButtonsRoomsPPOConfig(**{**base, **values})
 
 
 # ------------------------------------------------------------------------------ pretraining

@@ -11,11 +11,13 @@ reaches the policy in one of three ways (``LetterPPOConfig.encoder``), everythin
 
 The network follows LTL2Action / cDFA: a 2×2 CNN 16-32-64 over the grid,
 concatenated with the 32-d task embedding, an actor MLP 64-64-64 and a critic 64-64 (tanh). PPO
-is torchrl's ``Collector`` + ``GAE`` + ``ClipPPOLoss`` with the cDFA LetterWorld settings
+is a one-process rollout (:class:`~rad_envs.train._update.Rollout`, what torchrl's ``Collector``
+does, with a carry that checkpoints save; torchrl's multi-process collectors with
+``collectors > 1``) + torchrl's ``GAE`` + ``ClipPPOLoss`` with the cDFA LetterWorld settings
 (16 envs × 128 steps, 4 epochs, minibatch 256, lr 3e-4, γ 0.94, λ 0.95, clip
 0.2, entropy 0.01; both in ``docs/semantics.md#training-hyperparameters``). Tasks are RAD DFAs
-over 10 letters (the shipped encoder reads 10 tokens) with at most 10 states, the distribution
-the encoder was pretrained on.
+over the world's 12 letters (``gym.make("RadLetter-v0")``'s world and task sampler; the
+default shipped encoder, rad-12, reads 12 tokens) with at most 10 states.
 
 Evaluation runs the stochastic policy for one episode in each of ``eval_episodes`` envs on the
 training map with tasks from streams the training envs never use; success means the task DFA
@@ -58,13 +60,19 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from rad_envs.batch import DFABatch
 from rad_envs.embedding import EmbeddingCache, Encoder
 from rad_envs.torchrl.embedding import RadEmbedding
-from rad_envs.torchrl.encoder import RadEncoder, task_arrays
+from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.torchrl.letter import LetterTorchEnv
-from rad_envs.train._update import ppo_update
-from rad_envs.train.config import ENCODER_MODES, LETTER_SAMPLERS, LetterPPOConfig  # noqa: F401 (re-exported)
+from rad_envs.train import checkpoint as ckpt
+from rad_envs.train._embed import CachedEmbedding
+from rad_envs.train._update import Rollout, act, ppo_update
+from rad_envs.train.config import (  # noqa: F401 (re-exported)
+    ENCODER_MODES,
+    LETTER_SAMPLERS,
+    LetterPPOConfig,
+    PPOConfig,
+)
 
 #: Task families: training uses ``LetterPPOConfig.sampler``; the rest are out of distribution.
 SAMPLERS = LETTER_SAMPLERS
@@ -94,8 +102,8 @@ class Trunk(TensorDictModuleBase):
         self.in_keys = ["grid", "task_embedding" if encoder is None else "task"]
         self.out_keys = ["features"]
         self.out_dim = self.cnn.out_dim + (32 if encoder is None else encoder.encoder_dim)
-        self.cache = None if encoder is None else EmbeddingCache(encoder)
-        self._cache_key: tuple | None = None
+        self._embed = None if encoder is None else CachedEmbedding(encoder)
+        self.cache = None if self._embed is None else self._embed.cache
         self._share = False
         self._last: torch.Tensor | None = None
 
@@ -110,17 +118,7 @@ class Trunk(TensorDictModuleBase):
 
     def embed(self, task: Any) -> torch.Tensor:
         """Embeddings ``float32 [*batch, dim]`` of a ``"task"`` sub-tensordict."""
-        t, a, n, lead = task_arrays(task, self.encoder.n_tokens)
-        batch = DFABatch(t, a, n)
-        if torch.is_grad_enabled():
-            z = self.encoder.embed_batch(batch)
-        else:
-            key = self.encoder.fingerprint()
-            if key != self._cache_key:
-                self.cache.clear()
-                self._cache_key = key
-            z = torch.from_numpy(self.cache(batch))
-        return z.reshape(*lead, -1)
+        return self._embed(task)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Adds ``"features"`` (``float32 [*batch, out_dim]``)."""
@@ -136,12 +134,6 @@ class Trunk(TensorDictModuleBase):
         if self._share:
             self._last = x
         return tensordict
-
-    def __getstate__(self) -> dict[str, Any]:
-        # A copy (a collector's worker) starts with an empty cache of its own.
-        state = self.__dict__.copy()
-        state["_cache_key"] = None
-        return state
 
 
 def _init_linear(m: nn.Module) -> None:
@@ -452,12 +444,13 @@ def evaluate(
     *,
     family: str | None = None,
     cache: EmbeddingCache | None = None,
+    greedy: bool = False,
 ) -> dict[str, float]:
     """One episode in each of ``episodes`` envs: success rate, discounted return, length.
 
     Tasks come from ``family`` (default: the training sampler) on the training map, drawn from
     the streams ``EVAL_STREAM + i`` of the run's seed, which training never uses; actions are
-    sampled from the policy.
+    sampled from the policy (``greedy``: its most likely action).
     """
     env = make_env(config, episodes, first_index=EVAL_STREAM, family=family, cache=cache)
     td = env.reset()
@@ -465,9 +458,10 @@ def evaluate(
     success = torch.zeros(episodes, dtype=torch.bool)
     disc = torch.zeros(episodes, dtype=torch.float64)
     length = torch.zeros(episodes, dtype=torch.int64)
-    with set_exploration_type(ExplorationType.RANDOM):
+    mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+    with set_exploration_type(mode):
         for t in range(config.max_episode_steps):
-            agent.actor(td)
+            td = act(agent.actor, td, torch.device(config.device))
             # Ended envs are reset (their later episodes are not counted): an env is never
             # stepped past the end of its episode.
             td, next_td = env.step_and_maybe_reset(td)
@@ -492,6 +486,20 @@ def evaluate(
 # ---------------------------------------------------------------------------------- training
 
 
+@torch.no_grad()
+def values(config: LetterPPOConfig, agent: LetterAgent, data: TensorDictBase) -> None:
+    """``"state_value"`` of a collected batch's observations and of the next ones, in place.
+
+    With ``shared_trunk`` the batch's values come from the features the policy acted on (the
+    same weights), so only the next observations go through the trunk.
+    """
+    if config.shared_trunk and "features" in data.keys():
+        data.set("state_value", agent.network["value"](data.get("features")))
+    else:
+        agent.critic(data.exclude("features"), tensordict_out=data)
+    agent.critic(data["next"])
+
+
 @dataclass
 class LetterPPOResult:
     """What :func:`train` returns."""
@@ -514,6 +522,9 @@ CURVE_FIELDS = [
     "frames_per_s",
     "train_return",
     "train_episodes",
+    "success_train",
+    "success_heldout",
+    "success_heldout_greedy",
     "success_rate",
     "discounted_return",
     "episode_length",
@@ -528,14 +539,29 @@ def train(
     config: LetterPPOConfig,
     on_update: Callable[[dict[str, float]], None] | None = None,
     ood: bool = True,
+    *,
+    checkpoint_dir: str | os.PathLike | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
 ) -> LetterPPOResult:
     """Trains a LetterWorld policy with PPO; seeded (one collector process: reproducible).
 
     Evaluates at frame 0, every ``config.eval_every`` frames and at the end; with ``ood``, the
     final policy also on every other task family. ``on_update`` gets each row: the untrained
     policy's evaluation (``update`` 0), then each update's.
+
+    With ``checkpoint_dir`` and ``checkpoint_every`` frames (one collector process only), a
+    checkpoint (:mod:`rad_envs.train.checkpoint`) is written every that many frames and at the
+    end; with ``resume``, the run continues from the directory's checkpoint (if any) to
+    ``config.total_frames``, ending as the same run straight through would (same curve, same
+    weights). ``on_update`` then gets only the rows made after the checkpoint.
     """
     config.validate()
+    schedule = ckpt.Schedule(checkpoint_dir, checkpoint_every)
+    one_process = config.collectors == 1 and config.distributed is None
+    if schedule.directory is not None and not one_process:
+        raise ValueError("checkpoint_every: checkpoints need collectors=1 and no distributed")
+    saved = ckpt.load(checkpoint_dir, "letter", config) if resume and checkpoint_dir else None
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     np.random.seed(config.seed % 2**32)
@@ -543,6 +569,8 @@ def train(
     channels = probe.observation_spec["grid"].shape[-3]
     probe.close()
     agent = make_agent(config, channels)
+    device = torch.device(config.device)
+    agent.network.to(device)
     cache = None
     if config.encoder == "frozen":
         cache = EmbeddingCache(Encoder.pretrained(config.pretrained, n_tokens=config.n_letters))
@@ -560,44 +588,63 @@ def train(
     optim = torch.optim.Adam(agent.params, lr=config.lr, eps=config.adam_eps)
     fpb = config.frames_per_batch
     buffer = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(fpb),
+        storage=LazyTensorStorage(fpb, device=device),
         sampler=SamplerWithoutReplacement(),
         batch_size=config.minibatch_size,
     )
-    collector = make_collector(config, agent, cache)
+    if one_process:
+        env = make_env(config, config.num_envs, cache=cache)
+        rollout = Rollout(env, agent.actor, config.steps_per_env, device)
+        batches: Any = (rollout() for _ in range(config.updates))
+    else:
+        collector = make_collector(config, agent, cache)
+        batches = iter(collector)
     result = LetterPPOResult(config=config, agent=agent)
     load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     prof = {"collect": 0.0, "advantage": 0.0, "loss": 0.0, "evaluate": 0.0}
-    start = time.perf_counter()
     frames = 0
     next_eval = 0
+    first_update = 0
+    elapsed = 0.0
     last_eval: dict[str, float] = {}
+    if saved is not None:
+        at, rollout.carry = ckpt.restore(saved, agent.network, optim, env)
+        frames, next_eval, first_update = at.frames, at.next_eval, at.update
+        result.curve, elapsed = at.curve, at.seconds
+        prof.update(at.profile)
+        schedule.last = frames
+        batches = (rollout() for _ in range(first_update, config.updates))
+    start = time.perf_counter() - elapsed
 
     def _eval() -> None:
         nonlocal next_eval, last_eval
         t = time.perf_counter()
         last_eval = evaluate(config, agent, config.eval_episodes, cache=cache)
+        last_eval["success_heldout"] = last_eval["success_rate"]
+        greedy = evaluate(config, agent, config.eval_episodes, cache=cache, greedy=True)
+        last_eval["success_heldout_greedy"] = greedy["success_rate"]
         next_eval += config.eval_every
         prof["evaluate"] += time.perf_counter() - t
 
-    _eval()
-    result.curve.append(
-        {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, **last_eval}
-    )
-    if on_update is not None:
-        on_update(result.curve[0])
+    if saved is None:
+        _eval()
+        result.curve.append(
+            {"update": 0, "frames": 0, "seconds": 0.0, "train_seconds": 0.0, **last_eval}
+        )
+        if on_update is not None:
+            on_update(result.curve[0])
     t_mark = time.perf_counter()
-    prof["collect"] -= t_mark - start - prof["evaluate"]  # the set-up is not collection
-    for update, data in enumerate(collector):
+    if saved is None:
+        prof["collect"] -= t_mark - start - prof["evaluate"]  # the set-up is not collection
+    for update, data in enumerate(batches, start=first_update):
         t0 = time.perf_counter()
         prof["collect"] += t0 - t_mark
         data = data.reshape(-1, data.shape[-1]) if data.ndim > 2 else data
+        data = data.to(device)
         frames += data.numel()
-        data = data.exclude("features")  # recomputed with gradients in the loss
         with torch.no_grad():
-            agent.critic(data)
-            agent.critic(data["next"])
-            data = data.exclude("features")
+            values(config, agent, data)
+            data = data.exclude("features")  # recomputed with gradients in the loss
             data["next"] = data["next"].exclude("features")
             gae(data)
         t1 = time.perf_counter()
@@ -616,18 +663,24 @@ def train(
             config.max_grad_norm,
             context=agent.trunk.sharing,
         )
-        collector.update_policy_weights_()
+        if not one_process:
+            collector.update_policy_weights_()
         t2 = time.perf_counter()
         prof["loss"] += t2 - t1
         row: dict[str, float] = {
             "update": update + 1,
             "frames": frames,
             "train_return": float(ep_rewards.mean()) if len(ep_rewards) else math.nan,
+            # the authors' measure: the share of the episodes ended in this batch that succeeded
+            "success_train": float((ep_rewards > 0).double().mean())
+            if len(ep_rewards)
+            else math.nan,
             "train_episodes": int(done.sum()),
             **logs,
             "cache_hit_rate": (cache if cache is not None else agent.trunk.cache).hit_rate,
         }
-        if frames >= next_eval or update + 1 == config.updates:
+        final = update + 1 == config.updates
+        if frames >= next_eval or final:
             _eval()
             row.update(last_eval)
         t_mark = time.perf_counter()
@@ -635,9 +688,18 @@ def train(
         row["train_seconds"] = round(t_mark - start - prof["evaluate"], 3)
         row["frames_per_s"] = frames / max(row["train_seconds"], 1e-9)
         result.curve.append(row)
+        if schedule.due(frames, final):
+            at = ckpt.Progress(
+                update + 1, frames, next_eval, time.perf_counter() - start, result.curve, prof
+            )
+            state = ckpt.snapshot("letter", config, at, agent.network, optim, env, rollout.carry)
+            schedule.write(frames, state)
         if on_update is not None:
             on_update(row)
-    collector.shutdown()
+    if one_process:
+        env.close()
+    else:
+        collector.shutdown()
     if ood:
         t = time.perf_counter()
         for family in SAMPLERS:
