@@ -25,3 +25,9 @@ def require(module: str, extra: str, what: str) -> ModuleType:
         if e.name is not None and e.name.partition(".")[0] != top:
             raise  # the package is there but something it imports is broken
         raise ImportError(f"{what} needs {top}: pip install 'rad_envs[{extra}]'") from e
+
+
+def pyplot(extra: str, what: str) -> ModuleType:
+    """``matplotlib.pyplot`` drawing to files (the Agg backend), imported by :func:`require`."""
+    require("matplotlib", extra, what).use("Agg")
+    return require("matplotlib.pyplot", extra, what)

@@ -562,19 +562,17 @@ def _check_range(name: str, value: int, lo: int, hi: int) -> None:
 
 def _agent_policy(path: Path, env: str) -> tuple[Any, Any, dict[str, Any], int, Any]:
     """A saved agent of either kind: (env, policy, env options, its seed, exploration mode)."""
-    from safetensors import safe_open
+    from rad_envs._extras import require
 
+    safe_open = require("safetensors", "torchrl", "--agent").safe_open
     try:
         with safe_open(str(path), "pt") as f:
             kind = (f.metadata() or {}).get("kind")
     except Exception as e:  # OSError, or safetensors' own error for a file that is not one
         raise UsageError(f"--agent: cannot read {path}: {e}") from None
-    try:
-        from torchrl.envs.utils import ExplorationType, set_exploration_type
-    except ImportError as e:
-        raise UsageError(f"--agent: {e}") from None
+    utils = require("torchrl.envs.utils", "torchrl", "--agent")
     # Actions are sampled, as in training and evaluation.
-    mode = set_exploration_type(ExplorationType.RANDOM)
+    mode = utils.set_exploration_type(utils.ExplorationType.RANDOM)
     if kind == "buttons_rooms_ppo":
         from rad_envs.pettingzoo import buttons_rooms_v0
         from rad_envs.train import buttons_rooms

@@ -1,4 +1,7 @@
 import json
+import os
+import subprocess
+import sys
 from dataclasses import replace
 
 import pytest
@@ -6,7 +9,8 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("torchrl")
 
-from _scripts import load_script  # noqa: E402
+from _scripts import ROOT, load_script  # noqa: E402
+from test_smoke import HIDE  # noqa: E402
 
 from rad_envs.torchrl.encoder import RadEncoder  # noqa: E402
 from rad_envs.train import letter  # noqa: E402
@@ -174,3 +178,57 @@ def test_defaults_are_the_envs(tmp_path):
 
     out = policy(TensorDict(raw, batch_size=[1]))
     assert out["action"].shape == (1,) and td["grid"].shape[1:] == raw["grid"].shape[1:]
+
+
+# What a trainer's user without a package of the torchrl extra runs, one line each; the message
+# must name the extra. In one interpreter (torch is imported once): the packages are hidden as
+# in test_smoke, matplotlib's cases with scipy hidden too, scipy's alone (matplotlib imported).
+MISSING = {
+    "safetensors": [
+        "from rad_envs.train import letter; letter.save_agent(None, None, 'a.safetensors')",
+        "from rad_envs.train import letter; letter.load_agent('a.safetensors')",
+        "from rad_envs.train import buttons_rooms as b; b.save_agent(None, None, 'a.safetensors')",
+        "from rad_envs.train import buttons_rooms as b; b.load_agent('a.safetensors')",
+        "from rad_envs.cli import main; main(['record', '--agent', 'a', '--out', 'a.rrd'])",
+    ],
+    "matplotlib": [
+        "from rad_envs.train import letter; letter.plot_curves({}, 'a.png')",
+        "from rad_envs.train import buttons_rooms as b; b.plot_curves({}, 'a.png', '')",
+        "from rad_envs.train import pretrain; pretrain.plot_curve([], 'a.png')",
+    ],
+    "scipy": ["from rad_envs.train import letter; letter.plot_curves({}, 'a.png')"],
+}
+# Runs each case; prints its error's last line (the CLI's: what it wrote to stderr).
+RUN_CASES = """
+import contextlib, io, json
+for hidden, code in json.loads(sys.argv[2]):
+    HIDDEN.clear()
+    HIDDEN.update(p for p in ("safetensors", "scipy", "matplotlib") if p == hidden or
+                  hidden == "matplotlib" and p == "scipy")
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            exec(code, {})
+        print("no error")
+    except SystemExit:
+        print(err.getvalue().strip().splitlines()[-1])
+    except ImportError as e:
+        print(e)
+"""
+
+
+def test_a_missing_package_of_the_trainers_names_its_extra(tmp_path):
+    cases = [(hidden, code) for hidden, codes in MISSING.items() for code in codes]
+    out = subprocess.run(
+        [sys.executable, "-c", HIDE + RUN_CASES, "", json.dumps(cases)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == len(cases), out.stdout
+    for (hidden, code), line in zip(cases, lines, strict=True):
+        assert f"needs {hidden}: pip install 'rad_envs[torchrl]'" in line, (code, line)

@@ -38,7 +38,6 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
@@ -49,6 +48,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from rad_envs import DFA
+from rad_envs._extras import pyplot, require
 from rad_envs.embedding import EmbeddingCache
 from rad_envs.engines import ButtonsRoomsEngine
 from rad_envs.samplers import ReachSampler
@@ -711,10 +711,7 @@ def write_curve(curve: list[dict[str, float]], path: str | os.PathLike) -> None:
 
 def plot_curves(runs: dict[str, list[list[dict]]], path: str | os.PathLike, title: str) -> None:
     """Held-out team success against frames, one line per seed and the seed mean per label."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot("torchrl", "plot_curves")
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, curves in runs.items():
@@ -763,6 +760,7 @@ def summary(result: Result) -> dict[str, Any]:
 
 def save_agent(agent: Agent, config: ButtonsRoomsPPOConfig, path: str | os.PathLike) -> None:
     """Writes the agent's weights (safetensors) with its config in the file's metadata."""
+    save_file = require("safetensors.torch", "torchrl", "save_agent").save_file
     state = {k: v.contiguous() for k, v in agent.modules.state_dict().items()}
     cfg = asdict(config)
     save_file(state, str(path), metadata={"kind": "buttons_rooms_ppo", "config": json.dumps(cfg)})
@@ -770,8 +768,8 @@ def save_agent(agent: Agent, config: ButtonsRoomsPPOConfig, path: str | os.PathL
 
 def load_agent(path: str | os.PathLike) -> tuple[Agent, ButtonsRoomsPPOConfig]:
     """An agent written by :func:`save_agent` and its config."""
-    from safetensors import safe_open
-
+    safe_open = require("safetensors", "torchrl", "load_agent").safe_open
+    load_file = require("safetensors.torch", "torchrl", "load_agent").load_file
     with safe_open(str(path), "pt") as f:
         meta = f.metadata() or {}
     if meta.get("kind") != "buttons_rooms_ppo":

@@ -61,6 +61,7 @@ from torchrl.objectives.value import GAE
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from rad_envs import samplers as _samplers
+from rad_envs._extras import pyplot, require
 from rad_envs.embedding import SHIPPED, EmbeddingCache, Encoder
 from rad_envs.torchrl.embedding import RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder
@@ -329,8 +330,7 @@ def make_agent(
 
 def save_agent(agent: LetterAgent, config: LetterPPOConfig, path: str | os.PathLike) -> None:
     """Writes the agent's weights (safetensors) and its config (JSON beside it)."""
-    from safetensors.torch import save_file
-
+    save_file = require("safetensors.torch", "torchrl", "save_agent").save_file
     path = Path(path)
     state = {k: v.detach().contiguous() for k, v in agent.network.state_dict().items()}
     save_file(state, str(path))
@@ -339,8 +339,7 @@ def save_agent(agent: LetterAgent, config: LetterPPOConfig, path: str | os.PathL
 
 def load_agent(path: str | os.PathLike) -> tuple[LetterAgent, LetterPPOConfig]:
     """The agent and config :func:`save_agent` wrote (frozen mode: the shipped encoder)."""
-    from safetensors.torch import load_file
-
+    load_file = require("safetensors.torch", "torchrl", "load_agent").load_file
     path = Path(path)
     for p in (path, path.with_suffix(".json")):
         if not p.is_file():
@@ -831,11 +830,8 @@ def plot_curves(
     ``runs`` maps a label to the curves of its seeds; the band is the 95% t-interval of the mean
     over seeds (``scipy.stats``; none for one seed).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from scipy import stats
+    plt = pyplot("torchrl", "plot_curves")
+    stats = require("scipy.stats", "torchrl", "plot_curves")
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for label, curves in runs.items():

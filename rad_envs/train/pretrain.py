@@ -48,6 +48,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from rad_envs import samplers as _samplers
+from rad_envs._extras import pyplot
 from rad_envs.batch import DFABatch
 from rad_envs.embedding import EmbeddingCache
 from rad_envs.torchrl.bisim import BisimTorchEnv
@@ -528,10 +529,7 @@ def save_run(result: PretrainResult, output: str | os.PathLike, command: str) ->
 
 def plot_curve(curve: list[dict[str, float]], path: str | os.PathLike, title: str = "") -> None:
     """A PNG of the mean return (window of the last episodes) and the losses against steps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot("torchrl", "plot_curve")
 
     steps = [r["steps"] for r in curve]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
