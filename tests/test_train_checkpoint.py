@@ -1,6 +1,7 @@
 """Checkpoints: a run stopped and resumed ends as the same run straight through, both trainers."""
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import pytest
 
@@ -8,6 +9,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("torchrl")
 
 from rad_envs.train import buttons_rooms, checkpoint, letter  # noqa: E402
+from rad_envs.train.loggers import run_logged  # noqa: E402
 
 # Columns that measure the machine, not the run.
 TIMING = {"seconds", "train_seconds", "frames_per_s", "cache_hit_rate"}
@@ -114,3 +116,48 @@ def test_bad_checkpoint_every_names_the_argument(tmp_path):
             checkpoint_dir=tmp_path,
             checkpoint_every=512,
         )
+
+
+def _csv_log(directory):
+    """Each metric's ``step,value`` lines in a run's CSV log (timings: the steps only)."""
+    scalars = directory / "logs" / "letter" / "scalars"
+    lines = {p.stem: p.read_text().splitlines() for p in scalars.glob("*.csv")}
+    return {k: [x.split(",")[0] for x in v] if k in TIMING else v for k, v in lines.items()}
+
+
+@pytest.fixture(scope="module")
+def straight_log(tmp_path_factory):
+    out = tmp_path_factory.mktemp("straight")
+    opts = SimpleNamespace(output=out, logger="csv", progress=False)
+    run_logged(letter.train, LETTER, opts, "letter", ood=False)
+    return _csv_log(out)
+
+
+# Where the run is killed: after update 3 has logged its row (the last checkpoint is update 2's,
+# so the resumed run logs update 3 again), or after update 2 has written its checkpoint but
+# before its row reached the log (the resumed run does not report that row).
+KILLS = {"after-a-logged-row": (768, True), "between-checkpoint-and-log": (512, False)}
+
+
+@pytest.mark.parametrize("kill", KILLS)
+def test_a_resumed_runs_csv_log_equals_a_straight_runs(tmp_path, straight_log, kill):
+    at, logged = KILLS[kill]
+    opts = SimpleNamespace(output=tmp_path, logger="csv", progress=False)
+
+    def killed(config, on_update, **kw):
+        def hook(row):
+            if row["frames"] == at and not logged:
+                raise Stop
+            on_update(row)
+            if row["frames"] == at:
+                raise Stop
+
+        return letter.train(config, on_update=hook, **kw)
+
+    kw = {"ood": False, "checkpoint_dir": tmp_path, "checkpoint_every": 512}
+    with pytest.raises(Stop):
+        run_logged(killed, LETTER, opts, "letter", **kw)
+    before = ["0", "256", "512", "768"] if logged else ["0", "256"]
+    assert [x.split(",")[0] for x in _csv_log(tmp_path)["update"]] == before
+    run_logged(letter.train, LETTER, opts, "letter", resume=True, **kw)
+    assert _csv_log(tmp_path) == straight_log

@@ -108,6 +108,14 @@ def load(directory: str | os.PathLike, kind: str, config: Any) -> dict[str, Any]
     return state
 
 
+def saved_curve(directory: str | os.PathLike) -> list[dict[str, Any]]:
+    """The curve (rows so far) of the directory's checkpoint; empty if it has none."""
+    path = path_in(directory)
+    if not path.is_file():
+        return []
+    return torch.load(path, weights_only=False, map_location="cpu")["progress"]["curve"]
+
+
 def _differ(a: dict[str, Any], b: dict[str, Any], k: str) -> bool:
     x, y = a.get(k), b.get(k)
     if isinstance(x, list | tuple) and isinstance(y, list | tuple):
@@ -207,6 +215,7 @@ __all__ = [
     "restore",
     "rng_state",
     "save",
+    "saved_curve",
     "set_env_state",
     "set_rng_state",
     "snapshot",

@@ -3,7 +3,9 @@
 Every trainer's per-update row (a dict of numbers) goes to a ``torchrl.record.loggers`` logger:
 ``csv`` (default: one ``<name>.csv`` of ``step,value`` lines per metric under
 ``<output>/logs/<run>/scalars/``), ``tensorboard`` (needs the ``tensorboard`` package) or
-``none``. The run's config is logged as hyperparameters.
+``none``. The run's config is logged as hyperparameters. A resumed run's CSV log is cut back
+to its checkpoint (rows logged after it, which the resumed run logs again, are dropped), so that
+it ends as a straight run's does.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import dataclasses
 import logging
 import math
 import sys
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -68,6 +70,21 @@ class RunLog:
             if math.isfinite(value):
                 self.logger.log_scalar(key, float(value), step=int(step))
 
+    def restart(self, rows: Iterable[Mapping[str, Any]], step: str) -> None:
+        """A CSV log rewritten to hold ``rows`` only, each logged at ``row[step]``.
+
+        For a resumed run: ``rows`` are its checkpoint's curve, which the trainer does not
+        report again; what the interrupted run logged after its checkpoint is dropped, and a row
+        it did not log (stopped between writing the checkpoint and logging) is put back.
+        Other kinds are left as they are.
+        """
+        if self.kind != "csv" or self.path is None:
+            return
+        for old in (self.path / "scalars").glob("*.csv"):
+            old.unlink()  # before the logger opens it: files are opened at their first row
+        for row in rows:
+            self.log(row, int(row[step]))
+
     def hparams(self, config: Mapping[str, Any]) -> None:
         """Logs the run's config."""
         if self.logger is not None:
@@ -113,10 +130,16 @@ def run_logged(
     """``train(config, on_update=..., **train_kwargs)`` with a progress bar and a :class:`RunLog`.
 
     ``opts`` gives ``output``, ``logger`` and ``progress`` (a run-options dataclass); every row
-    the trainer reports is logged at ``row[step]``; a row with ``update`` 0 (the untrained
-    policy's evaluation) does not advance the bar; ``postfix(row)`` is shown beside it.
+    the trainer reports is logged at ``row[step]`` (with ``resume``, after the log is cut back
+    to the checkpoint in ``checkpoint_dir``: :meth:`RunLog.restart`); a row with ``update`` 0
+    (the untrained policy's evaluation) does not advance the bar; ``postfix(row)`` is shown
+    beside it.
     """
     log = RunLog(opts.logger, opts.output, name)
+    if train_kwargs.get("resume") and train_kwargs.get("checkpoint_dir") is not None:
+        from rad_envs.train import checkpoint
+
+        log.restart(checkpoint.saved_curve(train_kwargs["checkpoint_dir"]), step)
     log.hparams(dataclasses.asdict(config))
     fpb = config.frames_per_batch
     with progress(config.updates * fpb, unit, disable=not opts.progress) as bar:
