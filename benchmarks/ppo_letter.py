@@ -5,7 +5,7 @@ pretrained DFA encoder learns faster and better than one that learns the same en
 from scratch. Every run is :func:`rad_envs.train.letter.train` (torchrl ``Collector`` + ``GAE`` +
 ``ClipPPOLoss``) with the same settings except ``encoder``.
 
-    python benchmarks/ppo_letter.py                       # 3 conditions × 3 seeds, 500k frames
+    python benchmarks/ppo_letter.py         # 3 conditions × 3 seeds, 500k frames, 10 letters
     python benchmarks/ppo_letter.py --frames 8192 --seeds 0 --conditions frozen --output /tmp/x
 
 Runs go to a process pool (``--jobs``, one torch thread each: on 2 cores two independent runs
@@ -153,7 +153,8 @@ class Options:
 
 def main(argv: list[str] | None = None) -> int:
     """Runs the grid of conditions × seeds, then writes the table and the plot."""
-    default = letter.LetterPPOConfig(total_frames=500_000, eval_every=25_000)
+    # 10 letters, not the trainer's 12: the setting of the committed results (benchmarks/README.md)
+    default = letter.LetterPPOConfig(total_frames=500_000, eval_every=25_000, n_letters=10)
     try:
         args, base = parse_command(
             sys.argv[1:] if argv is None else argv,
