@@ -11,9 +11,9 @@ threads; torchrl's ``MultiSyncCollector`` with 2 worker processes; torchrl's
 end-to-end one.
 
 With ``--compare`` it runs the old loop (``shared_trunk=False``: separate trunk passes for actor,
-critic and values) and the new one alternately, ``--rounds`` times each, at the trainers'
-default settings, so that both see the same machine load; it prints frames/s of each, their
-ratio, the FLOPs per frame of each (the profiler's matmul and convolution counts over one
+critic and values; Adam stepped tensor by tensor) and the new one alternately, ``--rounds``
+times each, at the trainers' default settings, so that both see the same machine load; it
+prints frames/s of each, their ratio, the FLOPs per frame of each (the profiler's matmul and convolution counts over one
 update: collection, values, every minibatch's forward and backward) and what share of this
 machine's measured float32 matmul peak (a 1024² ``torch.mm`` loop) the new loop's frames/s
 reach.
@@ -22,6 +22,7 @@ reach.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import sys
@@ -35,7 +36,7 @@ if str(ROOT) not in sys.path:
 
 import torch  # noqa: E402
 
-from rad_envs.train import buttons_rooms, letter  # noqa: E402
+from rad_envs.train import _update, buttons_rooms, letter  # noqa: E402
 
 SETUPS = {
     "Collector, 1 thread": dict(threads=1, collectors=1),
@@ -62,10 +63,16 @@ def _rate(curve: list[dict]) -> float:
     return (last["frames"] - first["frames"]) / (last["train_seconds"] - first["train_seconds"])
 
 
-def _run(trainer: str, config, **kw) -> list[dict]:
-    if trainer == "letter":
-        return letter.train(replace(config, **kw), ood=False).curve
-    return buttons_rooms.train(replace(config, **kw)).curve
+def _run(trainer: str, config, old: bool = False, **kw) -> list[dict]:
+    module = letter if trainer == "letter" else buttons_rooms
+    # the old loop also stepped Adam tensor by tensor
+    module.adam = functools.partial(_update.adam, fused=not old)
+    try:
+        if trainer == "letter":
+            return letter.train(replace(config, **kw), ood=False).curve
+        return buttons_rooms.train(replace(config, **kw)).curve
+    finally:
+        module.adam = _update.adam
 
 
 def flops_per_frame(trainer: str, config) -> float:
@@ -102,9 +109,10 @@ def compare(frames: int, rounds: int) -> None:
         rates: dict[bool, list[float]] = {False: [], True: []}
         for _ in range(rounds):
             for shared in (False, True):
-                rates[shared].append(_rate(_run(trainer, base, shared_trunk=shared)))
+                run = _run(trainer, base, old=not shared, shared_trunk=shared)
+                rates[shared].append(_rate(run))
         old, new = (statistics.median(rates[k]) for k in (False, True))
-        f_old = flops_per_frame(trainer, replace(base, shared_trunk=False))
+        f_old = flops_per_frame(trainer, replace(base, shared_trunk=False))  # Adam: no FLOPs
         f_new = flops_per_frame(trainer, replace(base, shared_trunk=True))
         print(
             f"| {trainer} | {old:.0f} | {new:.0f} | {new / old:.2f} | {f_old / 1e6:.2f} M | "

@@ -108,3 +108,24 @@ def test_device_is_checked_and_cpu_goes_through_the_transfers(monkeypatch):
     config = replace(CONFIG, device="cpu", steps_per_env=8, total_frames=32, eval_episodes=2)
     T.train(replace(config, eval_every=10**6))
     assert moves and all(d == torch.device("cpu") for d in moves)
+
+
+def test_fused_adam_equals_the_per_tensor_loop():
+    from rad_envs.train._update import adam, ppo_update
+
+    agent, loss, gae, data = _setup(CONFIG)
+    T.advantages(CONFIG, agent, gae, data)
+    mbs = list(T._minibatches(data.reshape(-1), replace(CONFIG, epochs=2)))
+    start = {k: v.clone() for k, v in agent.modules.state_dict().items()}
+    weights = []
+    for fused in (True, False):
+        agent.modules.load_state_dict(start)
+        params = T._params(agent)
+        optim = adam(params, 1e-3, 1e-5, fused=fused)
+        assert optim.param_groups[0]["fused"] is fused
+        ppo_update(loss, (mb.clone() for mb in mbs), optim, params, 0.5)
+        weights.append({k: v.clone() for k, v in agent.modules.state_dict().items()})
+    assert len(mbs) > 1
+    assert any(not torch.equal(weights[0][k], v) for k, v in start.items())  # it trained
+    for k in start:
+        torch.testing.assert_close(weights[0][k], weights[1][k], rtol=1e-4, atol=1e-6)

@@ -65,6 +65,18 @@ def ppo_update(
     return {k: v / max(n, 1) for k, v in logs.items()}
 
 
+def adam(
+    params: list[torch.nn.Parameter], lr: float, eps: float, *, fused: bool = True
+) -> torch.optim.Adam:
+    """The trainers' Adam, by default torch's fused kernel (one pass over every parameter).
+
+    The same update rule as the per-tensor loop (``fused=False``, the old path), equal within
+    float rounding, and several times faster per step at these networks' sizes
+    (docs/benchmarks.md).
+    """
+    return torch.optim.Adam(params, lr=lr, eps=eps, fused=fused)
+
+
 class Rollout:
     """``steps`` steps of a batched torchrl env under a policy per call, carrying the last
     observation over (what torchrl's single-process ``Collector`` does, without its

@@ -56,7 +56,7 @@ from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.train import checkpoint as ckpt
 from rad_envs.train._embed import CachedEmbedding
-from rad_envs.train._update import Rollout, act, check_device, ppo_update
+from rad_envs.train._update import Rollout, act, adam, check_device, ppo_update
 from rad_envs.train.config import Frames, PPOConfig
 
 TASK_KEY = ("agents", "task")
@@ -607,7 +607,7 @@ def train(
     agent.modules.to(device)
     loss, gae = make_loss(config, agent, env)
     params = _params(agent)
-    optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
+    optim = adam(params, config.lr, config.adam_eps)
     rollout = Rollout(env, agent.actor, config.steps_per_env, device)
     result = Result(config=config, agent=agent)
     load_start = _loadavg()

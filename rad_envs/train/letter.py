@@ -67,7 +67,7 @@ from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.torchrl.letter import LetterTorchEnv
 from rad_envs.train import checkpoint as ckpt
 from rad_envs.train._embed import CachedEmbedding
-from rad_envs.train._update import Rollout, act, check_device, ppo_update
+from rad_envs.train._update import Rollout, act, adam, check_device, ppo_update
 from rad_envs.train.config import PPOConfig
 
 #: How the task reaches the policy (see the module docstring).
@@ -670,7 +670,7 @@ def train(
         normalize_advantage=True,
     )
     gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
-    optim = torch.optim.Adam(agent.params, lr=config.lr, eps=config.adam_eps)
+    optim = adam(agent.params, config.lr, config.adam_eps)
     fpb = config.frames_per_batch
     buffer = TensorDictReplayBuffer(
         storage=LazyTensorStorage(fpb, device=device),
