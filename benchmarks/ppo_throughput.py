@@ -11,12 +11,11 @@ threads; torchrl's ``MultiSyncCollector`` with 2 worker processes; torchrl's
 end-to-end one.
 
 With ``--compare`` it runs the old loop (``shared_trunk=False``: separate trunk passes for actor,
-critic and values; Adam stepped tensor by tensor) and the new one alternately, ``--rounds``
-times each, at the trainers' default settings, so that both see the same machine load; it
-prints frames/s of each, their ratio, the FLOPs per frame of each (the profiler's matmul and convolution counts over one
-update: collection, values, every minibatch's forward and backward) and what share of this
-machine's measured float32 matmul peak (a 1024² ``torch.mm`` loop) the new loop's frames/s
-reach.
+critic and values; Adam stepped tensor by tensor) and the new one alternately, ``--rounds`` times
+each, at the trainers' default settings, so that both see the same machine load; it prints frames/s
+of each, their ratio, the FLOPs per frame of each (the profiler's matmul and convolution counts over
+one update: collection, values, every minibatch's forward and backward) and what share of this
+machine's measured float32 matmul peak (a 1024² ``torch.mm`` loop) the new loop's frames/s reach.
 """  # noqa: D205
 
 from __future__ import annotations
