@@ -16,7 +16,7 @@ shaping (``pbrs``: ACC-MARL's potential-based shaping in training).
 The curve goes to ``benchmarks/results/reproduction/<experiment>/<setting>_<arm>_seed<k>.csv``
 (one row per update; held-out evaluations every ``--eval-every`` frames), rewritten as the run
 goes, and a JSON summary beside it at the end. A checkpoint every ``--checkpoint-every`` frames
-(``.../checkpoints/<setting>_<arm>_seed<k>/``, committed with the curve) makes the same command, run
+(``.../checkpoints/<setting>_<arm>_seed<k>/``, not committed) makes the same command, run
 again, continue the run where it stopped: the finished curve and weights are those of one run
 straight through (``tests/test_train_checkpoint.py``). A finished run, run again with a larger
 ``--frames``, is extended.
