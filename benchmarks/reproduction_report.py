@@ -11,7 +11,11 @@ seeds) into ``benchmarks/results/reproduction/<experiment>.png``:
     python benchmarks/reproduction_report.py [--experiments ac-rl 2buttons_2agents ...]
 
 A value "at N frames" is the last logged update at or before N frames (a step function), the
-reading of the authors' own tables.
+reading of the authors' own tables. Each of the authors' values is the success share of the
+episodes that ended in one update's rollouts: 65,536 frames in ACC-MARL, 2,048 in AC-RL. Our
+buttons-and-rooms updates are 16 times smaller (4,096 frames, ~25 episodes), so our
+``success_train`` is read pooled the same way: the share of the episodes that ended in the last
+``AUTHORS_BATCH`` frames (weighted by ``train_episodes``), never a single small update.
 """
 
 from __future__ import annotations
@@ -33,13 +37,19 @@ CHECKPOINTS = {
 }
 # The arm whose final mean our runs must reach, per experiment (the issue's anchors).
 MAIN_ARM = {"ac-rl": "rad", **{e: "rad_pbrs" for e in EXPERIMENTS[1:]}}
+#: Frames behind each of the authors' logged values (their batch: envs x steps per update).
+AUTHORS_BATCH = {"ac-rl": 16 * 128, **{e: 64 * 1024 for e in EXPERIMENTS[1:]}}
 NAME = re.compile(r"(?P<setting>[a-z]+)_(?P<arm>[a-z_]+)_seed(?P<seed>\d+)\.csv")
 
 Curve = tuple[np.ndarray, np.ndarray, np.ndarray]  # frames, success_train, seconds (NaN if unknown)
 
 
-def read_curve(path: Path, key: str = "success_train") -> Curve:
+def read_curve(path: Path, key: str = "success_train", window: int = 0) -> Curve:
+    """One run's curve; with ``window``, ``key`` pooled over the episodes of the last
+    ``window`` frames (rows weighted by ``train_episodes``, where the file has it).
+    """  # noqa: D205
     frames, values, seconds = [], [], []
+    episodes: list[float] = []
     elapsed = 0.0
     prev = 0
     with open(path) as f:
@@ -57,17 +67,32 @@ def read_curve(path: Path, key: str = "success_train") -> Curve:
             frames.append(n)
             values.append(float(row[key]))
             seconds.append(elapsed)
-    return np.array(frames), np.array(values), np.array(seconds)
+            episodes.append(float(row.get("train_episodes") or 1.0))
+    frames_a, values_a = np.array(frames), np.array(values)
+    if window and len(frames):
+        w = np.where(np.isnan(values_a), 0.0, np.array(episodes))
+        values_a = np.nan_to_num(values_a)
+        cum_w = np.concatenate([[0.0], np.cumsum(w)])
+        cum_s = np.concatenate([[0.0], np.cumsum(w * values_a)])
+        # Rows i with frames in (frames[j] - window, frames[j]] pool into value j.
+        lo = np.searchsorted(frames_a, frames_a - window, side="right")
+        hi = np.arange(1, len(frames_a) + 1)
+        total = cum_w[hi] - cum_w[lo]
+        values_a = np.where(total > 0, (cum_s[hi] - cum_s[lo]) / np.maximum(total, 1e-12), np.nan)
+    return frames_a, values_a, np.array(seconds)
 
 
 def runs(experiment: str) -> dict[tuple[str, str], list[Curve]]:
     """(setting, arm) -> curves of its seeds; the authors' runs have setting ``authors``."""
     out: dict[tuple[str, str], list[Curve]] = defaultdict(list)
-    for folder in (ROOT / "anchors" / experiment, ROOT / experiment):
+    for folder, window in (
+        (ROOT / "anchors" / experiment, 0),
+        (ROOT / experiment, AUTHORS_BATCH[experiment]),
+    ):
         for path in sorted(folder.glob("*.csv")) if folder.exists() else ():
             m = NAME.fullmatch(path.name)
             if m:
-                out[(m["setting"], m["arm"])].append(read_curve(path))
+                out[(m["setting"], m["arm"])].append(read_curve(path, window=window))
     return dict(out)
 
 

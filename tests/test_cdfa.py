@@ -118,6 +118,8 @@ def test_operators_pickling_and_repr():
     b = DFA([[0, 1], [1, 1]], [False, True])
     task = CDFA([a]) & b
     assert task == CDFA([a]) & CDFA([b]) == CDFA([b, a])
+    assert b & CDFA([a]) == task  # DFA & CDFA conjoins too
+    assert isinstance(a & b, DFA)  # while DFA & DFA stays the product
     assert pickle.loads(pickle.dumps(task)) == task
     assert hash(pickle.loads(pickle.dumps(task))) == hash(task)
     assert "n_conjuncts=2" in repr(task)

@@ -249,8 +249,12 @@ def test_dfa_product_bound():
         chain.product(other, "nand")
     with pytest.raises(ValueError, match="n_tokens differ"):
         chain & DFA([[0]], [True])
-    with pytest.raises(TypeError, match="expected a DFA"):
+    with pytest.raises(TypeError, match="unsupported operand"):
         chain & 3
+    with pytest.raises(TypeError, match="unsupported operand"):
+        3 | chain
+    with pytest.raises(TypeError, match="other: expected a DFA"):
+        chain.product(3, "and")
 
 
 @st.composite

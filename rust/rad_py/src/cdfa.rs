@@ -248,6 +248,11 @@ impl PyCdfa {
         self.and_with(other)
     }
 
+    /// `dfa & cdfa` (a conjunction is unordered).
+    fn __rand__(&self, other: &Bound<'_, PyAny>) -> PyResult<Self> {
+        self.and_with(other)
+    }
+
     fn __richcmp__(&self, other: &Bound<'_, PyAny>, op: CompareOp) -> PyResult<Py<PyAny>> {
         let py = other.py();
         let Ok(other) = other.cast::<PyCdfa>() else {

@@ -99,6 +99,16 @@ impl PyDfa {
         })?;
         Ok(Self::canonical(d))
     }
+
+    /// A binary operator: the product with a DFA, NotImplemented for anything else.
+    fn operator(&self, other: &Bound<'_, PyAny>, op: BoolOp) -> PyResult<Py<PyAny>> {
+        let py = other.py();
+        if other.cast::<PyDfa>().is_err() {
+            return Ok(py.NotImplemented());
+        }
+        let d = self.combine(other, op, DEFAULT_MAX_PRODUCT_STATES)?;
+        Ok(Py::new(py, d)?.into_any())
+    }
 }
 
 /// DFAs with more transitions than this are minimised and combined without the GIL.
@@ -355,20 +365,22 @@ impl PyDfa {
         self.combine(other, op_of(op)?, max_states)
     }
 
-    fn __and__(&self, other: &Bound<'_, PyAny>) -> PyResult<Self> {
-        self.combine(other, BoolOp::And, DEFAULT_MAX_PRODUCT_STATES)
+    // The operators answer NotImplemented for a non-DFA, so that Python tries the other
+    // operand (`DFA & CDFA` is `CDFA.__rand__`) and otherwise raises its usual TypeError.
+    fn __and__(&self, other: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        self.operator(other, BoolOp::And)
     }
 
-    fn __or__(&self, other: &Bound<'_, PyAny>) -> PyResult<Self> {
-        self.combine(other, BoolOp::Or, DEFAULT_MAX_PRODUCT_STATES)
+    fn __or__(&self, other: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        self.operator(other, BoolOp::Or)
     }
 
-    fn __xor__(&self, other: &Bound<'_, PyAny>) -> PyResult<Self> {
-        self.combine(other, BoolOp::Xor, DEFAULT_MAX_PRODUCT_STATES)
+    fn __xor__(&self, other: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        self.operator(other, BoolOp::Xor)
     }
 
-    fn __sub__(&self, other: &Bound<'_, PyAny>) -> PyResult<Self> {
-        self.combine(other, BoolOp::Minus, DEFAULT_MAX_PRODUCT_STATES)
+    fn __sub__(&self, other: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        self.operator(other, BoolOp::Minus)
     }
 
     /// The complement. Its accepting states are generally not sinks.
