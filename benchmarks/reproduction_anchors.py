@@ -3,8 +3,9 @@
 The anchors of the reproduction runs are the authors' own logs (MIT licence, copyright 2025
 RAD-Embeddings): ``rad-dfa/ac-rl`` ``ac_rl/storage/log_seed_42_RAD_5_10_{rad,no_rad}.csv`` and
 ``rad-dfa/acc-marl`` ``acc_marl/storage/<layout>/log_<arm>_<seed>.csv``. Their column
-``prob_success`` is the share of the episodes that ended in an update's rollouts that succeeded
-(training tasks, sampled actions); ``timestep`` counts frames (world steps). This script keeps
+``prob_success`` is the success share of the last ``NUM_ENVS * NUM_STEPS`` agent-episodes
+(training tasks, sampled actions), a window over many updates (docs/semantics.md, "The authors'
+success measure"); ``timestep`` counts frames (world steps). This script keeps
 those two columns and ``fps``, one file per run, so the comparison needs no copy of their code:
 
     python benchmarks/reproduction_anchors.py --ac-rl PATH/TO/ac-rl --acc-marl PATH/TO/acc-marl

@@ -11,11 +11,19 @@ seeds) into ``benchmarks/results/reproduction/<experiment>.png``:
     python benchmarks/reproduction_report.py [--experiments ac-rl 2buttons_2agents ...]
 
 A value "at N frames" is the last logged update at or before N frames (a step function), the
-reading of the authors' own tables. Each of the authors' values is the success share of the
-episodes that ended in one update's rollouts: 65,536 frames in ACC-MARL, 2,048 in AC-RL. Our
-buttons-and-rooms updates are 16 times smaller (4,096 frames, ~25 episodes), so our
-``success_train`` is read pooled the same way: the share of the episodes that ended in the last
-``AUTHORS_BATCH`` frames (weighted by ``train_episodes``), never a single small update.
+reading of the authors' own tables.
+
+The authors' measure (``prob_success`` in their ``ppo.py``) is not one update's success: each
+update appends the last reward of every agent-episode that ended in its rollouts to a deque of
+``NUM_ENVS * NUM_STEPS`` entries and logs the share of positive ones, i.e. the success share
+of the last 65,536 agent-episodes in ACC-MARL (32,768 team episodes with 2 agents, 16,384 with
+4; all agents of a team end together with the team's reward) and of the last 2,048 episodes in
+AC-RL, cumulative from the start until the deque is full (a logged value times 65,536 is a
+whole number from about 4M frames on). The window spans many updates (about 100 in ACC-MARL at
+first), so their curve lags the policy. Our runs log each update's share and episode count
+(``success_train``, ``train_episodes``); the report computes the same statistic from them
+(:func:`authors_measure`: the last ``AUTHORS_WINDOW`` episodes, the oldest update counted in
+part), so both curves are the same quantity.
 """
 
 from __future__ import annotations
@@ -37,19 +45,25 @@ CHECKPOINTS = {
 }
 # The arm whose final mean our runs must reach, per experiment (the issue's anchors).
 MAIN_ARM = {"ac-rl": "rad", **{e: "rad_pbrs" for e in EXPERIMENTS[1:]}}
-#: Frames behind each of the authors' logged values (their batch: envs x steps per update).
-AUTHORS_BATCH = {"ac-rl": 16 * 128, **{e: 64 * 1024 for e in EXPERIMENTS[1:]}}
+#: Episodes (of the whole team) behind each of the authors' logged values: their deque of
+#: NUM_ENVS * NUM_STEPS agent-episodes over the number of agents.
+AUTHORS_WINDOW = {
+    "ac-rl": 16 * 128,
+    "2buttons_2agents": 64 * 1024 // 2,
+    "2rooms_2agents": 64 * 1024 // 2,
+    "4buttons_4agents": 64 * 1024 // 4,
+    "4rooms_4agents": 64 * 1024 // 4,
+}
 NAME = re.compile(r"(?P<setting>[a-z]+)_(?P<arm>[a-z_]+)_seed(?P<seed>\d+)\.csv")
 
 Curve = tuple[np.ndarray, np.ndarray, np.ndarray]  # frames, success_train, seconds (NaN if unknown)
 
 
 def read_curve(path: Path, key: str = "success_train", window: int = 0) -> Curve:
-    """One run's curve; with ``window``, ``key`` pooled over the episodes of the last
-    ``window`` frames (rows weighted by ``train_episodes``, where the file has it).
+    """One run's curve; with ``window``, ``key`` read as the authors' measure over the last
+    ``window`` episodes (:func:`authors_measure`; needs the ``train_episodes`` column).
     """  # noqa: D205
-    frames, values, seconds = [], [], []
-    episodes: list[float] = []
+    frames, values, seconds, episodes = [], [], [], []
     elapsed = 0.0
     prev = 0
     with open(path) as f:
@@ -67,19 +81,36 @@ def read_curve(path: Path, key: str = "success_train", window: int = 0) -> Curve
             frames.append(n)
             values.append(float(row[key]))
             seconds.append(elapsed)
-            episodes.append(float(row.get("train_episodes") or 1.0))
-    frames_a, values_a = np.array(frames), np.array(values)
-    if window and len(frames):
-        w = np.where(np.isnan(values_a), 0.0, np.array(episodes))
-        values_a = np.nan_to_num(values_a)
-        cum_w = np.concatenate([[0.0], np.cumsum(w)])
-        cum_s = np.concatenate([[0.0], np.cumsum(w * values_a)])
-        # Rows i with frames in (frames[j] - window, frames[j]] pool into value j.
-        lo = np.searchsorted(frames_a, frames_a - window, side="right")
-        hi = np.arange(1, len(frames_a) + 1)
-        total = cum_w[hi] - cum_w[lo]
-        values_a = np.where(total > 0, (cum_s[hi] - cum_s[lo]) / np.maximum(total, 1e-12), np.nan)
-    return frames_a, values_a, np.array(seconds)
+            episodes.append(float(row.get("train_episodes") or "nan"))
+    values_a = np.array(values)
+    if window:
+        values_a = authors_measure(values_a, np.array(episodes), window)
+    return np.array(frames), values_a, np.array(seconds)
+
+
+def authors_measure(share: np.ndarray, episodes: np.ndarray, window: int) -> np.ndarray:
+    """The success share of the last ``window`` episodes after each update.
+
+    ``share[i]`` and ``episodes[i]`` are update ``i``'s success share and number of ended
+    episodes. The oldest update in the window counts for the part of its episodes that fits
+    (their order inside an update is not logged); before ``window`` episodes have ended, the
+    share of all so far, as the authors' deque gives.
+    """
+    if np.isnan(episodes).any():
+        raise ValueError("the authors' measure needs train_episodes on every row")
+    wins = np.rint(np.nan_to_num(share) * episodes)
+    cum_n = np.concatenate([[0.0], np.cumsum(episodes)])
+    cum_s = np.concatenate([[0.0], np.cumsum(wins)])
+    out = np.empty(len(share))
+    for j in range(len(share)):
+        start = cum_n[j + 1] - window  # the window covers episodes (start, cum_n[j + 1]]
+        if start <= 0:
+            out[j] = cum_s[j + 1] / cum_n[j + 1] if cum_n[j + 1] > 0 else math.nan
+            continue
+        k = np.searchsorted(cum_n, start, side="right") - 1  # update k holds episode `start`
+        part = (cum_n[k + 1] - start) / episodes[k]  # the share of update k inside
+        out[j] = (cum_s[j + 1] - cum_s[k + 1] + part * wins[k]) / window
+    return out
 
 
 def runs(experiment: str) -> dict[tuple[str, str], list[Curve]]:
@@ -87,7 +118,7 @@ def runs(experiment: str) -> dict[tuple[str, str], list[Curve]]:
     out: dict[tuple[str, str], list[Curve]] = defaultdict(list)
     for folder, window in (
         (ROOT / "anchors" / experiment, 0),
-        (ROOT / experiment, AUTHORS_BATCH[experiment]),
+        (ROOT / experiment, AUTHORS_WINDOW[experiment]),
     ):
         for path in sorted(folder.glob("*.csv")) if folder.exists() else ():
             m = NAME.fullmatch(path.name)
