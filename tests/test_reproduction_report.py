@@ -4,10 +4,9 @@ from collections import deque
 
 import numpy as np
 import pytest
+from _scripts import load_script
 from hypothesis import given
 from hypothesis import strategies as st
-
-from _scripts import load_script
 
 report = load_script("reproduction_report")
 
