@@ -127,6 +127,28 @@ def runs(experiment: str) -> dict[tuple[str, str], list[Curve]]:
     return dict(out)
 
 
+def heldout_table(experiment: str) -> str:
+    """Our runs' held-out success (sampled / greedy actions) at the authors' frame counts."""
+    points = CHECKPOINTS[experiment]
+    groups: dict[tuple[str, str], list[tuple[Curve, Curve]]] = defaultdict(list)
+    folder = ROOT / experiment
+    for path in sorted(folder.glob("*.csv")) if folder.exists() else ():
+        m = NAME.fullmatch(path.name)
+        if m:
+            pair = (read_curve(path, "success_heldout"), read_curve(path, "success_heldout_greedy"))
+            groups[(m["setting"], m["arm"])].append(pair)
+    head = ["setting", "arm", "seeds", *(frames_fmt(p) for p in points)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * 3 + "---:|" * len(points)]
+    for (setting, arm), pairs in sorted(groups.items()):
+        cells = []
+        for p in points:
+            sampled = [v for c, _ in pairs if not math.isnan(v := at(c, p))]
+            greedy = [v for _, c in pairs if not math.isnan(v := at(c, p))]
+            cells.append(f"{np.mean(sampled):.2f} / {np.mean(greedy):.2f}" if sampled else "–")
+        lines.append("| " + " | ".join([setting, arm, str(len(pairs)), *cells]) + " |")
+    return "\n".join(lines)
+
+
 def at(curve: Curve, n: int) -> float:
     """The value of the last update logged at or before ``n`` frames (NaN before the first)."""
     frames, values, _ = curve
@@ -226,6 +248,9 @@ def main() -> None:
     for experiment in args.experiments:
         all_runs = runs(experiment)
         print(f"\n### {experiment}\n\n{table(experiment, all_runs)}")
+        print(
+            f"\nHeld-out success, sampled / greedy (mean over seeds):\n\n{heldout_table(experiment)}"
+        )
         if not args.no_plot:
             plot(experiment, all_runs, ROOT / f"{experiment}.png")
 
