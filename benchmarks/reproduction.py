@@ -25,7 +25,9 @@ straight through (``tests/test_train_checkpoint.py``). A finished run, run again
 from __future__ import annotations
 
 import argparse
+import ast
 import csv
+import dataclasses
 import json
 import os
 import sys
@@ -87,6 +89,21 @@ def config_for(
     return replace(config, encoder=encoder, shaping=shaping, total_frames=total)
 
 
+def overrides(items: list[str]) -> dict[str, Any]:
+    """``FIELD=VALUE`` items as config fields (VALUE a Python literal, else a string)."""
+    fields = {f.name for f in dataclasses.fields(buttons_rooms.ButtonsRoomsPPOConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or name not in fields:
+            raise SystemExit(f"--set: expected FIELD=VALUE with a config field, got {item!r}")
+        try:
+            out[name] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            out[name] = text
+    return out
+
+
 def write_rows(rows: list[dict[str, Any]], path: Path) -> None:
     """The curve as CSV (empty cells where a row has no evaluation)."""
     tmp = path.with_suffix(".tmp")
@@ -110,10 +127,18 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--eval-every", type=int, default=None, help="default: the trainer's")
     p.add_argument("--eval-episodes", type=int, default=None, help="default: the trainer's")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a config field (a Python literal; repeatable), e.g. --set lr=1e-3; "
+        "the run is then a trial of other settings: give it its own --output",
+    )
     p.add_argument("--output", type=Path, default=RESULTS)
     args = p.parse_args(argv)
     config = config_for(args.experiment, args.setting, args.arm, args.seed, args.frames)
-    extra = {"threads": args.threads}
+    extra: dict[str, Any] = {"threads": args.threads, **overrides(args.set)}
     if args.eval_every is not None:
         extra["eval_every"] = args.eval_every
     if args.eval_episodes is not None:

@@ -248,9 +248,8 @@ def main() -> None:
     for experiment in args.experiments:
         all_runs = runs(experiment)
         print(f"\n### {experiment}\n\n{table(experiment, all_runs)}")
-        print(
-            f"\nHeld-out success, sampled / greedy (mean over seeds):\n\n{heldout_table(experiment)}"
-        )
+        heldout = heldout_table(experiment)
+        print(f"\nHeld-out success, sampled / greedy (mean over seeds):\n\n{heldout}")
         if not args.no_plot:
             plot(experiment, all_runs, ROOT / f"{experiment}.png")
 

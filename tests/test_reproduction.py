@@ -45,3 +45,14 @@ def test_run_writes_the_curve_and_rerunning_continues_it(tmp_path, capsys):
     assert all(0 <= float(r["success_train"]) <= 1 for r in rows[1:])
     meta = json.loads(path.with_suffix(".json").read_text())
     assert meta["frames"] == 4096 and meta["arm"] == "rad"
+
+
+def test_set_overrides_config_fields():
+    assert repro.overrides(["lr=1e-3", "conv=(8, 16)", "tasks=reach"]) == {
+        "lr": 1e-3,
+        "conv": (8, 16),
+        "tasks": "reach",
+    }
+    for bad in ("lr", "nonsense=1"):
+        with pytest.raises(SystemExit, match="--set"):
+            repro.overrides([bad])
