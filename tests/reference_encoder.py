@@ -30,6 +30,13 @@ def to_graph(transitions: np.ndarray, accepting: np.ndarray, n_states: int) -> d
 
 def encode(params: dict, graph: dict, n_heads: int = 4, max_size: int | None = None) -> np.ndarray:
     """The embedding of one graph. ``params`` holds JAX-layout kernels ``[in, out]``."""
+    return initial_state(params, graph, n_heads, max_size) @ params["g_embed"]
+
+
+def initial_state(
+    params: dict, graph: dict, n_heads: int = 4, max_size: int | None = None
+) -> np.ndarray:
+    """The initial state's node state after the rounds (before the readout)."""
     nf, ef, src, tgt = graph["node_features"], graph["edge_features"], graph["src"], graph["tgt"]
     N = len(nf)
     h0 = nf @ params["linear_h"]
@@ -54,7 +61,35 @@ def encode(params: dict, graph: dict, n_heads: int = 4, max_size: int | None = N
         out = (w[..., None] * h_m.reshape(N, N, n_heads, hid)).sum(1)  # [N, H, hid]
         _h = np.tanh(out.sum(1))
         h = _h if i < graph["n"] else h
-    return h[0] @ params["g_embed"]
+    return h[0]
+
+
+def encode_conjunction(params: dict, graphs: list[dict], n_heads: int = 4) -> np.ndarray:
+    """The embedding of a conjunction of the DFAs of ``graphs`` at its AND node.
+
+    Each conjunct's rounds, then one GATv2 round at the AND node: its state is ``h0 =
+    params["and_h0"]``, its edge to each conjunct's initial state has features
+    ``[AND, no token, that state's features]``, i.e. ``e = params["and_edge"] + nf_tgt @
+    linear_e[tgt rows]``; the attention and messages are the shared layer's.
+    """
+    K = params["linear_e"].shape[0] - 8
+    h0a = params["and_h0"]
+    x_and = np.concatenate([h0a, h0a])
+    logits, msgs = [], []
+    for g in graphs:
+        h = initial_state(params, g, n_heads)
+        nf = g["node_features"][0]
+        x = np.concatenate([h, nf @ params["linear_h"]])
+        e = params["and_edge"] + nf @ params["linear_e"][4 + K :]
+        hid = len(h)
+        pre = (np.concatenate([x_and, e, x]) @ params["W_a"]).reshape(n_heads, hid)
+        logits.append((np.where(pre > 0, pre, 0.2 * pre) @ params["a"])[:, 0])
+        msgs.append((np.concatenate([e, x]) @ params["W_m"]).reshape(n_heads, hid))
+    logits = np.array(logits)  # [k, H]
+    w = np.exp(logits - logits.max(0))
+    w = w / w.sum(0)
+    out = (w[..., None] * np.array(msgs)).sum((0, 1))
+    return np.tanh(out) @ params["g_embed"]
 
 
 def params_of(encoder) -> dict:
@@ -63,7 +98,14 @@ def params_of(encoder) -> dict:
     def k(m):
         return m.weight.detach().double().numpy().T
 
+    node = {}
+    if encoder.and_node is not None:
+        node = {
+            "and_h0": encoder.and_node.h0.detach().double().numpy(),
+            "and_edge": encoder.and_node.edge.detach().double().numpy(),
+        }
     return {
+        **node,
         "linear_h": k(encoder.linear_h),
         "linear_e": k(encoder.linear_e),
         "W_a": k(encoder.gatv2.W_a),

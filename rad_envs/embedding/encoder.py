@@ -3,14 +3,19 @@
 :class:`Encoder` computes exactly what :class:`rad_envs.torchrl.RadEncoder` computes without
 gradients (both call ``rad_envs._core.Encoder``), from the same files, with numpy and
 ``safetensors`` only: a Gymnasium user embeds tasks without installing torch.
+
+An encoder with an AND node (``EncoderConfig.and_node``, ``docs/encoder.md#the-and-node``)
+embeds conjunctions (:class:`~rad_envs.CDFA`, :class:`~rad_envs.CDFABatch`) read out at their
+AND node, and a single DFA as the conjunction of one. One without (the shipped ``rad-12``)
+embeds DFAs at their initial state, and conjunctions of at most one conjunct as that DFA.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -18,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from rad_envs import _core
+from rad_envs._core import CDFA, DFA, CDFABatch
 from rad_envs._extras import require
 from rad_envs.batch import DFABatch
 
@@ -46,6 +52,9 @@ KERNEL_WEIGHTS = (
     "gatv2.a.weight",
     "g_embed.weight",
 )
+#: The AND node's weights (``[hidden]`` each), after :data:`KERNEL_WEIGHTS` in the kernel's
+#: arguments: its initial state and its term in the features of its edges.
+AND_WEIGHTS = ("and_node.h0", "and_node.edge")
 #: The bisimulation game's policy head: in every saved file, read only by the torch encoder.
 HEAD_WEIGHTS = ("policy_head.weight", "policy_head.bias")
 
@@ -58,6 +67,8 @@ class EncoderConfig:
     encoder_dim: int = 32
     n_heads: int = 4
     max_rounds: int | None = None
+    #: An AND node (conjunctions read out at it); files from before it have none.
+    and_node: bool = False
 
     @property
     def hidden_dim(self) -> int:
@@ -79,29 +90,42 @@ def weight_schema(config: EncoderConfig) -> dict[str, tuple[int, ...]]:
         "gatv2.W_m.weight": (heads * h, 3 * h),
         "gatv2.a.weight": (1, h),
         "g_embed.weight": (d, h),
+        **({name: (h,) for name in AND_WEIGHTS} if config.and_node else {}),
         "policy_head.weight": (k, d),
         "policy_head.bias": (k,),
     }
 
 
+def kernel_weights(config: EncoderConfig) -> tuple[str, ...]:
+    """The weights the inference kernel of ``config`` reads, in its argument order."""
+    return KERNEL_WEIGHTS + (AND_WEIGHTS if config.and_node else ())
+
+
 def check_weights(
-    config: EncoderConfig, weights: Mapping[str, Any], required: tuple[str, ...] = KERNEL_WEIGHTS
+    config: EncoderConfig, weights: Mapping[str, Any], required: tuple[str, ...] | None = None
 ) -> None:
     """Checks ``weights`` (numpy arrays or torch tensors) against :func:`weight_schema`.
 
-    Every ``required`` name must be present, no name outside the schema may be, and each
-    present weight must have its exact shape, a floating dtype and only finite values.
+    Every ``required`` name (default: :func:`kernel_weights`) must be present, no name outside
+    the schema may be, and each present weight must have its exact shape, a floating dtype and
+    only finite values.
 
     Raises:
         ValueError: naming the first bad tensor (or the missing and unknown names).
     """
     schema = weight_schema(config)
+    required = kernel_weights(config) if required is None else required
     missing = [k for k in required if k not in weights]
     if missing:
         raise ValueError(f"weights: missing {missing}")
     unknown = sorted(set(weights) - set(schema))
     if unknown:
-        raise ValueError(f"weights: unknown tensors {unknown} (expected {sorted(schema)})")
+        hint = (
+            " (AND-node weights need and_node=True in the config)"
+            if set(unknown) & set(AND_WEIGHTS)
+            else ""
+        )
+        raise ValueError(f"weights: unknown tensors {unknown} (expected {sorted(schema)}){hint}")
     for name, want in schema.items():
         if name not in weights:
             continue
@@ -123,7 +147,10 @@ def check_weights(
 
 
 class Encoder:
-    """A frozen RAD encoder: DFAs in, ``float32 [B, encoder_dim]`` embeddings out, on numpy.
+    """A frozen RAD encoder: tasks in, ``float32 [B, encoder_dim]`` embeddings out, on numpy.
+
+    Tasks are DFAs, or with an AND node (``config.and_node``) conjunctions as well
+    (:meth:`embed`).
 
     Load one with :meth:`pretrained` (the shipped files) or :meth:`load` (a file written by
     ``RadEncoder.save`` or ``rad-envs pretrain``).
@@ -133,7 +160,7 @@ class Encoder:
     Args:
         config: the architecture.
         weights: ``{name: float array}`` in torch's ``[out, in]`` layout (a ``state_dict``
-            or a safetensors file): at least :data:`KERNEL_WEIGHTS`, each of the shape
+            or a safetensors file): at least :func:`kernel_weights`, each of the shape
             :func:`weight_schema` gives, finite (:func:`check_weights`).
         metadata: free-form (how it was trained).
         name: the shipped name, if any.
@@ -154,14 +181,11 @@ class Encoder:
     ) -> None:
         check_weights(config, weights)
         self.config = config
-        self.weights = {k: np.asarray(weights[k], dtype=np.float32) for k in KERNEL_WEIGHTS}
+        names = kernel_weights(config)
+        self.weights = {k: np.asarray(weights[k], dtype=np.float32) for k in names}
         self.metadata = dict(metadata or {})
         self.name = name
-        c = config
-        arrays = [np.ascontiguousarray(self.weights[k].T) for k in KERNEL_WEIGHTS]
-        self._kernel = _core.Encoder(
-            c.n_tokens, c.hidden_dim, c.n_heads, c.encoder_dim, c.max_rounds, *arrays
-        )
+        self._kernel = make_kernel(config, [self.weights[k] for k in names])
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Encoder:
@@ -225,22 +249,40 @@ class Encoder:
             raise ValueError(f"n_tokens: the encoder reads {c.n_tokens} tokens, got {n_tokens}")
         weights = dict(self.weights)
         weights["linear_e.weight"] = weights["linear_e.weight"][:, keep_columns(c, n_tokens)]
-        config = EncoderConfig(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds)
+        config = replace(c, n_tokens=n_tokens)
         return Encoder(config, weights, self.metadata, self.name)
 
-    def embed_batch(self, batch: DFABatch, dedup: bool = True) -> np.ndarray:
+    @property
+    def and_node(self) -> bool:
+        """Whether the encoder has an AND node (it embeds conjunctions)."""
+        return self.config.and_node
+
+    def embed(self, tasks: Any) -> np.ndarray:
+        """Embeddings ``float32 [B, encoder_dim]`` of ``tasks``: a DFA, a CDFA, a sequence of
+        them, a :class:`~rad_envs.DFABatch` or a :class:`~rad_envs.CDFABatch`.
+
+        A single DFA or CDFA gives ``[1, encoder_dim]``; a sequence that holds a CDFA is
+        embedded as conjunctions (a DFA in it as the conjunction of one).
+        """  # noqa: D205
+        return self.embed_batch(task_batch(tasks, self.n_tokens))
+
+    def embed_batch(self, batch: DFABatch | CDFABatch, dedup: bool = True) -> np.ndarray:
         """Embeddings ``float32 [B, encoder_dim]`` of the canonical rows of ``batch``.
 
-        Identical rows are embedded once (``dedup``), so they get bitwise-identical embeddings.
+        Identical rows (conjunctions) are embedded once (``dedup``), so they get
+        bitwise-identical embeddings.
 
         Raises:
-            TypeError: ``batch`` is not a :class:`~rad_envs.DFABatch` (``DFABatch.from_dfas``
-                makes one from DFAs).
+            TypeError: ``batch`` is neither a :class:`~rad_envs.DFABatch` (``DFABatch.from_dfas``
+                makes one from DFAs) nor a :class:`~rad_envs.CDFABatch`.
+            ValueError: a conjunction of several conjuncts for an encoder without AND node.
         """
+        if isinstance(batch, CDFABatch):
+            return embed_conjunctions(self._kernel, batch, self.n_tokens, dedup)
         if not isinstance(batch, DFABatch):
             raise TypeError(
-                "batch: expected a DFABatch (DFABatch.from_dfas(dfas) makes one from DFAs), got "
-                f"{type(batch).__name__}"
+                "batch: expected a DFABatch (DFABatch.from_dfas(dfas) makes one from DFAs) or a "
+                f"CDFABatch, got {type(batch).__name__}"
             )
         if batch.n_tokens != self.n_tokens:
             raise ValueError(
@@ -265,8 +307,104 @@ class Encoder:
         c = self.config
         return (
             f"Encoder(name={self.name!r}, n_tokens={c.n_tokens}, encoder_dim={c.encoder_dim}, "
-            f"n_heads={c.n_heads}, max_rounds={c.max_rounds})"
+            f"n_heads={c.n_heads}, max_rounds={c.max_rounds}, and_node={c.and_node})"
         )
+
+
+def make_kernel(config: EncoderConfig, weights: Sequence[Any]) -> _core.Encoder:
+    """The Rust kernel of ``config`` from its :func:`kernel_weights` in torch's layout."""
+    c = config
+    arrays = [np.ascontiguousarray(np.asarray(w, np.float32).T) for w in weights]
+    return _core.Encoder(c.n_tokens, c.hidden_dim, c.n_heads, c.encoder_dim, c.max_rounds, *arrays)
+
+
+def task_batch(tasks: Any, n_tokens: int) -> DFABatch | CDFABatch:
+    """``tasks`` (a DFA, a CDFA, a sequence of them, or a batch) as a DFA or CDFA batch."""
+    if isinstance(tasks, DFABatch | CDFABatch):
+        return tasks
+    if isinstance(tasks, DFA | CDFA):
+        tasks = [tasks]
+    if isinstance(tasks, Sequence) and not isinstance(tasks, str | bytes):
+        items = list(tasks)
+        bad = [type(d).__name__ for d in items if not isinstance(d, DFA | CDFA)]
+        if bad:
+            raise TypeError(f"tasks: expected DFA or CDFA items, got {bad[0]}")
+        if not any(isinstance(d, CDFA) for d in items):
+            return DFABatch.from_dfas(items, n_tokens=n_tokens)
+        for i, d in enumerate(items):
+            if d.n_tokens != n_tokens:
+                raise ValueError(
+                    f"tasks: item {i} has {d.n_tokens} tokens, the encoder was built for {n_tokens}"
+                )
+        cdfas = [CDFA([d]) if isinstance(d, DFA) else d for d in items]
+        if not cdfas:
+            return DFABatch.empty(0, 1, n_tokens)
+        return CDFABatch.from_cdfas(cdfas)
+    raise TypeError(
+        "tasks: expected a DFA, a CDFA, a sequence of them, a DFABatch or a CDFABatch, got "
+        f"{type(tasks).__name__}"
+    )
+
+
+def conjunction_rows(
+    batch: CDFABatch,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The conjuncts of ``batch`` as DFA rows ``(t [R,S,K], a [R,S], n [R], group [R])``.
+
+    Conjunction ``g`` gives its ``n_conjuncts[g]`` conjuncts in order, or, with none, the
+    one-state accepting DFA (its canonical equivalent); ``group`` names each row's conjunction.
+    """
+    G, C, S, K = batch.shape
+    nc = batch.n_conjuncts
+    used = np.maximum(nc, 1)
+    mask = np.arange(C)[None, :] < used[:, None]
+    t = batch.transitions[mask]
+    a = batch.accepting[mask].copy()
+    n = batch.n_states[mask].copy()
+    first = np.concatenate([[0], np.cumsum(used)[:-1]]).astype(np.int64)
+    empty = first[nc == 0]
+    t[empty] = 0
+    a[empty] = False
+    a[empty, 0] = True
+    n[empty] = 1
+    return t, a, n, np.repeat(np.arange(G, dtype=np.int64), used)
+
+
+def embed_conjunctions(
+    kernel: _core.Encoder, batch: CDFABatch, n_tokens: int, dedup: bool = True
+) -> np.ndarray:
+    """``kernel``'s embeddings ``float32 [G, dim]`` of the conjunctions of ``batch``."""
+    G, C, S, K = batch.shape
+    if K != n_tokens:
+        raise ValueError(
+            f"transitions: the conjunctions have {K} tokens, the encoder was built for {n_tokens}"
+        )
+    if G == 0:
+        return np.zeros((0, kernel.dim), np.float32)
+    t, a, n, nc = batch.transitions, batch.accepting, batch.n_states, batch.n_conjuncts
+    if not dedup:
+        return kernel.embed_conjunctions(t, a, n, nc)
+    keys = conjunction_key_bytes(t, a, n, nc)
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    z = kernel.embed_conjunctions(t[first], a[first], n[first], nc[first])
+    return z[inverse.reshape(-1)]
+
+
+def conjunction_key_bytes(
+    transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray, n_conjuncts: np.ndarray
+) -> np.ndarray:
+    """One exact byte key per conjunction (``void [G]``) of a ``CDFABatch`` layout."""
+    G = transitions.shape[0]
+    rows = np.concatenate(
+        [
+            transitions.reshape(G, -1),
+            accepting.reshape(G, -1).view(np.uint8),
+            n_states.astype("<u2").view(np.uint8).reshape(G, -1),
+            n_conjuncts.astype("<u2").view(np.uint8).reshape(G, 2),
+        ],
+        axis=1,
+    )
+    return np.ascontiguousarray(rows).view(np.dtype((np.void, rows.shape[1]))).reshape(G)
 
 
 def shipped_path(name: str) -> Path:

@@ -15,6 +15,13 @@
   ``n`` states gets exactly ``n`` rounds;
 - the embedding is ``W_g h`` at the initial state.
 
+With ``and_node=True`` the encoder embeds conjunctions of DFAs (:class:`~rad_envs.CDFA`) as
+the cDFA graph does (``docs/encoder.md#the-and-node``): every conjunct runs its own rounds as
+above, then one more round of the same layer updates an AND node whose edges lead to the
+conjuncts' initial states (the AND node's features: two learnt vectors, its initial state and
+its term in its edges' features), and the embedding is ``W_g h`` at the AND node. A single DFA
+is the conjunction of one.
+
 The batched forward pass packs the states of all DFAs into one node list (padding states are
 never touched: no transition leads to them) and their outgoing edges into one edge list, with
 three exact shortcuts: a state at BFS distance ``d`` from the initial state only influences the
@@ -44,9 +51,10 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from rad_envs import DFA, DFABatch, _core
+from rad_envs import CDFA, DFA, CDFABatch, DFABatch, _core
 from rad_envs._extras import require
 from rad_envs.embedding.encoder import (  # noqa: F401 (re-exported for the trainers)
+    AND_WEIGHTS,
     DEFAULT,
     DEFAULT_TOKENS,
     NODE_FEATURES,
@@ -54,12 +62,16 @@ from rad_envs.embedding.encoder import (  # noqa: F401 (re-exported for the trai
     TASK_KEYS,
     EncoderConfig,
     check_weights,
+    conjunction_rows,
+    embed_conjunctions,
     embedding_bound,
     keep_columns,
+    make_kernel,
     no_encoder_message,
     row_keys,
     shipped_path,
     task_arrays,
+    task_batch,
     weight_schema,
 )
 
@@ -81,6 +93,17 @@ class GATv2Conv(nn.Module):
         self.a = nn.Linear(out_dim, 1, bias=False)
 
 
+class AndNode(nn.Module):
+    """The AND node's weights: its initial state ``h0`` and its term ``edge`` in the features of
+    the edges that leave it (the AND column of ``linear_h`` and of ``linear_e``'s source block).
+    """  # noqa: D205
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.h0 = nn.Parameter(torch.zeros(hidden))
+        self.edge = nn.Parameter(torch.zeros(hidden))
+
+
 class RadEncoder(nn.Module):
     """GATv2 DFA encoder with the bisimulation game's policy head.
 
@@ -90,6 +113,11 @@ class RadEncoder(nn.Module):
         n_heads: attention heads (summed).
         max_rounds: cap on message-passing rounds; ``None`` (default) runs ``n`` rounds for an
             ``n``-state DFA. The JAX encoder jitted with ``max_size=10`` caps at 10.
+        and_node: an AND node, so that conjunctions (:class:`~rad_envs.CDFA`,
+            :class:`~rad_envs.CDFABatch`) are embedded too, each read out at its AND node and
+            a single DFA as the conjunction of one. Without it (the JAX architecture, and the
+            shipped ``rad-12``) a DFA is read out at its initial state and only conjunctions of
+            at most one conjunct are accepted. :meth:`with_and_node` adds one.
 
     Calling the encoder on a :class:`~rad_envs.DFA`, a sequence of them, a
     :class:`~rad_envs.DFABatch`, or a task observation (a dict or TensorDict with
@@ -118,6 +146,7 @@ class RadEncoder(nn.Module):
         encoder_dim: int = 32,
         n_heads: int = 4,
         max_rounds: int | None = None,
+        and_node: bool = False,
     ) -> None:
         super().__init__()
         for name, v in (("n_tokens", n_tokens), ("encoder_dim", encoder_dim), ("n_heads", n_heads)):
@@ -125,12 +154,13 @@ class RadEncoder(nn.Module):
                 raise ValueError(f"{name}: expected a positive int, got {v!r}")
         if max_rounds is not None and (not isinstance(max_rounds, int) or max_rounds < 1):
             raise ValueError(f"max_rounds: expected None or a positive int, got {max_rounds!r}")
-        self.config = EncoderConfig(n_tokens, encoder_dim, n_heads, max_rounds)
+        self.config = EncoderConfig(n_tokens, encoder_dim, n_heads, max_rounds, bool(and_node))
         hidden = self.config.hidden_dim
         self.linear_h = nn.Linear(NODE_FEATURES, hidden, bias=False)
         self.linear_e = nn.Linear(n_tokens + 2 * NODE_FEATURES, hidden, bias=False)
         self.gatv2 = GATv2Conv(2 * hidden, hidden, hidden, n_heads)
         self.g_embed = nn.Linear(hidden, encoder_dim, bias=False)
+        self.and_node = AndNode(hidden) if and_node else None
         self.policy_head = nn.Linear(encoder_dim, n_tokens)
         #: Most distinct DFAs embedded in one pass (larger batches are split: on CPU, the
         #: working set of a few hundred DFAs stays in cache).
@@ -162,6 +192,30 @@ class RadEncoder(nn.Module):
             _lecun_normal_(self.g_embed.weight, generator)
             _orthogonal_(self.policy_head.weight, 0.01, generator)
             self.policy_head.bias.zero_()
+            if self.and_node is not None:
+                self._reset_and_node(generator)
+
+    def _reset_and_node(self, generator: torch.Generator | None) -> None:
+        # As if the AND column were a fifth input of linear_h and of linear_e's source block.
+        with torch.no_grad():
+            node = self.and_node
+            for p, fan_in in ((node.h0, NODE_FEATURES + 1), (node.edge, self.n_tokens + 9)):
+                _lecun_normal_(p, generator, fan_in)
+
+    def with_and_node(self, generator: torch.Generator | None = None) -> RadEncoder:
+        """A copy of this encoder with an AND node, freshly initialised (the start of
+        pretraining on conjunctions from a single-DFA encoder such as ``rad-12``).
+        """  # noqa: D205
+        if self.and_node is not None:
+            raise ValueError("and_node: the encoder already has an AND node")
+        c = self.config
+        out = RadEncoder(c.n_tokens, c.encoder_dim, c.n_heads, c.max_rounds, and_node=True)
+        state = {k: v.detach().clone() for k, v in self.state_dict().items()}
+        out._reset_and_node(generator)
+        state.update({k: v for k, v in out.state_dict().items() if k in AND_WEIGHTS})
+        out.load_state_dict(state)
+        out.metadata = dict(getattr(self, "metadata", {}))
+        return out
 
     def encoder_parameters(self) -> list[nn.Parameter]:
         """Parameters of the encoder proper (everything but the policy head)."""
@@ -176,15 +230,18 @@ class RadEncoder(nn.Module):
         z = self.embed_batch(batch)
         return z.reshape(*lead, self.encoder_dim)
 
-    def embed_batch(self, batch: DFABatch, dedup: bool = True) -> Tensor:
+    def embed_batch(self, batch: DFABatch | CDFABatch, dedup: bool = True) -> Tensor:
         """Embeddings ``[B, encoder_dim]`` of the canonical rows of a :class:`DFABatch`.
 
         Identical rows are embedded once (so they get bitwise-identical embeddings); pass
         ``dedup=False`` when the rows are known to be distinct. Without
         autograd (``torch.no_grad``/``inference_mode``, or frozen weights) the Rust kernel
         ``rad_envs._core.Encoder`` computes them; otherwise torch does, in chunks of at most
-        :attr:`chunk_size` distinct DFAs of similar size.
+        :attr:`chunk_size` distinct DFAs of similar size. A :class:`~rad_envs.CDFABatch` gives
+        the embeddings ``[G, encoder_dim]`` of its conjunctions (:meth:`embed_conjunctions`).
         """
+        if isinstance(batch, CDFABatch):
+            return self.embed_conjunctions(batch, dedup)
         if batch.n_tokens != self.n_tokens:
             raise ValueError(
                 f"transitions: the DFAs have {batch.n_tokens} tokens, the encoder was built for "
@@ -204,6 +261,57 @@ class RadEncoder(nn.Module):
         if self._use_kernel():
             z = self._kernel().embed(t[first], a[first], n[first])
             return torch.from_numpy(z[inverse])
+        return self._by_chunks(t, a, n, first, inverse, self.embed_features)
+
+    def embed_conjunctions(self, batch: CDFABatch, dedup: bool = True) -> Tensor:
+        """Embeddings ``[G, encoder_dim]`` of the conjunctions of a :class:`~rad_envs.CDFABatch`.
+
+        Each is read out at its AND node; a conjunction with no conjunct (it accepts
+        everything) as the conjunction of the one-state accepting DFA, its canonical
+        equivalent. Without an AND node only conjunctions of at most one conjunct are accepted
+        (embedded as that DFA). Identical conjunctions are embedded once (``dedup``).
+
+        Raises:
+            ValueError: a conjunction of several conjuncts and no AND node, or an alphabet
+                other than the encoder's.
+        """
+        if self._use_kernel():
+            z = embed_conjunctions(self._kernel(), batch, self.n_tokens, dedup)
+            return torch.from_numpy(z)
+        G, K = len(batch), batch.shape[3]
+        if K != self.n_tokens:
+            raise ValueError(
+                f"transitions: the conjunctions have {K} tokens, the encoder was built for "
+                f"{self.n_tokens}"
+            )
+        if self.and_node is None and bool((batch.n_conjuncts > 1).any()):
+            g = int(np.argmax(batch.n_conjuncts > 1))
+            raise ValueError(
+                f"n_conjuncts: conjunction {g} has {int(batch.n_conjuncts[g])} conjuncts and "
+                "this encoder has no AND node (it embeds single DFAs only)"
+            )
+        t, a, n, group = conjunction_rows(batch)
+        if self.and_node is None:
+            return self.embed_batch(DFABatch(t, a, n), dedup=dedup)
+        w = self.linear_h.weight
+        if G == 0:
+            return torch.zeros(0, self.encoder_dim, dtype=w.dtype, device=w.device)
+        if dedup:
+            _, first, inverse = np.unique(row_keys(t, a, n), return_index=True, return_inverse=True)
+            inverse = inverse.reshape(-1)
+        else:
+            first = inverse = np.arange(len(n))
+        hid = self.config.hidden_dim
+        states = self._by_chunks(
+            t, a, n, first, inverse, lambda *f: torch.cat(self._init_states(*f), 1)
+        )
+        h, nf = states[:, :hid], states[:, hid:]
+        z = self._and_round(h, nf, torch.from_numpy(group).to(w.device), G)
+        return self.g_embed(z)
+
+    def _by_chunks(self, t, a, n, first, inverse, fn) -> Tensor:
+        """``fn`` of the features of the distinct rows ``first``, spread back by ``inverse``."""
+        w = self.linear_h.weight
         # Distinct rows, largest first: chunks of similar sizes need fewer rounds.
         by_size = np.argsort(-n[first], kind="stable")
         order = first[by_size]
@@ -214,7 +322,7 @@ class RadEncoder(nn.Module):
             idx = order[i : i + self.chunk_size]
             nf, et, em = _core.batch_featurize(t[idx], a[idx], n[idx])
             parts.append(
-                self.embed_features(
+                fn(
                     torch.from_numpy(nf).to(w.device),
                     torch.from_numpy(et).to(w.device),
                     torch.from_numpy(em).to(w.device),
@@ -241,6 +349,7 @@ class RadEncoder(nn.Module):
 
     def _params(self) -> list[Tensor]:
         g = self.gatv2
+        node = [] if self.and_node is None else [self.and_node.h0, self.and_node.edge]
         return [
             self.linear_h.weight,
             self.linear_e.weight,
@@ -248,6 +357,7 @@ class RadEncoder(nn.Module):
             g.W_m.weight,
             g.a.weight,
             self.g_embed.weight,
+            *node,
         ]
 
     def _use_kernel(self) -> bool:
@@ -278,11 +388,7 @@ class RadEncoder(nn.Module):
         params = self._params()
         key = self.fingerprint()
         if self._kernel_cache is None or self._kernel_cache[0] != key:
-            arrays = [np.ascontiguousarray(p.detach().numpy().T) for p in params]
-            c = self.config
-            kernel = _core.Encoder(
-                c.n_tokens, c.hidden_dim, c.n_heads, c.encoder_dim, c.max_rounds, *arrays
-            )
+            kernel = make_kernel(self.config, [p.detach().numpy() for p in params])
             self._kernel_cache = (key, kernel)
         return self._kernel_cache[1]
 
@@ -298,17 +404,49 @@ class RadEncoder(nn.Module):
             n_states: ``int64 [B]``; states ``n_states[b]..S-1`` of row ``b`` are padding.
 
         Returns:
-            ``float32 [B, encoder_dim]``.
+            ``float32 [B, encoder_dim]``: with an AND node, each DFA as the conjunction of one.
         """
         w = self.linear_h.weight
-        B, S = node_features.shape[:2]
+        B = node_features.shape[0]
         if B == 0:
             return torch.zeros(0, self.encoder_dim, dtype=w.dtype, device=w.device)
+        h, nf = self._init_states(node_features, edge_tokens, edge_mask, n_states)
+        if self.and_node is not None:
+            h = self._and_round(h, nf, torch.arange(B, device=h.device), B)
+        return self.g_embed(h)
+
+    def _init_states(
+        self, node_features: Tensor, edge_tokens: Tensor, edge_mask: Tensor, n_states: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """The initial states' node states after the rounds ``[B, hidden]`` and features."""
+        w = self.linear_h.weight
         graph = _pack(node_features, edge_tokens, edge_mask, n_states, self.config.max_rounds)
         nf = graph.node_features.to(w.dtype)
         ef = graph.edge_features.to(w.dtype)
         h = self._message_passing(self.linear_h(nf), self.linear_e(ef), graph)
-        return self.g_embed(h[graph.readout])
+        return h[graph.readout], nf[graph.readout]
+
+    def _and_round(self, h: Tensor, nf: Tensor, group: Tensor, n_groups: int) -> Tensor:
+        """The AND node's round: node states ``[G, hidden]`` of the AND nodes of ``n_groups``
+        conjunctions, conjunct ``i`` (initial state ``h[i]``, features ``nf[i]``) in conjunction
+        ``group[i]``.
+        """  # noqa: D205
+        cfg, conv, node = self.config, self.gatv2, self.and_node
+        H, hid, R = cfg.n_heads, cfg.hidden_dim, len(h)
+        # The edge AND -> initial state: the AND column as source, no token, the target's
+        # features (the layout [h_src, tokens, h_tgt] of linear_e's inputs).
+        e = node.edge + nf @ self.linear_e.weight[:, NODE_FEATURES + cfg.n_tokens :].T
+        x_and = torch.cat([node.h0, node.h0]).expand(R, -1)  # [h ‖ h0]: h = h0 in its round
+        x = torch.cat([h, self.linear_h(nf)], 1)
+        pre = conv.W_a(torch.cat([x_and, e, x], 1))
+        logits = torch.nn.functional.leaky_relu(pre, 0.2).view(R, H, hid) @ conv.a.weight[0]
+        shift = logits.detach().new_full((n_groups, H), -math.inf)
+        shift = shift.scatter_reduce(0, group[:, None].expand(-1, H), logits.detach(), "amax")
+        ex = torch.exp(logits - shift[group])
+        alpha = ex / ex.new_zeros(n_groups, H).index_add(0, group, ex)[group]
+        m = conv.W_m(torch.cat([e, x], 1)).view(R, H, hid)
+        msg = (m * alpha[..., None]).sum(1)
+        return torch.tanh(msg.new_zeros(n_groups, hid).index_add(0, group, msg))
 
     def _message_passing(self, h0: Tensor, e: Tensor, g: _Graph) -> Tensor:
         cfg, conv = self.config, self.gatv2
@@ -407,23 +545,18 @@ class RadEncoder(nn.Module):
 
     # ------------------------------------------------------------------------------ inputs
 
-    def _as_batch(self, x: Any) -> tuple[DFABatch, tuple[int, ...]]:
-        if isinstance(x, DFABatch):
-            return x, (x.batch_size,)
-        if isinstance(x, DFA):
-            return DFABatch.from_dfas([x], n_tokens=self.n_tokens), (1,)
+    def _as_batch(self, x: Any) -> tuple[DFABatch | CDFABatch, tuple[int, ...]]:
         if _is_mapping(x):
             t, a, n, lead = task_arrays(x, self.n_tokens)
             return DFABatch(t, a, n), lead
-        if isinstance(x, Sequence) and not isinstance(x, str | bytes):
-            dfas = list(x)
-            bad = [type(d).__name__ for d in dfas if not isinstance(d, DFA)]
-            if bad:
-                raise TypeError(f"dfas: expected DFA items, got {bad[0]}")
-            return DFABatch.from_dfas(dfas, n_tokens=self.n_tokens), (len(dfas),)
+        if isinstance(x, Sequence | DFABatch | CDFABatch | DFA | CDFA) and not isinstance(
+            x, str | bytes
+        ):
+            batch = task_batch(x, self.n_tokens)
+            return batch, (len(batch),)
         raise TypeError(
-            "dfas: expected a DFA, a sequence of DFAs, a DFABatch or a task observation "
-            f"(transitions/accepting/n_states), got {type(x).__name__}"
+            "dfas: expected a DFA, a CDFA, a sequence of them, a DFABatch, a CDFABatch or a "
+            f"task observation (transitions/accepting/n_states), got {type(x).__name__}"
         )
 
     # ------------------------------------------------------------------------- checkpoints
@@ -521,7 +654,7 @@ class RadEncoder(nn.Module):
             raise ValueError(f"n_tokens: expected a positive int, got {n_tokens!r}")
         if n_tokens > c.n_tokens:
             raise ValueError(f"n_tokens: the encoder reads {c.n_tokens} tokens, got {n_tokens}")
-        out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds)
+        out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds, c.and_node)
         state = {k: v.detach().clone() for k, v in self.state_dict().items()}
         w = state["linear_e.weight"]  # [hidden, 4 + K + 4]: [h_src, tokens, h_tgt]
         state["linear_e.weight"] = w[:, keep_columns(c, n_tokens)].contiguous()
@@ -575,7 +708,7 @@ class RadEncoder(nn.Module):
         c = self.config
         return (
             f"n_tokens={c.n_tokens}, encoder_dim={c.encoder_dim}, n_heads={c.n_heads}, "
-            f"max_rounds={c.max_rounds}"
+            f"max_rounds={c.max_rounds}, and_node={c.and_node}"
         )
 
 
@@ -753,9 +886,9 @@ def _is_mapping(x: Any) -> bool:
     return isinstance(x, TensorDictBase)
 
 
-def _lecun_normal_(w: Tensor, generator: torch.Generator | None) -> None:
+def _lecun_normal_(w: Tensor, generator: torch.Generator | None, fan_in: int | None = None) -> None:
     # flax's default kernel init: variance 1/fan_in, truncated at ±2σ (std corrected).
-    fan_in = w.shape[1]
+    fan_in = w.shape[1] if fan_in is None else fan_in
     std = math.sqrt(1.0 / fan_in) / 0.87962566103423978
     nn.init.trunc_normal_(w, 0.0, std, -2 * std, 2 * std, generator=generator)
 

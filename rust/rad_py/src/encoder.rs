@@ -5,10 +5,10 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 use rad_core::encoder::train::{self, RoundWeights, Rounds};
-use rad_core::encoder::{Encoder, EncoderShape, Weights, NODE_FEATURES};
+use rad_core::encoder::{AndWeights, Encoder, EncoderShape, Weights, NODE_FEATURES};
 
 use crate::batch::{batch_slices, owned};
-use crate::convert::{c_slice, c_vec, Dims};
+use crate::convert::{c_slice, c_vec, to_vec, Dims};
 use crate::error::ToPyResult;
 
 /// A copy of a float32 weight or activation of any shape (the core checks its length); a copy
@@ -24,21 +24,23 @@ fn weights(a: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f32>> {
 /// ``[in, out]``), each of its exact shape (``F = heads * hidden``): ``linear_h [4, hidden]``,
 /// ``linear_e [n_tokens + 8, hidden]``, ``w_a [5 * hidden, F]``, ``w_m [3 * hidden, F]``,
 /// ``a [hidden, 1]``, ``g_embed [hidden, dim]``; ``rad_envs.torchrl.RadEncoder`` builds one
-/// from its parameters.
+/// from its parameters. ``and_h0`` and ``and_edge`` (``[hidden]`` each, both or neither) are
+/// the AND node's weights: with them every input is a conjunction read out at its AND node, a
+/// single DFA being the conjunction of one.
 ///
 /// It pickles (and deep-copies) by its constructor's arguments: the weights are kept as given,
 /// since the core repacks them, so a copy rebuilds the same kernel from the same bytes.
 #[pyclass(name = "Encoder", module = "rad_envs._core", frozen)]
 pub struct PyEncoder {
     inner: Encoder,
-    /// The six weights as given: values (row-major) and shape.
+    /// The six weights (eight with an AND node) as given: values (row-major) and shape.
     given: Vec<(Vec<f32>, Vec<usize>)>,
 }
 
 #[pymethods]
 impl PyEncoder {
     #[new]
-    #[pyo3(signature = (n_tokens, hidden, heads, dim, max_rounds, linear_h, linear_e, w_a, w_m, a, g_embed))]
+    #[pyo3(signature = (n_tokens, hidden, heads, dim, max_rounds, linear_h, linear_e, w_a, w_m, a, g_embed, and_h0=None, and_edge=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         n_tokens: usize,
@@ -52,6 +54,8 @@ impl PyEncoder {
         w_m: &Bound<'_, PyAny>,
         a: &Bound<'_, PyAny>,
         g_embed: &Bound<'_, PyAny>,
+        and_h0: Option<&Bound<'_, PyAny>>,
+        and_edge: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let shape = EncoderShape {
             n_tokens,
@@ -80,6 +84,18 @@ impl PyEncoder {
             exact(a, "a", hidden, 1)?,
             exact(g_embed, "g_embed", hidden, dim)?,
         );
+        let and_node = match (and_h0, and_edge) {
+            (None, None) => None,
+            (Some(h0), Some(edge)) => Some((
+                c_slice::<f32>(h0, "and_h0", &[Some(hidden)])?,
+                c_slice::<f32>(edge, "and_edge", &[Some(hidden)])?,
+            )),
+            _ => {
+                return Err(PyValueError::new_err(
+                    "and_h0, and_edge: give both AND-node weights or neither",
+                ))
+            }
+        };
         let w = Weights {
             linear_h: &linear_h,
             linear_e: &linear_e,
@@ -87,12 +103,16 @@ impl PyEncoder {
             w_m: &w_m,
             a: &a,
             g_embed: &g_embed,
+            and_node: and_node.as_ref().map(|(h0, edge)| AndWeights { h0, edge }),
         };
         let inner = Encoder::new(shape, w).py()?;
-        let given = [&linear_h, &linear_e, &w_a, &w_m, &a, &g_embed]
+        let mut given: Vec<_> = [&linear_h, &linear_e, &w_a, &w_m, &a, &g_embed]
             .iter()
             .map(|x| (x.to_vec(), x.shape().to_vec()))
             .collect();
+        for x in and_node.iter().flat_map(|(h0, edge)| [h0, edge]) {
+            given.push((x.to_vec(), x.shape().to_vec()));
+        }
         Ok(Self { inner, given })
     }
 
@@ -134,6 +154,52 @@ impl PyEncoder {
         py.detach(|| self.inner.embed(shape, &t, &acc, &n, &mut out))
             .py()?;
         Ok(out.into_pyarray(py).reshape([shape.batch, dim])?.into_any())
+    }
+
+    /// Embeddings ``float32 [G, dim]`` of the conjunctions of a ``CDFABatch`` layout:
+    /// ``transitions uint8 [G, C, S, K]``, ``accepting bool [G, C, S]``, ``n_states int64
+    /// [G, C]``, ``n_conjuncts int64 [G]`` (conjunction ``g``'s conjuncts are its first
+    /// ``n_conjuncts[g]`` slots; no conjunct: the conjunction accepting everything). Without an
+    /// AND node only conjunctions of at most one conjunct are accepted.
+    fn embed_conjunctions<'py>(
+        &self,
+        py: Python<'py>,
+        transitions: &Bound<'py, PyAny>,
+        accepting: &Bound<'py, PyAny>,
+        n_states: &Bound<'py, PyAny>,
+        n_conjuncts: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let t = c_slice::<u8>(transitions, "transitions", &[None, None, None, None])?;
+        let &[g, c, s, k] = t.shape() else {
+            unreachable!("c_slice checked 4 dimensions")
+        };
+        let (gs, cs, ss) = (Some(g), Some(c), Some(s));
+        let acc = c_slice::<bool>(accepting, "accepting", &[gs, cs, ss])?;
+        let n = c_slice::<i64>(n_states, "n_states", &[gs, cs])?;
+        let nc = c_slice::<i64>(n_conjuncts, "n_conjuncts", &[gs])?;
+        let rows = rad_core::mem::len_of("transitions", &[g, c]).py()?;
+        let shape = rad_core::dfa::batch::Shape {
+            batch: rows,
+            max_states: s,
+            n_tokens: k,
+        };
+        let (t, acc) = (to_vec(&t, "transitions")?, to_vec(&acc, "accepting")?);
+        let (n, nc) = (to_vec(&n, "n_states")?, to_vec(&nc, "n_conjuncts")?);
+        let dim = self.inner.shape().dim;
+        let out_len = rad_core::mem::len_of("transitions", &[g, dim]).py()?;
+        let mut out = rad_core::mem::zeroed::<f32>(out_len, "transitions").py()?;
+        py.detach(|| {
+            self.inner
+                .embed_conjunctions(shape, c, &t, &acc, &n, &nc, &mut out)
+        })
+        .py()?;
+        Ok(out.into_pyarray(py).reshape([g, dim])?.into_any())
+    }
+
+    /// Whether the encoder has an AND node (it embeds conjunctions).
+    #[getter]
+    fn has_and_node(&self) -> bool {
+        self.inner.has_and_node()
     }
 
     /// Alphabet size.

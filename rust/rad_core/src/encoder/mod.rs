@@ -12,6 +12,12 @@
 //!   attends over the targets of its outgoing edges, four heads summed, then `tanh`;
 //! - the embedding is a linear readout of the initial state.
 //!
+//! An encoder with an AND node ([`Encoder::with_and_node`]'s weights) embeds conjunctions of
+//! DFAs (the cDFA graph, `docs/encoder.md#the-and-node`): each conjunct runs its own rounds as
+//! above, then one more round of the same layer updates an AND node whose outgoing edges lead
+//! to the conjuncts' initial states, and the embedding is the linear readout of the AND node.
+//! Such an encoder reads a single DFA as the conjunction of one.
+//!
 //! Three exact rearrangements make it fast. Every term that does not depend on `h` (the `h0`
 //! half of the inputs, the edge features) is folded into per-node-type and per-token tables
 //! once. A state at BFS distance `d` from the initial state only influences the embedding in the
@@ -72,6 +78,28 @@ pub struct Weights<'a> {
     pub a: &'a [f32],
     /// `g_embed`: `[hidden, dim]`.
     pub g_embed: &'a [f32],
+    /// The AND node's weights, `None` for an encoder of single DFAs only.
+    pub and_node: Option<AndWeights<'a>>,
+}
+
+/// The two weights of the AND node, both `[hidden]`: the extra (AND) column of the node
+/// features, seen by `linear_h` and by the source block of `linear_e`.
+#[derive(Clone, Copy, Debug)]
+pub struct AndWeights<'a> {
+    /// The AND node's initial state `h0` (its `linear_h` column).
+    pub h0: &'a [f32],
+    /// Its term in the features of the edges that leave it (its `linear_e` source column).
+    pub edge: &'a [f32],
+}
+
+/// The AND node's terms folded for inference.
+#[derive(Clone, Debug)]
+struct AndNode {
+    /// `[CODES, F]`: the attention of the AND node on an initial state with this code, less its
+    /// `h` term.
+    att: Vec<f32>,
+    /// `[CODES, F]`: the message of such an initial state, less its `h` term.
+    msg: Vec<f32>,
 }
 
 /// A trained encoder, ready for inference.
@@ -92,6 +120,7 @@ pub struct Encoder {
     g: Vec<f32>,     // [hidden, dim]
     /// `[2, MAX_ROUNDS + 1, 3F]`: `W_h h` of the shared sinks after each round.
     sink_hw: Vec<f32>,
+    and_node: Option<AndNode>,
 }
 
 impl Encoder {
@@ -129,6 +158,10 @@ impl Encoder {
         check("w_m", w.w_m.len(), 3 * hid * f)?;
         check("a", w.a.len(), hid)?;
         check("g_embed", w.g_embed.len(), hid * dim)?;
+        let and_weights = w.and_node.map(|n| [("and_h0", n.h0), ("and_edge", n.edge)]);
+        for (name, m) in and_weights.iter().flatten() {
+            check(name, m.len(), hid)?;
+        }
         for (name, m) in [
             ("linear_h", w.linear_h),
             ("linear_e", w.linear_e),
@@ -136,7 +169,10 @@ impl Encoder {
             ("w_m", w.w_m),
             ("a", w.a),
             ("g_embed", w.g_embed),
-        ] {
+        ]
+        .into_iter()
+        .chain(and_weights.into_iter().flatten())
+        {
             // A NaN or infinite weight would make every embedding NaN.
             if let Some(i) = m.iter().position(|x| !x.is_finite()) {
                 return Err(Error::invalid(
@@ -181,6 +217,19 @@ impl Encoder {
         let m_msg: Vec<Vec<f64>> = (0..ef)
             .map(|r| vecmat(&row(w.linear_e, r, hid), w.w_m, 0, f))
             .collect();
+        // The AND node's own terms: its source features (h = h0 in its only round) and the
+        // AND column of its edges' features.
+        let and_own = w.and_node.map(|n| {
+            let (h, e) = (to_f64(n.h0), to_f64(n.edge));
+            let mut att = vecmat(&h, w.w_a, 0, f);
+            add(&mut att, &vecmat(&h, w.w_a, hid, f));
+            add(&mut att, &vecmat(&e, w.w_a, 2 * hid, f));
+            (att, vecmat(&e, w.w_m, 0, f))
+        });
+        let mut and_node = and_own.as_ref().map(|_| AndNode {
+            att: vec![0f32; CODES * f],
+            msg: vec![0f32; CODES * f],
+        });
         let mut h0 = vec![0f32; CODES * hid];
         let (mut c_src, mut c_tgt) = (vec![0f32; CODES * f], vec![0f32; CODES * f]);
         let (mut d_src, mut d_tgt) = (vec![0f32; CODES * f], vec![0f32; CODES * f]);
@@ -208,6 +257,14 @@ impl Encoder {
                     add(&mut dt, &m_msg[NODE_FEATURES + k + b]);
                 }
             }
+            if let (Some(node), Some((att, msg))) = (and_node.as_mut(), and_own.as_ref()) {
+                let mut x = att.clone();
+                add(&mut x, &ct);
+                store(&mut node.att[code * f..(code + 1) * f], &x);
+                let mut x = msg.clone();
+                add(&mut x, &dt);
+                store(&mut node.msg[code * f..(code + 1) * f], &x);
+            }
             store(&mut c_src[code * f..(code + 1) * f], &cs);
             store(&mut c_tgt[code * f..(code + 1) * f], &ct);
             store(&mut d_src[code * f..(code + 1) * f], &ds);
@@ -231,6 +288,7 @@ impl Encoder {
             a: w.a.to_vec(),
             g: w.g_embed.to_vec(),
             sink_hw: Vec::new(),
+            and_node,
         };
         enc.sink_hw = enc.sink_sequences();
         Ok(enc)
@@ -239,6 +297,12 @@ impl Encoder {
     /// The encoder's dimensions.
     pub fn shape(&self) -> EncoderShape {
         self.shape
+    }
+
+    /// Whether the encoder has an AND node (it embeds conjunctions, reading each at its AND
+    /// node, a single DFA as the conjunction of one).
+    pub fn has_and_node(&self) -> bool {
+        self.and_node.is_some()
     }
 
     /// `W_h h` of the two shared sinks after each round `0..=MAX_ROUNDS`.
@@ -282,6 +346,7 @@ impl Encoder {
     /// Rows follow the `DfaBatch` layout: `transitions [B, S, K]`, `accepting [B, S]`,
     /// `n_states [B]`; row `b` uses its first `n_states[b]` states, state 0 is initial. Rows
     /// are processed in parallel (rayon); each row's result is the same whatever the batch.
+    /// With an AND node, each row is read as the conjunction of one (the AND node's readout).
     ///
     /// # Errors
     /// [`Error::Invalid`] if `K` differs from the encoder's, a buffer has the wrong length, or a
@@ -293,6 +358,135 @@ impl Encoder {
         accepting: &[bool],
         n_states: &[i64],
         out: &mut [f32],
+    ) -> Result<()> {
+        self.check_rows(shape, transitions, accepting, n_states)?;
+        check("out", out.len(), shape.batch * self.shape.dim)?;
+        let rows = Rows {
+            s: shape.max_states,
+            k: shape.n_tokens,
+            transitions,
+            accepting,
+            n_states,
+        };
+        match &self.and_node {
+            None => self.rows_pass(&rows, shape.batch, Readout::Embedding, out),
+            Some(node) => {
+                let starts: Vec<usize> = (0..=shape.batch).collect();
+                self.and_pass(node, &rows, &starts, out);
+            }
+        }
+        Ok(())
+    }
+
+    /// Embeds `n_conjuncts.len()` conjunctions into `out` (`[G, dim]`, overwritten).
+    ///
+    /// The layout of `CDFABatch`: `shape.batch = G * max_conjuncts` DFA rows, conjunction `g`
+    /// holding rows `g * max_conjuncts ..` of which its first `n_conjuncts[g]` are its
+    /// conjuncts (the other rows are not read). A conjunction with no conjunct (it accepts
+    /// everything) is embedded as the conjunction of the one-state accepting DFA, its canonical
+    /// equivalent. An encoder without an AND node embeds conjunctions of at most one conjunct
+    /// (as that DFA).
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] as for [`Encoder::embed`], if `shape.batch` is not
+    /// `G * max_conjuncts`, if an `n_conjuncts` entry is outside `0..=max_conjuncts`, or if the
+    /// encoder has no AND node and a conjunction has several conjuncts.
+    #[allow(clippy::too_many_arguments)]
+    pub fn embed_conjunctions(
+        &self,
+        shape: Shape,
+        max_conjuncts: usize,
+        transitions: &[u8],
+        accepting: &[bool],
+        n_states: &[i64],
+        n_conjuncts: &[i64],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let g = n_conjuncts.len();
+        if max_conjuncts == 0 || Some(shape.batch) != g.checked_mul(max_conjuncts) {
+            return Err(Error::invalid(
+                "n_conjuncts",
+                format!(
+                    "{g} conjunctions of {max_conjuncts} slots need {} DFA rows, got {}",
+                    g.saturating_mul(max_conjuncts),
+                    shape.batch
+                ),
+            ));
+        }
+        check("out", out.len(), g * self.shape.dim)?;
+        let (s, k) = (shape.max_states, shape.n_tokens);
+        check("transitions", transitions.len(), shape.batch * s * k)?;
+        check("accepting", accepting.len(), shape.batch * s)?;
+        check("n_states", n_states.len(), shape.batch)?;
+        let mut starts = Vec::with_capacity(g + 1);
+        starts.push(0usize);
+        for (i, &c) in n_conjuncts.iter().enumerate() {
+            if c < 0 || c as usize > max_conjuncts {
+                return Err(Error::invalid(
+                    "n_conjuncts",
+                    format!("entry {i} is {c}, outside 0..={max_conjuncts}"),
+                ));
+            }
+            if c > 1 && self.and_node.is_none() {
+                return Err(Error::invalid(
+                    "n_conjuncts",
+                    format!(
+                        "conjunction {i} has {c} conjuncts and this encoder has no AND node \
+                         (it embeds single DFAs only)"
+                    ),
+                ));
+            }
+            starts.push(starts[i] + (c as usize).max(1));
+        }
+        // The conjuncts, gathered into consecutive rows (an empty conjunction: the one-state
+        // accepting DFA).
+        let used = starts[g];
+        let (mut t, mut acc, mut n) = (
+            vec![0u8; used * s * k],
+            vec![false; used * s],
+            vec![1i64; used],
+        );
+        let mut next = 0;
+        for (i, &c) in n_conjuncts.iter().enumerate() {
+            if c == 0 {
+                acc[next * s] = true;
+                next += 1;
+                continue;
+            }
+            for j in 0..c as usize {
+                let r = i * max_conjuncts + j;
+                t[next * s * k..(next + 1) * s * k]
+                    .copy_from_slice(&transitions[r * s * k..(r + 1) * s * k]);
+                acc[next * s..(next + 1) * s].copy_from_slice(&accepting[r * s..(r + 1) * s]);
+                n[next] = n_states[r];
+                next += 1;
+            }
+        }
+        let compact = Shape {
+            batch: used,
+            ..shape
+        };
+        self.check_rows(compact, &t, &acc, &n)?;
+        let rows = Rows {
+            s,
+            k,
+            transitions: &t,
+            accepting: &acc,
+            n_states: &n,
+        };
+        match &self.and_node {
+            None => self.rows_pass(&rows, used, Readout::Embedding, out),
+            Some(node) => self.and_pass(node, &rows, &starts, out),
+        }
+        Ok(())
+    }
+
+    fn check_rows(
+        &self,
+        shape: Shape,
+        transitions: &[u8],
+        accepting: &[bool],
+        n_states: &[i64],
     ) -> Result<()> {
         let (b, s, k) = (shape.batch, shape.max_states, shape.n_tokens);
         shape.validate()?;
@@ -308,29 +502,131 @@ impl Encoder {
         check("transitions", transitions.len(), b * s * k)?;
         check("accepting", accepting.len(), b * s)?;
         check("n_states", n_states.len(), b)?;
-        check("out", out.len(), b * self.shape.dim)?;
-        crate::dfa::batch::validate_rows(shape, transitions, n_states)?;
-        let dim = self.shape.dim;
-        let rows = Rows {
-            s,
-            k,
-            transitions,
-            accepting,
-            n_states,
+        crate::dfa::batch::validate_rows(shape, transitions, n_states)
+    }
+
+    /// The rounds of `b` valid rows, each read out (`readout`) into its slice of `out`.
+    fn rows_pass(&self, rows: &Rows<'_>, b: usize, readout: Readout, out: &mut [f32]) {
+        let width = match readout {
+            Readout::Embedding => self.shape.dim,
+            Readout::Hidden => self.shape.hidden,
         };
         if b <= CHUNK {
             // One chunk: no hand-off to the thread pool (its wake-up costs more than the work).
-            self.embed_chunk(&rows, 0, b, &mut Scratch::default(), out);
+            self.embed_chunk(rows, 0, b, &mut Scratch::default(), readout, out);
         } else {
-            out.par_chunks_mut(CHUNK * dim).enumerate().for_each_init(
+            out.par_chunks_mut(CHUNK * width).enumerate().for_each_init(
                 Scratch::default,
                 |scratch, (c, o)| {
                     let b0 = c * CHUNK;
-                    self.embed_chunk(&rows, b0, b0 + o.len() / dim, scratch, o);
+                    self.embed_chunk(rows, b0, b0 + o.len() / width, scratch, readout, o);
                 },
             );
         }
-        Ok(())
+    }
+
+    /// Conjunction `g` holds rows `starts[g]..starts[g + 1]` (at least one) of `rows`: each
+    /// row's rounds, then the AND node's round, then the readout of the AND node.
+    fn and_pass(&self, node: &AndNode, rows: &Rows<'_>, starts: &[usize], out: &mut [f32]) {
+        let (hid, dim) = (self.shape.hidden, self.shape.dim);
+        let used = starts[starts.len() - 1];
+        let mut h = vec![0f32; used * hid];
+        self.rows_pass(rows, used, Readout::Hidden, &mut h);
+        let groups = starts.len() - 1;
+        let work = |g0: usize, o: &mut [f32]| {
+            let g1 = g0 + o.len() / dim;
+            self.and_round(node, rows, &h, &starts[g0..=g1], o);
+        };
+        if groups <= CHUNK {
+            work(0, out);
+        } else {
+            out.par_chunks_mut(CHUNK * dim)
+                .enumerate()
+                .for_each(|(c, o)| work(c * CHUNK, o));
+        }
+    }
+
+    /// The AND node's round and readout for the conjunctions delimited by `starts` (global row
+    /// indices into `rows` and `h`, the initial states' node states after their rounds).
+    fn and_round(
+        &self,
+        node: &AndNode,
+        rows: &Rows<'_>,
+        h: &[f32],
+        starts: &[usize],
+        out: &mut [f32],
+    ) {
+        let EncoderShape {
+            hidden: hid,
+            heads,
+            dim,
+            ..
+        } = self.shape;
+        let f = heads * hid;
+        let (s, k) = (rows.s, rows.k);
+        let (r0, r1) = (starts[0], starts[starts.len() - 1]);
+        let mut hw = vec![0f32; (r1 - r0) * 3 * f];
+        gemm::<Plain>(
+            &h[r0 * hid..r1 * hid],
+            r1 - r0,
+            hid,
+            &self.w_h,
+            3 * f,
+            f..3 * f,
+            &mut hw,
+        );
+        let mut alpha = Vec::new();
+        let (mut acc, zero) = (vec![0f32; hid], vec![0f32; hid]);
+        for (gi, o) in out.chunks_exact_mut(dim).enumerate() {
+            let (c0, c1) = (starts[gi], starts[gi + 1]);
+            let n = c1 - c0;
+            let code = |r: usize| {
+                let t = &rows.transitions[r * s * k..r * s * k + k];
+                node_code(true, rows.accepting[r * s], t.iter().all(|&x| x == 0)) as usize
+            };
+            alpha.clear();
+            alpha.resize(n * heads, 0f32);
+            for (j, r) in (c0..c1).enumerate() {
+                let (att, tw) = (
+                    &node.att[code(r) * f..][..f],
+                    &hw[(r - r0) * 3 * f..][..3 * f],
+                );
+                for hd in 0..heads {
+                    let o = hd * hid;
+                    alpha[j * heads + hd] = attention_logit::<Plain>(
+                        &att[o..o + hid],
+                        &tw[f + o..f + o + hid],
+                        &zero,
+                        &self.a,
+                    );
+                }
+            }
+            softmax(&mut alpha, n, heads);
+            acc.iter_mut().for_each(|x| *x = 0.0);
+            for (j, r) in (c0..c1).enumerate() {
+                let (msg, tw) = (
+                    &node.msg[code(r) * f..][..f],
+                    &hw[(r - r0) * 3 * f..][..3 * f],
+                );
+                for hd in 0..heads {
+                    let o = hd * hid;
+                    let w = alpha[j * heads + hd];
+                    axpy_sum::<Plain>(
+                        &mut acc,
+                        w,
+                        &msg[o..o + hid],
+                        &tw[2 * f + o..2 * f + o + hid],
+                    );
+                }
+            }
+            o.iter_mut().for_each(|x| *x = 0.0);
+            for (i, &x) in acc.iter().enumerate() {
+                let hi = tanh(x);
+                for (z, &g) in o.iter_mut().zip(&self.g[i * dim..(i + 1) * dim]) {
+                    *z += hi * g;
+                }
+            }
+        }
     }
 
     fn embed_chunk(
@@ -339,6 +635,7 @@ impl Encoder {
         b0: usize,
         b1: usize,
         sc: &mut Scratch,
+        readout: Readout,
         out: &mut [f32],
     ) {
         #[cfg(target_arch = "x86_64")]
@@ -347,11 +644,11 @@ impl Encoder {
                 && std::arch::is_x86_feature_detected!("fma")
             {
                 // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-                unsafe { self.embed_chunk_avx2(rows, b0, b1, sc, out) };
+                unsafe { self.embed_chunk_avx2(rows, b0, b1, sc, readout, out) };
                 return;
             }
         }
-        self.embed_chunk_impl::<Plain>(rows, b0, b1, sc, out);
+        self.embed_chunk_impl::<Plain>(rows, b0, b1, sc, readout, out);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -362,9 +659,10 @@ impl Encoder {
         b0: usize,
         b1: usize,
         sc: &mut Scratch,
+        readout: Readout,
         out: &mut [f32],
     ) {
-        self.embed_chunk_impl::<Fused>(rows, b0, b1, sc, out);
+        self.embed_chunk_impl::<Fused>(rows, b0, b1, sc, readout, out);
     }
 
     #[inline(always)]
@@ -374,6 +672,7 @@ impl Encoder {
         b0: usize,
         b1: usize,
         sc: &mut Scratch,
+        readout: Readout,
         out: &mut [f32],
     ) {
         let EncoderShape {
@@ -464,21 +763,7 @@ impl Encoder {
                     }
                 }
                 // Softmax over the node's edges, per head.
-                for hd in 0..heads {
-                    let mut mx = f32::NEG_INFINITY;
-                    for j in 0..ne {
-                        mx = mx.max(logits[j * heads + hd]);
-                    }
-                    let mut sum = 0f32;
-                    for j in 0..ne {
-                        let x = (logits[j * heads + hd] - mx).exp();
-                        logits[j * heads + hd] = x;
-                        sum += x;
-                    }
-                    for j in 0..ne {
-                        logits[j * heads + hd] /= sum;
-                    }
-                }
+                softmax(&mut logits, ne, heads);
                 acc.iter_mut().for_each(|x| *x = 0.0);
                 for (j, e) in (e0..e1).enumerate() {
                     let tw = match sc.edge_tgt[e] {
@@ -498,6 +783,13 @@ impl Encoder {
                 }
             }
             sc.h[..c_out * hid].copy_from_slice(&sc.h_new[..c_out * hid]);
+        }
+        if let Readout::Hidden = readout {
+            for (j, o) in out.chunks_exact_mut(hid).enumerate() {
+                let node = sc.readout[j] as usize;
+                o.copy_from_slice(&sc.h[node * hid..(node + 1) * hid]);
+            }
+            return;
         }
         for (j, o) in out.chunks_exact_mut(dim).enumerate() {
             let node = sc.readout[j] as usize;
@@ -522,6 +814,39 @@ fn check(arg: &'static str, got: usize, want: usize) -> Result<()> {
             format!("expected {want} entries, got {got}"),
         ))
     }
+}
+
+/// What a pass over rows writes for each row.
+#[derive(Clone, Copy, Debug)]
+enum Readout {
+    /// The embedding: the readout of the initial state (`dim` wide).
+    Embedding,
+    /// The initial state's node state after the rounds (`hidden` wide).
+    Hidden,
+}
+
+/// Softmax over `n` entries for each of `heads` interleaved columns (`x[j * heads + hd]`).
+#[inline(always)]
+pub(crate) fn softmax(x: &mut [f32], n: usize, heads: usize) {
+    for hd in 0..heads {
+        let mut mx = f32::NEG_INFINITY;
+        for j in 0..n {
+            mx = mx.max(x[j * heads + hd]);
+        }
+        let mut sum = 0f32;
+        for j in 0..n {
+            let e = (x[j * heads + hd] - mx).exp();
+            x[j * heads + hd] = e;
+            sum += e;
+        }
+        for j in 0..n {
+            x[j * heads + hd] /= sum;
+        }
+    }
+}
+
+fn to_f64(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| f64::from(x)).collect()
 }
 
 fn add(x: &mut [f64], y: &[f64]) {
@@ -833,6 +1158,10 @@ mod tests {
     }
 
     fn random_encoder(k: usize) -> Encoder {
+        encoder_with(k, false)
+    }
+
+    fn encoder_with(k: usize, and_node: bool) -> Encoder {
         let (hid, heads, dim) = (8, 2, 4);
         let f = hid * heads;
         let mut seed = 7;
@@ -845,6 +1174,7 @@ mod tests {
             v(hid),
             v(hid * dim),
         );
+        let (h0, edge) = (v(hid), v(hid));
         Encoder::new(
             EncoderShape {
                 n_tokens: k,
@@ -860,6 +1190,10 @@ mod tests {
                 w_m: &wm,
                 a: &a,
                 g_embed: &g,
+                and_node: and_node.then_some(AndWeights {
+                    h0: &h0,
+                    edge: &edge,
+                }),
             },
         )
         .unwrap()
@@ -931,6 +1265,116 @@ mod tests {
             ..shape
         };
         let err = enc.embed(wide, &[0; 6], &[false; 2], &[1], &mut out);
+        assert!(matches!(
+            err,
+            Err(Error::Invalid {
+                arg: "transitions",
+                ..
+            })
+        ));
+    }
+
+    /// Three DFAs over 2 tokens (capacity 3): reach a, a chain into a rejecting sink, and the
+    /// one-state accepting DFA.
+    fn three_rows() -> (Shape, Vec<u8>, Vec<bool>, Vec<i64>) {
+        let t = vec![
+            1u8, 0, 1, 1, 2, 2, /**/ 1, 2, 2, 2, 2, 2, /**/ 0, 0, 1, 1, 2, 2,
+        ];
+        let acc = vec![false, true, false, false, false, false, true, false, false];
+        let shape = Shape {
+            batch: 3,
+            max_states: 3,
+            n_tokens: 2,
+        };
+        (shape, t, acc, vec![2, 3, 1])
+    }
+
+    #[test]
+    fn and_node_reads_a_dfa_as_the_conjunction_of_one() {
+        let enc = encoder_with(2, true);
+        assert!(enc.has_and_node() && !random_encoder(2).has_and_node());
+        let (shape, t, acc, n) = three_rows();
+        let mut rows = vec![0f32; 12];
+        enc.embed(shape, &t, &acc, &n, &mut rows).unwrap();
+        let mut conj = vec![0f32; 12];
+        enc.embed_conjunctions(shape, 1, &t, &acc, &n, &[1, 1, 1], &mut conj)
+            .unwrap();
+        assert_eq!(rows, conj);
+        // No conjunct: the conjunction of the one-state accepting DFA (row 2).
+        let mut empty = vec![0f32; 4];
+        let one = Shape { batch: 1, ..shape };
+        enc.embed_conjunctions(one, 1, &t[..6], &acc[..3], &n[..1], &[0], &mut empty)
+            .unwrap();
+        assert_eq!(&empty[..], &rows[8..]);
+        // The AND node changes the readout.
+        let mut plain = vec![0f32; 12];
+        random_encoder(2)
+            .embed(shape, &t, &acc, &n, &mut plain)
+            .unwrap();
+        assert_ne!(plain, rows);
+    }
+
+    #[test]
+    fn conjunction_embeddings_do_not_depend_on_the_batch() {
+        let enc = encoder_with(2, true);
+        let (_, t, acc, n) = three_rows();
+        // Two conjunctions of 3 slots: {row 0, row 1} and {row 1}; padding slots unread.
+        let pick = [0usize, 1, 2, 1, 0, 0];
+        let mut tt = Vec::new();
+        let mut aa = Vec::new();
+        let mut nn = Vec::new();
+        for &r in &pick {
+            tt.extend_from_slice(&t[r * 6..(r + 1) * 6]);
+            aa.extend_from_slice(&acc[r * 3..(r + 1) * 3]);
+            nn.push(n[r]);
+        }
+        let shape = Shape {
+            batch: 6,
+            max_states: 3,
+            n_tokens: 2,
+        };
+        let mut both = vec![0f32; 8];
+        enc.embed_conjunctions(shape, 3, &tt, &aa, &nn, &[2, 1], &mut both)
+            .unwrap();
+        let mut second = vec![0f32; 4];
+        let half = Shape { batch: 3, ..shape };
+        enc.embed_conjunctions(half, 3, &tt[18..], &aa[9..], &nn[3..], &[1], &mut second)
+            .unwrap();
+        assert_eq!(&both[4..], &second[..]);
+        let mut single = vec![0f32; 4];
+        let one = Shape { batch: 1, ..shape };
+        enc.embed(one, &t[6..12], &acc[3..6], &n[1..2], &mut single)
+            .unwrap();
+        assert_eq!(second, single);
+        assert_ne!(&both[..4], &both[4..]);
+        assert!(both.iter().all(|x| x.is_finite()));
+    }
+
+    #[test]
+    fn bad_conjunctions_are_refused() {
+        let (shape, t, acc, n) = three_rows();
+        let mut out = vec![0f32; 4];
+        let err = random_encoder(2).embed_conjunctions(shape, 3, &t, &acc, &n, &[2], &mut out);
+        assert!(
+            matches!(err, Err(Error::Invalid { arg: "n_conjuncts", msg }) if msg.contains("no AND node"))
+        );
+        let enc = encoder_with(2, true);
+        for (c, nc) in [(3, vec![4i64]), (3, vec![-1]), (2, vec![1])] {
+            let err = enc.embed_conjunctions(shape, c, &t, &acc, &n, &nc, &mut out);
+            assert!(
+                matches!(
+                    err,
+                    Err(Error::Invalid {
+                        arg: "n_conjuncts",
+                        ..
+                    })
+                ),
+                "{nc:?}"
+            );
+        }
+        let mut bad = t.clone();
+        bad[0] = 2; // a transition to a padding state of row 0
+        let err = enc.embed_conjunctions(shape, 3, &bad, &acc, &n, &[3], &mut out);
         assert!(matches!(
             err,
             Err(Error::Invalid {

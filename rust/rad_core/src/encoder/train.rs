@@ -266,21 +266,7 @@ fn attention<M: Madd>(
             }
         }
     }
-    for hd in 0..heads {
-        let mut mx = f32::NEG_INFINITY;
-        for j in 0..ne {
-            mx = mx.max(alpha[j * heads + hd]);
-        }
-        let mut sum = 0f32;
-        for j in 0..ne {
-            let x = (alpha[j * heads + hd] - mx).exp();
-            alpha[j * heads + hd] = x;
-            sum += x;
-        }
-        for j in 0..ne {
-            alpha[j * heads + hd] /= sum;
-        }
-    }
+    super::softmax(alpha, ne, heads);
 }
 
 #[inline(always)]
