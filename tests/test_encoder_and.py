@@ -1,5 +1,7 @@
 """The AND-node encoder: one encoder for DFAs and conjunctions (docs/encoder.md#the-and-node)."""
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -175,6 +177,13 @@ def test_numpy_encoder_loads_and_node_files_and_agrees(tmp_path):
     np.testing.assert_array_equal(back.embed_numpy(CDFABatch.from_cdfas(tasks)), z)
     np.testing.assert_array_equal(np_enc.embed(tasks), z)
     np.testing.assert_array_equal(np_enc.embed(tasks[2]), z[2:3])
+    # the kernel pickles with its AND node
+    kernel = pickle.loads(pickle.dumps(np_enc._kernel))
+    assert kernel.has_and_node
+    b = CDFABatch.from_cdfas(tasks)
+    np.testing.assert_array_equal(
+        kernel.embed_conjunctions(b.transitions, b.accepting, b.n_states, b.n_conjuncts), z
+    )
     # restricting the alphabet keeps the AND node
     small = np_enc.restricted(5)
     assert small.and_node

@@ -205,6 +205,9 @@ class RadEncoder(nn.Module):
     def with_and_node(self, generator: torch.Generator | None = None) -> RadEncoder:
         """A copy of this encoder with an AND node, freshly initialised (the start of
         pretraining on conjunctions from a single-DFA encoder such as ``rad-12``).
+
+        The copy keeps this encoder's mode and ``requires_grad`` (a frozen encoder gives a
+        frozen copy).
         """  # noqa: D205
         if self.and_node is not None:
             raise ValueError("and_node: the encoder already has an AND node")
@@ -215,7 +218,9 @@ class RadEncoder(nn.Module):
         state.update({k: v for k, v in out.state_dict().items() if k in AND_WEIGHTS})
         out.load_state_dict(state)
         out.metadata = dict(getattr(self, "metadata", {}))
-        return out
+        # A frozen encoder (pretrained()) gives a frozen copy; unfreeze it to train it.
+        trainable = any(p.requires_grad for p in self.parameters())
+        return out.requires_grad_(trainable).train(self.training)
 
     def encoder_parameters(self) -> list[nn.Parameter]:
         """Parameters of the encoder proper (everything but the policy head)."""
