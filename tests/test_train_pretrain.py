@@ -178,3 +178,23 @@ def test_noop_masked_policy_never_plays_a_noop():
     tl = roll["left", "transitions"][..., 0, :].gather(-1, a[..., None])[..., 0]
     tr = roll["right", "transitions"][..., 0, :].gather(-1, a[..., None])[..., 0]
     assert not ((tl == 0) & (tr == 0)).any()
+
+
+def test_pretraining_an_and_node_encoder_runs_and_trains_the_and_node(tmp_path):
+    # A short regression run: a fresh AND-node encoder, then one added to a saved encoder.
+    run = P.pretrain(P.PretrainConfig(**{**TINY, "total_frames": 2 * 512, "and_node": True}))
+    enc = run.encoder
+    assert enc.and_node is not None
+    assert all(
+        np.isfinite(r["loss_critic"]) and np.isfinite(r["loss_objective"]) for r in run.curve
+    )
+    path = tmp_path / "plain.safetensors"
+    RadEncoder(n_tokens=4).save(path)
+    cfg = {**TINY, "total_frames": 512, "and_node": True, "init": str(path), "n_tokens": 6}
+    second = P.pretrain(P.PretrainConfig(**cfg)).encoder
+    assert second.and_node is not None and second.n_tokens == 6
+    start = RadEncoder.load(path).with_and_node(torch.Generator().manual_seed(TINY["seed"]))
+    assert not torch.equal(second.and_node.edge, start.and_node.edge)  # trained
+    # The AND node's own state only steers its attention among several conjuncts: a game on
+    # single DFAs (conjunctions of one, a softmax over one edge) cannot change it.
+    assert torch.equal(second.and_node.h0, start.and_node.h0)

@@ -585,6 +585,8 @@ class PretrainConfig(PPOConfig):
     """Never play a token that changes neither DFA (masked logits)."""
     init: str | None = None
     """Start from this saved encoder (one over fewer tokens is widened)."""
+    and_node: bool = False
+    """Give the encoder an AND node (added to an ``init`` encoder that has none)."""
 
     def make_sampler(self) -> _samplers.Sampler:
         """The task sampler both DFAs of a game are drawn from."""

@@ -230,9 +230,13 @@ def pretrain(
             )
         if encoder.n_tokens < config.n_tokens:
             encoder = widen_tokens(encoder, config.n_tokens, config.seed)
+        if config.and_node and encoder.and_node is None:
+            encoder = encoder.with_and_node(torch.Generator().manual_seed(config.seed))
         encoder.requires_grad_(True).train()
     else:
-        encoder = RadEncoder(config.n_tokens, config.encoder_dim, config.n_heads)
+        encoder = RadEncoder(
+            config.n_tokens, config.encoder_dim, config.n_heads, and_node=config.and_node
+        )
     embed, actor, critic = make_modules(encoder, config.noop_mask)
     loss = ClipPPOLoss(
         actor,
@@ -349,7 +353,7 @@ def widen_tokens(encoder: RadEncoder, n_tokens: int, seed: int) -> RadEncoder:
     """
     c = encoder.config
     k, g = c.n_tokens, torch.Generator().manual_seed(seed)
-    out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds)
+    out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds, c.and_node)
     state = {key: v.detach().clone() for key, v in encoder.state_dict().items()}
     nf = NODE_FEATURES
     w = state["linear_e.weight"]  # [hidden, nf + K + nf]: [h_src, tokens, h_tgt]
