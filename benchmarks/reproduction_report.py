@@ -54,7 +54,7 @@ AUTHORS_WINDOW = {
     "4buttons_4agents": 64 * 1024 // 4,
     "4rooms_4agents": 64 * 1024 // 4,
 }
-NAME = re.compile(r"(?P<setting>[a-z]+)_(?P<arm>[a-z_]+)_seed(?P<seed>\d+)\.csv")
+NAME = re.compile(r"(?P<setting>[a-z0-9.-]+)_(?P<arm>[a-z_]+)_seed(?P<seed>\d+)\.csv")
 
 Curve = tuple[np.ndarray, np.ndarray, np.ndarray]  # frames, success_train, seconds (NaN if unknown)
 
@@ -113,13 +113,16 @@ def authors_measure(share: np.ndarray, episodes: np.ndarray, window: int) -> np.
     return out
 
 
-def runs(experiment: str) -> dict[tuple[str, str], list[Curve]]:
-    """(setting, arm) -> curves of its seeds; the authors' runs have setting ``authors``."""
+def runs(experiment: str, trials: bool = False) -> dict[tuple[str, str], list[Curve]]:
+    """(setting, arm) -> curves of its seeds; the authors' runs have setting ``authors``; with
+    ``trials``, also the trial runs of other settings (``trials/<experiment>/``, named after
+    what they change).
+    """  # noqa: D205
     out: dict[tuple[str, str], list[Curve]] = defaultdict(list)
-    for folder, window in (
-        (ROOT / "anchors" / experiment, 0),
-        (ROOT / experiment, AUTHORS_WINDOW[experiment]),
-    ):
+    folders = [(ROOT / "anchors" / experiment, 0), (ROOT / experiment, AUTHORS_WINDOW[experiment])]
+    if trials:
+        folders.append((ROOT / "trials" / experiment, AUTHORS_WINDOW[experiment]))
+    for folder, window in folders:
         for path in sorted(folder.glob("*.csv")) if folder.exists() else ():
             m = NAME.fullmatch(path.name)
             if m:
@@ -127,12 +130,13 @@ def runs(experiment: str) -> dict[tuple[str, str], list[Curve]]:
     return dict(out)
 
 
-def heldout_table(experiment: str) -> str:
+def heldout_table(experiment: str, trials: bool = False) -> str:
     """Our runs' held-out success (sampled / greedy actions) at the authors' frame counts."""
     points = CHECKPOINTS[experiment]
     groups: dict[tuple[str, str], list[tuple[Curve, Curve]]] = defaultdict(list)
-    folder = ROOT / experiment
-    for path in sorted(folder.glob("*.csv")) if folder.exists() else ():
+    folders = [ROOT / experiment] + ([ROOT / "trials" / experiment] if trials else [])
+    paths = [p for f in folders if f.exists() for p in sorted(f.glob("*.csv"))]
+    for path in paths:
         m = NAME.fullmatch(path.name)
         if m:
             pair = (read_curve(path, "success_heldout"), read_curve(path, "success_heldout_greedy"))
@@ -244,11 +248,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--experiments", nargs="+", default=list(EXPERIMENTS), choices=EXPERIMENTS)
     p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--trials", action="store_true", help="add the trial runs to the tables")
     args = p.parse_args()
     for experiment in args.experiments:
-        all_runs = runs(experiment)
+        all_runs = runs(experiment, trials=args.trials)
         print(f"\n### {experiment}\n\n{table(experiment, all_runs)}")
-        heldout = heldout_table(experiment)
+        heldout = heldout_table(experiment, trials=args.trials)
         print(f"\nHeld-out success, sampled / greedy (mean over seeds):\n\n{heldout}")
         if not args.no_plot:
             plot(experiment, all_runs, ROOT / f"{experiment}.png")
