@@ -457,19 +457,21 @@ class ButtonsRoomsPPOConfig(PPOConfig):
 
 
 def token_config(**values: Any) -> ButtonsRoomsPPOConfig:
-    """Our settings for ``RadToken-v0``: its env as AC-RL trains on it (one agent, one map per
-    run, 100-step episodes, reward −1 for a rejected task, no shaping), AC-RL's batch shape and
-    entropy weight; ``values`` override them.
+    """Our settings for ``RadToken-v0``: AC-RL's own (the ``ac-rl`` preset: its env as AC-RL
+    trains on it, its network, batch shape and PPO settings) with a learning rate of 1e-3 and a
+    500k-frame budget; ``values`` override them.
+
+    Chosen by measurement (``benchmarks/README.md#reproducing-the-authors-training-runs``):
+    the buttons-and-rooms defaults (4 epochs x 4 minibatches, ACC-MARL's task MLP) learned far
+    slower on this env, and lr 1e-3 learned faster than AC-RL's 3e-4 over the first 200k frames.
     """  # noqa: D205
+    from rad_envs.train import presets
+
     base: dict[str, Any] = {
         "layout": BUTTONS_TOKEN_LAYOUT,
+        **presets.values("ac-rl", BUTTONS_TOKEN_LAYOUT),
         "total_frames": 500_000,
-        "num_envs": 16,
-        "steps_per_env": 128,
-        "max_episode_steps": 100,
-        "shaping": False,
-        "binary_reward": False,
-        "entropy_coef": 0.01,
+        "lr": 1e-3,
         "eval_every": 25_000,
     }
     return ButtonsRoomsPPOConfig(**{**base, **values})
