@@ -10,12 +10,17 @@ threads; torchrl's ``MultiSyncCollector`` with 2 worker processes; torchrl's
 ``DistributedCollector`` with 2 local nodes (``"mp"``). Each for the frozen encoder and the
 end-to-end one.
 
-With ``--compare`` it runs the old loop (``shared_trunk=False``: separate trunk passes for actor,
-critic and values; Adam stepped tensor by tensor) and the new one alternately, ``--rounds`` times
-each, at the trainers' default settings, so that both see the same machine load; it prints frames/s
-of each, their ratio, the FLOPs per frame of each (the profiler's matmul and convolution counts over
-one update: collection, values, every minibatch's forward and backward) and what share of this
-machine's measured float32 matmul peak (a 1024² ``torch.mm`` loop) the new loop's frames/s reach.
+With ``--compare`` it runs the old loop (``shared_trunk=False``: torchrl's step machinery and
+tensordict modules in collection, separate trunk passes for actor, critic and values, torchrl's
+``ClipPPOLoss``, Adam stepped tensor by tensor) and the new one (the default: LetterWorld's
+:class:`~rad_envs.train.letter.FastRollout`, one trunk pass per minibatch, values from the
+collection's features, the loss as plain tensor ops, fused Adam) alternately, ``--rounds`` times
+each, at the trainers' default settings, so that both see the same machine load; it prints
+frames/s of each (wall time, and the process's CPU time, which other jobs on a shared machine
+disturb less), their ratios, the FLOPs per frame of each (the profiler's matmul and convolution
+counts over one update: collection, values, every minibatch's forward and backward) and what
+share of this machine's measured float32 matmul peak (a 1024² ``torch.mm`` loop) the new loop's
+frames/s reach.
 """  # noqa: D205
 
 from __future__ import annotations
@@ -62,16 +67,32 @@ def _rate(curve: list[dict]) -> float:
     return (last["frames"] - first["frames"]) / (last["train_seconds"] - first["train_seconds"])
 
 
-def _run(trainer: str, config, old: bool = False, **kw) -> list[dict]:
+def _cpu_rate(marks: list[tuple[int, float]]) -> float:
+    # frames per second of this process's CPU time, from the second update to the last but
+    # one (the first holds the start-up, the last an evaluation): steadier than wall time on
+    # a machine other jobs share
+    (f0, c0), (f1, c1) = marks[1], marks[-2]
+    return (f1 - f0) / (c1 - c0)
+
+
+def _run(trainer: str, config, old: bool = False, **kw) -> tuple[list[dict], float]:
+    """The curve of one run and its frames per CPU second."""
     module = letter if trainer == "letter" else buttons_rooms
+    marks: list[tuple[int, float]] = []
+
+    def mark(row: dict) -> None:
+        marks.append((row["frames"], time.process_time()))
+
     # the old loop also stepped Adam tensor by tensor
     module.adam = functools.partial(_update.adam, fused=not old)
     try:
         if trainer == "letter":
-            return letter.train(replace(config, **kw), ood=False).curve
-        return buttons_rooms.train(replace(config, **kw)).curve
+            curve = letter.train(replace(config, **kw), mark, ood=False).curve
+        else:
+            curve = buttons_rooms.train(replace(config, **kw), mark).curve
     finally:
         module.adam = _update.adam
+    return curve, _cpu_rate(marks) if len(marks) >= 4 else float("nan")
 
 
 def flops_per_frame(trainer: str, config) -> float:
@@ -84,7 +105,7 @@ def flops_per_frame(trainer: str, config) -> float:
 
     one = replace(config, total_frames=config.frames_per_batch, eval_episodes=1)
     with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
-        _run(trainer, one)
+        _run(trainer, one, old=not config.shared_trunk)
     total = sum(e.flops for e in prof.events() if e.flops)
     return total / one.frames_per_batch
 
@@ -99,23 +120,27 @@ def compare(frames: int, rounds: int) -> None:
     print(f"load average at the start: {os.getloadavg()[0]:.2f}; matmul peak {peak / 1e9:.1f}")
     print("GFLOP/s (float32, this torch thread count)\n")
     print(
-        "| trainer | old frames/s | new frames/s | new/old | old FLOPs/frame | new FLOPs/frame "
-        "| new share of matmul peak |"
+        "| trainer | old frames/s | new frames/s | new/old | old frames/CPU-s | new frames/CPU-s "
+        "| new/old (CPU) | old FLOPs/frame | new FLOPs/frame | new share of matmul peak |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for trainer, base in configs.items():
-        base = replace(base, total_frames=max(frames, 3 * base.frames_per_batch))
+        base = replace(base, total_frames=max(frames, 4 * base.frames_per_batch))
         rates: dict[bool, list[float]] = {False: [], True: []}
+        cpu: dict[bool, list[float]] = {False: [], True: []}
         for _ in range(rounds):
             for shared in (False, True):
-                run = _run(trainer, base, old=not shared, shared_trunk=shared)
+                run, per_cpu = _run(trainer, base, old=not shared, shared_trunk=shared)
                 rates[shared].append(_rate(run))
+                cpu[shared].append(per_cpu)
         old, new = (statistics.median(rates[k]) for k in (False, True))
+        c_old, c_new = (statistics.median(cpu[k]) for k in (False, True))
         f_old = flops_per_frame(trainer, replace(base, shared_trunk=False))  # Adam: no FLOPs
         f_new = flops_per_frame(trainer, replace(base, shared_trunk=True))
         print(
-            f"| {trainer} | {old:.0f} | {new:.0f} | {new / old:.2f} | {f_old / 1e6:.2f} M | "
-            f"{f_new / 1e6:.2f} M | {new * f_new / peak:.1%} |",
+            f"| {trainer} | {old:.0f} | {new:.0f} | {new / old:.2f} | {c_old:.0f} | {c_new:.0f} | "
+            f"{c_new / c_old:.2f} | {f_old / 1e6:.2f} M | {f_new / 1e6:.2f} M | "
+            f"{new * f_new / peak:.1%} |",
             flush=True,
         )
     print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")

@@ -67,7 +67,7 @@ def test_letter_values_from_the_collection_features(encoder):
     from rad_envs.embedding import SHIPPED, Encoder
     from rad_envs.train import letter
 
-    config = letter.LetterPPOConfig(encoder=encoder, num_envs=4)
+    config = letter.LetterPPOConfig(encoder=encoder, num_envs=4, max_episode_steps=20)
     torch.manual_seed(0)
     cache = None
     if encoder == "frozen":
@@ -83,7 +83,8 @@ def test_letter_values_from_the_collection_features(encoder):
     letter.values(replace(config, shared_trunk=False), agent, old)
     torch.testing.assert_close(new["state_value"], old["state_value"], rtol=1e-5, atol=1e-6)
     nxt = ("next", "state_value")
-    torch.testing.assert_close(new[nxt], old[nxt], rtol=0, atol=0)
+    assert new["next", "done"].any() and not new["next", "done"].all()  # both kinds of step
+    torch.testing.assert_close(new[nxt], old[nxt], rtol=1e-5, atol=1e-6)
 
 
 def test_device_is_checked_and_cpu_goes_through_the_transfers(monkeypatch):
@@ -129,3 +130,144 @@ def test_fused_adam_equals_the_per_tensor_loop():
     assert any(not torch.equal(weights[0][k], v) for k, v in start.items())  # it trained
     for k in start:
         torch.testing.assert_close(weights[0][k], weights[1][k], rtol=1e-4, atol=1e-6)
+
+
+def _loss_and_grads(loss, mb, params):
+    for p in params:
+        p.grad = None
+    out = loss(mb.clone())
+    total = sum(out[k] for k in LOSS_TERMS if k in out.keys())
+    total.backward()
+    terms = {k: out[k].detach() for k in (*LOSS_TERMS, "entropy") if k in out.keys()}
+    return terms, [p.grad.clone() for p in params]
+
+
+def _assert_same(a, b):
+    (terms_a, grads_a), (terms_b, grads_b) = a, b
+    assert terms_a.keys() == terms_b.keys()
+    for k in terms_a:
+        torch.testing.assert_close(terms_a[k], terms_b[k], rtol=1e-5, atol=1e-6)
+    for ga, gb in zip(grads_a, grads_b, strict=True):
+        torch.testing.assert_close(ga, gb, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("encoder", ["frozen", "scratch"])
+@pytest.mark.parametrize("clip_value", [False, True])
+def test_buttons_fast_loss_equals_clip_ppo_loss(encoder, clip_value):
+    config = replace(CONFIG, encoder=encoder, clip_value=clip_value)
+    agent, loss, gae, data = _setup(config)
+    T.advantages(config, agent, gae, data)
+    flat = data.select(*agent.features.in_keys, *T.LOSS_KEYS).reshape(-1)
+    mbs = list(T._minibatches(flat, replace(config, epochs=2)))
+    params = T._params(agent)
+    fast = T.fast_loss(config, agent)
+    optim = torch.optim.SGD(params, lr=0.05)
+    for mb in mbs:
+        # after a step, the new policy differs from the collecting one: the ratios (and any
+        # clipping) are exercised, not only r = 1
+        _assert_same(_loss_and_grads(fast, mb, params), _loss_and_grads(loss, mb, params))
+        optim.step()
+
+
+def _letter_setup(encoder, **kw):
+    from rad_envs.embedding import Encoder
+    from rad_envs.train import letter
+
+    config = letter.LetterPPOConfig(encoder=encoder, num_envs=4, steps_per_env=32, **kw)
+    torch.manual_seed(0)
+    cache = None
+    if encoder == "frozen":
+        cache = EmbeddingCache(Encoder.pretrained(config.pretrained, n_tokens=config.n_letters))
+    env = letter.make_env(config, config.num_envs, cache=cache)
+    agent = letter.make_agent(config, env.observation_spec["grid"].shape[-3])
+    data = Rollout(env, agent.actor, config.steps_per_env)()
+    return config, agent, data
+
+
+@pytest.mark.parametrize("encoder", ["frozen", "finetune"])
+@pytest.mark.parametrize("entropy_coef", [0.01, 0.0])
+def test_letter_fast_loss_equals_clip_ppo_loss(encoder, entropy_coef):
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+
+    from rad_envs.train import letter
+
+    config, agent, data = _letter_setup(encoder, entropy_coef=entropy_coef, minibatch_size=32)
+    letter.values(config, agent, data)
+    data = data.exclude("features")
+    data["next"] = data["next"].exclude("features")
+    GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)(data)
+    loss = ClipPPOLoss(
+        agent.actor,
+        agent.critic,
+        clip_epsilon=config.clip_epsilon,
+        entropy_bonus=entropy_coef > 0,
+        entropy_coeff=entropy_coef if entropy_coef > 0 else None,
+        critic_coeff=config.value_coef,
+        loss_critic_type="l2",
+        normalize_advantage=True,
+    )
+    fast = letter.fast_loss(config, agent)
+    flat = data.select(*letter.LOSS_KEYS, agent.trunk.in_keys[1]).reshape(-1)
+    optim = torch.optim.SGD(agent.params, lr=0.05)
+    for idx in list(letter.minibatch_indices(len(flat), config.minibatch_size, 1))[:3]:
+        mb = flat[idx]
+        with agent.trunk.sharing():
+            old = _loss_and_grads(loss, mb, agent.params)
+        _assert_same(_loss_and_grads(fast, mb, agent.params), old)
+        optim.step()
+
+
+def test_minibatch_indices_are_the_samplers():
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+
+    from rad_envs.train._update import minibatch_indices
+
+    td = TensorDict({"i": torch.arange(64)}, batch_size=[64])
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(64), sampler=SamplerWithoutReplacement(), batch_size=16
+    )
+    torch.manual_seed(3)
+    got = []
+    for _ in range(2):  # two batches: the buffer emptied and refilled, as the trainer does
+        buffer.empty()
+        buffer.extend(td)
+        got += [buffer.sample()["i"] for _ in range(8)]
+    torch.manual_seed(3)
+    want = [td["i"][i] for _ in range(2) for i in minibatch_indices(64, 16, 2)]
+    for a, b in zip(got, want, strict=True):
+        assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("encoder", ["frozen", "finetune"])
+def test_letter_fast_rollout_equals_the_rollout(encoder):
+    from rad_envs.embedding import Encoder
+    from rad_envs.train import letter
+
+    config = letter.LetterPPOConfig(encoder=encoder, num_envs=4, max_episode_steps=20)
+    runs = []
+    for fast in (False, True):
+        torch.manual_seed(0)
+        cache = None
+        if encoder == "frozen":
+            cache = EmbeddingCache(Encoder.pretrained(config.pretrained, n_tokens=12))
+        env = letter.make_env(config, config.num_envs, cache=cache)
+        agent = letter.make_agent(config, env.observation_spec["grid"].shape[-3])
+        if fast:
+            rollout = letter.FastRollout(env, agent, 30, cache=cache)
+        else:
+            rollout = Rollout(env, agent.actor, 30)
+        batches = [rollout(), rollout()]  # the second starts from the carry
+        hits = (cache or agent.trunk.cache).hit_rate
+        runs.append((batches, rollout.carry, hits, torch.rand(1)))
+    (old, old_carry, old_hits, old_rng), (new, new_carry, new_hits, new_rng) = runs
+    assert old[1]["next", "done"].any()  # episodes ended and were reset
+    for a, b in zip(old, new, strict=True):
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        for k in a.keys(True, True):
+            assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), k
+    for k in new_carry.keys(True, True):  # the old carry also holds the last step's outputs
+        assert torch.equal(new_carry[k], old_carry[k]), k
+    assert new_hits == old_hits and torch.equal(new_rng, old_rng)  # same calls, same draws

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -63,6 +65,110 @@ def ppo_update(
                 logs[k] += float(out[k].detach())
         n += 1
     return {k: v / max(n, 1) for k, v in logs.items()}
+
+
+@dataclass(frozen=True)
+class ClipPPO:
+    """torchrl's ``ClipPPOLoss`` (0.15) maths on plain tensors.
+
+    For one categorical action, the l2 critic loss and mean reduction
+    (docs/benchmarks.md, the faster loop).
+
+    The same terms as the torchrl module the trainers configure (their losses and gradients are
+    checked against it by the tests) without its tensordict machinery and logging terms, which
+    cost more than the maths on these small networks:
+
+    - ``loss_objective``: ``-mean(min(r·A, clip(r, 1-ε, 1+ε)·A))`` with ``r = π(a)/π_old(a)``
+      (the clip is applied to ``log r``, as torchrl does);
+    - ``loss_entropy``: ``-entropy_coef · mean(H(π))`` (only with ``entropy_bonus``);
+    - ``loss_critic``: ``value_coef · mean((V - V_target)²)``, with ``clip_value`` the larger
+      of that error and the error of ``V_old + clip(V - V_old, ±ε)``.
+
+    With ``normalize_advantage``, the minibatch's advantages are standardised first (mean, and
+    the unbiased standard deviation floored at float32's resolution, as torchrl).
+    """
+
+    clip_epsilon: float
+    entropy_coef: float
+    value_coef: float
+    entropy_bonus: bool = True
+    normalize_advantage: bool = False
+    clip_value: bool = False
+
+    def __call__(
+        self,
+        logits: torch.Tensor,
+        value: torch.Tensor,
+        action: torch.Tensor,
+        old_log_prob: torch.Tensor,
+        advantage: torch.Tensor,
+        value_target: torch.Tensor,
+        old_value: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """The loss terms (scalars) and the detached mean ``entropy``.
+
+        Shapes: ``logits [*B, n]``, ``action`` and ``old_log_prob`` ``[*B]``, ``value``,
+        ``advantage``, ``value_target`` and ``old_value`` ``[*B, 1]``.
+        """
+        if self.normalize_advantage and advantage.numel() > 1:
+            eps = torch.finfo(torch.float).resolution
+            advantage = (advantage - advantage.mean()) / advantage.std().clamp_min(eps)
+        log_pmf = logits - logits.logsumexp(-1, keepdim=True)  # Categorical(logits).logits
+        log_prob = log_pmf.gather(-1, action.long().unsqueeze(-1))
+        log_weight = log_prob - old_log_prob.unsqueeze(-1)
+        gain1 = log_weight.exp() * advantage
+        lo, hi = math.log1p(-self.clip_epsilon), math.log1p(self.clip_epsilon)
+        gain2 = log_weight.clamp(lo, hi).exp() * advantage
+        gain = torch.stack([gain1, gain2], -1).min(dim=-1).values
+        out = {"loss_objective": -gain.mean()}
+        if self.entropy_bonus:
+            probs = log_pmf.softmax(-1)
+            floor = torch.finfo(log_pmf.dtype).min
+            entropy = -(log_pmf.clamp(min=floor) * probs).sum(-1)
+            out["entropy"] = entropy.detach().mean()
+            out["loss_entropy"] = -self.entropy_coef * entropy.mean()
+        err = (value_target - value).pow(2)
+        if self.clip_value:
+            if old_value is None:
+                raise ValueError("old_value: clip_value needs the batch's values")
+            step = (value - old_value).clamp(-self.clip_epsilon, self.clip_epsilon)
+            err = torch.maximum(err, (value_target - (old_value + step)).pow(2))
+        out["loss_critic"] = self.value_coef * err.mean()
+        return out
+
+
+def next_values(
+    values: torch.Tensor, done: torch.Tensor, value_of: Callable[[torch.Tensor], torch.Tensor]
+) -> torch.Tensor:
+    """The values of a batch's next observations from those of its observations.
+
+    ``values`` ``[N, T, ...]`` are of the observations each step acted on; ``done`` ``[N, T,
+    1]`` the steps that ended an episode. Within a batch the next observation of a step that
+    did not end an episode is the one the next step acted on, so its value is that step's;
+    ``value_of(mask)`` (``mask`` ``bool [N, T]``) computes the others, the ended steps' final
+    observations and the last step's, in the order of ``values[mask]``. The same values as
+    the critic over every next observation (to float rounding: other batch sizes), for a
+    fraction of the passes.
+    """
+    out = torch.empty_like(values)
+    out[:, :-1] = values[:, 1:]
+    need = done.reshape(done.shape[:2]).clone()
+    need[:, -1] = True
+    out[need] = value_of(need)
+    return out
+
+
+def minibatch_indices(n: int, size: int, epochs: int) -> Iterator[torch.Tensor]:
+    """``epochs`` shuffles of ``range(n)`` (``torch.randperm``, torch's global RNG), each cut
+    into ``n // size`` slices of ``size``: what torchrl's ``SamplerWithoutReplacement`` gives
+    over a buffer of ``n`` emptied and refilled every batch, with the same random draws (it
+    draws the next permutation as soon as one is used up, so one more than it uses).
+    """  # noqa: D205
+    perm = torch.randperm(n)
+    for _ in range(epochs):
+        for k in range(n // size):
+            yield perm[k * size : (k + 1) * size]
+        perm = torch.randperm(n)
 
 
 def adam(

@@ -56,7 +56,7 @@ from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.train import checkpoint as ckpt
 from rad_envs.train._embed import CachedEmbedding
-from rad_envs.train._update import Rollout, act, adam, ppo_update
+from rad_envs.train._update import ClipPPO, Rollout, act, adam, next_values, ppo_update
 from rad_envs.train.config import (  # noqa: F401 (re-exported)
     BUTTONS_TOKEN_LAYOUT,
     ButtonsRoomsPPOConfig,
@@ -464,6 +464,44 @@ def make_loss(config: ButtonsRoomsPPOConfig, agent: Agent, env: Any) -> tuple[Cl
     return loss, gae
 
 
+#: What the faster loop's loss reads of a batch (besides the grid and the task entry).
+LOSS_KEYS = [
+    ("agents", k) for k in ("action", "action_log_prob", "advantage", "value_target", "state_value")
+]
+
+
+def fast_loss(
+    config: ButtonsRoomsPPOConfig, agent: Agent
+) -> Callable[[TensorDictBase], dict[str, torch.Tensor]]:
+    """The loss of the faster loop: the terms of :func:`make_loss`'s ``ClipPPOLoss``
+    (:class:`ClipPPO`) from one trunk pass per minibatch (advantages normalised by
+    :func:`_minibatches`).
+    """  # noqa: D205
+    clip = ClipPPO(
+        config.clip_epsilon,
+        config.entropy_coef,
+        config.value_coef,
+        clip_value=config.clip_value,
+    )
+    grid_key, task_key = agent.features.in_keys
+    trunk = agent.features.module
+
+    def loss(mb: TensorDictBase) -> dict[str, torch.Tensor]:
+        x = trunk(mb.get(grid_key), mb.get(task_key))
+        a = mb.get("agents")
+        return clip(
+            agent.policy_head(x),
+            agent.value_head(x),
+            a.get("action"),
+            a.get("action_log_prob"),
+            a.get("advantage"),
+            a.get("value_target"),
+            a.get("state_value"),
+        )
+
+    return loss
+
+
 @torch.no_grad()
 def advantages(config: ButtonsRoomsPPOConfig, agent: Agent, gae: GAE, data: TensorDictBase) -> None:
     """Values, advantages and value targets of a collected batch ``[N, T]``, in place.
@@ -471,17 +509,22 @@ def advantages(config: ButtonsRoomsPPOConfig, agent: Agent, gae: GAE, data: Tens
     The team episode decides bootstrapping: the root done/terminated flags go to every agent
     (as torchrl's MAPPO tutorial). With ``shared_trunk`` the values of the batch's observations
     come from the features the policy acted on (same weights), so only the next observations
-    go through the trunk.
+    go through the trunk, and the values of the next observations from those
+    (:func:`~rad_envs.train._update.next_values`): the trunk sees only the final observations
+    of ended episodes and of the last step.
     """
     nxt = data["next"]
     shape = nxt["agents", "reward"].shape
     nxt.set(("agents", "done"), nxt["done"].unsqueeze(-1).expand(shape))
     nxt.set(("agents", "terminated"), nxt["terminated"].unsqueeze(-1).expand(shape))
     if config.shared_trunk:
-        data.set(("agents", "state_value"), agent.value_head(data.get(FEATURES_KEY)))
+        v = agent.value_head(data.get(FEATURES_KEY))
+        data.set(("agents", "state_value"), v)
+        key = ("agents", "state_value")
+        nxt.set(key, next_values(v, nxt["done"], lambda m: agent.critic(nxt[m]).get(key)))
     else:
         agent.critic(data)
-    agent.critic(nxt)
+        agent.critic(nxt)
     gae(data)
 
 
@@ -515,6 +558,7 @@ def train(
     device = torch.device(config.device)
     agent.modules.to(device)
     loss, gae = make_loss(config, agent, env)
+    fast = fast_loss(config, agent)
     params = _params(agent)
     optim = adam(params, config.lr, config.adam_eps)
     rollout = Rollout(env, agent.actor, config.steps_per_env, device)
@@ -562,10 +606,12 @@ def train(
         prof["advantage"] += t1 - t0
         done = nxt["done"].squeeze(-1)
         team = nxt["agents", "reward"][..., 0, 0][done]  # shaped: > 0.5 only with the team reward
-        flat = data.reshape(-1)
-        share = agent.features.sharing if config.shared_trunk else contextlib.nullcontext
-        mbs = _minibatches(flat, config)
-        logs = ppo_update(loss, mbs, optim, params, config.max_grad_norm, context=share)
+        if config.shared_trunk:
+            flat = data.select(*agent.features.in_keys, *LOSS_KEYS).reshape(-1)
+            logs = ppo_update(fast, _minibatches(flat, config), optim, params, config.max_grad_norm)
+        else:
+            mbs = _minibatches(data.reshape(-1), config)
+            logs = ppo_update(loss, mbs, optim, params, config.max_grad_norm)
         t2 = time.perf_counter()
         prof["loss"] += t2 - t1
         success = float((team > 0.5).float().mean()) if len(team) else math.nan

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
@@ -67,7 +67,15 @@ from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.torchrl.letter import LetterTorchEnv
 from rad_envs.train import checkpoint as ckpt
 from rad_envs.train._embed import CachedEmbedding
-from rad_envs.train._update import Rollout, act, adam, ppo_update
+from rad_envs.train._update import (
+    ClipPPO,
+    Rollout,
+    act,
+    adam,
+    minibatch_indices,
+    next_values,
+    ppo_update,
+)
 from rad_envs.train.config import (  # noqa: F401 (re-exported)
     ENCODER_MODES,
     LETTER_SAMPLERS,
@@ -121,16 +129,19 @@ class Trunk(TensorDictModuleBase):
         """Embeddings ``float32 [*batch, dim]`` of a ``"task"`` sub-tensordict."""
         return self._embed(task)
 
+    def features(self, grid: torch.Tensor, task: Any) -> torch.Tensor:
+        """``float32 [*batch, out_dim]`` from a grid and the task (an embedding in frozen
+        mode, else a ``"task"`` sub-tensordict).
+        """  # noqa: D205
+        z = task if self.encoder is None else self.embed(task).to(grid.device)
+        return torch.cat([self.cnn(grid), z], -1)
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Adds ``"features"`` (``float32 [*batch, out_dim]``)."""
         if self._share and self._last is not None:
             if tensordict.get("features", None) is self._last:
                 return tensordict
-        if self.encoder is None:
-            z = tensordict.get("task_embedding")
-        else:
-            z = self.embed(tensordict.get("task")).to(tensordict.device or "cpu")
-        x = torch.cat([self.cnn(tensordict.get("grid")), z], -1)
+        x = self.features(tensordict.get("grid"), tensordict.get(self.in_keys[1]))
         tensordict.set("features", x)
         if self._share:
             self._last = x
@@ -485,18 +496,191 @@ def evaluate(
 # ---------------------------------------------------------------------------------- training
 
 
+class FastRollout:
+    """:class:`~rad_envs.train._update.Rollout` of the faster loop for LetterWorld: the same
+    batches (equal key by key) and a ``carry`` of the observation only (Rollout's also holds
+    the last step's outputs, which the next step overwrites), so a checkpoint of either
+    resumes with the other.
+
+    It steps the env's Rust engine and runs the trunk, head and ``Categorical`` of the actor
+    directly, instead of torchrl's step machinery and tensordict modules around a 16-env batch
+    (most of a step's time before): the same calls in the same order (the engine's step, a
+    masked reset when an episode ended, the embedding cache on each new observation, one
+    sample from torch's global RNG), collected in lists stacked once per batch.
+    """  # noqa: D205
+
+    def __init__(
+        self,
+        env: LetterTorchEnv | TransformedEnv,
+        agent: LetterAgent,
+        steps: int,
+        device: torch.device | str = "cpu",
+        cache: EmbeddingCache | None = None,
+    ) -> None:
+        self.env, self.agent, self.steps = env, agent, steps
+        self.device = torch.device(device)
+        self.cache = cache
+        #: The observation the next step acts on (None: reset the env first), as Rollout's.
+        self.carry: TensorDictBase | None = None
+
+    def _task(self, task: dict[str, np.ndarray]) -> Any:
+        # the observation's task as the actor reads it: the frozen embedding or the arrays
+        if self.cache is not None:
+            return torch.from_numpy(self.cache(task))
+        return TensorDict(
+            {k: torch.from_numpy(v) for k, v in task.items()}, [self.env.batch_size[0]]
+        )
+
+    @torch.no_grad()
+    def __call__(self) -> TensorDictBase:
+        """One batch of ``steps`` steps of every env."""
+        trunk, head = self.agent.trunk, self.agent.network["policy"]
+        key = trunk.in_keys[1]
+        # read at each call: restoring a checkpoint replaces the env's engine
+        engine = getattr(self.env, "base_env", self.env).engine
+        td = self.env.reset() if self.carry is None else self.carry
+        grid, task = td.get("grid"), td.get(key)
+        cols: dict[str, list] = {k: [] for k in _STEP_KEYS}
+        for _ in range(self.steps):
+            x = trunk.features(grid.to(self.device), task.to(self.device))
+            logits = head(x)
+            dist = torch.distributions.Categorical(logits=logits, validate_args=False)
+            action = dist.sample()
+            log_prob = dist.log_prob(action)
+            out = engine.step(action.cpu().numpy(), "disabled")
+            obs = engine.observation(out)
+            next_grid, next_task = torch.from_numpy(obs["grid"]), self._task(obs["task"])
+            term, trunc = out["terminated"], out["truncated"]
+            done = term | trunc
+            for k, v in zip(
+                _STEP_KEYS[:8],
+                (grid, task, x, logits, action, log_prob, next_grid, next_task),
+                strict=True,
+            ):
+                cols[k].append(v.cpu())
+            cols["reward"].append(torch.from_numpy(out["reward"]))
+            cols["terminated"].append(torch.from_numpy(term))
+            cols["truncated"].append(torch.from_numpy(trunc))
+            if done.any():
+                obs = engine.observation(engine.reset(reset_mask=done))
+                grid, task = torch.from_numpy(obs["grid"]), self._task(obs["task"])
+            else:
+                grid, task = next_grid, next_task
+        n = self.env.batch_size[0]
+        col = {k: torch.stack(v, 1) for k, v in cols.items()}
+        term = col["terminated"].unsqueeze(-1)
+        trunc = col["truncated"].unsqueeze(-1)
+        # the observations acted on: the carry's flags first, then those of a fresh or a
+        # continuing episode, never ended
+        flags = {
+            k: torch.cat([td.get(k).unsqueeze(1), torch.zeros_like(term[:, 1:])], 1)
+            for k in ("done", "terminated", "truncated")
+        }
+        data = TensorDict(
+            {
+                "grid": col["grid"],
+                key: col["task"],
+                "features": col["features"],
+                "logits": col["logits"],
+                "action": col["action"],
+                "action_log_prob": col["action_log_prob"],
+                **flags,
+                "next": {
+                    "grid": col["next_grid"],
+                    key: col["next_task"],
+                    "reward": col["reward"].unsqueeze(-1),
+                    "done": term | trunc,
+                    "terminated": term,
+                    "truncated": trunc,
+                },
+            },
+            batch_size=[n, self.steps],
+            device="cpu",
+        )
+        no = torch.zeros((n, 1), dtype=torch.bool)
+        self.carry = TensorDict(
+            {
+                "grid": grid,
+                key: task,
+                "done": no,
+                "terminated": no.clone(),
+                "truncated": no.clone(),
+            },
+            batch_size=[n],
+            device="cpu",
+        )
+        return data
+
+
+#: The per-step entries :class:`FastRollout` collects (the first eight in this order).
+_STEP_KEYS = (
+    "grid",
+    "task",
+    "features",
+    "logits",
+    "action",
+    "action_log_prob",
+    "next_grid",
+    "next_task",
+    "reward",
+    "terminated",
+    "truncated",
+)
+
+
 @torch.no_grad()
 def values(config: LetterPPOConfig, agent: LetterAgent, data: TensorDictBase) -> None:
     """``"state_value"`` of a collected batch's observations and of the next ones, in place.
 
     With ``shared_trunk`` the batch's values come from the features the policy acted on (the
-    same weights), so only the next observations go through the trunk.
+    same weights), and those of the next observations from them (:func:`next_values`), so
+    only the final observations of ended episodes and of the last step go through the trunk.
     """
+    nxt = data["next"]
     if config.shared_trunk and "features" in data.keys():
-        data.set("state_value", agent.network["value"](data.get("features")))
+        v = agent.network["value"](data.get("features"))
+        data.set("state_value", v)
+        nxt.set(
+            "state_value",
+            next_values(v, nxt["done"], lambda m: agent.critic(nxt[m]).get("state_value")),
+        )
     else:
         agent.critic(data.exclude("features"), tensordict_out=data)
-    agent.critic(data["next"])
+        agent.critic(nxt)
+
+
+def fast_loss(
+    config: LetterPPOConfig, agent: LetterAgent
+) -> Callable[[TensorDictBase], dict[str, torch.Tensor]]:
+    """The loss of the faster loop: the terms of the run's ``ClipPPOLoss`` (:class:`ClipPPO`)
+    from one trunk pass per minibatch of the :data:`LOSS_KEYS` entries.
+    """  # noqa: D205
+    clip = ClipPPO(
+        config.clip_epsilon,
+        config.entropy_coef,
+        config.value_coef,
+        entropy_bonus=config.entropy_coef > 0,
+        normalize_advantage=True,
+    )
+    task_key = agent.trunk.in_keys[1]
+    policy, value = agent.network["policy"], agent.network["value"]
+
+    def loss(mb: TensorDictBase) -> dict[str, torch.Tensor]:
+        x = agent.trunk.features(mb.get("grid"), mb.get(task_key))
+        return clip(
+            policy(x),
+            value(x),
+            mb.get("action"),
+            mb.get("action_log_prob"),
+            mb.get("advantage"),
+            mb.get("value_target"),
+        )
+
+    return loss
+
+
+#: What the faster loop's loss reads of a batch (the task entry is the trunk's).
+LOSS_KEYS = ("grid", "action", "action_log_prob", "advantage", "value_target")
 
 
 @dataclass
@@ -583,6 +767,7 @@ def train(
         loss_critic_type="l2",
         normalize_advantage=True,
     )
+    fast = fast_loss(config, agent)
     gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
     optim = adam(agent.params, config.lr, config.adam_eps)
     fpb = config.frames_per_batch
@@ -593,7 +778,10 @@ def train(
     )
     if one_process:
         env = make_env(config, config.num_envs, cache=cache)
-        rollout = Rollout(env, agent.actor, config.steps_per_env, device)
+        if config.shared_trunk:
+            rollout: Any = FastRollout(env, agent, config.steps_per_env, device, cache)
+        else:
+            rollout = Rollout(env, agent.actor, config.steps_per_env, device)
         batches: Any = (rollout() for _ in range(config.updates))
     else:
         collector = make_collector(config, agent, cache)
@@ -650,18 +838,26 @@ def train(
         prof["advantage"] += t1 - t0
         done = data["next", "done"].squeeze(-1)
         ep_rewards = data["next", "reward"].squeeze(-1)[done]
-        buffer.empty()
-        buffer.extend(data.reshape(-1))
-        n_mb = config.epochs * (fpb // config.minibatch_size)
-        minibatches = (buffer.sample() for _ in range(n_mb))
-        logs = ppo_update(
-            loss,
-            minibatches,
-            optim,
-            agent.params,
-            config.max_grad_norm,
-            context=agent.trunk.sharing,
-        )
+        if config.shared_trunk:
+            # the buffer's sampler draws the same permutations (minibatch_indices)
+            flat = data.select(*LOSS_KEYS, agent.trunk.in_keys[1]).reshape(-1)
+            mbs = minibatch_indices(fpb, config.minibatch_size, config.epochs)
+            logs = ppo_update(
+                fast, (flat[i] for i in mbs), optim, agent.params, config.max_grad_norm
+            )
+        else:
+            buffer.empty()
+            buffer.extend(data.reshape(-1))
+            n_mb = config.epochs * (fpb // config.minibatch_size)
+            minibatches = (buffer.sample() for _ in range(n_mb))
+            logs = ppo_update(
+                loss,
+                minibatches,
+                optim,
+                agent.params,
+                config.max_grad_norm,
+                context=agent.trunk.sharing,
+            )
         if not one_process:
             collector.update_policy_weights_()
         t2 = time.perf_counter()
