@@ -18,7 +18,8 @@ Set-up, following ACC-MARL (``docs/semantics.md``) where a 2-core CPU allows:
   policy and value heads; the value of an agent is computed from its own observation (IPPO);
 - collection in one process (:class:`~rad_envs.train._update.Rollout`, what torchrl's
   single-process ``Collector`` does, with a carry a checkpoint can save) + torchrl's ``GAE`` +
-  ``ClipPPOLoss``; the root done/terminated flags are
+  ``ClipPPOLoss``'s terms (plain tensor ops, :class:`~rad_envs.train._update.ClipPPO`, on one
+  trunk pass per minibatch); the root done/terminated flags are
   copied to every agent before GAE, so an agent whose own task finished early (a helper that
   keeps acting) still bootstraps until the team episode ends.
 """

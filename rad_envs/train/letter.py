@@ -11,9 +11,10 @@ reaches the policy in one of three ways (``LetterPPOConfig.encoder``), everythin
 
 The network follows LTL2Action / cDFA: a 2×2 CNN 16-32-64 over the grid,
 concatenated with the 32-d task embedding, an actor MLP 64-64-64 and a critic 64-64 (tanh). PPO
-is a one-process rollout (:class:`~rad_envs.train._update.Rollout`, what torchrl's ``Collector``
-does, with a carry that checkpoints save; torchrl's multi-process collectors with
-``collectors > 1``) + torchrl's ``GAE`` + ``ClipPPOLoss`` with the cDFA LetterWorld settings
+is a one-process rollout (:class:`FastRollout`, the same batches as torchrl's ``Collector``
+without its per-step machinery, with a carry that checkpoints save; torchrl's multi-process
+collectors with ``collectors > 1``) + torchrl's ``GAE`` + ``ClipPPOLoss``'s terms (computed as
+plain tensor ops by :class:`~rad_envs.train._update.ClipPPO`) with the cDFA LetterWorld settings
 (16 envs × 128 steps, 4 epochs, minibatch 256, lr 3e-4, γ 0.94, λ 0.95, clip
 0.2, entropy 0.01; both in ``docs/semantics.md#training-hyperparameters``). Tasks are RAD DFAs
 over the world's 12 letters (``gym.make("RadLetter-v0")``'s world and task sampler; the
