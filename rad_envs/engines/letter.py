@@ -16,7 +16,8 @@ import numpy as np
 from gymnasium import spaces
 
 from rad_envs import _core
-from rad_envs._core import DFA
+from rad_envs._core import CDFA, DFA
+from rad_envs.compositional import CompositionalSampler
 from rad_envs.engines._engine import Engine, arguments
 from rad_envs.samplers import (
     ListSampler,
@@ -27,7 +28,7 @@ from rad_envs.samplers import (
     ReachSampler,
     Sampler,
 )
-from rad_envs.spaces import task_space
+from rad_envs.spaces import conjunction_space, task_space
 
 #: Action names, in action order (LTL2Action's: up, down, left, right).
 ACTIONS = ("up", "down", "left", "right")
@@ -45,13 +46,14 @@ _FAMILIES = {
 }
 
 
-def resolve_sampler(sampler: Any, n_letters: int) -> Sampler:
+def resolve_sampler(sampler: Any, n_letters: int) -> Sampler | CompositionalSampler:
     """The task sampler for ``sampler``, an option of every LetterWorld constructor.
 
     Args:
         sampler: ``None`` (RAD over the letters), a family name (``"rad"``, ``"reach"``,
             ``"reach_avoid"``, ``"parity"``, ``"reach_avoid_redemption"``, with that family's
-            defaults over ``n_letters`` tokens), a :class:`~rad_envs.Sampler`, one fixed
+            defaults over ``n_letters`` tokens), a :class:`~rad_envs.Sampler`, a
+            :class:`~rad_envs.CompositionalSampler` (conjunction tasks), one fixed
             :class:`~rad_envs.DFA`, or a sequence of DFAs (drawn uniformly).
         n_letters: The number of letters, i.e. the tasks' alphabet.
 
@@ -67,7 +69,7 @@ def resolve_sampler(sampler: Any, n_letters: int) -> Sampler:
                 f"sampler: unknown family {sampler!r}; expected one of {', '.join(_FAMILIES)}"
             )
         return _FAMILIES[sampler](n_tokens=n_letters)
-    if isinstance(sampler, Sampler):
+    if isinstance(sampler, Sampler | CompositionalSampler):
         return sampler
     if isinstance(sampler, DFA):
         return ListSampler([sampler])
@@ -76,8 +78,8 @@ def resolve_sampler(sampler: Any, n_letters: int) -> Sampler:
             raise ValueError("sampler: the list of DFAs is empty")
         return ListSampler(sampler)
     raise TypeError(
-        "sampler: expected None, a family name, a rad_envs.Sampler, a DFA or a list of DFAs, "
-        f"got {type(sampler).__name__}"
+        "sampler: expected None, a family name, a rad_envs.Sampler, a "
+        f"rad_envs.CompositionalSampler, a DFA or a list of DFAs, got {type(sampler).__name__}"
     )
 
 
@@ -95,9 +97,11 @@ class LetterEngine(Engine):
 
     Outputs (flat dicts, :meth:`layout`): the observation ``grid`` ``uint8 [N, C, G, G]``,
     ``transitions`` ``uint8 [N, S, K]``, ``accepting`` ``bool [N, S]``, ``n_states``
-    ``int64 [N]``; the step outputs ``reward``, ``terminated``, ``truncated``, ``label``,
-    ``task_changed``, ``stepped``, ``success``, ``episode_return``, ``episode_length`` (each
-    ``[N]``); ``final_*`` observations for same-step autoreset.
+    ``int64 [N]`` (conjunction tasks: ``transitions [N, C, S, K]``, ``accepting [N, C, S]``,
+    ``n_states [N, C]`` and ``n_conjuncts int64 [N]``); the step outputs ``reward``,
+    ``terminated``, ``truncated``, ``label``, ``task_changed``, ``stepped``, ``success``,
+    ``episode_return``, ``episode_length`` (each ``[N]``); ``final_*`` observations for
+    same-step autoreset.
 
     Args:
         num_envs: Number of envs ``N``.
@@ -106,8 +110,11 @@ class LetterEngine(Engine):
         repeats: Cells per letter.
         fixed_map: One map per seed (True) or a new map at every reset.
         max_episode_steps: Episodes are truncated on this step (None: never).
-        sampler: The task sampler (see :func:`resolve_sampler`).
+        sampler: The task sampler (see :func:`resolve_sampler`); a compositional sampler makes
+            the tasks conjunctions.
         max_states: Task capacity ``S`` (default: the sampler's largest DFA).
+        max_conjuncts: Conjunct capacity ``C`` of conjunction tasks (default: the sampler's
+            largest draw); only with a compositional sampler.
         first_index: The stream index of env 0 (env ``i`` draws from ``first_index + i``).
 
     Thread safety: not safe to share between threads (see :class:`~rad_envs.engines.Engine`).
@@ -124,6 +131,7 @@ class LetterEngine(Engine):
         max_episode_steps: int | None = 75,
         sampler: Any = None,
         max_states: int | None = None,
+        max_conjuncts: int | None = None,
         first_index: int = 0,
     ) -> None:
         init = arguments(locals())
@@ -146,6 +154,9 @@ class LetterEngine(Engine):
                 if max_episode_steps is None
                 else _int("max_episode_steps", max_episode_steps),
                 max_states=None if max_states is None else _int("max_states", max_states),
+                max_conjuncts=None
+                if max_conjuncts is None
+                else _int("max_conjuncts", max_conjuncts),
                 first_index=_int("first_index", first_index),
             ),
         )
@@ -177,6 +188,11 @@ class LetterEngine(Engine):
         return self._core.max_states
 
     @property
+    def max_conjuncts(self) -> int | None:
+        """Conjunct capacity ``C`` of conjunction tasks (None: single-DFA tasks)."""
+        return self._core.max_conjuncts
+
+    @property
     def max_episode_steps(self) -> int | None:
         """Episodes are truncated on this step (None: never)."""
         return self._core.max_episode_steps
@@ -195,11 +211,14 @@ class LetterEngine(Engine):
     def observation_space(self) -> spaces.Dict:
         """One env's observation: ``grid`` (one-hot, channel-first) and ``task``."""
         g = self.grid_size
+        c = self.max_conjuncts
+        task = (
+            task_space(self.max_states, self.n_letters)
+            if c is None
+            else conjunction_space(c, self.max_states, self.n_letters)
+        )
         return spaces.Dict(
-            {
-                "grid": spaces.Box(0, 1, (self.n_channels, g, g), dtype=np.uint8),
-                "task": task_space(self.max_states, self.n_letters),
-            }
+            {"grid": spaces.Box(0, 1, (self.n_channels, g, g), dtype=np.uint8), "task": task}
         )
 
     @property
@@ -210,9 +229,10 @@ class LetterEngine(Engine):
     @staticmethod
     def observation(out: dict[str, np.ndarray], prefix: str = "") -> dict[str, Any]:
         """The nested observation (``grid``, ``task``) in a flat output dict."""
+        keys = ("transitions", "accepting", "n_states", "n_conjuncts")
         return {
             "grid": out[prefix + "grid"],
-            "task": {k: out[prefix + k] for k in ("transitions", "accepting", "n_states")},
+            "task": {k: out[prefix + k] for k in keys if prefix + k in out},
         }
 
     def cells(self) -> np.ndarray:
@@ -227,13 +247,15 @@ class LetterEngine(Engine):
         """Steps taken in each env's current episode: ``int64 [N]``."""
         return self._core.elapsed()
 
-    def task(self, i: int) -> DFA:
-        """Env ``i``'s current task."""
+    def task(self, i: int) -> DFA | CDFA:
+        """Env ``i``'s current task (a :class:`~rad_envs.CDFA` for conjunction tasks)."""
         return self._core.task(i)
 
-    def set_task(self, i: int, dfa: DFA) -> None:
-        """Replaces env ``i``'s current task (scripted tests and demos)."""
-        self._core.set_task(i, dfa)
+    def set_task(self, i: int, task: DFA | CDFA) -> None:
+        """Replaces env ``i``'s current task (scripted tests and demos); with conjunction
+        tasks a DFA becomes the conjunction of one.
+        """  # noqa: D205
+        self._core.set_task(i, task)
 
     def render_rgb(self, i: int, tile: int = 24) -> np.ndarray:
         """Env ``i``'s map as an image (see :func:`render_rgb`)."""
@@ -249,7 +271,9 @@ class LetterEngine(Engine):
         return (
             f"LetterEngine(num_envs={self.num_envs}, grid_size={self.grid_size}, "
             f"n_letters={self.n_letters}, repeats={self.repeats}, fixed_map={self.fixed_map}, "
-            f"max_episode_steps={self.max_episode_steps}, max_states={self.max_states})"
+            f"max_episode_steps={self.max_episode_steps}, max_states={self.max_states}"
+            + ("" if self.max_conjuncts is None else f", max_conjuncts={self.max_conjuncts}")
+            + ")"
         )
 
 
@@ -326,8 +350,10 @@ def render_rgb(cells: np.ndarray, agent: tuple[int, int], tile: int = 24) -> np.
     return img
 
 
-def render_ansi(cells: np.ndarray, agent: tuple[int, int], task: DFA, elapsed: int) -> str:
-    """A text picture: letters, ``.`` for empty cells, the agent in brackets; then the task."""
+def render_ansi(cells: np.ndarray, agent: tuple[int, int], task: DFA | CDFA, elapsed: int) -> str:
+    """A text picture: letters, ``.`` for empty cells, the agent in brackets; then the task
+    (each conjunct's line for a conjunction).
+    """  # noqa: D205
     rows = []
     for r in range(cells.shape[0]):
         row = []
@@ -335,7 +361,15 @@ def render_ansi(cells: np.ndarray, agent: tuple[int, int], task: DFA, elapsed: i
             ch = LETTERS[cells[r, c]] if cells[r, c] >= 0 else "."
             row.append(f"[{ch}]" if (r, c) == tuple(agent) else f" {ch} ")
         rows.append("".join(row))
+    if isinstance(task, CDFA):
+        rows.append(f"step {elapsed}; task: a conjunction of {task.n_conjuncts} DFAs")
+        rows.extend(f"  {_describe(d)}" for d in task.conjuncts)
+    else:
+        rows.append(f"step {elapsed}; task: {_describe(task)}")
+    return "\n".join(rows) + "\n"
+
+
+def _describe(task: DFA) -> str:
     word = task.shortest_accepting_word()
     plan = "".join(LETTERS[t] for t in word) if word is not None else "none"
-    rows.append(f"step {elapsed}; task: {task.n_states} states, shortest accepted word: {plan}")
-    return "\n".join(rows) + "\n"
+    return f"{task.n_states} states, shortest accepted word: {plan}"

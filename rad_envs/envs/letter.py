@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from rad_envs import DFA
+from rad_envs import CDFA, DFA
 from rad_envs.engines.letter import ACTIONS, LetterEngine
 from rad_envs.envs._adapter import EngineEnv
 
@@ -50,11 +50,16 @@ class LetterEnv(EngineEnv):
       ``((row + i − G//2) mod G, (col + j − G//2) mod G)``.
     - ``"task"``: the current task as its canonical DFA padded to ``max_states``
       (:func:`rad_envs.spaces.task_space`): ``transitions uint8 [S, n_letters]``,
-      ``accepting bool [S]``, ``n_states int64 []``.
+      ``accepting bool [S]``, ``n_states int64 []``. With a compositional sampler the task is a
+      conjunction padded as :class:`rad_envs.CDFABatch` pads it
+      (:func:`rad_envs.spaces.conjunction_space`): ``transitions uint8 [C, S, n_letters]``,
+      ``accepting bool [C, S]``, ``n_states int64 [C]``, ``n_conjuncts int64 []``.
 
     ## Rewards
     +1 when the task becomes accepting, −1 when it becomes rejecting (no accepted word
-    remains), 0 otherwise; only a change of the task can be rewarded.
+    remains), 0 otherwise; only a change of the task can be rewarded. A conjunction accepts
+    when every conjunct does and rejects when a conjunct or their product has an empty
+    language (:meth:`rad_envs.CDFA.reward`).
 
     ## Termination
     ``terminated`` when the task becomes accepting or rejecting. ``truncated`` on step
@@ -77,8 +82,10 @@ class LetterEnv(EngineEnv):
 
     ## Arguments
     ``grid_size`` (odd, 7), ``n_letters`` (12), ``repeats`` (2), ``fixed_map`` (True),
-    ``max_episode_steps`` (None), ``sampler`` (see :func:`resolve_sampler`; RAD), ``max_states``
-    (the task capacity; default: the sampler's largest DFA, 10 for RAD), ``render_mode``
+    ``max_episode_steps`` (None), ``sampler`` (see :func:`resolve_sampler`; RAD; a
+    :class:`~rad_envs.CompositionalSampler` for conjunction tasks), ``max_states`` (the task
+    capacity; default: the sampler's largest DFA, 10 for RAD), ``max_conjuncts`` (the conjunct
+    capacity of conjunction tasks; default: the sampler's largest draw), ``render_mode``
     (``"rgb_array"`` or ``"ansi"``), ``env_index`` (0).
 
     ## Registered ids
@@ -98,6 +105,7 @@ class LetterEnv(EngineEnv):
         max_episode_steps: int | None = None,
         sampler: Any = None,
         max_states: int | None = None,
+        max_conjuncts: int | None = None,
         render_mode: str | None = None,
         env_index: int = 0,
     ) -> None:
@@ -110,6 +118,7 @@ class LetterEnv(EngineEnv):
             max_episode_steps=max_episode_steps,
             sampler=sampler,
             max_states=max_states,
+            max_conjuncts=max_conjuncts,
             first_index=env_index,
         )
         super().__init__(engine, render_mode)
@@ -125,8 +134,8 @@ class LetterEnv(EngineEnv):
         return int(r), int(c)
 
     @property
-    def task(self) -> DFA:
-        """The current task."""
+    def task(self) -> DFA | CDFA:
+        """The current task (a :class:`~rad_envs.CDFA` for conjunction tasks)."""
         return self.engine.task(0)
 
     def render(self) -> np.ndarray | str | None:

@@ -29,7 +29,8 @@ class LetterVectorEnv(EngineVectorEnv):
         render_mode: ``"rgb_array"`` or ``"ansi"``; ``render()`` returns one frame per env.
         max_episode_steps: The time limit (75, as ``RadLetter-v0``; None: none).
         **options: The other options of :class:`~rad_envs.envs.LetterEnv` (``grid_size``,
-            ``n_letters``, ``repeats``, ``fixed_map``, ``sampler``, ``max_states``).
+            ``n_letters``, ``repeats``, ``fixed_map``, ``sampler``, ``max_states``,
+            ``max_conjuncts``).
     """
 
     metadata = {

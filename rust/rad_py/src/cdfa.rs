@@ -478,7 +478,7 @@ impl PyCdfaBatch {
 /// A seeded source of canonical conjunctions (use the classes of ``rad_envs.compositional``).
 #[pyclass(name = "CDFASampler", module = "rad_envs._core", frozen)]
 pub struct PyCdfaSampler {
-    inner: CdfaSampler,
+    pub(crate) inner: CdfaSampler,
 }
 
 #[pymethods]

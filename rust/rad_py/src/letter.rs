@@ -6,16 +6,53 @@
 //! released.
 
 use numpy::{PyArray, PyArrayMethods};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use pyo3::IntoPyObjectExt;
+use rad_core::dfa::sampler::Sampler;
 use rad_core::env::letter::{LetterConfig, LetterVec};
+use rad_core::env::task::Conjunctions;
 use rad_core::env::VecEnv;
 
 use crate::args::{self, count};
+use crate::cdfa::{PyCdfa, PyCdfaSampler};
+use crate::convert;
 use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
 use crate::sampler::PySampler;
+
+/// The task source of an env's `sampler` argument: a DFA sampler, or a conjunction sampler with
+/// the conjunct capacity `max_conjuncts` (default: its largest draw).
+///
+/// # Errors
+/// `TypeError` naming `sampler` for another object; `ValueError` naming `max_conjuncts`.
+pub(crate) fn task_source(
+    sampler: &Bound<'_, PyAny>,
+    max_conjuncts: Option<i64>,
+) -> PyResult<(Sampler, Option<Conjunctions>)> {
+    if let Ok(s) = sampler.cast::<PySampler>() {
+        if max_conjuncts.is_some() {
+            return Err(PyValueError::new_err(
+                "max_conjuncts: only conjunction tasks have conjuncts; pass a compositional \
+                 sampler or leave max_conjuncts out",
+            ));
+        }
+        return Ok((s.get().inner.clone(), None));
+    }
+    if let Ok(s) = sampler.cast::<PyCdfaSampler>() {
+        let inner = &s.get().inner;
+        let mut law = Conjunctions::of(inner);
+        if let Some(c) = max_conjuncts {
+            law.capacity = count("max_conjuncts", c)?;
+        }
+        return Ok((inner.conjunct.clone(), Some(law)));
+    }
+    Err(PyTypeError::new_err(format!(
+        "sampler: expected a Sampler or a CDFASampler, got {}",
+        convert::type_name(sampler)
+    )))
+}
 
 /// `N` LetterWorld envs stepped in one call (use ``rad_envs.engines.LetterEngine``).
 #[pyclass(name = "LetterVec", module = "rad_envs._core")]
@@ -30,21 +67,22 @@ impl PyLetterVec {
     #[new]
     #[pyo3(signature = (
         num_envs, sampler, *, grid_size = 7, n_letters = 12, repeats = 2, fixed_map = true,
-        max_episode_steps = 75, max_states = None, first_index = 0
+        max_episode_steps = 75, max_states = None, max_conjuncts = None, first_index = 0
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: i64,
-        sampler: PyRef<'_, PySampler>,
+        sampler: &Bound<'_, PyAny>,
         grid_size: i64,
         n_letters: i64,
         repeats: i64,
         fixed_map: bool,
         max_episode_steps: Option<i64>,
         max_states: Option<i64>,
+        max_conjuncts: Option<i64>,
         first_index: i64,
     ) -> PyResult<Self> {
-        let sampler = sampler.inner.clone();
+        let (sampler, conjunctions) = task_source(sampler, max_conjuncts)?;
         let max_states = match max_states {
             Some(s) => count("max_states", s)?,
             None => sampler.max_states(),
@@ -57,6 +95,7 @@ impl PyLetterVec {
             max_episode_steps: args::time_limit(max_episode_steps)?,
             max_states,
             sampler,
+            conjunctions,
         };
         let first = u64::try_from(first_index).map_err(|_| {
             PyValueError::new_err(format!("first_index: must be >= 0, got {first_index}"))
@@ -102,6 +141,12 @@ impl PyLetterVec {
     #[getter]
     fn max_states(&self) -> usize {
         self.inner.config().max_states
+    }
+
+    /// Conjunct capacity of the task observation (None for single-DFA tasks).
+    #[getter]
+    fn max_conjuncts(&self) -> Option<usize> {
+        self.inner.dims().max_conjuncts
     }
 
     /// Episodes are truncated on this step.
@@ -227,8 +272,8 @@ impl PyLetterVec {
         PyArray::from_vec(py, v).into_any()
     }
 
-    /// Env ``i``'s current task as a DFA.
-    fn task(&self, i: i64) -> PyResult<PyDfa> {
+    /// Env ``i``'s current task: a DFA, or a CDFA for conjunction tasks.
+    fn task<'py>(&self, py: Python<'py>, i: i64) -> PyResult<Bound<'py, PyAny>> {
         let i = count("i", i)?;
         if i >= self.inner.num_envs() {
             return Err(PyValueError::new_err(format!(
@@ -236,13 +281,30 @@ impl PyLetterVec {
                 self.inner.num_envs()
             )));
         }
-        Ok(PyDfa::canonical(self.inner.task(i)))
+        if self.inner.has_conjunctions() {
+            PyCdfa {
+                cdfa: self.inner.conjunction(i),
+            }
+            .into_bound_py_any(py)
+        } else {
+            PyDfa::canonical(self.inner.task(i)).into_bound_py_any(py)
+        }
     }
 
-    /// Replaces env ``i``'s current task (for scripted tests).
-    fn set_task(&mut self, i: i64, dfa: PyRef<'_, PyDfa>) -> PyResult<()> {
+    /// Replaces env ``i``'s current task (a DFA, or a CDFA for conjunction tasks; for scripted
+    /// tests).
+    fn set_task(&mut self, i: i64, task: &Bound<'_, PyAny>) -> PyResult<()> {
         let i = count("i", i)?;
-        self.inner.set_task(i, dfa.canon()).py()
+        if let Ok(d) = task.cast::<PyDfa>() {
+            return self.inner.set_task(i, d.get().canon()).py();
+        }
+        if let Ok(c) = task.cast::<PyCdfa>() {
+            return self.inner.set_conjunction(i, &c.get().cdfa).py();
+        }
+        Err(PyTypeError::new_err(format!(
+            "task: expected a DFA or a CDFA, got {}",
+            convert::type_name(task)
+        )))
     }
 
     /// Benchmark helper: steps once per row of ``actions`` (``int64 (T, N)``) into buffers
@@ -261,14 +323,16 @@ impl PyLetterVec {
         let c = self.inner.config();
         format!(
             "LetterVec(num_envs={}, grid_size={}, n_letters={}, repeats={}, fixed_map={}, \
-             max_episode_steps={}, max_states={})",
+             max_episode_steps={}, max_states={}{})",
             self.inner.num_envs(),
             c.grid_size,
             c.n_letters,
             c.repeats,
             c.fixed_map,
             c.max_episode_steps,
-            c.max_states
+            c.max_states,
+            c.conjunctions
+                .map_or_else(String::new, |c| format!(", max_conjuncts={}", c.capacity))
         )
     }
 }

@@ -159,12 +159,44 @@ pub trait Rows<'a>: Sized + Send {
 ///     }
 /// }
 /// ```
+///
+/// A field may also repeat its row over an optional leading dim, `[dims] [per lead]` with
+/// `lead: Option<usize>` (the shape gains `lead` in front when it is `Some`), and may exist only
+/// under a condition, `[dims] if cond`: such fields come last, and a view built
+/// [`from_parts`](Rows::from_parts) gives them an empty buffer once the parts run out. The task
+/// layer ([`crate::env::task`]) uses both: one task row per env, or `C` conjunct rows and a
+/// conjunct count.
 #[macro_export]
 macro_rules! buffers {
+    (@len $d:ident [$($dim:expr),*] $([per $lead:expr])? $(if $cond:expr)?) => {
+        if true $(&& $cond)? {
+            1 $(* $dim)* $(* Option::<usize>::from($lead).unwrap_or(1))?
+        } else {
+            0
+        }
+    };
+    (@take $T:ty, $parts:ident, $field:ident) => {
+        $crate::env::buffers::take::<$T>(&mut $parts, stringify!($field))?
+    };
+    (@take $T:ty, $parts:ident, $field:ident if $cond:expr) => {
+        match $parts.next() {
+            None => &mut [],
+            Some(part) => <$T as $crate::env::buffers::Element>::typed(part).ok_or_else(|| {
+                $crate::Error::invalid(
+                    stringify!($field),
+                    format!(
+                        "expected a buffer of dtype {:?}",
+                        <$T as $crate::env::buffers::Element>::DTYPE
+                    ),
+                )
+            })?,
+        }
+    };
     (
         $(#[$meta:meta])*
         $Mut:ident / $Owned:ident ($d:ident: $Dims:ty) {
-            $( $(#[$fmeta:meta])* $field:ident: $T:ty = [$($dim:expr),*] ),* $(,)?
+            $( $(#[$fmeta:meta])* $field:ident: $T:ty = [$($dim:expr),*]
+               $([per $lead:expr])? $(if $cond:expr)? ),* $(,)?
         }
     ) => {
         $(#[$meta])*
@@ -186,7 +218,7 @@ macro_rules! buffers {
             #[must_use]
             #[allow(clippy::identity_op, unused_variables)]
             pub fn new(n: usize, $d: &$Dims) -> Self {
-                Self { $( $field: vec![<$T>::default(); n * (1 $(* $dim)*)], )* }
+                Self { $( $field: vec![<$T>::default(); n * $crate::buffers!(@len $d [$($dim),*] $([per $lead])? $(if $cond)?)], )* }
             }
 
             /// The borrowed view.
@@ -200,7 +232,7 @@ macro_rules! buffers {
             #[allow(clippy::identity_op, unused_variables, dead_code)]
             pub fn copy_row_from(&mut self, src: &$Mut<'_>, j: usize, $d: &$Dims) {
                 $(
-                    let len = 1 $(* $dim)*;
+                    let len = $crate::buffers!(@len $d [$($dim),*] $([per $lead])? $(if $cond)?);
                     self.$field[j * len..(j + 1) * len]
                         .copy_from_slice(&src.$field[j * len..(j + 1) * len]);
                 )*
@@ -212,26 +244,31 @@ macro_rules! buffers {
 
             #[allow(unused_variables)]
             fn fields($d: &$Dims) -> Vec<$crate::env::buffers::Field> {
-                vec![$(
-                    $crate::env::buffers::Field {
+                let mut fields = Vec::new();
+                $( if true $(&& $cond)? {
+                    let mut shape: Vec<usize> = Vec::new();
+                    $( shape.extend(Option::<usize>::from($lead)); )?
+                    shape.extend_from_slice(&[$($dim),*]);
+                    fields.push($crate::env::buffers::Field {
                         name: stringify!($field),
                         dtype: <$T as $crate::env::buffers::Element>::DTYPE,
-                        shape: vec![$($dim),*],
-                    },
-                )*]
+                        shape,
+                    });
+                } )*
+                fields
             }
 
             #[allow(clippy::identity_op, unused_variables)]
             fn check(&self, n: usize, $d: &$Dims) -> $crate::Result<()> {
                 $( $crate::error::check_len(
-                    stringify!($field), self.$field.len(), n * (1 $(* $dim)*),
+                    stringify!($field), self.$field.len(), n * $crate::buffers!(@len $d [$($dim),*] $([per $lead])? $(if $cond)?),
                 )?; )*
                 Ok(())
             }
 
             #[allow(clippy::identity_op, unused_variables)]
             fn split_at(self, envs: usize, $d: &$Dims) -> (Self, Self) {
-                $( let $field = self.$field.split_at_mut(envs * (1 $(* $dim)*)); )*
+                $( let $field = self.$field.split_at_mut(envs * $crate::buffers!(@len $d [$($dim),*] $([per $lead])? $(if $cond)?)); )*
                 ($Mut { $( $field: $field.0, )* }, $Mut { $( $field: $field.1, )* })
             }
 
@@ -240,7 +277,7 @@ macro_rules! buffers {
             ) -> $crate::Result<Self> {
                 let mut parts = parts.into_iter();
                 Ok($Mut { $(
-                    $field: $crate::env::buffers::take::<$T>(&mut parts, stringify!($field))?,
+                    $field: $crate::buffers!(@take $T, parts, $field $(if $cond)?),
                 )* })
             }
         }

@@ -67,13 +67,16 @@
 use rand::RngExt;
 
 use super::buffers::Rows;
-use super::driver::{Chunked, CHUNK};
-use super::{
-    check_actions, check_elapsed, check_mask, check_num_envs, load_rng, load_task, save_rng,
-    AutoresetMode, Seeds, Status, StepOut, VecEnv, RNG_BYTES,
+use super::driver::{Chunked, EnvChunk, World, CHUNK};
+use super::task::{
+    check_conjunctions, CdfaTasks, Conjunctions, DfaTasks, TaskDims, TaskLayer, TaskRows,
 };
-use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
-use crate::dfa::sampler::{Generator, Kind, SampleScratch, Sampler};
+use super::{
+    check_actions, check_elapsed, check_mask, check_num_envs, load_rng, save_rng, AutoresetMode,
+    Seeds, Status, StepOut, VecEnv, RNG_BYTES,
+};
+use crate::dfa::cdfa::{Cdfa, CdfaSampler};
+use crate::dfa::sampler::{Generator, Kind, Sampler};
 use crate::dfa::Dfa;
 use crate::error::{Error, Result};
 use crate::rng::{self, Rng};
@@ -106,8 +109,12 @@ pub struct LetterConfig {
     pub max_episode_steps: u32,
     /// State capacity `S` of the task observation.
     pub max_states: usize,
-    /// Where tasks come from; its alphabet must have `n_letters` tokens.
+    /// Where tasks come from (every conjunct's, for conjunctions); its alphabet must have
+    /// `n_letters` tokens.
     pub sampler: Sampler,
+    /// `Some`: the tasks are conjunctions of `sampler`'s DFAs under this law
+    /// ([`crate::env::task`]); `None`: single DFAs.
+    pub conjunctions: Option<Conjunctions>,
 }
 
 impl Default for LetterConfig {
@@ -120,6 +127,7 @@ impl Default for LetterConfig {
             max_episode_steps: 75,
             max_states: 10,
             sampler: Sampler::Generated(Generator::new(Kind::Rad, 12)),
+            conjunctions: None,
         }
     }
 }
@@ -216,6 +224,9 @@ impl LetterConfig {
                 ),
             ));
         }
+        if let Some(c) = &self.conjunctions {
+            check_conjunctions(&c.sampler(&self.sampler), &self.task_dims())?;
+        }
         let geo = Geo::new(g);
         let mut map = MapRow::new(&geo, cells);
         let found = generate_map(
@@ -238,6 +249,16 @@ impl LetterConfig {
         }
         Ok(())
     }
+
+    /// The sizes of the task observation.
+    #[must_use]
+    pub fn task_dims(&self) -> TaskDims {
+        TaskDims {
+            max_conjuncts: self.conjunctions.map(|c| c.capacity),
+            max_states: self.max_states,
+            n_tokens: self.n_letters,
+        }
+    }
 }
 
 /// Buffer sizes per env.
@@ -251,6 +272,8 @@ pub struct Dims {
     pub max_states: usize,
     /// Task alphabet `K = n_letters`.
     pub n_tokens: usize,
+    /// Conjunct capacity `C` for conjunction tasks, `None` for single DFAs.
+    pub max_conjuncts: Option<usize>,
 }
 
 impl Dims {
@@ -265,6 +288,16 @@ impl Dims {
     pub fn transitions(&self) -> usize {
         self.max_states * self.n_tokens
     }
+
+    /// The sizes of the task observation.
+    #[must_use]
+    pub fn task(&self) -> TaskDims {
+        TaskDims {
+            max_conjuncts: self.max_conjuncts,
+            max_states: self.max_states,
+            n_tokens: self.n_tokens,
+        }
+    }
 }
 
 crate::buffers! {
@@ -272,14 +305,17 @@ crate::buffers! {
     ObsMut / ObsBuffers (d: Dims) {
         /// `[N, C, G, G]` one-hot grid.
         grid: u8 = [d.channels, d.grid_size, d.grid_size],
-        /// `[N, S, K]` task transitions.
-        transitions: u8 = [d.max_states, d.n_tokens],
-        /// `[N, S]` task acceptance.
-        accepting: bool = [d.max_states],
-        /// `[N]` task state counts.
-        n_states: i64 = [],
+        /// `[N, S, K]` task transitions (`[N, C, S, K]` for conjunctions).
+        transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
+        /// `[N, S]` task acceptance (`[N, C, S]`).
+        accepting: bool = [d.max_states] [per d.max_conjuncts],
+        /// `[N]` task state counts (`[N, C]`).
+        n_states: i64 = [] [per d.max_conjuncts],
+        /// `[N]` conjunct counts (conjunctions only).
+        n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
     }
 }
+crate::task_rows!(ObsMut);
 
 crate::buffers! {
     /// The other outputs of one step of `N` envs (the contract of [`crate::env`]).
@@ -304,6 +340,7 @@ crate::buffers! {
         episode_length: i64 = [],
     }
 }
+crate::step_rows!(StepMut);
 
 crate::buffers! {
     /// The state of `N` envs (see [`VecEnv::save`]).
@@ -320,14 +357,17 @@ crate::buffers! {
         episode_return: f32 = [],
         /// `[N, G, G]` the map: the letter on each cell, −1 for none.
         cells: i64 = [d.grid_size, d.grid_size],
-        /// `[N, S, K]` the task.
-        transitions: u8 = [d.max_states, d.n_tokens],
-        /// `[N, S]` the task's acceptance.
-        accepting: bool = [d.max_states],
-        /// `[N]` the task's state count.
-        n_states: i64 = [],
+        /// `[N, S, K]` the task (`[N, C, S, K]` for conjunctions).
+        transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
+        /// `[N, S]` the task's acceptance (`[N, C, S]`).
+        accepting: bool = [d.max_states] [per d.max_conjuncts],
+        /// `[N]` the task's state count (`[N, C]`).
+        n_states: i64 = [] [per d.max_conjuncts],
+        /// `[N]` the task's conjunct count (conjunctions only).
+        n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
     }
 }
+crate::task_rows!(StateMut);
 
 /// Everything [`LetterVec::step`] writes.
 pub type Out<'a> = StepOut<ObsMut<'a>, StepMut<'a>>;
@@ -612,64 +652,35 @@ pub fn is_valid_map(grid_size: usize, cells: &[i8]) -> bool {
 }
 
 /// The read-only parts shared by every chunk.
-struct Ctx<'c> {
+pub struct Ctx<'c> {
     cfg: &'c LetterConfig,
     geo: &'c Geo,
     dims: Dims,
+    first_index: u64,
 }
 
-/// The state of up to [`CHUNK`] consecutive envs, and their scratch.
+/// The world part of up to [`CHUNK`] consecutive envs (maps and agents), and its scratch.
 #[derive(Clone, Debug)]
-struct Chunk {
-    rng: Vec<Rng>,
+pub struct LetterWorld {
     /// `[len * G²]` letter per cell.
     cells: Vec<i8>,
     /// `[len * n_letters * repeats]` `(row, col)` of each letter instance.
     inst: Vec<[u8; 2]>,
     pos: Vec<u16>,
-    t: Vec<u32>,
-    ret: Vec<f32>,
-    status: Vec<Status>,
-    tasks: DfaBatch,
-    row: RowScratch,
-    sample: SampleScratch,
     map: MapScratch,
     map_row: MapRow,
 }
 
-struct Outcome {
-    reward: f32,
-    terminated: bool,
-    truncated: bool,
-    label: i64,
-    changed: bool,
-}
-
-impl Chunk {
-    fn new(len: usize, cfg: &LetterConfig, geo: &Geo) -> Result<Self> {
+impl LetterWorld {
+    fn new(len: usize, cfg: &LetterConfig, geo: &Geo) -> Self {
         let m = cfg.n_letters * cfg.repeats;
-        Ok(Self {
-            rng: vec![rng::stream(0, 0); len],
+        Self {
             cells: vec![-1; len * geo.gg],
             inst: vec![[0; 2]; len * m],
             pos: vec![0; len],
-            t: vec![0; len],
-            ret: vec![0.0; len],
-            status: vec![Status::Fresh; len],
-            tasks: DfaBatch::new(Shape {
-                batch: len,
-                max_states: cfg.max_states,
-                n_tokens: cfg.n_letters,
-            })?,
-            row: RowScratch::default(),
-            sample: SampleScratch::default(),
             map: MapScratch::default(),
             map_row: MapRow::new(geo, m),
-        })
-    }
-
-    fn len(&self) -> usize {
-        self.pos.len()
+        }
     }
 
     fn set_map(&mut self, j: usize, map: &MapRow) {
@@ -677,15 +688,20 @@ impl Chunk {
         self.cells[j * gg..(j + 1) * gg].copy_from_slice(&map.cells);
         self.inst[j * m..(j + 1) * m].copy_from_slice(&map.inst);
     }
+}
 
-    /// Starts a new episode of env `j`: map (if drawn per episode), then task.
-    fn reset_env(&mut self, j: usize, ctx: &Ctx<'_>) {
+impl World for LetterWorld {
+    type Ctx<'c> = Ctx<'c>;
+    type Obs<'a> = ObsMut<'a>;
+
+    /// A new map (if drawn per episode); the agent back at the start.
+    fn reset(&mut self, j: usize, rng: &mut Rng, ctx: &Ctx<'_>) {
         let cfg = ctx.cfg;
         if !cfg.fixed_map {
             let mut map = std::mem::take(&mut self.map_row);
             // `validate` found a valid map, so a draw succeeds with positive probability.
             generate_map(
-                &mut self.rng[j],
+                rng,
                 ctx.geo,
                 cfg.repeats,
                 &mut map,
@@ -695,42 +711,21 @@ impl Chunk {
             self.set_map(j, &map);
             self.map_row = map;
         }
-        let d = cfg.sampler.sample_into(&mut self.rng[j], &mut self.sample);
-        self.tasks.set_canonical(j, d);
         self.pos[j] = 0;
-        self.t[j] = 0;
-        self.ret[j] = 0.0;
-        self.status[j] = Status::Running;
     }
 
-    /// Moves env `j`, progresses its task by the letter now under the agent.
+    /// Moves the agent; the label is the letter now under it.
     #[inline]
-    fn step_env(&mut self, j: usize, action: usize, ctx: &Ctx<'_>) -> Outcome {
+    fn act(&mut self, j: usize, action: usize, ctx: &Ctx<'_>) -> i64 {
         let geo = ctx.geo;
         let pos = geo.nbr[self.pos[j] as usize * N_ACTIONS + action];
         self.pos[j] = pos;
-        self.t[j] = self.t[j].saturating_add(1); // an ended env stepped forever must not overflow
-        let letter = self.cells[j * geo.gg + pos as usize];
-        let (mut reward, mut changed) = (0.0, false);
-        if letter >= 0 {
-            changed = self.tasks.advance_row(j, letter as usize, &mut self.row);
-            if changed {
-                reward = self.tasks.reward(j, false) as f32;
-            }
-        }
-        self.ret[j] += reward;
-        Outcome {
-            reward,
-            terminated: reward != 0.0,
-            truncated: self.t[j] >= ctx.cfg.max_episode_steps,
-            label: i64::from(letter),
-            changed,
-        }
+        i64::from(self.cells[j * geo.gg + pos as usize])
     }
 
-    /// Writes env `j`'s observation into row `r` of `out` (rows are chunk-relative).
+    /// The agent-centred one-hot grid.
     #[inline]
-    fn write_obs(&self, j: usize, ctx: &Ctx<'_>, out: &mut ObsMut<'_>) {
+    fn observe(&self, j: usize, ctx: &Ctx<'_>, out: &mut ObsMut<'_>) {
         let (geo, d) = (ctx.geo, &ctx.dims);
         let (g, gg) = (geo.g, geo.gg);
         let grid = &mut out.grid[j * d.grid()..(j + 1) * d.grid()];
@@ -751,70 +746,46 @@ impl Chunk {
         }
         let h = g / 2;
         grid[ctx.cfg.n_letters * gg + h * g + h] = 1;
-        let (s, tk) = (d.max_states, d.transitions());
-        self.tasks.copy_row(
-            j,
-            &mut out.transitions[j * tk..(j + 1) * tk],
-            &mut out.accepting[j * s..(j + 1) * s],
-            &mut out.n_states[j],
-        );
     }
 
-    fn reset(&mut self, mask: Option<&[bool]>, ctx: &Ctx<'_>, mut out: ObsMut<'_>) {
-        for j in 0..self.len() {
-            if mask.is_none_or(|m| m[j]) {
-                self.reset_env(j, ctx);
-            }
-            self.write_obs(j, ctx, &mut out);
-        }
+    fn copy_obs(ctx: &Ctx<'_>, dst: &mut ObsMut<'_>, src: &ObsMut<'_>, j: usize) {
+        dst.copy_row_from(src, j, &ctx.dims);
     }
 
-    fn step(&mut self, actions: &[i64], mode: AutoresetMode, ctx: &Ctx<'_>, mut out: Out<'_>) {
-        let st = &mut out.step;
-        for (j, &action) in actions.iter().enumerate().take(self.len()) {
-            if self.status[j] == Status::Ended {
-                // Only next-step autoreset gets here (checked): reset, ignoring the action.
-                self.reset_env(j, ctx);
-                st.reward[j] = 0.0;
-                st.terminated[j] = false;
-                st.truncated[j] = false;
-                st.label[j] = -1;
-                st.task_changed[j] = false;
-                st.stepped[j] = false;
-                st.success[j] = false;
-                st.episode_return[j] = 0.0;
-                st.episode_length[j] = 0;
-                self.write_obs(j, ctx, &mut out.obs);
-                continue;
+    fn task_dims(ctx: &Ctx<'_>) -> TaskDims {
+        ctx.dims.task()
+    }
+
+    fn max_episode_steps(ctx: &Ctx<'_>) -> u32 {
+        ctx.cfg.max_episode_steps
+    }
+}
+
+/// The chunks of one kind of task.
+type Chunks<T> = Chunked<EnvChunk<LetterWorld, T>>;
+
+/// The envs, with single-DFA or conjunction tasks: each kind has its own monomorphised loop,
+/// chosen once per call.
+#[derive(Clone, Debug)]
+enum Envs {
+    Dfa(Chunks<DfaTasks>),
+    Cdfa(Chunks<CdfaTasks>, Box<CdfaSampler>),
+}
+
+/// Runs `$body` with `$c` bound to the chunks and `$src` to the task source of either kind.
+macro_rules! with_envs {
+    ($envs:expr, $cfg:expr, |$c:ident, $src:ident| $body:expr) => {
+        match $envs {
+            Envs::Dfa($c) => {
+                let $src = &$cfg.sampler;
+                $body
             }
-            let o = self.step_env(j, action as usize, ctx);
-            let done = o.terminated || o.truncated;
-            st.reward[j] = o.reward;
-            st.terminated[j] = o.terminated;
-            st.truncated[j] = o.truncated;
-            st.label[j] = o.label;
-            st.task_changed[j] = o.changed;
-            st.stepped[j] = true;
-            st.success[j] = done && o.reward > 0.0;
-            st.episode_return[j] = self.ret[j];
-            st.episode_length[j] = i64::from(self.t[j]);
-            if done {
-                self.status[j] = Status::Ended;
-                if mode == AutoresetMode::SameStep {
-                    if let Some(fin) = out.final_obs.as_mut() {
-                        self.write_obs(j, ctx, fin);
-                    }
-                    self.reset_env(j, ctx);
-                }
-            }
-            self.write_obs(j, ctx, &mut out.obs);
-            if !done && mode == AutoresetMode::SameStep {
-                if let Some(fin) = out.final_obs.as_mut() {
-                    fin.copy_row_from(&out.obs, j, &ctx.dims);
-                }
+            Envs::Cdfa($c, s) => {
+                let $src = &**s;
+                $body
             }
         }
-    }
+    };
 }
 
 /// `N` LetterWorld envs stepped together (see the [module docs](self)).
@@ -823,9 +794,25 @@ pub struct LetterVec {
     cfg: LetterConfig,
     geo: Geo,
     first_index: u64,
-    chunks: Chunked<Chunk>,
+    envs: Envs,
     /// The last fixed map drawn, and its seed.
     fixed: Option<(u64, MapRow)>,
+}
+
+fn chunks<T: TaskLayer>(
+    cfg: &LetterConfig,
+    geo: &Geo,
+    num_envs: usize,
+    first_index: u64,
+) -> Result<Chunks<T>> {
+    Chunked::new(num_envs, |first, len| {
+        EnvChunk::new(
+            LetterWorld::new(len, cfg, geo),
+            len,
+            first_index + first as u64,
+            cfg.task_dims(),
+        )
+    })
 }
 
 impl LetterVec {
@@ -837,26 +824,25 @@ impl LetterVec {
         cfg.validate()?;
         check_num_envs(num_envs, first_index)?;
         let geo = Geo::new(cfg.grid_size);
-        let chunks = Chunked::new(num_envs, |first, len| {
-            let mut c = Chunk::new(len, &cfg, &geo)?;
-            for (j, g) in c.rng.iter_mut().enumerate() {
-                *g = rng::stream(0, first_index + (first + j) as u64);
-            }
-            Ok(c)
-        })?;
+        let envs = match &cfg.conjunctions {
+            None => Envs::Dfa(chunks(&cfg, &geo, num_envs, first_index)?),
+            Some(c) => Envs::Cdfa(
+                chunks(&cfg, &geo, num_envs, first_index)?,
+                Box::new(c.sampler(&cfg.sampler)),
+            ),
+        };
         let mut v = Self {
             cfg,
             geo,
             first_index,
-            chunks,
+            envs,
             fixed: None,
         };
         // As if seeded with 0 until a reset says otherwise (the first reset may keep seeds).
         if v.cfg.fixed_map {
             let map = v.fixed_map(0);
             for i in 0..num_envs {
-                let (c, j) = v.chunks.locate_mut(i);
-                c.set_map(j, &map);
+                v.world_mut(i, |w, j| w.set_map(j, &map));
             }
         }
         Ok(v)
@@ -876,7 +862,7 @@ impl LetterVec {
 
     /// Sets the batch size from which steps run on several threads (see [`Chunked`]).
     pub fn set_par_min_envs(&mut self, n: usize) {
-        self.chunks.set_par_min_envs(n);
+        with_envs!(&mut self.envs, self.cfg, |c, _src| c.set_par_min_envs(n));
     }
 
     /// The fixed map of `seed` (cached: all envs seeded alike share one draw).
@@ -898,6 +884,117 @@ impl LetterVec {
         self.fixed = Some((seed, map.clone()));
         map
     }
+
+    /// `f(world, j)` for env `i`, which is env `j` of its chunk's world.
+    fn world_mut<R>(&mut self, i: usize, f: impl FnOnce(&mut LetterWorld, usize) -> R) -> R {
+        with_envs!(&mut self.envs, self.cfg, |c, _src| {
+            let (chunk, j) = c.locate_mut(i);
+            f(&mut chunk.world, j)
+        })
+    }
+
+    fn status(&self, i: usize) -> Status {
+        with_envs!(&self.envs, self.cfg, |c, _src| {
+            let (chunk, j) = c.locate(i);
+            chunk.status[j]
+        })
+    }
+}
+
+fn reset_chunks<T: TaskLayer>(
+    chunks: &mut Chunks<T>,
+    src: &T::Source,
+    ctx: &Ctx<'_>,
+    mask: Option<&[bool]>,
+    seeds: Seeds<'_>,
+    fixed: &mut dyn FnMut(u64) -> Option<MapRow>,
+    out: ObsMut<'_>,
+) -> Result<()> {
+    let n = chunks.num_envs();
+    // Seeding is serial and rare; the fixed map is copied in here and kept afterwards.
+    for i in 0..n {
+        if !mask.is_none_or(|m| m[i]) {
+            continue;
+        }
+        let Some(seed) = seeds.seed_of(i) else {
+            continue;
+        };
+        let map = fixed(seed);
+        let (chunk, j) = chunks.locate_mut(i);
+        chunk.rng[j] = rng::stream(seed, ctx.first_index + i as u64);
+        if let Some(map) = map {
+            chunk.world.set_map(j, &map);
+        }
+    }
+    let d = ctx.dims;
+    chunks.run(
+        out,
+        &|o: ObsMut<'_>, k| o.split_at(k, &d),
+        &|c, first, o| {
+            c.reset(mask.map(|m| &m[first..first + c.len()]), ctx, src, o);
+            Ok(())
+        },
+    )
+}
+
+fn step_chunks<T: TaskLayer>(
+    chunks: &mut Chunks<T>,
+    src: &T::Source,
+    ctx: &Ctx<'_>,
+    actions: &[i64],
+    mode: AutoresetMode,
+    out: Out<'_>,
+) -> Result<()> {
+    for (c, chunk) in chunks.iter().enumerate() {
+        for (j, st) in chunk.status.iter().enumerate() {
+            st.check_step(c * CHUNK + j, mode)?;
+        }
+    }
+    let d = ctx.dims;
+    chunks.run(out, &|o: Out<'_>, k| o.split_at(k, &d), &|c, first, o| {
+        c.step(&actions[first..first + c.len()], mode, ctx, src, o);
+        Ok(())
+    })
+}
+
+fn save_chunks<T: TaskLayer>(
+    chunks: &Chunks<T>,
+    d: &Dims,
+    gg: usize,
+    mut out: StateMut<'_>,
+) -> Result<()> {
+    for i in 0..chunks.num_envs() {
+        let (c, j) = chunks.locate(i);
+        save_rng(&c.rng[j], &mut out.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+        out.status[i] = c.status[j].code();
+        out.position[i] = i64::from(c.world.pos[j]);
+        out.elapsed[i] = i64::from(c.t[j]);
+        out.episode_return[i] = c.ret[j];
+        for (o, &x) in out.cells[i * gg..(i + 1) * gg]
+            .iter_mut()
+            .zip(&c.world.cells[j * gg..(j + 1) * gg])
+        {
+            *o = i64::from(x);
+        }
+        c.tasks.write(j, out.task_row(i, &d.task()));
+    }
+    Ok(())
+}
+
+/// One env's checked saved state: status, position, elapsed, map and task.
+type Saved<T> = (Status, u16, u32, MapRow, T);
+
+fn load_chunks<T: TaskLayer>(chunks: &mut Chunks<T>, envs: Vec<Saved<T::Task>>, st: &StateMut<'_>) {
+    for (i, (status, pos, elapsed, map, task)) in envs.into_iter().enumerate() {
+        let (c, j) = chunks.locate_mut(i);
+        c.rng[j] = load_rng(&st.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+        c.status[j] = status;
+        c.world.pos[j] = pos;
+        c.t[j] = elapsed;
+        c.ret[j] = st.episode_return[i];
+        c.world.set_map(j, &map);
+        c.tasks.set(j, &task);
+    }
 }
 
 impl VecEnv for LetterVec {
@@ -907,7 +1004,7 @@ impl VecEnv for LetterVec {
     type State<'a> = StateMut<'a>;
 
     fn num_envs(&self) -> usize {
-        self.chunks.num_envs()
+        with_envs!(&self.envs, self.cfg, |c, _src| c.num_envs())
     }
 
     fn dims(&self) -> Dims {
@@ -916,6 +1013,7 @@ impl VecEnv for LetterVec {
             channels: self.cfg.n_letters + 1,
             max_states: self.cfg.max_states,
             n_tokens: self.cfg.n_letters,
+            max_conjuncts: self.cfg.conjunctions.map(|c| c.capacity),
         }
     }
 
@@ -928,36 +1026,34 @@ impl VecEnv for LetterVec {
     fn reset(&mut self, mask: Option<&[bool]>, seeds: Seeds<'_>, out: ObsMut<'_>) -> Result<()> {
         let (n, d) = (self.num_envs(), self.dims());
         out.check(n, &d)?;
-        check_mask(mask, n, |i| self.chunks.locate(i).0.status[i % CHUNK])?;
+        check_mask(mask, n, |i| self.status(i))?;
         seeds.check(n)?;
-        // Seeding is serial and rare; the fixed map is copied in here and kept afterwards.
-        for i in 0..n {
-            if !mask.is_none_or(|m| m[i]) {
-                continue;
-            }
-            let Some(seed) = seeds.seed_of(i) else {
-                continue;
-            };
-            let map = self.cfg.fixed_map.then(|| self.fixed_map(seed));
-            let (chunk, j) = self.chunks.locate_mut(i);
-            chunk.rng[j] = rng::stream(seed, self.first_index + i as u64);
-            if let Some(map) = map {
-                chunk.set_map(j, &map);
+        // Draw the fixed maps of the seeds first (serially, cached), then reset.
+        let mut maps: Vec<(u64, MapRow)> = Vec::new();
+        if self.cfg.fixed_map {
+            for i in 0..n {
+                if let (true, Some(seed)) = (mask.is_none_or(|m| m[i]), seeds.seed_of(i)) {
+                    if !maps.iter().any(|(s, _)| *s == seed) {
+                        let map = self.fixed_map(seed);
+                        maps.push((seed, map));
+                    }
+                }
             }
         }
+        let mut fixed = |seed: u64| {
+            maps.iter()
+                .find(|(s, _)| *s == seed)
+                .map(|(_, m)| m.clone())
+        };
         let ctx = Ctx {
             cfg: &self.cfg,
             geo: &self.geo,
             dims: d,
+            first_index: self.first_index,
         };
-        self.chunks.run(
-            out,
-            &|o: ObsMut<'_>, k| o.split_at(k, &d),
-            &|c, first, o| {
-                c.reset(mask.map(|m| &m[first..first + c.len()]), &ctx, o);
-                Ok(())
-            },
-        )
+        with_envs!(&mut self.envs, self.cfg, |c, src| reset_chunks(
+            c, src, &ctx, mask, seeds, &mut fixed, out
+        ))
     }
 
     /// Actions: 0 up, 1 down, 2 left, 3 right. In [`AutoresetMode::NextStep`] an env whose
@@ -968,60 +1064,56 @@ impl VecEnv for LetterVec {
         let (n, d) = (self.num_envs(), self.dims());
         check_actions(actions, n, None, N_ACTIONS, "0 up, 1 down, 2 left, 3 right")?;
         out.check(n, &d, mode == AutoresetMode::SameStep)?;
-        for (c, chunk) in self.chunks.iter().enumerate() {
-            for (j, st) in chunk.status.iter().enumerate() {
-                st.check_step(c * CHUNK + j, mode)?;
-            }
-        }
         let ctx = Ctx {
             cfg: &self.cfg,
             geo: &self.geo,
             dims: d,
+            first_index: self.first_index,
         };
-        self.chunks
-            .run(out, &|o: Out<'_>, k| o.split_at(k, &d), &|c, first, o| {
-                c.step(&actions[first..first + c.len()], mode, &ctx, o);
-                Ok(())
-            })
+        with_envs!(&mut self.envs, self.cfg, |c, src| step_chunks(
+            c, src, &ctx, actions, mode, out
+        ))
     }
 
     fn save(&self, out: StateMut<'_>) -> Result<()> {
         let (n, d) = (self.num_envs(), self.dims());
         out.check(n, &d)?;
-        let (gg, s, k) = (self.geo.gg, d.max_states, d.n_tokens);
-        for i in 0..n {
-            let (c, j) = self.chunks.locate(i);
-            save_rng(&c.rng[j], &mut out.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
-            out.status[i] = c.status[j].code();
-            out.position[i] = i64::from(c.pos[j]);
-            out.elapsed[i] = i64::from(c.t[j]);
-            out.episode_return[i] = c.ret[j];
-            for (o, &x) in out.cells[i * gg..(i + 1) * gg]
-                .iter_mut()
-                .zip(&c.cells[j * gg..(j + 1) * gg])
-            {
-                *o = i64::from(x);
+        let gg = self.geo.gg;
+        with_envs!(&self.envs, self.cfg, |c, _src| save_chunks(c, &d, gg, out))
+    }
+
+    fn load(&mut self, mut st: StateMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        st.check(n, &d)?;
+        match &mut self.envs {
+            Envs::Dfa(_) => {
+                let envs = self.check_state::<DfaTasks>(&mut st, &d)?;
+                let Envs::Dfa(c) = &mut self.envs else {
+                    unreachable!()
+                };
+                load_chunks(c, envs, &st);
             }
-            c.tasks.copy_row(
-                j,
-                &mut out.transitions[i * s * k..(i + 1) * s * k],
-                &mut out.accepting[i * s..(i + 1) * s],
-                &mut out.n_states[i],
-            );
+            Envs::Cdfa(..) => {
+                let envs = self.check_state::<CdfaTasks>(&mut st, &d)?;
+                let Envs::Cdfa(c, _) = &mut self.envs else {
+                    unreachable!()
+                };
+                load_chunks(c, envs, &st);
+            }
         }
         Ok(())
     }
+}
 
-    fn load(&mut self, st: StateMut<'_>) -> Result<()> {
-        let (n, d) = (self.num_envs(), self.dims());
-        st.check(n, &d)?;
+impl LetterVec {
+    /// Every env of a saved state, checked (so that a bad state changes nothing).
+    fn check_state<T: TaskLayer>(
+        &self,
+        st: &mut StateMut<'_>,
+        d: &Dims,
+    ) -> Result<Vec<Saved<T::Task>>> {
+        let n = self.num_envs();
         let (g, gg) = (self.geo.g, self.geo.gg);
-        let shape = Shape {
-            batch: n,
-            max_states: d.max_states,
-            n_tokens: d.n_tokens,
-        };
-        // Check everything first, so that a bad state changes nothing.
         let mut envs = Vec::with_capacity(n);
         for i in 0..n {
             let status = Status::from_code(st.status[i])?;
@@ -1037,24 +1129,11 @@ impl VecEnv for LetterVec {
             let map = self
                 .map_of(&st.cells[i * gg..(i + 1) * gg], status)
                 .map_err(|msg| Error::invalid("state", format!("env {i}: {msg}")))?;
-            let task = load_task(shape, st.transitions, st.accepting, st.n_states, i)?;
+            let task = T::parse(st.task_row(i, &d.task()), &d.task(), i)?;
             envs.push((status, pos as u16, elapsed, map, task));
         }
-        for (i, (status, pos, elapsed, map, task)) in envs.into_iter().enumerate() {
-            let (c, j) = self.chunks.locate_mut(i);
-            c.rng[j] = load_rng(&st.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
-            c.status[j] = status;
-            c.pos[j] = pos;
-            c.t[j] = elapsed;
-            c.ret[j] = st.episode_return[i];
-            c.set_map(j, &map);
-            c.tasks.set_canonical(j, &task);
-        }
-        Ok(())
+        Ok(envs)
     }
-}
-
-impl LetterVec {
     /// A saved map as a [`MapRow`]: each letter on exactly `repeats` cells and a valid map
     /// (LetterWorld's check); a never-reset env of a per-episode-map batch may have no letters.
     fn map_of(&self, cells: &[i64], status: Status) -> std::result::Result<MapRow, String> {
@@ -1088,19 +1167,17 @@ impl LetterVec {
         Ok(map)
     }
 
-    fn env(&self, i: usize) -> (&Chunk, usize) {
-        self.chunks.locate(i)
-    }
-
     /// The map of env `i`: `G²` cells, row-major, each the letter on it or −1.
     ///
     /// # Panics
     /// If `i >= N`.
     #[must_use]
     pub fn cells(&self, i: usize) -> &[i8] {
-        let (c, j) = self.env(i);
         let gg = self.geo.gg;
-        &c.cells[j * gg..(j + 1) * gg]
+        with_envs!(&self.envs, self.cfg, |c, _src| {
+            let (c, j) = c.locate(i);
+            &c.world.cells[j * gg..(j + 1) * gg]
+        })
     }
 
     /// The agent's cell `(row, col)` in env `i`.
@@ -1109,8 +1186,10 @@ impl LetterVec {
     /// If `i >= N`.
     #[must_use]
     pub fn agent(&self, i: usize) -> (usize, usize) {
-        let (c, j) = self.env(i);
-        let p = c.pos[j] as usize;
+        let p = with_envs!(&self.envs, self.cfg, |c, _src| {
+            let (c, j) = c.locate(i);
+            c.world.pos[j] as usize
+        });
         (p / self.geo.g, p % self.geo.g)
     }
 
@@ -1120,34 +1199,102 @@ impl LetterVec {
     /// If `i >= N`.
     #[must_use]
     pub fn elapsed(&self, i: usize) -> u32 {
-        let (c, j) = self.env(i);
-        c.t[j]
+        with_envs!(&self.envs, self.cfg, |c, _src| {
+            let (c, j) = c.locate(i);
+            c.t[j]
+        })
     }
 
-    /// Env `i`'s current task.
+    /// Whether the tasks are conjunctions ([`LetterConfig::conjunctions`]).
+    #[must_use]
+    pub fn has_conjunctions(&self) -> bool {
+        matches!(self.envs, Envs::Cdfa(..))
+    }
+
+    /// Env `i`'s current task (see [`LetterVec::conjunction`] for conjunction tasks).
+    ///
+    /// # Panics
+    /// If `i >= N`, or if the tasks are conjunctions.
+    #[must_use]
+    pub fn task(&self, i: usize) -> Dfa {
+        match &self.envs {
+            Envs::Dfa(c) => {
+                let (c, j) = c.locate(i);
+                c.tasks.get(j)
+            }
+            Envs::Cdfa(..) => panic!("the tasks are conjunctions: use LetterVec::conjunction"),
+        }
+    }
+
+    /// Env `i`'s current task as a conjunction (a single DFA is the conjunction of one).
     ///
     /// # Panics
     /// If `i >= N`.
     #[must_use]
-    pub fn task(&self, i: usize) -> Dfa {
-        let (c, j) = self.env(i);
-        c.tasks.get(j)
+    pub fn conjunction(&self, i: usize) -> Cdfa {
+        match &self.envs {
+            Envs::Dfa(c) => {
+                let (c, j) = c.locate(i);
+                Cdfa::from_canonical(self.cfg.n_letters, vec![c.tasks.get(j)])
+                    .expect("the task is over the letters")
+            }
+            Envs::Cdfa(c, _) => {
+                let (c, j) = c.locate(i);
+                c.tasks.get(j)
+            }
+        }
     }
 
-    /// Replaces env `i`'s current task (which must be canonical and fit), e.g. to script a test.
-    ///
-    /// # Errors
-    /// [`Error::Invalid`] if the DFA does not fit the task capacity or alphabet, or `i >= N`.
-    pub fn set_task(&mut self, i: usize, dfa: &Dfa) -> Result<()> {
+    fn check_index(&self, i: usize) -> Result<()> {
         let n = self.num_envs();
         if i >= n {
             return Err(Error::invalid("index", format!("{i} is outside 0..{n}")));
         }
-        check_fits(dfa, self.cfg.max_states, self.cfg.n_letters)?;
-        let dfa = dfa.minimize();
-        let (chunk, j) = self.chunks.locate_mut(i);
-        chunk.tasks.set_canonical(j, &dfa);
         Ok(())
+    }
+
+    /// Replaces env `i`'s current task (which must fit), e.g. to script a test; with
+    /// conjunction tasks, it becomes the conjunction of this one DFA.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if the DFA does not fit the task capacity or alphabet, or `i >= N`.
+    pub fn set_task(&mut self, i: usize, dfa: &Dfa) -> Result<()> {
+        self.check_index(i)?;
+        let d = self.dims().task();
+        match &mut self.envs {
+            Envs::Dfa(c) => {
+                let dfa = DfaTasks::check(dfa, &d)?;
+                let (chunk, j) = c.locate_mut(i);
+                chunk.tasks.set(j, &dfa);
+                Ok(())
+            }
+            Envs::Cdfa(..) => {
+                let cdfa = Cdfa::new(self.cfg.n_letters, vec![dfa.clone()])?;
+                self.set_conjunction(i, &cdfa)
+            }
+        }
+    }
+
+    /// Replaces env `i`'s current conjunction task (which must fit), e.g. to script a test.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] naming `task` if the tasks are single DFAs, naming the capacity the
+    /// conjunction exceeds, or `index` if `i >= N`.
+    pub fn set_conjunction(&mut self, i: usize, cdfa: &Cdfa) -> Result<()> {
+        self.check_index(i)?;
+        let d = self.dims().task();
+        match &mut self.envs {
+            Envs::Dfa(_) => Err(Error::invalid(
+                "task",
+                "the env's tasks are single DFAs; give it a conjunction sampler for conjunctions",
+            )),
+            Envs::Cdfa(c, _) => {
+                let cdfa = CdfaTasks::check(cdfa, &d)?;
+                let (chunk, j) = c.locate_mut(i);
+                chunk.tasks.set(j, &cdfa);
+                Ok(())
+            }
+        }
     }
 }
 

@@ -22,14 +22,16 @@
 //!   token read, −1 for none), `task_changed`, `stepped` (false on a next-step reset),
 //!   `success` (the episode ended in this step with its task accepted) and the episode's
 //!   `episode_return` / `episode_length` so far (including this step; 0 on a reset step).
-//! - **Tasks**: current DFA tasks live in a [`DfaBatch`](crate::dfa::batch::DfaBatch) in
-//!   canonical form and are progressed by one label per step; the task observation is a copy
-//!   of the row.
+//! - **Tasks** ([`task`]): an env's current task is a canonical DFA or a canonical conjunction
+//!   of DFAs, progressed by one label per step; the task observation is a copy of its padded
+//!   row. The single-agent families step through [`driver::EnvChunk`], generic over the task
+//!   layer, so that each kind of task gets its own monomorphised loop.
 
 pub mod buffers;
 pub mod buttons;
 pub mod driver;
 pub mod letter;
+pub mod task;
 
 pub use buffers::StepOut;
 
@@ -308,12 +310,34 @@ pub(crate) fn load_task(
     n_states: &[i64],
     b: usize,
 ) -> Result<crate::dfa::Dfa> {
+    load_row(
+        shape,
+        transitions,
+        accepting,
+        n_states,
+        b,
+        &format!("task {b}"),
+    )
+}
+
+/// Row `b` of saved task buffers as a valid canonical DFA; `what` names it in errors.
+///
+/// # Errors
+/// [`Error::Invalid`] naming `state` for a malformed or non-canonical row.
+pub(crate) fn load_row(
+    shape: crate::dfa::batch::Shape,
+    transitions: &[u8],
+    accepting: &[bool],
+    n_states: &[i64],
+    b: usize,
+    what: &str,
+) -> Result<crate::dfa::Dfa> {
     let d = crate::dfa::batch::get(shape, transitions, accepting, n_states, b)
-        .map_err(|e| Error::invalid("state", format!("task {b}: {e}")))?;
+        .map_err(|e| Error::invalid("state", format!("{what}: {e}")))?;
     if !d.is_canonical() {
         return Err(Error::invalid(
             "state",
-            format!("task {b} is not in canonical form"),
+            format!("{what} is not in canonical form"),
         ));
     }
     Ok(d)
