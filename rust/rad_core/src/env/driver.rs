@@ -206,7 +206,7 @@ pub trait StepRows {
 macro_rules! step_rows {
     ($Mut:ident) => {
         impl $crate::env::driver::StepRows for $Mut<'_> {
-            #[inline]
+            #[inline(always)]
             fn set_row(&mut self, j: usize, r: &$crate::env::driver::StepRow) {
                 self.reward[j] = r.reward;
                 self.terminated[j] = r.terminated;
@@ -270,7 +270,7 @@ impl<W: World, T: TaskLayer> EnvChunk<W, T> {
     }
 
     /// Starts a new episode of env `j`: its world, then its task.
-    #[inline]
+    #[inline(always)]
     pub fn reset_env(&mut self, j: usize, ctx: &W::Ctx<'_>, src: &T::Source) {
         self.world.reset(j, &mut self.rng[j], ctx);
         self.tasks.draw(j, src, &mut self.rng[j]);
@@ -280,7 +280,7 @@ impl<W: World, T: TaskLayer> EnvChunk<W, T> {
     }
 
     /// Moves env `j` and progresses its task by the label read.
-    #[inline]
+    #[inline(always)]
     fn step_env(&mut self, j: usize, action: usize, ctx: &W::Ctx<'_>, src: &T::Source) -> StepRow {
         let label = self.world.act(j, action, ctx);
         self.t[j] = self.t[j].saturating_add(1); // an ended env stepped forever must not overflow
@@ -307,7 +307,7 @@ impl<W: World, T: TaskLayer> EnvChunk<W, T> {
     }
 
     /// Writes env `j`'s observation (world and task) into row `j` of `out`.
-    #[inline]
+    #[inline(always)]
     pub fn write_obs(&self, j: usize, ctx: &W::Ctx<'_>, out: &mut W::Obs<'_>) {
         self.world.observe(j, ctx, out);
         self.tasks.write(j, out.task_row(j, &W::task_dims(ctx)));

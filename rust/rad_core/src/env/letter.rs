@@ -715,7 +715,7 @@ impl World for LetterWorld {
     }
 
     /// Moves the agent; the label is the letter now under it.
-    #[inline]
+    #[inline(always)]
     fn act(&mut self, j: usize, action: usize, ctx: &Ctx<'_>) -> i64 {
         let geo = ctx.geo;
         let pos = geo.nbr[self.pos[j] as usize * N_ACTIONS + action];
@@ -724,7 +724,7 @@ impl World for LetterWorld {
     }
 
     /// The agent-centred one-hot grid.
-    #[inline]
+    #[inline(always)]
     fn observe(&self, j: usize, ctx: &Ctx<'_>, out: &mut ObsMut<'_>) {
         let (geo, d) = (ctx.geo, &ctx.dims);
         let (g, gg) = (geo.g, geo.gg);

@@ -80,7 +80,7 @@ pub trait TaskRows {
 macro_rules! task_rows {
     ($Mut:ident) => {
         impl $crate::env::task::TaskRows for $Mut<'_> {
-            #[inline]
+            #[inline(always)]
             fn task_row(
                 &mut self,
                 j: usize,
@@ -166,20 +166,20 @@ impl TaskLayer for DfaTasks {
         })
     }
 
-    #[inline]
+    #[inline(always)]
     fn draw(&mut self, j: usize, src: &Sampler, rng: &mut Rng) {
         let d = src.sample_into(rng, &mut self.sample);
         self.tasks.set_canonical(j, d);
     }
 
-    #[inline]
+    #[inline(always)]
     fn advance(&mut self, j: usize, token: usize, _: &Sampler) -> Option<i32> {
         self.tasks
             .advance_row(j, token, &mut self.row)
             .then(|| self.tasks.reward(j, false))
     }
 
-    #[inline]
+    #[inline(always)]
     fn write(&self, j: usize, out: TaskRowMut<'_>) {
         self.tasks
             .copy_row(j, out.transitions, out.accepting, &mut out.n_states[0]);
@@ -350,7 +350,7 @@ impl TaskLayer for CdfaTasks {
             .expect("check_conjunctions bounds the sampler by the capacity");
     }
 
-    #[inline]
+    #[inline(always)]
     fn advance(&mut self, j: usize, token: usize, src: &CdfaSampler) -> Option<i32> {
         let sh = self.tasks.shape();
         let (s, k) = (sh.max_states, sh.n_tokens);
@@ -381,7 +381,7 @@ impl TaskLayer for CdfaTasks {
         )
     }
 
-    #[inline]
+    #[inline(always)]
     fn write(&self, j: usize, out: TaskRowMut<'_>) {
         let (t, a, n, m) = self.tasks.buffers();
         let (rt, ra, rn) = (
