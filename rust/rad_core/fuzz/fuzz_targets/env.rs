@@ -21,6 +21,7 @@ use rad_core::env::bisim::{BisimConfig, BisimVec, PairSource};
 use rad_core::env::buffers::{Dtype, Field, Rows, SliceMut};
 use rad_core::env::buttons::{ButtonsVec, Config, Finished, MapSpec, TaskSpec};
 use rad_core::env::letter::{LetterConfig, LetterVec};
+use rad_core::env::task::Conjunctions;
 use rad_core::env::{AutoresetMode, Seeds, Status, StepOut, VecEnv};
 use rad_core::grid::layout::Layout;
 use rad_core::grid::Geometry;
@@ -654,6 +655,20 @@ fn letter(b: &mut Bytes<'_>, n: usize, first: u64) {
         max_episode_steps: b.range(0, 8) as u32,
         max_states: b.range(1, 12),
         sampler: Sampler::Generated(gen),
+        // Both task layers: single DFAs, or conjunctions (capacity and bound may be too small,
+        // which the constructor must refuse cleanly).
+        conjunctions: if b.bit() {
+            let max_conjuncts = b.range(1, 3);
+            Some(Conjunctions {
+                min_conjuncts: b.range(1, max_conjuncts),
+                max_conjuncts,
+                p: b.bit().then_some(0.5),
+                max_product_states: 1 << b.range(0, 12),
+                capacity: b.range(1, 4),
+            })
+        } else {
+            None
+        },
     };
     if let Some(h) = Harness::new(|n, f| LetterVec::new(cfg.clone(), n, f), n, first) {
         h.run(b);

@@ -443,3 +443,69 @@ impl TaskLayer for CdfaTasks {
         Ok(cdfa)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dfa::sampler::{Generator, Kind};
+    use rand::RngExt;
+
+    #[test]
+    fn conjunction_tasks_follow_cdfa_progression_and_reward() {
+        let src = CdfaSampler::new(Sampler::Generated(Generator::new(Kind::Rad, 6)));
+        let dims = TaskDims {
+            max_conjuncts: Some(5),
+            max_states: src.max_states(),
+            n_tokens: 6,
+        };
+        check_conjunctions(&src, &dims).unwrap();
+        let mut tasks = CdfaTasks::new(4, dims).unwrap();
+        let mut r = rng::stream(3, 0);
+        let mut ended = [0, 0];
+        for round in 0..300 {
+            let j = round % 4;
+            tasks.draw(j, &src, &mut r);
+            let mut want = tasks.get(j);
+            assert_eq!(
+                want.reward(false, 1 << 20).unwrap(),
+                0,
+                "undecided at reset"
+            );
+            for _ in 0..40 {
+                let token = r.random_range(0..6usize);
+                let after = want.advance(&[token as i64]).unwrap();
+                let expect = (after != want).then(|| after.reward(false, 1 << 20).unwrap());
+                assert_eq!(tasks.advance(j, token, &src), expect);
+                want = after;
+                assert_eq!(tasks.get(j), want);
+                match expect {
+                    Some(1) => ended[0] += 1,
+                    Some(-1) => ended[1] += 1,
+                    _ => continue,
+                }
+                break;
+            }
+        }
+        assert!(ended[0] > 10 && ended[1] > 10, "{ended:?}");
+    }
+
+    #[test]
+    fn unbounded_emptiness_tests_are_refused() {
+        let mut src = CdfaSampler::new(Sampler::Generated(Generator::new(Kind::Rad, 6)));
+        src.max_product_states = 1000;
+        let dims = TaskDims {
+            max_conjuncts: Some(5),
+            max_states: src.max_states(),
+            n_tokens: 6,
+        };
+        let e = check_conjunctions(&src, &dims).unwrap_err();
+        assert!(e.to_string().contains("max_product_states"), "{e}");
+        let small = TaskDims {
+            max_conjuncts: Some(4),
+            ..dims
+        };
+        src.max_product_states = 1 << 20;
+        let e = check_conjunctions(&src, &small).unwrap_err();
+        assert!(e.to_string().contains("max_conjuncts"), "{e}");
+    }
+}
