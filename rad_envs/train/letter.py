@@ -867,7 +867,8 @@ def train(
             "update": update + 1,
             "frames": frames,
             "train_return": float(ep_rewards.mean()) if len(ep_rewards) else math.nan,
-            # the authors' measure: the share of the episodes ended in this batch that succeeded
+            # the share of the episodes ended in this batch that succeeded (the authors' windowed
+            # measure over many batches is computed from it: docs/semantics.md)
             "success_train": float((ep_rewards > 0).double().mean())
             if len(ep_rewards)
             else math.nan,
