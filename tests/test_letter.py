@@ -119,15 +119,21 @@ def test_vector_env_equals_sync_vector_env_of_single_envs(mode, config):
     o2, i2 = theirs.reset(seed=[123] * n)  # env i of ours uses stream i of the one seed
     same(o1, o2)
     compare_infos(i1, i2)
+    step_in_lockstep(ours, theirs, n, mode, 200)
+
+
+def step_in_lockstep(ours, theirs, n: int, mode: AutoresetMode, steps: int) -> None:
+    """Steps two vector envs with the same random actions and asserts equal outputs (with
+    ``Disabled`` autoreset, resetting ended envs by mask); more than ``n`` episodes must end.
+    """  # noqa: D205
     rng = np.random.default_rng(0)
     ended = 0
-    for _ in range(200):
+    for _ in range(steps):
         actions = rng.integers(0, 4, n)
         r1, r2 = ours.step(actions), theirs.step(actions)
         same(r1[0], r2[0])
-        np.testing.assert_array_equal(r1[1], r2[1])
-        np.testing.assert_array_equal(r1[2], r2[2])
-        np.testing.assert_array_equal(r1[3], r2[3])
+        for k in (1, 2, 3):
+            np.testing.assert_array_equal(r1[k], r2[k])
         compare_infos(r1[4], r2[4])
         done = r1[2] | r1[3]
         ended += done.sum()

@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference_letter import MOVES
-from test_letter import compare_infos, same
+from test_letter import same, step_in_lockstep
 
 from rad_envs import (
     CDFA,
@@ -192,22 +192,7 @@ def test_vector_env_equals_sync_vector_env_of_single_envs(mode):
     )
     assert ours.single_observation_space == theirs.single_observation_space
     same(ours.reset(seed=7)[0], theirs.reset(seed=[7] * n)[0])
-    rng, ended = np.random.default_rng(0), 0
-    for _ in range(150):
-        actions = rng.integers(0, 4, n)
-        r1, r2 = ours.step(actions), theirs.step(actions)
-        same(r1[0], r2[0])
-        for k in (1, 2, 3):
-            np.testing.assert_array_equal(r1[k], r2[k])
-        compare_infos(r1[4], r2[4])
-        done = r1[2] | r1[3]
-        ended += done.sum()
-        if mode == AutoresetMode.DISABLED and done.any():
-            same(
-                ours.reset(options={"reset_mask": done})[0],
-                theirs.reset(options={"reset_mask": done.copy()})[0],
-            )
-    assert ended > n
+    step_in_lockstep(ours, theirs, n, mode, 150)
 
 
 def test_rollouts_do_not_depend_on_num_envs():
