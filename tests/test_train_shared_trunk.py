@@ -105,10 +105,23 @@ def test_device_is_checked_and_cpu_goes_through_the_transfers(monkeypatch):
         moves.append(device)
         return real(policy, td, device)
 
-    monkeypatch.setattr(_update, "act", counting)
+    seen = []
+    real_forward = T.Trunk.forward
+
+    def forward(self, grid, tasks):
+        seen.append((grid.device, tasks.device))
+        return real_forward(self, grid, tasks)
+
+    monkeypatch.setattr(_update, "act", counting)  # the old loop's collection
+    monkeypatch.setattr(T, "act", counting)  # evaluation
+    monkeypatch.setattr(T.Trunk, "forward", forward)
     config = replace(CONFIG, device="cpu", steps_per_env=8, total_frames=32, eval_episodes=2)
-    T.train(replace(config, eval_every=10**6))
-    assert moves and all(d == torch.device("cpu") for d in moves)
+    for shared in (True, False):  # FastRollout moves the policy's inputs itself
+        moves.clear()
+        seen.clear()
+        T.train(replace(config, eval_every=10**6, shared_trunk=shared))
+        assert moves and all(d == torch.device("cpu") for d in moves)
+        assert seen and all(d == (torch.device("cpu"),) * 2 for d in seen)
 
 
 def test_fused_adam_equals_the_per_tensor_loop():
@@ -241,33 +254,69 @@ def test_minibatch_indices_are_the_samplers():
         assert torch.equal(a, b)
 
 
+def _both_rollouts(make):
+    """Two batches each of ``Rollout`` and ``FastRollout`` (``make(fast)`` builds one from torch's
+    seed 0 and returns it with its cache) are equal key by key, bit for bit, and leave the same
+    carry, cache hit rate and RNG state; returns the old path's batches.
+    """  # noqa: D205
+    runs = []
+    for fast in (False, True):
+        torch.manual_seed(0)
+        rollout, cache = make(fast)
+        batches = [rollout(), rollout()]  # the second starts from the carry
+        runs.append((batches, rollout.carry, cache.hit_rate, torch.rand(1)))
+    (old, old_carry, old_hits, old_rng), (new, new_carry, new_hits, new_rng) = runs
+    for a, b in zip(old, new, strict=True):
+        assert set(a.keys(True)) == set(b.keys(True))
+        for k in a.keys(True):
+            x, y = a[k], b[k]
+            if isinstance(x, torch.Tensor):
+                assert x.dtype == y.dtype and torch.equal(x, y), k
+            else:  # a sub-tensordict: same batch dimensions
+                assert x.batch_size == y.batch_size, k
+    for k in new_carry.keys(True, True):  # the old carry also holds the last step's outputs
+        assert torch.equal(new_carry[k], old_carry[k]), k
+    assert new_hits == old_hits and torch.equal(new_rng, old_rng)  # same calls, same draws
+    return old
+
+
 @pytest.mark.parametrize("encoder", ["frozen", "finetune"])
 def test_letter_fast_rollout_equals_the_rollout(encoder):
     from rad_envs.embedding import Encoder
     from rad_envs.train import letter
 
     config = letter.LetterPPOConfig(encoder=encoder, num_envs=4, max_episode_steps=20)
-    runs = []
-    for fast in (False, True):
-        torch.manual_seed(0)
+
+    def make(fast):
         cache = None
         if encoder == "frozen":
             cache = EmbeddingCache(Encoder.pretrained(config.pretrained, n_tokens=12))
         env = letter.make_env(config, config.num_envs, cache=cache)
         agent = letter.make_agent(config, env.observation_spec["grid"].shape[-3])
+        hits = cache if cache is not None else agent.trunk.cache
         if fast:
-            rollout = letter.FastRollout(env, agent, 30, cache=cache)
-        else:
-            rollout = Rollout(env, agent.actor, 30)
-        batches = [rollout(), rollout()]  # the second starts from the carry
-        hits = (cache or agent.trunk.cache).hit_rate
-        runs.append((batches, rollout.carry, hits, torch.rand(1)))
-    (old, old_carry, old_hits, old_rng), (new, new_carry, new_hits, new_rng) = runs
+            return letter.FastRollout(env, agent, 30, cache=cache), hits
+        return Rollout(env, agent.actor, 30), hits
+
+    old = _both_rollouts(make)
     assert old[1]["next", "done"].any()  # episodes ended and were reset
-    for a, b in zip(old, new, strict=True):
-        assert set(a.keys(True, True)) == set(b.keys(True, True))
-        for k in a.keys(True, True):
-            assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), k
-    for k in new_carry.keys(True, True):  # the old carry also holds the last step's outputs
-        assert torch.equal(new_carry[k], old_carry[k]), k
-    assert new_hits == old_hits and torch.equal(new_rng, old_rng)  # same calls, same draws
+
+
+@pytest.mark.parametrize("encoder", ["frozen", "scratch"])
+def test_buttons_fast_rollout_equals_the_rollout(encoder):
+    config = replace(CONFIG, encoder=encoder, num_envs=6)
+
+    def make(fast):
+        cache = EmbeddingCache() if encoder == "frozen" else None
+        env = T.make_env(config, config.num_envs, 0, True, cache)
+        agent = T._agent(config, env)
+        hits = cache if cache is not None else agent.embed.cache
+        if fast:
+            return T.FastRollout(env, agent, 30, cache=cache), hits
+        return Rollout(env, agent.actor, 30), hits
+
+    old = _both_rollouts(make)
+    world_done = old[1]["next", "done"]
+    agent_done = old[1]["next", "agents", "done"].squeeze(-1)
+    assert world_done.any()  # worlds ended and were reset
+    assert (agent_done.any(-1) & ~world_done.squeeze(-1)).any()  # a task ended before its world

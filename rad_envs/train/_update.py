@@ -222,6 +222,37 @@ class Rollout:
         return torch.stack(out, dim=len(self.env.batch_size))
 
 
+class DirectRollout:
+    """What the trainers' fast rollouts share (``letter.FastRollout``,
+    ``buttons_rooms.FastRollout``): they step an env's Rust engine and run the actor's
+    networks directly, and carry the observation the next batch starts from.
+    """  # noqa: D205
+
+    def __init__(
+        self,
+        env: Any,
+        agent: Any,
+        steps: int,
+        device: torch.device | str = "cpu",
+        cache: Any = None,
+    ) -> None:
+        self.env, self.agent, self.steps = env, agent, steps
+        self.device = torch.device(device)
+        #: The frozen encoder's embedding cache (None: the policy embeds the raw tasks).
+        self.cache = cache
+        #: The observation the next step acts on (None: reset the env first), as Rollout's.
+        self.carry: TensorDictBase | None = None
+
+    def _task(self, task: dict[str, Any], shape: list[int]) -> Any:
+        # the observation's tasks (numpy arrays of batch ``shape``) as the actor reads them:
+        # the frozen embeddings, or the arrays as a tensordict
+        if self.cache is not None:
+            return torch.from_numpy(self.cache(task))
+        from tensordict import TensorDict
+
+        return TensorDict({k: torch.from_numpy(v) for k, v in task.items()}, shape)
+
+
 def act(
     policy: Callable[[TensorDictBase], Any], td: TensorDictBase, device: torch.device
 ) -> TensorDictBase:

@@ -16,8 +16,9 @@ Set-up, following ACC-MARL (``docs/semantics.md``) where a 2-core CPU allows:
 - one network shared by all agents with an agent-id embedding input (ACC-MARL's ActorCritic):
   CNN on the egocentric grid, a task MLP over ``[id, grid features, task embeddings]``, then
   policy and value heads; the value of an agent is computed from its own observation (IPPO);
-- collection in one process (:class:`~rad_envs.train._update.Rollout`, what torchrl's
-  single-process ``Collector`` does, with a carry a checkpoint can save) + torchrl's ``GAE`` +
+- collection in one process (:class:`FastRollout`: the batches of torchrl's single-process
+  ``Collector`` without its per-step machinery, with a carry a checkpoint can save;
+  :class:`~rad_envs.train._update.Rollout` with ``shared_trunk=False``) + torchrl's ``GAE`` +
   ``ClipPPOLoss``'s terms (plain tensor ops, :class:`~rad_envs.train._update.ClipPPO`, on one
   trunk pass per minibatch); the root done/terminated flags are
   copied to every agent before GAE, so an agent whose own task finished early (a helper that
@@ -39,7 +40,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.envs import TransformedEnv
@@ -57,7 +58,15 @@ from rad_envs.torchrl import ButtonsRoomsTorchEnv, RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.train import checkpoint as ckpt
 from rad_envs.train._embed import CachedEmbedding
-from rad_envs.train._update import ClipPPO, Rollout, act, adam, next_values, ppo_update
+from rad_envs.train._update import (
+    ClipPPO,
+    DirectRollout,
+    Rollout,
+    act,
+    adam,
+    next_values,
+    ppo_update,
+)
 from rad_envs.train.config import (  # noqa: F401 (re-exported)
     BUTTONS_TOKEN_LAYOUT,
     ButtonsRoomsPPOConfig,
@@ -350,6 +359,111 @@ def _params(agent: Agent) -> list[nn.Parameter]:
     return params
 
 
+# ------------------------------------------------------------------------------ collection
+
+
+class FastRollout(DirectRollout):
+    """:class:`~rad_envs.train._update.Rollout` of the faster loop for buttons-and-rooms: the
+    same batches (equal key by key, bit for bit) and a ``carry`` of the observation only
+    (Rollout's also holds the last step's outputs, which the next step overwrites), so a
+    checkpoint of either resumes with the other.
+
+    It steps the env's Rust engine (same-step autoreset, as the torchrl adapter does) and runs
+    the trunk, policy head and ``Categorical`` of the actor directly, instead of torchrl's step
+    machinery, transform and tensordict modules around every step: the same calls in the same
+    order (the engine's step, the embedding cache on the step's observation and, when a world
+    ended, on every world's observation after the resets, as torchrl's ``maybe_reset`` calls
+    the transform; one sample from torch's global RNG), collected in lists stacked once per
+    batch. What torchrl's reset merge gives, it gives too: the acted-on observation of a world
+    that ended is its new episode's, with every done flag cleared; in the other worlds the
+    agents' flags carry over from the step (an agent whose task finished stays done).
+    """  # noqa: D205
+
+    @torch.no_grad()
+    def __call__(self) -> TensorDictBase:
+        """One batch of ``steps`` steps of every env."""
+        trunk, head = self.agent.features.module, self.agent.policy_head
+        task_name = self.agent.features.in_keys[1][-1]
+        # read at each call: restoring a checkpoint replaces the env's engine
+        base = getattr(self.env, "base_env", self.env)
+        engine = base.engine
+        td = self.env.reset() if self.carry is None else self.carry
+        n, a = td.get(GRID_KEY).shape[:2]
+        grid, task = td.get(GRID_KEY), td.get(("agents", task_name))
+        flags = tuple(td.get(("agents", k)) for k in _FLAGS)
+        obs_keys = ("grid", task_name, "features", "logits", "action", "action_log_prob", *_FLAGS)
+        obs: dict[str, list] = {k: [] for k in obs_keys}
+        nxt: dict[str, list] = {k: [] for k in ("grid", task_name, "reward", *_FLAGS)}
+        env_flags: dict[str, list] = {"terminated": [], "truncated": []}
+        for _ in range(self.steps):
+            x = trunk(grid.to(self.device), task.to(self.device))
+            logits = head(x)
+            dist = torch.distributions.Categorical(logits=logits)
+            action = dist.sample()
+            log_prob = dist.log_prob(action)
+            out = engine.step(action.cpu().numpy(), "same_step")
+            final = engine.observation(out, "final_")  # the step's own observation
+            next_grid = torch.from_numpy(final["grid"])
+            next_task = self._task(final["task"], [n, a])
+            for k, v in zip(obs, (grid, task, x, logits, action, log_prob, *flags), strict=True):
+                obs[k].append(v.cpu())
+            term = torch.from_numpy(out["terminated"]).unsqueeze(-1)
+            trunc = torch.from_numpy(out["truncated"]).unsqueeze(-1)
+            step_flags = (term | trunc, term, trunc)
+            reward = torch.from_numpy(out["reward"]).unsqueeze(-1)
+            for k, v in zip(nxt, (next_grid, next_task, reward, *step_flags), strict=True):
+                nxt[k].append(v)
+            for k in env_flags:
+                env_flags[k].append(torch.from_numpy(out["env_" + k]).unsqueeze(-1))
+            ended = out["env_terminated"] | out["env_truncated"]
+            after = engine.observation(out)  # with the ended worlds' new episodes
+            base._after_reset = after  # the adapter's view of the engine, kept current
+            if ended.any():
+                # torchrl's maybe_reset resets (and transforms) every world when one ended
+                grid, task = torch.from_numpy(after["grid"]), self._task(after["task"], [n, a])
+            else:
+                grid, task = next_grid, next_task
+            keep = torch.from_numpy(~ended).view(n, 1, 1)
+            flags = tuple(f & keep for f in step_flags)
+        steps = self.steps
+        col = {k: torch.stack(v, 1) for k, v in obs.items()}
+        col_next = {k: torch.stack(v, 1) for k, v in nxt.items()}
+        env_term, env_trunc = (torch.stack(env_flags[k], 1) for k in ("terminated", "truncated"))
+        # the acted-on observations' root flags: the carry's first, then a live episode's
+        root = {k: torch.zeros((n, steps, 1), dtype=torch.bool) for k in _FLAGS}
+        for k in _FLAGS:
+            root[k][:, 0] = td.get(k)
+        data = TensorDict(
+            {
+                "agents": TensorDict(col, [n, steps, a]),
+                **root,
+                "next": TensorDict(
+                    {
+                        "agents": TensorDict(col_next, [n, steps, a]),
+                        "done": env_term | env_trunc,
+                        "terminated": env_term,
+                        "truncated": env_trunc,
+                    },
+                    [n, steps],
+                ),
+            },
+            batch_size=[n, steps],
+            device="cpu",
+        )
+        no = torch.zeros((n, 1), dtype=torch.bool)
+        carry_agents = {"grid": grid, task_name: task, **dict(zip(_FLAGS, flags, strict=True))}
+        self.carry = TensorDict(
+            {"agents": TensorDict(carry_agents, [n, a]), **{k: no.clone() for k in _FLAGS}},
+            batch_size=[n],
+            device="cpu",
+        )
+        return data
+
+
+#: The done flags of a world (root) and of each agent.
+_FLAGS = ("done", "terminated", "truncated")
+
+
 # ------------------------------------------------------------------------------ evaluation
 
 
@@ -562,7 +676,10 @@ def train(
     fast = fast_loss(config, agent)
     params = _params(agent)
     optim = adam(params, config.lr, config.adam_eps)
-    rollout = Rollout(env, agent.actor, config.steps_per_env, device)
+    if config.shared_trunk:
+        rollout: Any = FastRollout(env, agent, config.steps_per_env, device, cache)
+    else:
+        rollout = Rollout(env, agent.actor, config.steps_per_env, device)
     result = Result(config=config, agent=agent)
     load_start = _loadavg()
     prof = {"collect": 0.0, "advantage": 0.0, "loss": 0.0, "evaluate": 0.0}

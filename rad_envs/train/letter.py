@@ -70,6 +70,7 @@ from rad_envs.train import checkpoint as ckpt
 from rad_envs.train._embed import CachedEmbedding
 from rad_envs.train._update import (
     ClipPPO,
+    DirectRollout,
     Rollout,
     act,
     adam,
@@ -497,7 +498,7 @@ def evaluate(
 # ---------------------------------------------------------------------------------- training
 
 
-class FastRollout:
+class FastRollout(DirectRollout):
     """:class:`~rad_envs.train._update.Rollout` of the faster loop for LetterWorld: the same
     batches (equal key by key) and a ``carry`` of the observation only (Rollout's also holds
     the last step's outputs, which the next step overwrites), so a checkpoint of either
@@ -510,28 +511,6 @@ class FastRollout:
     sample from torch's global RNG), collected in lists stacked once per batch.
     """  # noqa: D205
 
-    def __init__(
-        self,
-        env: LetterTorchEnv | TransformedEnv,
-        agent: LetterAgent,
-        steps: int,
-        device: torch.device | str = "cpu",
-        cache: EmbeddingCache | None = None,
-    ) -> None:
-        self.env, self.agent, self.steps = env, agent, steps
-        self.device = torch.device(device)
-        self.cache = cache
-        #: The observation the next step acts on (None: reset the env first), as Rollout's.
-        self.carry: TensorDictBase | None = None
-
-    def _task(self, task: dict[str, np.ndarray]) -> Any:
-        # the observation's task as the actor reads it: the frozen embedding or the arrays
-        if self.cache is not None:
-            return torch.from_numpy(self.cache(task))
-        return TensorDict(
-            {k: torch.from_numpy(v) for k, v in task.items()}, [self.env.batch_size[0]]
-        )
-
     @torch.no_grad()
     def __call__(self) -> TensorDictBase:
         """One batch of ``steps`` steps of every env."""
@@ -541,6 +520,7 @@ class FastRollout:
         engine = getattr(self.env, "base_env", self.env).engine
         td = self.env.reset() if self.carry is None else self.carry
         grid, task = td.get("grid"), td.get(key)
+        n = self.env.batch_size[0]
         cols: dict[str, list] = {k: [] for k in _STEP_KEYS}
         for _ in range(self.steps):
             x = trunk.features(grid.to(self.device), task.to(self.device))
@@ -550,7 +530,7 @@ class FastRollout:
             log_prob = dist.log_prob(action)
             out = engine.step(action.cpu().numpy(), "disabled")
             obs = engine.observation(out)
-            next_grid, next_task = torch.from_numpy(obs["grid"]), self._task(obs["task"])
+            next_grid, next_task = torch.from_numpy(obs["grid"]), self._task(obs["task"], [n])
             term, trunc = out["terminated"], out["truncated"]
             done = term | trunc
             for k, v in zip(
@@ -564,10 +544,9 @@ class FastRollout:
             cols["truncated"].append(torch.from_numpy(trunc))
             if done.any():
                 obs = engine.observation(engine.reset(reset_mask=done))
-                grid, task = torch.from_numpy(obs["grid"]), self._task(obs["task"])
+                grid, task = torch.from_numpy(obs["grid"]), self._task(obs["task"], [n])
             else:
                 grid, task = next_grid, next_task
-        n = self.env.batch_size[0]
         col = {k: torch.stack(v, 1) for k, v in cols.items()}
         term = col["terminated"].unsqueeze(-1)
         trunc = col["truncated"].unsqueeze(-1)
