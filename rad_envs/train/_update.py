@@ -137,6 +137,25 @@ class ClipPPO:
         return out
 
 
+def two_heads(
+    x: torch.Tensor, a: torch.nn.Sequential, b: torch.nn.Sequential
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``a(x), b(x)`` for two MLP heads that start with a ``Linear`` on the same features.
+
+    Both first layers run as one matmul (their weights stacked), so the features are read once
+    and their gradient comes out of one matmul instead of two summed: the same maths as
+    calling the heads one by one (equal to float rounding), cheaper on the wide features of
+    the trainers' trunks.
+    """
+    first_a, first_b = a[0], b[0]
+    weight = torch.cat([first_a.weight, first_b.weight])
+    bias = torch.cat([first_a.bias, first_b.bias])
+    h_a, h_b = torch.nn.functional.linear(x, weight, bias).split(
+        [first_a.out_features, first_b.out_features], -1
+    )
+    return a[1:](h_a), b[1:](h_b)
+
+
 def next_values(
     values: torch.Tensor, done: torch.Tensor, value_of: Callable[[torch.Tensor], torch.Tensor]
 ) -> torch.Tensor:

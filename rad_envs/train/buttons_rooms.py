@@ -66,6 +66,7 @@ from rad_envs.train._update import (
     adam,
     next_values,
     ppo_update,
+    two_heads,
 )
 from rad_envs.train.config import (  # noqa: F401 (re-exported)
     BUTTONS_TOKEN_LAYOUT,
@@ -538,7 +539,7 @@ def _minibatches(flat: TensorDictBase, config: ButtonsRoomsPPOConfig) -> Iterato
     for _ in range(config.epochs):
         perm = torch.randperm(fpb)
         for k in range(config.minibatches):
-            mb = flat[perm[k * mb_size : (k + 1) * mb_size]].clone()
+            mb = flat[perm[k * mb_size : (k + 1) * mb_size]]  # a copy (gathered)
             adv = mb["agents", "advantage"]
             mb.set(("agents", "advantage"), (adv - adv.mean()) / (adv.std() + 1e-8))
             yield mb
@@ -605,8 +606,7 @@ def fast_loss(
         x = trunk(mb.get(grid_key), mb.get(task_key))
         a = mb.get("agents")
         return clip(
-            agent.policy_head(x),
-            agent.value_head(x),
+            *two_heads(x, agent.policy_head, agent.value_head),
             a.get("action"),
             a.get("action_log_prob"),
             a.get("advantage"),

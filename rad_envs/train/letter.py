@@ -77,6 +77,7 @@ from rad_envs.train._update import (
     minibatch_indices,
     next_values,
     ppo_update,
+    two_heads,
 )
 from rad_envs.train.config import (  # noqa: F401 (re-exported)
     ENCODER_MODES,
@@ -648,8 +649,7 @@ def fast_loss(
     def loss(mb: TensorDictBase) -> dict[str, torch.Tensor]:
         x = agent.trunk.features(mb.get("grid"), mb.get(task_key))
         return clip(
-            policy(x),
-            value(x),
+            *two_heads(x, policy, value),
             mb.get("action"),
             mb.get("action_log_prob"),
             mb.get("advantage"),
