@@ -3,6 +3,7 @@ faster loop against the old one for both trainers.
 
     python benchmarks/ppo_throughput.py --frames 32768            # LetterWorld setups
     python benchmarks/ppo_throughput.py --compare --rounds 3      # old vs new loop, both trainers
+    python benchmarks/ppo_throughput.py --compare --threads 2     # the same, 2 torch threads
 
 Without ``--compare`` it runs, one after another in this process, the same short LetterWorld
 training (evaluation excluded from the timing) with: one collector process and 1 or 2 torch
@@ -12,10 +13,11 @@ end-to-end one.
 
 With ``--compare`` it runs the old loop (``shared_trunk=False``: torchrl's step machinery and
 tensordict modules in collection, separate trunk passes for actor, critic and values, torchrl's
-``ClipPPOLoss``, Adam stepped tensor by tensor) and the new one (the default: LetterWorld's
-:class:`~rad_envs.train.letter.FastRollout`, one trunk pass per minibatch, values from the
-collection's features, the loss as plain tensor ops, fused Adam) alternately, ``--rounds`` times
-each, at the trainers' default settings, so that both see the same machine load; it prints
+``ClipPPOLoss``, Adam stepped tensor by tensor) and the new one (the default: each trainer's
+``FastRollout`` stepping the Rust engine directly, one trunk pass per minibatch, values from the
+collection's features, the loss as plain tensor ops with the two heads' first layers in one
+matmul, fused Adam) alternately, ``--rounds`` times each, at the trainers' default settings
+(``--threads`` torch threads, default 1), so that both see the same machine load; it prints
 frames/s of each (wall time, and the process's CPU time, which other jobs on a shared machine
 disturb less), their ratios, the FLOPs per frame of each (the profiler's matmul and convolution
 counts over one update: collection, values, every minibatch's forward and backward) and what
@@ -110,15 +112,17 @@ def flops_per_frame(trainer: str, config) -> float:
     return total / one.frames_per_batch
 
 
-def compare(frames: int, rounds: int) -> None:
+def compare(frames: int, rounds: int, threads: int = 1) -> None:
     """Old vs new loop of both trainers, alternately in this process."""
+    kw = dict(eval_every=10**12, eval_episodes=4, threads=threads)
     configs = {
-        "letter": letter.LetterPPOConfig(eval_every=10**12, eval_episodes=4),
-        "buttons_rooms": buttons_rooms.ButtonsRoomsPPOConfig(eval_every=10**12, eval_episodes=4),
+        "letter": letter.LetterPPOConfig(**kw),
+        "buttons_rooms": buttons_rooms.ButtonsRoomsPPOConfig(**kw),
     }
+    torch.set_num_threads(threads)
     peak = matmul_peak()
     print(f"load average at the start: {os.getloadavg()[0]:.2f}; matmul peak {peak / 1e9:.1f}")
-    print("GFLOP/s (float32, this torch thread count)\n")
+    print(f"GFLOP/s (float32, {threads} torch thread(s))\n")
     print(
         "| trainer | old frames/s | new frames/s | new/old | old frames/CPU-s | new frames/CPU-s "
         "| new/old (CPU) | old FLOPs/frame | new FLOPs/frame | new share of matmul peak |"
@@ -155,9 +159,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--compare", action="store_true", help="old vs new loop, both trainers")
     p.add_argument("--rounds", type=int, default=3, help="--compare: runs of each loop")
+    p.add_argument("--threads", type=int, default=1, help="--compare: torch threads")
     args = p.parse_args(argv)
+    if args.threads < 1:
+        p.error(f"--threads: must be >= 1, got {args.threads}")
     if args.compare:
-        compare(args.frames, args.rounds)
+        compare(args.frames, args.rounds, args.threads)
         return 0
     base = letter.LetterPPOConfig(
         total_frames=args.frames, eval_every=10**12, eval_episodes=16, ood_episodes=16
