@@ -15,9 +15,10 @@ With ``--compare`` it runs the old loop (``shared_trunk=False``: torchrl's step 
 tensordict modules in collection, separate trunk passes for actor, critic and values, torchrl's
 ``ClipPPOLoss``, Adam stepped tensor by tensor) and the new one (the default: each trainer's
 ``FastRollout`` stepping the Rust engine directly, one trunk pass per minibatch, values from the
-collection's features, the loss as plain tensor ops with the two heads' first layers in one
-matmul, fused Adam) alternately, ``--rounds`` times each, at the trainers' default settings
-(``--threads`` torch threads, default 1), so that both see the same machine load; it prints
+collection's features, the loss as plain tensor ops (in buttons-and-rooms with the two heads'
+first layers in one matmul), fused Adam) alternately, ``--rounds`` times each, at the trainers'
+default settings (``--threads`` torch threads, default 1), so that both see the same machine
+load; it prints
 frames/s of each (wall time, and the process's CPU time, which other jobs on a shared machine
 disturb less), their ratios, the FLOPs per frame of each (the profiler's matmul and convolution
 counts over one update: collection, values, every minibatch's forward and backward) and what

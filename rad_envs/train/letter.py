@@ -77,7 +77,6 @@ from rad_envs.train._update import (
     minibatch_indices,
     next_values,
     ppo_update,
-    two_heads,
 )
 from rad_envs.train.config import (  # noqa: F401 (re-exported)
     ENCODER_MODES,
@@ -649,7 +648,8 @@ def fast_loss(
     def loss(mb: TensorDictBase) -> dict[str, torch.Tensor]:
         x = agent.trunk.features(mb.get("grid"), mb.get(task_key))
         return clip(
-            *two_heads(x, policy, value),
+            policy(x),
+            value(x),
             mb.get("action"),
             mb.get("action_log_prob"),
             mb.get("advantage"),
