@@ -137,6 +137,25 @@ class ClipPPO:
         return out
 
 
+def two_heads(
+    x: torch.Tensor, a: torch.nn.Sequential, b: torch.nn.Sequential
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``a(x), b(x)`` for two MLP heads that start with a ``Linear`` on the same features.
+
+    Both first layers run as one matmul (their weights stacked), so the features are read once
+    and their gradient comes out of one matmul instead of two summed: the same maths as
+    calling the heads one by one (equal to float rounding), cheaper on the wide features of
+    the trainers' trunks.
+    """
+    first_a, first_b = a[0], b[0]
+    weight = torch.cat([first_a.weight, first_b.weight])
+    bias = torch.cat([first_a.bias, first_b.bias])
+    h_a, h_b = torch.nn.functional.linear(x, weight, bias).split(
+        [first_a.out_features, first_b.out_features], -1
+    )
+    return a[1:](h_a), b[1:](h_b)
+
+
 def next_values(
     values: torch.Tensor, done: torch.Tensor, value_of: Callable[[torch.Tensor], torch.Tensor]
 ) -> torch.Tensor:
@@ -220,6 +239,37 @@ class Rollout:
                 out.append(stepped)
         self.carry = td
         return torch.stack(out, dim=len(self.env.batch_size))
+
+
+class DirectRollout:
+    """What the trainers' fast rollouts share (``letter.FastRollout``,
+    ``buttons_rooms.FastRollout``): they step an env's Rust engine and run the actor's
+    networks directly, and carry the observation the next batch starts from.
+    """  # noqa: D205
+
+    def __init__(
+        self,
+        env: Any,
+        agent: Any,
+        steps: int,
+        device: torch.device | str = "cpu",
+        cache: Any = None,
+    ) -> None:
+        self.env, self.agent, self.steps = env, agent, steps
+        self.device = torch.device(device)
+        #: The frozen encoder's embedding cache (None: the policy embeds the raw tasks).
+        self.cache = cache
+        #: The observation the next step acts on (None: reset the env first), as Rollout's.
+        self.carry: TensorDictBase | None = None
+
+    def _task(self, task: dict[str, Any], shape: list[int]) -> Any:
+        # the observation's tasks (numpy arrays of batch ``shape``) as the actor reads them:
+        # the frozen embeddings, or the arrays as a tensordict
+        if self.cache is not None:
+            return torch.from_numpy(self.cache(task))
+        from tensordict import TensorDict
+
+        return TensorDict({k: torch.from_numpy(v) for k, v in task.items()}, shape)
 
 
 def act(
