@@ -137,11 +137,8 @@ def test_product_bound_is_reported():
 
 @pytest.mark.parametrize(
     "make",
-    [
-        lambda s: rad_envs.envs.TokenEnv(sampler=s),
-        lambda s: rad_envs.envs.BisimEnv(sampler=s),
-    ],
-    ids=["token", "bisim"],
+    [lambda s: rad_envs.envs.TokenEnv(sampler=s)],
+    ids=["token"],
 )
 def test_envs_refuse_compositional_samplers_clearly(make):
     with pytest.raises(TypeError, match="sampler"):

@@ -14,49 +14,66 @@ import numpy as np
 from gymnasium import spaces
 
 from rad_envs import _core
-from rad_envs._core import DFA
+from rad_envs._core import CDFA, DFA
+from rad_envs.compositional import CompositionalSampler
 from rad_envs.engines._engine import Engine, arguments
 from rad_envs.samplers import Sampler
-from rad_envs.spaces import task_space
+from rad_envs.spaces import conjunction_space, task_space
 
 #: The episode length of the authors' ``DFABisimEnv`` (and of ``RadBisim-v0``).
 DEFAULT_MAX_EPISODE_STEPS = 100
 
-_TASK_KEYS = ("transitions", "accepting", "n_states")
+_TASK_KEYS = ("transitions", "accepting", "n_states", "n_conjuncts")
 
 
-def pair_space(max_states: int, n_tokens: int, lead: tuple[int, ...] = ()) -> spaces.Dict:
-    """The observation space of a game: ``{"left": task_space, "right": task_space}``."""
-    return spaces.Dict(
-        {
-            "left": task_space(max_states, n_tokens, lead),
-            "right": task_space(max_states, n_tokens, lead),
-        }
-    )
+def pair_space(
+    max_states: int,
+    n_tokens: int,
+    lead: tuple[int, ...] = (),
+    max_conjuncts: int | None = None,
+) -> spaces.Dict:
+    """The observation space of a game: ``{"left": task, "right": task}``, each a
+    :func:`~rad_envs.spaces.task_space`, or a :func:`~rad_envs.spaces.conjunction_space` of
+    ``max_conjuncts`` conjuncts for conjunction games.
+    """  # noqa: D205
+
+    def side() -> spaces.Dict:
+        if max_conjuncts is None:
+            return task_space(max_states, n_tokens, lead)
+        return conjunction_space(max_conjuncts, max_states, n_tokens, lead)
+
+    return spaces.Dict({"left": side(), "right": side()})
 
 
 class BisimEngine(Engine):
     """``num_envs`` bisimulation games in one Rust batch (see :class:`rad_envs.envs.BisimEnv`).
 
     Outputs (flat dicts, :meth:`layout`): the observation ``left_transitions``,
-    ``left_accepting``, ``left_n_states`` and the same for ``right_``; the step outputs
+    ``left_accepting``, ``left_n_states`` (conjunction games: ``[N, C, ...]`` and
+    ``left_n_conjuncts``) and the same for ``right_``; the step outputs
     ``reward``, ``terminated``, ``truncated``, ``label`` (the token played),
     ``task_changed`` (either DFA changed), ``stepped``, ``success``, ``episode_return``,
     ``episode_length``; ``final_*`` observations for same-step autoreset.
 
     Args:
         num_envs: Number of games.
-        sampler: Where both DFAs of a pair are drawn from (default :class:`RADSampler`).
+        sampler: Where both DFAs of a pair are drawn from (default :class:`RADSampler`); a
+            :class:`~rad_envs.CompositionalSampler` makes the games pairs of conjunctions
+            (:class:`~rad_envs.CDFA`) whose languages differ.
         pairs: Instead of a sampler, a list of non-bisimilar ``(DFA, DFA)`` pairs drawn uniformly.
         binary_reward: Rejection gives 0 and does not end the episode (the JAX env's option).
         max_episode_steps: Episodes are truncated after this many steps (None: never).
         max_states: State capacity of the observation (default: the largest DFA drawn).
+        max_conjuncts: Conjunct capacity ``C`` of conjunction games (default: the sampler's
+            largest draw).
         first_index: The stream index of game 0.
 
     Raises:
         TypeError: A source of the wrong type, or a non-bool ``binary_reward``.
-        ValueError: Bad sizes, both sources given, bisimilar pairs, or a sampler that cannot
-            produce two different DFAs.
+        ValueError: Bad sizes, both sources given, bisimilar pairs, a sampler that cannot
+            produce two different DFAs, ``max_conjuncts`` without a compositional sampler, or
+            a compositional sampler whose product searches ``max_product_states`` cannot
+            bound.
 
     Thread safety: not safe to share between threads (see :class:`~rad_envs.engines.Engine`).
     """
@@ -70,10 +87,14 @@ class BisimEngine(Engine):
         max_episode_steps: int | None = DEFAULT_MAX_EPISODE_STEPS,
         max_states: int | None = None,
         first_index: int = 0,
+        max_conjuncts: int | None = None,
     ) -> None:
         init = arguments(locals())
-        if sampler is not None and not isinstance(sampler, Sampler):
-            raise TypeError(f"sampler: expected a rad_envs Sampler, got {type(sampler).__name__}")
+        if sampler is not None and not isinstance(sampler, Sampler | CompositionalSampler):
+            raise TypeError(
+                "sampler: expected a rad_envs Sampler or CompositionalSampler, got "
+                f"{type(sampler).__name__}"
+            )
         if not isinstance(binary_reward, bool | np.bool_):
             raise TypeError(f"binary_reward: expected a bool, got {type(binary_reward).__name__}")
         if pairs is not None:
@@ -88,6 +109,7 @@ class BisimEngine(Engine):
                 sampler=None if sampler is None else sampler.native,
                 pairs=pairs,
                 max_states=max_states,
+                max_conjuncts=max_conjuncts,
                 binary_reward=bool(binary_reward),
                 max_episode_steps=max_episode_steps,
                 first_index=first_index,
@@ -107,6 +129,11 @@ class BisimEngine(Engine):
         return self._core.n_tokens
 
     @property
+    def max_conjuncts(self) -> int | None:
+        """Conjunct capacity ``C`` of conjunction games (None: DFA pairs)."""
+        return self._core.max_conjuncts
+
+    @property
     def binary_reward(self) -> bool:
         """Whether rewards are binary."""
         return self._core.binary_reward
@@ -124,7 +151,7 @@ class BisimEngine(Engine):
     @property
     def observation_space(self) -> spaces.Dict:
         """One game's observation: ``{"left": task, "right": task}``."""
-        return pair_space(self.max_states, self.n_tokens)
+        return pair_space(self.max_states, self.n_tokens, max_conjuncts=self.max_conjuncts)
 
     @property
     def action_space(self) -> spaces.Discrete:
@@ -135,15 +162,18 @@ class BisimEngine(Engine):
     def observation(out: dict[str, np.ndarray], prefix: str = "") -> dict[str, Any]:
         """The nested observation (``left``, ``right``) in a flat output dict."""
         return {
-            side: {k: out[f"{prefix}{side}_{k}"] for k in _TASK_KEYS} for side in ("left", "right")
+            side: {
+                k: out[f"{prefix}{side}_{k}"] for k in _TASK_KEYS if f"{prefix}{side}_{k}" in out
+            }
+            for side in ("left", "right")
         }
 
-    def left(self, i: int) -> DFA:
-        """The current left DFA of game ``i``."""
+    def left(self, i: int) -> DFA | CDFA:
+        """The current left task of game ``i`` (a :class:`~rad_envs.CDFA` in conjunction games)."""
         return self._core.left(i)
 
-    def right(self, i: int) -> DFA:
-        """The current right DFA of game ``i``."""
+    def right(self, i: int) -> DFA | CDFA:
+        """The current right task of game ``i`` (a :class:`~rad_envs.CDFA` in conjunction games)."""
         return self._core.right(i)
 
     def elapsed(self, i: int) -> int:
@@ -164,7 +194,9 @@ class BisimEngine(Engine):
         return (
             f"BisimEngine(num_envs={self.num_envs}, n_tokens={self.n_tokens}, "
             f"max_states={self.max_states}, binary_reward={self.binary_reward}, "
-            f"max_episode_steps={self.max_episode_steps})"
+            f"max_episode_steps={self.max_episode_steps}"
+            + ("" if self.max_conjuncts is None else f", max_conjuncts={self.max_conjuncts}")
+            + ")"
         )
 
 
@@ -189,12 +221,22 @@ def describe(dfa: DFA) -> list[str]:
     return lines
 
 
-def render_pair(left: DFA, right: DFA, elapsed: int, max_steps: int | None, binary: bool) -> str:
-    """The ``ansi`` text of one game: the step count and both DFAs, state by state."""
+def render_pair(
+    left: DFA | CDFA, right: DFA | CDFA, elapsed: int, max_steps: int | None, binary: bool
+) -> str:
+    """The ``ansi`` text of one game: the step count and both tasks, state by state (each
+    conjunct of a conjunction in turn).
+    """  # noqa: D205
     reward = "binary" if binary else "ternary"
     limit = "" if max_steps is None else f"/{max_steps}"
     out = [f"bisimulation game: step {elapsed}{limit}, {reward} reward"]
-    for name, d in (("left", left), ("right", right)):
-        out.append(f"{name} ({d.n_states} states, start 0; other tokens stay):")
-        out.extend(describe(d))
+    for name, task in (("left", left), ("right", right)):
+        if isinstance(task, CDFA):
+            out.append(f"{name}: a conjunction of {task.n_conjuncts} DFAs")
+            for c, d in enumerate(task.conjuncts):
+                out.append(f" conjunct {c} ({d.n_states} states, start 0; other tokens stay):")
+                out.extend(describe(d))
+            continue
+        out.append(f"{name} ({task.n_states} states, start 0; other tokens stay):")
+        out.extend(describe(task))
     return "\n".join(out) + "\n"

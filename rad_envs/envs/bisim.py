@@ -8,12 +8,14 @@ game: both DFAs as graphs, their current states marked (``render_mode="rgb_array
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from rad_envs import DFA
+from rad_envs import CDFA, DFA
+from rad_envs.compositional import CompositionalSampler
 from rad_envs.engines.bisim import DEFAULT_MAX_EPISODE_STEPS, BisimEngine
 from rad_envs.envs._adapter import EngineEnv, EngineVectorEnv
 from rad_envs.samplers import Sampler
@@ -39,10 +41,17 @@ class BisimEnv(EngineEnv):
     ``transitions uint8 [S, K]``, ``accepting bool [S]``, ``n_states int64 []``. State 0 is the
     current state; padding states are non-accepting self-loops.
 
+    With a :class:`~rad_envs.CompositionalSampler` (``sampler=``) the game is played on pairs
+    of conjunctions (:class:`~rad_envs.CDFA`) whose languages differ, and each ``task`` is
+    :func:`rad_envs.spaces.conjunction_space` instead: ``transitions uint8 [C, S, K]``,
+    ``accepting bool [C, S]``, ``n_states int64 [C]``, ``n_conjuncts int64 []``
+    (``docs/compositional.md#the-bisimulation-game``).
+
     ## Rewards
     ``r(A/σ) − r(A′/σ)`` where ``r`` is +1 if the DFA became A⊤ (accepts everything), −1 if it
-    became A⊥ (rejects everything), 0 otherwise: the reward lies in ``{−2, −1, 0, 1, 2}``. With
-    ``binary_reward=True``, A⊥ gives 0 instead of −1 (the reward lies in ``{−1, 0, 1}``).
+    became A⊥ (rejects everything), 0 otherwise (a conjunction's: :meth:`rad_envs.CDFA.reward`):
+    the reward lies in ``{−2, −1, 0, 1, 2}``. With ``binary_reward=True``, A⊥ gives 0 instead
+    of −1 (the reward lies in ``{−1, 0, 1}``).
 
     ## Termination
     Terminated as soon as either side's ``r`` is nonzero (binary: as soon as either DFA accepts;
@@ -65,6 +74,8 @@ class BisimEnv(EngineEnv):
         binary_reward: Binary instead of ternary reward.
         max_episode_steps: Truncation length (None: none).
         max_states: State capacity of the observed DFAs (default: the largest drawn).
+        max_conjuncts: Conjunct capacity of conjunction games (default: the sampler's largest
+            draw).
         render_mode: ``"ansi"`` (text), ``"rgb_array"`` (both DFAs as graphs,
             :func:`render_rgb`) or None.
         env_index: Seed stream index (this env replays game ``env_index`` of a vector env).
@@ -74,16 +85,24 @@ class BisimEnv(EngineEnv):
 
     def __init__(
         self,
-        sampler: Sampler | None = None,
+        sampler: Sampler | CompositionalSampler | None = None,
         pairs: Sequence[tuple[DFA, DFA]] | None = None,
         binary_reward: bool = False,
         max_episode_steps: int | None = None,
         max_states: int | None = None,
         render_mode: str | None = None,
         env_index: int = 0,
+        max_conjuncts: int | None = None,
     ) -> None:
         engine = BisimEngine(
-            1, sampler, pairs, binary_reward, max_episode_steps, max_states, first_index=env_index
+            1,
+            sampler,
+            pairs,
+            binary_reward,
+            max_episode_steps,
+            max_states,
+            first_index=env_index,
+            max_conjuncts=max_conjuncts,
         )
         super().__init__(engine, render_mode)
 
@@ -98,24 +117,29 @@ class BisimEnv(EngineEnv):
         return self.engine.max_states
 
     @property
+    def max_conjuncts(self) -> int | None:
+        """Conjunct capacity of conjunction games (None: DFA pairs)."""
+        return self.engine.max_conjuncts
+
+    @property
     def binary_reward(self) -> bool:
         """Whether rewards are binary."""
         return self.engine.binary_reward
 
     @property
-    def left(self) -> DFA:
-        """The current left DFA ``A``."""
+    def left(self) -> DFA | CDFA:
+        """The current left task ``A`` (a :class:`~rad_envs.CDFA` in conjunction games)."""
         return self.engine.left(0)
 
     @property
-    def right(self) -> DFA:
-        """The current right DFA ``A′``."""
+    def right(self) -> DFA | CDFA:
+        """The current right task ``A′`` (a :class:`~rad_envs.CDFA` in conjunction games)."""
         return self.engine.right(0)
 
     def render(self) -> str | np.ndarray | None:
         """The game as text (``ansi``) or an image (``rgb_array``); None without a render mode."""
         if self.render_mode == "rgb_array":
-            return render_rgb(self.left, self.right)
+            return render_rgb(self.left, self.right, capacity=self.max_conjuncts)
         return self.engine.render_ansi(0) if self.render_mode == "ansi" else None
 
 
@@ -137,6 +161,7 @@ class BisimVectorEnv(EngineVectorEnv):
         binary_reward: Binary instead of ternary reward.
         max_episode_steps: Truncation length (``gym.make_vec`` passes the registered 100).
         max_states: State capacity of the observed DFAs.
+        max_conjuncts: Conjunct capacity of conjunction games.
         render_mode: ``"ansi"``, ``"rgb_array"`` or None (as :class:`BisimEnv`).
         autoreset_mode: ``NEXT_STEP`` (default), ``SAME_STEP`` or ``DISABLED``.
     """
@@ -150,15 +175,24 @@ class BisimVectorEnv(EngineVectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
-        sampler: Sampler | None = None,
+        sampler: Sampler | CompositionalSampler | None = None,
         pairs: Sequence[tuple[DFA, DFA]] | None = None,
         binary_reward: bool = False,
         max_episode_steps: int | None = DEFAULT_MAX_EPISODE_STEPS,
         max_states: int | None = None,
         render_mode: str | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        max_conjuncts: int | None = None,
     ) -> None:
-        engine = BisimEngine(num_envs, sampler, pairs, binary_reward, max_episode_steps, max_states)
+        engine = BisimEngine(
+            num_envs,
+            sampler,
+            pairs,
+            binary_reward,
+            max_episode_steps,
+            max_states,
+            max_conjuncts=max_conjuncts,
+        )
         super().__init__(engine, autoreset_mode, render_mode)
 
     @property
@@ -172,22 +206,30 @@ class BisimVectorEnv(EngineVectorEnv):
         return self.engine.max_states
 
     @property
+    def max_conjuncts(self) -> int | None:
+        """Conjunct capacity of conjunction games (None: DFA pairs)."""
+        return self.engine.max_conjuncts
+
+    @property
     def binary_reward(self) -> bool:
         """Whether rewards are binary."""
         return self.engine.binary_reward
 
-    def left(self, i: int) -> DFA:
-        """The current left DFA of game ``i``."""
+    def left(self, i: int) -> DFA | CDFA:
+        """The current left task of game ``i``."""
         return self.engine.left(i)
 
-    def right(self, i: int) -> DFA:
-        """The current right DFA of game ``i``."""
+    def right(self, i: int) -> DFA | CDFA:
+        """The current right task of game ``i``."""
         return self.engine.right(i)
 
     def render(self) -> tuple[str, ...] | tuple[np.ndarray, ...] | None:
         """Every game's text (``ansi``) or image (``rgb_array``); None without a render mode."""
         if self.render_mode == "rgb_array":
-            return tuple(render_rgb(self.left(i), self.right(i)) for i in range(self.num_envs))
+            return tuple(
+                render_rgb(self.left(i), self.right(i), capacity=self.max_conjuncts)
+                for i in range(self.num_envs)
+            )
         if self.render_mode != "ansi":
             return None
         return tuple(self.engine.render_ansi(i) for i in range(self.num_envs))
@@ -252,15 +294,33 @@ def render_dfa(dfa: DFA, size: int = PANEL) -> np.ndarray:
     return img
 
 
-def render_rgb(left: DFA, right: DFA, size: int = PANEL) -> np.ndarray:
-    """``uint8 [size + 8, 2 * size + 4, 3]``: the two DFAs side by side (:func:`render_dfa`),
+def render_task(task: DFA | CDFA, size: int = PANEL, capacity: int | None = None) -> np.ndarray:
+    """``uint8 [size, size, 3]``: a DFA as :func:`render_dfa` draws it; a conjunction as its
+    conjuncts in a grid of ``ceil(sqrt(capacity))²`` cells (``capacity``: the conjunct capacity,
+    so that the picture keeps its layout as conjuncts disappear), the empty cells white.
+    """  # noqa: D205
+    if not isinstance(task, CDFA):
+        return render_dfa(task, size)
+    side = math.ceil(math.sqrt(max(capacity or task.n_conjuncts, 1)))
+    cell = size // side
+    img = np.full((size, size, 3), 255, np.uint8)
+    for c, d in enumerate(task.conjuncts):
+        r0, c0 = (c // side) * cell, (c % side) * cell
+        img[r0 : r0 + cell, c0 : c0 + cell] = render_dfa(d, cell)
+    return img
+
+
+def render_rgb(
+    left: DFA | CDFA, right: DFA | CDFA, size: int = PANEL, capacity: int | None = None
+) -> np.ndarray:
+    """``uint8 [size + 8, 2 * size + 4, 3]``: the two tasks side by side (:func:`render_task`),
     under a blue band (left) and an orange band (right).
     """  # noqa: D205
     panels = []
-    for dfa, band in ((left, LEFT_BAND), (right, RIGHT_BAND)):
+    for task, band in ((left, LEFT_BAND), (right, RIGHT_BAND)):
         panel = np.full((size + 8, size, 3), 255, np.uint8)
         panel[:6] = band
-        panel[8:] = render_dfa(dfa, size)
+        panel[8:] = render_task(task, size, capacity)
         panels.append(panel)
     gap = np.full((size + 8, 4, 3), 160, np.uint8)
     return np.concatenate([panels[0], gap, panels[1]], axis=1)

@@ -7,11 +7,13 @@ use numpy::IntoPyArray;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use pyo3::IntoPyObjectExt;
 use rad_core::dfa::sampler::{Generator, Kind, Sampler};
 use rad_core::env::bisim::{BisimConfig, BisimVec, PairSource};
 use rad_core::env::VecEnv;
 
 use crate::args::{self, count};
+use crate::cdfa::{PyCdfa, PyCdfaSampler};
 use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
 use crate::sampler::PySampler;
@@ -25,21 +27,29 @@ pub struct PyBisimVec {
 
 #[pymethods]
 impl PyBisimVec {
-    /// ``BisimVec(num_envs, *, sampler=None, pairs=None, max_states=None, binary_reward=False,
-    /// max_episode_steps=100, first_index=0)``; the default sampler is ``RADSampler()``.
+    /// ``BisimVec(num_envs, *, sampler=None, pairs=None, max_states=None, max_conjuncts=None,
+    /// binary_reward=False, max_episode_steps=100, first_index=0)``; the default sampler is
+    /// ``RADSampler()``; a ``CDFASampler`` makes the games conjunction pairs.
     #[new]
     #[pyo3(signature = (num_envs, *, sampler = None, pairs = None, max_states = None,
-                        binary_reward = false, max_episode_steps = Some(100), first_index = 0))]
+                        max_conjuncts = None, binary_reward = false,
+                        max_episode_steps = Some(100), first_index = 0))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
+        py: Python<'_>,
         num_envs: i64,
         sampler: Option<&Bound<'_, PyAny>>,
         pairs: Option<&Bound<'_, PyAny>>,
         max_states: Option<i64>,
+        max_conjuncts: Option<i64>,
         binary_reward: bool,
         max_episode_steps: Option<i64>,
         first_index: i64,
     ) -> PyResult<Self> {
         let max_states = max_states.map(|s| count("max_states", s)).transpose()?;
+        let max_conjuncts = max_conjuncts
+            .map(|c| count("max_conjuncts", c))
+            .transpose()?;
         let source = match (sampler, pairs) {
             (Some(_), Some(_)) => {
                 return Err(PyValueError::new_err(
@@ -47,10 +57,18 @@ impl PyBisimVec {
                 ))
             }
             (Some(s), None) => {
-                let s = s.cast::<PySampler>().map_err(|_| {
-                    PyTypeError::new_err("sampler: expected a rad_envs sampler (its .native)")
-                })?;
-                PairSource::sampler(s.get().inner.clone()).py()?
+                if let Ok(c) = s.cast::<PyCdfaSampler>() {
+                    let c = c.get().inner.clone();
+                    py.detach(|| PairSource::conjunctions(c)).py()?
+                } else {
+                    let s = s.cast::<PySampler>().map_err(|_| {
+                        PyTypeError::new_err(
+                            "sampler: expected a rad_envs sampler or compositional sampler \
+                             (its .native)",
+                        )
+                    })?;
+                    PairSource::sampler(s.get().inner.clone()).py()?
+                }
             }
             (None, Some(p)) => PairSource::pairs(&pair_list(p)?).py()?,
             (None, None) => {
@@ -59,6 +77,7 @@ impl PyBisimVec {
         };
         let cfg = BisimConfig {
             max_states,
+            max_conjuncts,
             binary_reward,
             max_episode_steps: args::time_limit(max_episode_steps)?,
         };
@@ -205,16 +224,20 @@ impl PyBisimVec {
         ))
     }
 
-    /// The current left DFA of game ``i``.
-    fn left(&self, i: usize) -> PyResult<PyDfa> {
-        self.check_index(i)?;
-        Ok(PyDfa::canonical(self.inner.left(i)))
+    /// Conjunct capacity of conjunction games (None: DFA pairs).
+    #[getter]
+    fn max_conjuncts(&self) -> Option<usize> {
+        self.inner.max_conjuncts()
     }
 
-    /// The current right DFA of game ``i``.
-    fn right(&self, i: usize) -> PyResult<PyDfa> {
-        self.check_index(i)?;
-        Ok(PyDfa::canonical(self.inner.right(i)))
+    /// The current left task of game ``i``: a DFA, or a CDFA in conjunction games.
+    fn left<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyAny>> {
+        self.side(py, i, true)
+    }
+
+    /// The current right task of game ``i``: a DFA, or a CDFA in conjunction games.
+    fn right<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyAny>> {
+        self.side(py, i, false)
     }
 
     /// Steps taken in the current episode of game ``i``.
@@ -231,6 +254,24 @@ impl PyBisimVec {
 }
 
 impl PyBisimVec {
+    fn side<'py>(&self, py: Python<'py>, i: usize, left: bool) -> PyResult<Bound<'py, PyAny>> {
+        self.check_index(i)?;
+        if self.inner.max_conjuncts().is_some() {
+            let (l, r) = self.inner.pair(i);
+            PyCdfa {
+                cdfa: if left { l } else { r },
+            }
+            .into_bound_py_any(py)
+        } else {
+            let d = if left {
+                self.inner.left(i)
+            } else {
+                self.inner.right(i)
+            };
+            PyDfa::canonical(d.py()?).into_bound_py_any(py)
+        }
+    }
+
     fn check_index(&self, i: usize) -> PyResult<()> {
         if i >= self.inner.num_envs() {
             return Err(PyValueError::new_err(format!(

@@ -235,6 +235,26 @@ impl PyCdfa {
         self.cdfa.has_empty_conjunct()
     }
 
+    /// A shortest word accepted by exactly one of the two conjunctions' products, or ``None``
+    /// if they accept the same language; among shortest words, the least in token order.
+    /// Decided without building either product; ``ValueError`` if the search meets more than
+    /// ``max_states`` joint states, or for another alphabet.
+    #[pyo3(signature = (other, max_states = None))]
+    fn shortest_distinguishing_word(
+        &self,
+        py: Python<'_>,
+        other: PyRef<'_, PyCdfa>,
+        max_states: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Py<PyAny>> {
+        let bound = opt_count(max_states, "max_states", 1)?.unwrap_or(DEFAULT_MAX_PRODUCT_STATES);
+        let large = self.large() || other.large();
+        let (this, other) = (&self.cdfa, &other.cdfa);
+        let w = interruptible_if(py, large, |stop| {
+            this.shortest_distinguishing_word_with(other, bound, stop)
+        })?;
+        crate::dfa::word_list(py, w)
+    }
+
     /// The product DFA (the conjunction multiplied out), in canonical form; ``ValueError`` past
     /// ``max_states`` reachable product states.
     #[pyo3(signature = (max_states = None))]

@@ -201,7 +201,7 @@ fn op_of(name: &str) -> PyResult<BoolOp> {
     })
 }
 
-fn word_list(py: Python<'_>, w: Option<Vec<i64>>) -> PyResult<Py<PyAny>> {
+pub(crate) fn word_list(py: Python<'_>, w: Option<Vec<i64>>) -> PyResult<Py<PyAny>> {
     Ok(match w {
         None => py.None(),
         Some(w) => PyList::new(py, w)?.into_any().unbind(),

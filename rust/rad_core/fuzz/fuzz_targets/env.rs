@@ -15,6 +15,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
+use rad_core::dfa::cdfa::CdfaSampler;
 use rad_core::dfa::sampler::{Generator, Kind, Sampler};
 use rad_core::dfa::Dfa;
 use rad_core::env::bisim::{BisimConfig, BisimVec, PairSource};
@@ -677,11 +678,24 @@ fn letter(b: &mut Bytes<'_>, n: usize, first: u64) {
 
 fn bisim(b: &mut Bytes<'_>, n: usize, first: u64) {
     let k = b.range(1, 3);
-    let source = if b.bit() {
-        PairSource::sampler(Sampler::Generated(generator(b, k)))
-    } else {
-        let pairs: Vec<(Dfa, Dfa)> = (0..b.range(0, 3)).map(|_| (dfa(b, k), dfa(b, k))).collect();
-        PairSource::pairs(&pairs)
+    let source = match b.range(0, 2) {
+        0 => PairSource::sampler(Sampler::Generated(generator(b, k))),
+        1 => {
+            let pairs: Vec<(Dfa, Dfa)> =
+                (0..b.range(0, 3)).map(|_| (dfa(b, k), dfa(b, k))).collect();
+            PairSource::pairs(&pairs)
+        }
+        _ => {
+            // Conjunction games: the redraw of equivalent pairs and the product bounds.
+            let max_conjuncts = b.range(1, 3);
+            PairSource::conjunctions(CdfaSampler {
+                conjunct: Sampler::Generated(generator(b, k)),
+                min_conjuncts: b.range(1, max_conjuncts),
+                max_conjuncts,
+                p: b.bit().then_some(0.5),
+                max_product_states: 1 << b.range(0, 12),
+            })
+        }
     };
     let source = match source {
         Ok(s) => s,
@@ -694,6 +708,7 @@ fn bisim(b: &mut Bytes<'_>, n: usize, first: u64) {
         max_states: b.bit().then(|| b.range(1, 12)),
         binary_reward: b.bit(),
         max_episode_steps: b.range(0, 8) as u32,
+        max_conjuncts: b.bit().then(|| b.range(1, 4)),
     };
     if let Some(h) = Harness::new(|n, f| BisimVec::new(source.clone(), cfg, n, f), n, first) {
         h.run(b);

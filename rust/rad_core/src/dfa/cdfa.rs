@@ -287,6 +287,117 @@ impl Cdfa {
         })
     }
 
+    /// A shortest word on which `self` and `other` disagree (one accepts it, the other does
+    /// not), `None` iff their products accept the same language; the first in token order
+    /// among the shortest.
+    ///
+    /// Equal canonical forms answer at once; otherwise a breadth-first search runs over the
+    /// joint tuples of both sides' conjunct states without building either product, skipping
+    /// the tuples where neither side can still accept.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] (`other`) for another alphabet; [`Error::TooLarge`] when the search
+    /// meets more than `max_states` joint tuples before it can decide.
+    pub fn shortest_distinguishing_word(
+        &self,
+        other: &Cdfa,
+        max_states: usize,
+    ) -> Result<Option<Vec<i64>>> {
+        self.shortest_distinguishing_word_with(other, max_states, &mut minimize::never())
+    }
+
+    /// [`Cdfa::shortest_distinguishing_word`] that asks `interrupt` every so often whether to
+    /// stop.
+    ///
+    /// # Errors
+    /// As [`Cdfa::shortest_distinguishing_word`], and [`Error::Interrupted`] when `interrupt`
+    /// returns `true`.
+    pub fn shortest_distinguishing_word_with(
+        &self,
+        other: &Cdfa,
+        max_states: usize,
+        interrupt: Interrupt<'_>,
+    ) -> Result<Option<Vec<i64>>> {
+        if other.n_tokens != self.n_tokens {
+            return Err(Error::invalid(
+                "other",
+                format!(
+                    "is over {} tokens, this conjunction over {}",
+                    other.n_tokens, self.n_tokens
+                ),
+            ));
+        }
+        if self == other {
+            return Ok(None);
+        }
+        let joint: Vec<Dfa> = self
+            .conjuncts
+            .iter()
+            .chain(&other.conjuncts)
+            .cloned()
+            .collect();
+        let split = self.conjuncts.len();
+        let product = Product::new(&joint);
+        let side = |t: &[u32], lo: usize, hi: usize| {
+            let (mut live, mut accept) = (true, true);
+            for ((&q, d), l) in t[lo..hi]
+                .iter()
+                .zip(&joint[lo..hi])
+                .zip(&product.live[lo..hi])
+            {
+                live &= l[q as usize];
+                accept &= d.accepting()[q as usize];
+            }
+            (live, accept)
+        };
+        let (c, k) = (joint.len(), self.n_tokens);
+        let mut ids = TupleIds::new(&joint);
+        let mut tuples = product.start();
+        ids.get_or_insert(&tuples, 0);
+        // Breadth first: tuple `i` was reached from `parent[i]` by `token[i]`.
+        let (mut parent, mut token) = (vec![u32::MAX], vec![0u32]);
+        let mut next = vec![0u32; c];
+        let mut head = 0;
+        while head < parent.len() {
+            if head % INTERRUPT_EVERY == INTERRUPT_EVERY - 1 && interrupt() {
+                return Err(Error::Interrupted);
+            }
+            let tuple = &tuples[head * c..(head + 1) * c];
+            let (live_l, accept_l) = side(tuple, 0, split);
+            let (live_r, accept_r) = side(tuple, split, c);
+            if accept_l != accept_r {
+                let mut word = Vec::new();
+                let mut at = head;
+                while parent[at] != u32::MAX {
+                    word.push(i64::from(token[at]));
+                    at = parent[at] as usize;
+                }
+                word.reverse();
+                return Ok(Some(word));
+            }
+            if !live_l && !live_r {
+                head += 1;
+                continue; // neither side accepts anything from here on
+            }
+            let tuple = tuple.to_vec();
+            for a in 0..k {
+                product.step(&tuple, a, &mut next);
+                if ids.get_or_insert(&next, parent.len() as u32).is_some() {
+                    continue;
+                }
+                if parent.len() >= max_states {
+                    return Err(Error::TooLarge { bound: max_states });
+                }
+                mem::reserve(&mut tuples, c, "max_states")?;
+                tuples.extend_from_slice(&next);
+                parent.push(head as u32);
+                token.push(a as u32);
+            }
+            head += 1;
+        }
+        Ok(None)
+    }
+
     /// The product DFA (the conjunction multiplied out), in canonical form.
     ///
     /// # Errors
@@ -1180,5 +1291,50 @@ mod tests {
             shuffled.rotate_left((order as usize) % dfas.len());
             prop_assert_eq!(Cdfa::new(3, shuffled).unwrap(), c);
         }
+
+        #[test]
+        fn prop_distinguishing_word_is_the_products(
+            left in proptest::collection::vec(arb_dfa(2), 0..4),
+            right in proptest::collection::vec(arb_dfa(2), 0..4),
+            share in any::<bool>(),
+        ) {
+            // Half the pairs share their conjuncts (order changed), so equal languages occur.
+            let l = Cdfa::new(2, left.clone()).unwrap();
+            let r = if share {
+                Cdfa::new(2, left.iter().rev().cloned().chain(right).collect()).unwrap()
+            } else {
+                Cdfa::new(2, right).unwrap()
+            };
+            let (pl, pr) = (l.to_dfa(1 << 16).unwrap(), r.to_dfa(1 << 16).unwrap());
+            let want = ops::shortest_distinguishing_word(&pl, &pr).unwrap();
+            let got = l.shortest_distinguishing_word(&r, 1 << 16).unwrap();
+            prop_assert_eq!(got.clone(), want);
+            prop_assert_eq!(got.is_none(), pl == pr);
+            prop_assert_eq!(r.shortest_distinguishing_word(&l, 1 << 16).unwrap(), got);
+        }
+    }
+
+    #[test]
+    fn distinguishing_word_bounds_and_alphabet() {
+        let (a, b) = (reach(3, 0), reach(3, 1));
+        let both = Cdfa::new(3, vec![a.clone(), b.clone()]).unwrap();
+        let product = Cdfa::new(3, vec![ops::product(&a, &b, BoolOp::And, 100).unwrap()]).unwrap();
+        // Different canonical forms, one language.
+        assert_ne!(both, product);
+        assert_eq!(
+            both.shortest_distinguishing_word(&product, 100).unwrap(),
+            None
+        );
+        let only_a = Cdfa::new(3, vec![a]).unwrap();
+        assert_eq!(
+            both.shortest_distinguishing_word(&only_a, 100).unwrap(),
+            Some(vec![0])
+        );
+        assert!(matches!(
+            both.shortest_distinguishing_word(&product, 2),
+            Err(Error::TooLarge { bound: 2 })
+        ));
+        let other = Cdfa::new(2, vec![reach(2, 0)]).unwrap();
+        assert!(both.shortest_distinguishing_word(&other, 100).is_err());
     }
 }

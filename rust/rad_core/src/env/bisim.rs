@@ -44,11 +44,13 @@ use rand::RngExt;
 
 use super::buffers::Rows;
 use super::driver::{Chunked, CHUNK};
+use super::task::{check_conjunctions, CdfaTasks, DfaTasks, TaskDims, TaskLayer, TaskRowMut};
 use super::{
-    check_actions, check_elapsed, check_mask, check_num_envs, load_rng, load_task, save_rng,
-    AutoresetMode, Seeds, Status, StepOut, VecEnv, RNG_BYTES,
+    check_actions, check_elapsed, check_mask, check_num_envs, load_rng, save_rng, AutoresetMode,
+    Seeds, Status, StepOut, VecEnv, RNG_BYTES,
 };
-use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
+use crate::dfa::batch::check_fits;
+use crate::dfa::cdfa::{Cdfa, CdfaSampler};
 use crate::dfa::sampler::{SampleScratch, Sampler};
 use crate::dfa::Dfa;
 use crate::error::{Error, Result};
@@ -69,6 +71,11 @@ pub enum PairSource {
     Sampler(Sampler),
     /// A uniform draw from a fixed list of non-bisimilar pairs (stored canonical).
     Pairs(Vec<(Dfa, Dfa)>),
+    /// Both conjunctions are drawn independently from one compositional sampler; pairs whose
+    /// products accept the same language are redrawn, and so are the pairs whose difference
+    /// the search of [`Cdfa::shortest_distinguishing_word`] cannot establish within the
+    /// sampler's `max_product_states` (`docs/compositional.md#the-bisimulation-game`).
+    Conjunctions(CdfaSampler),
 }
 
 impl PairSource {
@@ -94,6 +101,39 @@ impl PairSource {
             ));
         }
         Ok(PairSource::Sampler(sampler))
+    }
+
+    /// Pairs of conjunctions drawn from `sampler`, redrawn while their languages are equal.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] from [`CdfaSampler::validate`], or naming `sampler` if a probe draws
+    /// no two conjunctions whose languages differ.
+    pub fn conjunctions(sampler: CdfaSampler) -> Result<Self> {
+        sampler.validate()?;
+        let mut scratch = SampleScratch::default();
+        let draws = (0..PROBE_SAMPLES)
+            .filter_map(|j| {
+                sampler
+                    .sample(&mut rng::stream(0x5EED, j), &mut scratch)
+                    .ok()
+            })
+            .collect::<Vec<_>>();
+        let differs = draws.iter().skip(1).any(|c| {
+            matches!(
+                draws[0].shortest_distinguishing_word(c, sampler.max_product_states),
+                Ok(Some(_))
+            )
+        });
+        if !differs {
+            return Err(Error::invalid(
+                "sampler",
+                format!(
+                    "drew no two conjunctions with different languages in {PROBE_SAMPLES} \
+                     draws; the bisimulation game needs a sampler whose tasks differ"
+                ),
+            ));
+        }
+        Ok(PairSource::Conjunctions(sampler))
     }
 
     /// A uniform draw from `pairs`, each canonicalised.
@@ -137,10 +177,11 @@ impl PairSource {
         match self {
             PairSource::Sampler(s) => s.n_tokens(),
             PairSource::Pairs(p) => p[0].0.n_tokens(),
+            PairSource::Conjunctions(s) => s.n_tokens(),
         }
     }
 
-    /// The largest number of states a drawn DFA can have.
+    /// The largest number of states a drawn DFA (or conjunct) can have.
     #[must_use]
     pub fn max_states(&self) -> usize {
         match self {
@@ -150,6 +191,16 @@ impl PairSource {
                 .map(|(l, r)| l.n_states().max(r.n_states()))
                 .max()
                 .unwrap_or(1),
+            PairSource::Conjunctions(s) => s.max_states(),
+        }
+    }
+
+    /// The largest number of conjuncts a drawn task can have, `None` for DFA pairs.
+    #[must_use]
+    pub fn max_conjuncts(&self) -> Option<usize> {
+        match self {
+            PairSource::Conjunctions(s) => Some(s.max_conjuncts),
+            _ => None,
         }
     }
 }
@@ -160,6 +211,9 @@ impl PairSource {
 pub struct BisimConfig {
     /// State capacity `S` of the observation; `None`: the source's largest DFA.
     pub max_states: Option<usize>,
+    /// Conjunct capacity `C` of the observation of conjunction games; `None`: the source's
+    /// largest draw. Must be `None` for DFA pairs.
+    pub max_conjuncts: Option<usize>,
     /// Binary reward (rejection gives 0 and does not end the episode) instead of ternary.
     pub binary_reward: bool,
     /// Episodes are truncated after this many steps.
@@ -170,6 +224,7 @@ impl Default for BisimConfig {
     fn default() -> Self {
         Self {
             max_states: None,
+            max_conjuncts: None,
             binary_reward: false,
             max_episode_steps: DEFAULT_MAX_EPISODE_STEPS,
         }
@@ -179,27 +234,47 @@ impl Default for BisimConfig {
 /// Buffer sizes per env.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Dims {
-    /// State capacity `S` of each observed DFA.
+    /// State capacity `S` of each observed DFA (of each conjunct).
     pub max_states: usize,
     /// Alphabet size `K` (the number of actions).
     pub n_tokens: usize,
+    /// Conjunct capacity `C` of conjunction games, `None` for DFA pairs.
+    pub max_conjuncts: Option<usize>,
+}
+
+impl Dims {
+    /// The sizes of one side's task observation.
+    #[must_use]
+    pub fn task(&self) -> TaskDims {
+        TaskDims {
+            max_conjuncts: self.max_conjuncts,
+            max_states: self.max_states,
+            n_tokens: self.n_tokens,
+        }
+    }
 }
 
 crate::buffers! {
-    /// The observation buffers of `N` games: both DFAs, padded and canonical.
+    /// The observation buffers of `N` games: both tasks, padded and canonical (a conjunction
+    /// as [`crate::dfa::cdfa::CdfaBatch`] pads it: `[N, C, ...]` and `n_conjuncts`).
     ObsMut / ObsBuffers (d: Dims) {
-        /// `[N, S, K]` transitions of the left DFA `A`.
-        left_transitions: u8 = [d.max_states, d.n_tokens],
-        /// `[N, S]` acceptance of `A`.
-        left_accepting: bool = [d.max_states],
-        /// `[N]` state count of `A`.
-        left_n_states: i64 = [],
-        /// `[N, S, K]` transitions of the right DFA `A′`.
-        right_transitions: u8 = [d.max_states, d.n_tokens],
-        /// `[N, S]` acceptance of `A′`.
-        right_accepting: bool = [d.max_states],
-        /// `[N]` state count of `A′`.
-        right_n_states: i64 = [],
+        /// `[N, S, K]` transitions of the left DFA `A` (`[N, C, S, K]` for conjunctions).
+        left_transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
+        /// `[N, S]` acceptance of `A` (`[N, C, S]`).
+        left_accepting: bool = [d.max_states] [per d.max_conjuncts],
+        /// `[N]` state count of `A` (`[N, C]`).
+        left_n_states: i64 = [] [per d.max_conjuncts],
+        /// `[N, S, K]` transitions of the right DFA `A′` (`[N, C, S, K]`).
+        right_transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
+        /// `[N, S]` acceptance of `A′` (`[N, C, S]`).
+        right_accepting: bool = [d.max_states] [per d.max_conjuncts],
+        /// `[N]` state count of `A′` (`[N, C]`).
+        right_n_states: i64 = [] [per d.max_conjuncts],
+        // Fields that exist only under a condition come last (see `buffers!`).
+        /// `[N]` conjunct count of `A` (conjunctions only).
+        left_n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
+        /// `[N]` conjunct count of `A′` (conjunctions only).
+        right_n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
     }
 }
 
@@ -214,7 +289,7 @@ crate::buffers! {
         truncated: bool = [],
         /// `[N]` the token played, −1 on a reset row.
         label: i64 = [],
-        /// `[N]` whether either DFA changed.
+        /// `[N]` whether either task changed.
         task_changed: bool = [],
         /// `[N]` false where the env was reset instead of stepped.
         stepped: bool = [],
@@ -238,20 +313,56 @@ crate::buffers! {
         elapsed: i64 = [],
         /// `[N]` the episode's return so far.
         episode_return: i64 = [],
-        /// `[N, S, K]` the left DFA.
-        left_transitions: u8 = [d.max_states, d.n_tokens],
-        /// `[N, S]` its acceptance.
-        left_accepting: bool = [d.max_states],
-        /// `[N]` its state count.
-        left_n_states: i64 = [],
-        /// `[N, S, K]` the right DFA.
-        right_transitions: u8 = [d.max_states, d.n_tokens],
-        /// `[N, S]` its acceptance.
-        right_accepting: bool = [d.max_states],
-        /// `[N]` its state count.
-        right_n_states: i64 = [],
+        /// `[N, S, K]` the left task (`[N, C, S, K]`).
+        left_transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
+        /// `[N, S]` its acceptance (`[N, C, S]`).
+        left_accepting: bool = [d.max_states] [per d.max_conjuncts],
+        /// `[N]` its state count (`[N, C]`).
+        left_n_states: i64 = [] [per d.max_conjuncts],
+        /// `[N, S, K]` the right task (`[N, C, S, K]`).
+        right_transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
+        /// `[N, S]` its acceptance (`[N, C, S]`).
+        right_accepting: bool = [d.max_states] [per d.max_conjuncts],
+        /// `[N]` its state count (`[N, C]`).
+        right_n_states: i64 = [] [per d.max_conjuncts],
+        // Fields that exist only under a condition come last (see `buffers!`).
+        /// `[N]` the left task's conjunct count (conjunctions only).
+        left_n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
+        /// `[N]` the right task's conjunct count (conjunctions only).
+        right_n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
     }
 }
+
+/// Both sides' task rows of env `j` in buffers with `left_*` and `right_*` task fields.
+macro_rules! sides {
+    ($Mut:ident) => {
+        impl $Mut<'_> {
+            #[inline(always)]
+            fn sides(&mut self, j: usize, d: &TaskDims) -> [TaskRowMut<'_>; 2] {
+                let r = d.rows();
+                let (s, k) = (d.max_states, d.n_tokens);
+                let c = usize::from(d.conjunctions());
+                [
+                    TaskRowMut {
+                        transitions: &mut self.left_transitions[j * r * s * k..(j + 1) * r * s * k],
+                        accepting: &mut self.left_accepting[j * r * s..(j + 1) * r * s],
+                        n_states: &mut self.left_n_states[j * r..(j + 1) * r],
+                        n_conjuncts: &mut self.left_n_conjuncts[j * c..(j + 1) * c],
+                    },
+                    TaskRowMut {
+                        transitions: &mut self.right_transitions
+                            [j * r * s * k..(j + 1) * r * s * k],
+                        accepting: &mut self.right_accepting[j * r * s..(j + 1) * r * s],
+                        n_states: &mut self.right_n_states[j * r..(j + 1) * r],
+                        n_conjuncts: &mut self.right_n_conjuncts[j * c..(j + 1) * c],
+                    },
+                ]
+            }
+        }
+    };
+}
+sides!(ObsMut);
+sides!(StateMut);
 
 /// Everything a step of [`BisimVec`] writes.
 pub type Out<'a> = StepOut<ObsMut<'a>, StepMut<'a>>;
@@ -288,110 +399,183 @@ impl Buffers {
     }
 }
 
-impl ObsMut<'_> {
-    /// Writes game `j` of `chunk` into row `j`.
-    fn write(&mut self, j: usize, chunk: &Chunk, d: &Dims) {
-        let (s, k) = (d.max_states, d.n_tokens);
-        chunk.left.copy_row(
-            j,
-            &mut self.left_transitions[j * s * k..(j + 1) * s * k],
-            &mut self.left_accepting[j * s..(j + 1) * s],
-            &mut self.left_n_states[j],
-        );
-        chunk.right.copy_row(
-            j,
-            &mut self.right_transitions[j * s * k..(j + 1) * s * k],
-            &mut self.right_accepting[j * s..(j + 1) * s],
-            &mut self.right_n_states[j],
-        );
+/// A task kind the game is played on: how a pair that differs is drawn.
+trait GameTasks: TaskLayer {
+    /// Draws into row `j` of `left` and `right` a new pair from `source` that differs.
+    fn draw_pair(
+        left: &mut Self,
+        right: &mut Self,
+        j: usize,
+        source: &PairSource,
+        tasks: &Self::Source,
+        rng: &mut Rng,
+    ) -> Result<()>;
+}
+
+/// The error of a sampler that keeps drawing pairs that do not differ.
+fn too_many_redraws() -> Error {
+    Error::invalid(
+        "sampler",
+        format!("drew {MAX_REDRAWS} bisimilar pairs in a row"),
+    )
+}
+
+impl GameTasks for DfaTasks {
+    fn draw_pair(
+        left: &mut Self,
+        right: &mut Self,
+        j: usize,
+        source: &PairSource,
+        tasks: &Sampler,
+        rng: &mut Rng,
+    ) -> Result<()> {
+        if let PairSource::Pairs(p) = source {
+            let (l, r) = &p[rng.random_range(0..p.len())];
+            left.set(j, l);
+            right.set(j, r);
+            return Ok(());
+        }
+        for _ in 0..MAX_REDRAWS {
+            left.draw(j, tasks, rng);
+            right.draw(j, tasks, rng);
+            // Samples are canonical: structural equality is bisimilarity.
+            if !left.same(j, right) {
+                return Ok(());
+            }
+        }
+        Err(too_many_redraws())
+    }
+}
+
+impl GameTasks for CdfaTasks {
+    fn draw_pair(
+        left: &mut Self,
+        right: &mut Self,
+        j: usize,
+        _: &PairSource,
+        tasks: &CdfaSampler,
+        rng: &mut Rng,
+    ) -> Result<()> {
+        for _ in 0..MAX_REDRAWS {
+            left.draw(j, tasks, rng);
+            right.draw(j, tasks, rng);
+            if left.same(j, right) {
+                continue;
+            }
+            // Structurally different conjunctions can still accept the same language.
+            let found = left
+                .get(j)
+                .shortest_distinguishing_word(&right.get(j), tasks.max_product_states);
+            if matches!(found, Ok(Some(_))) {
+                return Ok(());
+            }
+        }
+        Err(too_many_redraws())
     }
 }
 
 /// A contiguous run of envs, stepped by one thread.
 #[derive(Clone, Debug)]
-struct Chunk {
-    left: DfaBatch,
-    right: DfaBatch,
+struct Chunk<T> {
+    left: T,
+    right: T,
     rng: Vec<Rng>,
     status: Vec<Status>,
     elapsed: Vec<u32>,
     ret: Vec<i32>,
-    row: RowScratch,
-    sample: SampleScratch,
+    /// The ternary reward of each side's current task (a task that does not change keeps it).
+    rewards: Vec<[i32; 2]>,
 }
 
-impl Chunk {
+/// Ternary `r` as the game counts it: rejection is 0 with binary rewards.
+#[inline(always)]
+fn scored(r: i32, binary: bool) -> i32 {
+    if binary {
+        r.max(0)
+    } else {
+        r
+    }
+}
+
+impl<T: GameTasks> Chunk<T> {
+    fn new(n: usize, first: u64, d: &Dims) -> Result<Self> {
+        Ok(Self {
+            left: T::new(n, d.task())?,
+            right: T::new(n, d.task())?,
+            rng: (first..first + n as u64)
+                .map(|i| rng::stream(0, i))
+                .collect(),
+            status: vec![Status::Fresh; n],
+            elapsed: vec![0; n],
+            ret: vec![0; n],
+            rewards: vec![[0, 0]; n],
+        })
+    }
+
     fn len(&self) -> usize {
         self.rng.len()
     }
 
-    /// Draws a new non-bisimilar pair into row `j` and starts its episode.
-    fn draw(&mut self, j: usize, source: &PairSource) -> Result<()> {
-        match source {
-            PairSource::Sampler(s) => {
-                let rng = &mut self.rng[j];
-                let mut attempts = 0;
-                loop {
-                    // Drawn into the sampler's scratch: nothing is allocated per reset.
-                    let l = s.sample_into(rng, &mut self.sample);
-                    self.left.set_canonical(j, l);
-                    let r = s.sample_into(rng, &mut self.sample);
-                    // Samples are canonical: structural equality is bisimilarity.
-                    if !self.left.row_is(j, r) {
-                        self.right.set_canonical(j, r);
-                        break;
-                    }
-                    attempts += 1;
-                    if attempts == MAX_REDRAWS {
-                        return Err(Error::invalid(
-                            "sampler",
-                            format!("drew {MAX_REDRAWS} bisimilar pairs in a row"),
-                        ));
-                    }
-                }
-            }
-            PairSource::Pairs(p) => {
-                let (l, r) = &p[self.rng[j].random_range(0..p.len())];
-                self.left.set_canonical(j, l);
-                self.right.set_canonical(j, r);
-            }
-        }
+    /// Draws a new pair that differs into row `j` and starts its episode.
+    fn draw(&mut self, j: usize, source: &PairSource, tasks: &T::Source) -> Result<()> {
+        T::draw_pair(
+            &mut self.left,
+            &mut self.right,
+            j,
+            source,
+            tasks,
+            &mut self.rng[j],
+        )?;
+        self.rewards[j] = [self.left.reward(j, tasks), self.right.reward(j, tasks)];
         self.status[j] = Status::Running;
         self.elapsed[j] = 0;
         self.ret[j] = 0;
         Ok(())
     }
 
+    /// Writes game `j` into row `j` of `obs`.
+    #[inline(always)]
+    fn write(&self, j: usize, obs: &mut ObsMut<'_>, d: &TaskDims) {
+        let [l, r] = obs.sides(j, d);
+        self.left.write(j, l);
+        self.right.write(j, r);
+    }
+
     fn reset(
         &mut self,
         mask: Option<&[bool]>,
         source: &PairSource,
+        tasks: &T::Source,
         mut obs: ObsMut<'_>,
         d: &Dims,
     ) -> Result<()> {
+        let td = d.task();
         for j in 0..self.len() {
             if mask.is_none_or(|m| m[j]) {
-                self.draw(j, source)?;
+                self.draw(j, source, tasks)?;
             }
-            obs.write(j, self, d);
+            self.write(j, &mut obs, &td);
         }
         Ok(())
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn step(
         &mut self,
         actions: &[i64],
         mode: AutoresetMode,
         cfg: &BisimConfig,
         source: &PairSource,
+        tasks: &T::Source,
         mut out: Out<'_>,
         d: &Dims,
     ) -> Result<()> {
+        let td = d.task();
         for (j, &action) in actions.iter().enumerate() {
             let st = &mut out.step;
             if self.status[j] == Status::Ended {
                 // Only next-step autoreset gets here (checked): reset, ignoring the action.
-                self.draw(j, source)?;
+                self.draw(j, source, tasks)?;
                 st.reward[j] = 0.0;
                 st.terminated[j] = false;
                 st.truncated[j] = false;
@@ -401,14 +585,19 @@ impl Chunk {
                 st.success[j] = false;
                 st.episode_return[j] = 0.0;
                 st.episode_length[j] = 0;
-                out.obs.write(j, self, d);
+                self.write(j, &mut out.obs, &td);
                 continue;
             }
             let a = action as usize;
-            let changed_l = self.left.advance_row(j, a, &mut self.row);
-            let changed_r = self.right.advance_row(j, a, &mut self.row);
-            let rl = self.left.reward(j, cfg.binary_reward);
-            let rr = self.right.reward(j, cfg.binary_reward);
+            let changed_l = self.left.advance(j, a, tasks);
+            let changed_r = self.right.advance(j, a, tasks);
+            let [was_l, was_r] = self.rewards[j];
+            let now = [changed_l.unwrap_or(was_l), changed_r.unwrap_or(was_r)];
+            self.rewards[j] = now;
+            let (rl, rr) = (
+                scored(now[0], cfg.binary_reward),
+                scored(now[1], cfg.binary_reward),
+            );
             let reward = rl - rr;
             self.elapsed[j] += 1;
             self.ret[j] += reward;
@@ -418,7 +607,7 @@ impl Chunk {
             st.terminated[j] = terminated;
             st.truncated[j] = truncated;
             st.label[j] = action;
-            st.task_changed[j] = changed_l || changed_r;
+            st.task_changed[j] = changed_l.is_some() || changed_r.is_some();
             st.stepped[j] = true;
             st.success[j] = terminated && reward > 0;
             st.episode_return[j] = self.ret[j] as f32;
@@ -428,12 +617,12 @@ impl Chunk {
                 self.status[j] = Status::Ended;
                 if mode == AutoresetMode::SameStep {
                     if let Some(f) = out.final_obs.as_mut() {
-                        f.write(j, self, d);
+                        self.write(j, f, &td);
                     }
-                    self.draw(j, source)?;
+                    self.draw(j, source, tasks)?;
                 }
             }
-            out.obs.write(j, self, d);
+            self.write(j, &mut out.obs, &td);
             if !done && mode == AutoresetMode::SameStep {
                 if let Some(f) = out.final_obs.as_mut() {
                     f.copy_row_from(&out.obs, j, d);
@@ -444,15 +633,34 @@ impl Chunk {
     }
 }
 
+/// The games of a [`BisimVec`], monomorphised by task kind.
+#[derive(Clone, Debug)]
+enum Games {
+    /// DFA pairs; the task layer's source is the sampler (for a pair list, a list of its DFAs,
+    /// never drawn from: pairs are drawn whole).
+    Dfa(Chunked<Chunk<DfaTasks>>, Sampler),
+    /// Conjunction pairs.
+    Cdfa(Chunked<Chunk<CdfaTasks>>, CdfaSampler),
+}
+
+/// Runs `$body` with `$c` bound to the chunks and `$t` to the task source, whatever the kind.
+macro_rules! with_games {
+    ($games:expr, $c:ident, $t:ident => $body:expr) => {
+        match $games {
+            Games::Dfa($c, $t) => $body,
+            Games::Cdfa($c, $t) => $body,
+        }
+    };
+}
+
 /// `N` bisimulation games stepped together (see the [module docs](self)).
 #[derive(Clone, Debug)]
 pub struct BisimVec {
     cfg: BisimConfig,
     source: PairSource,
-    max_states: usize,
-    n_tokens: usize,
+    dims: Dims,
     first_index: u64,
-    chunks: Chunked<Chunk>,
+    games: Games,
 }
 
 impl BisimVec {
@@ -460,8 +668,10 @@ impl BisimVec {
     /// `first_index + i`; reset them before stepping.
     ///
     /// # Errors
-    /// [`Error::Invalid`] if `num_envs` is out of `1..=MAX_ENVS`, `max_episode_steps` is 0, or
-    /// `max_states` is smaller than the source's largest DFA or larger than 256.
+    /// [`Error::Invalid`] if `num_envs` is out of `1..=MAX_ENVS`, `max_episode_steps` is 0,
+    /// `max_states` is smaller than the source's largest DFA or larger than 256, or
+    /// `max_conjuncts` is given for DFA pairs or does not fit the conjunction source (see
+    /// [`check_conjunctions`], which also bounds every product search of its games).
     pub fn new(
         source: PairSource,
         cfg: BisimConfig,
@@ -483,52 +693,73 @@ impl BisimVec {
                 format!("the source draws DFAs of up to {need} states, more than {s}"),
             ));
         }
-        let k = source.n_tokens();
-        if let PairSource::Pairs(p) = &source {
-            for (l, r) in p {
-                check_fits(l, s, k)?;
-                check_fits(r, s, k)?;
+        let max_conjuncts = match (source.max_conjuncts(), cfg.max_conjuncts) {
+            (None, Some(_)) => {
+                return Err(Error::invalid(
+                    "max_conjuncts",
+                    "only conjunction games have conjuncts; give a compositional sampler",
+                ))
             }
-        }
-        let chunks = Chunked::new(num_envs, |first, n| {
-            let shape = Shape {
-                batch: n,
-                max_states: s,
-                n_tokens: k,
-            };
-            Ok(Chunk {
-                left: DfaBatch::new(shape)?,
-                right: DfaBatch::new(shape)?,
-                rng: (first..first + n)
-                    .map(|i| rng::stream(0, first_index + i as u64))
-                    .collect(),
-                status: vec![Status::Fresh; n],
-                elapsed: vec![0; n],
-                ret: vec![0; n],
-                row: RowScratch::default(),
-                sample: SampleScratch::default(),
-            })
-        })?;
+            (None, None) => None,
+            (Some(m), c) => Some(c.unwrap_or(m)),
+        };
+        let dims = Dims {
+            max_states: s,
+            n_tokens: source.n_tokens(),
+            max_conjuncts,
+        };
+        let k = dims.n_tokens;
+        let make = |first: usize| first_index + first as u64;
+        let games = match &source {
+            PairSource::Sampler(sampler) => Games::Dfa(
+                Chunked::new(num_envs, |first, n| Chunk::new(n, make(first), &dims))?,
+                sampler.clone(),
+            ),
+            PairSource::Pairs(p) => {
+                let mut all = Vec::with_capacity(2 * p.len());
+                for (l, r) in p {
+                    check_fits(l, s, k)?;
+                    check_fits(r, s, k)?;
+                    all.extend([l.clone(), r.clone()]);
+                }
+                Games::Dfa(
+                    Chunked::new(num_envs, |first, n| Chunk::new(n, make(first), &dims))?,
+                    Sampler::List(all),
+                )
+            }
+            PairSource::Conjunctions(sampler) => {
+                check_conjunctions(sampler, &dims.task())?;
+                Games::Cdfa(
+                    Chunked::new(num_envs, |first, n| Chunk::new(n, make(first), &dims))?,
+                    sampler.clone(),
+                )
+            }
+        };
         Ok(Self {
             cfg,
             source,
-            max_states: s,
-            n_tokens: k,
+            dims,
             first_index,
-            chunks,
+            games,
         })
     }
 
     /// State capacity `S` of each observed DFA.
     #[must_use]
     pub fn max_states(&self) -> usize {
-        self.max_states
+        self.dims.max_states
     }
 
     /// Size of the alphabet `K` (the number of actions).
     #[must_use]
     pub fn n_tokens(&self) -> usize {
-        self.n_tokens
+        self.dims.n_tokens
+    }
+
+    /// Conjunct capacity `C` of conjunction games, `None` for DFA pairs.
+    #[must_use]
+    pub fn max_conjuncts(&self) -> Option<usize> {
+        self.dims.max_conjuncts
     }
 
     /// Its options.
@@ -551,27 +782,62 @@ impl BisimVec {
 
     /// Sets the batch size from which steps run on several threads (see [`Chunked`]).
     pub fn set_par_min_envs(&mut self, n: usize) {
-        self.chunks.set_par_min_envs(n);
+        with_games!(&mut self.games, c, _t => c.set_par_min_envs(n));
+    }
+
+    /// Game `i`'s current pair as conjunctions (a DFA is the conjunction of one).
+    ///
+    /// # Panics
+    /// If `i >= num_envs`.
+    #[must_use]
+    pub fn pair(&self, i: usize) -> (Cdfa, Cdfa) {
+        let k = self.dims.n_tokens;
+        let one = |d: Dfa| Cdfa::from_canonical(k, vec![d]).expect("a canonical DFA of the game");
+        match &self.games {
+            Games::Dfa(c, _) => {
+                let (c, j) = c.locate(i);
+                (one(c.left.get(j)), one(c.right.get(j)))
+            }
+            Games::Cdfa(c, _) => {
+                let (c, j) = c.locate(i);
+                (c.left.get(j), c.right.get(j))
+            }
+        }
     }
 
     /// The current left DFA of game `i`.
     ///
+    /// # Errors
+    /// [`Error::Invalid`] (`i`) in a conjunction game (see [`BisimVec::pair`]).
+    ///
     /// # Panics
     /// If `i >= num_envs`.
-    #[must_use]
-    pub fn left(&self, i: usize) -> Dfa {
-        let (c, j) = self.chunks.locate(i);
-        c.left.get(j)
+    pub fn left(&self, i: usize) -> Result<Dfa> {
+        self.side(i, |c, j| c.left.get(j))
     }
 
     /// The current right DFA of game `i`.
     ///
+    /// # Errors
+    /// [`Error::Invalid`] (`i`) in a conjunction game (see [`BisimVec::pair`]).
+    ///
     /// # Panics
     /// If `i >= num_envs`.
-    #[must_use]
-    pub fn right(&self, i: usize) -> Dfa {
-        let (c, j) = self.chunks.locate(i);
-        c.right.get(j)
+    pub fn right(&self, i: usize) -> Result<Dfa> {
+        self.side(i, |c, j| c.right.get(j))
+    }
+
+    fn side(&self, i: usize, get: impl Fn(&Chunk<DfaTasks>, usize) -> Dfa) -> Result<Dfa> {
+        match &self.games {
+            Games::Dfa(c, _) => {
+                let (c, j) = c.locate(i);
+                Ok(get(c, j))
+            }
+            Games::Cdfa(..) => Err(Error::invalid(
+                "i",
+                "the game's tasks are conjunctions: use pair(i)",
+            )),
+        }
     }
 
     /// Steps taken in the current episode of game `i`.
@@ -580,8 +846,10 @@ impl BisimVec {
     /// If `i >= num_envs`.
     #[must_use]
     pub fn elapsed(&self, i: usize) -> u32 {
-        let (c, j) = self.chunks.locate(i);
-        c.elapsed[j]
+        with_games!(&self.games, c, _t => {
+            let (c, j) = c.locate(i);
+            c.elapsed[j]
+        })
     }
 
     /// Whether the last step of game `i` ended its episode (and it has not been reset since).
@@ -590,8 +858,10 @@ impl BisimVec {
     /// If `i >= num_envs`.
     #[must_use]
     pub fn is_ended(&self, i: usize) -> bool {
-        let (c, j) = self.chunks.locate(i);
-        c.status[j] == Status::Ended
+        with_games!(&self.games, c, _t => {
+            let (c, j) = c.locate(i);
+            c.status[j] == Status::Ended
+        })
     }
 
     /// Writes the return and the number of steps of every env's current episode so far.
@@ -602,15 +872,64 @@ impl BisimVec {
         let n = self.num_envs();
         crate::error::check_len("episode_return", ret.len(), n)?;
         crate::error::check_len("episode_length", len.len(), n)?;
-        let all = self
-            .chunks
-            .iter()
-            .flat_map(|c| c.ret.iter().zip(&c.elapsed));
-        for ((r, l), (&cr, &cl)) in ret.iter_mut().zip(len.iter_mut()).zip(all) {
-            *r = cr as f32;
-            *l = i64::from(cl);
-        }
+        with_games!(&self.games, chunks, _t => {
+            let all = chunks.iter().flat_map(|c| c.ret.iter().zip(&c.elapsed));
+            for ((r, l), (&cr, &cl)) in ret.iter_mut().zip(len.iter_mut()).zip(all) {
+                *r = cr as f32;
+                *l = i64::from(cl);
+            }
+        });
         Ok(())
+    }
+}
+
+/// Game `i`'s saved state, checked (see [`VecEnv::load`]).
+type Saved<T> = (Status, u32, i32, T, T);
+
+/// Reads and checks every game of `st` before anything changes.
+fn check_state<T: GameTasks>(
+    st: &mut StateMut<'_>,
+    d: &Dims,
+    cfg: &BisimConfig,
+) -> Result<Vec<Saved<T::Task>>> {
+    let (n, td) = (st.status.len(), d.task());
+    let mut games = Vec::with_capacity(n);
+    for i in 0..n {
+        let status = Status::from_code(st.status[i])?;
+        let elapsed = check_elapsed("game", i, status, st.elapsed[i], cfg.max_episode_steps)?;
+        let ret = i32::try_from(st.episode_return[i]).map_err(|_| {
+            Error::invalid(
+                "state",
+                format!(
+                    "game {i}: episode_return {} is out of range",
+                    st.episode_return[i]
+                ),
+            )
+        })?;
+        let [l, r] = st.sides(i, &td);
+        let l = T::parse(l, &td, i)?;
+        let r = T::parse(r, &td, i)?;
+        games.push((status, elapsed, ret, l, r));
+    }
+    Ok(games)
+}
+
+/// Restores checked games into `chunks`.
+fn restore<T: GameTasks>(
+    chunks: &mut Chunked<Chunk<T>>,
+    st: &StateMut<'_>,
+    games: Vec<Saved<T::Task>>,
+    tasks: &T::Source,
+) {
+    for (i, (status, elapsed, ret, l, r)) in games.into_iter().enumerate() {
+        let (c, j) = chunks.locate_mut(i);
+        c.rng[j] = load_rng(&st.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+        c.status[j] = status;
+        c.elapsed[j] = elapsed;
+        c.ret[j] = ret;
+        c.left.set(j, &l);
+        c.right.set(j, &r);
+        c.rewards[j] = [c.left.reward(j, tasks), c.right.reward(j, tasks)];
     }
 }
 
@@ -620,88 +939,48 @@ impl VecEnv for BisimVec {
     type Step<'a> = StepMut<'a>;
     type State<'a> = StateMut<'a>;
 
-    fn save(&self, out: StateMut<'_>) -> Result<()> {
+    fn save(&self, mut out: StateMut<'_>) -> Result<()> {
         let (n, d) = (self.num_envs(), self.dims());
         out.check(n, &d)?;
-        let (s, k) = (d.max_states, d.n_tokens);
+        let td = d.task();
         for i in 0..n {
-            let (c, j) = self.chunks.locate(i);
-            save_rng(&c.rng[j], &mut out.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
-            out.status[i] = c.status[j].code();
-            out.elapsed[i] = i64::from(c.elapsed[j]);
-            out.episode_return[i] = i64::from(c.ret[j]);
-            c.left.copy_row(
-                j,
-                &mut out.left_transitions[i * s * k..(i + 1) * s * k],
-                &mut out.left_accepting[i * s..(i + 1) * s],
-                &mut out.left_n_states[i],
-            );
-            c.right.copy_row(
-                j,
-                &mut out.right_transitions[i * s * k..(i + 1) * s * k],
-                &mut out.right_accepting[i * s..(i + 1) * s],
-                &mut out.right_n_states[i],
-            );
+            with_games!(&self.games, chunks, _t => {
+                let (c, j) = chunks.locate(i);
+                save_rng(&c.rng[j], &mut out.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+                out.status[i] = c.status[j].code();
+                out.elapsed[i] = i64::from(c.elapsed[j]);
+                out.episode_return[i] = i64::from(c.ret[j]);
+                let [l, r] = out.sides(i, &td);
+                c.left.write(j, l);
+                c.right.write(j, r);
+            });
         }
         Ok(())
     }
 
-    fn load(&mut self, st: StateMut<'_>) -> Result<()> {
+    fn load(&mut self, mut st: StateMut<'_>) -> Result<()> {
         let (n, d) = (self.num_envs(), self.dims());
         st.check(n, &d)?;
-        let shape = Shape {
-            batch: n,
-            max_states: d.max_states,
-            n_tokens: d.n_tokens,
-        };
         // Check everything first, so that a bad state changes nothing.
-        let mut games = Vec::with_capacity(n);
-        for i in 0..n {
-            let status = Status::from_code(st.status[i])?;
-            let bad = |what: &str, v: i64| {
-                Error::invalid("state", format!("game {i}: {what} {v} is out of range"))
-            };
-            let elapsed =
-                check_elapsed("game", i, status, st.elapsed[i], self.cfg.max_episode_steps)?;
-            let ret = i32::try_from(st.episode_return[i])
-                .map_err(|_| bad("episode_return", st.episode_return[i]))?;
-            let l = load_task(
-                shape,
-                st.left_transitions,
-                st.left_accepting,
-                st.left_n_states,
-                i,
-            )?;
-            let r = load_task(
-                shape,
-                st.right_transitions,
-                st.right_accepting,
-                st.right_n_states,
-                i,
-            )?;
-            games.push((status, elapsed, ret, l, r));
-        }
-        for (i, (status, elapsed, ret, l, r)) in games.into_iter().enumerate() {
-            let (c, j) = self.chunks.locate_mut(i);
-            c.rng[j] = load_rng(&st.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
-            c.status[j] = status;
-            c.elapsed[j] = elapsed;
-            c.ret[j] = ret;
-            c.left.set_canonical(j, &l);
-            c.right.set_canonical(j, &r);
+        match &mut self.games {
+            Games::Dfa(chunks, tasks) => {
+                let games = check_state::<DfaTasks>(&mut st, &d, &self.cfg)?;
+                restore(chunks, &st, games, tasks);
+            }
+            Games::Cdfa(chunks, tasks) => {
+                let games = check_state::<CdfaTasks>(&mut st, &d, &self.cfg)?;
+                restore(chunks, &st, games, tasks);
+            }
         }
         Ok(())
     }
 
     fn num_envs(&self) -> usize {
-        self.chunks.num_envs()
+        with_games!(&self.games, c, _t => c.num_envs())
     }
 
     fn dims(&self) -> Dims {
-        Dims {
-            max_states: self.max_states,
-            n_tokens: self.n_tokens,
-        }
+        self.dims
     }
 
     fn action_shape(&self) -> Vec<usize> {
@@ -713,25 +992,31 @@ impl VecEnv for BisimVec {
     fn reset(&mut self, mask: Option<&[bool]>, seeds: Seeds<'_>, obs: ObsMut<'_>) -> Result<()> {
         let (n, d) = (self.num_envs(), self.dims());
         obs.check(n, &d)?;
-        check_mask(mask, n, |i| {
-            let (c, j) = self.chunks.locate(i);
-            c.status[j]
-        })?;
-        seeds.check(n)?;
-        for i in 0..n {
-            if mask.is_none_or(|m| m[i]) {
-                if let Some(g) = seeds.stream(i, self.first_index + i as u64) {
-                    let (c, j) = self.chunks.locate_mut(i);
-                    c.rng[j] = g;
+        let first_index = self.first_index;
+        let source = &self.source;
+        with_games!(&mut self.games, chunks, tasks => {
+            check_mask(mask, n, |i| {
+                let (c, j) = chunks.locate(i);
+                c.status[j]
+            })?;
+            seeds.check(n)?;
+            for i in 0..n {
+                if mask.is_none_or(|m| m[i]) {
+                    if let Some(g) = seeds.stream(i, first_index + i as u64) {
+                        let (c, j) = chunks.locate_mut(i);
+                        c.rng[j] = g;
+                    }
                 }
             }
-        }
-        let source = &self.source;
-        self.chunks.run(
-            obs,
-            &|o: ObsMut<'_>, k| o.split_at(k, &d),
-            &|c, first, o| c.reset(mask.map(|m| &m[first..first + c.len()]), source, o, &d),
-        )
+            let tasks = &*tasks;
+            chunks.run(
+                obs,
+                &|o: ObsMut<'_>, k| o.split_at(k, &d),
+                &|c, first, o| {
+                    c.reset(mask.map(|m| &m[first..first + c.len()]), source, tasks, o, &d)
+                },
+            )
+        })
     }
 
     /// Actions are tokens in `0..n_tokens`. Also [`Error::Invalid`] (`sampler`), with the batch
@@ -741,24 +1026,26 @@ impl VecEnv for BisimVec {
         let (n, d) = (self.num_envs(), self.dims());
         check_actions(actions, n, None, d.n_tokens, "the tokens of the DFAs")?;
         out.check(n, &d, mode == AutoresetMode::SameStep)?;
-        for (c, chunk) in self.chunks.iter().enumerate() {
-            for (j, st) in chunk.status.iter().enumerate() {
-                st.check_step(c * CHUNK + j, mode)?;
-            }
-        }
         let cfg = self.cfg;
         let source = &self.source;
-        self.chunks
-            .run(out, &|o: Out<'_>, k| o.split_at(k, &d), &|c, first, o| {
-                c.step(&actions[first..first + c.len()], mode, &cfg, source, o, &d)
+        with_games!(&mut self.games, chunks, tasks => {
+            for (c, chunk) in chunks.iter().enumerate() {
+                for (j, st) in chunk.status.iter().enumerate() {
+                    st.check_step(c * CHUNK + j, mode)?;
+                }
+            }
+            let tasks = &*tasks;
+            chunks.run(out, &|o: Out<'_>, k| o.split_at(k, &d), &|c, first, o| {
+                c.step(&actions[first..first + c.len()], mode, &cfg, source, tasks, o, &d)
             })
+        })
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dfa::batch;
+    use crate::dfa::batch::{self, Shape};
     use crate::dfa::sampler::{Generator, Kind};
 
     fn rad() -> PairSource {
@@ -831,7 +1118,7 @@ mod tests {
                     !crate::dfa::ops::is_bisimilar(&l, &r),
                     "seed {seed} env {i}"
                 );
-                assert_eq!(l, env.left(i));
+                assert_eq!(l, env.left(i).unwrap());
             }
         }
     }
@@ -862,7 +1149,9 @@ mod tests {
         let (d, k) = (env.dims(), env.n_tokens());
         env.reset(None, Seeds::All(1), b.obs.view()).unwrap();
         for t in 0..200 {
-            let before: Vec<(Dfa, Dfa)> = (0..n).map(|i| (env.left(i), env.right(i))).collect();
+            let before: Vec<(Dfa, Dfa)> = (0..n)
+                .map(|i| (env.left(i).unwrap(), env.right(i).unwrap()))
+                .collect();
             let ended: Vec<bool> = (0..n).map(|i| env.is_ended(i)).collect();
             let actions: Vec<i64> = (0..n).map(|i| ((i + t) % k) as i64).collect();
             env.step(&actions, AutoresetMode::NextStep, b.out())
@@ -1031,5 +1320,130 @@ mod tests {
         env.step(&[1], AutoresetMode::NextStep, b.out()).unwrap();
         assert_eq!(b.step.reward[0], 1.0);
         assert!(b.step.terminated[0] && b.step.success[0]);
+    }
+
+    fn conjunction_game(n: usize, binary: bool) -> (BisimVec, Buffers) {
+        let sampler = CdfaSampler {
+            max_conjuncts: 3,
+            ..CdfaSampler::new(Sampler::Generated(Generator::new(Kind::Rad, 10)))
+        };
+        let cfg = BisimConfig {
+            binary_reward: binary,
+            ..BisimConfig::default()
+        };
+        let env = BisimVec::new(PairSource::conjunctions(sampler).unwrap(), cfg, n, 3).unwrap();
+        let b = Buffers::new(n, &env.dims());
+        (env, b)
+    }
+
+    #[test]
+    fn conjunction_games_follow_cdfa_progression_and_reward() {
+        const BOUND: usize = 1 << 20;
+        for binary in [false, true] {
+            let n = 40;
+            let (mut env, mut b) = conjunction_game(n, binary);
+            env.set_par_min_envs(2);
+            let d = env.dims();
+            assert_eq!(d.max_conjuncts, Some(3));
+            env.reset(None, Seeds::All(1), b.obs.view()).unwrap();
+            let mut pairs: Vec<(Cdfa, Cdfa)> = (0..n).map(|i| env.pair(i)).collect();
+            let (mut rewarded, mut ended) = (0, 0);
+            for t in 0..60 {
+                for (i, (l, r)) in pairs.iter().enumerate() {
+                    // Every drawn pair differs in language; the observation holds it.
+                    if env.elapsed(i) == 0 {
+                        assert!(l.shortest_distinguishing_word(r, BOUND).unwrap().is_some());
+                    }
+                    assert_eq!(b.obs.left_n_conjuncts[i], l.n_conjuncts() as i64);
+                    assert_eq!(b.obs.right_n_conjuncts[i], r.n_conjuncts() as i64);
+                }
+                let actions: Vec<i64> = (0..n).map(|i| ((i * 7 + t * 3) % 10) as i64).collect();
+                env.step(&actions, AutoresetMode::NextStep, b.out())
+                    .unwrap();
+                for i in 0..n {
+                    let now = env.pair(i);
+                    if b.step.stepped[i] {
+                        let (l, r) = &pairs[i];
+                        let (l, r) = (
+                            l.advance(&[actions[i]]).unwrap(),
+                            r.advance(&[actions[i]]).unwrap(),
+                        );
+                        let score = |c: &Cdfa| c.reward(binary, BOUND).unwrap();
+                        let (rl, rr) = (score(&l), score(&r));
+                        assert_eq!(b.step.reward[i], (rl - rr) as f32, "step {t} env {i}");
+                        assert_eq!(b.step.terminated[i], rl != 0 || rr != 0);
+                        assert_eq!(b.step.task_changed[i], l != pairs[i].0 || r != pairs[i].1);
+                        assert_eq!(now, (l, r));
+                        rewarded += usize::from(b.step.reward[i] != 0.0);
+                        ended += usize::from(b.step.terminated[i]);
+                    }
+                    pairs[i] = now;
+                }
+            }
+            assert!(rewarded > 10 && ended > 10, "{rewarded} {ended}");
+            assert!(env.left(0).is_err());
+        }
+    }
+
+    #[test]
+    fn conjunction_games_save_load_and_batch_independence() {
+        let (mut a, mut ba) = conjunction_game(9, false);
+        let (mut big, mut bb) = conjunction_game(300, false);
+        big.set_par_min_envs(2);
+        a.reset(None, Seeds::All(4), ba.obs.view()).unwrap();
+        big.reset(None, Seeds::All(4), bb.obs.view()).unwrap();
+        let d = a.dims();
+        let mut saved = StateBuffers::new(9, &d);
+        for t in 0..30 {
+            if t == 10 {
+                a.save(saved.view()).unwrap();
+            }
+            let actions: Vec<i64> = (0..300).map(|i| ((i + t) % 10) as i64).collect();
+            a.step(&actions[..9], AutoresetMode::SameStep, ba.out())
+                .unwrap();
+            big.step(&actions, AutoresetMode::SameStep, bb.out())
+                .unwrap();
+            for i in 0..9 {
+                assert_eq!(a.pair(i), big.pair(i));
+                assert_eq!(ba.step.reward[i], bb.step.reward[i]);
+            }
+        }
+        // Loading the state of step 10 replays the same games.
+        let (mut c, mut bc) = conjunction_game(9, false);
+        c.load(saved.view()).unwrap();
+        a.load(saved.view()).unwrap();
+        for t in 10..30 {
+            let actions: Vec<i64> = (0..9).map(|i| ((i + t) % 10) as i64).collect();
+            a.step(&actions, AutoresetMode::SameStep, ba.out()).unwrap();
+            c.step(&actions, AutoresetMode::SameStep, bc.out()).unwrap();
+            assert_eq!(ba, bc);
+        }
+        // A tampered conjunct count is refused and changes nothing.
+        let before: Vec<_> = (0..9).map(|i| c.pair(i)).collect();
+        saved.left_n_conjuncts[2] = 7;
+        assert!(matches!(
+            c.load(saved.view()),
+            Err(Error::Invalid { arg: "state", .. })
+        ));
+        assert_eq!((0..9).map(|i| c.pair(i)).collect::<Vec<_>>(), before);
+        // Conjunct capacity: only conjunction games have one, and it holds the largest draw.
+        let cfg = BisimConfig {
+            max_conjuncts: Some(2),
+            ..BisimConfig::default()
+        };
+        assert!(matches!(
+            BisimVec::new(a.source().clone(), cfg, 1, 0),
+            Err(Error::Invalid {
+                arg: "max_conjuncts",
+                ..
+            })
+        ));
+        assert!(matches!(
+            BisimVec::new(rad(), cfg, 1, 0),
+            Err(Error::Invalid {
+                arg: "max_conjuncts",
+                ..
+            })
+        ));
     }
 }

@@ -123,6 +123,14 @@ pub trait TaskLayer: Clone + std::fmt::Debug + Send + Sized {
     /// Writes env `j`'s task into `out`.
     fn write(&self, j: usize, out: TaskRowMut<'_>);
 
+    /// The reward of env `j`'s task as it is (ternary: +1, −1 or 0, as [`TaskLayer::advance`]
+    /// gives it).
+    fn reward(&self, j: usize, src: &Self::Source) -> i32;
+
+    /// Whether env `j` holds the same task here as in `other` (tasks are canonical, so this is
+    /// structural equality).
+    fn same(&self, j: usize, other: &Self) -> bool;
+
     /// Env `j`'s task.
     fn get(&self, j: usize) -> Self::Task;
 
@@ -183,6 +191,23 @@ impl TaskLayer for DfaTasks {
     fn write(&self, j: usize, out: TaskRowMut<'_>) {
         self.tasks
             .copy_row(j, out.transitions, out.accepting, &mut out.n_states[0]);
+    }
+
+    #[inline(always)]
+    fn reward(&self, j: usize, _: &Sampler) -> i32 {
+        self.tasks.reward(j, false)
+    }
+
+    #[inline(always)]
+    fn same(&self, j: usize, other: &Self) -> bool {
+        let sh = self.tasks.shape();
+        let (s, k) = (sh.max_states, sh.n_tokens);
+        let ((t, a, n), (ot, oa, on)) = (self.tasks.buffers(), other.tasks.buffers());
+        // Rows past a task's state count are padding: compare its states only.
+        let m = n[j] as usize;
+        n[j] == on[j]
+            && a[j * s..j * s + m] == oa[j * s..j * s + m]
+            && t[j * s * k..(j * s + m) * k] == ot[j * s * k..(j * s + m) * k]
     }
 
     fn get(&self, j: usize) -> Dfa {
@@ -393,6 +418,16 @@ impl TaskLayer for CdfaTasks {
         out.accepting.copy_from_slice(&a[j * ra..(j + 1) * ra]);
         out.n_states.copy_from_slice(&n[j * rn..(j + 1) * rn]);
         out.n_conjuncts[0] = m[j];
+    }
+
+    fn reward(&self, j: usize, src: &CdfaSampler) -> i32 {
+        self.tasks
+            .reward(j, false, src.max_product_states)
+            .expect("check_conjunctions bounds every product search")
+    }
+
+    fn same(&self, j: usize, other: &Self) -> bool {
+        slot(&self.tasks, j) == slot(&other.tasks, j)
     }
 
     fn get(&self, j: usize) -> Cdfa {
