@@ -5,8 +5,9 @@ It transcribes dfa-gym's ``TokenEnv.parse`` / ``step_env`` / ``get_obs`` / ``lab
 ``(row, col)`` tuples, token and button repeats padded with ``(-1, -1)`` as dfa-gym pads them,
 and the egocentric shift done by modular arithmetic on every entry, plus the documented
 rad_envs choices (finished agents, shaping after finishing, phantom padding off by default).
-Tasks are ``rad_envs.DFA`` objects progressed with ``DFA.advance`` (the DFA engine has its own
-tests).
+Tasks are ``rad_envs.DFA`` objects progressed with ``DFA.advance``, or ``rad_envs.CDFA``
+conjunctions progressed with ``CDFA.advance`` and judged by ``CDFA.reward`` (the DFA and CDFA
+engines have their own tests).
 """
 
 from __future__ import annotations
@@ -16,7 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rad_envs import DFA, DFABatch
+from rad_envs import CDFA, DFA, CDFABatch, DFABatch
+
+# A product bound far above what the tests' conjunctions can need (the env checks its own).
+BOUND = 1 << 20
 
 DELTAS = [(1, 0), (0, 1), (-1, 0), (0, -1), (0, 0)]  # DOWN, RIGHT, UP, LEFT, NOOP
 
@@ -105,10 +109,18 @@ def padded(lists: list[list[tuple[int, int]]]) -> list[list[tuple[int, int]]]:
     return [x + [(-1, -1)] * (rep - len(x)) for x in lists]
 
 
-def reward(d: DFA, binary: bool) -> int:
+def outcome(d: DFA | CDFA) -> int:
+    """+1 accepted, -1 rejected, 0 undecided."""
+    if isinstance(d, CDFA):
+        return d.reward(max_states=BOUND)
     if d.n_states == 1:
-        return 1 if d.accepting[0] else (0 if binary else -1)
+        return 1 if d.accepting[0] else -1
     return 0
+
+
+def reward(d: DFA | CDFA, binary: bool) -> int:
+    r = outcome(d)
+    return 0 if binary and r < 0 else r
 
 
 @dataclass
@@ -118,7 +130,7 @@ class RefEnv:
     layout: RefLayout
     pos: list[tuple[int, int]]
     tokens: list[list[tuple[int, int]]]
-    tasks: list[DFA]
+    tasks: list[DFA | CDFA]
     wall_channels: bool
     max_steps: int = 100
     binary: bool = True
@@ -126,13 +138,14 @@ class RefEnv:
     finished_mode: str = "act"
     phantom: bool = False
     max_states: int = 5
+    max_conjuncts: int | None = None
     time: int = 0
     done: list[bool] = field(default_factory=list)
     disabled: dict[tuple[int, int], bool] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.buttons = padded(self.layout.buttons)
-        self.done = [t.n_states == 1 for t in self.tasks]
+        self.done = [outcome(t) != 0 for t in self.tasks]
         self.disabled = self.compute_disabled(self.pos)
 
     @property
@@ -192,7 +205,7 @@ class RefEnv:
             if not before[i]:
                 if lab >= 0:
                     self.tasks[i] = self.tasks[i].advance([lab])
-                self.done[i] = self.tasks[i].n_states == 1
+                self.done[i] = outcome(self.tasks[i]) != 0
         all_done = all(self.done)
         time_up = self.time >= self.max_steps
         team = min(reward(t, self.binary) for t in self.tasks) if (all_done or time_up) else 0
@@ -257,6 +270,16 @@ class RefEnv:
 
     def task_obs(self, i: int, n_tokens: int) -> dict[str, np.ndarray]:
         order = [i] + [j for j in range(self.n) if j != i]
+        if self.max_conjuncts is not None:
+            b = CDFABatch.from_cdfas(
+                [self.tasks[j] for j in order], self.max_conjuncts, self.max_states
+            )
+            return {
+                "transitions": b.transitions,
+                "accepting": b.accepting,
+                "n_states": b.n_states,
+                "n_conjuncts": b.n_conjuncts,
+            }
         batch = DFABatch.from_dfas(
             [self.tasks[j] for j in order], max_states=self.max_states, n_tokens=n_tokens
         )

@@ -15,10 +15,11 @@ import numpy as np
 from gymnasium import spaces
 
 from rad_envs import _core
-from rad_envs._core import DFA
+from rad_envs._core import CDFA, DFA
+from rad_envs.compositional import CompositionalSampler
 from rad_envs.engines._engine import Engine, arguments
 from rad_envs.samplers import Sampler
-from rad_envs.spaces import task_space
+from rad_envs.spaces import conjunction_space, task_space
 
 #: The built-in layouts: the four of ACC-MARL, then every other layout of dfa-gym.
 LAYOUTS: tuple[str, ...] = tuple(_core.layout_names())
@@ -105,6 +106,15 @@ class ButtonsRoomsEngine(Engine):
     0.9) over the map's tokens. Or any ``sampler`` (``trivial_tasks`` says whether to mix in
     trivial tasks), or ``tasks``: one fixed DFA per agent.
 
+    A :class:`~rad_envs.CompositionalSampler` makes every agent's task a conjunction of DFAs
+    (:class:`~rad_envs.CDFA`; a trivial task is the empty conjunction). The task observation is
+    then every agent's conjunction padded as :class:`~rad_envs.CDFABatch` pads it, own first:
+    ``transitions uint8 [A, C, S, K]``, ``accepting bool [A, C, S]``, ``n_states int64 [A, C]``
+    and ``n_conjuncts int64 [A]`` (:func:`rad_envs.spaces.conjunction_space`), ``C`` being
+    ``max_conjuncts`` (default: the sampler's largest draw). An agent's task is accepted when
+    every conjunct accepts and rejected when a conjunct's or the product's language is empty
+    (``CDFA.reward``); the team rule below is unchanged.
+
     ## Rewards
     When the episode ends every agent gets the team reward ``min_j R(task_j)``: 1 if every task
     is accepted, else 0 (``binary_reward=False``: −1 if some task is rejected). With ``gamma``,
@@ -153,7 +163,7 @@ class ButtonsRoomsEngine(Engine):
         n_token_repeat: int = 2,
         fixed_map_seed: int | None = None,
         max_episode_steps: int | None = 100,
-        sampler: Sampler | None = None,
+        sampler: Sampler | CompositionalSampler | None = None,
         tasks: Sequence[DFA] | None = None,
         trivial_tasks: bool = True,
         max_states: int | None = None,
@@ -162,6 +172,7 @@ class ButtonsRoomsEngine(Engine):
         finished: str = "act",
         phantom_padding: bool = False,
         wall_channels: bool | None = None,
+        max_conjuncts: int | None = None,
         first_index: int = 0,
     ) -> None:
         """Builds the engine; every argument is described in the class docstring."""
@@ -176,8 +187,11 @@ class ButtonsRoomsEngine(Engine):
                 raise ValueError(f"{name}: expected a non-negative int, got {value!r}")
         if layout is not None and not isinstance(layout, str):
             raise TypeError(f"layout: expected a layout name or text, got {type(layout).__name__}")
-        if sampler is not None and not isinstance(sampler, Sampler):
-            raise TypeError(f"sampler: expected a rad_envs Sampler, got {type(sampler).__name__}")
+        if sampler is not None and not isinstance(sampler, Sampler | CompositionalSampler):
+            raise TypeError(
+                "sampler: expected a rad_envs Sampler or CompositionalSampler, got "
+                f"{type(sampler).__name__}"
+            )
         if isinstance(layout, str) and layout in PAPER_NAMES:
             layout = PAPER_NAMES[layout]
         gshape = tuple(grid_shape)
@@ -214,6 +228,7 @@ class ButtonsRoomsEngine(Engine):
                 finished=finished,
                 phantom_padding=bool(phantom_padding),
                 wall_channels=wall_channels,
+                max_conjuncts=max_conjuncts,
                 first_index=first_index,
             ),
         )
@@ -259,6 +274,11 @@ class ButtonsRoomsEngine(Engine):
         return self._core.max_states
 
     @property
+    def max_conjuncts(self) -> int | None:
+        """Conjunct capacity ``C`` of conjunction tasks (None: single-DFA tasks)."""
+        return self._core.max_conjuncts
+
+    @property
     def max_episode_steps(self) -> int | None:
         """The time limit (None: none)."""
         return self._core.max_episode_steps
@@ -282,10 +302,14 @@ class ButtonsRoomsEngine(Engine):
     def observation_space(self) -> spaces.Dict:
         """One agent's observation: ``grid`` and every agent's ``task``, own first."""
         h, w = self.grid_shape
+        lead = (self.n_agents,)
+        c = self.max_conjuncts
         return spaces.Dict(
             {
                 "grid": spaces.Box(0, 1, (self.n_channels, h, w), dtype=np.uint8),
-                "task": task_space(self.max_states, self.n_tokens, (self.n_agents,)),
+                "task": task_space(self.max_states, self.n_tokens, lead)
+                if c is None
+                else conjunction_space(c, self.max_states, self.n_tokens, lead),
             }
         )
 
@@ -297,9 +321,10 @@ class ButtonsRoomsEngine(Engine):
     @staticmethod
     def observation(out: dict[str, np.ndarray], prefix: str = "") -> dict[str, Any]:
         """The nested observation (``grid``, ``task``; ``[N, A, ...]``) in a flat output dict."""
+        keys = ("transitions", "accepting", "n_states", "n_conjuncts")
         return {
             "grid": out[prefix + "grid"],
-            "task": {k: out[prefix + k] for k in ("transitions", "accepting", "n_states")},
+            "task": {k: out[prefix + k] for k in keys if prefix + k in out},
         }
 
     # -- inspection and rendering -------------------------------------------------------------
@@ -314,8 +339,8 @@ class ButtonsRoomsEngine(Engine):
         """  # noqa: D205
         return self._core.state(i)
 
-    def task(self, i: int, agent: int) -> DFA:
-        """The current task of ``agent`` in copy ``i``."""
+    def task(self, i: int, agent: int) -> DFA | CDFA:
+        """The current task of ``agent`` in copy ``i`` (a CDFA for conjunction tasks)."""
         return self._core.task(i, agent)
 
     def static_layout(self) -> dict[str, Any]:
@@ -380,16 +405,12 @@ def _ansi(env: ButtonsRoomsEngine, i: int) -> str:
     st = env.state(i)
     limit = "" if env.max_episode_steps is None else f"/{env.max_episode_steps}"
     lines.append(f"t = {st['time']}{limit}")
-    for j in range(env.n_agents):
+    for j, done in enumerate(st["finished"]):
         d = env.task(i, j)
-        status = (
-            "accepted"
-            if d.n_states == 1 and d.accepting[0]
-            else "rejected"
-            if d.n_states == 1
-            else ""
-        )
-        lines.append(f"{agent_letter(j)}: task of {d.n_states} states {status}".rstrip())
+        accepted = d.accepts([]) if done else False
+        status = "accepted" if accepted else "rejected" if done else ""
+        size = f"{d.n_states} states" if isinstance(d, DFA) else f"{d.n_conjuncts} conjuncts"
+        lines.append(f"{agent_letter(j)}: task of {size} {status}".rstrip())
     return "\n".join(lines) + "\n"
 
 

@@ -13,8 +13,9 @@ from gymnasium.vector.utils import batch_space
 
 from rad_envs.engines.buttons_rooms import ACTIONS, ButtonsRoomsEngine
 from rad_envs.envs._adapter import EngineEnv, EngineVectorEnv
+from rad_envs.compositional import CompositionalSampler
 from rad_envs.samplers import Sampler
-from rad_envs.spaces import task_space
+from rad_envs.spaces import conjunction_space, task_space
 
 
 def _engine(num_envs: int, first_index: int = 0, **options: Any) -> ButtonsRoomsEngine:
@@ -33,7 +34,9 @@ def _observation_space(engine: ButtonsRoomsEngine) -> spaces.Dict:
     return spaces.Dict(
         {
             "grid": engine.observation_space["grid"],
-            "task": task_space(engine.max_states, engine.n_tokens),
+            "task": task_space(engine.max_states, engine.n_tokens)
+            if engine.max_conjuncts is None
+            else conjunction_space(engine.max_conjuncts, engine.max_states, engine.n_tokens),
         }
     )
 
@@ -64,11 +67,16 @@ class TokenEnv(EngineEnv):
     the agent, then one plane per token (``C = 1 + n_tokens``; ``wall_channels=True`` adds the
     two all-zero wall planes that dfa-gym's fixed-map mode has); ``task``: the canonical DFA as
     ``transitions uint8 [S, K]``, ``accepting bool [S]``, ``n_states int64 []``
-    (:func:`rad_envs.spaces.task_space`).
+    (:func:`rad_envs.spaces.task_space`). With a compositional sampler
+    (``sampler=CompositionalRADSampler(...)``) the task is a conjunction of DFAs padded as
+    :class:`~rad_envs.CDFABatch` pads it: ``transitions [C, S, K]``, ``accepting [C, S]``,
+    ``n_states [C]`` and ``n_conjuncts int64 []`` (:func:`rad_envs.spaces.conjunction_space`;
+    ``C`` is ``max_conjuncts``, default the sampler's largest draw).
 
     ## Rewards
     When the episode ends: 1 if the task is accepted, else 0 (``binary_reward=False``: −1 if it
-    was rejected). Tasks are RAD DFAs of up to 5 states by default (any ``sampler``).
+    was rejected; for a conjunction, as ``CDFA.reward``). Tasks are RAD DFAs of up to 5 states by
+    default (any ``sampler``).
 
     ## Termination
     ``terminated`` when the task is accepted or rejected; ``truncated`` after
@@ -95,8 +103,9 @@ class TokenEnv(EngineEnv):
         n_token_repeat: int = 2,
         fixed_map_seed: int | None = None,
         max_episode_steps: int | None = None,
-        sampler: Sampler | None = None,
+        sampler: Sampler | CompositionalSampler | None = None,
         max_states: int | None = None,
+        max_conjuncts: int | None = None,
         binary_reward: bool = True,
         wall_channels: bool = False,
         render_mode: str | None = None,
@@ -113,6 +122,7 @@ class TokenEnv(EngineEnv):
             max_episode_steps=max_episode_steps,
             sampler=sampler,
             max_states=max_states,
+            max_conjuncts=max_conjuncts,
             binary_reward=binary_reward,
             wall_channels=wall_channels,
         )

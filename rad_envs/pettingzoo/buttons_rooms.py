@@ -32,7 +32,9 @@ class ButtonsRoomsEnv(ParallelEnv):
     ## Observation
     Per agent a ``Dict``: ``grid`` ``uint8 [C, H, W]`` (egocentric planes) and ``task`` (every
     agent's canonical DFA, own first: ``transitions [A, S, K]``, ``accepting [A, S]``,
-    ``n_states [A]``). ``infos[agent]`` holds ``label`` (the token under the agent, −1 for none),
+    ``n_states [A]``; with a compositional sampler, every agent's conjunction, own first:
+    ``transitions [A, C, S, K]``, ``accepting [A, C, S]``, ``n_states [A, C]``, ``n_conjuncts
+    [A]``). ``infos[agent]`` holds ``label`` (the token under the agent, −1 for none),
     ``task_changed`` and ``success`` (the episode ended with every task accepted), as every
     rad_envs env, and ``task_finished``.
 
@@ -42,8 +44,8 @@ class ButtonsRoomsEnv(ParallelEnv):
     concatenates, in this order, the allocentric ``[P, H, W]`` planes (walls, walls blocking
     now, one plane per token, one per agent in index order, then per button its pressable cells
     and its doors: ``P = 2 + K + A + 2B``) and every agent's task in index order
-    (``transitions [A, S, K]``, ``accepting [A, S]``, ``n_states [A]``).
-    :meth:`state_layout` gives each part's offset and shape.
+    (``transitions [A, S, K]``, ``accepting [A, S]``, ``n_states [A]``; for conjunction tasks
+    ``[A, C, ...]`` and ``n_conjuncts [A]``). :meth:`state_layout` gives each part's offset and shape.
 
     ## Rewards
     The team reward when the episode ends: 1 to every agent if every task is accepted, else 0
@@ -122,7 +124,7 @@ class ButtonsRoomsEnv(ParallelEnv):
             high[offset : offset + int(np.prod(shape))] = top
         low = np.zeros(size, np.int16)
         n_states = self._state_layout["n_states"]
-        low[n_states[0] : n_states[0] + n_states[1][0]] = 1
+        low[n_states[0] : n_states[0] + int(np.prod(n_states[1]))] = 1
         self.state_space = spaces.Box(low, high, dtype=np.int16)
         self._task: dict[str, np.ndarray] | None = None
         self._lock = threading.Lock()
@@ -257,12 +259,15 @@ class ButtonsRoomsEnv(ParallelEnv):
         e = self.engine
         h, w = e.grid_shape
         a, s, k, b = e.n_agents, e.max_states, e.n_tokens, e.n_buttons
+        rows = (a,) if e.max_conjuncts is None else (a, e.max_conjuncts)
         parts = [
             ("planes", (2 + k + a + 2 * b, h, w), 1),
-            ("transitions", (a, s, k), s - 1),
-            ("accepting", (a, s), 1),
-            ("n_states", (a,), s),
+            ("transitions", (*rows, s, k), s - 1),
+            ("accepting", (*rows, s), 1),
+            ("n_states", rows, s),
         ]
+        if e.max_conjuncts is not None:
+            parts.append(("n_conjuncts", (a,), e.max_conjuncts))
         out, offset = {}, 0
         for name, shape, top in parts:
             out[name] = (offset, shape, top)
@@ -271,7 +276,8 @@ class ButtonsRoomsEnv(ParallelEnv):
 
     def state_layout(self) -> dict[str, tuple[int, tuple[int, ...]]]:
         """Where each part of :meth:`state` lies: ``{name: (offset, shape)}`` for ``planes``,
-        ``transitions``, ``accepting`` and ``n_states``.
+        ``transitions``, ``accepting`` and ``n_states`` (and ``n_conjuncts`` for conjunction
+        tasks).
         """  # noqa: D205
         return {name: (off, shape) for name, (off, shape, _) in self._state_layout.items()}
 
@@ -305,14 +311,8 @@ class ButtonsRoomsEnv(ParallelEnv):
             planes[2 + k + a + 2 * btn + 1][tuple(doors.T)] = 1
         # Agent 0's task arrays list every agent's task in index order (its own comes first).
         task = {name: v[0, 0] for name, v in self._task.items()}
-        return np.concatenate(
-            [
-                planes.ravel(),
-                task["transitions"].ravel(),
-                task["accepting"].ravel(),
-                task["n_states"].ravel(),
-            ]
-        ).astype(np.int16)
+        keys = [k for k in ("transitions", "accepting", "n_states", "n_conjuncts") if k in task]
+        return np.concatenate([planes.ravel(), *(task[k].ravel() for k in keys)]).astype(np.int16)
 
 
 def parallel_env(**kwargs: Any) -> ButtonsRoomsEnv:

@@ -8,6 +8,7 @@ use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
+use pyo3::IntoPyObjectExt;
 use rad_core::env::buttons::{ButtonsVec, Config, Finished, MapSpec, TaskSpec};
 use rad_core::env::VecEnv;
 use rad_core::grid::layout::{named_text, Layout, NAMED};
@@ -15,9 +16,10 @@ use rad_core::grid::Geometry;
 use rad_core::rng;
 
 use crate::args;
+use crate::cdfa::PyCdfa;
 use crate::dfa::PyDfa;
 use crate::error::ToPyResult;
-use crate::sampler::PySampler;
+use crate::letter::task_source;
 
 /// A layout given by name or as bracket-cell text.
 fn layout_of(layout: &str) -> PyResult<Layout> {
@@ -44,7 +46,8 @@ impl PyButtonsVec {
         num_envs, layout = None, *, n_agents = 3, grid_shape = (7, 7), n_tokens = 10,
         n_token_repeat = 2, fixed_map_seed = None, max_episode_steps = Some(100), sampler = None,
         tasks = None, trivial_tasks = true, max_states = None, binary_reward = true, gamma = None,
-        finished = "act", phantom_padding = false, wall_channels = None, first_index = 0
+        finished = "act", phantom_padding = false, wall_channels = None, max_conjuncts = None,
+        first_index = 0
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -56,7 +59,7 @@ impl PyButtonsVec {
         n_token_repeat: usize,
         fixed_map_seed: Option<Bound<'_, PyAny>>,
         max_episode_steps: Option<i64>,
-        sampler: Option<PyRef<'_, PySampler>>,
+        sampler: Option<Bound<'_, PyAny>>,
         tasks: Option<Vec<Bound<'_, PyAny>>>,
         trivial_tasks: bool,
         max_states: Option<usize>,
@@ -65,6 +68,7 @@ impl PyButtonsVec {
         finished: &str,
         phantom_padding: bool,
         wall_channels: Option<bool>,
+        max_conjuncts: Option<i64>,
         first_index: i64,
     ) -> PyResult<Self> {
         let geometry = Geometry {
@@ -99,16 +103,28 @@ impl PyButtonsVec {
                 }
             }
         };
+        if sampler.is_none() && max_conjuncts.is_some() {
+            return Err(PyValueError::new_err(
+                "max_conjuncts: only conjunction tasks have conjuncts; pass a compositional \
+                 sampler or leave max_conjuncts out",
+            ));
+        }
         let mut cfg = match (&sampler, &tasks) {
             (None, None) => Config::new(map).py()?,
-            (Some(s), None) => Config::with_tasks(
-                map,
-                TaskSpec::Sampler {
-                    sampler: s.inner.clone(),
-                    trivial: trivial_tasks,
-                },
-                s.inner.max_states(),
-            ),
+            (Some(s), None) => {
+                let (sampler, conjunctions) = task_source(s, max_conjuncts)?;
+                let s = sampler.max_states();
+                let mut cfg = Config::with_tasks(
+                    map,
+                    TaskSpec::Sampler {
+                        sampler,
+                        trivial: trivial_tasks,
+                    },
+                    s,
+                );
+                cfg.conjunctions = conjunctions;
+                cfg
+            }
             (None, Some(list)) => {
                 let mut dfas = Vec::with_capacity(list.len());
                 for (i, d) in list.iter().enumerate() {
@@ -191,6 +207,12 @@ impl PyButtonsVec {
     #[getter]
     fn max_states(&self) -> usize {
         self.inner.dims().max_states
+    }
+
+    /// Conjunct capacity of conjunction tasks (None: single-DFA tasks).
+    #[getter]
+    fn max_conjuncts(&self) -> Option<usize> {
+        self.inner.dims().max_conjuncts
     }
 
     /// Episodes are truncated on this step (None: never).
@@ -382,8 +404,8 @@ impl PyButtonsVec {
         Ok(out)
     }
 
-    /// Agent ``j``'s current task in copy ``i``.
-    fn task(&self, i: usize, j: usize) -> PyResult<PyDfa> {
+    /// Agent ``j``'s current task in copy ``i``: a DFA, or a CDFA for conjunction tasks.
+    fn task<'py>(&self, py: Python<'py>, i: usize, j: usize) -> PyResult<Bound<'py, PyAny>> {
         let (n, d) = (self.inner.num_envs(), self.inner.dims());
         if i >= n || j >= d.n_agents {
             return Err(PyValueError::new_err(format!(
@@ -391,7 +413,14 @@ impl PyButtonsVec {
                 d.n_agents
             )));
         }
-        Ok(PyDfa::canonical(self.inner.task(i, j)))
+        if self.inner.has_conjunctions() {
+            PyCdfa {
+                cdfa: self.inner.conjunction(i, j),
+            }
+            .into_bound_py_any(py)
+        } else {
+            PyDfa::canonical(self.inner.task(i, j)).into_bound_py_any(py)
+        }
     }
 
     /// The static map as a dict (see ``parse_layout``); random maps have no walls or tokens.

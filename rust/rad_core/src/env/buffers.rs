@@ -161,14 +161,15 @@ pub trait Rows<'a>: Sized + Send {
 /// ```
 ///
 /// A field may also repeat its row over an optional leading dim, `[dims] [per lead]` with
-/// `lead: Option<usize>` (the shape gains `lead` in front when it is `Some`), and may exist only
+/// `lead: Option<usize>` (the shape gains `lead` in front when it is `Some`, or after the first
+/// `at` dims with `[dims] [per lead, at at]`), and may exist only
 /// under a condition, `[dims] if cond`: such fields come last, and a view built
 /// [`from_parts`](Rows::from_parts) gives them an empty buffer once the parts run out. The task
 /// layer ([`crate::env::task`]) uses both: one task row per env, or `C` conjunct rows and a
 /// conjunct count.
 #[macro_export]
 macro_rules! buffers {
-    (@len $d:ident [$($dim:expr),*] $([per $lead:expr])? $(if $cond:expr)?) => {
+    (@len $d:ident [$($dim:expr),*] $([per $lead:expr $(, at $at:expr)?])? $(if $cond:expr)?) => {
         if true $(&& $cond)? {
             1 $(* $dim)* $(* Option::<usize>::from($lead).unwrap_or(1))?
         } else {
@@ -196,7 +197,7 @@ macro_rules! buffers {
         $(#[$meta:meta])*
         $Mut:ident / $Owned:ident ($d:ident: $Dims:ty) {
             $( $(#[$fmeta:meta])* $field:ident: $T:ty = [$($dim:expr),*]
-               $([per $lead:expr])? $(if $cond:expr)? ),* $(,)?
+               $([per $lead:expr $(, at $at:expr)?])? $(if $cond:expr)? ),* $(,)?
         }
     ) => {
         $(#[$meta])*
@@ -218,7 +219,7 @@ macro_rules! buffers {
             #[must_use]
             #[allow(clippy::identity_op, unused_variables)]
             pub fn new(n: usize, $d: &$Dims) -> Self {
-                Self { $( $field: vec![<$T>::default(); n * $crate::buffers!(@len $d [$($dim),*] $([per $lead])? $(if $cond)?)], )* }
+                Self { $( $field: vec![<$T>::default(); n * $crate::buffers!(@len $d [$($dim),*] $([per $lead $(, at $at)?])? $(if $cond)?)], )* }
             }
 
             /// The borrowed view.
@@ -232,7 +233,7 @@ macro_rules! buffers {
             #[allow(clippy::identity_op, unused_variables, dead_code)]
             pub fn copy_row_from(&mut self, src: &$Mut<'_>, j: usize, $d: &$Dims) {
                 $(
-                    let len = $crate::buffers!(@len $d [$($dim),*] $([per $lead])? $(if $cond)?);
+                    let len = $crate::buffers!(@len $d [$($dim),*] $([per $lead $(, at $at)?])? $(if $cond)?);
                     self.$field[j * len..(j + 1) * len]
                         .copy_from_slice(&src.$field[j * len..(j + 1) * len]);
                 )*
@@ -247,8 +248,10 @@ macro_rules! buffers {
                 let mut fields = Vec::new();
                 $( if true $(&& $cond)? {
                     let mut shape: Vec<usize> = Vec::new();
-                    $( shape.extend(Option::<usize>::from($lead)); )?
                     shape.extend_from_slice(&[$($dim),*]);
+                    $( if let Some(l) = Option::<usize>::from($lead) {
+                        shape.insert(0 $(+ $at)?, l);
+                    } )?
                     fields.push($crate::env::buffers::Field {
                         name: stringify!($field),
                         dtype: <$T as $crate::env::buffers::Element>::DTYPE,
@@ -261,14 +264,14 @@ macro_rules! buffers {
             #[allow(clippy::identity_op, unused_variables)]
             fn check(&self, n: usize, $d: &$Dims) -> $crate::Result<()> {
                 $( $crate::error::check_len(
-                    stringify!($field), self.$field.len(), n * $crate::buffers!(@len $d [$($dim),*] $([per $lead])? $(if $cond)?),
+                    stringify!($field), self.$field.len(), n * $crate::buffers!(@len $d [$($dim),*] $([per $lead $(, at $at)?])? $(if $cond)?),
                 )?; )*
                 Ok(())
             }
 
             #[allow(clippy::identity_op, unused_variables)]
             fn split_at(self, envs: usize, $d: &$Dims) -> (Self, Self) {
-                $( let $field = self.$field.split_at_mut(envs * $crate::buffers!(@len $d [$($dim),*] $([per $lead])? $(if $cond)?)); )*
+                $( let $field = self.$field.split_at_mut(envs * $crate::buffers!(@len $d [$($dim),*] $([per $lead $(, at $at)?])? $(if $cond)?)); )*
                 ($Mut { $( $field: $field.0, )* }, $Mut { $( $field: $field.1, )* })
             }
 

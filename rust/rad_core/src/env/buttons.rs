@@ -66,12 +66,16 @@ use rand::RngExt;
 
 use super::buffers::Rows;
 use super::driver::{Chunked, CHUNK};
-use super::{
-    check_actions, check_elapsed, check_mask, check_num_envs, load_rng, load_task, save_rng,
-    AutoresetMode, Seeds, Status, StepOut, VecEnv, RNG_BYTES,
+use super::task::{
+    check_conjunctions, CdfaTasks, Conjunctions, DfaTasks, TaskDims, TaskLayer, TaskRows,
 };
-use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
-use crate::dfa::sampler::{SampleScratch, Sampler};
+use super::{
+    check_actions, check_elapsed, check_mask, check_num_envs, load_rng, save_rng, AutoresetMode,
+    Seeds, Status, StepOut, VecEnv, RNG_BYTES,
+};
+use crate::dfa::batch::{check_fits, Shape};
+use crate::dfa::cdfa::{Cdfa, CdfaSampler};
+use crate::dfa::sampler::Sampler;
 use crate::dfa::Dfa;
 use crate::error::{Error, Result};
 use crate::grid::layout::{check_random_map, sample_random_map, Layout};
@@ -180,6 +184,9 @@ pub struct Config {
     pub phantom_padding: bool,
     /// Whether the wall and blocking-wall planes are part of the observation.
     pub wall_channels: bool,
+    /// `Some`: every agent's task is a conjunction of the task sampler's DFAs under this law
+    /// ([`crate::env::task`]; only with [`TaskSpec::Sampler`]); `None`: single DFAs.
+    pub conjunctions: Option<Conjunctions>,
 }
 
 impl Config {
@@ -225,6 +232,17 @@ impl Config {
             finished: Finished::Act,
             phantom_padding: false,
             wall_channels,
+            conjunctions: None,
+        }
+    }
+
+    /// The sizes of one agent's task observation.
+    #[must_use]
+    pub fn task_dims(&self) -> TaskDims {
+        TaskDims {
+            max_conjuncts: self.conjunctions.map(|c| c.capacity),
+            max_states: self.max_states,
+            n_tokens: self.map.n_tokens(),
         }
     }
 }
@@ -280,6 +298,20 @@ pub struct Dims {
     /// Token cells drawn per episode (random maps: `K` × repeats; 0 for layouts), part of the
     /// saved state.
     pub token_slots: usize,
+    /// Conjunct capacity `C` for conjunction tasks, `None` for single DFAs.
+    pub max_conjuncts: Option<usize>,
+}
+
+impl Dims {
+    /// The sizes of one agent's task observation.
+    #[must_use]
+    pub fn task(&self) -> TaskDims {
+        TaskDims {
+            max_conjuncts: self.max_conjuncts,
+            max_states: self.max_states,
+            n_tokens: self.n_tokens,
+        }
+    }
 }
 
 crate::buffers! {
@@ -287,14 +319,20 @@ crate::buffers! {
     ObsMut / ObsBuffers (d: Dims) {
         /// `[N, A, C, H, W]` egocentric planes of each agent.
         grid: u8 = [d.n_agents, d.channels, d.height, d.width],
-        /// `[N, A, A, S, K]` every agent's task, own first.
-        transitions: u8 = [d.n_agents, d.n_agents, d.max_states, d.n_tokens],
-        /// `[N, A, A, S]` task acceptance, own first.
-        accepting: bool = [d.n_agents, d.n_agents, d.max_states],
-        /// `[N, A, A]` task state counts, own first.
-        n_states: i64 = [d.n_agents, d.n_agents],
+        /// `[N, A, A, S, K]` every agent's task, own first (`[N, A, A, C, S, K]` for
+        /// conjunctions).
+        transitions: u8 = [d.n_agents, d.n_agents, d.max_states, d.n_tokens]
+            [per d.max_conjuncts, at 2],
+        /// `[N, A, A, S]` task acceptance, own first (`[N, A, A, C, S]`).
+        accepting: bool = [d.n_agents, d.n_agents, d.max_states] [per d.max_conjuncts, at 2],
+        /// `[N, A, A]` task state counts, own first (`[N, A, A, C]`).
+        n_states: i64 = [d.n_agents, d.n_agents] [per d.max_conjuncts, at 2],
+        /// `[N, A, A]` conjunct counts, own first (conjunctions only).
+        n_conjuncts: i64 = [d.n_agents, d.n_agents] if d.max_conjuncts.is_some(),
     }
 }
+// Row `(j * A + i) * A + r` is slot `r` of agent `i`'s view in copy `j`.
+crate::task_rows!(ObsMut);
 
 crate::buffers! {
     /// The other outputs of one step of `N` copies (the contract of [`crate::env`]).
@@ -339,14 +377,19 @@ crate::buffers! {
         episode_return: f32 = [d.n_agents],
         /// `[N, T]` the cells of this episode's tokens (random maps), token-major.
         token_cells: i64 = [d.token_slots],
-        /// `[N, A, S, K]` every agent's task, in index order.
-        transitions: u8 = [d.n_agents, d.max_states, d.n_tokens],
-        /// `[N, A, S]` their acceptance.
-        accepting: bool = [d.n_agents, d.max_states],
-        /// `[N, A]` their state counts.
-        n_states: i64 = [d.n_agents],
+        /// `[N, A, S, K]` every agent's task, in index order (`[N, A, C, S, K]` for
+        /// conjunctions).
+        transitions: u8 = [d.n_agents, d.max_states, d.n_tokens] [per d.max_conjuncts, at 1],
+        /// `[N, A, S]` their acceptance (`[N, A, C, S]`).
+        accepting: bool = [d.n_agents, d.max_states] [per d.max_conjuncts, at 1],
+        /// `[N, A]` their state counts (`[N, A, C]`).
+        n_states: i64 = [d.n_agents] [per d.max_conjuncts, at 1],
+        /// `[N, A]` their conjunct counts (conjunctions only).
+        n_conjuncts: i64 = [d.n_agents] if d.max_conjuncts.is_some(),
     }
 }
+// Row `j * A + i` is agent `i`'s task in copy `j`.
+crate::task_rows!(StateMut);
 
 /// Everything a step of [`ButtonsVec`] writes.
 pub type Out<'a> = StepOut<ObsMut<'a>, StepMut<'a>>;
@@ -408,9 +451,9 @@ struct World {
     cache_planes: usize,
 }
 
-/// The mutable state of one copy.
+/// The mutable state of one copy, its agents' tasks in a task layer of one row per agent.
 #[derive(Clone, Debug)]
-struct EnvState {
+struct EnvState<T> {
     pos: Vec<Cell>,
     new: Vec<Cell>,
     moving: Vec<bool>,
@@ -419,14 +462,14 @@ struct EnvState {
     pressed: u64,
     /// Bit `i`: agent `i`'s task is finished.
     finished: u64,
+    /// Bit `i`: agent `i`'s task is accepted.
+    accepted: u64,
     time: u32,
     status: Status,
     /// Per agent, the episode's return so far.
     ret: Vec<f32>,
-    tasks: DfaBatch,
+    tasks: T,
     rng: Rng,
-    row_scratch: RowScratch,
-    sample_scratch: SampleScratch,
     order: Vec<usize>,
     /// Random maps: token cells, token-major `[K * R]`, and the token of each cell.
     token_cells: Vec<Cell>,
@@ -434,12 +477,46 @@ struct EnvState {
     perm: Vec<Cell>,
 }
 
+/// The copies of one kind of task.
+type Chunks<T> = Chunked<Vec<EnvState<T>>>;
+
+/// The copies, with single-DFA or conjunction tasks, and the source of their tasks (for fixed
+/// single-DFA tasks, their list, never drawn from): each kind has its own monomorphised loop.
+#[derive(Debug)]
+enum Envs {
+    Dfa(Chunks<DfaTasks>, Box<Sampler>),
+    Cdfa(Chunks<CdfaTasks>, Box<CdfaSampler>),
+}
+
+/// Runs `$body` with `$c` bound to the chunks and `$src` to the task source of either kind.
+macro_rules! with_envs {
+    ($envs:expr, |$c:ident, $src:ident| $body:expr) => {
+        match $envs {
+            Envs::Dfa($c, $src) => $body,
+            Envs::Cdfa($c, $src) => $body,
+        }
+    };
+}
+
 /// `N` copies of a buttons-and-rooms environment (see the [module docs](self)).
 #[derive(Debug)]
 pub struct ButtonsVec {
     world: World,
     first_index: u64,
-    chunks: Chunked<Vec<EnvState>>,
+    envs: Envs,
+}
+
+/// Agent `i`'s reward from its task's outcome bits (binary: 1 accepted, else 0; ternary: +1
+/// accepted, −1 rejected, else 0).
+#[inline(always)]
+fn outcome(finished: u64, accepted: u64, i: usize, binary: bool) -> i32 {
+    if accepted >> i & 1 == 1 {
+        1
+    } else if finished >> i & 1 == 1 && !binary {
+        -1
+    } else {
+        0
+    }
 }
 
 impl World {
@@ -513,6 +590,12 @@ impl World {
                     ));
                 }
             }
+            TaskSpec::Fixed(_) if cfg.conjunctions.is_some() => {
+                return Err(Error::invalid(
+                    "tasks",
+                    "fixed tasks are single DFAs; conjunction tasks come from a sampler",
+                ));
+            }
             TaskSpec::Fixed(list) => {
                 if list.len() != n_agents {
                     return Err(Error::invalid(
@@ -535,6 +618,9 @@ impl World {
                 }
             }
         }
+        if let (Some(c), TaskSpec::Sampler { sampler, .. }) = (&cfg.conjunctions, &cfg.tasks) {
+            check_conjunctions(&c.sampler(sampler), &cfg.task_dims())?;
+        }
         let channels = Channels::new(cfg.wall_channels, n_tokens, n_agents, n_buttons);
         let dims = Dims {
             n_agents,
@@ -544,6 +630,7 @@ impl World {
             max_states: s,
             n_tokens,
             token_slots: random.map_or(0, |rep| n_tokens * rep),
+            max_conjuncts: cfg.conjunctions.map(|c| c.capacity),
         };
         let doors = (0..n_buttons)
             .map(|b| {
@@ -682,7 +769,7 @@ impl World {
     }
 
     /// Writes agent `i`'s grid observation (`C` planes) of copy `e`.
-    fn write_grid(&self, e: &EnvState, i: usize, out: &mut [u8]) {
+    fn write_grid<T>(&self, e: &EnvState<T>, i: usize, out: &mut [u8]) {
         let g = &self.geometry;
         let hw = self.hw();
         let ch = &self.channels;
@@ -733,33 +820,31 @@ impl World {
     }
 
     /// Writes the observations of every agent of copy `e` into row `j` of `obs`.
-    fn write_obs(&self, e: &EnvState, obs: &mut ObsMut<'_>, j: usize) {
+    #[inline(always)]
+    fn write_obs<T: TaskLayer>(&self, e: &EnvState<T>, obs: &mut ObsMut<'_>, j: usize) {
         let d = &self.dims;
         let a = d.n_agents;
-        let (chw, sk, s) = (
-            d.channels * self.hw(),
-            d.max_states * d.n_tokens,
-            d.max_states,
-        );
-        let (tt, ta, tn) = e.tasks.buffers();
-        let (grid, trans) = (
-            &mut obs.grid[j * a * chw..],
-            &mut obs.transitions[j * a * a * sk..],
-        );
-        let (acc, ns) = (
-            &mut obs.accepting[j * a * a * s..],
-            &mut obs.n_states[j * a * a..],
-        );
-        for i in 0..a {
-            self.write_grid(e, i, &mut grid[i * chw..(i + 1) * chw]);
-            // Own task first, then the others in increasing index: rows i, 0..i, i+1..a.
-            copy_own_first(tt, &mut trans[i * a * sk..(i + 1) * a * sk], i, sk);
-            copy_own_first(ta, &mut acc[i * a * s..(i + 1) * a * s], i, s);
-            copy_own_first(tn, &mut ns[i * a..(i + 1) * a], i, 1);
+        let chw = d.channels * self.hw();
+        let grid = &mut obs.grid[j * a * chw..(j + 1) * a * chw];
+        for (i, g) in grid.chunks_exact_mut(chw).enumerate() {
+            self.write_grid(e, i, g);
+        }
+        // Agent 0's view holds the tasks in index order; every other view is that block with
+        // its own task moved first: rows i, 0..i, i+1..a.
+        let td = d.task();
+        for r in 0..a {
+            e.tasks.write(r, obs.task_row(j * a * a + r, &td));
+        }
+        let (c, sk, s) = (td.rows(), d.max_states * d.n_tokens, d.max_states);
+        spread_own_first(&mut obs.transitions, j, a, c * sk);
+        spread_own_first(&mut obs.accepting, j, a, c * s);
+        spread_own_first(&mut obs.n_states, j, a, c);
+        if td.conjunctions() {
+            spread_own_first(&mut obs.n_conjuncts, j, a, 1);
         }
     }
 
-    fn token_at(&self, e: &EnvState, cell: Cell) -> i64 {
+    fn token_at<T>(&self, e: &EnvState<T>, cell: Cell) -> i64 {
         if self.random.is_some() {
             i64::from(e.token_at[usize::from(cell)])
         } else {
@@ -767,7 +852,7 @@ impl World {
         }
     }
 
-    fn new_env(&self, stream: u64) -> Result<EnvState> {
+    fn new_env<T: TaskLayer>(&self, stream: u64) -> Result<EnvState<T>> {
         let a = self.n_agents;
         let n_tok = self.random.map_or(0, |rep| self.n_tokens * rep);
         Ok(EnvState {
@@ -777,17 +862,12 @@ impl World {
             actions: vec![0; a],
             pressed: 0,
             finished: 0,
+            accepted: 0,
             time: 0,
             status: Status::Fresh,
             ret: vec![0.0; a],
-            tasks: DfaBatch::new(Shape {
-                batch: a,
-                max_states: self.cfg.max_states,
-                n_tokens: self.n_tokens,
-            })?,
+            tasks: T::new(a, self.dims.task())?,
             rng: rng::stream(0, stream),
-            row_scratch: RowScratch::default(),
-            sample_scratch: SampleScratch::default(),
             order: (0..a).collect(),
             token_cells: vec![0; n_tok],
             token_at: if self.random.is_some() {
@@ -799,7 +879,8 @@ impl World {
         })
     }
 
-    fn reset_env(&self, e: &mut EnvState) {
+    #[inline(always)]
+    fn reset_env<T: AgentTasks>(&self, e: &mut EnvState<T>, src: &T::Source) {
         let a = self.n_agents;
         if self.random.is_some() {
             for &c in &e.token_cells {
@@ -824,7 +905,7 @@ impl World {
         e.status = Status::Running;
         e.ret.fill(0.0);
         match &self.cfg.tasks {
-            TaskSpec::Sampler { sampler, trivial } => {
+            TaskSpec::Sampler { trivial, .. } => {
                 let n_trivial = if *trivial {
                     e.rng.random_range(0..a)
                 } else {
@@ -841,25 +922,21 @@ impl World {
                 }
                 for i in 0..a {
                     if is_trivial >> i & 1 == 1 {
-                        e.tasks.set_trivial(i, true);
+                        e.tasks.set_trivial(i);
                     } else {
-                        let d = sampler.sample_into(&mut e.rng, &mut e.sample_scratch);
-                        e.tasks.set_canonical(i, d);
+                        e.tasks.draw(i, src, &mut e.rng);
                     }
                 }
             }
-            TaskSpec::Fixed(list) => {
-                for (i, d) in list.iter().enumerate() {
-                    e.tasks.set_canonical(i, d);
+            TaskSpec::Fixed(_) => {
+                if let TaskSpec::Fixed(list) = &self.cfg.tasks {
+                    for (i, d) in list.iter().enumerate() {
+                        e.tasks.set_dfa(i, d);
+                    }
                 }
             }
         }
-        e.finished = 0;
-        for i in 0..a {
-            if e.tasks.n_states(i) == 1 {
-                e.finished |= 1 << i;
-            }
-        }
+        e.set_outcomes(src);
     }
 
     fn pressed(&self, pos: &[Cell]) -> u64 {
@@ -873,9 +950,11 @@ impl World {
     }
 
     /// One step of copy `e` under `mode`, written into row `j` of `out`.
-    fn step_env(
+    #[inline(always)]
+    fn step_env<T: AgentTasks>(
         &self,
-        e: &mut EnvState,
+        e: &mut EnvState<T>,
+        src: &T::Source,
         actions: &[i64],
         mode: AutoresetMode,
         out: &mut Out<'_>,
@@ -886,7 +965,7 @@ impl World {
         let agents = j * a..(j + 1) * a;
         if e.status == Status::Ended {
             // Only next-step autoreset gets here (checked): reset, ignoring the actions.
-            self.reset_env(e);
+            self.reset_env(e, src);
             st.reward[agents.clone()].fill(0.0);
             st.terminated[agents.clone()].fill(false);
             st.truncated[agents.clone()].fill(false);
@@ -927,12 +1006,11 @@ impl World {
             let label = self.token_at(e, e.pos[i]);
             st.label[j * a + i] = label;
             let mut changed = false;
-            if before >> i & 1 == 0 {
-                if label >= 0 {
-                    changed = e.tasks.advance_row(i, label as usize, &mut e.row_scratch);
-                }
-                if e.tasks.n_states(i) == 1 {
-                    e.finished |= 1 << i;
+            if before >> i & 1 == 0 && label >= 0 {
+                if let Some(r) = e.tasks.advance(i, label as usize, src) {
+                    changed = true;
+                    e.finished |= u64::from(r != 0) << i;
+                    e.accepted |= u64::from(r > 0) << i;
                 }
             }
             st.task_changed[j * a + i] = changed;
@@ -943,8 +1021,12 @@ impl World {
         let ended = all_finished || time_up;
         let binary = self.cfg.binary_reward;
         // The team reward is paid in the step that ends the episode.
+        let (fin, acc) = (e.finished, e.accepted);
         let team = if ended {
-            (0..a).map(|i| e.tasks.reward(i, binary)).min().unwrap_or(0) as f32
+            (0..a)
+                .map(|i| outcome(fin, acc, i, binary))
+                .min()
+                .unwrap_or(0) as f32
         } else {
             0.0
         };
@@ -954,7 +1036,7 @@ impl World {
             if let Some(gamma) = self.cfg.gamma {
                 if before >> i & 1 == 0 {
                     // R(old) = 0: a task with more than one state has reward 0.
-                    r += gamma * e.tasks.reward(i, binary) as f32;
+                    r += gamma * outcome(fin, acc, i, binary) as f32;
                 }
             }
             e.ret[i] += r;
@@ -974,7 +1056,7 @@ impl World {
                 if let Some(f) = out.final_obs.as_mut() {
                     self.write_obs(e, f, j);
                 }
-                self.reset_env(e);
+                self.reset_env(e, src);
             }
         }
         self.write_obs(e, &mut out.obs, j);
@@ -987,10 +1069,82 @@ impl World {
 }
 
 /// Copies `rows` (`a` rows of `len`) into `out` with row `i` first, then the others in order.
+#[inline(always)]
 fn copy_own_first<T: Copy>(rows: &[T], out: &mut [T], i: usize, len: usize) {
     out[..len].copy_from_slice(&rows[i * len..(i + 1) * len]);
     out[len..(i + 1) * len].copy_from_slice(&rows[..i * len]);
     out[(i + 1) * len..].copy_from_slice(&rows[(i + 1) * len..]);
+}
+
+/// In copy `j`'s `a` views of `a` rows of `len` in `buf`, fills views `1..a` from view 0 (the
+/// rows in index order), each with its own row first.
+#[inline(always)]
+fn spread_own_first<T: Copy>(buf: &mut [T], j: usize, a: usize, len: usize) {
+    let view = a * len;
+    let (first, rest) = buf[j * a * view..(j + 1) * a * view].split_at_mut(view);
+    for (i, out) in rest.chunks_exact_mut(view).enumerate() {
+        copy_own_first(first, out, i + 1, len);
+    }
+}
+
+/// The parts of a copy's state that do not depend on its kind of task.
+struct EnvBase {
+    status: Status,
+    pressed: u64,
+    finished: u64,
+    time: u32,
+}
+
+/// The copies of `world` with tasks of kind `T`.
+fn chunks<T: TaskLayer>(world: &World, num_envs: usize, first_index: u64) -> Result<Chunks<T>> {
+    Chunked::new(num_envs, |first, len| {
+        (first..first + len)
+            .map(|i| world.new_env(first_index + i as u64))
+            .collect()
+    })
+}
+
+/// The task layer of one copy's agents.
+trait AgentTasks: TaskLayer {
+    /// Agent `i`'s task becomes the fixed canonical DFA `d` (which fits).
+    fn set_dfa(&mut self, i: usize, d: &Dfa);
+}
+
+impl AgentTasks for DfaTasks {
+    fn set_dfa(&mut self, i: usize, d: &Dfa) {
+        self.set(i, d);
+    }
+}
+
+impl AgentTasks for CdfaTasks {
+    /// The conjunction of `d` alone (fixed tasks are refused with conjunctions, so unused).
+    fn set_dfa(&mut self, i: usize, d: &Dfa) {
+        if let Ok(c) = Cdfa::new(d.n_tokens(), vec![d.clone()]) {
+            self.set(i, &c);
+        }
+    }
+}
+
+impl<T: TaskLayer> EnvState<T> {
+    fn base(&self) -> EnvBase {
+        EnvBase {
+            status: self.status,
+            pressed: self.pressed,
+            finished: self.finished,
+            time: self.time,
+        }
+    }
+
+    /// Recomputes the finished and accepted bits from the tasks (after a reset or a load).
+    fn set_outcomes(&mut self, src: &T::Source) {
+        self.finished = 0;
+        self.accepted = 0;
+        for i in 0..self.pos.len() {
+            let r = self.tasks.reward(i, src);
+            self.finished |= u64::from(r != 0) << i;
+            self.accepted |= u64::from(r > 0) << i;
+        }
+    }
 }
 
 impl ButtonsVec {
@@ -1002,15 +1156,21 @@ impl ButtonsVec {
     pub fn new(cfg: Config, num_envs: usize, first_index: u64) -> Result<Self> {
         check_num_envs(num_envs, first_index)?;
         let world = World::new(cfg)?;
-        let chunks = Chunked::new(num_envs, |first, len| {
-            (first..first + len)
-                .map(|i| world.new_env(first_index + i as u64))
-                .collect()
-        })?;
+        let sampler = match &world.cfg.tasks {
+            TaskSpec::Sampler { sampler, .. } => sampler.clone(),
+            TaskSpec::Fixed(list) => Sampler::List(list.clone()),
+        };
+        let envs = match &world.cfg.conjunctions {
+            None => Envs::Dfa(chunks(&world, num_envs, first_index)?, Box::new(sampler)),
+            Some(c) => Envs::Cdfa(
+                chunks(&world, num_envs, first_index)?,
+                Box::new(c.sampler(&sampler)),
+            ),
+        };
         Ok(Self {
             world,
             first_index,
-            chunks,
+            envs,
         })
     }
 
@@ -1051,14 +1211,23 @@ impl ButtonsVec {
         self.first_index
     }
 
-    /// Sets the batch size from which steps run on several threads (see [`Chunked`]).
-    pub fn set_par_min_envs(&mut self, n: usize) {
-        self.chunks.set_par_min_envs(n);
+    /// Whether the tasks are conjunctions ([`Config::conjunctions`]).
+    #[must_use]
+    pub fn has_conjunctions(&self) -> bool {
+        matches!(self.envs, Envs::Cdfa(..))
     }
 
-    fn env(&self, i: usize) -> &EnvState {
-        let (c, j) = self.chunks.locate(i);
-        &c[j]
+    /// Sets the batch size from which steps run on several threads (see [`Chunked`]).
+    pub fn set_par_min_envs(&mut self, n: usize) {
+        with_envs!(&mut self.envs, |c, _src| c.set_par_min_envs(n));
+    }
+
+    /// `f` of copy `i`'s state (its parts that do not depend on the kind of task).
+    fn with_env<R>(&self, i: usize, f: impl FnOnce(&EnvBase) -> R) -> R {
+        with_envs!(&self.envs, |c, _src| {
+            let (c, j) = c.locate(i);
+            f(&c[j].base())
+        })
     }
 
     /// Whether copy `i`'s last step ended its episode (and it has not been reset since).
@@ -1067,31 +1236,34 @@ impl ButtonsVec {
     /// If `i >= N` (as every accessor below).
     #[must_use]
     pub fn is_ended(&self, i: usize) -> bool {
-        self.env(i).status == Status::Ended
+        self.with_env(i, |e| e.status == Status::Ended)
     }
 
     /// The agents' cells in copy `i`.
     #[must_use]
     pub fn positions(&self, i: usize) -> &[Cell] {
-        &self.env(i).pos
+        with_envs!(&self.envs, |c, _src| {
+            let (c, j) = c.locate(i);
+            &c[j].pos
+        })
     }
 
     /// Bit `b`: button `b` of copy `i` is pressed (its doors are open).
     #[must_use]
     pub fn pressed(&self, i: usize) -> u64 {
-        self.env(i).pressed
+        self.with_env(i, |e| e.pressed)
     }
 
     /// Bit `j`: agent `j`'s task in copy `i` is finished.
     #[must_use]
     pub fn finished(&self, i: usize) -> u64 {
-        self.env(i).finished
+        self.with_env(i, |e| e.finished)
     }
 
     /// Steps taken in copy `i`'s episode.
     #[must_use]
     pub fn elapsed(&self, i: usize) -> u32 {
-        self.env(i).time
+        self.with_env(i, |e| e.time)
     }
 
     /// The cells of token `k` in copy `i` (the layout's, or this episode's random map).
@@ -1099,20 +1271,50 @@ impl ButtonsVec {
     pub fn token_cells(&self, i: usize, k: usize) -> &[Cell] {
         match self.world.random {
             None => self.world.layout.token_cells(k),
-            Some(rep) => &self.env(i).token_cells[k * rep..(k + 1) * rep],
+            Some(rep) => with_envs!(&self.envs, |c, _src| {
+                let (c, j) = c.locate(i);
+                &c[j].token_cells[k * rep..(k + 1) * rep]
+            }),
         }
     }
 
-    /// Agent `j`'s current task in copy `i`.
+    /// Agent `j`'s current task in copy `i` (see [`ButtonsVec::conjunction`] for conjunction
+    /// tasks).
+    ///
+    /// # Panics
+    /// Also if the tasks are conjunctions.
     #[must_use]
     pub fn task(&self, i: usize, j: usize) -> Dfa {
-        self.env(i).tasks.get(j)
+        match &self.envs {
+            Envs::Dfa(c, _) => {
+                let (c, k) = c.locate(i);
+                c[k].tasks.get(j)
+            }
+            Envs::Cdfa(..) => panic!("the tasks are conjunctions: use ButtonsVec::conjunction"),
+        }
+    }
+
+    /// Agent `j`'s current task in copy `i` as a conjunction (a single DFA is the conjunction
+    /// of one).
+    #[must_use]
+    pub fn conjunction(&self, i: usize, j: usize) -> Cdfa {
+        match &self.envs {
+            Envs::Dfa(c, _) => {
+                let (c, k) = c.locate(i);
+                Cdfa::from_canonical(self.world.n_tokens, vec![c[k].tasks.get(j)])
+                    .expect("the task is over the map's tokens")
+            }
+            Envs::Cdfa(c, _) => {
+                let (c, k) = c.locate(i);
+                c[k].tasks.get(j)
+            }
+        }
     }
 
     /// Whether `cell` blocks movement in copy `i` now (a wall, or a closed door).
     #[must_use]
     pub fn blocks(&self, i: usize, cell: Cell) -> bool {
-        self.world.blocked(self.env(i).pressed, cell)
+        self.world.blocked(self.pressed(i), cell)
     }
 
     /// A benchmark loop: `steps` steps of uniform random actions (drawn from `seed`) with
@@ -1140,49 +1342,16 @@ impl ButtonsVec {
     }
 }
 
-impl VecEnv for ButtonsVec {
-    type Dims = Dims;
-    type Obs<'a> = ObsMut<'a>;
-    type Step<'a> = StepMut<'a>;
-    type State<'a> = StateMut<'a>;
+/// One copy's checked saved state: status, time, agent cells, token cells and tasks.
+type Saved<T> = (Status, u32, Vec<Cell>, Vec<Cell>, Vec<T>);
 
-    fn save(&self, out: StateMut<'_>) -> Result<()> {
+impl ButtonsVec {
+    /// Every copy of a saved state, checked (so that a bad state changes nothing).
+    fn check_state<T: TaskLayer>(&self, st: &mut StateMut<'_>) -> Result<Vec<Saved<T::Task>>> {
         let (n, d) = (self.num_envs(), self.dims());
-        out.check(n, &d)?;
-        let (a, s, k, t) = (d.n_agents, d.max_states, d.n_tokens, d.token_slots);
-        for i in 0..n {
-            let e = self.env(i);
-            save_rng(&e.rng, &mut out.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
-            out.status[i] = e.status.code();
-            out.elapsed[i] = i64::from(e.time);
-            for (o, &p) in out.position[i * a..(i + 1) * a].iter_mut().zip(&e.pos) {
-                *o = i64::from(p);
-            }
-            out.episode_return[i * a..(i + 1) * a].copy_from_slice(&e.ret);
-            for (o, &c) in out.token_cells[i * t..(i + 1) * t]
-                .iter_mut()
-                .zip(&e.token_cells)
-            {
-                *o = i64::from(c);
-            }
-            let (tt, ta, tn) = e.tasks.buffers();
-            out.transitions[i * a * s * k..(i + 1) * a * s * k].copy_from_slice(tt);
-            out.accepting[i * a * s..(i + 1) * a * s].copy_from_slice(ta);
-            out.n_states[i * a..(i + 1) * a].copy_from_slice(tn);
-        }
-        Ok(())
-    }
-
-    fn load(&mut self, st: StateMut<'_>) -> Result<()> {
-        let (n, d) = (self.num_envs(), self.dims());
-        st.check(n, &d)?;
         let (a, t) = (d.n_agents, d.token_slots);
+        let td = d.task();
         let cells = self.world.hw();
-        let shape = Shape {
-            batch: n * a,
-            max_states: d.max_states,
-            n_tokens: d.n_tokens,
-        };
         let cell = |i: usize, what: &str, v: i64| -> Result<Cell> {
             usize::try_from(v)
                 .ok()
@@ -1195,7 +1364,6 @@ impl VecEnv for ButtonsVec {
                     )
                 })
         };
-        // Check everything first, so that a bad state changes nothing.
         let mut copies = Vec::with_capacity(n);
         for i in 0..n {
             let status = Status::from_code(st.status[i])?;
@@ -1228,41 +1396,169 @@ impl VecEnv for ButtonsVec {
                 }
             }
             let tasks = (0..a)
-                .map(|j| load_task(shape, st.transitions, st.accepting, st.n_states, i * a + j))
+                .map(|j| T::parse(st.task_row(i * a + j, &td), &td, i * a + j))
                 .collect::<Result<Vec<_>>>()?;
             copies.push((status, time, pos, tokens, tasks));
         }
-        let world = &self.world;
-        for (i, (status, time, pos, tokens, tasks)) in copies.into_iter().enumerate() {
-            let (c, j) = self.chunks.locate_mut(i);
-            let e = &mut c[j];
-            e.rng = load_rng(&st.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
-            e.status = status;
-            e.time = time;
-            e.pos.copy_from_slice(&pos);
-            e.pressed = world.pressed(&e.pos);
-            e.ret
-                .copy_from_slice(&st.episode_return[i * a..(i + 1) * a]);
-            if let Some(rep) = world.random {
-                e.token_at.fill(-1);
-                for (k, &c) in tokens.iter().enumerate() {
-                    e.token_at[usize::from(c)] = (k / rep.max(1)) as i16;
-                }
-                e.token_cells.copy_from_slice(&tokens);
+        Ok(copies)
+    }
+}
+
+fn save_chunks<T: TaskLayer>(
+    chunks: &Chunks<T>,
+    d: &Dims,
+    mut out: StateMut<'_>,
+) -> Result<()> {
+    let (a, t) = (d.n_agents, d.token_slots);
+    let td = d.task();
+    for i in 0..chunks.num_envs() {
+        let (c, j) = chunks.locate(i);
+        let e = &c[j];
+        save_rng(&e.rng, &mut out.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+        out.status[i] = e.status.code();
+        out.elapsed[i] = i64::from(e.time);
+        for (o, &p) in out.position[i * a..(i + 1) * a].iter_mut().zip(&e.pos) {
+            *o = i64::from(p);
+        }
+        out.episode_return[i * a..(i + 1) * a].copy_from_slice(&e.ret);
+        for (o, &c) in out.token_cells[i * t..(i + 1) * t]
+            .iter_mut()
+            .zip(&e.token_cells)
+        {
+            *o = i64::from(c);
+        }
+        for r in 0..a {
+            e.tasks.write(r, out.task_row(i * a + r, &td));
+        }
+    }
+    Ok(())
+}
+
+fn load_chunks<T: TaskLayer>(
+    chunks: &mut Chunks<T>,
+    src: &T::Source,
+    world: &World,
+    copies: Vec<Saved<T::Task>>,
+    st: &StateMut<'_>,
+) {
+    let a = world.n_agents;
+    for (i, (status, time, pos, tokens, tasks)) in copies.into_iter().enumerate() {
+        let (c, j) = chunks.locate_mut(i);
+        let e = &mut c[j];
+        e.rng = load_rng(&st.rng[i * RNG_BYTES..(i + 1) * RNG_BYTES]);
+        e.status = status;
+        e.time = time;
+        e.pos.copy_from_slice(&pos);
+        e.pressed = world.pressed(&e.pos);
+        e.ret
+            .copy_from_slice(&st.episode_return[i * a..(i + 1) * a]);
+        if let Some(rep) = world.random {
+            e.token_at.fill(-1);
+            for (k, &c) in tokens.iter().enumerate() {
+                e.token_at[usize::from(c)] = (k / rep.max(1)) as i16;
             }
-            e.finished = 0;
-            for (agent, task) in tasks.iter().enumerate() {
-                e.tasks.set_canonical(agent, task);
-                if task.n_states() == 1 {
-                    e.finished |= 1 << agent;
+            e.token_cells.copy_from_slice(&tokens);
+        }
+        for (agent, task) in tasks.iter().enumerate() {
+            e.tasks.set(agent, task);
+        }
+        e.set_outcomes(src);
+    }
+}
+
+fn reset_chunks<T: AgentTasks>(
+    chunks: &mut Chunks<T>,
+    src: &T::Source,
+    world: &World,
+    first_index: u64,
+    mask: Option<&[bool]>,
+    seeds: Seeds<'_>,
+    out: ObsMut<'_>,
+) -> Result<()> {
+    let d = world.dims;
+    chunks.run(
+        out,
+        &|o: ObsMut<'_>, k| o.split_at(k, &d),
+        &|c, first, mut o| {
+            for (j, e) in c.iter_mut().enumerate() {
+                let i = first + j;
+                if mask.is_none_or(|m| m[i]) {
+                    if let Some(g) = seeds.stream(i, first_index + i as u64) {
+                        e.rng = g;
+                    }
+                    world.reset_env(e, src);
                 }
+                world.write_obs(e, &mut o, j);
+            }
+            Ok(())
+        },
+    )
+}
+
+fn step_chunks<T: AgentTasks>(
+    chunks: &mut Chunks<T>,
+    src: &T::Source,
+    world: &World,
+    actions: &[i64],
+    mode: AutoresetMode,
+    out: Out<'_>,
+) -> Result<()> {
+    for (c, chunk) in chunks.iter().enumerate() {
+        for (j, e) in chunk.iter().enumerate() {
+            e.status.check_step(c * CHUNK + j, mode)?;
+        }
+    }
+    let d = world.dims;
+    let a = d.n_agents;
+    chunks.run(
+        out,
+        &|o: Out<'_>, k| o.split_at(k, &d),
+        &|c, first, mut o| {
+            for (j, e) in c.iter_mut().enumerate() {
+                let i = first + j;
+                world.step_env(e, src, &actions[i * a..(i + 1) * a], mode, &mut o, j);
+            }
+            Ok(())
+        },
+    )
+}
+
+impl VecEnv for ButtonsVec {
+    type Dims = Dims;
+    type Obs<'a> = ObsMut<'a>;
+    type Step<'a> = StepMut<'a>;
+    type State<'a> = StateMut<'a>;
+
+    fn save(&self, out: StateMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        out.check(n, &d)?;
+        with_envs!(&self.envs, |c, _src| save_chunks(c, &d, out))
+    }
+
+    fn load(&mut self, mut st: StateMut<'_>) -> Result<()> {
+        let (n, d) = (self.num_envs(), self.dims());
+        st.check(n, &d)?;
+        match &self.envs {
+            Envs::Dfa(..) => {
+                let copies = self.check_state::<DfaTasks>(&mut st)?;
+                let Envs::Dfa(c, src) = &mut self.envs else {
+                    unreachable!()
+                };
+                load_chunks(c, src, &self.world, copies, &st);
+            }
+            Envs::Cdfa(..) => {
+                let copies = self.check_state::<CdfaTasks>(&mut st)?;
+                let Envs::Cdfa(c, src) = &mut self.envs else {
+                    unreachable!()
+                };
+                load_chunks(c, src, &self.world, copies, &st);
             }
         }
         Ok(())
     }
 
     fn num_envs(&self) -> usize {
-        self.chunks.num_envs()
+        with_envs!(&self.envs, |c, _src| c.num_envs())
     }
 
     fn dims(&self) -> Dims {
@@ -1276,26 +1572,18 @@ impl VecEnv for ButtonsVec {
     fn reset(&mut self, mask: Option<&[bool]>, seeds: Seeds<'_>, out: ObsMut<'_>) -> Result<()> {
         let (n, d) = (self.num_envs(), self.dims());
         out.check(n, &d)?;
-        check_mask(mask, n, |i| self.env(i).status)?;
+        check_mask(mask, n, |i| self.with_env(i, |e| e.status))?;
         seeds.check(n)?;
         let (world, first_index) = (&self.world, self.first_index);
-        self.chunks.run(
-            out,
-            &|o: ObsMut<'_>, k| o.split_at(k, &d),
-            &|c, first, mut o| {
-                for (j, e) in c.iter_mut().enumerate() {
-                    let i = first + j;
-                    if mask.is_none_or(|m| m[i]) {
-                        if let Some(g) = seeds.stream(i, first_index + i as u64) {
-                            e.rng = g;
-                        }
-                        world.reset_env(e);
-                    }
-                    world.write_obs(e, &mut o, j);
-                }
-                Ok(())
-            },
-        )
+        with_envs!(&mut self.envs, |c, src| reset_chunks(
+            c,
+            src,
+            world,
+            first_index,
+            mask,
+            seeds,
+            out
+        ))
     }
 
     /// Actions: `[N, A]`, values in `0..5` (down, right, up, left, noop).
@@ -1310,23 +1598,10 @@ impl VecEnv for ButtonsVec {
             "down, right, up, left, noop",
         )?;
         out.check(n, &d, mode == AutoresetMode::SameStep)?;
-        for (c, chunk) in self.chunks.iter().enumerate() {
-            for (j, e) in chunk.iter().enumerate() {
-                e.status.check_step(c * CHUNK + j, mode)?;
-            }
-        }
         let world = &self.world;
-        self.chunks.run(
-            out,
-            &|o: Out<'_>, k| o.split_at(k, &d),
-            &|c, first, mut o| {
-                for (j, e) in c.iter_mut().enumerate() {
-                    let i = first + j;
-                    world.step_env(e, &actions[i * a..(i + 1) * a], mode, &mut o, j);
-                }
-                Ok(())
-            },
-        )
+        with_envs!(&mut self.envs, |c, src| step_chunks(
+            c, src, world, actions, mode, out
+        ))
     }
 }
 
@@ -1494,6 +1769,73 @@ mod tests {
         )
         .unwrap();
         assert_eq!(env.positions(0), &[1]);
+    }
+
+    #[test]
+    fn conjunction_tasks_follow_cdfa_progression_and_the_team_rule() {
+        use crate::dfa::cdfa::CdfaSampler;
+        use crate::dfa::sampler::{Generator, Kind};
+        let map = MapSpec::Layout(Layout::named("2rooms_2agents").unwrap());
+        let mut g = Generator::new(Kind::Rad, 10);
+        g.max_size = 4;
+        let law = Conjunctions::of(&CdfaSampler::new(Sampler::Generated(g.clone())));
+        let mut cfg = Config::new(map).unwrap();
+        cfg.tasks = TaskSpec::Sampler {
+            sampler: Sampler::Generated(g),
+            trivial: true,
+        };
+        cfg.max_states = 4;
+        cfg.binary_reward = false;
+        cfg.conjunctions = Some(law);
+        let n = 8;
+        let mut env = ButtonsVec::new(cfg, n, 0).unwrap();
+        assert!(env.has_conjunctions());
+        let d = env.dims();
+        let mut b = Buffers::new(n, &d);
+        env.reset(None, Seeds::All(1), b.obs.view()).unwrap();
+        let mut want: Vec<Vec<Cdfa>> = (0..n)
+            .map(|i| (0..2).map(|j| env.conjunction(i, j)).collect())
+            .collect();
+        let mut r = rng::stream(2, 0);
+        let (mut won, mut lost) = (0, 0);
+        for _ in 0..300 {
+            let actions: Vec<i64> = (0..2 * n).map(|_| r.random_range(0..5)).collect();
+            env.step(&actions, AutoresetMode::NextStep, b.out()).unwrap();
+            for i in 0..n {
+                if !b.step.stepped[i] {
+                    want[i] = (0..2).map(|j| env.conjunction(i, j)).collect();
+                    continue;
+                }
+                let mut outcomes = [0; 2];
+                for j in 0..2 {
+                    let label = b.step.label[i * 2 + j];
+                    let old = want[i][j].reward(false, 1 << 20).unwrap();
+                    if old == 0 && label >= 0 {
+                        let after = want[i][j].advance(&[label]).unwrap();
+                        assert_eq!(b.step.task_changed[i * 2 + j], after != want[i][j]);
+                        want[i][j] = after;
+                    }
+                    assert_eq!(env.conjunction(i, j), want[i][j]);
+                    outcomes[j] = want[i][j].reward(false, 1 << 20).unwrap();
+                    assert_eq!(b.step.terminated[i * 2 + j], outcomes[j] != 0);
+                }
+                let ended = b.step.env_terminated[i] || b.step.env_truncated[i];
+                let team = if ended { outcomes[0].min(outcomes[1]) } else { 0 };
+                assert_eq!(b.step.reward[i * 2..i * 2 + 2], [team as f32; 2]);
+                won += usize::from(team > 0);
+                lost += usize::from(team < 0);
+            }
+        }
+        assert!(won > 0 && lost > 0, "{won} {lost}");
+        let mut st = StateBuffers::new(n, &d);
+        env.save(st.view()).unwrap();
+        let mut twin = ButtonsVec::new(env.config().clone(), n, 0).unwrap();
+        twin.load(st.view()).unwrap();
+        for i in 0..n {
+            for j in 0..2 {
+                assert_eq!(twin.conjunction(i, j), env.conjunction(i, j));
+            }
+        }
     }
 
     #[test]

@@ -123,6 +123,12 @@ pub trait TaskLayer: Clone + std::fmt::Debug + Send + Sized {
     /// Writes env `j`'s task into `out`.
     fn write(&self, j: usize, out: TaskRowMut<'_>);
 
+    /// Env `j`'s task becomes the task that accepts everything (ACC-MARL's trivial task).
+    fn set_trivial(&mut self, j: usize);
+
+    /// The reward of env `j`'s task as it stands: +1 accepted, −1 rejected, 0 undecided.
+    fn reward(&self, j: usize, src: &Self::Source) -> i32;
+
     /// Env `j`'s task.
     fn get(&self, j: usize) -> Self::Task;
 
@@ -183,6 +189,15 @@ impl TaskLayer for DfaTasks {
     fn write(&self, j: usize, out: TaskRowMut<'_>) {
         self.tasks
             .copy_row(j, out.transitions, out.accepting, &mut out.n_states[0]);
+    }
+
+    fn set_trivial(&mut self, j: usize) {
+        self.tasks.set_trivial(j, true);
+    }
+
+    #[inline(always)]
+    fn reward(&self, j: usize, _: &Sampler) -> i32 {
+        self.tasks.reward(j, false)
     }
 
     fn get(&self, j: usize) -> Dfa {
@@ -393,6 +408,18 @@ impl TaskLayer for CdfaTasks {
         out.accepting.copy_from_slice(&a[j * ra..(j + 1) * ra]);
         out.n_states.copy_from_slice(&n[j * rn..(j + 1) * rn]);
         out.n_conjuncts[0] = m[j];
+    }
+
+    fn set_trivial(&mut self, j: usize) {
+        let top = Cdfa::from_canonical(self.tasks.shape().n_tokens, Vec::new())
+            .expect("the empty conjunction is canonical");
+        self.tasks.set(j, &top).expect("the empty conjunction fits");
+    }
+
+    fn reward(&self, j: usize, src: &CdfaSampler) -> i32 {
+        self.tasks
+            .reward(j, false, src.max_product_states)
+            .expect("check_conjunctions bounds every product search")
     }
 
     fn get(&self, j: usize) -> Cdfa {
