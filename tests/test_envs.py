@@ -15,6 +15,7 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import rad_envs  # noqa: F401  (registers the ids)
+from rad_envs import CompositionalRADSampler, CompositionalReachAvoidSampler
 from rad_envs.envs import EngineVectorEnv
 from rad_envs.registration import PETTINGZOO_BUTTONS_ROOMS
 
@@ -25,6 +26,18 @@ GYM_IDS = sorted(
 )
 PZ_IDS = [env_id for env_id, _ in PETTINGZOO_BUTTONS_ROOMS]
 INFO_KEYS = {"label", "task_changed", "success"}
+# The ids that take conjunction tasks, with a compositional sampler over their alphabet.
+CONJUNCTION_GYM = {
+    "RadLetter-v0": lambda: CompositionalRADSampler(n_tokens=12),
+    "RadToken-v0": lambda: CompositionalRADSampler(n_tokens=10, max_size=5),
+}
+
+
+def conjunction_sampler(env_id: str):
+    """A compositional sampler for ``env_id`` (the PettingZoo maps have 10 tokens)."""
+    if env_id in CONJUNCTION_GYM:
+        return CONJUNCTION_GYM[env_id]()
+    return CompositionalReachAvoidSampler(n_tokens=10, max_conjuncts=3)
 
 
 def test_the_registry_holds_every_family():
@@ -181,8 +194,15 @@ def test_native_vector_env_equals_the_sync_vector_env(env_id, mode):
         autoreset_mode=mode,
     )
     same(native.reset(seed=4)[0], sync.reset(seed=[4] * n)[0])
-    rng = np.random.default_rng(0)
-    for _ in range(120):
+    lockstep(native, sync, mode, np.random.default_rng(0))
+
+
+def lockstep(native, sync, mode: AutoresetMode, rng, steps: int = 120) -> None:
+    """Steps both vector envs alike, comparing every output (resetting ended envs by mask when
+    autoreset is disabled).
+    """  # noqa: D205
+    n = native.num_envs
+    for _ in range(steps):
         a = rng.integers(native.single_action_space.n, size=n)
         x, y = native.step(a), sync.step(a)
         same(x[0], y[0])
@@ -292,6 +312,37 @@ def test_torchrl_recipe_wraps_the_native_vector_env(env_id):
     assert embedded.rollout(5)["next", "task" if "task" in td.keys() else "left"].shape[-1] == 32
 
 
+@pytest.mark.parametrize("env_id", sorted(CONJUNCTION_GYM))
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_conjunction_tasks_pass_the_checkers_and_replay(env_id, mode):
+    sampler = conjunction_sampler(env_id)
+    check_env(gym.make(env_id, sampler=sampler).unwrapped, skip_render_check=False)
+    env = gym.make(env_id, sampler=sampler)
+    assert "n_conjuncts" in env.observation_space["task"].spaces
+    same_rollouts(rollout(env, 5, 200), rollout(gym.make(env_id, sampler=sampler), 5, 200))
+    n = 3
+    native = gym.make_vec(env_id, num_envs=n, autoreset_mode=mode, sampler=sampler)
+    limit = native.engine.max_episode_steps
+    sync = gym.vector.SyncVectorEnv(
+        [
+            lambda i=i: type(env.unwrapped)(env_index=i, max_episode_steps=limit, sampler=sampler)
+            for i in range(n)
+        ],
+        autoreset_mode=mode,
+    )
+    assert native.single_observation_space == sync.single_observation_space
+    obs, _ = native.reset(seed=4)
+    same(obs, sync.reset(seed=[4] * n)[0])
+    assert obs in native.observation_space
+    rng = np.random.default_rng(0)
+    lockstep(native, sync, mode, rng)
+    if mode != AutoresetMode.DISABLED:
+        twin = pickle.loads(pickle.dumps(native))
+        for _ in range(30):
+            a = rng.integers(native.single_action_space.n, size=n)
+            same(native.step(a)[0], twin.step(a)[0])
+
+
 # --- PettingZoo ids ------------------------------------------------------------------------
 
 
@@ -314,6 +365,24 @@ def test_pettingzoo_checkers(pettingzoo, env_id):
     test_state_space(par)
     test_parallel_env(par)
     aec = pettingzoo.make("aec", env_id)
+    aec.reset(seed=0)
+    assert set(aec.infos[aec.agents[0]]) >= INFO_KEYS
+
+
+@pytest.mark.parametrize("env_id", PZ_IDS)
+def test_pettingzoo_checkers_with_conjunction_tasks(pettingzoo, env_id):
+    from pettingzoo.test import parallel_api_test, parallel_seed_test
+    from pettingzoo.test.state_test import test_parallel_env, test_state_space
+
+    sampler = conjunction_sampler(env_id)
+    par = pettingzoo.make("parallel", env_id, sampler=sampler)
+    assert par.engine.max_conjuncts == 3
+    parallel_api_test(par, num_cycles=60)
+    parallel_seed_test(lambda: pettingzoo.make("parallel", env_id, sampler=sampler), num_cycles=60)
+    par = pettingzoo.make("parallel", env_id, sampler=sampler)
+    test_state_space(par)
+    test_parallel_env(par)
+    aec = pettingzoo.make("aec", env_id, sampler=sampler)
     aec.reset(seed=0)
     assert set(aec.infos[aec.agents[0]]) >= INFO_KEYS
 

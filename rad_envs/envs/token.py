@@ -11,9 +11,9 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from rad_envs.compositional import CompositionalSampler
 from rad_envs.engines.buttons_rooms import ACTIONS, ButtonsRoomsEngine
 from rad_envs.envs._adapter import EngineEnv, EngineVectorEnv
-from rad_envs.compositional import CompositionalSampler
 from rad_envs.samplers import Sampler
 from rad_envs.spaces import conjunction_space, task_space
 

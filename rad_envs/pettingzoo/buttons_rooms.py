@@ -45,7 +45,8 @@ class ButtonsRoomsEnv(ParallelEnv):
     now, one plane per token, one per agent in index order, then per button its pressable cells
     and its doors: ``P = 2 + K + A + 2B``) and every agent's task in index order
     (``transitions [A, S, K]``, ``accepting [A, S]``, ``n_states [A]``; for conjunction tasks
-    ``[A, C, ...]`` and ``n_conjuncts [A]``). :meth:`state_layout` gives each part's offset and shape.
+    ``[A, C, ...]`` and ``n_conjuncts [A]``). :meth:`state_layout` gives each part's offset and
+    shape.
 
     ## Rewards
     The team reward when the episode ends: 1 to every agent if every task is accepted, else 0

@@ -1404,11 +1404,7 @@ impl ButtonsVec {
     }
 }
 
-fn save_chunks<T: TaskLayer>(
-    chunks: &Chunks<T>,
-    d: &Dims,
-    mut out: StateMut<'_>,
-) -> Result<()> {
+fn save_chunks<T: TaskLayer>(chunks: &Chunks<T>, d: &Dims, mut out: StateMut<'_>) -> Result<()> {
     let (a, t) = (d.n_agents, d.token_slots);
     let td = d.task();
     for i in 0..chunks.num_envs() {
@@ -1800,7 +1796,8 @@ mod tests {
         let (mut won, mut lost) = (0, 0);
         for _ in 0..300 {
             let actions: Vec<i64> = (0..2 * n).map(|_| r.random_range(0..5)).collect();
-            env.step(&actions, AutoresetMode::NextStep, b.out()).unwrap();
+            env.step(&actions, AutoresetMode::NextStep, b.out())
+                .unwrap();
             for i in 0..n {
                 if !b.step.stepped[i] {
                     want[i] = (0..2).map(|j| env.conjunction(i, j)).collect();
@@ -1820,7 +1817,11 @@ mod tests {
                     assert_eq!(b.step.terminated[i * 2 + j], outcomes[j] != 0);
                 }
                 let ended = b.step.env_terminated[i] || b.step.env_truncated[i];
-                let team = if ended { outcomes[0].min(outcomes[1]) } else { 0 };
+                let team = if ended {
+                    outcomes[0].min(outcomes[1])
+                } else {
+                    0
+                };
                 assert_eq!(b.step.reward[i * 2..i * 2 + 2], [team as f32; 2]);
                 won += usize::from(team > 0);
                 lost += usize::from(team < 0);
