@@ -639,6 +639,23 @@ impl<E: Family, M: Fn(usize, u64) -> Result<E>> Harness<E, M> {
     }
 }
 
+/// Both task layers: single DFAs, or conjunctions (capacity and bound may be too small, which
+/// the constructor must refuse cleanly).
+fn conjunctions(b: &mut Bytes<'_>) -> Option<Conjunctions> {
+    if b.bit() {
+        let max_conjuncts = b.range(1, 3);
+        Some(Conjunctions {
+            min_conjuncts: b.range(1, max_conjuncts),
+            max_conjuncts,
+            p: b.bit().then_some(0.5),
+            max_product_states: 1 << b.range(0, 12),
+            capacity: b.range(1, 4),
+        })
+    } else {
+        None
+    }
+}
+
 fn letter(b: &mut Bytes<'_>, n: usize, first: u64) {
     let n_letters = b.range(0, 6);
     let k = if b.next() < 0xF0 {
@@ -655,20 +672,7 @@ fn letter(b: &mut Bytes<'_>, n: usize, first: u64) {
         max_episode_steps: b.range(0, 8) as u32,
         max_states: b.range(1, 12),
         sampler: Sampler::Generated(gen),
-        // Both task layers: single DFAs, or conjunctions (capacity and bound may be too small,
-        // which the constructor must refuse cleanly).
-        conjunctions: if b.bit() {
-            let max_conjuncts = b.range(1, 3);
-            Some(Conjunctions {
-                min_conjuncts: b.range(1, max_conjuncts),
-                max_conjuncts,
-                p: b.bit().then_some(0.5),
-                max_product_states: 1 << b.range(0, 12),
-                capacity: b.range(1, 4),
-            })
-        } else {
-            None
-        },
+        conjunctions: conjunctions(b),
     };
     if let Some(h) = Harness::new(|n, f| LetterVec::new(cfg.clone(), n, f), n, first) {
         h.run(b);
@@ -747,6 +751,7 @@ fn buttons(b: &mut Bytes<'_>, n: usize, first: u64) {
             trivial: b.bit(),
         };
     }
+    cfg.conjunctions = conjunctions(b);
     if let Some(h) = Harness::new(|n, f| ButtonsVec::new(cfg.clone(), n, f), n, first) {
         h.run(b);
     }

@@ -11,9 +11,11 @@
 //! # One step of one copy
 //! 1. Every agent moves at once under the rules of [`crate::grid::motion`] (wrap-around, walls judged by
 //!    the previous door state, collisions to a fixed point, swaps), then the doors are recomputed.
-//! 2. `time += 1`. Each agent's label is the token under it (−1 for none); its DFA is progressed
-//!    by that label and kept canonical. An agent is *finished* once its DFA has one state
-//!    (accepted or rejected); finished agents stay finished until the copy is reset.
+//! 2. `time += 1`. Each agent's label is the token under it (−1 for none); its task is
+//!    progressed by that label in the copy's task layer ([`crate::env::task`]: one row per
+//!    agent, a canonical DFA or a canonical conjunction). An agent is *finished* once its task
+//!    is accepted or rejected (a DFA of one state; a conjunction whose [`Cdfa::reward`] is ±1);
+//!    finished agents stay finished until the copy is reset.
 //! 3. Per agent: `terminated = finished`; `truncated = time >= max_episode_steps && !finished`.
 //!    The episode ends when every agent is finished (`env_terminated`) or at the time limit
 //!    (`env_truncated`, unless every agent finished in that same step).
@@ -40,7 +42,10 @@
 //! and `[2]` walls currently blocking; `n_tokens` token planes; `n_agents − 1` planes of the other
 //! agents in increasing index; 3 planes per button (all its cells, its pressable cells, its
 //! doors). Then `task`: the canonical DFAs of all agents, **own first**, then the others in
-//! increasing index: `transitions [A, S, K]`, `accepting [A, S]`, `n_states [A]`.
+//! increasing index: `transitions [A, S, K]`, `accepting [A, S]`, `n_states [A]`; with
+//! [`Config::conjunctions`], their conjunctions padded as [`CdfaBatch`](crate::dfa::cdfa::CdfaBatch)
+//! pads them, in the same order: `transitions [A, C, S, K]`, `accepting [A, C, S]`, `n_states
+//! [A, C]`, `n_conjuncts [A]`. A trivial task is then the empty conjunction.
 //!
 //! dfa-gym draws the `(−1, −1)` padding of tokens and buttons that occur fewer times than the
 //! most frequent one at cell `(H−1, W−1)` (bug #6, "phantom tokens"); here padding is not drawn
@@ -331,8 +336,6 @@ crate::buffers! {
         n_conjuncts: i64 = [d.n_agents, d.n_agents] if d.max_conjuncts.is_some(),
     }
 }
-// Row `(j * A + i) * A + r` is slot `r` of agent `i`'s view in copy `j`.
-crate::task_rows!(ObsMut);
 
 crate::buffers! {
     /// The other outputs of one step of `N` copies (the contract of [`crate::env`]).
@@ -768,12 +771,21 @@ impl World {
         self.cache = Some(cache);
     }
 
-    /// Writes agent `i`'s grid observation (`C` planes) of copy `e`.
-    fn write_grid<T>(&self, e: &EnvState<T>, i: usize, out: &mut [u8]) {
+    /// Writes agent `i`'s grid observation (`C` planes) of a copy whose agents are at `pos`,
+    /// with buttons `pressed` and (random maps) tokens at `token_cells`.
+    #[inline(always)]
+    fn write_grid(
+        &self,
+        pos: &[Cell],
+        pressed: u64,
+        token_cells: &[Cell],
+        i: usize,
+        out: &mut [u8],
+    ) {
         let g = &self.geometry;
         let hw = self.hw();
         let ch = &self.channels;
-        let o = e.pos[i];
+        let o = pos[i];
         if let Some(cache) = &self.cache {
             let entry = &cache[usize::from(o) * self.cache_planes * hw..][..self.cache_planes * hw];
             out[..hw].fill(0);
@@ -783,7 +795,7 @@ impl World {
                 out[wc * hw..(wc + 1) * hw].copy_from_slice(walls);
                 let block = &mut out[(wc + 1) * hw..(wc + 2) * hw];
                 block.copy_from_slice(walls);
-                let mut p = e.pressed;
+                let mut p = pressed;
                 while p != 0 {
                     let b = p.trailing_zeros() as usize;
                     p &= p - 1;
@@ -799,11 +811,11 @@ impl World {
             out[ch.buttons * hw..].copy_from_slice(&entry[at + nt..]);
         } else {
             out.fill(0);
-            self.write_static(o, &e.token_cells, out);
+            self.write_static(o, token_cells, out);
             if let Some(wc) = ch.walls {
                 let block = &mut out[(wc + 1) * hw..(wc + 2) * hw];
                 for &c in self.layout.wall_cells() {
-                    if self.blocked(e.pressed, c) {
+                    if self.blocked(pressed, c) {
                         block[g.relative(c, o)] = 1;
                     }
                 }
@@ -811,7 +823,7 @@ impl World {
         }
         out[0] = 1;
         let mut slot = ch.others;
-        for (j, &p) in e.pos.iter().enumerate() {
+        for (j, &p) in pos.iter().enumerate() {
             if j != i {
                 out[slot * hw + g.relative(p, o)] = 1;
                 slot += 1;
@@ -820,27 +832,43 @@ impl World {
     }
 
     /// Writes the observations of every agent of copy `e` into row `j` of `obs`.
-    #[inline(always)]
     fn write_obs<T: TaskLayer>(&self, e: &EnvState<T>, obs: &mut ObsMut<'_>, j: usize) {
         let d = &self.dims;
         let a = d.n_agents;
-        let chw = d.channels * self.hw();
-        let grid = &mut obs.grid[j * a * chw..(j + 1) * a * chw];
-        for (i, g) in grid.chunks_exact_mut(chw).enumerate() {
-            self.write_grid(e, i, g);
+        let c = d.max_conjuncts.unwrap_or(1);
+        let (chw, sk, s) = (
+            d.channels * self.hw(),
+            c * d.max_states * d.n_tokens,
+            c * d.max_states,
+        );
+        // One task row per agent, contiguous: `c` DFA rows each (see `TaskLayer::rows`).
+        let (tt, ta, tn, tm) = e.tasks.rows();
+        let (grid, trans) = (
+            &mut obs.grid[j * a * chw..],
+            &mut obs.transitions[j * a * a * sk..],
+        );
+        let (acc, ns) = (
+            &mut obs.accepting[j * a * a * s..],
+            &mut obs.n_states[j * a * a * c..],
+        );
+        for i in 0..a {
+            self.write_grid(
+                &e.pos,
+                e.pressed,
+                &e.token_cells,
+                i,
+                &mut grid[i * chw..(i + 1) * chw],
+            );
+            // Own task first, then the others in increasing index: rows i, 0..i, i+1..a.
+            copy_own_first(tt, &mut trans[i * a * sk..(i + 1) * a * sk], i, sk);
+            copy_own_first(ta, &mut acc[i * a * s..(i + 1) * a * s], i, s);
+            copy_own_first(tn, &mut ns[i * a * c..(i + 1) * a * c], i, c);
         }
-        // Agent 0's view holds the tasks in index order; every other view is that block with
-        // its own task moved first: rows i, 0..i, i+1..a.
-        let td = d.task();
-        for r in 0..a {
-            e.tasks.write(r, obs.task_row(j * a * a + r, &td));
-        }
-        let (c, sk, s) = (td.rows(), d.max_states * d.n_tokens, d.max_states);
-        spread_own_first(&mut obs.transitions, j, a, c * sk);
-        spread_own_first(&mut obs.accepting, j, a, c * s);
-        spread_own_first(&mut obs.n_states, j, a, c);
-        if td.conjunctions() {
-            spread_own_first(&mut obs.n_conjuncts, j, a, 1);
+        if !tm.is_empty() {
+            let nc = &mut obs.n_conjuncts[j * a * a..(j + 1) * a * a];
+            for i in 0..a {
+                copy_own_first(tm, &mut nc[i * a..(i + 1) * a], i, 1);
+            }
         }
     }
 
@@ -879,7 +907,6 @@ impl World {
         })
     }
 
-    #[inline(always)]
     fn reset_env<T: AgentTasks>(&self, e: &mut EnvState<T>, src: &T::Source) {
         let a = self.n_agents;
         if self.random.is_some() {
@@ -1069,22 +1096,10 @@ impl World {
 }
 
 /// Copies `rows` (`a` rows of `len`) into `out` with row `i` first, then the others in order.
-#[inline(always)]
 fn copy_own_first<T: Copy>(rows: &[T], out: &mut [T], i: usize, len: usize) {
     out[..len].copy_from_slice(&rows[i * len..(i + 1) * len]);
     out[len..(i + 1) * len].copy_from_slice(&rows[..i * len]);
     out[(i + 1) * len..].copy_from_slice(&rows[(i + 1) * len..]);
-}
-
-/// In copy `j`'s `a` views of `a` rows of `len` in `buf`, fills views `1..a` from view 0 (the
-/// rows in index order), each with its own row first.
-#[inline(always)]
-fn spread_own_first<T: Copy>(buf: &mut [T], j: usize, a: usize, len: usize) {
-    let view = a * len;
-    let (first, rest) = buf[j * a * view..(j + 1) * a * view].split_at_mut(view);
-    for (i, out) in rest.chunks_exact_mut(view).enumerate() {
-        copy_own_first(first, out, i + 1, len);
-    }
 }
 
 /// The parts of a copy's state that do not depend on its kind of task.

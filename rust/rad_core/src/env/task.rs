@@ -123,6 +123,10 @@ pub trait TaskLayer: Clone + std::fmt::Debug + Send + Sized {
     /// Writes env `j`'s task into `out`.
     fn write(&self, j: usize, out: TaskRowMut<'_>);
 
+    /// Every env's task row in env order, contiguous (what [`TaskLayer::write`] copies one row
+    /// of): transitions, accepting, state counts and conjunct counts (empty for single DFAs).
+    fn rows(&self) -> (&[u8], &[bool], &[i64], &[i64]);
+
     /// Env `j`'s task becomes the task that accepts everything (ACC-MARL's trivial task).
     fn set_trivial(&mut self, j: usize);
 
@@ -189,6 +193,12 @@ impl TaskLayer for DfaTasks {
     fn write(&self, j: usize, out: TaskRowMut<'_>) {
         self.tasks
             .copy_row(j, out.transitions, out.accepting, &mut out.n_states[0]);
+    }
+
+    #[inline(always)]
+    fn rows(&self) -> (&[u8], &[bool], &[i64], &[i64]) {
+        let (t, a, n) = self.tasks.buffers();
+        (t, a, n, &[])
     }
 
     fn set_trivial(&mut self, j: usize) {
@@ -408,6 +418,11 @@ impl TaskLayer for CdfaTasks {
         out.accepting.copy_from_slice(&a[j * ra..(j + 1) * ra]);
         out.n_states.copy_from_slice(&n[j * rn..(j + 1) * rn]);
         out.n_conjuncts[0] = m[j];
+    }
+
+    #[inline(always)]
+    fn rows(&self) -> (&[u8], &[bool], &[i64], &[i64]) {
+        self.tasks.buffers()
     }
 
     fn set_trivial(&mut self, j: usize) {
