@@ -1813,22 +1813,22 @@ mod tests {
             let actions: Vec<i64> = (0..2 * n).map(|_| r.random_range(0..5)).collect();
             env.step(&actions, AutoresetMode::NextStep, b.out())
                 .unwrap();
-            for i in 0..n {
+            for (i, w) in want.iter_mut().enumerate() {
                 if !b.step.stepped[i] {
-                    want[i] = (0..2).map(|j| env.conjunction(i, j)).collect();
+                    *w = (0..2).map(|j| env.conjunction(i, j)).collect();
                     continue;
                 }
                 let mut outcomes = [0; 2];
                 for j in 0..2 {
                     let label = b.step.label[i * 2 + j];
-                    let old = want[i][j].reward(false, 1 << 20).unwrap();
+                    let old = w[j].reward(false, 1 << 20).unwrap();
                     if old == 0 && label >= 0 {
-                        let after = want[i][j].advance(&[label]).unwrap();
-                        assert_eq!(b.step.task_changed[i * 2 + j], after != want[i][j]);
-                        want[i][j] = after;
+                        let after = w[j].advance(&[label]).unwrap();
+                        assert_eq!(b.step.task_changed[i * 2 + j], after != w[j]);
+                        w[j] = after;
                     }
-                    assert_eq!(env.conjunction(i, j), want[i][j]);
-                    outcomes[j] = want[i][j].reward(false, 1 << 20).unwrap();
+                    assert_eq!(env.conjunction(i, j), w[j]);
+                    outcomes[j] = w[j].reward(false, 1 << 20).unwrap();
                     assert_eq!(b.step.terminated[i * 2 + j], outcomes[j] != 0);
                 }
                 let ended = b.step.env_terminated[i] || b.step.env_truncated[i];
