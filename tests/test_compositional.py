@@ -135,16 +135,6 @@ def test_product_bound_is_reported():
         s.sample_batch(20, seed=0)
 
 
-@pytest.mark.parametrize(
-    "make",
-    [lambda s: rad_envs.envs.TokenEnv(sampler=s)],
-    ids=["token"],
-)
-def test_envs_refuse_compositional_samplers_clearly(make):
-    with pytest.raises(TypeError, match="sampler"):
-        make(CompositionalRADSampler(n_tokens=12))
-
-
 def test_sampler_and_cdfa_are_safe_to_share():
     s = CompositionalRADSampler(n_tokens=6)
     want = [s.sample_batch(300, seed=j) for j in range(4)]

@@ -123,8 +123,15 @@ pub trait TaskLayer: Clone + std::fmt::Debug + Send + Sized {
     /// Writes env `j`'s task into `out`.
     fn write(&self, j: usize, out: TaskRowMut<'_>);
 
-    /// The reward of env `j`'s task as it is (ternary: +1, −1 or 0, as [`TaskLayer::advance`]
-    /// gives it).
+    /// Every env's task row in env order, contiguous (what [`TaskLayer::write`] copies one row
+    /// of): transitions, accepting, state counts and conjunct counts (empty for single DFAs).
+    fn rows(&self) -> (&[u8], &[bool], &[i64], &[i64]);
+
+    /// Env `j`'s task becomes the task that accepts everything (ACC-MARL's trivial task).
+    fn set_trivial(&mut self, j: usize);
+
+    /// The reward of env `j`'s task as it stands: +1 accepted, −1 rejected, 0 undecided (as
+    /// [`TaskLayer::advance`] gives it).
     fn reward(&self, j: usize, src: &Self::Source) -> i32;
 
     /// Whether env `j` holds the same task here as in `other` (tasks are canonical, so this is
@@ -191,6 +198,16 @@ impl TaskLayer for DfaTasks {
     fn write(&self, j: usize, out: TaskRowMut<'_>) {
         self.tasks
             .copy_row(j, out.transitions, out.accepting, &mut out.n_states[0]);
+    }
+
+    #[inline(always)]
+    fn rows(&self) -> (&[u8], &[bool], &[i64], &[i64]) {
+        let (t, a, n) = self.tasks.buffers();
+        (t, a, n, &[])
+    }
+
+    fn set_trivial(&mut self, j: usize) {
+        self.tasks.set_trivial(j, true);
     }
 
     #[inline(always)]
@@ -418,6 +435,17 @@ impl TaskLayer for CdfaTasks {
         out.accepting.copy_from_slice(&a[j * ra..(j + 1) * ra]);
         out.n_states.copy_from_slice(&n[j * rn..(j + 1) * rn]);
         out.n_conjuncts[0] = m[j];
+    }
+
+    #[inline(always)]
+    fn rows(&self) -> (&[u8], &[bool], &[i64], &[i64]) {
+        self.tasks.buffers()
+    }
+
+    fn set_trivial(&mut self, j: usize) {
+        let top = Cdfa::from_canonical(self.tasks.shape().n_tokens, Vec::new())
+            .expect("the empty conjunction is canonical");
+        self.tasks.set(j, &top).expect("the empty conjunction fits");
     }
 
     fn reward(&self, j: usize, src: &CdfaSampler) -> i32 {
