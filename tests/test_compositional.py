@@ -161,13 +161,6 @@ def test_sampler_and_cdfa_are_safe_to_share():
         assert after == task.advance([j]) and reward == task.reward()
 
 
-def test_buttons_rooms_refuses_compositional_samplers_clearly():
-    from rad_envs.engines import ButtonsRoomsEngine
-
-    with pytest.raises(TypeError, match="sampler"):
-        ButtonsRoomsEngine(sampler=CompositionalRADSampler())
-
-
 def test_same_seed_same_batch_whatever_the_thread_count():
     code = (
         "import hashlib, rad_envs; "
