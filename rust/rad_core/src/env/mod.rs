@@ -299,27 +299,6 @@ pub(crate) fn load_rng(bytes: &[u8]) -> Rng {
     Rng::from_seed(seed)
 }
 
-/// Task row `b` of a saved state: a valid canonical DFA of the batch's shape.
-///
-/// # Errors
-/// [`Error::Invalid`] naming `state` for a malformed or non-canonical row.
-pub(crate) fn load_task(
-    shape: crate::dfa::batch::Shape,
-    transitions: &[u8],
-    accepting: &[bool],
-    n_states: &[i64],
-    b: usize,
-) -> Result<crate::dfa::Dfa> {
-    load_row(
-        shape,
-        transitions,
-        accepting,
-        n_states,
-        b,
-        &format!("task {b}"),
-    )
-}
-
 /// Row `b` of saved task buffers as a valid canonical DFA; `what` names it in errors.
 ///
 /// # Errors
