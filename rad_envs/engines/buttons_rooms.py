@@ -163,7 +163,7 @@ class ButtonsRoomsEngine(Engine):
         n_token_repeat: int = 2,
         fixed_map_seed: int | None = None,
         max_episode_steps: int | None = 100,
-        sampler: Sampler | CompositionalSampler | None = None,
+        sampler: Any = None,
         tasks: Sequence[DFA] | None = None,
         trivial_tasks: bool = True,
         max_states: int | None = None,

@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from rad_envs import CDFA, DFA
-from rad_envs.compositional import CompositionalSampler
 from rad_envs.engines.bisim import DEFAULT_MAX_EPISODE_STEPS, BisimEngine
 from rad_envs.envs._adapter import EngineEnv, EngineVectorEnv
-from rad_envs.samplers import Sampler
 
 
 class BisimEnv(EngineEnv):
@@ -69,7 +68,8 @@ class BisimEnv(EngineEnv):
     ``gym.make_vec("RadBisim-v0", num_envs=N)`` builds :class:`BisimVectorEnv`.
 
     Args:
-        sampler: Source of both DFAs (default ``RADSampler()``).
+        sampler: Source of both tasks (default ``RADSampler()``; a ``CompositionalSampler``:
+            conjunction games).
         pairs: Instead of a sampler, a list of non-bisimilar ``(DFA, DFA)`` pairs.
         binary_reward: Binary instead of ternary reward.
         max_episode_steps: Truncation length (None: none).
@@ -85,7 +85,7 @@ class BisimEnv(EngineEnv):
 
     def __init__(
         self,
-        sampler: Sampler | CompositionalSampler | None = None,
+        sampler: Any = None,
         pairs: Sequence[tuple[DFA, DFA]] | None = None,
         binary_reward: bool = False,
         max_episode_steps: int | None = None,
@@ -156,7 +156,8 @@ class BisimVectorEnv(EngineVectorEnv):
 
     Args:
         num_envs: Number of games.
-        sampler: Source of both DFAs (default ``RADSampler()``).
+        sampler: Source of both tasks (default ``RADSampler()``; a ``CompositionalSampler``:
+            conjunction games).
         pairs: Instead of a sampler, a list of non-bisimilar ``(DFA, DFA)`` pairs.
         binary_reward: Binary instead of ternary reward.
         max_episode_steps: Truncation length (``gym.make_vec`` passes the registered 100).
@@ -175,7 +176,7 @@ class BisimVectorEnv(EngineVectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
-        sampler: Sampler | CompositionalSampler | None = None,
+        sampler: Any = None,
         pairs: Sequence[tuple[DFA, DFA]] | None = None,
         binary_reward: bool = False,
         max_episode_steps: int | None = DEFAULT_MAX_EPISODE_STEPS,

@@ -11,10 +11,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from rad_envs.compositional import CompositionalSampler
 from rad_envs.engines.buttons_rooms import ACTIONS, ButtonsRoomsEngine
 from rad_envs.envs._adapter import EngineEnv, EngineVectorEnv
-from rad_envs.samplers import Sampler
 from rad_envs.spaces import conjunction_space, task_space
 
 
@@ -103,7 +101,7 @@ class TokenEnv(EngineEnv):
         n_token_repeat: int = 2,
         fixed_map_seed: int | None = None,
         max_episode_steps: int | None = None,
-        sampler: Sampler | CompositionalSampler | None = None,
+        sampler: Any = None,
         max_states: int | None = None,
         max_conjuncts: int | None = None,
         binary_reward: bool = True,
