@@ -1,12 +1,22 @@
-"""PPO on RadLetter-v0 with three task representations: frozen RAD, end to end, fine-tuned.
+"""PPO on RadLetter-v0 with four task representations: frozen RAD, end to end, fine-tuned, none.
 
 The claim under test (cDFA, NeurIPS 2024; RAD, NeuS 2025): a policy conditioned on a frozen
 pretrained DFA encoder learns faster and better than one that learns the same encoder end to end
-from scratch. Every run is :func:`rad_envs.train.letter.train` (torchrl ``Collector`` + ``GAE`` +
-``ClipPPOLoss``) with the same settings except ``encoder``.
+from scratch, and one without task information barely learns. Every run is
+:func:`rad_envs.train.letter.train` with the same settings except ``encoder``.
 
     python benchmarks/ppo_letter.py         # 3 conditions × 3 seeds, 500k frames, 10 letters
     python benchmarks/ppo_letter.py --frames 8192 --seeds 0 --conditions frozen --output /tmp/x
+
+The cDFA LetterWorld benchmark (conjunctions of RAD DFAs over 12 letters, the AND-node encoder;
+``benchmarks/README.md`` gives the encoder it ran with)::
+
+    python benchmarks/ppo_letter.py --sampler compositional_rad --n-letters 12 \
+        --conditions frozen finetune scratch no_task --total-frames 2000000 \
+        --eval-every 100000 --pretrained ENCODER.safetensors --output benchmarks/results/cdfa_letter
+
+Each run checkpoints every ``--checkpoint-every`` frames under ``<output>/checkpoints/`` (not
+committed); the same command, run again, resumes every unfinished run and skips finished ones.
 
 Runs go to a process pool (``--jobs``, one torch thread each: on 2 cores two independent runs
 beat one run on two threads or with two collector processes; see benchmarks/README.md).
@@ -24,7 +34,7 @@ import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -37,13 +47,26 @@ LABELS = {
     "frozen": "frozen RAD encoder",
     "scratch": "encoder end to end",
     "finetune": "RAD encoder fine-tuned",
+    "no_task": "no task information",
 }
 
 
-def run_one(config: letter.LetterPPOConfig, output: str) -> dict:
-    """Trains one run and writes its CSV and JSON; returns the JSON summary."""
-    result = letter.train(config)
+def run_one(config: letter.LetterPPOConfig, output: str, checkpoint_every: int = 0) -> dict:
+    """Trains one run (resumed from its checkpoint, if any) and writes its CSV and JSON;
+    returns the JSON summary (a finished run's, read back, without training again).
+    """  # noqa: D205
     stem = Path(output) / f"{config.encoder}_seed{config.seed}"
+    done = stem.with_suffix(".json")
+    if done.is_file():
+        meta = json.loads(done.read_text())
+        if meta["config"] == json.loads(json.dumps(asdict(config))):
+            return meta
+    result = letter.train(
+        config,
+        checkpoint_dir=Path(output) / "checkpoints" / stem.name if checkpoint_every else None,
+        checkpoint_every=checkpoint_every,
+        resume=checkpoint_every > 0,
+    )
     letter.write_curve(result.curve, stem.with_suffix(".csv"))
     meta = letter.run_metadata(result)
     stem.with_suffix(".json").write_text(json.dumps(meta, indent=1))
@@ -89,7 +112,8 @@ def summarize(output: Path, conditions: list[str], seeds: list[int]) -> str:
     letter.plot_curves(
         curves,
         output / "learning_curves.png",
-        title=f"PPO on RadLetter-v0 (RAD tasks), {len(seeds)} seeds, {frames / 1e6:.2f}M frames",
+        title=f"PPO on RadLetter-v0 ({metas[conditions[0]][0]['config']['sampler']} tasks), "
+        f"{len(seeds)} seeds, {frames / 1e6:.2f}M frames",
     )
     families = list(metas[conditions[0]][0]["ood"])
     lines = [
@@ -141,7 +165,11 @@ def summarize(output: Path, conditions: list[str], seeds: list[int]) -> str:
 class Options:
     """The benchmark's own options (the trainer's follow)."""
 
-    conditions: tuple[Literal["frozen", "scratch", "finetune"], ...] = letter.ENCODER_MODES
+    conditions: tuple[Literal["frozen", "scratch", "finetune", "no_task"], ...] = (
+        "frozen",
+        "scratch",
+        "finetune",
+    )
     """Task representations to compare."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds per condition."""
@@ -149,6 +177,8 @@ class Options:
     """Runs in parallel."""
     output: Path = Path("benchmarks/results/ppo_letter")
     """Where runs and the table go."""
+    checkpoint_every: int = 200_000
+    """Frames between a run's checkpoints (0: none, and no resuming)."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -172,12 +202,12 @@ def main(argv: list[str] | None = None) -> int:
         c.validate()
     start = time.perf_counter()
     if args.jobs == 1:
-        results = ((c, run_one(c, str(out))) for c in configs)
+        results = ((c, run_one(c, str(out), args.checkpoint_every)) for c in configs)
     else:
         # "spawn": runs may start collector processes of their own; fork after torch is unsafe.
         ctx = multiprocessing.get_context("spawn")
         pool = ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx)
-        futures = {pool.submit(run_one, c, str(out)): c for c in configs}
+        futures = {pool.submit(run_one, c, str(out), args.checkpoint_every): c for c in configs}
         results = ((c, fut.result()) for fut, c in futures.items())
     for c, meta in results:
         print(

@@ -82,8 +82,8 @@ class CompositionalSampler:
 
     Like every sampler here it is deterministic: ``sample(seed)`` and ``sample_batch(n, seed)``
     depend on the seed alone (conjunction ``i`` of a batch on its own stream), never on the
-    batch size or the number of threads. Not a :class:`~rad_envs.Sampler`: the environments'
-    ``sampler=`` does not take it yet.
+    batch size or the number of threads. Not a :class:`~rad_envs.Sampler`, but every
+    environment's ``sampler=`` takes it: the tasks are then conjunctions.
 
     Args:
         conjunct: The sampler of every conjunct (any :class:`~rad_envs.Sampler`).

@@ -123,8 +123,59 @@ def test_benchmark_script_writes_its_outputs(tmp_path):
     for name in ("frozen_seed0.csv", "frozen_seed0.json", "learning_curves.png", "results.md"):
         assert (tmp_path / name).stat().st_size > 0, name
     meta = json.loads((tmp_path / "frozen_seed0.json").read_text())
-    assert meta["frames"] == 2048 and set(meta["ood"]) == set(letter.SAMPLERS)
+    config = letter.LetterPPOConfig(**meta["config"])
+    assert meta["frames"] == 2048 and set(meta["ood"]) == set(letter.ood_families(config))
+    assert not any(f.startswith("compositional_") for f in meta["ood"])
     assert "| frozen RAD encoder |" in (tmp_path / "results.md").read_text()
+    # run again: the finished run is read back, not trained again
+    before = (tmp_path / "frozen_seed0.csv").stat().st_mtime_ns
+    assert bench.main([*args, "--output", str(tmp_path)]) == 0
+    assert (tmp_path / "frozen_seed0.csv").stat().st_mtime_ns == before
+
+
+def test_no_task_mode_ignores_the_task():
+    config = replace(
+        TINY, encoder="no_task", sampler="compositional_rad", min_size=None, max_size=4
+    )
+    config.validate()  # no encoder needed: no AND node asked for
+    env = letter.make_env(config, 8)
+    td = env.reset()
+    agent = letter.make_agent(config, td["grid"].shape[-3])
+    assert agent.trunk.encoder is None and agent.trunk.out_dim == agent.trunk.cnn.out_dim
+    other = letter.make_env(replace(config, seed=1), 8).reset()
+    td2 = td.clone()
+    td2["task"] = other["task"]  # the same grids with other tasks
+    a = agent.actor(td.clone())["logits"]
+    b = agent.actor(td2)["logits"]
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    result = letter.train(replace(config, ood_episodes=4))
+    assert result.curve[-1]["frames"] == 2048
+    assert list(result.ood) == [
+        *[f for f in letter.ood_families(config) if f != config.sampler],
+        config.sampler,
+    ]
+    assert "compositional_parity" in result.ood and "rad" in result.ood
+
+
+def test_conjunction_tasks_need_an_and_node_encoder(tmp_path):
+    config = replace(TINY, sampler="compositional_rad", min_size=None, max_size=4)
+    assert config.conjunctions and not TINY.conjunctions
+    for mode in ("frozen", "finetune"):
+        with pytest.raises(ValueError, match="pretrained: .*no AND node"):
+            replace(config, encoder=mode).validate()
+    replace(config, encoder="scratch").validate()  # the scratch encoder gets an AND node
+    assert letter.make_agent(replace(config, encoder="scratch"), 11).trunk.encoder.and_node
+    with pytest.raises(ValueError, match="pretrained: expected one of"):
+        replace(TINY, pretrained=str(tmp_path / "missing.safetensors")).validate()
+    # an encoder file with an AND node passes, and is the one the run embeds with
+    enc = RadEncoder.pretrained(n_tokens=12).with_and_node(torch.Generator().manual_seed(0))
+    enc.save(tmp_path / "and.safetensors")
+    replace(config, pretrained=str(tmp_path / "and.safetensors")).validate()
+    ft = letter.make_agent(
+        replace(config, encoder="finetune", pretrained=str(tmp_path / "and.safetensors")), 11
+    )
+    for p, q in zip(ft.trunk.encoder.state_dict().values(), enc.state_dict().values(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
 
 
 def test_demo_writes_curve_weights_and_recording(tmp_path, capsys):

@@ -24,6 +24,7 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
+from rad_envs import compositional as _compositional
 from rad_envs import samplers as _samplers
 from rad_envs.embedding.encoder import SHIPPED
 
@@ -194,15 +195,23 @@ def _type_name(hint: Any) -> str:
 
 
 #: How the task reaches the policy (see the module docstring).
-ENCODER_MODES = ("frozen", "scratch", "finetune")
+ENCODER_MODES = ("frozen", "scratch", "finetune", "no_task")
 #: LetterWorld task families: training uses ``LetterPPOConfig.sampler``; the rest are out of
 #: distribution.
-LETTER_SAMPLERS = {
+LETTER_SAMPLERS: dict[str, Any] = {
     "rad": _samplers.RADSampler,
     "reach": _samplers.ReachSampler,
     "reach_avoid": _samplers.ReachAvoidSampler,
     "parity": _samplers.ParitySampler,
     "reach_avoid_redemption": _samplers.ReachAvoidRedemptionSampler,
+    # conjunctions of 1..5 DFAs of each class, P(k) ∝ 0.5^k (docs/compositional.md)
+    "compositional_rad": _compositional.CompositionalRADSampler,
+    "compositional_reach": _compositional.CompositionalReachSampler,
+    "compositional_reach_avoid": _compositional.CompositionalReachAvoidSampler,
+    "compositional_parity": _compositional.CompositionalParitySampler,
+    "compositional_reach_avoid_redemption": (
+        _compositional.CompositionalReachAvoidRedemptionSampler
+    ),
 }
 
 
@@ -210,12 +219,14 @@ LETTER_SAMPLERS = {
 class LetterPPOConfig(PPOConfig):
     """Everything a LetterWorld PPO run depends on (defaults: cDFA's LetterWorld PPO)."""
 
-    encoder: Literal["frozen", "scratch", "finetune"] = "frozen"
-    """How the task is seen: frozen (the shipped RAD embedding), finetune, scratch."""
+    encoder: Literal["frozen", "scratch", "finetune", "no_task"] = "frozen"
+    """How the task is seen: frozen (the pretrained RAD embedding), finetune, scratch, or
+    no_task (the policy sees the grid only)."""
     minibatch_size: int = 256
     """Env steps per minibatch."""
     pretrained: str = "rad-12"
-    """The shipped encoder of the frozen and finetune modes (rad-12, the default; rad-paper)."""
+    """The encoder of the frozen and finetune modes: a shipped one (rad-12, the default;
+    rad-paper) or the path of an encoder's .safetensors (as rad-envs pretrain writes it)."""
     n_letters: int = 12
     """Letters of the world (the tasks' alphabet; 12, as gym.make("RadLetter-v0"))."""
     grid_size: int = 7
@@ -244,8 +255,11 @@ class LetterPPOConfig(PPOConfig):
     """None: ``collectors`` local processes (torchrl's MultiSyncCollector); a launcher name
     (mp, submitit, submitit_delayed): ``collectors`` nodes of torchrl's DistributedCollector."""
 
-    def make_sampler(self, family: str | None = None) -> _samplers.Sampler:
-        """The training sampler, or ``family``'s sampler over the same letters (its defaults)."""
+    def make_sampler(self, family: str | None = None) -> Any:
+        """The training sampler, or ``family``'s sampler over the same letters (its defaults):
+        a :class:`~rad_envs.Sampler`, or a :class:`~rad_envs.CompositionalSampler` for the
+        ``compositional_*`` classes (conjunction tasks).
+        """  # noqa: D205
         name = self.sampler if family is None else family
         if name not in LETTER_SAMPLERS:
             raise ValueError(f"sampler: expected one of {sorted(LETTER_SAMPLERS)}, got {name!r}")
@@ -265,10 +279,7 @@ class LetterPPOConfig(PPOConfig):
         the letters.
         """
         super().validate()
-        if self.pretrained not in SHIPPED:
-            raise ValueError(
-                f"pretrained: expected one of {sorted(SHIPPED)}, got {self.pretrained!r}"
-            )
+        pretrained_path(self.pretrained)
         # The samplers need two tokens (one to accept, one to avoid); the world's glyphs are
         # the letters a..z.
         check_int("n_letters", self.n_letters, 2, 26)
@@ -311,15 +322,50 @@ class LetterPPOConfig(PPOConfig):
             sampler=sampler,
         )
         _named("grid_size, n_letters, seed (the map)", world.reset, seed=self.seed)
-        if self.encoder != "scratch":
-            from rad_envs.embedding.encoder import Encoder, shipped_path
+        if self.encoder in ("frozen", "finetune"):
+            from rad_envs.embedding.encoder import Encoder
 
-            k = Encoder.load(shipped_path(self.pretrained)).n_tokens  # unrestricted
-            if self.n_letters > k:
+            enc = Encoder.load(pretrained_path(self.pretrained))  # unrestricted
+            if self.n_letters > enc.n_tokens:
                 raise ValueError(
-                    f"n_letters: the {self.encoder} encoder {self.pretrained} reads {k} tokens, "
-                    f"got {self.n_letters} letters (--encoder scratch trains one for any)"
+                    f"n_letters: the {self.encoder} encoder {self.pretrained} reads "
+                    f"{enc.n_tokens} tokens, got {self.n_letters} letters (--encoder scratch "
+                    "trains one for any)"
                 )
+            if self.conjunctions and not enc.and_node:
+                raise ValueError(
+                    f"pretrained: the {self.encoder} encoder {self.pretrained} has no AND node, "
+                    f"and the {self.sampler} tasks are conjunctions of up to "
+                    f"{sampler.max_conjuncts} DFAs (use an encoder pretrained with --and-node)"
+                )
+
+    @property
+    def conjunctions(self) -> bool:
+        """Whether the training tasks are conjunctions of several DFAs (a compositional
+        sampler that can draw more than one conjunct).
+        """  # noqa: D205
+        return self.sampler in LETTER_SAMPLERS and self.sampler.startswith("compositional_")
+
+
+def pretrained_path(name: str) -> Any:
+    """The ``.safetensors`` file of ``name``: a shipped encoder or an existing file.
+
+    Raises:
+        ValueError: neither (the message lists the shipped names).
+    """
+    from pathlib import Path
+
+    from rad_envs.embedding.encoder import shipped_path
+
+    if name in SHIPPED:
+        return shipped_path(name)
+    path = Path(name)
+    if path.suffix == ".safetensors" and path.is_file() and path.with_suffix(".json").is_file():
+        return path
+    raise ValueError(
+        f"pretrained: expected one of {sorted(SHIPPED)} or the path of an encoder's "
+        f".safetensors file with its .json beside it, got {name!r}"
+    )
 
 
 def check_device(device: str) -> None:
@@ -649,4 +695,5 @@ __all__ = [
     "PretrainConfig",
     "check_types",
     "parse_distribution",
+    "pretrained_path",
 ]

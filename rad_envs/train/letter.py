@@ -1,13 +1,18 @@
 """PPO on LetterWorld conditioned on a RAD task embedding (torchrl), the papers' policy side.
 
 A policy sees the agent-centred grid and its task DFA and must make the DFA accept. The task
-reaches the policy in one of three ways (``LetterPPOConfig.encoder``), everything else equal:
+reaches the policy in one of four ways (``LetterPPOConfig.encoder``), everything else equal:
 
-- ``"frozen"``: the shipped pretrained encoder, frozen, through the
+- ``"frozen"``: the pretrained encoder, frozen, through the
   :class:`~rad_envs.torchrl.embedding.RadEmbedding` transform (embeddings cached by canonical
   bytes, so the policy only ever sees 32-d vectors);
 - ``"scratch"``: the same GATv2 encoder, randomly initialised and trained end to end with PPO;
-- ``"finetune"``: the pretrained encoder, trained further end to end.
+- ``"finetune"``: the pretrained encoder, trained further end to end;
+- ``"no_task"``: no task information at all (the grid only), the floor of the comparison.
+
+With a ``compositional_*`` task class the tasks are conjunctions of DFAs
+(:class:`~rad_envs.CDFA`), embedded at the encoder's AND node (``docs/compositional.md``): the
+frozen and fine-tuned encoders must have one, and the scratch encoder gets one.
 
 The network follows LTL2Action / cDFA: a 2×2 CNN 16-32-64 over the grid,
 concatenated with the 32-d task embedding, an actor MLP 64-64-64 and a critic 64-64 (tanh). PPO
@@ -63,6 +68,7 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from rad_envs._extras import pyplot, require
 from rad_envs.embedding import EmbeddingCache, Encoder
+from rad_envs.embedding.encoder import SHIPPED
 from rad_envs.torchrl.embedding import RadEmbedding
 from rad_envs.torchrl.encoder import RadEncoder
 from rad_envs.torchrl.letter import LetterTorchEnv
@@ -83,10 +89,21 @@ from rad_envs.train.config import (  # noqa: F401 (re-exported)
     LETTER_SAMPLERS,
     LetterPPOConfig,
     PPOConfig,
+    pretrained_path,
 )
 
 #: Task families: training uses ``LetterPPOConfig.sampler``; the rest are out of distribution.
 SAMPLERS = LETTER_SAMPLERS
+
+
+def ood_families(config: LetterPPOConfig) -> list[str]:
+    """The task classes a finished run is evaluated on: every single-DFA class, and with
+    conjunction training every compositional class too (a policy trained on single DFAs has
+    an encoder without AND node, which embeds no conjunction).
+    """  # noqa: D205
+    return [f for f in SAMPLERS if config.conjunctions or not f.startswith("compositional_")]
+
+
 #: Evaluation envs draw tasks from streams ``seed, EVAL_STREAM + i``; training envs use ``i``.
 EVAL_STREAM = 1 << 40
 
@@ -106,13 +123,23 @@ class Trunk(TensorDictModuleBase):
     gradients, as LTL2Action's shared-body actor-critic does.
     """
 
-    def __init__(self, channels: int, grid_size: int, encoder: RadEncoder | None) -> None:
+    def __init__(
+        self,
+        channels: int,
+        grid_size: int,
+        encoder: RadEncoder | None,
+        use_task: bool = True,
+    ) -> None:
         super().__init__()
         self.cnn = GridFeatures(channels, grid_size)
         self.encoder = encoder
-        self.in_keys = ["grid", "task_embedding" if encoder is None else "task"]
+        #: False: the task is read (so every mode's batches hold the same keys) but not used.
+        self.use_task = use_task
+        frozen = encoder is None and use_task
+        self.in_keys = ["grid", "task_embedding" if frozen else "task"]
         self.out_keys = ["features"]
-        self.out_dim = self.cnn.out_dim + (32 if encoder is None else encoder.encoder_dim)
+        task_dim = 0 if not use_task else 32 if encoder is None else encoder.encoder_dim
+        self.out_dim = self.cnn.out_dim + task_dim
         self._embed = None if encoder is None else CachedEmbedding(encoder)
         self.cache = None if self._embed is None else self._embed.cache
         self._share = False
@@ -135,6 +162,8 @@ class Trunk(TensorDictModuleBase):
         """``float32 [*batch, out_dim]`` from a grid and the task (an embedding in frozen
         mode, else a ``"task"`` sub-tensordict).
         """  # noqa: D205
+        if not self.use_task:
+            return self.cnn(grid)
         z = task if self.encoder is None else self.embed(task).to(grid.device)
         return torch.cat([self.cnn(grid), z], -1)
 
@@ -224,18 +253,19 @@ def make_agent(
     """The actor and critic for ``config`` (an env with ``channels`` grid planes).
 
     In ``"frozen"`` mode they read ``"task_embedding"``, written by the env's
-    :class:`RadEmbedding` transform; otherwise the trunk embeds ``"task"`` with ``encoder``
-    (default: the shipped one for ``"finetune"``, a fresh one drawn from torch's global RNG
-    for ``"scratch"``), trained with the rest.
+    :class:`RadEmbedding` transform; in ``"no_task"`` mode only the grid; otherwise the trunk
+    embeds ``"task"`` with ``encoder`` (default: ``config.pretrained`` for ``"finetune"``, a
+    fresh one drawn from torch's global RNG for ``"scratch"``, with an AND node for
+    conjunction tasks), trained with the rest.
     """
-    if encoder is None and config.encoder != "frozen":
+    if encoder is None and config.encoder in ("finetune", "scratch"):
         if config.encoder == "finetune":
-            encoder = RadEncoder.pretrained(config.pretrained, n_tokens=config.n_letters)
+            encoder = pretrained_encoder(RadEncoder, config)
         else:
-            encoder = RadEncoder(config.n_letters)
+            encoder = RadEncoder(config.n_letters, and_node=config.conjunctions)
     if encoder is not None:
         encoder.train().requires_grad_(True)
-    trunk = Trunk(channels, config.grid_size, encoder)
+    trunk = Trunk(channels, config.grid_size, encoder, use_task=config.encoder != "no_task")
     head = TensorDictModule(
         _actor_head(trunk.out_dim, 4), in_keys=["features"], out_keys=["logits"]
     )
@@ -256,6 +286,23 @@ def make_agent(
     return LetterAgent(actor, TensorDictSequential(trunk, value), trunk, params, network)
 
 
+def pretrained_encoder(cls: Any, config: LetterPPOConfig) -> Any:
+    """``config.pretrained`` (shipped or a file) over ``config.n_letters`` tokens, as ``cls``
+    (:class:`~rad_envs.embedding.Encoder` or :class:`RadEncoder`).
+    """  # noqa: D205
+    if config.pretrained in SHIPPED:
+        return cls.pretrained(config.pretrained, n_tokens=config.n_letters)
+    enc = cls.load(pretrained_path(config.pretrained))
+    if enc.n_tokens > config.n_letters:
+        meta = getattr(enc, "metadata", None)
+        enc = enc.restricted(config.n_letters)
+        if meta is not None:
+            enc.metadata = meta
+    if isinstance(enc, RadEncoder):
+        enc.requires_grad_(False).eval()
+    return enc
+
+
 def save_agent(agent: LetterAgent, config: LetterPPOConfig, path: str | os.PathLike) -> None:
     """Writes the agent's weights (safetensors) and its config (JSON beside it)."""
     save_file = require("safetensors.torch", "torchrl", "save_agent").save_file
@@ -266,7 +313,7 @@ def save_agent(agent: LetterAgent, config: LetterPPOConfig, path: str | os.PathL
 
 
 def load_agent(path: str | os.PathLike) -> tuple[LetterAgent, LetterPPOConfig]:
-    """The agent and config :func:`save_agent` wrote (frozen mode: the shipped encoder)."""
+    """The agent and config :func:`save_agent` wrote (frozen mode: ``config.pretrained``)."""
     load_file = require("safetensors.torch", "torchrl", "load_agent").load_file
     path = Path(path)
     for p in (path, path.with_suffix(".json")):
@@ -277,7 +324,10 @@ def load_agent(path: str | os.PathLike) -> tuple[LetterAgent, LetterPPOConfig]:
     meta = json.loads(path.with_suffix(".json").read_text())
     config = LetterPPOConfig(**meta["config"])
     channels = load_file(str(path))["trunk.cnn.net.0.weight"].shape[1]
-    encoder = None if config.encoder == "frozen" else RadEncoder(config.n_letters)
+    encoder = None
+    if config.encoder in ("finetune", "scratch"):
+        has_and = any(k.startswith("trunk.encoder.and_node.") for k in load_file(str(path)))
+        encoder = RadEncoder(config.n_letters, and_node=has_and)
     agent = make_agent(config, channels, encoder)
     agent.network.load_state_dict(load_file(str(path)))
     return agent, config
@@ -304,15 +354,15 @@ def observation_policy(
     """The actor as a module reading raw observations (``"grid"``, ``"task"``).
 
     In frozen mode it embeds the task first (``cache``: default a new one for the run's
-    shipped encoder, ``config.pretrained`` over ``config.n_letters`` letters; without
-    ``config``, the defaults); use it where no :class:`RadEmbedding` transform sits in front,
-    e.g. with :func:`rad_envs.rerun.record`.
+    encoder, ``config.pretrained`` over ``config.n_letters`` letters; without ``config``, the
+    defaults); use it where no :class:`RadEmbedding` transform sits in front, e.g. with
+    :func:`rad_envs.rerun.record`.
     """
-    if agent.trunk.encoder is not None:
+    if agent.trunk.encoder is not None or not agent.trunk.use_task:
         return agent.actor
     if cache is None:
         c = config if config is not None else LetterPPOConfig()
-        cache = EmbeddingCache(Encoder.pretrained(c.pretrained, n_tokens=c.n_letters))
+        cache = EmbeddingCache(pretrained_encoder(Encoder, c))
     embed = _EmbedTask(cache)
     return TensorDictSequential(embed, agent.actor)
 
@@ -736,7 +786,7 @@ def train(
     agent.network.to(device)
     cache = None
     if config.encoder == "frozen":
-        cache = EmbeddingCache(Encoder.pretrained(config.pretrained, n_tokens=config.n_letters))
+        cache = EmbeddingCache(pretrained_encoder(Encoder, config))
     loss = ClipPPOLoss(
         agent.actor,
         agent.critic,
@@ -853,7 +903,7 @@ def train(
             else math.nan,
             "train_episodes": int(done.sum()),
             **logs,
-            "cache_hit_rate": (cache if cache is not None else agent.trunk.cache).hit_rate,
+            "cache_hit_rate": _hit_rate(cache if cache is not None else agent.trunk.cache),
         }
         final = update + 1 == config.updates
         if frames >= next_eval or final:
@@ -878,9 +928,12 @@ def train(
         collector.shutdown()
     if ood:
         t = time.perf_counter()
-        for family in SAMPLERS:
+        for family in ood_families(config):
             if family != config.sampler:
-                result.ood[family] = evaluate(config, agent, config.ood_episodes, family=family)
+                # the run's own encoder (a cache of the default one would embed with another)
+                result.ood[family] = evaluate(
+                    config, agent, config.ood_episodes, family=family, cache=cache
+                )
         result.ood[config.sampler] = evaluate(config, agent, config.ood_episodes, cache=cache)
         prof["evaluate"] += time.perf_counter() - t
     result.seconds = time.perf_counter() - start
@@ -890,6 +943,10 @@ def train(
     load_end = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     result.load_average = (load_start, load_end)
     return result
+
+
+def _hit_rate(cache: EmbeddingCache | None) -> float:
+    return math.nan if cache is None else cache.hit_rate
 
 
 # ---------------------------------------------------------------------------------- outputs
