@@ -12,8 +12,12 @@ The cDFA LetterWorld benchmark (conjunctions of RAD DFAs over 12 letters, the AN
 ``benchmarks/README.md`` gives the encoder it ran with)::
 
     python benchmarks/ppo_letter.py --sampler compositional_rad --n-letters 12 \
-        --conditions frozen finetune scratch no_task --total-frames 2000000 \
+        --conditions frozen finetune scratch no_task --total-frames 2000896 \
         --eval-every 100000 --pretrained ENCODER.safetensors --output benchmarks/results/cdfa_letter
+
+(2,000,896 frames: 977 whole batches of 2,048, at least 2M). An arm alone, without an AND-node
+encoder at hand, also needs ``--encoder`` (the base config the arms replace is validated too):
+``--encoder no_task --conditions no_task``.
 
 Each run checkpoints every ``--checkpoint-every`` frames under ``<output>/checkpoints/`` (not
 committed); the same command, run again, resumes every unfinished run and skips finished ones.
