@@ -194,11 +194,9 @@ def test_torchrl_transform_out_keys_and_errors(encoder):
     env = TransformedEnv(GymWrapper(TaskEnv()), RadEmbedding(["task"], ["z"], encoder=encoder))
     assert "z" in env.observation_spec.keys() and "task" not in env.observation_spec.keys()
     check_env_specs(env, seed=1)
-    wide = TransformedEnv(
-        GymWrapper(TaskEnv(ReachSampler(n_tokens=12))), RadEmbedding(["task"], encoder=encoder)
-    )
-    with pytest.raises(ValueError, match="12 tokens"):
-        wide.observation_spec  # noqa: B018
+    wide = GymWrapper(TaskEnv(ReachSampler(n_tokens=12)))
+    with pytest.raises(ValueError, match="12 tokens"):  # when attached, not at the first step
+        TransformedEnv(wide, RadEmbedding(["task"], encoder=encoder))
 
 
 @pytest.mark.filterwarnings("ignore:.*is different from the unwrapped version")

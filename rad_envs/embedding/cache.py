@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
 
+from rad_envs._core import CDFABatch
 from rad_envs.batch import DFABatch
-from rad_envs.embedding.encoder import Encoder, row_keys, task_arrays
+from rad_envs.embedding.encoder import (
+    Encoder,
+    conjunction_arrays,
+    conjunction_key_bytes,
+    is_conjunction,
+    row_keys,
+    task_arrays,
+)
 
 
 class Embedder(Protocol):
@@ -23,11 +32,11 @@ class Embedder(Protocol):
     @property
     def bound(self) -> np.ndarray: ...  # noqa: D102
 
-    def embed_numpy(self, batch: DFABatch, dedup: bool = True) -> np.ndarray: ...  # noqa: D102
+    def embed_numpy(self, batch: DFABatch | CDFABatch, dedup: bool = True) -> np.ndarray: ...  # noqa: D102
 
 
 class EmbeddingCache:
-    """Embeddings of a frozen encoder, cached by canonical DFA bytes.
+    """Embeddings of a frozen encoder, cached by canonical DFA (or conjunction) bytes.
 
     Lookups hash the padded rows of a batch (table, accepting mask, size) and embed the misses
     together in one batched pass. Canonical rows of bisimilar DFAs are byte-identical, so a hit
@@ -95,6 +104,25 @@ class EmbeddingCache:
         return self.encoder.bound
 
     @property
+    def and_node(self) -> bool:
+        """Whether the encoder has an AND node (it embeds conjunctions of several conjuncts)."""
+        return bool(getattr(getattr(self.encoder, "config", None), "and_node", False))
+
+    def check_conjuncts(self, max_conjuncts: int, key: Any = "task") -> None:
+        """Checks, when a space is wrapped, that its conjunctions can be embedded.
+
+        Raises:
+            ValueError: conjunctions of up to ``max_conjuncts > 1`` conjuncts and an encoder
+                without AND node (it embeds conjunctions of at most one conjunct).
+        """
+        if max_conjuncts > 1 and not self.and_node:
+            raise ValueError(
+                f"{key}: conjunctions of up to {max_conjuncts} conjuncts, and the encoder has no "
+                "AND node (it embeds single DFAs only); pass an encoder with one "
+                "(config.and_node, RadEncoder.with_and_node, or one pretrained on conjunctions)"
+            )
+
+    @property
     def hit_rate(self) -> float:
         """Fraction of lookups served from the cache since creation (or :meth:`reset_stats`)."""
         total = self.hits + self.misses
@@ -136,16 +164,22 @@ class EmbeddingCache:
 
         ``task`` is a mapping (dict or TensorDict) of ``transitions uint8 [*lead, S, K]``,
         ``accepting bool [*lead, S]`` and ``n_states int64 [*lead]`` (numpy or torch, canonical
-        rows), or a :class:`~rad_envs.DFABatch`.
+        rows), or a :class:`~rad_envs.DFABatch`; or a conjunction observation, a mapping with
+        ``n_conjuncts`` as well (the layout of :class:`~rad_envs.CDFABatch`, read by
+        :func:`~rad_envs.embedding.encoder.conjunction_arrays`), or a
+        :class:`~rad_envs.CDFABatch`. Conjunctions are cached by their exact canonical bytes
+        (:func:`~rad_envs.embedding.encoder.conjunction_key_bytes`) and embedded as
+        ``encoder.embed_numpy`` embeds a :class:`~rad_envs.CDFABatch` (read out at the AND
+        node).
+
+        Raises:
+            ValueError: a conjunction of several conjuncts for an encoder without AND node,
+                or a task that breaks its layout.
         """
-        if isinstance(task, DFABatch):
-            t, a, n, lead = task.transitions, task.accepting, task.n_states, (task.batch_size,)
-        else:
-            t, a, n, lead = task_arrays(task, self.n_tokens)
-        B = t.shape[0]
+        lead, keys, sub = _rows(task, self.n_tokens)
+        B = len(keys)
         if B == 0:  # as Encoder.embed_batch: no rows, no embeddings
             return np.zeros((*lead, self.dim), np.float32)
-        keys = row_keys(t, a, n).tolist()
         # Rows embedded by this call: the table may be cleared by another thread between the
         # encoder call (made without the lock) and the lookup, so they are kept here too.
         mine: dict[bytes, np.ndarray] = {}
@@ -168,8 +202,7 @@ class EmbeddingCache:
             for i in todo:
                 first.setdefault(keys[i], i)
             rows = np.fromiter(first.values(), np.int64, len(first))
-            batch = DFABatch(t[rows], a[rows], n[rows])
-            z = np.asarray(self.encoder.embed_numpy(batch, dedup=False), np.float32)
+            z = np.asarray(self.encoder.embed_numpy(sub(rows), dedup=False), np.float32)
             mine.update(zip(first, z, strict=True))
             with self._lock:
                 self._insert(first, z)
@@ -189,3 +222,25 @@ class EmbeddingCache:
         all_keys = list(keys)
         for j, row in enumerate(new):
             self._index[all_keys[row]] = base + j
+
+
+def _rows(
+    task: Any, n_tokens: int
+) -> tuple[tuple, list[bytes], Callable[[np.ndarray], DFABatch | CDFABatch]]:
+    """The lead shape of a task (DFA or conjunction), the exact key of each of its rows, and
+    the batch of the rows at given indices.
+    """  # noqa: D205
+    if isinstance(task, CDFABatch) or (not isinstance(task, DFABatch) and is_conjunction(task)):
+        if isinstance(task, CDFABatch):
+            cdfas, lead = task, (len(task),)
+        else:
+            cdfas, lead = conjunction_arrays(task, n_tokens)
+        t, a, n, nc = cdfas.transitions, cdfas.accepting, cdfas.n_states, cdfas.n_conjuncts
+        keys = conjunction_key_bytes(t, a, n, nc).tolist() if len(cdfas) else []
+        return lead, keys, lambda r: CDFABatch.from_arrays(t[r], a[r], n[r], nc[r])
+    if isinstance(task, DFABatch):
+        t, a, n, lead = task.transitions, task.accepting, task.n_states, (task.batch_size,)
+    else:
+        t, a, n, lead = task_arrays(task, n_tokens)
+    keys = row_keys(t, a, n).tolist() if len(n) else []
+    return lead, keys, lambda r: DFABatch(t[r], a[r], n[r])

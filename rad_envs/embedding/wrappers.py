@@ -6,11 +6,14 @@
   PettingZoo wrappers of :mod:`rad_envs.pettingzoo.embedding`).
 
 Each replaces the task entries of an observation (the ``transitions``/``accepting``/``n_states``
-dicts: ``"task"`` in the grid envs, ``"left"`` and ``"right"`` in the bisimulation game) with a
-``float32 [..., encoder_dim]`` embedding. By default every such entry is replaced and the encoder
-is the shipped default for the env's alphabet (:meth:`Encoder.pretrained` with ``n_tokens``);
-where none is shipped, the error names the ``rad-envs pretrain`` command that trains one. Only
-numpy, Gymnasium and ``safetensors`` are needed: the encoder runs in the Rust kernel.
+dicts: ``"task"`` in the grid envs, ``"left"`` and ``"right"`` in the bisimulation game; with a
+compositional sampler, conjunction entries with ``n_conjuncts`` as well) with a
+``float32 [..., encoder_dim]`` embedding. A conjunction entry of more than one conjunct needs an
+encoder with an AND node: without one, wrapping raises ``ValueError``. By default every such
+entry is replaced and the encoder is the shipped default for the env's alphabet
+(:meth:`Encoder.pretrained` with ``n_tokens``); where none is shipped, the error names the
+``rad-envs pretrain`` command that trains one. Only numpy, Gymnasium and ``safetensors`` are
+needed: the encoder runs in the Rust kernel.
 """
 
 from __future__ import annotations
@@ -25,11 +28,15 @@ from gymnasium.vector import VectorObservationWrapper
 from gymnasium.vector.utils import batch_space
 
 from rad_envs.embedding.cache import Embedder, EmbeddingCache
-from rad_envs.embedding.encoder import TASK_KEYS
+from rad_envs.embedding.encoder import CONJUNCTION_KEYS, TASK_KEYS
 
 
 def _is_task_space(space: spaces.Space) -> bool:
-    return isinstance(space, spaces.Dict) and set(space.spaces) == set(TASK_KEYS)
+    """A DFA task entry or a conjunction one (``n_conjuncts`` as well)."""
+    return isinstance(space, spaces.Dict) and set(space.spaces) in (
+        set(TASK_KEYS),
+        set(CONJUNCTION_KEYS),
+    )
 
 
 def _task_keys(space: spaces.Space, keys: Sequence[str] | None) -> list[str] | None:
@@ -70,7 +77,7 @@ def _default_cache(
     return EmbeddingCache(n_tokens=_space_tokens(space, keys))
 
 
-def _embedded_space(task: spaces.Dict, cache: EmbeddingCache) -> spaces.Box:
+def _embedded_space(task: spaces.Dict, cache: EmbeddingCache, key: Any = "task") -> spaces.Box:
     t = task.spaces["transitions"]
     if t.dtype != np.uint8:
         raise TypeError(f"transitions: expected dtype uint8, got {t.dtype}")
@@ -79,7 +86,11 @@ def _embedded_space(task: spaces.Dict, cache: EmbeddingCache) -> spaces.Box:
             f"transitions: the DFAs have {t.shape[-1]} tokens, the encoder was built for "
             f"{cache.n_tokens}"
         )
-    high = np.broadcast_to(cache.bound, (*t.shape[:-2], cache.dim))
+    rows = 2  # [S, K] per DFA; a conjunction has [C, S, K]
+    if "n_conjuncts" in task.spaces:
+        rows = 3
+        cache.check_conjuncts(int(t.shape[-3]), key)
+    high = np.broadcast_to(cache.bound, (*t.shape[:-rows], cache.dim))
     return spaces.Box(-high, high, dtype=np.float32)
 
 
@@ -90,7 +101,7 @@ def _transform_space(
         return _embedded_space(space, cache)
     new = dict(space.spaces)
     for k in keys:
-        new[k] = _embedded_space(space.spaces[k], cache)
+        new[k] = _embedded_space(space.spaces[k], cache, k)
     return spaces.Dict(new)
 
 

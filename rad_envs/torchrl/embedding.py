@@ -15,6 +15,7 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
+from torchrl.envs import EnvBase
 from torchrl.envs.transforms import Transform
 
 from rad_envs.embedding import TASK_KEYS, Embedder, EmbeddingCache
@@ -25,14 +26,18 @@ class RadEmbedding(Transform):
 
     Args:
         in_keys: task entries (each a sub-tensordict with ``transitions``/``accepting``/
-            ``n_states``), e.g. ``["task"]``, ``["left", "right"]`` or
-            ``[("agents", "task")]``; default: every task entry of the observation spec (or,
-            applied to data without an env, of the first tensordict it sees).
+            ``n_states``, and ``n_conjuncts`` for a conjunction task), e.g. ``["task"]``,
+            ``["left", "right"]`` or ``[("agents", "task")]``; default: every task entry of the
+            observation spec (or, applied to data without an env, of the first tensordict it
+            sees).
         out_keys: where the embeddings go (default: in place of the tasks).
         encoder: a frozen encoder (default: the shipped default for the tasks' alphabet,
             :meth:`rad_envs.embedding.Encoder.pretrained`, chosen once the alphabet is
             known); a torch ``RadEncoder`` works too.
         cache: an :class:`EmbeddingCache` to share (overrides ``encoder``).
+
+    A conjunction entry of more than one conjunct needs an encoder with an AND node: without
+    one, the spec transform (when the transform is attached to an env) raises ``ValueError``.
 
     The observation spec is updated (``Unbounded float32 [*batch, *lead, encoder_dim]``) and
     the transform runs on ``reset`` as well as on ``step``; :meth:`forward` applies it to
@@ -115,6 +120,15 @@ class RadEmbedding(Transform):
 
     forward = _call
 
+    def set_container(self, container: Transform | EnvBase) -> None:
+        """Attaches the transform, and checks the env's task entries now, not at the first
+        step (a conjunction entry needs an AND-node encoder: ``transform_observation_spec``).
+        """  # noqa: D205
+        super().set_container(container)
+        parent = self.parent
+        if parent is not None:
+            self.transform_observation_spec(parent.observation_spec.clone())
+
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
@@ -134,7 +148,11 @@ class RadEmbedding(Transform):
                     f"transitions: the DFAs have {t.shape[-1]} tokens, the encoder was built "
                     f"for {self.cache.n_tokens}"
                 )
-            shape = (*t.shape[:-2], self.cache.dim)
+            rows = 2  # [S, K] per DFA; a conjunction has [C, S, K]
+            if "n_conjuncts" in task.keys():
+                rows = 3
+                self.cache.check_conjuncts(int(t.shape[-3]), in_key)
+            shape = (*t.shape[:-rows], self.cache.dim)
             del observation_spec[in_key]
             observation_spec[out_key] = Unbounded(
                 shape=shape, dtype=torch.float32, device=observation_spec.device

@@ -337,7 +337,7 @@ class RadEncoder(nn.Module):
         z = parts[0] if len(parts) == 1 else torch.cat(parts)
         return z[torch.from_numpy(rank[inverse]).to(w.device)]
 
-    def embed_numpy(self, batch: DFABatch, dedup: bool = True) -> np.ndarray:
+    def embed_numpy(self, batch: DFABatch | CDFABatch, dedup: bool = True) -> np.ndarray:
         """:meth:`embed_batch` without gradients, as ``float32`` numpy on the CPU.
 
         The interface of :class:`rad_envs.embedding.EmbeddingCache` (with CPU float32 weights
