@@ -9,9 +9,12 @@ package observe their flat form:
 - every ``Box`` leaf becomes a 1-D entry (C-order reshape, a view of the env's array), named
   by its path joined with ``_``: ``grid``, ``task_transitions``, ``task_accepting``,
   ``task_n_states`` (shape ``(1,)``) for LetterWorld and ``RadToken-v0``;
-  ``left_transitions``, …, ``right_n_states`` for ``RadBisim-v0``;
+  ``left_transitions``, …, ``right_n_states`` for ``RadBisim-v0``; a conjunction task (a
+  compositional sampler) adds ``task_n_conjuncts`` (shape ``(1,)``), its other entries holding
+  its ``C`` padded conjuncts;
 - with ``embedding=True``, each task entry is first replaced by its RAD embedding ``Ψ(task)``,
-  ``float32 [dim]`` under its own name (``task``, or ``left`` and ``right``).
+  ``float32 [dim]`` under its own name (``task``, or ``left`` and ``right``); a conjunction of
+  several conjuncts needs an encoder with an AND node (a ``ValueError`` when wrapping, else).
 
 :class:`FlatObservation` is the Gymnasium wrapper for one env (for SB3's ``DummyVecEnv`` and
 ``SubprocVecEnv``); :class:`rad_envs.sb3.RadVecEnv` observes exactly the same arrays.
@@ -27,13 +30,15 @@ from gymnasium import spaces
 
 #: The entries of a task observation (:func:`rad_envs.spaces.task_space`).
 TASK_KEYS = frozenset({"transitions", "accepting", "n_states"})
+#: The entries of a conjunction task observation (:func:`rad_envs.spaces.conjunction_space`).
+CONJUNCTION_KEYS = TASK_KEYS | {"n_conjuncts"}
 
 
 def embedding_module() -> Any:
     """:mod:`rad_envs.embedding` (the ``embedding`` extra: numpy and safetensors, no torch).
 
-    Only ``EmbeddingCache(n_tokens=K)`` and its ``n_tokens``, ``dim``, ``bound`` and
-    ``__call__`` (task arrays to ``float32 [*lead, dim]``) are used.
+    Only ``EmbeddingCache(n_tokens=K)`` and its ``n_tokens``, ``dim``, ``bound``,
+    ``check_conjuncts`` and ``__call__`` (task arrays to ``float32 [*lead, dim]``) are used.
     """
     from rad_envs import embedding
 
@@ -41,8 +46,10 @@ def embedding_module() -> Any:
 
 
 def is_task_space(space: spaces.Space) -> bool:
-    """Whether ``space`` is a task observation (a ``Dict`` of exactly :data:`TASK_KEYS`)."""
-    return isinstance(space, spaces.Dict) and set(space.spaces) == TASK_KEYS
+    """Whether ``space`` is a task observation (a ``Dict`` of exactly :data:`TASK_KEYS`, or of
+    :data:`CONJUNCTION_KEYS` for a conjunction task).
+    """  # noqa: D205
+    return isinstance(space, spaces.Dict) and set(space.spaces) in (TASK_KEYS, CONJUNCTION_KEYS)
 
 
 class FlatLayout:
@@ -121,6 +128,8 @@ def _embedded_space(task: spaces.Dict, cache: Any) -> spaces.Box:
         raise ValueError(
             f"cache: the tasks have {n_tokens} tokens, the encoder was built for {cache.n_tokens}"
         )
+    if "n_conjuncts" in task.spaces:  # several conjuncts need an AND-node encoder
+        cache.check_conjuncts(int(task.spaces["transitions"].shape[-3]))
     return spaces.Box(-cache.bound, cache.bound, dtype=np.float32)
 
 
