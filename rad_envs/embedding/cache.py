@@ -12,8 +12,8 @@ from rad_envs._core import CDFABatch
 from rad_envs.batch import DFABatch
 from rad_envs.embedding.encoder import (
     Encoder,
-    conjunction_arrays,
     conjunction_key_bytes,
+    conjunction_numpy,
     is_conjunction,
     row_keys,
     task_arrays,
@@ -165,8 +165,8 @@ class EmbeddingCache:
         ``task`` is a mapping (dict or TensorDict) of ``transitions uint8 [*lead, S, K]``,
         ``accepting bool [*lead, S]`` and ``n_states int64 [*lead]`` (numpy or torch, canonical
         rows), or a :class:`~rad_envs.DFABatch`; or a conjunction observation, a mapping with
-        ``n_conjuncts`` as well (the layout of :class:`~rad_envs.CDFABatch`, read by
-        :func:`~rad_envs.embedding.encoder.conjunction_arrays`), or a
+        ``n_conjuncts`` as well (the layout of :class:`~rad_envs.CDFABatch`, canonical rows, read
+        as :func:`~rad_envs.embedding.encoder.conjunction_arrays` reads it), or a
         :class:`~rad_envs.CDFABatch`. Conjunctions are cached by their exact canonical bytes
         (:func:`~rad_envs.embedding.encoder.conjunction_key_bytes`) and embedded as
         ``encoder.embed_numpy`` embeds a :class:`~rad_envs.CDFABatch` (read out at the AND
@@ -232,11 +232,14 @@ def _rows(
     """  # noqa: D205
     if isinstance(task, CDFABatch) or (not isinstance(task, DFABatch) and is_conjunction(task)):
         if isinstance(task, CDFABatch):
-            cdfas, lead = task, (len(task),)
+            t, a, n, nc = task.transitions, task.accepting, task.n_states, task.n_conjuncts
+            lead = (len(task),)
         else:
-            cdfas, lead = conjunction_arrays(task, n_tokens)
-        t, a, n, nc = cdfas.transitions, cdfas.accepting, cdfas.n_states, cdfas.n_conjuncts
-        keys = conjunction_key_bytes(t, a, n, nc).tolist() if len(cdfas) else []
+            # Keys from the arrays as given (canonical, as observations are): only the misses
+            # are checked and canonicalised, by CDFABatch.from_arrays, as DFABatch checks the
+            # missed rows of a DFA task.
+            (t, a, n, nc), lead = conjunction_numpy(task, n_tokens)
+        keys = conjunction_key_bytes(t, a, n, nc).tolist() if len(nc) else []
         return lead, keys, lambda r: CDFABatch.from_arrays(t[r], a[r], n[r], nc[r])
     if isinstance(task, DFABatch):
         t, a, n, lead = task.transitions, task.accepting, task.n_states, (task.batch_size,)

@@ -520,6 +520,21 @@ def conjunction_arrays(task: Any, n_tokens: int) -> tuple[CDFABatch, tuple]:
         ValueError: inconsistent shapes, another alphabet than ``n_tokens``, or a
             conjunction that breaks the layout (:meth:`~rad_envs.CDFABatch.from_arrays`).
     """
+    flat, lead = conjunction_numpy(task, n_tokens)
+    return CDFABatch.from_arrays(*flat), lead
+
+
+def conjunction_numpy(
+    task: Any, n_tokens: int
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple]:
+    """The four arrays of a conjunction task observation, flattened to ``[G, ...]``, and its
+    lead: :func:`conjunction_arrays` before the layout check of each conjunction.
+
+    Raises:
+        KeyError: a missing entry.
+        TypeError: an entry of another dtype.
+        ValueError: inconsistent shapes or another alphabet than ``n_tokens``.
+    """  # noqa: D205
     try:
         t, a, n, nc = (_to_numpy(task[k], k) for k in CONJUNCTION_KEYS)
     except KeyError as e:
@@ -544,13 +559,13 @@ def conjunction_arrays(task: Any, n_tokens: int) -> tuple[CDFABatch, tuple]:
             f"and {lead}, got {a.shape}, {n.shape} and {nc.shape}"
         )
     G = int(np.prod(lead, dtype=np.int64))
-    batch = CDFABatch.from_arrays(
+    flat = (
         np.ascontiguousarray(t).reshape(G, C, S, K),
         np.ascontiguousarray(a).reshape(G, C, S),
         np.ascontiguousarray(n).reshape(G, C),
         np.ascontiguousarray(nc).reshape(G),
     )
-    return batch, tuple(lead)
+    return flat, tuple(lead)
 
 
 def _to_numpy(v: Any, name: str) -> np.ndarray:
