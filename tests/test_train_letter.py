@@ -4,6 +4,7 @@ import subprocess
 import sys
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
@@ -12,6 +13,7 @@ pytest.importorskip("torchrl")
 from _scripts import ROOT, load_script  # noqa: E402
 from test_smoke import HIDE  # noqa: E402
 
+from rad_envs import CDFABatch  # noqa: E402
 from rad_envs.torchrl.encoder import RadEncoder  # noqa: E402
 from rad_envs.train import letter  # noqa: E402
 
@@ -283,3 +285,30 @@ def test_a_missing_package_of_the_trainers_names_its_extra(tmp_path):
     assert len(lines) == len(cases), out.stdout
     for (hidden, code), line in zip(cases, lines, strict=True):
         assert f"needs {hidden}: pip install 'rad_envs[torchrl]'" in line, (code, line)
+
+
+@pytest.mark.parametrize("mode", ["frozen", "finetune", "scratch"])
+def test_every_arm_trains_on_conjunctions(tmp_path, mode):
+    enc = RadEncoder.pretrained(n_tokens=12).with_and_node(torch.Generator().manual_seed(0))
+    enc.save(tmp_path / "and.safetensors")
+    config = replace(
+        TINY,
+        encoder=mode,
+        sampler="compositional_rad",
+        min_size=None,
+        max_size=4,
+        pretrained=str(tmp_path / "and.safetensors"),
+        ood_episodes=4,
+    )
+    result = letter.train(config)
+    assert result.curve[-1]["frames"] == 2048 and result.curve[-1]["train_episodes"] > 0
+    assert set(result.ood) == set(letter.ood_families(config))
+    if mode == "frozen":
+        # the policy acted on the run's encoder's embeddings of each env's conjunction
+        env = letter.make_env(config, 4)
+        td = env.reset()
+        tasks = [env.base_env.engine.task(i) for i in range(4)]
+        want = letter.pretrained_encoder(letter.Encoder, config).embed_batch(
+            CDFABatch.from_cdfas(tasks)
+        )
+        np.testing.assert_array_equal(td["task_embedding"].numpy(), want)

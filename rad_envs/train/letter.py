@@ -380,7 +380,8 @@ def make_env(
 ) -> LetterTorchEnv | TransformedEnv:
     """A LetterWorld batch for ``config``: the run's map (its seed) and tasks from streams
     ``first_index..first_index + num_envs`` of that seed; in frozen mode with the embedding
-    transform (``cache``: share one :class:`EmbeddingCache`).
+    transform (``cache``: share one :class:`EmbeddingCache`; default a new one of
+    ``config.pretrained``).
     """  # noqa: D205
     env = LetterTorchEnv(
         num_envs,
@@ -392,6 +393,8 @@ def make_env(
     )
     env.set_seed(config.seed)
     if config.encoder == "frozen":
+        if cache is None:  # the run's encoder (RadEmbedding's default is the default one)
+            cache = EmbeddingCache(pretrained_encoder(Encoder, config))
         return TransformedEnv(env, RadEmbedding(["task"], ["task_embedding"], cache=cache))
     return env
 
