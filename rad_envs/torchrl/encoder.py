@@ -859,17 +859,61 @@ def _pack(
 
 
 def noop_tokens(left: Any, right: Any) -> np.ndarray:
-    """``bool [B, K]``: the tokens that leave both canonical DFAs of each pair unchanged.
+    """``bool [B, K]``: the tokens that leave both canonical tasks of each pair unchanged.
 
-    Such a move gives the same game state back (the initial state is 0 in canonical form, so
-    it is a self-loop there on both sides), so it can never help, and a deterministic
-    (greedy) player that picks it once repeats it forever. An undecided pair always has a
-    token that is not a no-op: were both initial states sinks, both DFAs would have ended the
-    game (a non-accepting sink rejects).
+    ``left`` and ``right`` are task observations: DFAs (``transitions [B, S, K]``) or
+    conjunctions (``transitions [B, C, S, K]`` with ``n_conjuncts``). A token is a no-op iff it
+    leaves every DFA of both sides (every conjunct, padding rows included: they are one-state
+    self-loops) at its initial state. Such a move gives the same game state back (the initial
+    state is 0 in canonical form, so it is a self-loop there on every side), so it can never
+    help, and a deterministic (greedy) player that picks it once repeats it forever. An
+    undecided pair always has a token that is not a no-op: were every initial state a sink,
+    each side would have ended the game (a non-accepting sink rejects; a conjunction whose
+    conjuncts all sit at sinks is decided too).
     """
+    conj = "n_conjuncts" in left
     tl = np.asarray(left["transitions"])
     tr = np.asarray(right["transitions"])
-    return (tl[..., 0, :] == 0) & (tr[..., 0, :] == 0)
+    return stays(tl, conj) & stays(tr, conj)
+
+
+def stays(transitions: Any, conjunctions: bool = False) -> Any:
+    """``[..., K]``: whether each token leaves the task at its initial state (state 0).
+
+    ``transitions`` is a numpy array or a tensor, ``[..., S, K]`` for DFAs or ``[..., C, S, K]``
+    for conjunctions (then: every conjunct stays).
+    """
+    at_start = transitions[..., 0, :] == 0
+    return at_start.all(-2) if conjunctions else at_start
+
+
+def conjunction_arrays(
+    task: Any, n_tokens: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]:
+    """A conjunction observation flattened to ``(t [B,C,S,K], a [B,C,S], n [B,C], nc [B], lead)``.
+
+    ``task`` maps the :func:`~rad_envs.spaces.conjunction_space` entries to numpy arrays or
+    tensors with leading dims ``lead``; the shapes are checked as
+    :func:`~rad_envs.torchrl.encoder.task_arrays` checks a DFA observation's.
+    """
+    t, a, n, rows = task_arrays(task, n_tokens)  # rows = (*lead, C)
+    *lead, C = rows
+    B = len(t) // C
+    nc = np.asarray(task["n_conjuncts"])
+    if nc.shape == (*lead, 1):
+        nc = nc[..., 0]  # torchrl's GymWrapper gives 0-d Boxes a trailing dim of 1
+    if nc.shape != tuple(lead):
+        raise ValueError(f"n_conjuncts: expected shape {tuple(lead)}, got {nc.shape}")
+    S, K = t.shape[1:]
+    nc = np.ascontiguousarray(nc, dtype=np.int64).reshape(B)
+    return t.reshape(B, C, S, K), a.reshape(B, C, S), n.reshape(B, C), nc, tuple(lead)
+
+
+def conjunction_batch(
+    transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray, n_conjuncts: np.ndarray
+) -> CDFABatch:
+    """The :class:`~rad_envs.CDFABatch` of conjunction arrays (checked, canonical)."""
+    return CDFABatch.from_arrays(transitions, accepting, n_states, n_conjuncts)
 
 
 def _normalize(x: Tensor) -> Tensor:

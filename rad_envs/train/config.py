@@ -25,6 +25,7 @@ from typing import Annotated, Any, Literal
 import tyro
 
 from rad_envs import samplers as _samplers
+from rad_envs.compositional import CompositionalSampler
 from rad_envs.embedding.encoder import SHIPPED
 
 #: The largest seed (seeds are unsigned 64-bit in the core).
@@ -41,6 +42,8 @@ MAX_EPISODE_STEPS = 2**32 - 2
 MAX_COEF = 1e6
 #: The most torch threads, epochs of one batch, and network width.
 MAX_THREADS, MAX_EPOCHS, MAX_WIDTH = 1024, 10_000, 4096
+#: The most conjuncts of a conjunction game's task (the compositional samplers' bound).
+MAX_CONJUNCTS = 64
 
 #: ``total_frames`` on the command line: ``--total-frames``, ``--frames`` or ``--steps``.
 Frames = Annotated[int, tyro.conf.arg(aliases=("--frames", "--steps"))]
@@ -589,10 +592,25 @@ class PretrainConfig(PPOConfig):
     """Start from this saved encoder (one over fewer tokens is widened)."""
     and_node: bool = False
     """Give the encoder an AND node (added to an ``init`` encoder that has none)."""
+    max_conjuncts: int | None = None
+    """Play conjunction games: both tasks conjunctions of min_conjuncts..max_conjuncts DFAs,
+    each drawn from sampler (needs and_node; None: single-DFA games)."""
+    min_conjuncts: int = 1
+    """The fewest conjuncts of a conjunction game's task (1: single DFAs are in the mixture)."""
+    p_conjuncts: float | None = 0.5
+    """Ratio of the law of the number of conjuncts k, P(k) ∝ p_conjuncts^k (None: uniform)."""
 
-    def make_sampler(self) -> _samplers.Sampler:
-        """The task sampler both DFAs of a game are drawn from."""
-        return parse_distribution(self.sampler, self.n_tokens, self.min_size, self.max_size)
+    def make_sampler(self) -> _samplers.Sampler | CompositionalSampler:
+        """The task sampler both tasks of a game are drawn from.
+
+        With ``max_conjuncts``, a :class:`~rad_envs.CompositionalSampler` whose conjuncts come
+        from the ``sampler`` distribution (independently: a conjunction may mix classes); its
+        conjunctions of one are the single-DFA games of that distribution.
+        """
+        base = parse_distribution(self.sampler, self.n_tokens, self.min_size, self.max_size)
+        if self.max_conjuncts is None:
+            return base
+        return CompositionalSampler(base, self.min_conjuncts, self.max_conjuncts, self.p_conjuncts)
 
     def validate(self) -> None:
         """Raises ``TypeError``/``ValueError`` naming the first bad field; builds the sampler,
@@ -610,7 +628,19 @@ class PretrainConfig(PPOConfig):
         if self.min_size is not None:
             check_int("min_size", self.min_size, 1, self.max_size)
         check_int("max_size", self.max_size, 1, 255)
-        sampler = _named("sampler, n_tokens, min_size, max_size", self.make_sampler)
+        if self.max_conjuncts is not None:
+            check_int("max_conjuncts", self.max_conjuncts, 1, MAX_CONJUNCTS)
+            check_int("min_conjuncts", self.min_conjuncts, 1, self.max_conjuncts)
+            if self.p_conjuncts is not None:
+                check_float("p_conjuncts", self.p_conjuncts, 0.0, MAX_COEF, open_low=True)
+            if not self.and_node:
+                raise ValueError(
+                    "max_conjuncts: conjunction games need an encoder with an AND node (--and-node)"
+                )
+        sampler = _named(
+            "sampler, n_tokens, min_size, max_size, min_conjuncts, max_conjuncts, p_conjuncts",
+            self.make_sampler,
+        )
         from rad_envs.envs.bisim import BisimVectorEnv
 
         env = _named(

@@ -46,11 +46,19 @@ from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from rad_envs import CDFABatch
 from rad_envs._extras import pyplot
 from rad_envs.batch import DFABatch
 from rad_envs.embedding import EmbeddingCache
 from rad_envs.torchrl.bisim import BisimTorchEnv
-from rad_envs.torchrl.encoder import NODE_FEATURES, RadEncoder, task_arrays
+from rad_envs.torchrl.encoder import (
+    NODE_FEATURES,
+    RadEncoder,
+    conjunction_arrays,
+    conjunction_batch,
+    stays,
+    task_arrays,
+)
 from rad_envs.train._update import ppo_update
 from rad_envs.train.config import PRETRAIN_SAMPLERS as SAMPLERS  # noqa: F401 (re-exported)
 from rad_envs.train.config import PretrainConfig, parse_distribution  # noqa: F401 (re-exported)
@@ -92,19 +100,30 @@ class PairEmbedding(TensorDictModuleBase):
             if tensordict.get("emb_left", None) is self._last:
                 return tensordict
         K = self.encoder.n_tokens
-        tl, al, nl, lead = task_arrays(tensordict.get("left"), K)
-        tr, ar, nr, _ = task_arrays(tensordict.get("right"), K)
-        batch = DFABatch(
-            np.concatenate([tl, tr]), np.concatenate([al, ar]), np.concatenate([nl, nr])
-        )
-        if self.cache is not None and not torch.is_grad_enabled():
+        left, right = tensordict.get("left"), tensordict.get("right")
+        batch: DFABatch | CDFABatch
+        if "n_conjuncts" in left.keys():
+            # Conjunction games: both sides share the capacities [C, S, K], so one batch.
+            *l_rows, lead = conjunction_arrays(left, K)
+            *r_rows, _ = conjunction_arrays(right, K)
+            batch = conjunction_batch(
+                *(np.concatenate([x, y]) for x, y in zip(l_rows, r_rows, strict=True))
+            )
+            B = len(l_rows[0])
+        else:
+            tl, al, nl, lead = task_arrays(left, K)
+            tr, ar, nr, _ = task_arrays(right, K)
+            batch = DFABatch(
+                np.concatenate([tl, tr]), np.concatenate([al, ar]), np.concatenate([nl, nr])
+            )
+            B = len(tl)
+        if self.cache is not None and not torch.is_grad_enabled() and isinstance(batch, DFABatch):
             z = torch.from_numpy(self.cache(batch)).to(self.encoder.linear_h.weight.device)
         else:
+            # Conjunctions are not cached; the kernel embeds them (each distinct one once).
             z = self.encoder.embed_batch(batch)
-        B = len(tl)
         z = z.to(tensordict.device or "cpu")
-        left = z[:B].reshape(*lead, -1)
-        tensordict.set("emb_left", left)
+        tensordict.set("emb_left", z[:B].reshape(*lead, -1))
         tensordict.set("emb_right", z[B:].reshape(*lead, -1))
         if self._share:
             self._last = tensordict.get("emb_left")
@@ -112,9 +131,10 @@ class PairEmbedding(TensorDictModuleBase):
 
 
 class _PolicyHead(nn.Module):
-    def __init__(self, encoder: RadEncoder) -> None:
+    def __init__(self, encoder: RadEncoder, conjunctions: bool = False) -> None:
         super().__init__()
         self.encoder = encoder
+        self.conjunctions = conjunctions  # observations [.., C, S, K]: mask over conjuncts
 
     def forward(
         self,
@@ -125,7 +145,7 @@ class _PolicyHead(nn.Module):
     ) -> torch.Tensor:
         if left_t is None:
             return self.encoder.logits(left, right)
-        noop = (left_t[..., 0, :] == 0) & (right_t[..., 0, :] == 0)
+        noop = stays(left_t, self.conjunctions) & stays(right_t, self.conjunctions)
         return self.encoder.logits(left, right, noop)
 
 
@@ -135,18 +155,19 @@ class _ValueHead(nn.Module):
 
 
 def make_modules(
-    encoder: RadEncoder, noop_mask: bool = False
+    encoder: RadEncoder, noop_mask: bool = False, conjunctions: bool = False
 ) -> tuple[PairEmbedding, ProbabilisticActor, TensorDictSequential]:
     """The shared embedding module, the actor and the critic of the game.
 
-    With ``noop_mask``, the policy never plays a token that changes neither DFA
-    (:func:`~rad_envs.torchrl.encoder.noop_tokens`).
+    With ``noop_mask``, the policy never plays a token that changes neither task
+    (:func:`~rad_envs.torchrl.encoder.noop_tokens`); ``conjunctions`` says that the game's
+    tasks are conjunctions (observations ``[.., C, S, K]``).
     """
     embed = PairEmbedding(encoder)
     keys = ["emb_left", "emb_right"]
     if noop_mask:
         keys += [("left", "transitions"), ("right", "transitions")]
-    head = TensorDictModule(_PolicyHead(encoder), in_keys=keys, out_keys=["logits"])
+    head = TensorDictModule(_PolicyHead(encoder, conjunctions), in_keys=keys, out_keys=["logits"])
     actor = ProbabilisticActor(
         TensorDictSequential(embed, head),
         in_keys=["logits"],
@@ -237,7 +258,9 @@ def pretrain(
         encoder = RadEncoder(
             config.n_tokens, config.encoder_dim, config.n_heads, and_node=config.and_node
         )
-    embed, actor, critic = make_modules(encoder, config.noop_mask)
+    embed, actor, critic = make_modules(
+        encoder, config.noop_mask, conjunctions=config.max_conjuncts is not None
+    )
     loss = ClipPPOLoss(
         actor,
         critic,
