@@ -179,6 +179,13 @@ class CDFABatch:
     def from_cdfas(
         cdfas: Sequence[CDFA], max_conjuncts: int | None = None, max_states: int | None = None
     ) -> CDFABatch: ...
+    @staticmethod
+    def from_arrays(
+        transitions: npt.NDArray[np.uint8],
+        accepting: npt.NDArray[np.bool_],
+        n_states: npt.NDArray[np.int64],
+        n_conjuncts: npt.NDArray[np.int64],
+    ) -> CDFABatch: ...
     @property
     def shape(self) -> tuple[int, int, int, int]: ...
     def __len__(self) -> int: ...

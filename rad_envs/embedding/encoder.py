@@ -29,6 +29,8 @@ from rad_envs.batch import DFABatch
 
 #: The entries of a task observation (the layout of :class:`~rad_envs.DFABatch`).
 TASK_KEYS = ("transitions", "accepting", "n_states")
+#: The entries of a conjunction task observation (the layout of :class:`~rad_envs.CDFABatch`).
+CONJUNCTION_KEYS = (*TASK_KEYS, "n_conjuncts")
 #: Node feature columns: initial, accepting, rejecting, other.
 NODE_FEATURES = 4
 #: The encoders shipped in ``rad_envs/data``: name -> file stem (``docs/encoder.md`` and
@@ -498,6 +500,57 @@ def task_arrays(task: Any, n_tokens: int) -> tuple[np.ndarray, np.ndarray, np.nd
         np.ascontiguousarray(n).reshape(B),
         tuple(lead),
     )
+
+
+def is_conjunction(task: Any) -> bool:
+    """Whether a task observation (a mapping or a TensorDict) is a conjunction's."""
+    return "n_conjuncts" in task.keys()
+
+
+def conjunction_arrays(task: Any, n_tokens: int) -> tuple[CDFABatch, tuple]:
+    """A conjunction task observation as a checked :class:`~rad_envs.CDFABatch` and its lead.
+
+    ``task`` maps ``transitions``/``accepting``/``n_states``/``n_conjuncts`` to numpy arrays or
+    tensors of shapes ``[*lead, C, S, K]``, ``[*lead, C, S]``, ``[*lead, C]`` and ``[*lead]``
+    (or ``[*lead, 1]``); the batch holds the ``prod(lead)`` conjunctions in row-major order.
+
+    Raises:
+        KeyError: a missing entry.
+        TypeError: an entry of another dtype.
+        ValueError: inconsistent shapes, another alphabet than ``n_tokens``, or a
+            conjunction that breaks the layout (:meth:`~rad_envs.CDFABatch.from_arrays`).
+    """
+    try:
+        t, a, n, nc = (_to_numpy(task[k], k) for k in CONJUNCTION_KEYS)
+    except KeyError as e:
+        raise KeyError(f"task: expected the entries {CONJUNCTION_KEYS}, missing {e}") from None
+    for v, name, dtype in zip(
+        (t, a, n, nc), CONJUNCTION_KEYS, (np.uint8, np.bool_, np.int64, np.int64), strict=True
+    ):
+        if v.dtype != dtype:
+            raise TypeError(f"{name}: expected dtype {np.dtype(dtype)}, got {v.dtype}")
+    if t.ndim < 3:
+        raise ValueError(f"transitions: expected shape [..., C, S, K], got {t.shape}")
+    lead, (C, S, K) = t.shape[:-3], t.shape[-3:]
+    if K != n_tokens:
+        raise ValueError(
+            f"transitions: the conjunctions have {K} tokens, the encoder was built for {n_tokens}"
+        )
+    if nc.shape == (*lead, 1):
+        nc = nc[..., 0]  # torchrl's GymWrapper gives 0-d Boxes a trailing dim of 1
+    if a.shape != (*lead, C, S) or n.shape != (*lead, C) or nc.shape != lead:
+        raise ValueError(
+            f"accepting, n_states, n_conjuncts: expected shapes {(*lead, C, S)}, {(*lead, C)} "
+            f"and {lead}, got {a.shape}, {n.shape} and {nc.shape}"
+        )
+    G = int(np.prod(lead, dtype=np.int64))
+    batch = CDFABatch.from_arrays(
+        np.ascontiguousarray(t).reshape(G, C, S, K),
+        np.ascontiguousarray(a).reshape(G, C, S),
+        np.ascontiguousarray(n).reshape(G, C),
+        np.ascontiguousarray(nc).reshape(G),
+    )
+    return batch, tuple(lead)
 
 
 def _to_numpy(v: Any, name: str) -> np.ndarray:

@@ -415,6 +415,42 @@ impl PyCdfaBatch {
         Ok(out)
     }
 
+    /// A batch holding copies of four arrays in its layout: ``transitions uint8 [B, C, S, K]``,
+    /// ``accepting bool [B, C, S]``, ``n_states int64 [B, C]``, ``n_conjuncts int64 [B]``.
+    ///
+    /// Conjunction ``b`` uses its first ``n_conjuncts[b]`` rows, each valid in the
+    /// :class:`~rad_envs.DFABatch` layout; the other rows must hold the DFA accepting
+    /// everything as the layout pads it. Each conjunction is stored in canonical form (rows
+    /// already canonical and in canonical order, as observations are, are kept as they are).
+    #[staticmethod]
+    fn from_arrays(
+        py: Python<'_>,
+        transitions: &Bound<'_, PyAny>,
+        accepting: &Bound<'_, PyAny>,
+        n_states: &Bound<'_, PyAny>,
+        n_conjuncts: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        let (t, dims) = convert::c_vec::<u8>(transitions, "transitions", &[None; 4])?;
+        let shape = CdfaShape {
+            batch: dims[0],
+            max_conjuncts: dims[1],
+            max_states: dims[2],
+            n_tokens: dims[3],
+        };
+        shape.validate().py()?;
+        let (b, c, s) = (Some(dims[0]), Some(dims[1]), Some(dims[2]));
+        let (a, _) = convert::c_vec::<bool>(accepting, "accepting", &[b, c, s])?;
+        let (n, _) = convert::c_vec::<i64>(n_states, "n_states", &[b, c])?;
+        let (nc, _) = convert::c_vec::<i64>(n_conjuncts, "n_conjuncts", &[b])?;
+        let inner = py
+            .detach(|| CdfaBatch::from_arrays(shape, &t, &a, &n, &nc))
+            .py()?;
+        Ok(Self {
+            inner,
+            scratch: CdfaScratch::default(),
+        })
+    }
+
     /// ``(batch, max_conjuncts, max_states, n_tokens)``.
     #[getter]
     fn shape(&self) -> (usize, usize, usize, usize) {

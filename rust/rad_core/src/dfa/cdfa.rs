@@ -38,7 +38,7 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
-use super::batch::{DfaBatch, RowScratch, Shape};
+use super::batch::{self, DfaBatch, RowScratch, Shape};
 use super::dense::check_word;
 use super::minimize::{self, Interrupt};
 use super::sampler::{truncated_geometric, SampleScratch, Sampler};
@@ -1023,12 +1023,103 @@ impl CdfaBatch {
         Ok(())
     }
 
+    /// A batch holding copies of caller buffers in the layout of [`CdfaBatch::buffers`].
+    ///
+    /// Every used conjunct row (`j < n_conjuncts[b]`) must be valid in the [`DfaBatch`]
+    /// layout ([`batch::validate_layout`]); rows need not be minimal nor in canonical order,
+    /// since each conjunction is brought to its canonical form (the same conjunction, so rows
+    /// already canonical, as every env's observations are, are kept as they are). Every unused
+    /// row must hold A⊤ as the layout pads it: one accepting state, every transition a
+    /// self-loop, the padding states rejecting.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if the shape is out of bounds, naming the buffer whose length is
+    /// wrong, naming `n_conjuncts` for a count outside `0..=max_conjuncts`, or naming the
+    /// conjunction and slot of the first bad row.
+    pub fn from_arrays(
+        shape: CdfaShape,
+        transitions: &[u8],
+        accepting: &[bool],
+        n_states: &[i64],
+        n_conjuncts: &[i64],
+    ) -> Result<Self> {
+        let mut out = Self::new(shape)?;
+        let (c, s, k) = (shape.max_conjuncts, shape.max_states, shape.n_tokens);
+        let rows = shape.batch * c;
+        crate::error::check_len("transitions", transitions.len(), rows * s * k)?;
+        crate::error::check_len("accepting", accepting.len(), rows * s)?;
+        crate::error::check_len("n_states", n_states.len(), rows)?;
+        crate::error::check_len("n_conjuncts", n_conjuncts.len(), shape.batch)?;
+        let one = Shape {
+            batch: 1,
+            max_states: s,
+            n_tokens: k,
+        };
+        let mut top = DfaBatch::new(one)?;
+        top.set_trivial(0, true);
+        let (top_t, top_a, _) = top.buffers();
+        let mut conjuncts = Vec::with_capacity(c);
+        for (b, &m) in n_conjuncts.iter().enumerate() {
+            if !(0..=c as i64).contains(&m) {
+                return Err(Error::invalid(
+                    "n_conjuncts",
+                    format!("conjunction {b} has n_conjuncts {m}, outside 0..={c}"),
+                ));
+            }
+            conjuncts.clear();
+            for j in 0..c {
+                let r = b * c + j;
+                let t = &transitions[r * s * k..(r + 1) * s * k];
+                let a = &accepting[r * s..(r + 1) * s];
+                let n = &n_states[r..=r];
+                if (j as i64) < m {
+                    batch::validate_layout(one, t, a, n).map_err(|e| in_slot(e, b, j))?;
+                    conjuncts.push(batch::get(one, t, a, n, 0).map_err(|e| in_slot(e, b, j))?);
+                } else if n[0] != 1 || a != top_a || t != top_t {
+                    return Err(Error::invalid(
+                        "transitions",
+                        format!(
+                            "conjunction {b}, slot {j}: an unused slot (n_conjuncts = {m}) must \
+                             hold the DFA accepting everything as the layout pads it (n_states \
+                             1, state 0 accepting, every transition a self-loop)"
+                        ),
+                    ));
+                }
+            }
+            let cdfa = Cdfa::new(k, std::mem::take(&mut conjuncts))?;
+            out.set(b, &cdfa)?;
+        }
+        Ok(out)
+    }
+
     /// The buffers `(transitions [B*C*S*K], accepting [B*C*S], n_states [B*C], n_conjuncts
     /// [B])`.
     #[must_use]
     pub fn buffers(&self) -> (&[u8], &[bool], &[i64], &[i64]) {
         let (t, a, n) = self.rows.buffers();
         (t, a, n, &self.n_conjuncts)
+    }
+}
+
+/// `e`, an error about row 0 of a one-row batch, as one about slot `j` of conjunction `b`.
+fn in_slot(e: Error, b: usize, j: usize) -> Error {
+    match e {
+        Error::Invalid { arg, msg } => match msg.strip_prefix("row 0") {
+            Some(rest) => Error::invalid(arg, format!("conjunction {b}, slot {j}{rest}")),
+            None => Error::invalid(arg, format!("conjunction {b}, slot {j}: {msg}")),
+        },
+        Error::AcceptingNotSink {
+            state,
+            token,
+            target,
+        } => Error::invalid(
+            "accepting",
+            format!(
+                "conjunction {b}, slot {j}: state {state} is accepting but token {token} leads \
+                 to state {target}; accepting states must be sinks"
+            ),
+        ),
+        e => e,
     }
 }
 
@@ -1182,6 +1273,57 @@ mod tests {
         t[k..2 * k].fill(1);
         t[2 * k..].fill(2);
         Dfa::new(k, t, vec![false, true, false], 0).unwrap()
+    }
+
+    #[test]
+    fn from_arrays_round_trips_and_canonicalises() {
+        let k = 3;
+        let shape = CdfaShape {
+            batch: 3,
+            max_conjuncts: 3,
+            max_states: 4,
+            n_tokens: k,
+        };
+        let mut batch = CdfaBatch::new(shape).unwrap();
+        let both = Cdfa::new(k, vec![reach(k, 0), reach_avoid(k, 1, 2)]).unwrap();
+        batch.set(0, &both).unwrap();
+        batch.set(1, &Cdfa::rejecting(k)).unwrap();
+        let (t, a, n, nc) = batch.buffers();
+        let copy = CdfaBatch::from_arrays(shape, t, a, n, nc).unwrap();
+        assert_eq!(copy.buffers(), batch.buffers());
+        for b in 0..3 {
+            assert_eq!(copy.get(b).unwrap(), batch.get(b).unwrap());
+        }
+        // Conjuncts out of order: the same conjunction, in canonical form.
+        let (mut t, a, mut n, nc) = (t.to_vec(), a.to_vec(), n.to_vec(), nc.to_vec());
+        let (row, mut acc) = (4 * k, a.clone());
+        let (r0, r1) = (t[..row].to_vec(), t[row..2 * row].to_vec());
+        t[..row].copy_from_slice(&r1);
+        t[row..2 * row].copy_from_slice(&r0);
+        acc[..4].copy_from_slice(&a[4..8]);
+        acc[4..8].copy_from_slice(&a[..4]);
+        n.swap(0, 1);
+        let swapped = CdfaBatch::from_arrays(shape, &t, &acc, &n, &nc).unwrap();
+        assert_eq!(swapped.get(0).unwrap(), both);
+        assert_eq!(swapped.buffers(), batch.buffers());
+        // An unused slot that is not A⊤, and a count past the capacity.
+        let mut bad = n.clone();
+        bad[2] = 2;
+        let err = CdfaBatch::from_arrays(shape, &t, &acc, &bad, &nc).unwrap_err();
+        assert!(err.to_string().contains("conjunction 0, slot 2"), "{err}");
+        let err = CdfaBatch::from_arrays(shape, &t, &acc, &n, &[4, 0, 0]).unwrap_err();
+        assert!(
+            err.to_string().starts_with("n_conjuncts: conjunction 0"),
+            "{err}"
+        );
+        // A used row whose transition leaves its states.
+        t[2] = 3;
+        let err = CdfaBatch::from_arrays(shape, &t, &acc, &n, &nc).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("transitions: conjunction 0, slot 0: state 0"),
+            "{err}"
+        );
     }
 
     #[test]
