@@ -226,6 +226,8 @@ class PretrainOptions(RunOptions):
     """The run."""
 
     output: Path = Path("rad_pretrain")
+    print_config: bool = False
+    """Print the resolved config as JSON and exit."""
 
 
 @dataclass
@@ -405,6 +407,8 @@ def _pretrain(argv: list[str], prog: str) -> int:
     from rad_envs.train.config import PretrainConfig
 
     opts, config = parse_command(argv, prog, PretrainOptions, PretrainConfig())
+    if opts.print_config:
+        return _print_config(opts, config)
     from rad_envs.train import pretrain
     from rad_envs.train.loggers import run_logged
 

@@ -217,6 +217,17 @@ def test_help_and_usage_errors_never_import_torch():
         (["train"], 'logger = "bogus"\n', "logger: expected one of"),
         (["train"], "seed = 18446744073709551616\n", "seed: must be in 0..2**64-1"),
         (["pretrain", "--max-size", "300"], None, "max_size: must be in 1..255"),
+        (["pretrain", "--max-conjuncts", "2"], None, "max_conjuncts: conjunction games need"),
+        (
+            ["pretrain", "--and-node", "--max-conjuncts", "3", "--min-conjuncts", "4"],
+            None,
+            "min_conjuncts: must be in 1..3, got 4",
+        ),
+        (
+            ["pretrain", "--and-node", "--max-conjuncts", "2", "--p-conjuncts", "-1"],
+            None,
+            "p_conjuncts: must be a finite number in (0, 1e+06]",
+        ),
         (["demo", "--episodes", "-1"], None, "episodes: must be in 1..1000"),
     ],
 )
@@ -317,3 +328,16 @@ def torch_equal(a, b):
     import torch
 
     return torch.equal(a, b)
+
+
+def test_pretrain_prints_its_resolved_config_with_conjunction_games(capsys, tmp_path):
+    argv = ["pretrain", "--and-node", "--max-conjuncts", "3", "--sampler", "rad,reach"]
+    assert main([*argv, "--print-config"]) == 0
+    resolved = json.loads(capsys.readouterr().out)
+    assert resolved["max_conjuncts"] == 3 and resolved["min_conjuncts"] == 1
+    assert resolved["p_conjuncts"] == 0.5 and resolved["and_node"] is True
+    assert resolved["print_config"] is False  # the output reruns the run as a --config file
+    config = tmp_path / "c.json"
+    config.write_text(json.dumps(resolved))
+    assert main(["pretrain", "--config", str(config), "--print-config"]) == 0
+    assert json.loads(capsys.readouterr().out) == resolved

@@ -65,6 +65,7 @@ from rad_envs.embedding.encoder import (  # noqa: F401 (re-exported for the trai
     conjunction_rows,
     embed_conjunctions,
     embedding_bound,
+    is_conjunction,
     keep_columns,
     make_kernel,
     no_encoder_message,
@@ -871,7 +872,7 @@ def noop_tokens(left: Any, right: Any) -> np.ndarray:
     each side would have ended the game (a non-accepting sink rejects; a conjunction whose
     conjuncts all sit at sinks is decided too).
     """
-    conj = "n_conjuncts" in left
+    conj = is_conjunction(left)
     tl = np.asarray(left["transitions"])
     tr = np.asarray(right["transitions"])
     return stays(tl, conj) & stays(tr, conj)
@@ -885,35 +886,6 @@ def stays(transitions: Any, conjunctions: bool = False) -> Any:
     """
     at_start = transitions[..., 0, :] == 0
     return at_start.all(-2) if conjunctions else at_start
-
-
-def conjunction_arrays(
-    task: Any, n_tokens: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]:
-    """A conjunction observation flattened to ``(t [B,C,S,K], a [B,C,S], n [B,C], nc [B], lead)``.
-
-    ``task`` maps the :func:`~rad_envs.spaces.conjunction_space` entries to numpy arrays or
-    tensors with leading dims ``lead``; the shapes are checked as
-    :func:`~rad_envs.torchrl.encoder.task_arrays` checks a DFA observation's.
-    """
-    t, a, n, rows = task_arrays(task, n_tokens)  # rows = (*lead, C)
-    *lead, C = rows
-    B = len(t) // C
-    nc = np.asarray(task["n_conjuncts"])
-    if nc.shape == (*lead, 1):
-        nc = nc[..., 0]  # torchrl's GymWrapper gives 0-d Boxes a trailing dim of 1
-    if nc.shape != tuple(lead):
-        raise ValueError(f"n_conjuncts: expected shape {tuple(lead)}, got {nc.shape}")
-    S, K = t.shape[1:]
-    nc = np.ascontiguousarray(nc, dtype=np.int64).reshape(B)
-    return t.reshape(B, C, S, K), a.reshape(B, C, S), n.reshape(B, C), nc, tuple(lead)
-
-
-def conjunction_batch(
-    transitions: np.ndarray, accepting: np.ndarray, n_states: np.ndarray, n_conjuncts: np.ndarray
-) -> CDFABatch:
-    """The :class:`~rad_envs.CDFABatch` of conjunction arrays (checked, canonical)."""
-    return CDFABatch.from_arrays(transitions, accepting, n_states, n_conjuncts)
 
 
 def _normalize(x: Tensor) -> Tensor:

@@ -25,7 +25,7 @@ from typing import Annotated, Any, Literal
 import tyro
 
 from rad_envs import samplers as _samplers
-from rad_envs.compositional import CompositionalSampler
+from rad_envs.compositional import DEFAULT_SAMPLER_PRODUCT_STATES, CompositionalSampler
 from rad_envs.embedding.encoder import SHIPPED
 
 #: The largest seed (seeds are unsigned 64-bit in the core).
@@ -44,6 +44,8 @@ MAX_COEF = 1e6
 MAX_THREADS, MAX_EPOCHS, MAX_WIDTH = 1024, 10_000, 4096
 #: The most conjuncts of a conjunction game's task (the compositional samplers' bound).
 MAX_CONJUNCTS = 64
+#: The largest bound on the product states of a conjunction game's emptiness search.
+MAX_PRODUCT_STATES = 2**40
 
 #: ``total_frames`` on the command line: ``--total-frames``, ``--frames`` or ``--steps``.
 Frames = Annotated[int, tyro.conf.arg(aliases=("--frames", "--steps"))]
@@ -605,12 +607,21 @@ class PretrainConfig(PPOConfig):
 
         With ``max_conjuncts``, a :class:`~rad_envs.CompositionalSampler` whose conjuncts come
         from the ``sampler`` distribution (independently: a conjunction may mix classes); its
-        conjunctions of one are the single-DFA games of that distribution.
+        conjunctions of one are the single-DFA games of that distribution. Its bound on the
+        product states of an emptiness search is the worst case, ``max_states^max_conjuncts``
+        (the game must decide every progressed conjunction exactly).
         """
         base = parse_distribution(self.sampler, self.n_tokens, self.min_size, self.max_size)
         if self.max_conjuncts is None:
             return base
-        return CompositionalSampler(base, self.min_conjuncts, self.max_conjuncts, self.p_conjuncts)
+        worst = min(base.max_states**self.max_conjuncts, MAX_PRODUCT_STATES)
+        return CompositionalSampler(
+            base,
+            self.min_conjuncts,
+            self.max_conjuncts,
+            self.p_conjuncts,
+            max(worst, DEFAULT_SAMPLER_PRODUCT_STATES),
+        )
 
     def validate(self) -> None:
         """Raises ``TypeError``/``ValueError`` naming the first bad field; builds the sampler,
@@ -644,7 +655,8 @@ class PretrainConfig(PPOConfig):
         from rad_envs.envs.bisim import BisimVectorEnv
 
         env = _named(
-            "sampler, max_size, max_episode_steps",
+            "sampler, max_size, max_episode_steps"
+            + (", max_conjuncts" if self.max_conjuncts is not None else ""),
             BisimVectorEnv,
             1,
             sampler=sampler,

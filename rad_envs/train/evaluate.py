@@ -11,6 +11,13 @@ them, and three things are measured:
    ids shuffled (canonicalised before embedding): the distance must be exactly 0.
 3. **Collisions**: the fraction of the (non-bisimilar) pairs whose distance is below ``1e-6``.
 
+The compositional classes (:func:`compositional_classes`, the cDFA paper's: 1–5 conjuncts,
+``P(k) ∝ 0.5ᵏ``) are measured the same way on pairs of conjunctions (an encoder with an AND
+node): games of at most ``max_states × max_conjuncts`` steps (50), the bisimilar copy of a
+conjunction is its conjuncts relabelled as above, in reverse order and with the first one
+repeated, and the mask drops the tokens that leave every conjunct of both sides at its
+initial state.
+
 ``rad-envs evaluate-encoder`` prints the results as markdown table rows;
 ``benchmarks/anchor/evaluate_jax_encoder.py`` computes the same figures for the authors' JAX
 encoder on the same pairs (exported with ``--export``).
@@ -27,9 +34,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from rad_envs import DFA, DFABatch
+from rad_envs import CDFA, DFA, CDFABatch, DFABatch
+from rad_envs import compositional as _c
 from rad_envs import samplers as _s
 from rad_envs.embedding import EmbeddingCache
+from rad_envs.embedding.encoder import conjunction_arrays, is_conjunction
 from rad_envs.envs.bisim import BisimVectorEnv
 from rad_envs.torchrl.encoder import NOOP_LOGIT, SHIPPED, RadEncoder, noop_tokens
 
@@ -52,6 +61,29 @@ def task_classes(n_tokens: int = 10) -> dict[str, _s.Sampler]:
         "ReachAvoidRedemption": _s.ReachAvoidRedemptionSampler(n_tokens=n_tokens),
         "RAD 11-20": _s.RADSampler(n_tokens=n_tokens, min_size=11, max_size=20, p=None),
     }
+
+
+def compositional_classes(n_tokens: int = 10) -> dict[str, _c.CompositionalSampler]:
+    """The evaluated compositional classes: the cDFA paper's conjunctions of each family."""
+    return {
+        "cRAD": _c.CompositionalRADSampler(n_tokens=n_tokens),
+        "cReach": _c.CompositionalReachSampler(n_tokens=n_tokens),
+        "cReachAvoid": _c.CompositionalReachAvoidSampler(n_tokens=n_tokens),
+        "cParity": _c.CompositionalParitySampler(n_tokens=n_tokens),
+        "cReachAvoidRedemption": _c.CompositionalReachAvoidRedemptionSampler(n_tokens=n_tokens),
+    }
+
+
+def all_task_classes(n_tokens: int = 10) -> dict[str, _s.Sampler | _c.CompositionalSampler]:
+    """:func:`task_classes` and :func:`compositional_classes` by name."""
+    return {**task_classes(n_tokens), **compositional_classes(n_tokens)}
+
+
+def default_steps(sampler: _s.Sampler | _c.CompositionalSampler) -> int:
+    """A game's step budget: the largest DFA size (``test.py``'s), times the conjuncts."""
+    if isinstance(sampler, _c.CompositionalSampler):
+        return sampler.max_states * sampler.max_conjuncts
+    return sampler.max_states
 
 
 @dataclass
@@ -102,19 +134,45 @@ def relabelled_copy(d: DFA, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
     return relabelled, accepting, int(perm[0])
 
 
-def draw_pairs(sampler: _s.Sampler, n: int, seed: int) -> tuple[DFABatch, DFABatch]:
-    """``n`` non-bisimilar pairs as ``RadBisim-v0``'s reset draws them (pair i: stream i)."""
+def draw_pairs(
+    sampler: _s.Sampler | _c.CompositionalSampler, n: int, seed: int
+) -> tuple[DFABatch, DFABatch] | tuple[CDFABatch, CDFABatch]:
+    """``n`` non-bisimilar pairs as ``RadBisim-v0``'s reset draws them (pair i: stream i).
+
+    A compositional sampler gives pairs of conjunctions (two :class:`~rad_envs.CDFABatch`).
+    """
     env = BisimVectorEnv(n, sampler=sampler, max_states=sampler.max_states)
     obs, _ = env.reset(seed=seed)
     env.close()
-    side = {k: DFABatch(v["transitions"], v["accepting"], v["n_states"]) for k, v in obs.items()}
-    return side["left"], side["right"]
+    return _batch(obs["left"]), _batch(obs["right"])
+
+
+def _batch(task: dict) -> DFABatch | CDFABatch:
+    # A side of a batch of game observations as the batch type of its tasks.
+    if is_conjunction(task):
+        return conjunction_arrays(task, task["transitions"].shape[-1])[0]
+    return DFABatch(task["transitions"], task["accepting"], task["n_states"])
+
+
+def bisimilar_copy(task: DFA | CDFA, rng: np.random.Generator) -> DFA | CDFA:
+    """A task equivalent to ``task`` built differently: a DFA's :func:`relabelled_copy`; a
+    conjunction's conjuncts each relabelled, in reverse order, the first one twice.
+    """  # noqa: D205
+    if isinstance(task, DFA):
+        return _copy(task, rng)
+    parts = [_copy(d, rng) for d in reversed(task.conjuncts)]
+    return CDFA(parts + parts[-1:], n_tokens=task.n_tokens)
+
+
+def _copy(d: DFA, rng: np.random.Generator) -> DFA:
+    t, a, s = relabelled_copy(d, rng)
+    return DFA(t, a, start=s)
 
 
 def play(
     encoder: RadEncoder,
     cache: EmbeddingCache,
-    sampler: _s.Sampler,
+    sampler: _s.Sampler | _c.CompositionalSampler,
     n: int,
     seed: int,
     max_steps: int,
@@ -173,6 +231,11 @@ def play(
 
 
 def _embed(cache: EmbeddingCache, task: Any) -> torch.Tensor:
+    # DFAs through the cache; conjunctions (not cached) through the cache's encoder.
+    if isinstance(task, dict) and is_conjunction(task):
+        task = _batch(task)
+    if isinstance(task, CDFABatch):
+        return torch.as_tensor(cache.encoder.embed_batch(task))
     return torch.from_numpy(cache(task))
 
 
@@ -182,11 +245,7 @@ def _lookahead(cache: EmbeddingCache, obs: dict, gamma: float, binary: bool) -> 
     for name in ("left", "right"):
         o = obs[name]
         B, K = o["transitions"].shape[0], o["transitions"].shape[-1]
-        succ = DFABatch(
-            np.repeat(o["transitions"], K, 0),
-            np.repeat(o["accepting"], K, 0),
-            np.repeat(o["n_states"], K, 0),
-        )
+        succ = _batch({k: np.repeat(v, K, 0) for k, v in o.items()})
         succ.advance(np.tile(np.arange(K), B))
         sides.append(succ)
     left, right = sides
@@ -200,7 +259,7 @@ def _lookahead(cache: EmbeddingCache, obs: dict, gamma: float, binary: bool) -> 
 def evaluate_class(
     encoder: RadEncoder,
     name: str,
-    sampler: _s.Sampler,
+    sampler: _s.Sampler | _c.CompositionalSampler,
     n: int = 10_000,
     seed: int = 1_000_003,
     max_steps: int | None = None,
@@ -210,19 +269,26 @@ def evaluate_class(
     """The figures of one task class (see the module docstring).
 
     ``export``, if given, receives the pairs and the bisimilar copies (numpy arrays) under keys
-    prefixed by ``name``, for the JAX side-by-side script.
+    prefixed by ``name``, for the JAX side-by-side script (single-DFA classes only: the JAX
+    encoder has no AND node).
     """
-    max_steps = max_steps or sampler.max_states
+    max_steps = max_steps or default_steps(sampler)
     cache = EmbeddingCache(encoder)
     left, right = draw_pairs(sampler, n, seed)
     with torch.inference_mode():
         zl, zr = _embed(cache, left), _embed(cache, right)
         d = RadEncoder.distance(zl, zr).numpy()
     rng = np.random.default_rng(seed)
-    dfas = left.to_dfas()
-    copies = [relabelled_copy(x, rng) for x in dfas]
-    copy_dfas = [DFA(t, a, start=s) for t, a, s in copies]
-    batch = DFABatch.from_dfas(copy_dfas, max_states=left.max_states, n_tokens=left.n_tokens)
+    conj = isinstance(left, CDFABatch)
+    if conj:
+        tasks = [left.get(i) for i in range(len(left))]
+        copy_tasks = [bisimilar_copy(c, rng) for c in tasks]
+        batch = CDFABatch.from_cdfas(copy_tasks, left.shape[1], left.shape[2])
+    else:
+        dfas = left.to_dfas()
+        copies = [relabelled_copy(x, rng) for x in dfas]
+        copy_dfas = [DFA(t, a, start=s) for t, a, s in copies]
+        batch = DFABatch.from_dfas(copy_dfas, max_states=left.max_states, n_tokens=left.n_tokens)
     with torch.inference_mode():
         zc = encoder.embed_batch(batch)  # computed afresh, not served from the cache
         dc = RadEncoder.distance(zl, zc).numpy()
@@ -230,7 +296,7 @@ def evaluate_class(
     if not np.array_equal(first["left"]["transitions"], left.transitions):
         raise RuntimeError("the game did not start from the evaluated pairs")
     acc = final > 0
-    if export is not None:
+    if export is not None and not conj:
         S2 = 2 * left.max_states
         ct = np.repeat(np.arange(S2, dtype=np.int64)[None, :, None], n, 0)
         ct = np.repeat(ct, left.n_tokens, 2)
@@ -278,8 +344,10 @@ def evaluate(
     export: dict[str, np.ndarray] | None = None,
     policy: str = "head",
 ) -> list[ClassResult]:
-    """:func:`evaluate_class` for each of ``classes`` (default: all of :func:`task_classes`)."""
-    all_classes = task_classes(encoder.n_tokens)
+    """:func:`evaluate_class` for each of ``classes`` (default: all of :func:`task_classes`;
+    the names of :func:`compositional_classes` are accepted too).
+    """  # noqa: D205
+    all_classes = all_task_classes(encoder.n_tokens)
     names = list(all_classes) if classes is None else list(classes)
     unknown = [c for c in names if c not in all_classes]
     if unknown:
@@ -319,4 +387,14 @@ def run(args: Any) -> int:
     return 0
 
 
-__all__ = ["ClassResult", "evaluate", "evaluate_class", "relabelled_copy", "task_classes"]
+__all__ = [
+    "ClassResult",
+    "all_task_classes",
+    "bisimilar_copy",
+    "compositional_classes",
+    "default_steps",
+    "evaluate",
+    "evaluate_class",
+    "relabelled_copy",
+    "task_classes",
+]

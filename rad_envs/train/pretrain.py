@@ -50,15 +50,9 @@ from rad_envs import CDFABatch
 from rad_envs._extras import pyplot
 from rad_envs.batch import DFABatch
 from rad_envs.embedding import EmbeddingCache
+from rad_envs.embedding.encoder import CONJUNCTION_KEYS, conjunction_arrays, is_conjunction
 from rad_envs.torchrl.bisim import BisimTorchEnv
-from rad_envs.torchrl.encoder import (
-    NODE_FEATURES,
-    RadEncoder,
-    conjunction_arrays,
-    conjunction_batch,
-    stays,
-    task_arrays,
-)
+from rad_envs.torchrl.encoder import NODE_FEATURES, RadEncoder, stays, task_arrays
 from rad_envs.train._update import ppo_update
 from rad_envs.train.config import PRETRAIN_SAMPLERS as SAMPLERS  # noqa: F401 (re-exported)
 from rad_envs.train.config import PretrainConfig, parse_distribution  # noqa: F401 (re-exported)
@@ -102,14 +96,14 @@ class PairEmbedding(TensorDictModuleBase):
         K = self.encoder.n_tokens
         left, right = tensordict.get("left"), tensordict.get("right")
         batch: DFABatch | CDFABatch
-        if "n_conjuncts" in left.keys():
+        if is_conjunction(left):
             # Conjunction games: both sides share the capacities [C, S, K], so one batch.
-            *l_rows, lead = conjunction_arrays(left, K)
-            *r_rows, _ = conjunction_arrays(right, K)
-            batch = conjunction_batch(
-                *(np.concatenate([x, y]) for x, y in zip(l_rows, r_rows, strict=True))
+            bl, lead = conjunction_arrays(left, K)
+            br, _ = conjunction_arrays(right, K)
+            batch = CDFABatch.from_arrays(
+                *(np.concatenate([getattr(bl, k), getattr(br, k)]) for k in CONJUNCTION_KEYS)
             )
-            B = len(l_rows[0])
+            B = len(bl)
         else:
             tl, al, nl, lead = task_arrays(left, K)
             tr, ar, nr, _ = task_arrays(right, K)
