@@ -65,6 +65,7 @@ from rad_envs.embedding.encoder import (  # noqa: F401 (re-exported for the trai
     conjunction_rows,
     embed_conjunctions,
     embedding_bound,
+    is_conjunction,
     keep_columns,
     make_kernel,
     no_encoder_message,
@@ -859,17 +860,32 @@ def _pack(
 
 
 def noop_tokens(left: Any, right: Any) -> np.ndarray:
-    """``bool [B, K]``: the tokens that leave both canonical DFAs of each pair unchanged.
+    """``bool [B, K]``: the tokens that leave both canonical tasks of each pair unchanged.
 
-    Such a move gives the same game state back (the initial state is 0 in canonical form, so
-    it is a self-loop there on both sides), so it can never help, and a deterministic
-    (greedy) player that picks it once repeats it forever. An undecided pair always has a
-    token that is not a no-op: were both initial states sinks, both DFAs would have ended the
-    game (a non-accepting sink rejects).
+    ``left`` and ``right`` are task observations: DFAs (``transitions [B, S, K]``) or
+    conjunctions (``transitions [B, C, S, K]`` with ``n_conjuncts``). A token is a no-op iff it
+    leaves every DFA of both sides (every conjunct, padding rows included: they are one-state
+    self-loops) at its initial state. Such a move gives the same game state back (the initial
+    state is 0 in canonical form, so it is a self-loop there on every side), so it can never
+    help, and a deterministic (greedy) player that picks it once repeats it forever. An
+    undecided pair always has a token that is not a no-op: were every initial state a sink,
+    each side would have ended the game (a non-accepting sink rejects; a conjunction whose
+    conjuncts all sit at sinks is decided too).
     """
+    conj = is_conjunction(left)
     tl = np.asarray(left["transitions"])
     tr = np.asarray(right["transitions"])
-    return (tl[..., 0, :] == 0) & (tr[..., 0, :] == 0)
+    return stays(tl, conj) & stays(tr, conj)
+
+
+def stays(transitions: Any, conjunctions: bool = False) -> Any:
+    """``[..., K]``: whether each token leaves the task at its initial state (state 0).
+
+    ``transitions`` is a numpy array or a tensor, ``[..., S, K]`` for DFAs or ``[..., C, S, K]``
+    for conjunctions (then: every conjunct stays).
+    """
+    at_start = transitions[..., 0, :] == 0
+    return at_start.all(-2) if conjunctions else at_start
 
 
 def _normalize(x: Tensor) -> Tensor:
