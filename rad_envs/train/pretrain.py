@@ -111,10 +111,9 @@ class PairEmbedding(TensorDictModuleBase):
                 np.concatenate([tl, tr]), np.concatenate([al, ar]), np.concatenate([nl, nr])
             )
             B = len(tl)
-        if self.cache is not None and not torch.is_grad_enabled() and isinstance(batch, DFABatch):
+        if self.cache is not None and not torch.is_grad_enabled():
             z = torch.from_numpy(self.cache(batch)).to(self.encoder.linear_h.weight.device)
         else:
-            # Conjunctions are not cached; the kernel embeds them (each distinct one once).
             z = self.encoder.embed_batch(batch)
         z = z.to(tensordict.device or "cpu")
         tensordict.set("emb_left", z[:B].reshape(*lead, -1))
