@@ -508,6 +508,21 @@ def bisim_policy(obs) -> int:
     return int(obs["left"]["n_states"] + 3 * obs["right"]["n_states"]) % 10
 
 
+def bisim_episode(env, policy, seed):
+    """One game played by ``policy``: first observation, both start tasks, word, rewards and
+    whether it terminated.
+    """  # noqa: D205
+    obs, _ = env.reset(seed=seed)
+    first, tasks, word, rs = obs, (env.unwrapped.left, env.unwrapped.right), [], []
+    while True:
+        a = policy(obs)
+        obs, r, term, trunc, _ = env.step(a)
+        word.append(a)
+        rs.append(r)
+        if term or trunc:
+            return first, tasks, word, rs, term
+
+
 def test_record_bisim_both_dfas_and_the_word(tmp_path):
     path = tmp_path / "bisim.rrd"
     summaries = record("RadBisim-v0", bisim_policy, episodes=3, path=path, seed=5)
@@ -520,15 +535,7 @@ def test_record_bisim_both_dfas_and_the_word(tmp_path):
     left = rrd.per_episode("/state", "left_state")
     right = rrd.per_episode("/state", "right_state")
     for k in range(3):
-        obs, _ = env.reset(seed=5 if k == 0 else None)
-        first, word, rs = obs, [], []
-        while True:
-            a = bisim_policy(obs)
-            obs, r, term, trunc, _ = env.step(a)
-            word.append(a)
-            rs.append(r)
-            if term or trunc:
-                break
+        first, _, word, rs, _ = bisim_episode(env, bisim_policy, 5 if k == 0 else None)
         assert summaries[k].length == len(word)
         assert [v[0] for v in rewards[k]] == pytest.approx(rs)
         assert [v[0] for v in words[k]] == ["ε"] + [
@@ -703,3 +710,219 @@ def test_torchrl_actor_multi_agent(tmp_path):
     a, b = Rrd(tmp_path / "a.rrd"), Rrd(tmp_path / "b.rrd")
     key = ("/grid/agents", "Points2D:positions")
     assert [v for _, _, v in a.rows(*key)] == [v for _, _, v in b.rows(*key)]
+
+
+# --- conjunctions of DFAs ------------------------------------------------------------------------
+
+
+def conjunction_states(rrd: Rrd, name: str, capacity: int) -> dict[int, list[list[int]]]:
+    """Per episode, per frame: the recorded state of each conjunct slot of task ``name``."""
+    slots = [rrd.per_episode("/state", f"{name}_conjunct_{j}_state") for j in range(capacity)]
+    return {k: [[s[k][t][0] for s in slots] for t in range(len(slots[0][k]))] for k in slots[0]}
+
+
+def check_conjunction(states: list[list[int]], start, word: list[int]) -> list[int]:
+    """The recorded slot states of one episode against the conjunction advanced in Python.
+
+    ``start`` is the env's episode-start ``CDFA``, ``word`` the token of each step (−1: none).
+    Returns the reference's ``CDFA.reward`` at every frame.
+    """
+    from rad_envs import CDFA, DFA
+
+    n0, ref, rewards = start.n_conjuncts, start, []
+    assert len(states) == len(word) + 1
+    for t, qs in enumerate(states):
+        if t:
+            ref = ref.advance(word[t - 1]) if word[t - 1] >= 0 else ref
+        assert all(q == -1 for q in qs[n0:]), (t, qs)  # empty slots
+        pairs = zip(start.conjuncts, qs[:n0], strict=True)
+        conj = [DFA(d.transitions, d.accepting, start=q) for d, q in pairs]
+        assert CDFA(conj, n_tokens=start.n_tokens) == ref, t
+        rewards.append(ref.reward())
+    return rewards
+
+
+def decided_at(rewards: list[int], s0: int) -> list[tuple[int, str]]:
+    """The (step time, text) the recorder writes when the conjunction is accepted or rejected."""
+    out = []
+    for t in range(1, len(rewards)):
+        if rewards[t] != rewards[t - 1] and rewards[t] != 0:
+            out.append((s0 + t, "accepted" if rewards[t] == 1 else "rejected"))
+    return out
+
+
+@pytest.mark.parametrize("env_id", ["RadLetter-v0", "RadToken-v0"])
+def test_record_conjunctions_match_a_replay(tmp_path, env_id):
+    from rad_envs import CompositionalRADSampler
+
+    kw = {"sampler": CompositionalRADSampler(n_tokens=12 if env_id == "RadLetter-v0" else 10)}
+    if env_id == "RadToken-v0":
+        kw["sampler"] = CompositionalRADSampler(n_tokens=10, max_size=5)
+    path, seed, episodes = tmp_path / "conj.rrd", 3, 6
+    rng = np.random.default_rng(0)
+    summaries = record(
+        env_id, lambda obs: int(rng.integers(4)), episodes, path, seed=seed, env_kwargs=kw
+    )
+    env, rng = gym.make(env_id, **kw), np.random.default_rng(0)
+    capacity = env.unwrapped.engine.max_conjuncts
+    rrd = Rrd(path)
+    assert {f"/task/conjunct_{j}" for j in range(capacity)} <= rrd.entities
+    assert "/task" not in rrd.entities  # each conjunct is its own graph
+    states = conjunction_states(rrd, "task", capacity)
+    events = [(t, v[0]) for t, _, v in rrd.rows("/events", "TextLog:text")]
+    nodes = rrd.per_episode("/task/conjunct_0", "GraphNodes:node_ids")
+    sizes = []
+    for k in range(episodes):
+        env.reset(seed=seed if k == 0 else None)
+        u = env.unwrapped
+        start = u.task if env_id == "RadLetter-v0" else u.engine.task(0, 0)
+        word, rewards = [], []
+        while True:
+            _, r, term, trunc, info = env.step(int(rng.integers(4)))
+            word.append(info["label"])
+            rewards.append(r)
+            if term or trunc:
+                break
+        sizes.append(start.n_conjuncts)
+        ref = check_conjunction(states[k], start, word)
+        s0 = summaries[k].first_step
+        got = [
+            (t, x.split(": ")[1]) for t, x in events if x in ("task: accepted", "task: rejected")
+        ]
+        assert [e for e in got if s0 <= e[0] <= s0 + len(word)] == decided_at(ref, s0)
+        # The env's last reward is the conjunction's (binary in RadToken-v0); then the outcome.
+        want = ref[-1] if env_id == "RadLetter-v0" else max(ref[-1], 0)
+        assert term == (ref[-1] != 0) and rewards[-1] == (want if term else 0)
+        assert summaries[k].outcomes["task"] == {1: "accepted", -1: "rejected"}.get(ref[-1], "open")
+        # Conjunct 0's graph: its states and one node per edge, drawn at the reset.
+        d = start.conjuncts[0]
+        n_edges = sum(len(set(row.tolist()) - {q}) for q, row in enumerate(d.transitions))
+        assert len(nodes[k][0]) == d.n_states + n_edges
+    assert max(sizes) >= 2, "some episode has several conjuncts"
+    assert not any("redrawn" in x for _, x in events)
+    radii = rrd.per_episode("/task/conjunct_0", "GraphNodes:radii")
+    for k in range(episodes):  # the current state is the enlarged node
+        n = len([x for x in nodes[k][0] if x.startswith("q")])
+        assert [int(np.argmax(r[:n])) for r in radii[k]] == [qs[0] for qs in states[k]]
+
+
+def test_conjunction_events_check_and_empty_conjunction(tmp_path):
+    """A scripted conjunction: merged conjuncts, an empty product, the empty conjunction."""
+    from rad_envs import CDFA, DFA, CDFABatch
+
+    def obs(c):
+        b = CDFABatch.from_cdfas([c], max_conjuncts=3, max_states=4)
+        keys = ("transitions", "accepting", "n_states", "n_conjuncts")
+        return Task({k: getattr(b, k)[0] for k in keys})
+
+    class Toy(Adapter):
+        env_name = "toy"
+        token_names = ("x", "y", "z")
+        max_conjuncts = 3
+
+    reach_x = DFA([[1, 0, 0], [1, 1, 1]], [False, True])
+    y_then_x = DFA([[0, 1, 0], [2, 1, 1], [2, 2, 2]], [False, False, True])
+    # z, then x before any y | y before any x: each possible alone, not both once z is read.
+    z_then_x = DFA([[0, 0, 1], [2, 3, 1], [2, 2, 2], [3, 3, 3]], [False, False, True, False])
+    y_first = DFA([[2, 1, 0], [1, 1, 1], [2, 2, 2]], [False, True, False])
+    a, b = CDFA([reach_x, y_then_x]), CDFA([z_then_x, y_first])
+    zero = np.array([0.0])
+    with Recording(tmp_path / "toy.rrd", Toy()) as rec:
+        rec.begin(Frame(tasks=[obs(a)]))
+        rec.step(Frame(tasks=[obs(a.advance(1))], tokens=[1], rewards=zero))  # y: 2 alike
+        rec.step(Frame(tasks=[obs(a.advance([1, 0]))], tokens=[0], rewards=zero), True)
+        rec.begin(Frame(tasks=[obs(b)]))
+        rec.step(Frame(tasks=[obs(b.advance(2))], tokens=[2], rewards=zero), True)  # z
+        rec.begin(Frame(tasks=[obs(CDFA([], n_tokens=3))]))
+        rec.step(Frame(tasks=[obs(CDFA([], n_tokens=3))], tokens=[0], rewards=zero))
+        rec.begin(Frame(tasks=[obs(a)]))
+        rec.step(Frame(tasks=[obs(b)], tokens=[2], rewards=zero))  # not a's progression
+    rrd = Rrd(tmp_path / "toy.rrd")
+    texts = [v[0] for _, _, v in rrd.rows("/events", "TextLog:text")]
+    assert texts[1:4] == [
+        "task: 2 conjuncts",
+        "task conjunct 0: 2 states, shortest accepted word: x",
+        "task conjunct 1: 3 states, shortest accepted word: y x",
+    ]
+    assert texts[4:8] == [
+        "task conjunct 1: progressed 0 -> 1 (2 states left)",  # now equal to conjunct 0
+        "task conjunct 0: satisfied",
+        "task conjunct 1: satisfied",
+        "task: accepted",
+    ]
+    i = texts.index("task conjunct 1: progressed 0 -> 1 (3 states left)")  # z, in b
+    assert texts[i + 1] == "task: rejected"  # the product is empty, no conjunct is
+    assert "task: the empty conjunction (accepts everything)" in texts
+    assert texts.count("task: task redrawn from the observation") == 1  # the last episode only
+    assert [s.outcomes["task"] for s in rec.summaries] == [
+        "accepted",
+        "rejected",
+        "accepted",
+        "open",
+    ]
+    states = conjunction_states(rrd, "task", 3)
+    assert states[0] == [[0, 0, -1], [0, 1, -1], [1, 2, -1]]
+    assert states[2] == [[-1, -1, -1]] * 2  # the empty conjunction: no conjunct drawn
+    assert states[3][1][:2] == [0, 0]  # redrawn: b's conjuncts at their start
+    check_conjunction(states[0], a, [1, 0])
+    check_conjunction(states[1], b, [2])
+    ids = rrd.per_episode("/task/conjunct_0", "GraphNodes:node_ids")
+    assert [len(v[0]) for v in (ids[0], ids[2])] == [2 + 1, 0]  # empty slots: no nodes
+
+
+def test_record_pettingzoo_conjunctions(tmp_path):
+    import pettingzoo
+
+    import rad_envs.pettingzoo  # noqa: F401
+    from rad_envs import CompositionalRADSampler
+
+    kw = {"sampler": CompositionalRADSampler(n_tokens=10, max_size=5)}
+    path, episodes = tmp_path / "pz.rrd", 3
+    summaries = record("rad/ButtonsRooms-v0", pz_policy, episodes, path, seed=1, env_kwargs=kw)
+    env = pettingzoo.make("parallel", "rad/ButtonsRooms-v0", **kw)
+    agents, capacity = env.possible_agents, env.unwrapped.engine.max_conjuncts
+    rrd = Rrd(path)
+    assert {f"/task/{a}/conjunct_{j}" for a in agents for j in range(capacity)} <= rrd.entities
+    states = {a: conjunction_states(rrd, a, capacity) for a in agents}
+    texts = [v[0] for _, _, v in rrd.rows("/events", "TextLog:text")]
+    empty = 0
+    for k in range(episodes):
+        obs, _ = env.reset(seed=1 if k == 0 else None)
+        starts = [env.unwrapped.engine.task(0, j) for j in range(len(agents))]
+        labels = []
+        while env.agents:
+            obs, _, _, _, infos = env.step(pz_policy({a: obs[a] for a in env.agents}))
+            labels.append([infos[a]["label"] if a in infos else -1 for a in agents])
+        for j, a in enumerate(agents):
+            ref = check_conjunction(states[a][k], starts[j], [row[j] for row in labels])
+            outcome = {1: "accepted", -1: "rejected"}.get(ref[-1], "open")
+            assert summaries[k].outcomes[a] == outcome
+            empty += starts[j].n_conjuncts == 0
+    assert empty >= 1, "some agent has the trivial task, the empty conjunction"
+    assert any("the empty conjunction" in x for x in texts)
+    assert not any("redrawn" in x for x in texts)
+
+
+def test_record_bisim_conjunctions(tmp_path):
+    from rad_envs import CompositionalRADSampler
+
+    kw = {"sampler": CompositionalRADSampler(n_tokens=10)}
+    path = tmp_path / "bisim.rrd"
+    record("RadBisim-v0", bisim_policy_conj, episodes=3, path=path, seed=2, env_kwargs=kw)
+    env = gym.make("RadBisim-v0", **kw)
+    capacity = env.unwrapped.max_conjuncts
+    rrd = Rrd(path)
+    assert {f"/task/{s}/conjunct_{j}" for s in ("left", "right") for j in range(capacity)} <= (
+        rrd.entities
+    )
+    left, right = (conjunction_states(rrd, s, capacity) for s in ("left", "right"))
+    rewards = rrd.per_episode("/reward", "Scalars:scalars")
+    for k in range(3):
+        _, (a0, b0), word, rs, term = bisim_episode(env, bisim_policy_conj, 2 if k == 0 else None)
+        ra, rb = check_conjunction(left[k], a0, word), check_conjunction(right[k], b0, word)
+        assert rs[-1] == (ra[-1] - rb[-1] if term else 0)
+        assert [v[0] for v in rewards[k]] == pytest.approx(rs)
+
+
+def bisim_policy_conj(obs) -> int:
+    return int(obs["left"]["n_states"].sum() + 3 * obs["right"]["n_states"].sum()) % 10

@@ -53,40 +53,71 @@ _AGENT_COLOURS = (
 
 
 class Task:
-    """A task DFA as observed: the canonical DFA of the remaining task (state 0 is current).
+    """A task as observed: a DFA, or a conjunction of DFAs (its conjuncts in canonical order).
 
-    Wraps the padded ``task_space`` arrays of one DFA without copying (``row``: the DFA at that
+    A DFA is the canonical DFA of the remaining task (state 0 is current). A conjunction is
+    what ``rad_envs.spaces.conjunction_space`` holds: ``n_conjuncts`` conjuncts, each such a
+    DFA (:meth:`conjunct`). Wraps the padded arrays without copying (``row``: the task at that
     index of arrays with a leading dimension, e.g. every agent's task); the unpadded arrays are
-    cut only when asked for (the recorder usually needs ``n_states`` alone).
+    cut only when asked for (the recorder usually needs the state counts alone).
     """
 
-    __slots__ = ("_task", "_row")
+    __slots__ = ("_task", "_at")
 
     def __init__(self, task: Any, row: int | None = None) -> None:
-        self._task, self._row = task, row
+        self._task = task
+        self._at: tuple[int, ...] = () if row is None else (row,)
 
     @classmethod
     def from_obs(cls, task: Any, row: int | None = None) -> Task:
-        """From a mapping with ``transitions``, ``accepting`` and ``n_states``."""
+        """From a mapping with ``transitions``, ``accepting`` and ``n_states`` (and
+        ``n_conjuncts`` for a conjunction).
+        """  # noqa: D205
         return cls(task, row)
 
     def _get(self, key: str) -> np.ndarray:
         v = np.asarray(self._task[key])
-        return v if self._row is None else v[self._row]
+        return v[self._at] if self._at else v
+
+    @property
+    def is_conjunction(self) -> bool:
+        """Whether the task is a conjunction (the observation has ``n_conjuncts``)."""
+        return len(self._at) <= 1 and "n_conjuncts" in self._task
+
+    @property
+    def n_conjuncts(self) -> int:
+        """Number of conjuncts (a conjunction)."""
+        return int(self._get("n_conjuncts"))
+
+    def conjunct(self, c: int) -> Task:
+        """Conjunct ``c`` of a conjunction, as a DFA."""
+        out = Task(self._task)
+        out._at = (*self._at, c)
+        return out
+
+    @property
+    def sizes(self) -> list[int]:
+        """The state count of each conjunct (a conjunction)."""
+        return self._get("n_states")[: self.n_conjuncts].tolist()
+
+    @property
+    def max_states(self) -> int:
+        """The padded state capacity ``S``."""
+        return int(self._get("accepting").shape[-1])
 
     @property
     def n_states(self) -> int:
-        """Number of states."""
+        """Number of states (a DFA)."""
         return int(self._get("n_states"))
 
     @property
     def transitions(self) -> np.ndarray:
-        """``[n, K]`` next states."""
+        """``[n, K]`` next states (a DFA)."""
         return self._get("transitions")[: self.n_states]
 
     @property
     def accepting(self) -> np.ndarray:
-        """``bool [n]``."""
+        """``bool [n]`` (a DFA)."""
         return self._get("accepting")[: self.n_states]
 
 
@@ -140,6 +171,8 @@ class Adapter:
         agent_classes: The class id of each agent (its colour and name in the map view).
         grid_shape: ``(H, W)`` of the map, or None for envs without one.
         plays_word: The tokens form a word worth showing (the bisimulation game).
+        max_conjuncts: The conjunct capacity ``C`` when the tasks are conjunctions of DFAs
+            (each conjunct drawn as its own graph), None for single DFAs.
     """
 
     env_name: str = "env"
@@ -151,6 +184,7 @@ class Adapter:
     agent_classes: tuple[int, ...] = ()
     grid_shape: tuple[int, int] | None = None
     plays_word: bool = False
+    max_conjuncts: int | None = None
 
     def start(self, obs: Any, info: dict[str, Any]) -> Frame:
         """The frame right after a reset (``obs``, ``info``: this env's, not batched)."""
@@ -205,6 +239,7 @@ class LetterAdapter(Adapter):
         self.agent_classes = (1 + n_letters,)
         self.classes.append((1 + n_letters, "agent", _AGENT_COLOURS[0]))
         self.grid_shape = (grid_size, grid_size)
+        self.max_conjuncts = engine.max_conjuncts
         self._pos = np.zeros(2, np.int64)
 
     def start(self, obs: Any, info: dict[str, Any]) -> Frame:
@@ -262,6 +297,7 @@ class ButtonsAdapter(Adapter):
         self.task_names = agents if len(agents) > 1 else ("task",)
         self.reward_names = agents if len(agents) > 1 else ("reward",)
         self.grid_shape = tuple(world.grid_shape)
+        self.max_conjuncts = world.max_conjuncts
         n_b, n_t = world.n_buttons, world.n_tokens
         self.token_names = tuple(str(k) for k in range(n_t))
         self.classes = [
@@ -391,7 +427,7 @@ class ButtonsAdapter(Adapter):
 class BisimAdapter(Adapter):
     """``RadBisim-v0``: two DFAs, one token played in both at every step; no map."""
 
-    def __init__(self, n_tokens: int) -> None:
+    def __init__(self, n_tokens: int, max_conjuncts: int | None = None) -> None:
         self.env_name = "RadBisim-v0"
         self.agents = ()
         self.task_names = ("left", "right")
@@ -400,6 +436,7 @@ class BisimAdapter(Adapter):
         self.classes = []
         self.grid_shape = None
         self.plays_word = True
+        self.max_conjuncts = max_conjuncts
 
     def start(self, obs: Any, info: dict[str, Any]) -> Frame:
         """Both DFAs of the new pair."""
@@ -432,7 +469,7 @@ def _buttons_rooms(env: Any, index: int | None) -> Adapter:
 
 
 def _bisim(env: Any, index: int | None) -> Adapter:
-    return BisimAdapter(int(env.n_tokens))
+    return BisimAdapter(int(env.n_tokens), env.max_conjuncts)
 
 
 #: ``(module, class name, factory(unwrapped env, index or None))``. Only modules already

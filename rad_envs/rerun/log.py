@@ -24,12 +24,23 @@ index. The entities are shared by all episodes; the ``episode`` column tells the
   DFA's states, and one small node per edge carrying its tokens (self-loops left out). Node
   ids, labels, positions and the edges at each reset frame; node colours and radii every frame:
   the current state large (orange while undecided), accepting states green, rejecting red.
+- Conjunction tasks (``Adapter.max_conjuncts`` = ``C``): ``task/conjunct_{j}`` (or
+  ``task/{name}/conjunct_{j}``), one graph per conjunct slot ``j < C``, drawn as above and
+  stacked in the task's view. Slot ``j`` holds the episode-start conjunction's ``j``-th conjunct
+  (canonical order); slots past its conjuncts are empty (no nodes), as are all of them for the
+  empty conjunction, which accepts everything. A conjunct's current state is drawn green once
+  it is satisfied (every word is accepted from it: the env drops it), red once it rejects.
 - ``reward``, ``return``, ``Scalars``: one series per reward stream (agent). Every step frame
   (not the resets).
 - ``state``, ``AnyValues``: ``t`` (the step in the episode), ``label`` (``{agent}_label``),
-  ``{task}_state`` (the current DFA state) and the action (−1 at a reset). Every frame.
+  ``{task}_state`` (the current DFA state; for conjunctions ``{task}_conjunct_{j}_state``, −1
+  for an empty slot) and the action (−1 at a reset). Every frame.
 - ``events``, ``TextLog``: start, label read, task progressed, accepted, rejected, collision,
-  door opened/closed, end. One row per event.
+  door opened/closed, end. One row per event. For conjunctions each conjunct has its
+  progressed / satisfied / rejected lines (``task conjunct 1: satisfied``), and the task its
+  own: ``task: accepted`` once every conjunct is satisfied, ``task: rejected`` once
+  ``CDFA.reward`` is −1 (a conjunct rejects, or the conjuncts can no longer all accept
+  together: an empty product, decided exactly by the core).
 - ``word``, ``TextDocument``: the word played so far (the bisimulation game). Every frame.
 - ``summary/return``, ``summary/length`` (``Scalars``) and ``summary/events`` (``TextLog``,
   how each episode ended): on the ``episode`` timeline only, one row per episode.
@@ -43,11 +54,15 @@ the task graphs, reward and return, and the events; a summary tab; the time pane
 DFA states are those of the task as it was at the start of the episode (its canonical DFA): the
 current state moves along its edges with each token, which is how the env's observed
 (progressed, re-canonicalised) task evolves. The recorder checks this at every step against the
-observed number of states and redraws the graph from the observation if it ever differs.
+observed number of states and redraws the graph from the observation if it ever differs. For a
+conjunction it checks the observed conjuncts' state counts against those its conjuncts' states
+predict (satisfied conjuncts dropped, equal ones merged, a rejecting one leaving the one
+conjunct A⊥) and redraws every conjunct from the observation if they differ.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import uuid
 from collections import defaultdict, deque
@@ -61,6 +76,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from rad_envs import CDFA, DFA
 from rad_envs.rerun.adapters import Adapter, Frame, Task
 
 _GREY = (190, 190, 190)
@@ -92,6 +108,16 @@ def task_paths(adapter: Adapter) -> list[str]:
     return ["task"] if len(names) == 1 else [f"task/{n}" for n in names]
 
 
+def graph_paths(adapter: Adapter) -> list[str]:
+    """The entity path of every graph: the tasks' paths, or ``{task path}/conjunct_{j}`` for
+    each conjunct slot ``j < C`` of conjunction tasks.
+    """  # noqa: D205
+    c = adapter.max_conjuncts
+    if c is None:
+        return task_paths(adapter)
+    return [f"{p}/conjunct_{j}" for p in task_paths(adapter) for j in range(c)]
+
+
 class _Graph:
     """One DFA drawn as a graph: node ids, labels, fixed positions, edges, state kinds.
 
@@ -99,10 +125,12 @@ class _Graph:
     one edge each. A graph depends on the DFA alone, so recordings reuse it across episodes.
     """
 
-    def __init__(self, task: Task, names: tuple[str, ...]) -> None:
-        trans = np.asarray(task.transitions).tolist()
+    def __init__(self, task: Task, names: tuple[str, ...], conjunct: bool = False) -> None:
+        table = np.asarray(task.transitions)
+        trans = table.tolist()
         acc = [bool(x) for x in task.accepting]
         n = len(acc)
+        self.table, self.accepting_mask = table, np.asarray(task.accepting, bool)
         self.transitions, self.accepting, self.n_states = trans, acc, n
         targets = [sorted(set(row) - {q}) for q, row in enumerate(trans)]  # self-loops aside
         # States that can still reach an accepting one (backwards from them); the others
@@ -120,6 +148,10 @@ class _Graph:
                     stack.append(q)
         self.rejecting = [not x for x in live]
         self._reach: dict[int, int] = {}
+        self._signatures: dict[int, tuple] = {}
+        # A conjunct is satisfied in a state whose every successor accepts (its residual
+        # accepts everything: the conjunction drops it), not merely in an accepting state.
+        self.satisfied = [all(acc[t] for t in self._reachable(q)) for q in range(n)]
         # Layout: breadth-first layers from the start state, left to right.
         depth = [-1] * n
         depth[0] = 0
@@ -168,22 +200,40 @@ class _Graph:
         self.colours = _PALETTE[kinds + [3] * (m - n)]
         self.radii = np.full(m, _R_EDGE, np.float32)
         self.radii[:n] = _R_STATE
-        # Per node: a state that is accepted or rejected (not drawn orange when current).
+        # Per node: a state that is accepted or rejected (not drawn orange when current); for a
+        # conjunct, accepted means satisfied.
         self.decided = np.zeros(m, bool)
-        self.decided[:n] = [x or y for x, y in zip(acc, self.rejecting, strict=True)]
+        done = self.satisfied if conjunct else acc
+        self.decided[:n] = [x or y for x, y in zip(done, self.rejecting, strict=True)]
+
+    def _reachable(self, q: int) -> list[int]:
+        """The states reachable from ``q``, breadth first, successors in token order."""
+        seen, order = {q}, [q]
+        for s in order:
+            for t in self.transitions[s]:
+                if t not in seen:
+                    seen.add(t)
+                    order.append(t)
+        return order
 
     def reach(self, q: int) -> int:
         """Number of states reachable from ``q``: the observed progressed DFA's size."""
         r = self._reach.get(q)
         if r is None:
-            seen, stack = {q}, [q]
-            while stack:
-                for t in self.transitions[stack.pop()]:
-                    if t not in seen:
-                        seen.add(t)
-                        stack.append(t)
-            r = self._reach[q] = len(seen)
+            r = self._reach[q] = len(self._reachable(q))
         return r
+
+    def signature(self, q: int) -> tuple:
+        """The DFA started at ``q`` up to state names: equal for two states of minimal DFAs
+        iff they accept the same words (the breadth-first numbering of a minimal DFA).
+        """  # noqa: D205
+        sig = self._signatures.get(q)
+        if sig is None:
+            order = self._reachable(q)
+            num = {s: i for i, s in enumerate(order)}
+            rows = tuple(tuple(num[t] for t in self.transitions[s]) for s in order)
+            sig = self._signatures[q] = (rows, tuple(self.accepting[s] for s in order))
+        return sig
 
     def shortest_accepted(self, q: int) -> list[int] | None:
         """A shortest word leading from ``q`` to an accepting state (None: there is none)."""
@@ -211,27 +261,61 @@ class _Graphs:
         self.names, self.size = names, size
         self._cache: dict[tuple, _Graph] = {}
 
-    def __call__(self, task: Task) -> _Graph:
+    def __call__(self, task: Task, conjunct: bool = False) -> _Graph:
         trans, acc = np.asarray(task.transitions), np.asarray(task.accepting)
-        key = (trans.shape, trans.tobytes(), acc.tobytes())
+        key = (conjunct, trans.shape, trans.tobytes(), acc.tobytes())
         g = self._cache.get(key)
         if g is None:
             if len(self._cache) >= self.size:
                 self._cache.clear()
-            g = self._cache[key] = _Graph(task, self.names)
+            g = self._cache[key] = _Graph(task, self.names, conjunct)
         return g
 
 
+class _NoGraph:
+    """The graph of an empty conjunct slot: no nodes, no edges."""
+
+    node_ids: list[str] = []
+    node_labels: list[str] = []
+    edges: tuple[list[str], list[str]] = ([], [])
+    n_edges = 0
+    positions = np.zeros((0, 2), np.float32)
+    colours = np.zeros((0, 3), np.uint8)
+    radii = np.zeros(0, np.float32)
+    decided = np.zeros(0, bool)
+
+
+_NO_GRAPH = _NoGraph()
+
+
 class _Track:
-    """The current state of one task in its episode-start DFA, frame by frame."""
+    """The current state of one task in its episode-start DFA, frame by frame.
+
+    Also the one graph slot of its task (:class:`_Conjunction` has one per conjunct): what
+    ``_emit`` draws at ``path``, its state logged as ``value``.
+    """
+
+    offset = 0.0  # the graph's vertical offset in its view
 
     def __init__(self, name: str, path: str, graphs: _Graphs, task: Task) -> None:
         self.name, self.path, self._graphs = name, path, graphs
+        self.value = f"{name}_state"
         self.graph = graphs(task)
         self.graphs: list[tuple[int, _Graph]] = [(0, self.graph)]  # (t, graph) as drawn
         self.gi: list[int] = [0]  # per frame: index into `graphs`
         self.qs: list[int] = [0]  # per frame: the current state
         self.state = 0
+
+    @property
+    def slots(self) -> list[Any]:
+        """The graphs drawn for this task: itself."""
+        return [self]
+
+    def start_lines(self, names: tuple[str, ...]) -> list[str]:
+        """The episode's first event lines about this task."""
+        word = self.graph.shortest_accepted(0)
+        plan = _word_text(word, names) if word is not None else "none"
+        return [f"{self.name}: {self.graph.n_states} states, shortest accepted word: {plan}"]
 
     def advance(self, t: int, token: int, seen: Task | None, events: list) -> None:
         g, q = self.graph, self.state
@@ -262,6 +346,140 @@ class _Track:
         """``accepted``, ``rejected`` or ``open``."""
         g, q = self.graph, self.state
         return "accepted" if g.accepting[q] else ("rejected" if g.rejecting[q] else "open")
+
+
+class _Slot:
+    """One conjunct of a conjunction's episode-start form, frame by frame (graph None: the
+    conjunction had fewer conjuncts; state −1).
+    """  # noqa: D205
+
+    def __init__(self, path: str, value: str, offset: float) -> None:
+        self.path, self.value, self.offset = path, value, offset
+        self.graphs: list[tuple[int, _Graph | None]] = []  # (t, graph) as drawn
+        self.gi: list[int] = []
+        self.qs: list[int] = []
+        self.graph: _Graph | None = None
+        self.state = -1
+
+    def draw(self, t: int, graph: _Graph | None) -> None:
+        self.graph, self.state = graph, -1 if graph is None else 0
+        self.graphs.append((t, graph))
+
+    def mark(self) -> None:
+        self.gi.append(len(self.graphs) - 1)
+        self.qs.append(self.state)
+
+
+class _Conjunction:
+    """The current state of every conjunct of one conjunction task, frame by frame.
+
+    Conjunct ``j`` of the episode-start conjunction (its ``j``-th in canonical order) is drawn
+    at ``{path}/conjunct_{j}`` with its state ``{name}_conjunct_{j}_state``; the other slots up
+    to the capacity ``C`` are empty. Each conjunct's state moves along its own edges with each
+    token; the env's observed conjunction drops the conjuncts that accept everything and
+    merges equal ones, which the per-step check follows.
+    """
+
+    def __init__(self, name: str, path: str, graphs: _Graphs, task: Task, capacity: int) -> None:
+        self.name, self.path, self._graphs = name, path, graphs
+        gap = 100.0 * (task.max_states + 1)  # taller than any conjunct's layout
+        self.slots = [
+            _Slot(f"{path}/conjunct_{j}", f"{name}_conjunct_{j}_state", gap * j)
+            for j in range(capacity)
+        ]
+        self._results: dict[tuple, int] = {}
+        self._draw(0, task)
+        for sl in self.slots:
+            sl.mark()
+
+    def _draw(self, t: int, task: Task) -> None:
+        k = task.n_conjuncts
+        for j, sl in enumerate(self.slots):
+            sl.draw(t, self._graphs(task.conjunct(j), True) if j < k else None)
+        self.result = self._reward()
+
+    def _live(self) -> list[tuple[_Graph, int]]:
+        return [(sl.graph, sl.state) for sl in self.slots if sl.graph is not None]
+
+    def expected_sizes(self) -> list[int]:
+        """The sorted state counts of the conjuncts the env shows now."""
+        live = self._live()
+        if any(g.rejecting[q] for g, q in live):
+            return [1]  # a conjunct rejects everything: the whole is the one conjunct A⊥
+        left = {g.signature(q): g.reach(q) for g, q in live if not g.satisfied[q]}
+        return sorted(left.values())
+
+    def _reward(self) -> int:
+        """``CDFA.reward`` of the conjunction now: +1 every conjunct satisfied, −1 its
+        language empty (a conjunct's, or the product's), else 0.
+        """  # noqa: D205
+        live = [(g, q) for g, q in self._live() if not g.satisfied[q]]
+        if not live:
+            return 1
+        if any(g.rejecting[q] for g, q in live):
+            return -1
+        key = tuple((id(g), q) for g, q in live)
+        r = self._results.get(key)
+        if r is None:
+            # The product's emptiness, decided exactly by the core (bounded by its size).
+            dfas = [DFA(g.table, g.accepting_mask, start=q) for g, q in live]
+            bound = math.prod(g.reach(q) for g, q in live)
+            r = self._results[key] = CDFA(dfas).reward(max_states=max(bound, 1))
+        return r
+
+    def advance(self, t: int, token: int, seen: Task | None, events: list) -> None:
+        moved = []
+        if token >= 0:
+            for j, sl in enumerate(self.slots):
+                g = sl.graph
+                if g is not None:
+                    q = g.transitions[sl.state][token]
+                    if q != sl.state:
+                        moved.append((j, g, sl.state, q))
+                        sl.state = q
+        if seen is not None and sorted(seen.sizes) != self.expected_sizes():
+            # The env changed the task some other way: draw what it shows from now on.
+            self._draw(t, seen)
+            events.append(("WARN", f"{self.name}: task redrawn from the observation"))
+        elif moved:
+            for j, g, a, b in moved:
+                who = f"{self.name} conjunct {j}"
+                if g.satisfied[b]:
+                    events.append(("INFO", f"{who}: satisfied"))
+                elif g.rejecting[b]:
+                    events.append(("WARN", f"{who}: rejected"))
+                else:
+                    events.append(
+                        ("INFO", f"{who}: progressed {a} -> {b} ({g.reach(b)} states left)")
+                    )
+            r = self._reward()
+            if r != self.result:
+                if r == 1:
+                    events.append(("INFO", f"{self.name}: accepted"))
+                elif r == -1:
+                    events.append(("WARN", f"{self.name}: rejected"))
+                self.result = r
+        for sl in self.slots:
+            sl.mark()
+
+    def start_lines(self, names: tuple[str, ...]) -> list[str]:
+        """The episode's first event lines about this task."""
+        live = [(j, sl.graph) for j, sl in enumerate(self.slots) if sl.graph is not None]
+        if not live:
+            return [f"{self.name}: the empty conjunction (accepts everything)"]
+        lines = [f"{self.name}: {len(live)} conjunct" + ("s" if len(live) > 1 else "")]
+        for j, g in live:
+            word = g.shortest_accepted(0)
+            plan = _word_text(word, names) if word is not None else "none"
+            lines.append(
+                f"{self.name} conjunct {j}: {g.n_states} states, shortest accepted word: {plan}"
+            )
+        return lines
+
+    @property
+    def outcome(self) -> str:
+        """``accepted``, ``rejected`` or ``open``."""
+        return {1: "accepted", -1: "rejected"}.get(self.result, "open")
 
 
 @dataclass
@@ -376,17 +594,16 @@ class _Episode:
         self.k, self.s0, self.adapter = k, s0, adapter
         if any(t is None for t in frame.tasks):
             raise ValueError("begin: every task must be observed at a reset")
-        self.tracks = [
-            _Track(n, p, graphs, t)
-            for n, p, t in zip(adapter.task_names, task_paths(adapter), frame.tasks, strict=True)
+        c = adapter.max_conjuncts
+        named = zip(adapter.task_names, task_paths(adapter), frame.tasks, strict=True)
+        self.tracks: list[_Track | _Conjunction] = [
+            _Track(n, p, graphs, t) if c is None else _Conjunction(n, p, graphs, t, c)
+            for n, p, t in named
         ]
         self.t = 0
         self.events: list[tuple[int, str, str]] = [(0, "INFO", about)]
         for tr in self.tracks:
-            word = tr.graph.shortest_accepted(0)
-            plan = _word_text(word, adapter.token_names) if word is not None else "none"
-            text = f"{tr.name}: {tr.graph.n_states} states, shortest accepted word: {plan}"
-            self.events.append((0, "INFO", text))
+            self.events += [(0, "INFO", x) for x in tr.start_lines(adapter.token_names)]
         self.grids: list[tuple[int, np.ndarray]] = []
         if frame.grid is not None:
             self.grids.append((0, frame.grid))
@@ -446,6 +663,63 @@ class _Episode:
     @property
     def frames(self) -> int:
         return self.t + 1
+
+
+def _emit_graph(rows: Any, slots: list[Any], eps: list[_Episode], at: tuple) -> np.ndarray:
+    """Adds the graph rows of one graph slot (a task, or one conjunct of it) over ``eps``,
+    its slot in each; returns its state at every frame (−1: an empty conjunct slot).
+    """  # noqa: D205
+    ns = np.array([ep.t + 1 for ep in eps])
+    first = np.cumsum(ns) - ns
+    n_rows = int(ns.sum())
+    graphs: list[Any] = []
+    when_t, when_e = [], []
+    g_row = np.empty(n_rows, np.int64)
+    q_row = np.empty(n_rows, np.int64)
+    for e, (ep, sl) in enumerate(zip(eps, slots, strict=True)):
+        g_row[first[e] : first[e] + ns[e]] = len(graphs) + np.array(sl.gi)
+        q_row[first[e] : first[e] + ns[e]] = sl.qs
+        for t, g in sl.graphs:
+            graphs.append(_NO_GRAPH if g is None else g)
+            when_t.append(ep.s0 + t)
+            when_e.append(ep.k)
+    path = slots[-1].path
+    m = np.array([len(g.node_ids) for g in graphs])
+    o = np.cumsum(m) - m
+    when = (when_t, when_e)
+    positions = np.concatenate([g.positions for g in graphs])
+    if slots[-1].offset:
+        positions = positions + np.array([0.0, slots[-1].offset], np.float32)
+    rows(path, rr.GraphNodes, "structure").add(
+        when,
+        m,
+        node_ids=[x for g in graphs for x in g.node_ids],
+        labels=[x for g in graphs for x in g.node_labels],
+        positions=positions,
+    )
+    # Every frame: its graph's colours and radii, the current state enlarged (and orange while
+    # undecided). Gathered from the graphs' tables with one index array.
+    lens = m[g_row]
+    ends = np.cumsum(lens)
+    starts = ends - lens
+    idx = np.arange(ends[-1]) - np.repeat(starts, lens) + np.repeat(o[g_row], lens)
+    colours = np.concatenate([g.colours for g in graphs])[idx]
+    radii = np.concatenate([g.radii for g in graphs])[idx]
+    drawn = q_row >= 0
+    cur = (starts + q_row)[drawn]
+    undecided = ~np.concatenate([g.decided for g in graphs])[(o[g_row] + q_row)[drawn]]
+    colours[cur[undecided]] = _ORANGE
+    radii[cur] = _R_CURRENT
+    rows(path, rr.GraphNodes, "state").add(at, lens, colors=colours, radii=radii)
+    rows(path, rr.GraphEdges).add(
+        when,
+        [g.n_edges for g in graphs],
+        edges=(
+            [x for g in graphs for x in g.edges[0]],
+            [x for g in graphs for x in g.edges[1]],
+        ),
+    )
+    return q_row
 
 
 def _emit(eps: list[_Episode], rows: Any, texts: _Texts, a: Adapter) -> None:
@@ -511,51 +785,9 @@ def _emit(eps: list[_Episode], rows: Any, texts: _Texts, a: Adapter) -> None:
         )
 
     states: dict[str, np.ndarray] = {}
-    for i, path in enumerate(task_paths(a)):
-        graphs: list[_Graph] = []
-        when_t, when_e = [], []
-        g_row = np.empty(n_rows, np.int64)
-        q_row = np.empty(n_rows, np.int64)
-        for e, ep in enumerate(eps):
-            tr = ep.tracks[i]
-            g_row[first[e] : first[e] + ns[e]] = len(graphs) + np.array(tr.gi)
-            q_row[first[e] : first[e] + ns[e]] = tr.qs
-            for t, g in tr.graphs:
-                graphs.append(g)
-                when_t.append(ep.s0 + t)
-                when_e.append(ep.k)
-        states[f"{ep.tracks[i].name}_state"] = q_row
-        m = np.array([len(g.node_ids) for g in graphs])
-        o = np.cumsum(m) - m
-        when = (when_t, when_e)
-        rows(path, rr.GraphNodes, "structure").add(
-            when,
-            m,
-            node_ids=[x for g in graphs for x in g.node_ids],
-            labels=[x for g in graphs for x in g.node_labels],
-            positions=np.concatenate([g.positions for g in graphs]),
-        )
-        # Every frame: its graph's colours and radii, the current state enlarged (and orange
-        # while undecided). Gathered from the graphs' tables with one index array.
-        lens = m[g_row]
-        ends = np.cumsum(lens)
-        starts = ends - lens
-        idx = np.arange(ends[-1]) - np.repeat(starts, lens) + np.repeat(o[g_row], lens)
-        colours = np.concatenate([g.colours for g in graphs])[idx]
-        radii = np.concatenate([g.radii for g in graphs])[idx]
-        cur = starts + q_row
-        undecided = ~np.concatenate([g.decided for g in graphs])[o[g_row] + q_row]
-        colours[cur[undecided]] = _ORANGE
-        radii[cur] = _R_CURRENT
-        rows(path, rr.GraphNodes, "state").add(at, lens, colors=colours, radii=radii)
-        rows(path, rr.GraphEdges).add(
-            when,
-            [g.n_edges for g in graphs],
-            edges=(
-                [x for g in graphs for x in g.edges[0]],
-                [x for g in graphs for x in g.edges[1]],
-            ),
-        )
+    for i, track in enumerate(eps[0].tracks):
+        for s, slot in enumerate(track.slots):
+            states[slot.value] = _emit_graph(rows, [ep.tracks[i].slots[s] for ep in eps], eps, at)
 
     n_r = len(a.reward_names)
     if stepped.any():
@@ -777,7 +1009,7 @@ class Recording:
             h, w = a.grid_shape
             fmt = rr.components.ImageFormat(width=w, height=h, channel_datatype="U8")
             rec.log("grid/map", rr.SegmentationImage.from_fields(format=fmt), static=True)
-        for path in task_paths(a):
+        for path in graph_paths(a):
             rec.log(path, rr.GraphEdges.from_fields(graph_type="directed"), static=True)
         if len(a.reward_names) > 1:  # one series is named by its entity
             for entity in ("reward", "return", "summary/return"):
