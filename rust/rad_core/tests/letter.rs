@@ -233,7 +233,7 @@ fn same_step_keeps_the_final_observation() {
             off.reset(Some(&done), Seeds::Keep, scratch.obs.view())
                 .unwrap();
             for i in (0..n).filter(|&i| done[i]) {
-                assert_eq!(off.task(i), same.task(i));
+                assert_eq!(off.task(i).unwrap(), same.task(i).unwrap());
             }
         }
     }
@@ -250,7 +250,14 @@ fn masked_reset_touches_only_masked_envs() {
         step_and_reset(&mut v, &actions(9, t, n), AutoresetMode::Disabled, &mut b);
     }
     let before: Vec<_> = (0..n)
-        .map(|i| (v.agent(i), v.elapsed(i), v.task(i), v.cells(i).to_vec()))
+        .map(|i| {
+            (
+                v.agent(i),
+                v.elapsed(i),
+                v.task(i).unwrap(),
+                v.cells(i).to_vec(),
+            )
+        })
         .collect();
     let grid_before = b.obs.grid.clone();
     let mask = [true, false, true, false, false, false];
@@ -262,7 +269,12 @@ fn masked_reset_touches_only_masked_envs() {
             assert_eq!((v.agent(i), v.elapsed(i)), ((0, 0), 0));
             assert_ne!(v.cells(i), &before[i].3[..]); // a random map is redrawn
         } else {
-            let now = (v.agent(i), v.elapsed(i), v.task(i), v.cells(i).to_vec());
+            let now = (
+                v.agent(i),
+                v.elapsed(i),
+                v.task(i).unwrap(),
+                v.cells(i).to_vec(),
+            );
             assert_eq!(now, before[i]);
             // Unreset envs report their current observation.
             assert_eq!(
@@ -281,7 +293,7 @@ fn labels_progress_the_task() {
     v.reset(None, Seeds::All(11), b.obs.view()).unwrap();
     let mut changes = 0;
     for t in 0..300 {
-        let before: Vec<Dfa> = (0..n).map(|i| v.task(i)).collect();
+        let before: Vec<Dfa> = (0..n).map(|i| v.task(i).unwrap()).collect();
         let a = actions(6, t, n);
         v.step(&a, AutoresetMode::Disabled, b.out()).unwrap();
         for i in 0..n {
@@ -293,7 +305,7 @@ fn labels_progress_the_task() {
             } else {
                 before[i].clone()
             };
-            assert_eq!(v.task(i), want);
+            assert_eq!(v.task(i).unwrap(), want);
             assert_eq!(b.step.task_changed[i], want != before[i]);
             changes += usize::from(b.step.task_changed[i]);
             let want_r = if want != before[i] {
@@ -337,7 +349,7 @@ fn a_fixed_task_list_is_used() {
     let mut b = Buffers::new(4, &v.dims());
     v.reset(None, Seeds::All(3), b.obs.view()).unwrap();
     for i in 0..4 {
-        assert_eq!(v.task(i), d.minimize());
+        assert_eq!(v.task(i).unwrap(), d.minimize());
     }
     // A decided task is refused: it could never give a reward.
     let bad = LetterConfig {
@@ -358,7 +370,7 @@ fn per_env_seeds_match_single_envs() {
         let mut bo = Buffers::new(1, &one.dims());
         one.reset(None, Seeds::All(s), bo.obs.view()).unwrap();
         assert_eq!(one.cells(0), v.cells(i));
-        assert_eq!(one.task(0), v.task(i));
+        assert_eq!(one.task(0).unwrap(), v.task(i).unwrap());
     }
     assert_eq!(v.cells(0), v.cells(2));
     assert_ne!(v.cells(0), v.cells(1));

@@ -287,7 +287,7 @@ impl PyLetterVec {
             }
             .into_bound_py_any(py)
         } else {
-            PyDfa::canonical(self.inner.task(i)).into_bound_py_any(py)
+            PyDfa::canonical(self.inner.task(i).py()?).into_bound_py_any(py)
         }
     }
 

@@ -246,36 +246,71 @@ impl Dims {
     /// The sizes of one side's task observation.
     #[must_use]
     pub fn task(&self) -> TaskDims {
-        TaskDims {
-            max_conjuncts: self.max_conjuncts,
-            max_states: self.max_states,
-            n_tokens: self.n_tokens,
-        }
+        TaskDims::new(self.max_conjuncts, self.max_states, self.n_tokens)
     }
 }
 
-crate::buffers! {
+/// A [`buffers!`](crate::buffers) declaration over `Dims` whose fields end with both sides'
+/// task rows (`left_*`, then `right_*`; the conjunct counts last, as conditional fields must
+/// be), and `sides(j, dims)`, env `j`'s two task rows: the observation and the saved state
+/// hold the same task fields.
+macro_rules! with_sides {
+    ($(#[$meta:meta])* $Mut:ident / $Owned:ident ($d:ident: Dims) { $($head:tt)* }) => {
+        crate::buffers! {
+            $(#[$meta])*
+            $Mut / $Owned ($d: Dims) {
+                $($head)*
+                /// `[N, S, K]` transitions of the left task `A` (`[N, C, S, K]` for
+                /// conjunctions).
+                left_transitions: u8 = [$d.max_states, $d.n_tokens] [per $d.max_conjuncts],
+                /// `[N, S]` acceptance of `A` (`[N, C, S]`).
+                left_accepting: bool = [$d.max_states] [per $d.max_conjuncts],
+                /// `[N]` state count of `A` (`[N, C]`).
+                left_n_states: i64 = [] [per $d.max_conjuncts],
+                /// `[N, S, K]` transitions of the right task `A′` (`[N, C, S, K]`).
+                right_transitions: u8 = [$d.max_states, $d.n_tokens] [per $d.max_conjuncts],
+                /// `[N, S]` acceptance of `A′` (`[N, C, S]`).
+                right_accepting: bool = [$d.max_states] [per $d.max_conjuncts],
+                /// `[N]` state count of `A′` (`[N, C]`).
+                right_n_states: i64 = [] [per $d.max_conjuncts],
+                /// `[N]` conjunct count of `A` (conjunctions only).
+                left_n_conjuncts: i64 = [] if $d.max_conjuncts.is_some(),
+                /// `[N]` conjunct count of `A′` (conjunctions only).
+                right_n_conjuncts: i64 = [] if $d.max_conjuncts.is_some(),
+            }
+        }
+
+        /// Both sides' task rows of env `j`.
+        impl $Mut<'_> {
+            #[inline(always)]
+            fn sides(&mut self, j: usize, d: &TaskDims) -> [TaskRowMut<'_>; 2] {
+                let r = d.rows();
+                let (s, k) = (d.max_states, d.n_tokens);
+                let c = usize::from(d.conjunctions());
+                [
+                    TaskRowMut {
+                        transitions: &mut self.left_transitions[j * r * s * k..(j + 1) * r * s * k],
+                        accepting: &mut self.left_accepting[j * r * s..(j + 1) * r * s],
+                        n_states: &mut self.left_n_states[j * r..(j + 1) * r],
+                        n_conjuncts: &mut self.left_n_conjuncts[j * c..(j + 1) * c],
+                    },
+                    TaskRowMut {
+                        transitions: &mut self.right_transitions
+                            [j * r * s * k..(j + 1) * r * s * k],
+                        accepting: &mut self.right_accepting[j * r * s..(j + 1) * r * s],
+                        n_states: &mut self.right_n_states[j * r..(j + 1) * r],
+                        n_conjuncts: &mut self.right_n_conjuncts[j * c..(j + 1) * c],
+                    },
+                ]
+            }
+        }
+    };
+}
+
+with_sides! {
     /// The observation buffers of `N` games: both tasks, padded and canonical (a conjunction
     /// as [`crate::dfa::cdfa::CdfaBatch`] pads it: `[N, C, ...]` and `n_conjuncts`).
-    ObsMut / ObsBuffers (d: Dims) {
-        /// `[N, S, K]` transitions of the left DFA `A` (`[N, C, S, K]` for conjunctions).
-        left_transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
-        /// `[N, S]` acceptance of `A` (`[N, C, S]`).
-        left_accepting: bool = [d.max_states] [per d.max_conjuncts],
-        /// `[N]` state count of `A` (`[N, C]`).
-        left_n_states: i64 = [] [per d.max_conjuncts],
-        /// `[N, S, K]` transitions of the right DFA `A′` (`[N, C, S, K]`).
-        right_transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
-        /// `[N, S]` acceptance of `A′` (`[N, C, S]`).
-        right_accepting: bool = [d.max_states] [per d.max_conjuncts],
-        /// `[N]` state count of `A′` (`[N, C]`).
-        right_n_states: i64 = [] [per d.max_conjuncts],
-        // Fields that exist only under a condition come last (see `buffers!`).
-        /// `[N]` conjunct count of `A` (conjunctions only).
-        left_n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
-        /// `[N]` conjunct count of `A′` (conjunctions only).
-        right_n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
-    }
+    ObsMut / ObsBuffers (d: Dims) {}
 }
 
 crate::buffers! {
@@ -302,7 +337,7 @@ crate::buffers! {
     }
 }
 
-crate::buffers! {
+with_sides! {
     /// The state of `N` games (see [`VecEnv::save`]).
     StateMut / StateBuffers (d: Dims) {
         /// `[N, 32]` each game's generator.
@@ -313,56 +348,8 @@ crate::buffers! {
         elapsed: i64 = [],
         /// `[N]` the episode's return so far.
         episode_return: i64 = [],
-        /// `[N, S, K]` the left task (`[N, C, S, K]`).
-        left_transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
-        /// `[N, S]` its acceptance (`[N, C, S]`).
-        left_accepting: bool = [d.max_states] [per d.max_conjuncts],
-        /// `[N]` its state count (`[N, C]`).
-        left_n_states: i64 = [] [per d.max_conjuncts],
-        /// `[N, S, K]` the right task (`[N, C, S, K]`).
-        right_transitions: u8 = [d.max_states, d.n_tokens] [per d.max_conjuncts],
-        /// `[N, S]` its acceptance (`[N, C, S]`).
-        right_accepting: bool = [d.max_states] [per d.max_conjuncts],
-        /// `[N]` its state count (`[N, C]`).
-        right_n_states: i64 = [] [per d.max_conjuncts],
-        // Fields that exist only under a condition come last (see `buffers!`).
-        /// `[N]` the left task's conjunct count (conjunctions only).
-        left_n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
-        /// `[N]` the right task's conjunct count (conjunctions only).
-        right_n_conjuncts: i64 = [] if d.max_conjuncts.is_some(),
     }
 }
-
-/// Both sides' task rows of env `j` in buffers with `left_*` and `right_*` task fields.
-macro_rules! sides {
-    ($Mut:ident) => {
-        impl $Mut<'_> {
-            #[inline(always)]
-            fn sides(&mut self, j: usize, d: &TaskDims) -> [TaskRowMut<'_>; 2] {
-                let r = d.rows();
-                let (s, k) = (d.max_states, d.n_tokens);
-                let c = usize::from(d.conjunctions());
-                [
-                    TaskRowMut {
-                        transitions: &mut self.left_transitions[j * r * s * k..(j + 1) * r * s * k],
-                        accepting: &mut self.left_accepting[j * r * s..(j + 1) * r * s],
-                        n_states: &mut self.left_n_states[j * r..(j + 1) * r],
-                        n_conjuncts: &mut self.left_n_conjuncts[j * c..(j + 1) * c],
-                    },
-                    TaskRowMut {
-                        transitions: &mut self.right_transitions
-                            [j * r * s * k..(j + 1) * r * s * k],
-                        accepting: &mut self.right_accepting[j * r * s..(j + 1) * r * s],
-                        n_states: &mut self.right_n_states[j * r..(j + 1) * r],
-                        n_conjuncts: &mut self.right_n_conjuncts[j * c..(j + 1) * c],
-                    },
-                ]
-            }
-        }
-    };
-}
-sides!(ObsMut);
-sides!(StateMut);
 
 /// Everything a step of [`BisimVec`] writes.
 pub type Out<'a> = StepOut<ObsMut<'a>, StepMut<'a>>;

@@ -244,11 +244,11 @@ impl Config {
     /// The sizes of one agent's task observation.
     #[must_use]
     pub fn task_dims(&self) -> TaskDims {
-        TaskDims {
-            max_conjuncts: self.conjunctions.map(|c| c.capacity),
-            max_states: self.max_states,
-            n_tokens: self.map.n_tokens(),
-        }
+        TaskDims::new(
+            self.conjunctions.map(|c| c.capacity),
+            self.max_states,
+            self.map.n_tokens(),
+        )
     }
 }
 
@@ -311,11 +311,7 @@ impl Dims {
     /// The sizes of one agent's task observation.
     #[must_use]
     pub fn task(&self) -> TaskDims {
-        TaskDims {
-            max_conjuncts: self.max_conjuncts,
-            max_states: self.max_states,
-            n_tokens: self.n_tokens,
-        }
+        TaskDims::new(self.max_conjuncts, self.max_states, self.n_tokens)
     }
 }
 

@@ -253,11 +253,11 @@ impl LetterConfig {
     /// The sizes of the task observation.
     #[must_use]
     pub fn task_dims(&self) -> TaskDims {
-        TaskDims {
-            max_conjuncts: self.conjunctions.map(|c| c.capacity),
-            max_states: self.max_states,
-            n_tokens: self.n_letters,
-        }
+        TaskDims::new(
+            self.conjunctions.map(|c| c.capacity),
+            self.max_states,
+            self.n_letters,
+        )
     }
 }
 
@@ -292,11 +292,7 @@ impl Dims {
     /// The sizes of the task observation.
     #[must_use]
     pub fn task(&self) -> TaskDims {
-        TaskDims {
-            max_conjuncts: self.max_conjuncts,
-            max_states: self.max_states,
-            n_tokens: self.n_tokens,
-        }
+        TaskDims::new(self.max_conjuncts, self.max_states, self.n_tokens)
     }
 }
 
@@ -1213,16 +1209,19 @@ impl LetterVec {
 
     /// Env `i`'s current task (see [`LetterVec::conjunction`] for conjunction tasks).
     ///
-    /// # Panics
-    /// If `i >= N`, or if the tasks are conjunctions.
-    #[must_use]
-    pub fn task(&self, i: usize) -> Dfa {
+    /// # Errors
+    /// [`Error::Invalid`] if `i >= N`, or if the tasks are conjunctions.
+    pub fn task(&self, i: usize) -> Result<Dfa> {
+        self.check_index(i)?;
         match &self.envs {
             Envs::Dfa(c) => {
                 let (c, j) = c.locate(i);
-                c.tasks.get(j)
+                Ok(c.tasks.get(j))
             }
-            Envs::Cdfa(..) => panic!("the tasks are conjunctions: use LetterVec::conjunction"),
+            Envs::Cdfa(..) => Err(Error::invalid(
+                "task",
+                "the tasks are conjunctions: use LetterVec::conjunction",
+            )),
         }
     }
 
@@ -1306,6 +1305,28 @@ mod tests {
         let v = LetterVec::new(LetterConfig::default(), n, 0).unwrap();
         let b = Buffers::new(n, &v.dims());
         (v, b)
+    }
+
+    #[test]
+    fn task_is_an_error_for_conjunctions_and_outside_the_envs() {
+        let (v, _) = env(2);
+        assert!(v.task(1).is_ok());
+        assert!(v
+            .task(2)
+            .unwrap_err()
+            .to_string()
+            .starts_with("index: 2 is outside"));
+        let law = Conjunctions::of(&CdfaSampler::new(LetterConfig::default().sampler));
+        let cfg = LetterConfig {
+            conjunctions: Some(law),
+            ..LetterConfig::default()
+        };
+        let v = LetterVec::new(cfg, 2, 0).unwrap();
+        let e = v.task(0).unwrap_err().to_string();
+        assert!(
+            e.contains("conjunctions: use LetterVec::conjunction"),
+            "{e}"
+        );
     }
 
     #[test]

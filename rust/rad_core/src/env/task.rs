@@ -41,6 +41,17 @@ pub struct TaskDims {
 }
 
 impl TaskDims {
+    /// The sizes of a task observation: `C` conjuncts (`None`: single DFAs) of `S` states over
+    /// `K` tokens.
+    #[must_use]
+    pub const fn new(max_conjuncts: Option<usize>, max_states: usize, n_tokens: usize) -> Self {
+        Self {
+            max_conjuncts,
+            max_states,
+            n_tokens,
+        }
+    }
+
     /// DFA rows per env: `C`, or 1.
     #[must_use]
     pub fn rows(&self) -> usize {
