@@ -4,6 +4,10 @@ Run from the repository root (``make build-inplace`` first):
 
     python benchmarks/bench_rerun.py                        # the default table, about 2 minutes
     python benchmarks/bench_rerun.py --envs RadLetter-v0 --sizes 1024 --steps 50000 --repeats 5
+    python benchmarks/bench_rerun.py --envs RadLetter-v0 RadLetter-v0+cdfa --sizes 1 256
+
+An env given as ``ID+cdfa`` gets conjunction tasks (``sampler=CompositionalRADSampler(...)``
+over the env's alphabet): each conjunct is its own graph in the recording.
 
 For each env and ``num_envs`` it times the same loop of random steps (actions drawn beforehand,
 NEXT_STEP autoreset, the native vector env of ``gymnasium.make_vec``) three ways, interleaved
@@ -46,9 +50,24 @@ sys.path.insert(0, str(ROOT.parent))  # this checkout's rad_envs, not an install
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
-import rad_envs  # noqa: E402, F401  (registers the ids)
+import rad_envs  # noqa: E402  (registers the ids)
 
 N_ACTIONS = {"RadLetter-v0": 4, "RadBisim-v0": 10}
+N_TOKENS = {"RadLetter-v0": 12, "RadBisim-v0": 10}  # the alphabets of ``ID+cdfa`` samplers
+
+
+def make(spec: str, n: int, **kwargs):
+    """The native vector env of ``ID`` or ``ID+cdfa`` (conjunction tasks)."""
+    env_id, _, kind = spec.partition("+")
+    if kind == "cdfa":
+        kwargs["sampler"] = rad_envs.CompositionalRADSampler(n_tokens=N_TOKENS[env_id])
+    elif kind:
+        raise SystemExit(f"--envs: {spec!r}: expected ID or ID+cdfa")
+    return gym.make_vec(env_id, num_envs=n, **kwargs)
+
+
+def n_actions(spec: str) -> int:
+    return N_ACTIONS[spec.partition("+")[0]]
 
 
 def loop(env, actions, close: bool) -> tuple[float, float]:
@@ -118,9 +137,9 @@ def main() -> None:
     rng = np.random.default_rng(0)
     warm_s = 0.0
     for env_id in args.envs:  # warm-up: rerun's first use of each archetype and the file sink
-        warm = RerunVectorRecorder(gym.make_vec(env_id, num_envs=1), tmp / "warm.rrd")
+        warm = RerunVectorRecorder(make(env_id, 1), tmp / "warm.rrd")
         w0 = time.perf_counter()
-        loop(warm, rng.integers(0, N_ACTIONS[env_id], (2000, 1)), close=True)
+        loop(warm, rng.integers(0, n_actions(env_id), (2000, 1)), close=True)
         warm_s += time.perf_counter() - w0
 
     commit = subprocess.run(
@@ -144,16 +163,16 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for env_id in args.envs:
         for n in args.sizes:
-            actions = rng.integers(0, N_ACTIONS[env_id], (args.steps, n))
+            actions = rng.integers(0, n_actions(env_id), (args.steps, n))
             base, rec, done = [], [], []
             for r in range(args.repeats):
-                base.append(loop(gym.make_vec(env_id, num_envs=n), actions, close=False))
+                base.append(loop(make(env_id, n), actions, close=False))
                 path = tmp / f"{env_id}_{n}_{r}.rrd"
-                env = RerunVectorRecorder(gym.make_vec(env_id, num_envs=n), path)
+                env = RerunVectorRecorder(make(env_id, n), path)
                 rec.append(loop(env, actions, close=True))
                 size = size_of(path, env)
                 path = tmp / f"{env_id}_{n}_{r}_x.rrd"
-                env = RerunVectorRecorder(gym.make_vec(env_id, num_envs=n), path, max_episodes=5)
+                env = RerunVectorRecorder(make(env_id, n), path, max_episodes=5)
                 done.append(loop(env, actions, close=True))
                 path.unlink()
             print(row(f"{env_id}, {n}", base, rec, done, args.steps, size))
