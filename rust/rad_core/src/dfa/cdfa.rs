@@ -537,8 +537,32 @@ impl<'a> Product<'a> {
         }
     }
 
-    /// Whether some word is accepted by every conjunct (depth-first, live states only).
+    /// Whether some word is accepted by every conjunct: at once when [`Product::satisfiable_in_turn`]
+    /// says so, else by a depth-first search over live states.
     fn has_common_word(&self, max_states: usize, interrupt: Interrupt<'_>) -> Result<bool> {
+        if self.satisfiable_in_turn() {
+            return Ok(true);
+        }
+        self.search_common_word(max_states, interrupt)
+    }
+
+    /// Whether every state of every conjunct can still accept and every accepting state is a
+    /// sink. Then the conjuncts can be satisfied one after another: once a conjunct accepts it
+    /// stays accepting, and the next one can still accept from wherever the word so far has
+    /// led it; so some word is accepted by all (`docs/compositional.md#reward`). Conjunctions of
+    /// Reach tasks are such, and their products are the largest to search.
+    fn satisfiable_in_turn(&self) -> bool {
+        self.conjuncts.iter().zip(&self.live).all(|(d, live)| {
+            let k = d.n_tokens();
+            live.iter().all(|&l| l)
+                && (0..d.n_states())
+                    .filter(|&q| d.accepting()[q])
+                    .all(|q| (0..k).all(|a| d.next_state(q, a) == q))
+        })
+    }
+
+    /// [`Product::has_common_word`]'s depth-first search, live states only.
+    fn search_common_word(&self, max_states: usize, interrupt: Interrupt<'_>) -> Result<bool> {
         let c = self.conjuncts.len();
         let k = self.conjuncts[0].n_tokens();
         let first = self.start();
@@ -1360,6 +1384,35 @@ mod tests {
     }
 
     #[test]
+    fn conjunctions_satisfiable_in_turn_need_no_search() {
+        // Five tasks "see tokens j..j+18 in order" over 20 tokens: a product of 20^5 tuples, and
+        // the first common word has 95 tokens. Every state can accept and acceptance is a sink.
+        let chain = |j: usize| {
+            let (n, k) = (20usize, 20usize);
+            let mut t = vec![0u32; n * k];
+            for q in 0..n {
+                for a in 0..k {
+                    let step = q + 1 < n && a == (j + q) % k;
+                    t[q * k + a] = if step { q as u32 + 1 } else { q as u32 };
+                }
+            }
+            let mut acc = vec![false; n];
+            acc[n - 1] = true;
+            Dfa::new(k, t, acc, 0).unwrap().minimize()
+        };
+        let c = Cdfa::new(20, (0..5).map(chain).collect()).unwrap();
+        assert_eq!(c.n_conjuncts(), 5);
+        assert!(Product::new(c.conjuncts()).satisfiable_in_turn());
+        assert!(!c.is_empty(1).unwrap());
+        assert_eq!(c.reward(false, 1).unwrap(), 0);
+        // A conjunct with a rejecting sink (reach 0 avoiding 1) needs the search again.
+        let avoid = Cdfa::new(3, vec![reach_avoid(3, 0, 1), reach(3, 2)]).unwrap();
+        assert!(!Product::new(avoid.conjuncts()).satisfiable_in_turn());
+        assert_eq!(avoid.is_empty(1), Err(Error::TooLarge { bound: 1 }));
+        assert!(!avoid.is_empty(100).unwrap());
+    }
+
+    #[test]
     fn batch_matches_cdfa() {
         let g = Sampler::Generated(Generator::new(Kind::Rad, 6));
         let s = CdfaSampler::new(g);
@@ -1432,6 +1485,19 @@ mod tests {
             let mut shuffled = dfas.clone();
             shuffled.rotate_left((order as usize) % dfas.len());
             prop_assert_eq!(Cdfa::new(3, shuffled).unwrap(), c);
+        }
+
+        #[test]
+        fn prop_satisfiable_in_turn_agrees_with_the_search(
+            dfas in proptest::collection::vec(arb_dfa(3), 2..5),
+        ) {
+            let c = Cdfa::new(3, dfas).unwrap();
+            if c.n_conjuncts() >= 2 {
+                let p = Product::new(c.conjuncts());
+                if p.satisfiable_in_turn() {
+                    prop_assert!(p.search_common_word(1 << 16, &mut minimize::never()).unwrap());
+                }
+            }
         }
 
         #[test]
