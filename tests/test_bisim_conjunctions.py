@@ -205,6 +205,13 @@ def test_bad_input_names_the_argument():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="outside 0..10"):
         env.step(10)
+    engine = env.unwrapped.engine
+    for call in (engine.left, engine.right, engine.elapsed):
+        assert call(0) is not None
+        with pytest.raises(ValueError, match="i: 1 is outside 0..1"):
+            call(1)
+        with pytest.raises(ValueError, match="i: must be >= 0, got -1"):
+            call(-1)
 
 
 def reach(token: int, k: int) -> DFA:

@@ -168,6 +168,25 @@ def test_rollouts_do_not_depend_on_num_envs():
         o_small, o_big = small.step(a[:3], "next_step"), big.step(a, "next_step")
 
 
+@pytest.mark.parametrize("sampler", [RADSampler(), CompositionalRADSampler(max_size=5)])
+def test_task_and_state_indices_are_checked(sampler):
+    env = ButtonsRoomsEngine(2, "2rooms_2agents", sampler=sampler)
+    env.reset(seed=0)
+    kind = CDFA if isinstance(sampler, CompositionalRADSampler) else DFA
+    assert isinstance(env.task(1, 1), kind) and isinstance(env.task(np.int64(1), 0), kind)
+    for i, j in [(2, 0), (0, 2), (5, 9)]:
+        with pytest.raises(ValueError, match=rf"i, j: \({i}, {j}\) is outside 2 copies x 2 agents"):
+            env.task(i, j)
+    for args, name in [((-1, 0), "i"), ((0, -1), "j"), ((-3,), "i")]:
+        call = env.task if len(args) == 2 else env.state
+        with pytest.raises(ValueError, match=rf"{name}: must be >= 0, got -"):
+            call(*args)
+    with pytest.raises(ValueError, match="i: 2 is outside 0..2"):
+        env.state(2)
+    with pytest.raises(TypeError):
+        env.task(0.5, 0)
+
+
 def test_pickled_engine_continues_identically_and_bad_states_are_refused():
     sampler = CompositionalRADSampler(n_tokens=10, max_size=5)
     env = ButtonsRoomsEngine(5, "2buttons_2agents", sampler=sampler)

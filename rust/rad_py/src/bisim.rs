@@ -231,33 +231,33 @@ impl PyBisimVec {
     }
 
     /// The current left task of game ``i``: a DFA, or a CDFA in conjunction games.
-    fn left<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyAny>> {
+    fn left<'py>(&self, py: Python<'py>, i: i64) -> PyResult<Bound<'py, PyAny>> {
         self.side(py, i, true)
     }
 
     /// The current right task of game ``i``: a DFA, or a CDFA in conjunction games.
-    fn right<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyAny>> {
+    fn right<'py>(&self, py: Python<'py>, i: i64) -> PyResult<Bound<'py, PyAny>> {
         self.side(py, i, false)
     }
 
     /// Steps taken in the current episode of game ``i``.
-    fn elapsed(&self, i: usize) -> PyResult<u32> {
-        self.check_index(i)?;
+    fn elapsed(&self, i: i64) -> PyResult<u32> {
+        let i = self.check_index(i)?;
         Ok(self.inner.elapsed(i))
     }
 
     /// Whether game ``i``'s last step ended its episode and it has not been reset since.
-    fn is_ended(&self, i: usize) -> PyResult<bool> {
-        self.check_index(i)?;
+    fn is_ended(&self, i: i64) -> PyResult<bool> {
+        let i = self.check_index(i)?;
         Ok(self.inner.is_ended(i))
     }
 }
 
 impl PyBisimVec {
-    fn side<'py>(&self, py: Python<'py>, i: usize, left: bool) -> PyResult<Bound<'py, PyAny>> {
-        self.check_index(i)?;
+    fn side<'py>(&self, py: Python<'py>, i: i64, left: bool) -> PyResult<Bound<'py, PyAny>> {
+        let i = self.check_index(i)?;
         if self.inner.max_conjuncts().is_some() {
-            let (l, r) = self.inner.pair(i);
+            let (l, r) = self.inner.pair(i).py()?;
             PyCdfa {
                 cdfa: if left { l } else { r },
             }
@@ -272,14 +272,16 @@ impl PyBisimVec {
         }
     }
 
-    fn check_index(&self, i: usize) -> PyResult<()> {
+    /// `i` as a game index, or a `ValueError` naming it.
+    fn check_index(&self, i: i64) -> PyResult<usize> {
+        let i = count("i", i)?;
         if i >= self.inner.num_envs() {
             return Err(PyValueError::new_err(format!(
                 "i: {i} is outside 0..{}",
                 self.inner.num_envs()
             )));
         }
-        Ok(())
+        Ok(i)
     }
 }
 

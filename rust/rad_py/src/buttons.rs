@@ -351,8 +351,8 @@ impl PyButtonsVec {
     /// The state of copy ``i``: ``positions int64 [A, 2]``, ``pressed bool [B]``, ``finished
     /// bool [A]``, ``time``, ``blocking bool [H, W]`` (walls that block now), ``tokens``: a list
     /// per token id of ``int64 [n, 2]`` cells, ``ended``.
-    fn state<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
-        let n = self.inner.num_envs();
+    fn state<'py>(&self, py: Python<'py>, i: i64) -> PyResult<Bound<'py, PyDict>> {
+        let (i, n) = (args::count("i", i)?, self.inner.num_envs());
         if i >= n {
             return Err(PyValueError::new_err(format!("i: {i} is outside 0..{n}")));
         }
@@ -405,21 +405,15 @@ impl PyButtonsVec {
     }
 
     /// Agent ``j``'s current task in copy ``i``: a DFA, or a CDFA for conjunction tasks.
-    fn task<'py>(&self, py: Python<'py>, i: usize, j: usize) -> PyResult<Bound<'py, PyAny>> {
-        let (n, d) = (self.inner.num_envs(), self.inner.dims());
-        if i >= n || j >= d.n_agents {
-            return Err(PyValueError::new_err(format!(
-                "i, j: ({i}, {j}) is outside {n} copies x {} agents",
-                d.n_agents
-            )));
-        }
+    fn task<'py>(&self, py: Python<'py>, i: i64, j: i64) -> PyResult<Bound<'py, PyAny>> {
+        let (i, j) = (args::count("i", i)?, args::count("j", j)?);
         if self.inner.has_conjunctions() {
             PyCdfa {
-                cdfa: self.inner.conjunction(i, j),
+                cdfa: self.inner.conjunction(i, j).py()?,
             }
             .into_bound_py_any(py)
         } else {
-            PyDfa::canonical(self.inner.task(i, j)).into_bound_py_any(py)
+            PyDfa::canonical(self.inner.task(i, j).py()?).into_bound_py_any(py)
         }
     }
 

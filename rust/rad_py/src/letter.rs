@@ -283,7 +283,7 @@ impl PyLetterVec {
         }
         if self.inner.has_conjunctions() {
             PyCdfa {
-                cdfa: self.inner.conjunction(i),
+                cdfa: self.inner.conjunction(i).py()?,
             }
             .into_bound_py_any(py)
         } else {

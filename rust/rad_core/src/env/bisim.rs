@@ -774,31 +774,37 @@ impl BisimVec {
 
     /// Game `i`'s current pair as conjunctions (a DFA is the conjunction of one).
     ///
-    /// # Panics
-    /// If `i >= num_envs`.
-    #[must_use]
-    pub fn pair(&self, i: usize) -> (Cdfa, Cdfa) {
+    /// # Errors
+    /// [`Error::Invalid`] (`i`) if `i >= num_envs`.
+    pub fn pair(&self, i: usize) -> Result<(Cdfa, Cdfa)> {
+        self.check_index(i)?;
         let k = self.dims.n_tokens;
-        let one = |d: Dfa| Cdfa::from_canonical(k, vec![d]).expect("a canonical DFA of the game");
         match &self.games {
             Games::Dfa(c, _) => {
                 let (c, j) = c.locate(i);
-                (one(c.left.get(j)), one(c.right.get(j)))
+                let one = |d: Dfa| Cdfa::from_canonical(k, vec![d]);
+                Ok((one(c.left.get(j))?, one(c.right.get(j))?))
             }
             Games::Cdfa(c, _) => {
                 let (c, j) = c.locate(i);
-                (c.left.get(j), c.right.get(j))
+                Ok((c.left.get(j), c.right.get(j)))
             }
         }
+    }
+
+    fn check_index(&self, i: usize) -> Result<()> {
+        let n = self.num_envs();
+        if i >= n {
+            return Err(Error::invalid("i", format!("{i} is outside 0..{n}")));
+        }
+        Ok(())
     }
 
     /// The current left DFA of game `i`.
     ///
     /// # Errors
-    /// [`Error::Invalid`] (`i`) in a conjunction game (see [`BisimVec::pair`]).
-    ///
-    /// # Panics
-    /// If `i >= num_envs`.
+    /// [`Error::Invalid`] (`i`) if `i >= num_envs` or in a conjunction game (see
+    /// [`BisimVec::pair`]).
     pub fn left(&self, i: usize) -> Result<Dfa> {
         self.side(i, |c, j| c.left.get(j))
     }
@@ -806,15 +812,14 @@ impl BisimVec {
     /// The current right DFA of game `i`.
     ///
     /// # Errors
-    /// [`Error::Invalid`] (`i`) in a conjunction game (see [`BisimVec::pair`]).
-    ///
-    /// # Panics
-    /// If `i >= num_envs`.
+    /// [`Error::Invalid`] (`i`) if `i >= num_envs` or in a conjunction game (see
+    /// [`BisimVec::pair`]).
     pub fn right(&self, i: usize) -> Result<Dfa> {
         self.side(i, |c, j| c.right.get(j))
     }
 
     fn side(&self, i: usize, get: impl Fn(&Chunk<DfaTasks>, usize) -> Dfa) -> Result<Dfa> {
+        self.check_index(i)?;
         match &self.games {
             Games::Dfa(c, _) => {
                 let (c, j) = c.locate(i);
@@ -1333,7 +1338,7 @@ mod tests {
             let d = env.dims();
             assert_eq!(d.max_conjuncts, Some(3));
             env.reset(None, Seeds::All(1), b.obs.view()).unwrap();
-            let mut pairs: Vec<(Cdfa, Cdfa)> = (0..n).map(|i| env.pair(i)).collect();
+            let mut pairs: Vec<(Cdfa, Cdfa)> = (0..n).map(|i| env.pair(i).unwrap()).collect();
             let (mut rewarded, mut ended) = (0, 0);
             for t in 0..60 {
                 for (i, (l, r)) in pairs.iter().enumerate() {
@@ -1348,7 +1353,7 @@ mod tests {
                 env.step(&actions, AutoresetMode::NextStep, b.out())
                     .unwrap();
                 for i in 0..n {
-                    let now = env.pair(i);
+                    let now = env.pair(i).unwrap();
                     if b.step.stepped[i] {
                         let (l, r) = &pairs[i];
                         let (l, r) = (
@@ -1369,6 +1374,8 @@ mod tests {
             }
             assert!(rewarded > 10 && ended > 10, "{rewarded} {ended}");
             assert!(env.left(0).is_err());
+            let e = env.pair(n).unwrap_err().to_string();
+            assert_eq!(e, format!("i: {n} is outside 0..{n}"));
         }
     }
 
@@ -1391,7 +1398,7 @@ mod tests {
             big.step(&actions, AutoresetMode::SameStep, bb.out())
                 .unwrap();
             for i in 0..9 {
-                assert_eq!(a.pair(i), big.pair(i));
+                assert_eq!(a.pair(i).unwrap(), big.pair(i).unwrap());
                 assert_eq!(ba.step.reward[i], bb.step.reward[i]);
             }
         }
@@ -1406,13 +1413,16 @@ mod tests {
             assert_eq!(ba, bc);
         }
         // A tampered conjunct count is refused and changes nothing.
-        let before: Vec<_> = (0..9).map(|i| c.pair(i)).collect();
+        let before: Vec<_> = (0..9).map(|i| c.pair(i).unwrap()).collect();
         saved.left_n_conjuncts[2] = 7;
         assert!(matches!(
             c.load(saved.view()),
             Err(Error::Invalid { arg: "state", .. })
         ));
-        assert_eq!((0..9).map(|i| c.pair(i)).collect::<Vec<_>>(), before);
+        assert_eq!(
+            (0..9).map(|i| c.pair(i).unwrap()).collect::<Vec<_>>(),
+            before
+        );
         // Conjunct capacity: only conjunction games have one, and it holds the largest draw.
         let cfg = BisimConfig {
             max_conjuncts: Some(2),

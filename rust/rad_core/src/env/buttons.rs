@@ -1292,34 +1292,51 @@ impl ButtonsVec {
     /// Agent `j`'s current task in copy `i` (see [`ButtonsVec::conjunction`] for conjunction
     /// tasks).
     ///
-    /// # Panics
-    /// Also if the tasks are conjunctions.
-    #[must_use]
-    pub fn task(&self, i: usize, j: usize) -> Dfa {
+    /// # Errors
+    /// [`Error::Invalid`] if `i >= N` or `j` is not an agent, or if the tasks are conjunctions.
+    pub fn task(&self, i: usize, j: usize) -> Result<Dfa> {
+        self.check_agent(i, j)?;
         match &self.envs {
             Envs::Dfa(c, _) => {
                 let (c, k) = c.locate(i);
-                c[k].tasks.get(j)
+                Ok(c[k].tasks.get(j))
             }
-            Envs::Cdfa(..) => panic!("the tasks are conjunctions: use ButtonsVec::conjunction"),
+            Envs::Cdfa(..) => Err(Error::invalid(
+                "task",
+                "the tasks are conjunctions: use ButtonsVec::conjunction",
+            )),
         }
     }
 
     /// Agent `j`'s current task in copy `i` as a conjunction (a single DFA is the conjunction
     /// of one).
-    #[must_use]
-    pub fn conjunction(&self, i: usize, j: usize) -> Cdfa {
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] if `i >= N` or `j` is not an agent.
+    pub fn conjunction(&self, i: usize, j: usize) -> Result<Cdfa> {
+        self.check_agent(i, j)?;
         match &self.envs {
             Envs::Dfa(c, _) => {
                 let (c, k) = c.locate(i);
                 Cdfa::from_canonical(self.world.n_tokens, vec![c[k].tasks.get(j)])
-                    .expect("the task is over the map's tokens")
             }
             Envs::Cdfa(c, _) => {
                 let (c, k) = c.locate(i);
-                c[k].tasks.get(j)
+                Ok(c[k].tasks.get(j))
             }
         }
+    }
+
+    /// [`Error::Invalid`] unless `i` is a copy and `j` one of its agents.
+    fn check_agent(&self, i: usize, j: usize) -> Result<()> {
+        let (n, a) = (self.num_envs(), self.world.dims.n_agents);
+        if i >= n || j >= a {
+            return Err(Error::invalid(
+                "i, j",
+                format!("({i}, {j}) is outside {n} copies x {a} agents"),
+            ));
+        }
+        Ok(())
     }
 
     /// Whether `cell` blocks movement in copy `i` now (a wall, or a closed door).
@@ -1778,8 +1795,8 @@ mod tests {
         assert_eq!(env.positions(0), &[1]);
     }
 
-    #[test]
-    fn conjunction_tasks_follow_cdfa_progression_and_the_team_rule() {
+    /// `n` copies of two rooms and two agents with conjunctions of RAD tasks of up to 4 states.
+    fn conjunction_env(n: usize) -> ButtonsVec {
         use crate::dfa::cdfa::CdfaSampler;
         use crate::dfa::sampler::{Generator, Kind};
         let map = MapSpec::Layout(Layout::named("2rooms_2agents").unwrap());
@@ -1794,14 +1811,48 @@ mod tests {
         cfg.max_states = 4;
         cfg.binary_reward = false;
         cfg.conjunctions = Some(law);
+        ButtonsVec::new(cfg, n, 0).unwrap()
+    }
+
+    #[test]
+    fn task_is_an_error_for_conjunctions_and_outside_the_copies_and_agents() {
+        let cfg = Config::new(MapSpec::Layout(Layout::named("2rooms_2agents").unwrap())).unwrap();
+        let mut env = ButtonsVec::new(cfg, 2, 0).unwrap();
+        let mut b = Buffers::new(2, &env.dims());
+        env.reset(None, Seeds::All(0), b.obs.view()).unwrap();
+        let one = env.task(1, 1).unwrap();
+        assert_eq!(env.conjunction(1, 1).unwrap().conjuncts(), [one]);
+        for (i, j) in [(2, 0), (0, 2), (usize::MAX, usize::MAX)] {
+            for e in [
+                env.task(i, j).unwrap_err(),
+                env.conjunction(i, j).unwrap_err(),
+            ] {
+                let want = format!("i, j: ({i}, {j}) is outside 2 copies x 2 agents");
+                assert_eq!(e.to_string(), want);
+            }
+        }
+        let mut env = conjunction_env(2);
+        let mut b = Buffers::new(2, &env.dims());
+        env.reset(None, Seeds::All(0), b.obs.view()).unwrap();
+        let e = env.task(0, 0).unwrap_err().to_string();
+        assert!(
+            e.contains("conjunctions: use ButtonsVec::conjunction"),
+            "{e}"
+        );
+        assert!(env.conjunction(1, 1).is_ok());
+        assert!(env.conjunction(2, 0).is_err());
+    }
+
+    #[test]
+    fn conjunction_tasks_follow_cdfa_progression_and_the_team_rule() {
         let n = 8;
-        let mut env = ButtonsVec::new(cfg, n, 0).unwrap();
+        let mut env = conjunction_env(n);
         assert!(env.has_conjunctions());
         let d = env.dims();
         let mut b = Buffers::new(n, &d);
         env.reset(None, Seeds::All(1), b.obs.view()).unwrap();
         let mut want: Vec<Vec<Cdfa>> = (0..n)
-            .map(|i| (0..2).map(|j| env.conjunction(i, j)).collect())
+            .map(|i| (0..2).map(|j| env.conjunction(i, j).unwrap()).collect())
             .collect();
         let mut r = rng::stream(2, 0);
         let (mut won, mut lost) = (0, 0);
@@ -1811,7 +1862,7 @@ mod tests {
                 .unwrap();
             for (i, w) in want.iter_mut().enumerate() {
                 if !b.step.stepped[i] {
-                    *w = (0..2).map(|j| env.conjunction(i, j)).collect();
+                    *w = (0..2).map(|j| env.conjunction(i, j).unwrap()).collect();
                     continue;
                 }
                 let mut outcomes = [0; 2];
@@ -1823,7 +1874,7 @@ mod tests {
                         assert_eq!(b.step.task_changed[i * 2 + j], after != w[j]);
                         w[j] = after;
                     }
-                    assert_eq!(env.conjunction(i, j), w[j]);
+                    assert_eq!(env.conjunction(i, j).unwrap(), w[j]);
                     outcomes[j] = w[j].reward(false, 1 << 20).unwrap();
                     assert_eq!(b.step.terminated[i * 2 + j], outcomes[j] != 0);
                 }
@@ -1845,7 +1896,10 @@ mod tests {
         twin.load(st.view()).unwrap();
         for i in 0..n {
             for j in 0..2 {
-                assert_eq!(twin.conjunction(i, j), env.conjunction(i, j));
+                assert_eq!(
+                    twin.conjunction(i, j).unwrap(),
+                    env.conjunction(i, j).unwrap()
+                );
             }
         }
     }

@@ -1227,19 +1227,18 @@ impl LetterVec {
 
     /// Env `i`'s current task as a conjunction (a single DFA is the conjunction of one).
     ///
-    /// # Panics
-    /// If `i >= N`.
-    #[must_use]
-    pub fn conjunction(&self, i: usize) -> Cdfa {
+    /// # Errors
+    /// [`Error::Invalid`] if `i >= N`.
+    pub fn conjunction(&self, i: usize) -> Result<Cdfa> {
+        self.check_index(i)?;
         match &self.envs {
             Envs::Dfa(c) => {
                 let (c, j) = c.locate(i);
                 Cdfa::from_canonical(self.cfg.n_letters, vec![c.tasks.get(j)])
-                    .expect("the task is over the letters")
             }
             Envs::Cdfa(c, _) => {
                 let (c, j) = c.locate(i);
-                c.tasks.get(j)
+                Ok(c.tasks.get(j))
             }
         }
     }
