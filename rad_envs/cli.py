@@ -111,6 +111,14 @@ class Record:
     """Env options as JSON, e.g. '{"fixed_map": false}'."""
     max_steps: int | None = None
     """Cut episodes after this many steps."""
+    sampler: str | None = None
+    """Task class, by the names of rad-envs train --sampler: rad, reach, reach_avoid, parity,
+    reach_avoid_redemption, or compositional_* of each (conjunction tasks); over the env's
+    alphabet (default: the env's own tasks)."""
+    min_size: int | None = None
+    """Smallest task of --sampler, in states (default: the class's)."""
+    max_size: int | None = None
+    """Largest task of --sampler, in states (default: the class's)."""
 
     def run(self) -> int:
         """Records, then prints one line per episode."""
@@ -131,6 +139,10 @@ class Record:
             env, policy, agent_kwargs, agent_seed, mode = _agent_policy(self.agent, self.env)
             kwargs = {**agent_kwargs, **(kwargs or {})} if isinstance(env, str) else None
             seed = agent_seed if seed is None else seed
+        if self.sampler is not None:
+            kwargs = self._with_sampler(env, kwargs or {})
+        elif (self.min_size, self.max_size) != (None, None):
+            raise UsageError("--min-size, --max-size: they size the tasks of --sampler")
         try:
             with mode:
                 summaries = record(
@@ -151,6 +163,26 @@ class Record:
             print(f"episode {s.index}: {s.length} steps, {end}, return {ret}; {tasks}")
         print(f"wrote {self.out} ({len(summaries)} episodes); view it with: rerun {self.out}")
         return 0
+
+    def _with_sampler(self, env: Any, kwargs: dict[str, Any]) -> dict[str, Any]:
+        """``kwargs`` with the --sampler tasks over the alphabet of the env they make."""
+        from rad_envs.compositional import named_sampler
+        from rad_envs.rerun.record import make_env
+
+        if not isinstance(env, str):
+            raise UsageError("--sampler: a buttons-and-rooms agent's env comes from its config")
+        if "sampler" in kwargs and self.agent is None:
+            raise UsageError("--sampler, --env-kwargs: give the sampler once")
+        try:
+            probe = make_env(env, **{k: v for k, v in kwargs.items() if k != "sampler"})
+            try:
+                n_tokens = _alphabet(probe)
+            finally:
+                probe.close()
+            sampler = named_sampler(self.sampler, n_tokens, self.min_size, self.max_size)
+        except (ValueError, TypeError) as e:
+            raise UsageError(str(e)) from None
+        return {**kwargs, "sampler": sampler}
 
     def _env_kwargs(self) -> dict[str, Any] | None:
         if self.env_kwargs is None:
@@ -626,6 +658,12 @@ def _peek(argv: Sequence[str], name: str) -> str | None:
 def _check_range(name: str, value: int, lo: int, hi: int) -> None:
     if not lo <= value <= hi:
         raise UsageError(f"--{name}: expected {lo} to {hi}, got {value}")
+
+
+def _alphabet(env: Any) -> int:
+    """The size of ``env``'s task alphabet (its letters or tokens)."""
+    engine = getattr(env.unwrapped, "engine", env.unwrapped)
+    return int(getattr(engine, "n_tokens", None) or engine.n_letters)
 
 
 def _agent_policy(path: Path, env: str) -> tuple[Any, Any, dict[str, Any], int, Any]:

@@ -288,3 +288,42 @@ class CompositionalReachAvoidRedemptionSampler(CompositionalSampler):
     ) -> None:
         conjunct = ReachAvoidRedemptionSampler(n_tokens, min_size, max_size)
         super().__init__(conjunct, min_conjuncts, max_conjuncts, p_conjuncts, max_product_states)
+
+
+#: Task classes by the names ``rad-envs train --sampler`` and ``rad-envs record --sampler``
+#: take: the single-DFA classes of :mod:`rad_envs.samplers`, and conjunctions of 1..5 DFAs of
+#: each class, ``P(k) ∝ 0.5ᵏ`` (``compositional_*``: conjunction tasks).
+TASK_CLASSES: dict[str, type[Sampler] | type[CompositionalSampler]] = {
+    "rad": RADSampler,
+    "reach": ReachSampler,
+    "reach_avoid": ReachAvoidSampler,
+    "parity": ParitySampler,
+    "reach_avoid_redemption": ReachAvoidRedemptionSampler,
+    "compositional_rad": CompositionalRADSampler,
+    "compositional_reach": CompositionalReachSampler,
+    "compositional_reach_avoid": CompositionalReachAvoidSampler,
+    "compositional_parity": CompositionalParitySampler,
+    "compositional_reach_avoid_redemption": CompositionalReachAvoidRedemptionSampler,
+}
+
+
+def named_sampler(
+    name: str, n_tokens: int, min_size: int | None = None, max_size: int | None = None
+) -> Sampler | CompositionalSampler:
+    """The sampler of task class ``name`` (a key of :data:`TASK_CLASSES`) over ``n_tokens``.
+
+    Args:
+        name: The class's name.
+        n_tokens: The alphabet size.
+        min_size: Smallest task in states (None: the class's default).
+        max_size: Largest task in states (None: the class's default).
+
+    Raises:
+        ValueError: An unknown name (the message lists the names), or bad sizes.
+    """
+    if name not in TASK_CLASSES:
+        raise ValueError(f"sampler: expected one of {sorted(TASK_CLASSES)}, got {name!r}")
+    sizes = {"min_size": min_size, "max_size": max_size}
+    return TASK_CLASSES[name](
+        n_tokens=n_tokens, **{k: v for k, v in sizes.items() if v is not None}
+    )

@@ -137,6 +137,8 @@ def test_train_buttons_rooms_and_record_its_agent(tmp_path, capsys):
     argv = ["record", "--agent", str(out / "policy.safetensors"), "--episodes", "2"]
     assert main([*argv, "--out", str(rrd)]) == 0
     assert rrd.stat().st_size > 0 and "episode 1:" in capsys.readouterr().out
+    err = _usage_error(capsys, [*argv, "--sampler", "rad", "--out", str(rrd)])
+    assert "--sampler: a buttons-and-rooms agent's env comes from its config" in err
 
 
 def test_pretrain_logs_through_torchrl_and_keeps_the_bar_clean(tmp_path):

@@ -464,6 +464,45 @@ def test_cli_record(tmp_path, capsys, monkeypatch):
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_cli_record_samples_conjunctions_by_the_trainers_names(tmp_path, capsys, monkeypatch):
+    from rad_envs import CompositionalRADSampler
+
+    (tmp_path / "mypolicy.py").write_text("def act(obs):\n    return 1\n")
+    monkeypatch.chdir(tmp_path)
+    out, seed, episodes, steps = tmp_path / "conj.rrd", 4, 3, 12
+    argv = ["record", "--env", "RadLetter-v0", "--env-kwargs", '{"n_letters": 6}',
+            "--sampler", "compositional_rad", "--max-size", "4", "--episodes", str(episodes),
+            "--max-steps", str(steps), "--seed", str(seed), "--policy", "mypolicy:act", "--out",
+            str(out)]  # fmt: skip
+    assert main(argv) == 0
+    env = gym.make("RadLetter-v0", n_letters=6, sampler=CompositionalRADSampler(6, max_size=4))
+    capacity = env.unwrapped.engine.max_conjuncts
+    rrd = Rrd(out)
+    assert {f"/task/conjunct_{j}" for j in range(capacity)} <= rrd.entities
+    states, sizes = conjunction_states(rrd, "task", capacity), []
+    for k in range(episodes):
+        env.reset(seed=seed if k == 0 else None)
+        start, word = env.unwrapped.task, []
+        while len(word) < steps:
+            _, _, term, trunc, info = env.step(1)
+            word.append(info["label"])
+            if term or trunc:
+                break
+        check_conjunction(states[k], start, word)
+        sizes.append(start.n_conjuncts)
+    assert max(sizes) >= 2, sizes  # conjunctions, not single DFAs
+    capsys.readouterr()
+    for bad, err in [
+        (["--sampler", "nope"], "sampler: expected one of"),
+        (["--max-size", "4"], "--min-size, --max-size: they size the tasks of --sampler"),
+        (["--sampler", "rad", "--max-size", "0"], "max_size"),
+    ]:
+        with pytest.raises(SystemExit) as e:
+            main(["record", "--out", str(tmp_path / "bad.rrd"), *bad])
+        assert e.value.code == 2
+        assert err in capsys.readouterr().err
+
+
 def test_missing_rerun_names_the_extra():
     code = (
         "import sys; sys.modules['rerun'] = None\n"

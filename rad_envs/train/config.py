@@ -202,22 +202,8 @@ def _type_name(hint: Any) -> str:
 #: How the task reaches the policy (see the module docstring).
 ENCODER_MODES = ("frozen", "scratch", "finetune", "no_task")
 #: LetterWorld task families: training uses ``LetterPPOConfig.sampler``; the rest are out of
-#: distribution.
-LETTER_SAMPLERS: dict[str, Any] = {
-    "rad": _samplers.RADSampler,
-    "reach": _samplers.ReachSampler,
-    "reach_avoid": _samplers.ReachAvoidSampler,
-    "parity": _samplers.ParitySampler,
-    "reach_avoid_redemption": _samplers.ReachAvoidRedemptionSampler,
-    # conjunctions of 1..5 DFAs of each class, P(k) ∝ 0.5^k (docs/compositional.md)
-    "compositional_rad": _compositional.CompositionalRADSampler,
-    "compositional_reach": _compositional.CompositionalReachSampler,
-    "compositional_reach_avoid": _compositional.CompositionalReachAvoidSampler,
-    "compositional_parity": _compositional.CompositionalParitySampler,
-    "compositional_reach_avoid_redemption": (
-        _compositional.CompositionalReachAvoidRedemptionSampler
-    ),
-}
+#: distribution (the ``compositional_*`` ones: conjunction tasks, docs/compositional.md).
+LETTER_SAMPLERS: dict[str, Any] = _compositional.TASK_CLASSES
 
 
 @dataclass
@@ -265,15 +251,11 @@ class LetterPPOConfig(PPOConfig):
         a :class:`~rad_envs.Sampler`, or a :class:`~rad_envs.CompositionalSampler` for the
         ``compositional_*`` classes (conjunction tasks).
         """  # noqa: D205
-        name = self.sampler if family is None else family
-        if name not in LETTER_SAMPLERS:
-            raise ValueError(f"sampler: expected one of {sorted(LETTER_SAMPLERS)}, got {name!r}")
         if family is not None and family != self.sampler:
-            return LETTER_SAMPLERS[name](n_tokens=self.n_letters)
-        kw: dict[str, Any] = {"n_tokens": self.n_letters, "max_size": self.max_size}
-        if self.min_size is not None:
-            kw["min_size"] = self.min_size
-        return LETTER_SAMPLERS[name](**kw)
+            return _compositional.named_sampler(family, self.n_letters)
+        return _compositional.named_sampler(
+            self.sampler, self.n_letters, self.min_size, self.max_size
+        )
 
     def validate(self) -> None:
         """Raises ``TypeError``/``ValueError`` naming the first bad field.
