@@ -54,6 +54,44 @@ def test_rows_out_of_canonical_form_are_canonicalised():
     assert same_arrays(arrays(got), arrays(want))
 
 
+def test_env_observations_are_kept_and_any_reordering_gives_the_same_batch():
+    """Observations come back as they are, equal to ``CDFA`` of each row's DFAs; reversed
+    conjuncts and a duplicated conjunct (the rebuilt path) give the same batch.
+    """  # noqa: D205
+    import gymnasium as gym
+
+    envs, rng = 16, np.random.default_rng(0)
+    venv = gym.make_vec(
+        "RadLetter-v0",
+        envs,
+        vectorization_mode="vector_entry_point",
+        sampler=CompositionalRADSampler(n_tokens=12, max_size=6),
+    )
+    obs, _ = venv.reset(seed=5)
+    changed = 0
+    for _ in range(20):
+        task = obs["task"]
+        t, a, n = (np.array(task[key]) for key in ("transitions", "accepting", "n_states"))
+        nc = np.array(task["n_conjuncts"]).reshape(-1)
+        got = CDFABatch.from_arrays(t, a, n, nc)
+        assert same_arrays(arrays(got), (t, a, n, nc))
+        C = t.shape[1]
+        for b in range(envs):
+            rows = [DFA(t[b, j, : n[b, j]], a[b, j, : n[b, j]]) for j in range(nc[b])]
+            assert got.get(b) == CDFA(rows, n_tokens=12)
+        tr, ar, nr, ncr = (x.copy() for x in (t, a, n, nc))
+        for b in range(envs):
+            m = nc[b]
+            order = list(range(m))[::-1] + ([0] if 0 < m < C else [])
+            tr[b, : len(order)], ar[b, : len(order)] = t[b, order], a[b, order]
+            nr[b, : len(order)], ncr[b] = n[b, order], len(order)
+            changed += len(order) > 1
+        assert same_arrays(arrays(CDFABatch.from_arrays(tr, ar, nr, ncr)), (t, a, n, nc))
+        obs, *_ = venv.step(rng.integers(4, size=envs))
+    venv.close()
+    assert changed > 50
+
+
 def test_bad_input_is_a_clear_error():
     # max_states past the sampler's 4: every used row has padding states.
     batch = CompositionalRADSampler(n_tokens=4, max_size=4).sample_batch(3, seed=1, max_states=6)

@@ -428,6 +428,27 @@ pub fn get(
     Dfa::new(k, t, accepting[b * s..b * s + n].to_vec(), 0)
 }
 
+/// Whether the used part of a valid row (`transitions` of its `n` states over `k` tokens,
+/// `accepting` of its `n` states, `n = accepting.len()`) is a canonical DFA: minimisation
+/// merges no state and the breadth-first numbering is the row's own (module docs of
+/// [`minimize`]), so [`Dfa::is_canonical`] holds for the row read back.
+#[must_use]
+pub fn row_is_canonical(
+    k: usize,
+    transitions: &[u8],
+    accepting: &[bool],
+    scratch: &mut Scratch,
+) -> bool {
+    let n = accepting.len();
+    let next = |q: usize, a: usize| usize::from(transitions[q * k + a]);
+    let m = minimize::canonical(n, k, 0, next, |q| accepting[q], scratch);
+    m == n
+        && scratch.rep[..n]
+            .iter()
+            .enumerate()
+            .all(|(i, &q)| q as usize == i)
+}
+
 /// Scratch for progressing one row at a time (one per thread).
 #[derive(Default, Debug, Clone)]
 pub struct RowScratch {
@@ -658,6 +679,22 @@ impl DfaBatch {
     #[must_use]
     pub fn buffers(&self) -> (&[u8], &[bool], &[i64]) {
         (&self.transitions, &self.accepting, &self.n_states)
+    }
+
+    /// Copies whole rows, starting at row `first`, from caller buffers of whole rows that
+    /// hold a valid layout ([`validate_layout`]; the caller checked them).
+    pub(crate) fn copy_rows_from(
+        &mut self,
+        first: usize,
+        transitions: &[u8],
+        accepting: &[bool],
+        n_states: &[i64],
+    ) {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        let rows = n_states.len();
+        self.transitions[first * s * k..(first + rows) * s * k].copy_from_slice(transitions);
+        self.accepting[first * s..(first + rows) * s].copy_from_slice(accepting);
+        self.n_states[first..first + rows].copy_from_slice(n_states);
     }
 
     /// Row `b` as a [`Dfa`].

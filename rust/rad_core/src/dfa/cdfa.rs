@@ -1051,10 +1051,12 @@ impl CdfaBatch {
     ///
     /// Every used conjunct row (`j < n_conjuncts[b]`) must be valid in the [`DfaBatch`]
     /// layout ([`batch::validate_layout`]); rows need not be minimal nor in canonical order,
-    /// since each conjunction is brought to its canonical form (the same conjunction, so rows
-    /// already canonical, as every env's observations are, are kept as they are). Every unused
-    /// row must hold A⊤ as the layout pads it: one accepting state, every transition a
-    /// self-loop, the padding states rejecting.
+    /// since each conjunction is brought to its canonical form. Rows already canonical, as every
+    /// env's observations are, are recognised (each row's minimisation finds nothing to merge
+    /// or renumber, the rows are in strictly increasing canonical order, none is trivial) and
+    /// copied as they are; the result is the same either way. Every unused row must hold A⊤ as
+    /// the layout pads it: one accepting state, every transition a self-loop, the padding
+    /// states rejecting.
     ///
     /// # Errors
     /// [`Error::Invalid`] if the shape is out of bounds, naming the buffer whose length is
@@ -1066,6 +1068,19 @@ impl CdfaBatch {
         accepting: &[bool],
         n_states: &[i64],
         n_conjuncts: &[i64],
+    ) -> Result<Self> {
+        Self::from_arrays_by(shape, transitions, accepting, n_states, n_conjuncts, true)
+    }
+
+    /// [`CdfaBatch::from_arrays`]; without `keep_canonical`, every conjunction is rebuilt by
+    /// [`Cdfa::new`] (the reference the fast path is tested against).
+    fn from_arrays_by(
+        shape: CdfaShape,
+        transitions: &[u8],
+        accepting: &[bool],
+        n_states: &[i64],
+        n_conjuncts: &[i64],
+        keep_canonical: bool,
     ) -> Result<Self> {
         let mut out = Self::new(shape)?;
         let (c, s, k) = (shape.max_conjuncts, shape.max_states, shape.n_tokens);
@@ -1083,6 +1098,7 @@ impl CdfaBatch {
         top.set_trivial(0, true);
         let (top_t, top_a, _) = top.buffers();
         let mut conjuncts = Vec::with_capacity(c);
+        let mut scratch = minimize::Scratch::default();
         for (b, &m) in n_conjuncts.iter().enumerate() {
             if !(0..=c as i64).contains(&m) {
                 return Err(Error::invalid(
@@ -1090,15 +1106,15 @@ impl CdfaBatch {
                     format!("conjunction {b} has n_conjuncts {m}, outside 0..={c}"),
                 ));
             }
-            conjuncts.clear();
+            let slot_t = &transitions[b * c * s * k..(b + 1) * c * s * k];
+            let slot_a = &accepting[b * c * s..(b + 1) * c * s];
+            let slot_n = &n_states[b * c..(b + 1) * c];
             for j in 0..c {
-                let r = b * c + j;
-                let t = &transitions[r * s * k..(r + 1) * s * k];
-                let a = &accepting[r * s..(r + 1) * s];
-                let n = &n_states[r..=r];
+                let t = &slot_t[j * s * k..(j + 1) * s * k];
+                let a = &slot_a[j * s..(j + 1) * s];
+                let n = &slot_n[j..=j];
                 if (j as i64) < m {
                     batch::validate_layout(one, t, a, n).map_err(|e| in_slot(e, b, j))?;
-                    conjuncts.push(batch::get(one, t, a, n, 0).map_err(|e| in_slot(e, b, j))?);
                 } else if n[0] != 1 || a != top_a || t != top_t {
                     return Err(Error::invalid(
                         "transitions",
@@ -1109,6 +1125,19 @@ impl CdfaBatch {
                         ),
                     ));
                 }
+            }
+            let m = m as usize;
+            if keep_canonical && slot_is_canonical(one, slot_t, slot_a, slot_n, m, &mut scratch) {
+                // The layout is validated, so the padding is exactly what `set` writes.
+                out.rows.copy_rows_from(b * c, slot_t, slot_a, slot_n);
+                out.n_conjuncts[b] = m as i64;
+                continue;
+            }
+            conjuncts.clear();
+            for j in 0..m {
+                let (t, a) = (&slot_t[j * s * k..], &slot_a[j * s..]);
+                let n = &slot_n[j..=j];
+                conjuncts.push(batch::get(one, t, a, n, 0).map_err(|e| in_slot(e, b, j))?);
             }
             let cdfa = Cdfa::new(k, std::mem::take(&mut conjuncts))?;
             out.set(b, &cdfa)?;
@@ -1145,6 +1174,33 @@ fn in_slot(e: Error, b: usize, j: usize) -> Error {
         ),
         e => e,
     }
+}
+
+/// Whether the first `m` rows of one conjunction (validated rows of capacity `one`) are its
+/// canonical form already: each row canonical ([`batch::row_is_canonical`]), the rows in
+/// strictly increasing [`conjunct_order`] (so no duplicate), none trivial, except A⊥ alone.
+fn slot_is_canonical(
+    one: Shape,
+    t: &[u8],
+    a: &[bool],
+    n: &[i64],
+    m: usize,
+    scratch: &mut minimize::Scratch,
+) -> bool {
+    let (s, k) = (one.max_states, one.n_tokens);
+    let key = |j: usize| {
+        let ns = n[j] as usize;
+        (ns, &t[j * s * k..(j * s + ns) * k], &a[j * s..j * s + ns])
+    };
+    if m == 1 && key(0).0 == 1 {
+        return !key(0).2[0]; // A⊥ is the rejecting task; A⊤ alone is no conjunct at all.
+    }
+    (0..m).all(|j| {
+        let (ns, tj, aj) = key(j);
+        ns > 1
+            && (j == 0 || key_order(key(j - 1), key(j)) == Ordering::Less)
+            && batch::row_is_canonical(k, tj, aj, scratch)
+    })
 }
 
 /// The default bound on the product states a compositional sampler explores to reject an
@@ -1485,6 +1541,74 @@ mod tests {
             let mut shuffled = dfas.clone();
             shuffled.rotate_left((order as usize) % dfas.len());
             prop_assert_eq!(Cdfa::new(3, shuffled).unwrap(), c);
+        }
+
+        #[test]
+        fn prop_from_arrays_keeps_exactly_the_canonical_slots(
+            slots in proptest::collection::vec(
+                (0usize..=3, any::<bool>(), proptest::collection::vec((arb_dfa(2), any::<bool>()), 3)),
+                1..6,
+            ),
+            corrupt in proptest::option::of((any::<usize>(), any::<u8>())),
+        ) {
+            // Slots canonical by construction (a Cdfa written by `set`), or raw rows (each a
+            // random DFA, or its minimal form), in any order, with duplicates and trivial rows.
+            let (c, s, k) = (3, 5, 2);
+            let shape = CdfaShape { batch: slots.len(), max_conjuncts: c, max_states: s, n_tokens: k };
+            let mut canon = CdfaBatch::new(shape).unwrap();
+            let (mut t, mut a, mut n, mut nc) = (vec![], vec![], vec![], vec![]);
+            for (b, (m, whole, rows)) in slots.iter().enumerate() {
+                let dfas: Vec<Dfa> = rows[..*m]
+                    .iter()
+                    .map(|(d, min)| if *min { d.minimize() } else { d.clone() })
+                    .collect();
+                if *whole {
+                    canon.set(b, &Cdfa::new(k, dfas).unwrap()).unwrap();
+                    let (ct, ca, cn, cc) = canon.buffers();
+                    t.extend_from_slice(&ct[b * c * s * k..(b + 1) * c * s * k]);
+                    a.extend_from_slice(&ca[b * c * s..(b + 1) * c * s]);
+                    n.extend_from_slice(&cn[b * c..(b + 1) * c]);
+                    nc.push(cc[b]);
+                    continue;
+                }
+                for j in 0..c {
+                    let d = dfas.get(j).cloned().unwrap_or_else(|| Dfa::trivial(k, true));
+                    for q in 0..s {
+                        for x in 0..k {
+                            t.push(if q < d.n_states() { d.transitions()[q * k + x] as u8 } else { q as u8 });
+                        }
+                        a.push(q < d.n_states() && d.accepting()[q]);
+                    }
+                    n.push(d.n_states() as i64);
+                }
+                nc.push(*m as i64);
+            }
+            if let Some((i, v)) = corrupt {
+                let i = i % t.len();
+                t[i] = v % 6;
+            }
+            let fast = CdfaBatch::from_arrays(shape, &t, &a, &n, &nc);
+            let slow = CdfaBatch::from_arrays_by(shape, &t, &a, &n, &nc, false);
+            match (&fast, &slow) {
+                (Ok(f), Ok(w)) => {
+                    prop_assert_eq!(f.buffers(), w.buffers());
+                    let one = Shape { batch: 1, max_states: s, n_tokens: k };
+                    let (wt, wa, wn, wc) = w.buffers();
+                    let mut scratch = minimize::Scratch::default();
+                    for b in 0..shape.batch {
+                        let (rt, ra) = (b * c * s * k..(b + 1) * c * s * k, b * c * s..(b + 1) * c * s);
+                        let rn = b * c..(b + 1) * c;
+                        let kept = (&t[rt.clone()], &a[ra.clone()], &n[rn.clone()], nc[b])
+                            == (&wt[rt.clone()], &wa[ra.clone()], &wn[rn.clone()], wc[b]);
+                        let m = nc[b] as usize;
+                        let seen = slot_is_canonical(one, &t[rt], &a[ra], &n[rn], m, &mut scratch);
+                        prop_assert_eq!(seen, kept, "slot {}", b);
+                        prop_assert!(!slots[b].1 || kept || corrupt.is_some());
+                    }
+                }
+                (Err(f), Err(w)) => prop_assert_eq!(f.to_string(), w.to_string()),
+                _ => prop_assert!(false, "fast {:?} slow {:?}", fast.is_ok(), slow.is_ok()),
+            }
         }
 
         #[test]
