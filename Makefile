@@ -93,7 +93,7 @@ docs: build ## Build the documentation into docs/_build/html (Sphinx; warnings a
 # cargo fuzz passes -Z flags to rustc: the nightly toolchain where one is installed, else the
 # stable compiler with RUSTC_BOOTSTRAP (no sanitizer is needed for this safe-Rust core).
 FUZZ_DIR := rust/rad_core/fuzz
-FUZZ_TARGETS := dfa_ops from_dict layout env cdfa
+FUZZ_TARGETS := dfa_ops from_dict layout env cdfa cdfa_arrays
 FUZZ_RUNS ?= 10000000
 FUZZ_SMOKE_S ?= 15
 FUZZ_CARGO := $(shell cargo +nightly --version >/dev/null 2>&1 && echo "cargo +nightly" || echo "env RUSTC_BOOTSTRAP=1 cargo")
