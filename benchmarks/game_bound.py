@@ -10,25 +10,24 @@ game with a positive reward (the left DFA accepts or the right one rejects first
 right one can never end positively, which bounds every encoder's solve rate below 100%.
 
 Pairs of conjunctions (the compositional classes of ``rad_envs.train.evaluate``) are searched
-over the joint game state without building any product: the two canonical conjunctions, each
-progressed by ``CDFABatch.advance`` and rewarded by ``CDFABatch.rewards`` exactly as the game
-does, the states of a pair deduplicated by their canonical bytes (canonical forms of
-equivalent conjunction states are equal, so the search is over the game's own states).
+over the game's own states without building any product, by ``CDFABatch.game_bound`` (in
+Rust, pairs in parallel): the two canonical conjunctions, each progressed and rewarded exactly
+as the game does, every conjunction a side reaches interned once with its reward and its
+successors, the joint states of a pair deduplicated by their canonical forms
+(``docs/compositional.md#the-best-possible-solve-rate``).
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
+import sys
+import time
 
 import numpy as np
 
 from rad_envs import CDFABatch
-from rad_envs.embedding.encoder import conjunction_key_bytes
+from rad_envs.compositional import DEFAULT_SAMPLER_PRODUCT_STATES
 from rad_envs.train.evaluate import all_task_classes, default_steps, draw_pairs, task_classes
-
-#: Pairs searched together by :func:`conjunction_bound` (bounds the frontier's memory).
-CHUNK = 64
 
 
 def reward_of(t: np.ndarray, acc: np.ndarray) -> np.ndarray:
@@ -67,59 +66,17 @@ def bound(left, right, max_steps: int) -> dict[str, float]:
 
 
 def conjunction_bound(
-    left: CDFABatch, right: CDFABatch, max_steps: int, binary: bool = False
+    left: CDFABatch,
+    right: CDFABatch,
+    max_steps: int,
+    binary: bool = False,
+    max_product_states: int = DEFAULT_SAMPLER_PRODUCT_STATES,
 ) -> dict[str, float]:
-    """:func:`bound` for pairs of conjunctions: a BFS over the game's states of each pair."""
-    win = np.zeros(len(left), bool)
-    lose = np.zeros(len(left), bool)
-    for lo in range(0, len(left), CHUNK):
-        idx = np.arange(lo, min(lo + CHUNK, len(left)))
-        w, l_ = _search(_rows(left, idx), _rows(right, idx), max_steps, binary)
-        win[idx], lose[idx] = w, l_
-    return {"solvable": float(win.mean()), "only_negative": float((lose & ~win).mean())}
-
-
-def _rows(b: CDFABatch, idx: np.ndarray) -> tuple[np.ndarray, ...]:
-    return b.transitions[idx], b.accepting[idx], b.n_states[idx], b.n_conjuncts[idx]
-
-
-def _search(left: tuple, right: tuple, max_steps: int, binary: bool) -> tuple:
-    P = len(left[0])
-    K = left[0].shape[-1]
-    win, lose = np.zeros(P, bool), np.zeros(P, bool)
-    pair = np.arange(P)
-    seen: set[bytes] = set()
-    for _ in range(max_steps):
-        if not len(pair):
-            break
-        M = len(pair)
-        sides = []
-        for rows in (left, right):
-            succ = CDFABatch.from_arrays(*(np.repeat(x, K, 0) for x in rows))
-            succ.advance(np.tile(np.arange(K), M))
-            sides.append(succ)
-        rl, rr = sides[0].rewards(binary), sides[1].rewards(binary)
-        pp = np.repeat(pair, K)
-        ended = (rl != 0) | (rr != 0)
-        win[pp[ended & (rl > rr)]] = True
-        lose[pp[ended & (rl < rr)]] = True
-        cont = np.flatnonzero(~ended & ~win[pp])  # a won pair needs no more search
-        if not len(cont):
-            break
-        left, right = (_rows(s, cont) for s in sides)
-        kl, kr = conjunction_key_bytes(*left), conjunction_key_bytes(*right)
-        fresh = []
-        for j in range(len(cont)):
-            key = pp[cont[j]].tobytes() + kl[j].tobytes() + kr[j].tobytes()
-            digest = hashlib.blake2b(key, digest_size=16).digest()
-            if digest not in seen:
-                seen.add(digest)
-                fresh.append(j)
-        keep = np.asarray(fresh, np.int64)
-        pair = pp[cont[keep]]
-        left = tuple(x[keep] for x in left)
-        right = tuple(x[keep] for x in right)
-    return win, lose
+    """:func:`bound` for pairs of conjunctions: ``CDFABatch.game_bound``'s search of each pair."""
+    win, only_negative = left.game_bound(
+        right, max_steps, binary=binary, max_product_states=max_product_states
+    )
+    return {"solvable": float(win.mean()), "only_negative": float(only_negative.mean())}
 
 
 def main() -> None:
@@ -139,11 +96,16 @@ def main() -> None:
         s = classes[name]
         left, right = draw_pairs(s, args.pairs, args.seed)
         steps = args.max_steps or default_steps(s)
-        search = conjunction_bound if isinstance(left, CDFABatch) else bound
-        r = search(left, right, steps)
+        t0 = time.perf_counter()
+        if isinstance(left, CDFABatch):
+            r = conjunction_bound(left, right, steps, max_product_states=s.max_product_states)
+        else:
+            r = bound(left, right, steps)
+        took = time.perf_counter() - t0
         print(
             f"| {name} | {args.pairs} | {steps} | {r['solvable']:.2%} | {r['only_negative']:.2%} |"
         )
+        print(f"{name}: searched in {took:.1f} s", file=sys.stderr)
         out[name] = r["solvable"]
     if args.json:
         import json

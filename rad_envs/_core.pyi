@@ -203,6 +203,14 @@ class CDFABatch:
     def rewards(
         self, binary: bool = False, max_states: int | None = None
     ) -> npt.NDArray[np.int32]: ...
+    def game_bound(
+        self,
+        right: CDFABatch,
+        max_steps: int,
+        binary: bool = False,
+        max_states: int | None = None,
+        max_product_states: int | None = None,
+    ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]: ...
 
 @final
 class CDFASampler:

@@ -13,6 +13,7 @@ use rad_core::dfa::cdfa::{Cdfa, CdfaBatch, CdfaSampler, CdfaScratch, CdfaShape};
 use rad_core::dfa::ops::DEFAULT_MAX_PRODUCT_STATES;
 use rad_core::dfa::sampler::SampleScratch;
 use rad_core::dfa::Dfa;
+use rad_core::env::bound::{search_batch_with, BoundConfig, Outcome};
 use rad_core::rng;
 
 use crate::convert;
@@ -533,6 +534,54 @@ impl PyCdfaBatch {
         py.detach(|| self.inner.rewards(binary, bound, &mut out))
             .py()?;
         Ok(out.into_pyarray(py).into_any())
+    }
+
+    /// The best end of the bisimulation game on each pair ``(self[b], right[b])`` within
+    /// ``max_steps`` tokens: ``(solvable, only_negative)``, two ``bool [batch]`` arrays.
+    ///
+    /// ``solvable[b]``: some word ends game ``b`` with a positive reward; ``only_negative[b]``:
+    /// none does, and some word ends it with a negative one. An exhaustive breadth-first search
+    /// over the game's states (pairs of canonical conjunctions, progressed and rewarded as the
+    /// game does, ``binary`` as its ``binary_reward``), pairs in parallel, without the GIL
+    /// (Ctrl-C stops it). ``ValueError`` past ``max_states`` joint states of a pair or
+    /// ``max_product_states`` product states of an emptiness test.
+    #[pyo3(signature = (right, max_steps, binary = false, max_states = None,
+        max_product_states = None))]
+    fn game_bound<'py>(
+        &self,
+        py: Python<'py>,
+        right: &Bound<'_, PyAny>,
+        max_steps: &Bound<'_, PyAny>,
+        binary: bool,
+        max_states: Option<&Bound<'_, PyAny>>,
+        max_product_states: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let right = right.cast::<PyCdfaBatch>().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "right: expected a CDFABatch, got {}",
+                convert::type_name(right)
+            ))
+        })?;
+        let right = right.borrow();
+        let mut cfg = BoundConfig::new(count_arg(max_steps, "max_steps", 0)?);
+        cfg.binary_reward = binary;
+        if let Some(s) = opt_count(max_states, "max_states", 1)? {
+            cfg.max_states = s;
+        }
+        if let Some(s) = opt_count(max_product_states, "max_product_states", 1)? {
+            cfg.max_product_states = s;
+        }
+        let (l, r) = (&self.inner, &right.inner);
+        let outcomes = interruptible_if(py, true, |stop| search_batch_with(l, r, &cfg, stop))?;
+        let solvable: Vec<bool> = outcomes.iter().map(|&o| o == Outcome::Positive).collect();
+        let negative: Vec<bool> = outcomes
+            .iter()
+            .map(|&o| o == Outcome::OnlyNegative)
+            .collect();
+        Ok((
+            solvable.into_pyarray(py).into_any(),
+            negative.into_pyarray(py).into_any(),
+        ))
     }
 }
 

@@ -379,3 +379,4 @@ pub trait VecEnv {
 }
 
 pub mod bisim;
+pub mod bound;
