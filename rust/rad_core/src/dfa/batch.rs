@@ -709,6 +709,31 @@ impl DfaBatch {
         )
         .expect("rows of a DfaBatch are valid")
     }
+
+    /// Whether row `b` holds the same DFA as row `b2` of `other` (same shape).
+    #[must_use]
+    pub fn rows_equal(&self, b: usize, other: &DfaBatch, b2: usize) -> bool {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        let n = self.n_states[b] as usize;
+        n == other.n_states[b2] as usize
+            && self.accepting[b * s..b * s + n] == other.accepting[b2 * s..b2 * s + n]
+            && self.transitions[b * s * k..(b * s + n) * k]
+                == other.transitions[b2 * s * k..(b2 * s + n) * k]
+    }
+
+    /// Row `b` into `out`, reusing its buffers ([`DfaBatch::get`] without allocating).
+    pub fn get_into(&self, b: usize, out: &mut Dfa) {
+        let (s, k) = (self.shape.max_states, self.shape.n_tokens);
+        let n = self.n_states[b] as usize;
+        let (t, a) = out.reset(k, n);
+        for (o, &x) in t
+            .iter_mut()
+            .zip(&self.transitions[b * s * k..(b * s + n) * k])
+        {
+            *o = u32::from(x);
+        }
+        a.copy_from_slice(&self.accepting[b * s..b * s + n]);
+    }
 }
 
 /// The ternary reward of a canonical row of `n` states whose state 0 accepts or not.

@@ -33,6 +33,7 @@
 //! assert_eq!(both.to_dfa(1 << 16).unwrap().n_states(), 4);
 //! ```
 
+use std::borrow::Cow;
 use std::cmp::Ordering;
 use std::collections::HashMap;
 
@@ -139,12 +140,8 @@ impl Cdfa {
 
     /// Drops A⊤ conjuncts, collapses to A⊥ on an empty one, sorts and deduplicates.
     fn from_minimal(n_tokens: usize, mut conjuncts: Vec<Dfa>) -> Self {
-        if conjuncts.iter().any(is_bottom) {
-            return Self::rejecting(n_tokens);
-        }
-        conjuncts.retain(|d| !is_top(d));
-        conjuncts.sort_by(conjunct_order);
-        conjuncts.dedup();
+        let m = canonical_order_in_place(&mut conjuncts);
+        conjuncts.truncate(m);
         Self {
             n_tokens,
             conjuncts,
@@ -252,11 +249,12 @@ impl Cdfa {
     /// # Errors
     /// As [`Cdfa::is_empty`], and [`Error::Interrupted`] when `interrupt` returns `true`.
     pub fn is_empty_with(&self, max_states: usize, interrupt: Interrupt<'_>) -> Result<bool> {
-        match self.conjuncts.len() {
-            0 => Ok(false),
-            1 => Ok(is_bottom(&self.conjuncts[0])),
-            _ => Ok(!Product::new(&self.conjuncts).has_common_word(max_states, interrupt)?),
-        }
+        is_empty_in(
+            &self.conjuncts,
+            max_states,
+            interrupt,
+            &mut SearchScratch::default(),
+        )
     }
 
     /// The task reward: +1 when the conjunction accepts everything, −1 (0 with `binary`) when
@@ -336,66 +334,28 @@ impl Cdfa {
             .chain(&other.conjuncts)
             .cloned()
             .collect();
-        let split = self.conjuncts.len();
-        let product = Product::new(&joint);
-        let side = |t: &[u32], lo: usize, hi: usize| {
-            let (mut live, mut accept) = (true, true);
-            for ((&q, d), l) in t[lo..hi]
-                .iter()
-                .zip(&joint[lo..hi])
-                .zip(&product.live[lo..hi])
-            {
-                live &= l[q as usize];
-                accept &= d.accepting()[q as usize];
-            }
-            (live, accept)
+        let mut bufs = DistinguishBufs {
+            record: true,
+            ..DistinguishBufs::default()
         };
-        let (c, k) = (joint.len(), self.n_tokens);
-        let mut ids = TupleIds::new(&joint);
-        let mut tuples = product.start();
-        ids.get_or_insert(&tuples, 0);
-        // Breadth first: tuple `i` was reached from `parent[i]` by `token[i]`.
-        let (mut parent, mut token) = (vec![u32::MAX], vec![0u32]);
-        let mut next = vec![0u32; c];
-        let mut head = 0;
-        while head < parent.len() {
-            if head % INTERRUPT_EVERY == INTERRUPT_EVERY - 1 && interrupt() {
-                return Err(Error::Interrupted);
+        let found = distinguish(
+            &joint,
+            self.conjuncts.len(),
+            self.n_tokens,
+            max_states,
+            interrupt,
+            &mut SearchScratch::default(),
+            &mut bufs,
+        )?;
+        Ok(found.map(|mut at| {
+            let mut word = Vec::new();
+            while bufs.parent[at] != u32::MAX {
+                word.push(i64::from(bufs.token[at]));
+                at = bufs.parent[at] as usize;
             }
-            let tuple = &tuples[head * c..(head + 1) * c];
-            let (live_l, accept_l) = side(tuple, 0, split);
-            let (live_r, accept_r) = side(tuple, split, c);
-            if accept_l != accept_r {
-                let mut word = Vec::new();
-                let mut at = head;
-                while parent[at] != u32::MAX {
-                    word.push(i64::from(token[at]));
-                    at = parent[at] as usize;
-                }
-                word.reverse();
-                return Ok(Some(word));
-            }
-            if !live_l && !live_r {
-                head += 1;
-                continue; // neither side accepts anything from here on
-            }
-            let tuple = tuple.to_vec();
-            for a in 0..k {
-                product.step(&tuple, a, &mut next);
-                if ids.get_or_insert(&next, parent.len() as u32).is_some() {
-                    continue;
-                }
-                if parent.len() >= max_states {
-                    return Err(Error::TooLarge { bound: max_states });
-                }
-                mem::reserve(&mut tuples, c, "max_states")?;
-                tuples.extend_from_slice(&next);
-                parent.push(head as u32);
-                token.push(a as u32);
-            }
-            head += 1;
-        }
-        Ok(None)
+            word.reverse();
+            word
+        }))
     }
 
     /// The product DFA (the conjunction multiplied out), in canonical form.
@@ -421,98 +381,313 @@ impl Cdfa {
     }
 }
 
+/// Restores the canonical form of `pool` (canonical conjuncts) in place: A⊥ wins, A⊤
+/// conjuncts go, the rest are sorted and deduplicated; returns how many lead `pool` (the rest
+/// are spare buffers). Equal keys of [`conjunct_order`] are equal canonical DFAs, so the
+/// unstable sort (which allocates nothing) orders as a stable one would.
+fn canonical_order_in_place(pool: &mut [Dfa]) -> usize {
+    if let Some(j) = pool.iter().position(is_bottom) {
+        pool.swap(0, j);
+        return 1;
+    }
+    let mut m = 0;
+    for r in 0..pool.len() {
+        if !is_top(&pool[r]) {
+            pool.swap(m, r);
+            m += 1;
+        }
+    }
+    pool[..m].sort_unstable_by(conjunct_order);
+    let mut kept = 0;
+    for r in 0..m {
+        if kept == 0 || pool[r] != pool[kept - 1] {
+            pool.swap(kept, r);
+            kept += 1;
+        }
+    }
+    kept
+}
+
+/// Whether the conjunction of the canonical `conjuncts` (in canonical form) accepts nothing
+/// ([`Cdfa::is_empty_with`]), searching in `scratch`'s buffers.
+fn is_empty_in(
+    conjuncts: &[Dfa],
+    max_states: usize,
+    interrupt: Interrupt<'_>,
+    scratch: &mut SearchScratch,
+) -> Result<bool> {
+    match conjuncts.len() {
+        0 => Ok(false),
+        1 => Ok(is_bottom(&conjuncts[0])),
+        _ => {
+            let SearchScratch { live, pred, bufs } = scratch;
+            if live.len() < conjuncts.len() {
+                live.resize_with(conjuncts.len(), Vec::new);
+            }
+            for (d, l) in conjuncts.iter().zip(live.iter_mut()) {
+                live_states_into(d, l, pred);
+            }
+            let product = Product {
+                conjuncts,
+                live: Cow::Borrowed(&live[..conjuncts.len()]),
+            };
+            Ok(!product.has_common_word(max_states, interrupt, bufs)?)
+        }
+    }
+}
+
+/// The breadth-first search of [`Cdfa::shortest_distinguishing_word`] over the joint tuples of
+/// two canonical conjunctions, `joint[..split]` and `joint[split..]` (whose canonical forms
+/// differ): the index of the first tuple, in breadth-first order, where one side accepts and the
+/// other does not, `None` if there is none. With `bufs.record`, `bufs.parent` and `bufs.token`
+/// hold the search tree.
+fn distinguish(
+    joint: &[Dfa],
+    split: usize,
+    k: usize,
+    max_states: usize,
+    interrupt: Interrupt<'_>,
+    scratch: &mut SearchScratch,
+    bufs: &mut DistinguishBufs,
+) -> Result<Option<usize>> {
+    let SearchScratch { live, pred, .. } = scratch;
+    if live.len() < joint.len() {
+        live.resize_with(joint.len(), Vec::new);
+    }
+    for (d, l) in joint.iter().zip(live.iter_mut()) {
+        live_states_into(d, l, pred);
+    }
+    let product = Product {
+        conjuncts: joint,
+        live: Cow::Borrowed(&live[..joint.len()]),
+    };
+    let side = |t: &[u32], lo: usize, hi: usize| {
+        let (mut live, mut accept) = (true, true);
+        for ((&q, d), l) in t[lo..hi]
+            .iter()
+            .zip(&joint[lo..hi])
+            .zip(&product.live[lo..hi])
+        {
+            live &= l[q as usize];
+            accept &= d.accepting()[q as usize];
+        }
+        (live, accept)
+    };
+    let c = joint.len();
+    let DistinguishBufs {
+        record,
+        ids,
+        tuples,
+        tuple,
+        next,
+        parent,
+        token,
+    } = bufs;
+    ids.reset(joint);
+    tuples.clear();
+    tuples.extend(joint.iter().map(|d| d.start() as u32));
+    ids.get_or_insert(tuples, 0);
+    // Breadth first: tuple `i` was reached from `parent[i]` by `token[i]`.
+    parent.clear();
+    token.clear();
+    if *record {
+        parent.push(u32::MAX);
+        token.push(0);
+    }
+    next.clear();
+    next.resize(c, 0);
+    let (mut head, mut n_seen) = (0, 1);
+    while head < n_seen {
+        if head % INTERRUPT_EVERY == INTERRUPT_EVERY - 1 && interrupt() {
+            return Err(Error::Interrupted);
+        }
+        tuple.clear();
+        tuple.extend_from_slice(&tuples[head * c..(head + 1) * c]);
+        let (live_l, accept_l) = side(tuple, 0, split);
+        let (live_r, accept_r) = side(tuple, split, c);
+        if accept_l != accept_r {
+            return Ok(Some(head));
+        }
+        if !live_l && !live_r {
+            head += 1;
+            continue; // neither side accepts anything from here on
+        }
+        for a in 0..k {
+            product.step(tuple, a, next);
+            if ids.get_or_insert(next, n_seen as u32).is_some() {
+                continue;
+            }
+            if n_seen >= max_states {
+                return Err(Error::TooLarge { bound: max_states });
+            }
+            mem::reserve(tuples, c, "max_states")?;
+            tuples.extend_from_slice(next);
+            if *record {
+                parent.push(head as u32);
+                token.push(a as u32);
+            }
+            n_seen += 1;
+        }
+        head += 1;
+    }
+    Ok(None)
+}
+
+/// The queue and tree of [`distinguish`].
+#[derive(Clone, Debug, Default)]
+struct DistinguishBufs {
+    /// Whether to keep the search tree (to read the word back).
+    record: bool,
+    ids: TupleIds,
+    tuples: Vec<u32>,
+    tuple: Vec<u32>,
+    next: Vec<u32>,
+    parent: Vec<u32>,
+    token: Vec<u32>,
+}
+
+/// Buffers of the emptiness search over a product, reused across searches so that a search
+/// allocates nothing once they have grown to its size.
+#[derive(Clone, Debug, Default)]
+pub struct SearchScratch {
+    live: Vec<Vec<bool>>,
+    pred: PredScratch,
+    bufs: SearchBufs,
+}
+
+/// The predecessor lists of [`live_states_into`].
+#[derive(Clone, Debug, Default)]
+struct PredScratch {
+    start: Vec<u32>,
+    fill: Vec<u32>,
+    pred: Vec<u32>,
+    stack: Vec<usize>,
+}
+
+/// The depth-first search's tuples and their ids.
+#[derive(Clone, Debug, Default)]
+struct SearchBufs {
+    ids: TupleIds,
+    stack: Vec<u32>,
+    tuple: Vec<u32>,
+    next: Vec<u32>,
+}
+
 /// The lazily explored product of several conjuncts.
 struct Product<'a> {
     conjuncts: &'a [Dfa],
     /// `live[j][q]`: state `q` of conjunct `j` can still reach an accepting state.
-    live: Vec<Vec<bool>>,
+    live: Cow<'a, [Vec<bool>]>,
 }
 
 /// Interned product states (tuples of conjunct states): a mixed-radix `u128` key when the full
-/// product fits one, else the tuple itself.
-enum TupleIds {
-    Radix(HashMap<u128, u32>, Vec<u128>),
-    Tuple(HashMap<Box<[u32]>, u32>),
+/// product fits one (`radix` non-empty; nothing allocated per tuple), else the tuple itself.
+/// [`TupleIds::reset`] keeps the maps' capacity for the next search.
+#[derive(Clone, Debug, Default)]
+struct TupleIds {
+    radix: Vec<u128>,
+    by_key: HashMap<u128, u32>,
+    by_tuple: HashMap<Box<[u32]>, u32>,
 }
 
 impl TupleIds {
     fn new(conjuncts: &[Dfa]) -> Self {
-        let mut radix = Vec::with_capacity(conjuncts.len());
+        let mut ids = Self::default();
+        ids.reset(conjuncts);
+        ids
+    }
+
+    /// Empties the maps for a search over `conjuncts`.
+    fn reset(&mut self, conjuncts: &[Dfa]) {
+        self.by_key.clear();
+        self.by_tuple.clear();
+        self.radix.clear();
         let mut total: u128 = 1;
         for d in conjuncts {
-            radix.push(total);
+            self.radix.push(total);
             match total.checked_mul(d.n_states() as u128) {
                 Some(t) => total = t,
-                None => return TupleIds::Tuple(HashMap::new()),
+                None => {
+                    self.radix.clear();
+                    return;
+                }
             }
         }
-        TupleIds::Radix(HashMap::new(), radix)
     }
 
     /// The id of `tuple`, or `None` after giving it id `fresh`.
     fn get_or_insert(&mut self, tuple: &[u32], fresh: u32) -> Option<u32> {
         use std::collections::hash_map::Entry;
-        match self {
-            TupleIds::Radix(m, radix) => {
-                let key = tuple
-                    .iter()
-                    .zip(radix.iter())
-                    .map(|(&q, &r)| u128::from(q) * r)
-                    .sum();
-                match m.entry(key) {
-                    Entry::Occupied(e) => Some(*e.get()),
-                    Entry::Vacant(e) => {
-                        e.insert(fresh);
-                        None
-                    }
-                }
-            }
-            TupleIds::Tuple(m) => match m.entry(tuple.into()) {
+        if self.radix.is_empty() {
+            return match self.by_tuple.entry(tuple.into()) {
                 Entry::Occupied(e) => Some(*e.get()),
                 Entry::Vacant(e) => {
                     e.insert(fresh);
                     None
                 }
-            },
+            };
+        }
+        let key = tuple
+            .iter()
+            .zip(&self.radix)
+            .map(|(&q, &r)| u128::from(q) * r)
+            .sum();
+        match self.by_key.entry(key) {
+            Entry::Occupied(e) => Some(*e.get()),
+            Entry::Vacant(e) => {
+                e.insert(fresh);
+                None
+            }
         }
     }
 }
 
 /// `live[q]`: whether state `q` of `d` reaches an accepting state (a backward search).
 fn live_states(d: &Dfa) -> Vec<bool> {
+    let mut live = Vec::new();
+    live_states_into(d, &mut live, &mut PredScratch::default());
+    live
+}
+
+/// [`live_states`] into `live`, with the predecessor lists in `s`.
+fn live_states_into(d: &Dfa, live: &mut Vec<bool>, s: &mut PredScratch) {
     let (n, k) = (d.n_states(), d.n_tokens());
     // Predecessor lists in compressed form: `start[t]..start[t + 1]` index `pred`.
-    let mut start = vec![0u32; n + 1];
+    let start = &mut s.start;
+    start.clear();
+    start.resize(n + 1, 0);
     for &t in d.transitions() {
         start[t as usize + 1] += 1;
     }
     for t in 0..n {
         start[t + 1] += start[t];
     }
-    let mut fill = start.clone();
-    let mut pred = vec![0u32; n * k];
+    s.fill.clone_from(start);
+    s.pred.clear();
+    s.pred.resize(n * k, 0);
     for (i, &t) in d.transitions().iter().enumerate() {
-        pred[fill[t as usize] as usize] = (i / k) as u32;
-        fill[t as usize] += 1;
+        s.pred[s.fill[t as usize] as usize] = (i / k) as u32;
+        s.fill[t as usize] += 1;
     }
-    let mut live = d.accepting().to_vec();
-    let mut stack: Vec<usize> = (0..n).filter(|&q| live[q]).collect();
-    while let Some(t) = stack.pop() {
-        for &p in &pred[start[t] as usize..start[t + 1] as usize] {
+    live.clear();
+    live.extend_from_slice(d.accepting());
+    s.stack.clear();
+    s.stack.extend((0..n).filter(|&q| live[q]));
+    while let Some(t) = s.stack.pop() {
+        for &p in &s.pred[start[t] as usize..start[t + 1] as usize] {
             if !live[p as usize] {
                 live[p as usize] = true;
-                stack.push(p as usize);
+                s.stack.push(p as usize);
             }
         }
     }
-    live
 }
 
 impl<'a> Product<'a> {
     fn new(conjuncts: &'a [Dfa]) -> Self {
         Self {
             conjuncts,
-            live: conjuncts.iter().map(live_states).collect(),
+            live: Cow::Owned(conjuncts.iter().map(live_states).collect()),
         }
     }
 
@@ -521,7 +696,10 @@ impl<'a> Product<'a> {
     }
 
     fn is_live(&self, tuple: &[u32]) -> bool {
-        tuple.iter().zip(&self.live).all(|(&q, l)| l[q as usize])
+        tuple
+            .iter()
+            .zip(self.live.iter())
+            .all(|(&q, l)| l[q as usize])
     }
 
     fn all_accept(&self, tuple: &[u32]) -> bool {
@@ -539,11 +717,16 @@ impl<'a> Product<'a> {
 
     /// Whether some word is accepted by every conjunct: at once when [`Product::satisfiable_in_turn`]
     /// says so, else by a depth-first search over live states.
-    fn has_common_word(&self, max_states: usize, interrupt: Interrupt<'_>) -> Result<bool> {
+    fn has_common_word(
+        &self,
+        max_states: usize,
+        interrupt: Interrupt<'_>,
+        bufs: &mut SearchBufs,
+    ) -> Result<bool> {
         if self.satisfiable_in_turn() {
             return Ok(true);
         }
-        self.search_common_word(max_states, interrupt)
+        self.search_common_word(max_states, interrupt, bufs)
     }
 
     /// Whether every state of every conjunct can still accept and every accepting state is a
@@ -552,38 +735,54 @@ impl<'a> Product<'a> {
     /// led it; so some word is accepted by all (`docs/compositional.md#reward`). Conjunctions of
     /// Reach tasks are such, and their products are the largest to search.
     fn satisfiable_in_turn(&self) -> bool {
-        self.conjuncts.iter().zip(&self.live).all(|(d, live)| {
-            let k = d.n_tokens();
-            live.iter().all(|&l| l)
-                && (0..d.n_states())
-                    .filter(|&q| d.accepting()[q])
-                    .all(|q| (0..k).all(|a| d.next_state(q, a) == q))
-        })
+        self.conjuncts
+            .iter()
+            .zip(self.live.iter())
+            .all(|(d, live)| {
+                let k = d.n_tokens();
+                live.iter().all(|&l| l)
+                    && (0..d.n_states())
+                        .filter(|&q| d.accepting()[q])
+                        .all(|q| (0..k).all(|a| d.next_state(q, a) == q))
+            })
     }
 
     /// [`Product::has_common_word`]'s depth-first search, live states only.
-    fn search_common_word(&self, max_states: usize, interrupt: Interrupt<'_>) -> Result<bool> {
+    fn search_common_word(
+        &self,
+        max_states: usize,
+        interrupt: Interrupt<'_>,
+        bufs: &mut SearchBufs,
+    ) -> Result<bool> {
         let c = self.conjuncts.len();
         let k = self.conjuncts[0].n_tokens();
-        let first = self.start();
-        if !self.is_live(&first) {
+        let SearchBufs {
+            ids,
+            stack,
+            tuple,
+            next,
+        } = bufs;
+        stack.clear();
+        stack.extend(self.conjuncts.iter().map(|d| d.start() as u32));
+        if !self.is_live(stack) {
             return Ok(false);
         }
-        let mut ids = TupleIds::new(self.conjuncts);
-        ids.get_or_insert(&first, 0);
+        ids.reset(self.conjuncts);
+        ids.get_or_insert(stack, 0);
         let mut n_seen = 1usize;
-        let mut stack = first;
-        let mut next = vec![0u32; c];
+        next.clear();
+        next.resize(c, 0);
         while !stack.is_empty() {
             let at = stack.len() - c;
-            let tuple = stack[at..].to_vec();
+            tuple.clear();
+            tuple.extend_from_slice(&stack[at..]);
             stack.truncate(at);
-            if self.all_accept(&tuple) {
+            if self.all_accept(tuple) {
                 return Ok(true);
             }
             for a in 0..k {
-                self.step(&tuple, a, &mut next);
-                if !self.is_live(&next) || ids.get_or_insert(&next, n_seen as u32).is_some() {
+                self.step(tuple, a, next);
+                if !self.is_live(next) || ids.get_or_insert(next, n_seen as u32).is_some() {
                     continue;
                 }
                 if n_seen >= max_states {
@@ -593,8 +792,8 @@ impl<'a> Product<'a> {
                 if n_seen % INTERRUPT_EVERY == 0 && interrupt() {
                     return Err(Error::Interrupted);
                 }
-                mem::reserve(&mut stack, c, "max_states")?;
-                stack.extend_from_slice(&next);
+                mem::reserve(stack, c, "max_states")?;
+                stack.extend_from_slice(next);
             }
         }
         Ok(false)
@@ -734,12 +933,24 @@ pub struct CdfaBatch {
     n_conjuncts: Vec<i64>,
 }
 
-/// Buffers reused while stepping a [`CdfaBatch`].
+/// Buffers reused while stepping and rewarding a [`CdfaBatch`]: once they have grown to the
+/// batch's largest conjunctions, neither allocates.
 #[derive(Default, Debug, Clone)]
 pub struct CdfaScratch {
     row: RowScratch,
     order: Vec<usize>,
+    /// A slot's conjuncts copied out of the rows; entries past the slot's count are spare.
     conjuncts: Vec<Dfa>,
+    search: SearchScratch,
+    distinguish: DistinguishBufs,
+}
+
+/// `pool[..n]`, growing `pool` with placeholders over `n_tokens` tokens as needed.
+fn pool_of(pool: &mut Vec<Dfa>, n: usize, n_tokens: usize) -> &mut [Dfa] {
+    if pool.len() < n {
+        pool.resize_with(n, || Dfa::placeholder(n_tokens));
+    }
+    &mut pool[..n]
 }
 
 impl CdfaBatch {
@@ -777,33 +988,37 @@ impl CdfaBatch {
     /// # Errors
     /// [`Error::Invalid`] naming `n_tokens`, `max_conjuncts` or `max_states`.
     pub fn check_fits(&self, cdfa: &Cdfa) -> Result<()> {
+        self.check_conjuncts_fit(cdfa.n_tokens(), cdfa.conjuncts())
+    }
+
+    /// [`CdfaBatch::check_fits`] for the conjuncts of a conjunction over `n_tokens` tokens.
+    fn check_conjuncts_fit(&self, n_tokens: usize, conjuncts: &[Dfa]) -> Result<()> {
         let s = self.shape;
-        if cdfa.n_tokens() != s.n_tokens {
+        if n_tokens != s.n_tokens || conjuncts.iter().any(|d| d.n_tokens() != n_tokens) {
             return Err(Error::invalid(
                 "n_tokens",
                 format!(
-                    "a conjunction has {} tokens, the batch {}",
-                    cdfa.n_tokens(),
+                    "a conjunction has {n_tokens} tokens, the batch {}",
                     s.n_tokens
                 ),
             ));
         }
-        if cdfa.n_conjuncts() > s.max_conjuncts {
+        if conjuncts.len() > s.max_conjuncts {
             return Err(Error::invalid(
                 "max_conjuncts",
                 format!(
                     "a conjunction has {} conjuncts, more than max_conjuncts = {}",
-                    cdfa.n_conjuncts(),
+                    conjuncts.len(),
                     s.max_conjuncts
                 ),
             ));
         }
-        if cdfa.max_states() > s.max_states {
+        let most = conjuncts.iter().map(Dfa::n_states).max().unwrap_or(0);
+        if most > s.max_states {
             return Err(Error::invalid(
                 "max_states",
                 format!(
-                    "a conjunct has {} states, more than max_states = {}",
-                    cdfa.max_states(),
+                    "a conjunct has {most} states, more than max_states = {}",
                     s.max_states
                 ),
             ));
@@ -816,17 +1031,7 @@ impl CdfaBatch {
     /// # Errors
     /// As [`CdfaBatch::check_fits`]; [`Error::Invalid`] naming `index` when `b` is out of range.
     pub fn set(&mut self, b: usize, cdfa: &Cdfa) -> Result<()> {
-        self.check_index(b)?;
-        self.check_fits(cdfa)?;
-        let c = self.shape.max_conjuncts;
-        for j in 0..c {
-            match cdfa.conjuncts().get(j) {
-                Some(d) => self.rows.set_canonical(b * c + j, d),
-                None => self.rows.set_trivial(b * c + j, true),
-            }
-        }
-        self.n_conjuncts[b] = cdfa.n_conjuncts() as i64;
-        Ok(())
+        self.write_slot(b, cdfa.n_tokens(), cdfa.conjuncts())
     }
 
     fn check_index(&self, b: usize) -> Result<()> {
@@ -922,8 +1127,11 @@ impl CdfaBatch {
         };
         let trivial = |j: usize, accepting: bool| key(j).0 == 1 && key(j).2[0] == accepting;
         if (0..m).any(|j| trivial(j, false)) {
-            self.set(b, &Cdfa::rejecting(k))
-                .expect("A⊥ fits every batch");
+            self.rows.set_trivial(b * c, false);
+            for j in 1..c {
+                self.rows.set_trivial(b * c + j, true);
+            }
+            self.n_conjuncts[b] = 1;
             return;
         }
         scratch.order.clear();
@@ -935,17 +1143,17 @@ impl CdfaBatch {
         if scratch.order.len() == m && scratch.order.iter().enumerate().all(|(i, &j)| i == j) {
             return; // Already in canonical order.
         }
-        scratch.conjuncts.clear();
-        for &j in &scratch.order {
-            scratch.conjuncts.push(self.rows.get(b * c + j));
+        let kept = pool_of(&mut scratch.conjuncts, scratch.order.len(), k);
+        for (d, &j) in kept.iter_mut().zip(&scratch.order) {
+            self.rows.get_into(b * c + j, d);
         }
         for j in 0..c {
-            match scratch.conjuncts.get(j) {
+            match kept.get(j) {
                 Some(d) => self.rows.set_canonical(b * c + j, d),
                 None => self.rows.set_trivial(b * c + j, true),
             }
         }
-        self.n_conjuncts[b] = scratch.conjuncts.len() as i64;
+        self.n_conjuncts[b] = kept.len() as i64;
     }
 
     /// The reward of every conjunction ([`Cdfa::reward`]) into `out`.
@@ -974,6 +1182,21 @@ impl CdfaBatch {
     /// # Errors
     /// [`Error::TooLarge`] as [`Cdfa::is_empty`].
     pub fn reward(&self, b: usize, binary: bool, max_states: usize) -> Result<i32> {
+        self.reward_in(b, binary, max_states, &mut CdfaScratch::default())
+    }
+
+    /// [`CdfaBatch::reward`] searching in `scratch`'s buffers (no allocation once they have
+    /// grown to the product searched, unless the product overflows a `u128` numbering).
+    ///
+    /// # Errors
+    /// As [`CdfaBatch::reward`].
+    pub fn reward_in(
+        &self,
+        b: usize,
+        binary: bool,
+        max_states: usize,
+        scratch: &mut CdfaScratch,
+    ) -> Result<i32> {
         let c = self.shape.max_conjuncts;
         let (_, acc, n) = self.rows.buffers();
         let s = self.shape.max_states;
@@ -982,11 +1205,89 @@ impl CdfaBatch {
             1 if n[b * c] == 1 && !acc[b * c * s] => Ok(if binary { 0 } else { -1 }),
             1 => Ok(0),
             _ if binary => Ok(0),
-            _ => self
-                .get(b)
-                .expect("b is in range")
-                .reward(false, max_states),
+            m => {
+                let conjuncts = pool_of(&mut scratch.conjuncts, m as usize, self.shape.n_tokens);
+                for (j, d) in conjuncts.iter_mut().enumerate() {
+                    self.rows.get_into(b * c + j, d);
+                }
+                let empty = is_empty_in(
+                    conjuncts,
+                    max_states,
+                    &mut minimize::never(),
+                    &mut scratch.search,
+                )?;
+                Ok(if empty { -1 } else { 0 })
+            }
         }
+    }
+
+    /// Whether slot `b` of `self` and slot `b` of `other` (same shape) accept different
+    /// languages: whether [`Cdfa::shortest_distinguishing_word`] of the two finds a word, with
+    /// the same bound and errors, searching in `scratch`'s buffers.
+    ///
+    /// # Errors
+    /// As [`Cdfa::shortest_distinguishing_word`].
+    pub fn languages_differ_in(
+        &self,
+        other: &CdfaBatch,
+        b: usize,
+        max_states: usize,
+        scratch: &mut CdfaScratch,
+    ) -> Result<bool> {
+        self.check_index(b)?;
+        other.check_index(b)?;
+        if other.shape != self.shape {
+            return Err(Error::invalid(
+                "other",
+                format!("has shape {:?}, this batch {:?}", other.shape, self.shape),
+            ));
+        }
+        let c = self.shape.max_conjuncts;
+        let (ml, mr) = (self.n_conjuncts[b] as usize, other.n_conjuncts[b] as usize);
+        if ml == mr && (0..ml).all(|j| self.rows.rows_equal(b * c + j, &other.rows, b * c + j)) {
+            return Ok(false); // equal canonical forms
+        }
+        let joint = pool_of(&mut scratch.conjuncts, ml + mr, self.shape.n_tokens);
+        for j in 0..ml {
+            self.rows.get_into(b * c + j, &mut joint[j]);
+        }
+        for j in 0..mr {
+            other.rows.get_into(b * c + j, &mut joint[ml + j]);
+        }
+        scratch.distinguish.record = false;
+        let found = distinguish(
+            joint,
+            ml,
+            self.shape.n_tokens,
+            max_states,
+            &mut minimize::never(),
+            &mut scratch.search,
+            &mut scratch.distinguish,
+        )?;
+        Ok(found.is_some())
+    }
+
+    /// Slot `b` becomes the conjunction of `conjuncts`, which must be a canonical conjunction's
+    /// (as [`CdfaSampler::sample_into`] returns them).
+    ///
+    /// # Errors
+    /// As [`CdfaBatch::set`].
+    pub(crate) fn set_canonical(&mut self, b: usize, conjuncts: &[Dfa]) -> Result<()> {
+        self.write_slot(b, self.shape.n_tokens, conjuncts)
+    }
+
+    fn write_slot(&mut self, b: usize, n_tokens: usize, conjuncts: &[Dfa]) -> Result<()> {
+        self.check_index(b)?;
+        self.check_conjuncts_fit(n_tokens, conjuncts)?;
+        let c = self.shape.max_conjuncts;
+        for j in 0..c {
+            match conjuncts.get(j) {
+                Some(d) => self.rows.set_canonical(b * c + j, d),
+                None => self.rows.set_trivial(b * c + j, true),
+            }
+        }
+        self.n_conjuncts[b] = conjuncts.len() as i64;
+        Ok(())
     }
 
     /// Fills slot `b` with a sample drawn from stream `offset + b` of `seed`.
@@ -1203,6 +1504,15 @@ fn slot_is_canonical(
     })
 }
 
+/// Buffers reused across [`CdfaSampler::sample_into`] calls.
+#[derive(Clone, Debug, Default)]
+pub struct CdfaSampleScratch {
+    sample: SampleScratch,
+    /// The draw's conjuncts; entries past its count are spare buffers.
+    conjuncts: Vec<Dfa>,
+    search: SearchScratch,
+}
+
 /// The default bound on the product states a compositional sampler explores to reject an
 /// empty conjunction.
 pub const DEFAULT_SAMPLER_PRODUCT_STATES: usize = 1 << 20;
@@ -1294,15 +1604,49 @@ impl CdfaSampler {
     /// [`Error::Invalid`] naming `max_product_states` when deciding emptiness needs a larger
     /// product, or `sampler` when [`MAX_REDRAWS`] draws in a row had an empty language.
     pub fn sample(&self, rng: &mut rng::Rng, scratch: &mut SampleScratch) -> Result<Cdfa> {
+        let mut s = CdfaSampleScratch {
+            sample: std::mem::take(scratch),
+            ..CdfaSampleScratch::default()
+        };
+        let drawn = self.sample_into(rng, &mut s).map(<[Dfa]>::to_vec);
+        *scratch = s.sample;
+        Ok(Cdfa {
+            n_tokens: self.n_tokens(),
+            conjuncts: drawn?,
+        })
+    }
+
+    /// [`CdfaSampler::sample`] into `scratch`: returns the canonical conjuncts of the draw
+    /// (the same draw from the same stream); nothing is allocated once the buffers have grown
+    /// to the sampler's largest conjunctions, unless a product overflows a `u128` numbering.
+    ///
+    /// # Errors
+    /// As [`CdfaSampler::sample`].
+    pub fn sample_into<'s>(
+        &self,
+        rng: &mut rng::Rng,
+        scratch: &'s mut CdfaSampleScratch,
+    ) -> Result<&'s [Dfa]> {
         let k = self.n_tokens();
+        let CdfaSampleScratch {
+            sample,
+            conjuncts,
+            search,
+        } = scratch;
         for _ in 0..MAX_REDRAWS {
             let n = truncated_geometric(rng, self.min_conjuncts, self.max_conjuncts, self.p);
-            let conjuncts = (0..n)
-                .map(|_| self.conjunct.sample_into(rng, scratch).clone())
-                .collect();
-            let cdfa = Cdfa::from_minimal(k, conjuncts);
-            match cdfa.is_empty(self.max_product_states) {
-                Ok(false) => return Ok(cdfa),
+            let pool = pool_of(conjuncts, n, k);
+            for d in pool.iter_mut() {
+                d.clone_from(self.conjunct.sample_into(rng, sample));
+            }
+            let m = canonical_order_in_place(pool);
+            match is_empty_in(
+                &pool[..m],
+                self.max_product_states,
+                &mut minimize::never(),
+                search,
+            ) {
+                Ok(false) => return Ok(&conjuncts[..m]),
                 Ok(true) => {}
                 Err(Error::TooLarge { bound }) => {
                     return Err(Error::invalid(
@@ -1619,7 +1963,9 @@ mod tests {
             if c.n_conjuncts() >= 2 {
                 let p = Product::new(c.conjuncts());
                 if p.satisfiable_in_turn() {
-                    prop_assert!(p.search_common_word(1 << 16, &mut minimize::never()).unwrap());
+                    prop_assert!(p
+                        .search_common_word(1 << 16, &mut minimize::never(), &mut SearchBufs::default())
+                        .unwrap());
                 }
             }
         }
@@ -1642,7 +1988,32 @@ mod tests {
             let got = l.shortest_distinguishing_word(&r, 1 << 16).unwrap();
             prop_assert_eq!(got.clone(), want);
             prop_assert_eq!(got.is_none(), pl == pr);
-            prop_assert_eq!(r.shortest_distinguishing_word(&l, 1 << 16).unwrap(), got);
+            prop_assert_eq!(r.shortest_distinguishing_word(&l, 1 << 16).unwrap(), got.clone());
+            // The batch's search, in reused buffers, answers the same (and twice alike).
+            let shape = CdfaShape { batch: 2, max_conjuncts: 8, max_states: 8, n_tokens: 2 };
+            let (mut bl, mut br) = (CdfaBatch::new(shape).unwrap(), CdfaBatch::new(shape).unwrap());
+            bl.set(1, &l).unwrap();
+            br.set(1, &r).unwrap();
+            let mut scratch = CdfaScratch::default();
+            for _ in 0..2 {
+                let differ = bl.languages_differ_in(&br, 1, 1 << 16, &mut scratch).unwrap();
+                prop_assert_eq!(differ, got.is_some());
+                let reward = bl.reward_in(1, false, 1 << 16, &mut scratch).unwrap();
+                prop_assert_eq!(reward, l.reward(false, 1 << 16).unwrap());
+            }
+        }
+
+        #[test]
+        fn prop_sample_into_reuses_buffers_without_changing_draws(seed in any::<u64>()) {
+            // One scratch for every draw gives the draws of a fresh scratch per draw.
+            let sampler = CdfaSampler::new(Sampler::Generated(Generator::new(Kind::Rad, 6)));
+            let mut shared = CdfaSampleScratch::default();
+            let (mut r1, mut r2) = (rng::stream(seed, 0), rng::stream(seed, 0));
+            for _ in 0..8 {
+                let a = sampler.sample_into(&mut r1, &mut shared).unwrap().to_vec();
+                let b = sampler.sample(&mut r2, &mut SampleScratch::default()).unwrap();
+                prop_assert_eq!(Cdfa::from_canonical(6, a).unwrap(), b);
+            }
         }
     }
 

@@ -17,12 +17,32 @@ pub const MAX_STATES: usize = 1 << 24;
 ///
 /// Equality (`==`, `Hash`) is structural. Two DFAs are bisimilar iff their [`Dfa::minimize`]d
 /// forms are structurally equal, because minimisation renumbers states canonically.
-#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+#[derive(Debug, PartialEq, Eq, Hash)]
 pub struct Dfa {
     n_tokens: usize,
     start: u32,
     transitions: Vec<u32>,
     accepting: Vec<bool>,
+}
+
+// By hand for `clone_from`, which reuses the buffers (the derived one allocates new ones):
+// samplers and task layers copy DFAs into scratch space on every draw.
+impl Clone for Dfa {
+    fn clone(&self) -> Self {
+        Self {
+            n_tokens: self.n_tokens,
+            start: self.start,
+            transitions: self.transitions.clone(),
+            accepting: self.accepting.clone(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.n_tokens = source.n_tokens;
+        self.start = source.start;
+        self.transitions.clone_from(&source.transitions);
+        self.accepting.clone_from(&source.accepting);
+    }
 }
 
 impl Dfa {

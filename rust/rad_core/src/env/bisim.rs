@@ -450,10 +450,7 @@ impl GameTasks for CdfaTasks {
                 continue;
             }
             // Structurally different conjunctions can still accept the same language.
-            let found = left
-                .get(j)
-                .shortest_distinguishing_word(&right.get(j), tasks.max_product_states);
-            if matches!(found, Ok(Some(_))) {
+            if matches!(left.languages_differ(right, j, tasks), Ok(true)) {
                 return Ok(());
             }
         }

@@ -22,7 +22,7 @@
 //! [`Cdfa::reward`]), 0 otherwise. A non-zero reward ends the episode.
 
 use crate::dfa::batch::{check_fits, DfaBatch, RowScratch, Shape};
-use crate::dfa::cdfa::{Cdfa, CdfaBatch, CdfaSampler, CdfaScratch, CdfaShape};
+use crate::dfa::cdfa::{Cdfa, CdfaBatch, CdfaSampleScratch, CdfaSampler, CdfaScratch, CdfaShape};
 use crate::dfa::sampler::{SampleScratch, Sampler};
 use crate::dfa::Dfa;
 use crate::error::Error;
@@ -143,7 +143,7 @@ pub trait TaskLayer: Clone + std::fmt::Debug + Send + Sized {
 
     /// The reward of env `j`'s task as it stands: +1 accepted, −1 rejected, 0 undecided (as
     /// [`TaskLayer::advance`] gives it).
-    fn reward(&self, j: usize, src: &Self::Source) -> i32;
+    fn reward(&mut self, j: usize, src: &Self::Source) -> i32;
 
     /// Whether env `j` holds the same task here as in `other` (tasks are canonical, so this is
     /// structural equality).
@@ -222,7 +222,7 @@ impl TaskLayer for DfaTasks {
     }
 
     #[inline(always)]
-    fn reward(&self, j: usize, _: &Sampler) -> i32 {
+    fn reward(&mut self, j: usize, _: &Sampler) -> i32 {
         self.tasks.reward(j, false)
     }
 
@@ -354,7 +354,7 @@ pub fn check_conjunctions(src: &CdfaSampler, dims: &TaskDims) -> Result<()> {
 pub struct CdfaTasks {
     tasks: CdfaBatch,
     scratch: CdfaScratch,
-    sample: SampleScratch,
+    sample: CdfaSampleScratch,
     /// The slot before a progression: conjuncts may only trade places.
     before: (Vec<u8>, Vec<bool>, Vec<i64>),
 }
@@ -372,6 +372,18 @@ fn slot(tasks: &CdfaBatch, j: usize) -> (&[u8], &[bool], &[i64], i64) {
     )
 }
 
+impl CdfaTasks {
+    /// Whether env `j`'s conjunction here and in `other` accept different languages
+    /// ([`CdfaBatch::languages_differ_in`], in this layer's scratch).
+    ///
+    /// # Errors
+    /// As [`CdfaBatch::languages_differ_in`].
+    pub fn languages_differ(&mut self, other: &Self, j: usize, src: &CdfaSampler) -> Result<bool> {
+        self.tasks
+            .languages_differ_in(&other.tasks, j, src.max_product_states, &mut self.scratch)
+    }
+}
+
 impl TaskLayer for CdfaTasks {
     type Source = CdfaSampler;
     type Task = Cdfa;
@@ -385,7 +397,7 @@ impl TaskLayer for CdfaTasks {
                 n_tokens: dims.n_tokens,
             })?,
             scratch: CdfaScratch::default(),
-            sample: SampleScratch::default(),
+            sample: CdfaSampleScratch::default(),
             before: Default::default(),
         })
     }
@@ -393,13 +405,13 @@ impl TaskLayer for CdfaTasks {
     fn draw(&mut self, j: usize, src: &CdfaSampler, rng: &mut Rng) {
         // `check_conjunctions` drew a conjunction and bounded every product search, so the only
         // error left is a run of empty draws, and redrawing ends with probability 1.
-        let cdfa = loop {
-            if let Ok(c) = src.sample(rng, &mut self.sample) {
+        let conjuncts = loop {
+            if let Ok(c) = src.sample_into(rng, &mut self.sample) {
                 break c;
             }
         };
         self.tasks
-            .set(j, &cdfa)
+            .set_canonical(j, conjuncts)
             .expect("check_conjunctions bounds the sampler by the capacity");
     }
 
@@ -429,7 +441,7 @@ impl TaskLayer for CdfaTasks {
         }
         Some(
             self.tasks
-                .reward(j, false, src.max_product_states)
+                .reward_in(j, false, src.max_product_states, &mut self.scratch)
                 .expect("check_conjunctions bounds every product search"),
         )
     }
@@ -459,9 +471,9 @@ impl TaskLayer for CdfaTasks {
         self.tasks.set(j, &top).expect("the empty conjunction fits");
     }
 
-    fn reward(&self, j: usize, src: &CdfaSampler) -> i32 {
+    fn reward(&mut self, j: usize, src: &CdfaSampler) -> i32 {
         self.tasks
-            .reward(j, false, src.max_product_states)
+            .reward_in(j, false, src.max_product_states, &mut self.scratch)
             .expect("check_conjunctions bounds every product search")
     }
 
