@@ -37,6 +37,7 @@ NODE_FEATURES = 4
 #: :meth:`rad_envs.torchrl.RadEncoder.pretrained` say how each was trained).
 SHIPPED = {
     "rad-12": "rad_12",
+    "rad-12-and": "rad_12_and",
     "rad-paper": "rad_encoder",
 }
 #: The default encoder. It reads 12 tokens and serves every alphabet of ``k <= 12`` tokens:
