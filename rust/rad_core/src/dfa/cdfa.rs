@@ -1248,11 +1248,12 @@ impl CdfaBatch {
             return Ok(false); // equal canonical forms
         }
         let joint = pool_of(&mut scratch.conjuncts, ml + mr, self.shape.n_tokens);
-        for j in 0..ml {
-            self.rows.get_into(b * c + j, &mut joint[j]);
+        let (l, r) = joint.split_at_mut(ml);
+        for (j, d) in l.iter_mut().enumerate() {
+            self.rows.get_into(b * c + j, d);
         }
-        for j in 0..mr {
-            other.rows.get_into(b * c + j, &mut joint[ml + j]);
+        for (j, d) in r.iter_mut().enumerate() {
+            other.rows.get_into(b * c + j, d);
         }
         scratch.distinguish.record = false;
         let found = distinguish(
