@@ -421,16 +421,7 @@ fn is_empty_in(
         1 => Ok(is_bottom(&conjuncts[0])),
         _ => {
             let SearchScratch { live, pred, bufs } = scratch;
-            if live.len() < conjuncts.len() {
-                live.resize_with(conjuncts.len(), Vec::new);
-            }
-            for (d, l) in conjuncts.iter().zip(live.iter_mut()) {
-                live_states_into(d, l, pred);
-            }
-            let product = Product {
-                conjuncts,
-                live: Cow::Borrowed(&live[..conjuncts.len()]),
-            };
+            let product = Product::in_buffers(conjuncts, live, pred);
             Ok(!product.has_common_word(max_states, interrupt, bufs)?)
         }
     }
@@ -451,16 +442,7 @@ fn distinguish(
     bufs: &mut DistinguishBufs,
 ) -> Result<Option<usize>> {
     let SearchScratch { live, pred, .. } = scratch;
-    if live.len() < joint.len() {
-        live.resize_with(joint.len(), Vec::new);
-    }
-    for (d, l) in joint.iter().zip(live.iter_mut()) {
-        live_states_into(d, l, pred);
-    }
-    let product = Product {
-        conjuncts: joint,
-        live: Cow::Borrowed(&live[..joint.len()]),
-    };
+    let product = Product::in_buffers(joint, live, pred);
     let side = |t: &[u32], lo: usize, hi: usize| {
         let (mut live, mut accept) = (true, true);
         for ((&q, d), l) in t[lo..hi]
@@ -688,6 +670,24 @@ impl<'a> Product<'a> {
         Self {
             conjuncts,
             live: Cow::Owned(conjuncts.iter().map(live_states).collect()),
+        }
+    }
+
+    /// [`Product::new`] with the live sets computed into `live` (grown as needed).
+    fn in_buffers(
+        conjuncts: &'a [Dfa],
+        live: &'a mut Vec<Vec<bool>>,
+        pred: &mut PredScratch,
+    ) -> Self {
+        if live.len() < conjuncts.len() {
+            live.resize_with(conjuncts.len(), Vec::new);
+        }
+        for (d, l) in conjuncts.iter().zip(live.iter_mut()) {
+            live_states_into(d, l, pred);
+        }
+        Self {
+            conjuncts,
+            live: Cow::Borrowed(&live[..conjuncts.len()]),
         }
     }
 
