@@ -4,6 +4,7 @@ faster loop against the old one for both trainers.
     python benchmarks/ppo_throughput.py --frames 32768            # LetterWorld setups
     python benchmarks/ppo_throughput.py --compare --rounds 3      # old vs new loop, both trainers
     python benchmarks/ppo_throughput.py --compare --threads 2     # the same, 2 torch threads
+    python benchmarks/ppo_throughput.py --compare --trainers letter   # LetterWorld only
 
 Without ``--compare`` it runs, one after another in this process, the same short LetterWorld
 training (evaluation excluded from the timing) with: one collector process and 1 or 2 torch
@@ -23,7 +24,10 @@ frames/s of each (wall time, and the process's CPU time, which other jobs on a s
 disturb less), their ratios, the FLOPs per frame of each (the profiler's matmul and convolution
 counts over one update: collection, values, every minibatch's forward and backward) and what
 share of this machine's measured float32 matmul peak (a 1024² ``torch.mm`` loop) the new loop's
-frames/s reach.
+frames/s reach. For LetterWorld it also prints the floor of any loop with the same maths and
+torch's kernels (:func:`letter_floor`): the frames/s if an update cost nothing but the network's
+own forward passes in collection, its forward and backward passes over every minibatch and the
+optimiser steps.
 """  # noqa: D205
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import os
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -45,6 +50,7 @@ import torch  # noqa: E402
 
 from rad_envs.train import _update, buttons_rooms, letter  # noqa: E402
 
+TRAINERS = ("letter", "buttons_rooms")
 SETUPS = {
     "Collector, 1 thread": dict(threads=1, collectors=1),
     "Collector, 2 threads": dict(threads=2, collectors=1),
@@ -113,13 +119,58 @@ def flops_per_frame(trainer: str, config) -> float:
     return total / one.frames_per_batch
 
 
-def compare(frames: int, rounds: int, threads: int = 1) -> None:
-    """Old vs new loop of both trainers, alternately in this process."""
+def letter_floor(config: letter.LetterPPOConfig, rounds: int = 50) -> float:
+    """Frames/s of a LetterWorld update that were only its network's compute.
+
+    Per update: ``steps_per_env`` forward passes of the trunk and policy head at a batch of
+    ``num_envs`` (collection, no gradients), ``epochs × minibatches`` forward and backward
+    passes of the trunk and both heads at a batch of ``minibatch_size``, and as many fused Adam
+    steps; on random grids and embeddings (the convolutions and matmuls are dense: their cost
+    does not depend on the values), timed on this thread's CPU clock. No loop with the same
+    maths and torch's kernels can be faster.
+    """
+    probe = letter.LetterTorchEnv(1, n_letters=config.n_letters, grid_size=config.grid_size)
+    shape = probe.observation_spec["grid"].shape[-3:]
+    probe.close()
+    agent = letter.make_agent(replace(config, encoder="frozen"), shape[0])
+    trunk, policy, value = agent.trunk, agent.network["policy"], agent.network["value"]
+    optim = _update.adam(agent.params, config.lr, config.adam_eps)
+
+    def inputs(n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        return torch.randint(0, 2, (n, *shape), dtype=torch.uint8), torch.randn(n, 32)
+
+    def cost(f: Callable[[], object]) -> float:
+        for _ in range(5):
+            f()
+        start = time.thread_time()
+        for _ in range(rounds):
+            f()
+        return (time.thread_time() - start) / rounds
+
+    small, big = inputs(config.num_envs), inputs(config.minibatch_size)
+
+    def forward() -> None:
+        with torch.no_grad():
+            policy(trunk.features(*small))
+
+    def forward_backward() -> None:
+        x = trunk.features(*big)
+        (policy(x).sum() + value(x).sum()).backward()
+
+    n_minibatches = config.epochs * (config.frames_per_batch // config.minibatch_size)
+    seconds = config.steps_per_env * cost(forward)
+    seconds += n_minibatches * (cost(forward_backward) + cost(optim.step))
+    return config.frames_per_batch / seconds
+
+
+def compare(frames: int, rounds: int, threads: int = 1, trainers: tuple = TRAINERS) -> None:
+    """Old vs new loop of the trainers, alternately in this process."""
     kw = dict(eval_every=10**12, eval_episodes=4, threads=threads)
     configs = {
         "letter": letter.LetterPPOConfig(**kw),
         "buttons_rooms": buttons_rooms.ButtonsRoomsPPOConfig(**kw),
     }
+    configs = {k: v for k, v in configs.items() if k in trainers}
     torch.set_num_threads(threads)
     peak = matmul_peak()
     print(f"load average at the start: {os.getloadavg()[0]:.2f}; matmul peak {peak / 1e9:.1f}")
@@ -148,6 +199,13 @@ def compare(frames: int, rounds: int, threads: int = 1) -> None:
             f"{new * f_new / peak:.1%} |",
             flush=True,
         )
+        if trainer == "letter":
+            floor = letter_floor(base)
+            print(
+                f"floor (network compute only): {floor:.0f} frames/CPU-s, {floor / c_old:.2f} × "
+                f"the old loop's, {c_new / floor:.0%} of it reached by the new",
+                flush=True,
+            )
     print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")
 
 
@@ -161,11 +219,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--compare", action="store_true", help="old vs new loop, both trainers")
     p.add_argument("--rounds", type=int, default=3, help="--compare: runs of each loop")
     p.add_argument("--threads", type=int, default=1, help="--compare: torch threads")
+    p.add_argument("--trainers", nargs="+", default=TRAINERS, choices=TRAINERS, help="--compare")
     args = p.parse_args(argv)
     if args.threads < 1:
         p.error(f"--threads: must be >= 1, got {args.threads}")
     if args.compare:
-        compare(args.frames, args.rounds, args.threads)
+        compare(args.frames, args.rounds, args.threads, tuple(args.trainers))
         return 0
     base = letter.LetterPPOConfig(
         total_frames=args.frames, eval_every=10**12, eval_episodes=16, ood_episodes=16
