@@ -20,9 +20,9 @@ The samplers draw the cDFA paper's compositional task classes: ``k`` conjuncts w
 ``P(k) ∝ 0.5ᵏ`` on ``min_conjuncts..max_conjuncts`` (1..5 by default), each from a single-DFA
 sampler of :mod:`rad_envs.samplers`; a conjunction with an empty language is redrawn, as the
 paper's sampler does (``docs/semantics.md#compositional-samplers`` says where the paper's
-scripts and its code differ). LetterWorld takes them (``sampler=``: conjunction tasks,
-``docs/compositional.md#in-the-envs``); the other envs' ``sampler=`` raises ``TypeError`` for a
-compositional sampler.
+scripts and its code differ). Every env takes them as its ``sampler=`` (LetterWorld,
+``RadToken-v0``, the bisimulation game, buttons-and-rooms): its tasks are then conjunctions and
+its task observation the conjunction layout (``docs/compositional.md#in-the-envs``).
 
 Examples:
     >>> from rad_envs import CDFA, DFA
