@@ -25,9 +25,9 @@ disturb less), their ratios, the FLOPs per frame of each (the profiler's matmul 
 counts over one update: collection, values, every minibatch's forward and backward) and what
 share of this machine's measured float32 matmul peak (a 1024² ``torch.mm`` loop) the new loop's
 frames/s reach. For LetterWorld it also prints the floor of any loop with the same maths and
-torch's kernels (:func:`letter_floor`): the frames/s if an update cost nothing but the network's
-own forward passes in collection, its forward and backward passes over every minibatch and the
-optimiser steps.
+torch's kernels (:func:`letter_floor`): the frames/s of an update that did only the work its
+maths cannot skip (the network's passes, the draws, the env steps, the loss terms, the
+clipping and the optimiser steps).
 """  # noqa: D205
 
 from __future__ import annotations
@@ -120,14 +120,17 @@ def flops_per_frame(trainer: str, config) -> float:
 
 
 def letter_floor(config: letter.LetterPPOConfig, rounds: int = 50) -> float:
-    """Frames/s of a LetterWorld update that were only its network's compute.
+    """Frames/s of a LetterWorld update that did only the work its maths cannot skip.
 
-    Per update: ``steps_per_env`` forward passes of the trunk and policy head at a batch of
-    ``num_envs`` (collection, no gradients), ``epochs × minibatches`` forward and backward
-    passes of the trunk and both heads at a batch of ``minibatch_size``, and as many fused Adam
-    steps; on random grids and embeddings (the convolutions and matmuls are dense: their cost
-    does not depend on the values), timed on this thread's CPU clock. No loop with the same
-    maths and torch's kernels can be faster.
+    Per update: ``steps_per_env`` collection steps (a forward pass of the trunk and policy head
+    at a batch of ``num_envs`` without gradients, the categorical draw and its log-probability,
+    one step of the Rust engine with a masked reset of the ended envs), then ``epochs ×
+    minibatches`` minibatches (the trunk and both heads forward at ``minibatch_size``, the
+    clipped PPO loss terms, the backward pass, the gradient-norm clipping, a fused Adam step).
+    Grids and embeddings are random (the convolutions and matmuls are dense: their cost does
+    not depend on the values); the embeddings of new tasks, GAE and every copy are left out.
+    Timed on this thread's CPU clock. No loop with the same maths and torch's kernels can be
+    faster.
     """
     probe = letter.LetterTorchEnv(1, n_letters=config.n_letters, grid_size=config.grid_size)
     shape = probe.observation_spec["grid"].shape[-3:]
@@ -135,6 +138,12 @@ def letter_floor(config: letter.LetterPPOConfig, rounds: int = 50) -> float:
     agent = letter.make_agent(replace(config, encoder="frozen"), shape[0])
     trunk, policy, value = agent.trunk, agent.network["policy"], agent.network["value"]
     optim = _update.adam(agent.params, config.lr, config.adam_eps)
+    clip = _update.ClipPPO(
+        config.clip_epsilon, config.entropy_coef, config.value_coef, normalize_advantage=True
+    )
+    env = letter.make_env(replace(config, encoder="no_task"), config.num_envs)
+    engine = env.engine
+    engine.reset(seed=0)
 
     def inputs(n: int) -> tuple[torch.Tensor, torch.Tensor]:
         return torch.randint(0, 2, (n, *shape), dtype=torch.uint8), torch.randn(n, 32)
@@ -148,18 +157,32 @@ def letter_floor(config: letter.LetterPPOConfig, rounds: int = 50) -> float:
         return (time.thread_time() - start) / rounds
 
     small, big = inputs(config.num_envs), inputs(config.minibatch_size)
+    m = config.minibatch_size
+    action, old_log_prob = torch.randint(0, 4, (m,)), torch.full((m,), -1.4)
+    advantage, target = torch.randn(m, 1), torch.randn(m, 1)
 
-    def forward() -> None:
+    def step() -> None:
         with torch.no_grad():
-            policy(trunk.features(*small))
+            logits = policy(trunk.features(*small))
+            dist = torch.distributions.Categorical(logits=logits, validate_args=False)
+            a = dist.sample()
+            dist.log_prob(a)
+        out = engine.step(a.numpy(), "disabled")
+        done = out["terminated"] | out["truncated"]
+        if done.any():
+            engine.reset(reset_mask=done)
 
-    def forward_backward() -> None:
+    def minibatch() -> None:
         x = trunk.features(*big)
-        (policy(x).sum() + value(x).sum()).backward()
+        terms = clip(policy(x), value(x), action, old_log_prob, advantage, target)
+        optim.zero_grad(set_to_none=True)
+        sum(v for k, v in terms.items() if k.startswith("loss_")).backward()
+        torch.nn.utils.clip_grad_norm_(agent.params, config.max_grad_norm)
+        optim.step()
 
     n_minibatches = config.epochs * (config.frames_per_batch // config.minibatch_size)
-    seconds = config.steps_per_env * cost(forward)
-    seconds += n_minibatches * (cost(forward_backward) + cost(optim.step))
+    seconds = config.steps_per_env * cost(step) + n_minibatches * cost(minibatch)
+    env.close()
     return config.frames_per_batch / seconds
 
 
@@ -202,8 +225,8 @@ def compare(frames: int, rounds: int, threads: int = 1, trainers: tuple = TRAINE
         if trainer == "letter":
             floor = letter_floor(base)
             print(
-                f"floor (network compute only): {floor:.0f} frames/CPU-s, {floor / c_old:.2f} × "
-                f"the old loop's, {c_new / floor:.0%} of it reached by the new",
+                f"floor (the work the maths cannot skip): {floor:.0f} frames/CPU-s, "
+                f"{floor / c_old:.2f} × the old loop's, {c_new / floor:.0%} of it reached",
                 flush=True,
             )
     print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")
