@@ -563,7 +563,8 @@ struct Product<'a> {
 }
 
 /// Interned product states (tuples of conjunct states): a mixed-radix `u128` key when the full
-/// product fits one (`radix` non-empty; nothing allocated per tuple), else the tuple itself.
+/// product fits one (`radix` non-empty; nothing allocated per tuple), else the tuple itself
+/// (one allocation per new tuple; lookups of known tuples allocate nothing).
 /// [`TupleIds::reset`] keeps the maps' capacity for the next search.
 #[derive(Clone, Debug, Default)]
 struct TupleIds {
@@ -601,13 +602,12 @@ impl TupleIds {
     fn get_or_insert(&mut self, tuple: &[u32], fresh: u32) -> Option<u32> {
         use std::collections::hash_map::Entry;
         if self.radix.is_empty() {
-            return match self.by_tuple.entry(tuple.into()) {
-                Entry::Occupied(e) => Some(*e.get()),
-                Entry::Vacant(e) => {
-                    e.insert(fresh);
-                    None
-                }
-            };
+            // Look up by the borrowed tuple: only a new tuple is copied into the map.
+            if let Some(&id) = self.by_tuple.get(tuple) {
+                return Some(id);
+            }
+            self.by_tuple.insert(tuple.into(), fresh);
+            return None;
         }
         let key = tuple
             .iter()
@@ -1749,6 +1749,48 @@ mod tests {
                 .starts_with("transitions: conjunction 0, slot 0: state 0"),
             "{err}"
         );
+    }
+
+    /// At least `m` zeros over two tokens (`m + 1` states, a chain).
+    fn at_least_zeros(m: usize) -> Dfa {
+        let t = (0..=m)
+            .flat_map(|q| [(q + 1).min(m) as u32, q as u32])
+            .collect();
+        let acc = (0..=m).map(|q| q == m).collect();
+        Dfa::new(2, t, acc, 0).unwrap()
+    }
+
+    #[test]
+    fn searches_past_a_u128_numbering_of_the_product() {
+        // 2·3·…·46 = 46! > 2^128 product tuples: the search interns the tuples themselves.
+        // "Never a one" has a dead state, so emptiness takes the search, not the shortcut.
+        let never_one = Dfa::new(2, vec![0, 1, 1, 1], vec![true, false], 0).unwrap();
+        let mut conjuncts: Vec<Dfa> = (1..=45).map(at_least_zeros).collect();
+        conjuncts.push(never_one);
+        let c = Cdfa::new(2, conjuncts.clone()).unwrap();
+        assert_eq!(c.n_conjuncts(), 46);
+        assert!(!c.is_empty(1000).unwrap());
+        assert_eq!(c.reward(false, 1000).unwrap(), 0);
+        let product = c.to_dfa(1000).unwrap();
+        assert!(product.accepts(&[0; 45]).unwrap() && !product.accepts(&[0; 44]).unwrap());
+        assert_eq!(product.n_states(), 47); // 0..45 zeros seen, and the dead state
+        conjuncts.push(reach(2, 1));
+        let empty = Cdfa::new(2, conjuncts).unwrap();
+        assert!(empty.is_empty(1000).unwrap());
+        assert_eq!(empty.reward(false, 1000).unwrap(), -1);
+        // The same search again through a batch's reused scratch.
+        let shape = CdfaShape {
+            batch: 1,
+            max_conjuncts: 47,
+            max_states: 46,
+            n_tokens: 2,
+        };
+        let mut batch = CdfaBatch::new(shape).unwrap();
+        let mut scratch = CdfaScratch::default();
+        for (task, want) in [(&c, 0), (&empty, -1), (&c, 0)] {
+            batch.set(0, task).unwrap();
+            assert_eq!(batch.reward_in(0, false, 1000, &mut scratch).unwrap(), want);
+        }
     }
 
     #[test]
