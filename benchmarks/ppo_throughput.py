@@ -132,18 +132,16 @@ def letter_floor(config: letter.LetterPPOConfig, rounds: int = 50) -> float:
     Timed on this thread's CPU clock. No loop with the same maths and torch's kernels can be
     faster.
     """
-    probe = letter.LetterTorchEnv(1, n_letters=config.n_letters, grid_size=config.grid_size)
-    shape = probe.observation_spec["grid"].shape[-3:]
-    probe.close()
+    env = letter.make_env(replace(config, encoder="no_task"), config.num_envs)
+    engine = env.engine
+    engine.reset(seed=0)
+    shape = env.observation_spec["grid"].shape[-3:]
     agent = letter.make_agent(replace(config, encoder="frozen"), shape[0])
     trunk, policy, value = agent.trunk, agent.network["policy"], agent.network["value"]
     optim = _update.adam(agent.params, config.lr, config.adam_eps)
     clip = _update.ClipPPO(
         config.clip_epsilon, config.entropy_coef, config.value_coef, normalize_advantage=True
     )
-    env = letter.make_env(replace(config, encoder="no_task"), config.num_envs)
-    engine = env.engine
-    engine.reset(seed=0)
 
     def inputs(n: int) -> tuple[torch.Tensor, torch.Tensor]:
         return torch.randint(0, 2, (n, *shape), dtype=torch.uint8), torch.randn(n, 32)
