@@ -289,9 +289,10 @@ class EvaluateEncoder:
     """Write the pairs to this .npz."""
     threads: int = 1
     """torch threads."""
-    policy: Literal["head", "masked", "lookahead", "all"] = "head"
+    policy: Literal["head", "masked", "acyclic", "lookahead", "all"] = "head"
     """Greedy policy: the linear head (the authors' solve), the head among the tokens that
-    change a DFA (masked), the paper's one-step value lookahead, or all three."""
+    change a DFA (masked), the head among the tokens that lead to a game state not visited
+    yet (acyclic), the paper's one-step value lookahead, or all four."""
 
     def run(self) -> int:
         """Evaluates and prints the table (``rad_envs.train.evaluate``)."""

@@ -38,7 +38,12 @@ from rad_envs import CDFA, DFA, CDFABatch, DFABatch
 from rad_envs import compositional as _c
 from rad_envs import samplers as _s
 from rad_envs.embedding import EmbeddingCache
-from rad_envs.embedding.encoder import conjunction_arrays, is_conjunction
+from rad_envs.embedding.encoder import (
+    conjunction_arrays,
+    conjunction_key_bytes,
+    is_conjunction,
+    row_keys,
+)
 from rad_envs.envs.bisim import BisimVectorEnv
 from rad_envs.torchrl.encoder import NOOP_LOGIT, SHIPPED, RadEncoder, noop_tokens
 
@@ -46,9 +51,10 @@ from rad_envs.torchrl.encoder import NOOP_LOGIT, SHIPPED, RadEncoder, noop_token
 COLLISION = 1e-6
 #: The evaluated players: ``"head"`` the argmax of the linear head (the authors' ``solve``),
 #: ``"masked"`` the same argmax among the tokens that change at least one DFA
-#: (:func:`~rad_envs.torchrl.encoder.noop_tokens`), ``"lookahead"`` the paper's one-step value
-#: lookahead.
-POLICIES = ("head", "masked", "lookahead")
+#: (:func:`~rad_envs.torchrl.encoder.noop_tokens`), ``"acyclic"`` the same argmax among the
+#: tokens that lead to a game state the game has not visited yet (:func:`revisited_tokens`),
+#: ``"lookahead"`` the paper's one-step value lookahead.
+POLICIES = ("head", "masked", "acyclic", "lookahead")
 
 
 def task_classes(n_tokens: int = 10) -> dict[str, _s.Sampler]:
@@ -184,9 +190,11 @@ def play(
     reward and the number of steps of each game, and the initial observation.
 
     ``policy="head"``: argmax of the linear head on the embedding difference (the authors'
-    ``Encoder.solve``). ``policy="lookahead"``: the value-based policy of the paper (§3.2),
-    ``argmax_σ R(A, A′, σ) + γ V(A/σ, A′/σ)`` with ``V`` the distance of the embeddings (0 once
-    the game ends).
+    ``Encoder.solve``); ``"masked"``: the same among the tokens that are not no-ops;
+    ``"acyclic"``: the same among the tokens that do not lead back to a state of the game so
+    far (:func:`revisited_tokens`; the no-ops are among them). ``policy="lookahead"``: the
+    value-based policy of the paper (§3.2), ``argmax_σ R(A, A′, σ) + γ V(A/σ, A′/σ)`` with
+    ``V`` the distance of the embeddings (0 once the game ends).
     """  # noqa: D205
     if policy not in POLICIES:
         raise ValueError(f"policy: expected one of {POLICIES}, got {policy!r}")
@@ -204,18 +212,21 @@ def play(
     active = np.ones(n, bool)
     head_w = encoder.policy_head.weight.detach()
     head_b = encoder.policy_head.bias.detach()
+    visited: list[set] = [set() for _ in range(n)]
     for t in range(max_steps):
         idx = np.flatnonzero(active)
         actions = np.zeros(n, np.int64)
         if len(idx):
             sub = {s: {k: v[idx] for k, v in obs[s].items()} for s in ("left", "right")}
             with torch.inference_mode():
-                if policy in ("head", "masked"):
+                if policy in ("head", "masked", "acyclic"):
                     zl, zr = _embed(cache, sub["left"]), _embed(cache, sub["right"])
                     logits = (zl - zr) @ head_w.T + head_b
-                    if policy == "masked":
-                        noop = torch.from_numpy(noop_tokens(sub["left"], sub["right"]))
-                        logits = logits.masked_fill(noop, NOOP_LOGIT)
+                    if policy != "head":
+                        mask = noop_tokens(sub["left"], sub["right"])
+                        if policy == "acyclic":
+                            mask = revisited_tokens(sub, [visited[i] for i in idx], mask)
+                        logits = logits.masked_fill(torch.from_numpy(mask), NOOP_LOGIT)
                     actions[idx] = logits.argmax(-1).numpy()
                 else:
                     actions[idx] = _lookahead(cache, sub, gamma, binary_reward)
@@ -239,8 +250,37 @@ def _embed(cache: EmbeddingCache, task: Any) -> torch.Tensor:
     return torch.from_numpy(cache(task))
 
 
-def _lookahead(cache: EmbeddingCache, obs: dict, gamma: float, binary: bool) -> np.ndarray:
-    # One step of the value-based policy for every pair: all successors in one batch.
+def revisited_tokens(obs: dict, visited: Sequence[set], fallback: np.ndarray) -> np.ndarray:
+    """``bool [B, K]``: the tokens that lead each game back to a state it has visited.
+
+    A game state is the pair of canonical tasks (equal iff the pairs are bisimilar side by
+    side). ``visited[b]`` holds game ``b``'s states so far; its current one is added here. A
+    player without memory that moves back to a state it has been in repeats the cycle until
+    the step limit, so masking those moves loses no game that it would win. Where every token
+    leads back, game ``b``'s row is ``fallback[b]`` (the no-op mask) instead.
+    """  # noqa: D205
+    keys = [_state_keys(_batch(obs[s])) for s in ("left", "right")]
+    for b, key in enumerate(zip(*keys, strict=True)):
+        visited[b].add(key)
+    B, K = fallback.shape
+    nxt = zip(*(_state_keys(x) for x in _successors(obs)), strict=True)
+    mask = np.fromiter((key in visited[i // K] for i, key in enumerate(nxt)), bool, B * K)
+    mask = mask.reshape(B, K)
+    stuck = mask.all(1)
+    mask[stuck] = fallback[stuck]
+    return mask
+
+
+def _state_keys(batch: DFABatch | CDFABatch) -> list[bytes]:
+    # The exact byte key of each canonical row (a DFA's or a conjunction's).
+    if isinstance(batch, CDFABatch):
+        t, a, n, c = batch.transitions, batch.accepting, batch.n_states, batch.n_conjuncts
+        return conjunction_key_bytes(t, a, n, c).tolist()
+    return row_keys(batch.transitions, batch.accepting, batch.n_states).tolist()
+
+
+def _successors(obs: dict) -> list[DFABatch | CDFABatch]:
+    # Both sides of every pair after each token: row b * K + k is pair b after token k.
     sides = []
     for name in ("left", "right"):
         o = obs[name]
@@ -248,7 +288,13 @@ def _lookahead(cache: EmbeddingCache, obs: dict, gamma: float, binary: bool) -> 
         succ = _batch({k: np.repeat(v, K, 0) for k, v in o.items()})
         succ.advance(np.tile(np.arange(K), B))
         sides.append(succ)
-    left, right = sides
+    return sides
+
+
+def _lookahead(cache: EmbeddingCache, obs: dict, gamma: float, binary: bool) -> np.ndarray:
+    # One step of the value-based policy for every pair: all successors in one batch.
+    left, right = _successors(obs)
+    B, K = obs["left"]["transitions"].shape[0], obs["left"]["transitions"].shape[-1]
     rl, rr = left.rewards(binary), right.rewards(binary)
     done = (rl != 0) | (rr != 0)
     v = RadEncoder.distance(_embed(cache, left), _embed(cache, right)).numpy()
@@ -396,5 +442,6 @@ __all__ = [
     "evaluate",
     "evaluate_class",
     "relabelled_copy",
+    "revisited_tokens",
     "task_classes",
 ]
