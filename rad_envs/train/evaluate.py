@@ -38,12 +38,8 @@ from rad_envs import CDFA, DFA, CDFABatch, DFABatch
 from rad_envs import compositional as _c
 from rad_envs import samplers as _s
 from rad_envs.embedding import EmbeddingCache
-from rad_envs.embedding.encoder import (
-    conjunction_arrays,
-    conjunction_key_bytes,
-    is_conjunction,
-    row_keys,
-)
+from rad_envs.embedding.cache import _rows as task_rows
+from rad_envs.embedding.encoder import conjunction_arrays, is_conjunction
 from rad_envs.envs.bisim import BisimVectorEnv
 from rad_envs.torchrl.encoder import NOOP_LOGIT, SHIPPED, RadEncoder, noop_tokens
 
@@ -212,7 +208,7 @@ def play(
     active = np.ones(n, bool)
     head_w = encoder.policy_head.weight.detach()
     head_b = encoder.policy_head.bias.detach()
-    visited: list[set] = [set() for _ in range(n)]
+    visited: list[set] = [set() for _ in range(n)] if policy == "acyclic" else []
     for t in range(max_steps):
         idx = np.flatnonzero(active)
         actions = np.zeros(n, np.int64)
@@ -259,24 +255,16 @@ def revisited_tokens(obs: dict, visited: Sequence[set], fallback: np.ndarray) ->
     the step limit, so masking those moves loses no game that it would win. Where every token
     leads back, game ``b``'s row is ``fallback[b]`` (the no-op mask) instead.
     """  # noqa: D205
-    keys = [_state_keys(_batch(obs[s])) for s in ("left", "right")]
+    B, K = fallback.shape
+    keys = [task_rows(obs[s], K)[1] for s in ("left", "right")]
     for b, key in enumerate(zip(*keys, strict=True)):
         visited[b].add(key)
-    B, K = fallback.shape
-    nxt = zip(*(_state_keys(x) for x in _successors(obs)), strict=True)
+    nxt = zip(*(task_rows(x, K)[1] for x in _successors(obs)), strict=True)
     mask = np.fromiter((key in visited[i // K] for i, key in enumerate(nxt)), bool, B * K)
     mask = mask.reshape(B, K)
     stuck = mask.all(1)
     mask[stuck] = fallback[stuck]
     return mask
-
-
-def _state_keys(batch: DFABatch | CDFABatch) -> list[bytes]:
-    # The exact byte key of each canonical row (a DFA's or a conjunction's).
-    if isinstance(batch, CDFABatch):
-        t, a, n, c = batch.transitions, batch.accepting, batch.n_states, batch.n_conjuncts
-        return conjunction_key_bytes(t, a, n, c).tolist()
-    return row_keys(batch.transitions, batch.accepting, batch.n_states).tolist()
 
 
 def _successors(obs: dict) -> list[DFABatch | CDFABatch]:
