@@ -60,6 +60,8 @@ KERNEL_WEIGHTS = (
 AND_WEIGHTS = ("and_node.h0", "and_node.edge")
 #: The bisimulation game's policy head: in every saved file, read only by the torch encoder.
 HEAD_WEIGHTS = ("policy_head.weight", "policy_head.bias")
+#: The head's symmetric term (``EncoderConfig.symmetric_head``), read only by the torch encoder.
+SYMMETRIC_HEAD_WEIGHT = "policy_head_sym.weight"
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,9 @@ class EncoderConfig:
     max_rounds: int | None = None
     #: An AND node (conjunctions read out at it); files from before it have none.
     and_node: bool = False
+    #: The game head has a symmetric term in ``left + right`` beside the authors' linear term
+    #: in ``left − right`` (it changes the game's policy only, never the embeddings).
+    symmetric_head: bool = False
 
     @property
     def hidden_dim(self) -> int:
@@ -96,6 +101,7 @@ def weight_schema(config: EncoderConfig) -> dict[str, tuple[int, ...]]:
         **({name: (h,) for name in AND_WEIGHTS} if config.and_node else {}),
         "policy_head.weight": (k, d),
         "policy_head.bias": (k,),
+        **({SYMMETRIC_HEAD_WEIGHT: (k, d)} if config.symmetric_head else {}),
     }
 
 

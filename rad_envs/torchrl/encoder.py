@@ -44,7 +44,7 @@ import json
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -57,8 +57,10 @@ from rad_envs.embedding.encoder import (  # noqa: F401 (re-exported for the trai
     AND_WEIGHTS,
     DEFAULT,
     DEFAULT_TOKENS,
+    HEAD_WEIGHTS,
     NODE_FEATURES,
     SHIPPED,
+    SYMMETRIC_HEAD_WEIGHT,
     TASK_KEYS,
     EncoderConfig,
     check_weights,
@@ -119,6 +121,12 @@ class RadEncoder(nn.Module):
             a single DFA as the conjunction of one. Without it (the JAX architecture, and the
             shipped ``rad-12``) a DFA is read out at its initial state and only conjunctions of
             at most one conjunct are accepted. :meth:`with_and_node` adds one.
+        symmetric_head: the game head gets a term linear in ``left + right`` beside the
+            authors' term linear in ``left − right`` (initialised to zero, so the policy starts
+            as the authors'). The authors' head is antisymmetric: swapping the two DFAs negates
+            its pair-dependent part, so it cannot rank low, in both orders, a token that ends
+            the game in a tie (both DFAs rejecting). It changes the game's policy only, never
+            the embeddings. :meth:`with_symmetric_head` adds one.
 
     Calling the encoder on a :class:`~rad_envs.DFA`, a sequence of them, a
     :class:`~rad_envs.DFABatch`, or a task observation (a dict or TensorDict with
@@ -148,6 +156,7 @@ class RadEncoder(nn.Module):
         n_heads: int = 4,
         max_rounds: int | None = None,
         and_node: bool = False,
+        symmetric_head: bool = False,
     ) -> None:
         super().__init__()
         for name, v in (("n_tokens", n_tokens), ("encoder_dim", encoder_dim), ("n_heads", n_heads)):
@@ -155,7 +164,9 @@ class RadEncoder(nn.Module):
                 raise ValueError(f"{name}: expected a positive int, got {v!r}")
         if max_rounds is not None and (not isinstance(max_rounds, int) or max_rounds < 1):
             raise ValueError(f"max_rounds: expected None or a positive int, got {max_rounds!r}")
-        self.config = EncoderConfig(n_tokens, encoder_dim, n_heads, max_rounds, bool(and_node))
+        self.config = EncoderConfig(
+            n_tokens, encoder_dim, n_heads, max_rounds, bool(and_node), bool(symmetric_head)
+        )
         hidden = self.config.hidden_dim
         self.linear_h = nn.Linear(NODE_FEATURES, hidden, bias=False)
         self.linear_e = nn.Linear(n_tokens + 2 * NODE_FEATURES, hidden, bias=False)
@@ -163,6 +174,9 @@ class RadEncoder(nn.Module):
         self.g_embed = nn.Linear(hidden, encoder_dim, bias=False)
         self.and_node = AndNode(hidden) if and_node else None
         self.policy_head = nn.Linear(encoder_dim, n_tokens)
+        self.policy_head_sym = (
+            nn.Linear(encoder_dim, n_tokens, bias=False) if symmetric_head else None
+        )
         #: Most distinct DFAs embedded in one pass (larger batches are split: on CPU, the
         #: working set of a few hundred DFAs stays in cache).
         self.chunk_size = 512
@@ -186,13 +200,16 @@ class RadEncoder(nn.Module):
         return self.config.encoder_dim
 
     def reset_parameters(self, generator: torch.Generator | None = None) -> None:
-        """Flax's default initialisation: LeCun-normal kernels, the policy head orthogonal(0.01)."""
+        """Flax's default initialisation: LeCun-normal kernels, the policy head orthogonal(0.01)
+        (its symmetric term zero)."""  # noqa: D205, D209
         with torch.no_grad():
             for m in (self.linear_h, self.linear_e, self.gatv2.W_a, self.gatv2.W_m, self.gatv2.a):
                 _lecun_normal_(m.weight, generator)
             _lecun_normal_(self.g_embed.weight, generator)
             _orthogonal_(self.policy_head.weight, 0.01, generator)
             self.policy_head.bias.zero_()
+            if self.policy_head_sym is not None:
+                self.policy_head_sym.weight.zero_()
             if self.and_node is not None:
                 self._reset_and_node(generator)
 
@@ -212,11 +229,25 @@ class RadEncoder(nn.Module):
         """  # noqa: D205
         if self.and_node is not None:
             raise ValueError("and_node: the encoder already has an AND node")
-        c = self.config
-        out = RadEncoder(c.n_tokens, c.encoder_dim, c.n_heads, c.max_rounds, and_node=True)
-        state = {k: v.detach().clone() for k, v in self.state_dict().items()}
+        out = RadEncoder(**asdict(replace(self.config, and_node=True)))
         out._reset_and_node(generator)
-        state.update({k: v for k, v in out.state_dict().items() if k in AND_WEIGHTS})
+        return self._into(out, AND_WEIGHTS)
+
+    def with_symmetric_head(self) -> RadEncoder:
+        """A copy of this encoder whose game head has a symmetric term (zero, so the copy plays
+        as this encoder does until it is trained; see ``symmetric_head``).
+
+        The copy keeps this encoder's mode and ``requires_grad``.
+        """  # noqa: D205
+        if self.policy_head_sym is not None:
+            raise ValueError("symmetric_head: the encoder's head already has a symmetric term")
+        out = RadEncoder(**asdict(replace(self.config, symmetric_head=True)))
+        return self._into(out, (SYMMETRIC_HEAD_WEIGHT,))
+
+    def _into(self, out: RadEncoder, new: tuple[str, ...]) -> RadEncoder:
+        # out: this encoder's architecture plus the weights named in new (initialised there)
+        state = {k: v.detach().clone() for k, v in self.state_dict().items()}
+        state.update({k: v for k, v in out.state_dict().items() if k in new})
         out.load_state_dict(state)
         out.metadata = dict(getattr(self, "metadata", {}))
         # A frozen encoder (pretrained()) gives a frozen copy; unfreeze it to train it.
@@ -225,8 +256,13 @@ class RadEncoder(nn.Module):
 
     def encoder_parameters(self) -> list[nn.Parameter]:
         """Parameters of the encoder proper (everything but the policy head)."""
-        head = {id(p) for p in self.policy_head.parameters()}
+        head = {id(p) for p in self.head_parameters()}
         return [p for p in self.parameters() if id(p) not in head]
+
+    def head_parameters(self) -> list[nn.Parameter]:
+        """Parameters of the game's policy head (its symmetric term included)."""
+        sym = [] if self.policy_head_sym is None else list(self.policy_head_sym.parameters())
+        return list(self.policy_head.parameters()) + sym
 
     # -------------------------------------------------------------------------------- forward
 
@@ -527,10 +563,13 @@ class RadEncoder(nn.Module):
     def logits(self, left: Tensor, right: Tensor, noop: Tensor | None = None) -> Tensor:
         """The game policy's logits: the linear head on ``left − right`` embeddings.
 
-        ``noop`` (bool ``[..., n_tokens]``, from :func:`noop_tokens`) masks the tokens that
-        change neither DFA: their logit becomes ``NOOP_LOGIT``, so they are never chosen.
+        With ``symmetric_head``, plus the symmetric term's on ``left + right``. ``noop`` (bool
+        ``[..., n_tokens]``, from :func:`noop_tokens`) masks the tokens that change neither DFA:
+        their logit becomes ``NOOP_LOGIT``, so they are never chosen.
         """
         out = self.policy_head(left - right)
+        if self.policy_head_sym is not None:
+            out = out + self.policy_head_sym(left + right)
         if noop is not None:
             out = out.masked_fill(noop.to(out.device), NOOP_LOGIT)
         return out
@@ -673,12 +712,13 @@ class RadEncoder(nn.Module):
             raise ValueError(f"n_tokens: expected a positive int, got {n_tokens!r}")
         if n_tokens > c.n_tokens:
             raise ValueError(f"n_tokens: the encoder reads {c.n_tokens} tokens, got {n_tokens}")
-        out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds, c.and_node)
+        out = RadEncoder(**asdict(replace(c, n_tokens=n_tokens)))
         state = {k: v.detach().clone() for k, v in self.state_dict().items()}
         w = state["linear_e.weight"]  # [hidden, 4 + K + 4]: [h_src, tokens, h_tgt]
         state["linear_e.weight"] = w[:, keep_columns(c, n_tokens)].contiguous()
-        state["policy_head.weight"] = state["policy_head.weight"][:n_tokens].contiguous()
-        state["policy_head.bias"] = state["policy_head.bias"][:n_tokens].contiguous()
+        for name in (*HEAD_WEIGHTS, SYMMETRIC_HEAD_WEIGHT):
+            if name in state:  # a row per token
+                state[name] = state[name][:n_tokens].contiguous()
         out.load_state_dict(state)
         return out
 
@@ -727,7 +767,7 @@ class RadEncoder(nn.Module):
         c = self.config
         return (
             f"n_tokens={c.n_tokens}, encoder_dim={c.encoder_dim}, n_heads={c.n_heads}, "
-            f"max_rounds={c.max_rounds}, and_node={c.and_node}"
+            f"max_rounds={c.max_rounds}, and_node={c.and_node}, symmetric_head={c.symmetric_head}"
         )
 
 

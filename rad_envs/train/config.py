@@ -622,6 +622,11 @@ class PretrainConfig(PPOConfig):
     """Start from this saved encoder (one over fewer tokens is widened)."""
     and_node: bool = False
     """Give the encoder an AND node (added to an ``init`` encoder that has none)."""
+    symmetric_head: bool = False
+    """Give the game head a term in ``left + right`` (added, zero, to an ``init`` encoder
+    that has none); it changes the game's policy, never the embeddings."""
+    freeze_encoder: bool = False
+    """Train the game head only: the ``init`` encoder's embeddings stay as they are."""
     max_conjuncts: int | None = None
     """Play conjunction games: both tasks conjunctions of min_conjuncts..max_conjuncts DFAs,
     each drawn from sampler (needs and_node; None: single-DFA games)."""
@@ -676,6 +681,8 @@ class PretrainConfig(PPOConfig):
                 raise ValueError(
                     "max_conjuncts: conjunction games need an encoder with an AND node (--and-node)"
                 )
+        if self.freeze_encoder and self.init is None:
+            raise ValueError("freeze_encoder: needs init (the encoder whose head is trained)")
         sampler = _named(
             "sampler, n_tokens, min_size, max_size, min_conjuncts, max_conjuncts, p_conjuncts",
             self.make_sampler,

@@ -27,7 +27,7 @@ import time
 import warnings
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +52,13 @@ from rad_envs.batch import DFABatch
 from rad_envs.embedding import EmbeddingCache
 from rad_envs.embedding.encoder import CONJUNCTION_KEYS, conjunction_arrays, is_conjunction
 from rad_envs.torchrl.bisim import BisimTorchEnv
-from rad_envs.torchrl.encoder import NODE_FEATURES, RadEncoder, stays, task_arrays
+from rad_envs.torchrl.encoder import (
+    NODE_FEATURES,
+    SYMMETRIC_HEAD_WEIGHT,
+    RadEncoder,
+    stays,
+    task_arrays,
+)
 from rad_envs.train._update import ppo_update
 from rad_envs.train.config import PRETRAIN_SAMPLERS as SAMPLERS  # noqa: F401 (re-exported)
 from rad_envs.train.config import PretrainConfig, parse_distribution  # noqa: F401 (re-exported)
@@ -246,10 +252,20 @@ def pretrain(
             encoder = widen_tokens(encoder, config.n_tokens, config.seed)
         if config.and_node and encoder.and_node is None:
             encoder = encoder.with_and_node(torch.Generator().manual_seed(config.seed))
+        if config.symmetric_head and encoder.policy_head_sym is None:
+            encoder = encoder.with_symmetric_head()
         encoder.requires_grad_(True).train()
+        if config.freeze_encoder:
+            # frozen weights: every embedding comes from the Rust kernel, without autograd
+            for p in encoder.encoder_parameters():
+                p.requires_grad_(False)
     else:
         encoder = RadEncoder(
-            config.n_tokens, config.encoder_dim, config.n_heads, and_node=config.and_node
+            config.n_tokens,
+            config.encoder_dim,
+            config.n_heads,
+            and_node=config.and_node,
+            symmetric_head=config.symmetric_head,
         )
     embed, actor, critic = make_modules(
         encoder, config.noop_mask, conjunctions=config.max_conjuncts is not None
@@ -266,7 +282,7 @@ def pretrain(
         clip_value=config.clip_epsilon,
     )
     gae = GAE(gamma=config.gamma, lmbda=config.gae_lambda, value_network=None)
-    params = list(encoder.parameters())
+    params = [p for p in encoder.parameters() if p.requires_grad]
     optim = torch.optim.Adam(params, lr=config.lr, eps=config.adam_eps)
     fpb = config.frames_per_batch
     mb_size = fpb // config.minibatches
@@ -369,7 +385,7 @@ def widen_tokens(encoder: RadEncoder, n_tokens: int, seed: int) -> RadEncoder:
     """
     c = encoder.config
     k, g = c.n_tokens, torch.Generator().manual_seed(seed)
-    out = RadEncoder(n_tokens, c.encoder_dim, c.n_heads, c.max_rounds, c.and_node)
+    out = RadEncoder(**asdict(replace(c, n_tokens=n_tokens)))
     state = {key: v.detach().clone() for key, v in encoder.state_dict().items()}
     nf = NODE_FEATURES
     w = state["linear_e.weight"]  # [hidden, nf + K + nf]: [h_src, tokens, h_tgt]
@@ -380,6 +396,10 @@ def widen_tokens(encoder: RadEncoder, n_tokens: int, seed: int) -> RadEncoder:
     head_w, head_b = state["policy_head.weight"][src], state["policy_head.bias"][src]
     head_w[k:] += 0.01 * head_w[k:].std() * torch.randn(head_w[k:].shape, generator=g)
     state["policy_head.weight"], state["policy_head.bias"] = head_w, head_b
+    if SYMMETRIC_HEAD_WEIGHT in state:
+        sym = state[SYMMETRIC_HEAD_WEIGHT][src]
+        sym[k:] += 0.01 * sym[k:].std() * torch.randn(sym[k:].shape, generator=g)
+        state[SYMMETRIC_HEAD_WEIGHT] = sym
     out.load_state_dict(state)
     return out
 
