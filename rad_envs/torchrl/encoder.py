@@ -124,9 +124,10 @@ class RadEncoder(nn.Module):
         symmetric_head: the game head gets a term linear in ``left + right`` beside the
             authors' term linear in ``left − right`` (initialised to zero, so the policy starts
             as the authors'). The authors' head is antisymmetric: swapping the two DFAs negates
-            its pair-dependent part, so it cannot rank low, in both orders, a token that ends
-            the game in a tie (both DFAs rejecting). It changes the game's policy only, never
-            the embeddings. :meth:`with_symmetric_head` adds one.
+            its pair-dependent part, so a token that ends the game in a tie (both DFAs
+            rejecting, or both accepting) scores at least its bias in one of the two orders.
+            The term changes the game's policy only, never the embeddings;
+            :meth:`with_symmetric_head` adds one.
 
     Calling the encoder on a :class:`~rad_envs.DFA`, a sequence of them, a
     :class:`~rad_envs.DFABatch`, or a task observation (a dict or TensorDict with
