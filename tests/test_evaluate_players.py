@@ -40,12 +40,15 @@ def _acyclic_reference(enc, left, right, max_steps, max_states):
     # One game, move by move: the head's argmax among the tokens whose successor pair is not
     # one the game has been in (the no-ops, if every token leads back).
     w, b = enc.policy_head.weight.detach(), enc.policy_head.bias.detach()
+    sym = enc.policy_head_sym
+    u = torch.zeros_like(w) if sym is None else sym.weight.detach()
     K = left.n_tokens
     visited = set()
     for t in range(max_steps):
         visited.add((left, right))
         with torch.inference_mode():
-            logits = (_embed(enc, left, max_states) - _embed(enc, right, max_states)) @ w.T + b
+            zl, zr = _embed(enc, left, max_states), _embed(enc, right, max_states)
+            logits = (zl - zr) @ w.T + b + (zl + zr) @ u.T
         nxt = [(left.advance([k]), right.advance([k])) for k in range(K)]
         mask = [p in visited for p in nxt]
         if all(mask):
@@ -67,10 +70,15 @@ def _acyclic_reference(enc, left, right, max_steps, max_states):
     ],
     ids=["parity", "rar", "cparity"],
 )
-def test_acyclic_player_matches_a_slow_reference(sampler):
+@pytest.mark.parametrize("symmetric", [False, True], ids=["authors_head", "symmetric_head"])
+def test_acyclic_player_matches_a_slow_reference(sampler, symmetric):
     torch.manual_seed(0)
     conj = isinstance(sampler, CompositionalParitySampler)
-    enc = RadEncoder(4, and_node=conj).requires_grad_(False).eval()
+    enc = RadEncoder(4, and_node=conj, symmetric_head=symmetric).requires_grad_(False).eval()
+    if symmetric:  # a term of the size of the authors' one, so that it changes moves
+        with torch.no_grad():
+            enc.policy_head_sym.weight.normal_(0.0, 1.0)
+            enc.policy_head.weight.normal_(0.0, 1.0)
     n, seed, steps = 120, 7, ev.default_steps(sampler)
     cache = ev.EmbeddingCache(enc)
     final, took, _ = ev.play(enc, cache, sampler, n, seed, steps, policy="acyclic")

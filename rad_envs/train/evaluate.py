@@ -186,11 +186,12 @@ def play(
     reward and the number of steps of each game, and the initial observation.
 
     ``policy="head"``: argmax of the linear head on the embedding difference (the authors'
-    ``Encoder.solve``); ``"masked"``: the same among the tokens that are not no-ops;
-    ``"acyclic"``: the same among the tokens that do not lead back to a state of the game so
-    far (:func:`revisited_tokens`; the no-ops are among them). ``policy="lookahead"``: the
-    value-based policy of the paper (§3.2), ``argmax_σ R(A, A′, σ) + γ V(A/σ, A′/σ)`` with
-    ``V`` the distance of the embeddings (0 once the game ends).
+    ``Encoder.solve``; plus its symmetric term, if the encoder has one); ``"masked"``: the same
+    among the tokens that are not no-ops; ``"acyclic"``: the same among the tokens that do not
+    lead back to a state of the game so far (:func:`revisited_tokens`; the no-ops are among
+    them). ``policy="lookahead"``: the value-based policy of the paper (§3.2),
+    ``argmax_σ R(A, A′, σ) + γ V(A/σ, A′/σ)`` with ``V`` the distance of the embeddings (0 once
+    the game ends).
     """  # noqa: D205
     if policy not in POLICIES:
         raise ValueError(f"policy: expected one of {POLICIES}, got {policy!r}")
@@ -208,6 +209,8 @@ def play(
     active = np.ones(n, bool)
     head_w = encoder.policy_head.weight.detach()
     head_b = encoder.policy_head.bias.detach()
+    sym = encoder.policy_head_sym
+    head_u = None if sym is None else sym.weight.detach()
     visited: list[set] = [set() for _ in range(n)] if policy == "acyclic" else []
     for t in range(max_steps):
         idx = np.flatnonzero(active)
@@ -218,6 +221,8 @@ def play(
                 if policy in ("head", "masked", "acyclic"):
                     zl, zr = _embed(cache, sub["left"]), _embed(cache, sub["right"])
                     logits = (zl - zr) @ head_w.T + head_b
+                    if head_u is not None:
+                        logits += (zl + zr) @ head_u.T
                     if policy != "head":
                         mask = noop_tokens(sub["left"], sub["right"])
                         if policy == "acyclic":
