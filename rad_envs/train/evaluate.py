@@ -41,7 +41,7 @@ from rad_envs.embedding import EmbeddingCache
 from rad_envs.embedding.cache import _rows as task_rows
 from rad_envs.embedding.encoder import conjunction_arrays, is_conjunction
 from rad_envs.envs.bisim import BisimVectorEnv
-from rad_envs.torchrl.encoder import NOOP_LOGIT, SHIPPED, RadEncoder, noop_tokens
+from rad_envs.torchrl.encoder import SHIPPED, RadEncoder, noop_tokens
 
 #: Collision threshold on the distance of two non-bisimilar DFAs.
 COLLISION = 1e-6
@@ -207,10 +207,6 @@ def play(
     final = np.zeros(n, np.float32)
     steps = np.zeros(n, np.int64)
     active = np.ones(n, bool)
-    head_w = encoder.policy_head.weight.detach()
-    head_b = encoder.policy_head.bias.detach()
-    sym = encoder.policy_head_sym
-    head_u = None if sym is None else sym.weight.detach()
     visited: list[set] = [set() for _ in range(n)] if policy == "acyclic" else []
     for t in range(max_steps):
         idx = np.flatnonzero(active)
@@ -220,14 +216,13 @@ def play(
             with torch.inference_mode():
                 if policy in ("head", "masked", "acyclic"):
                     zl, zr = _embed(cache, sub["left"]), _embed(cache, sub["right"])
-                    logits = (zl - zr) @ head_w.T + head_b
-                    if head_u is not None:
-                        logits += (zl + zr) @ head_u.T
+                    mask = None
                     if policy != "head":
                         mask = noop_tokens(sub["left"], sub["right"])
                         if policy == "acyclic":
                             mask = revisited_tokens(sub, [visited[i] for i in idx], mask)
-                        logits = logits.masked_fill(torch.from_numpy(mask), NOOP_LOGIT)
+                        mask = torch.from_numpy(mask)
+                    logits = encoder.logits(zl, zr, mask)
                     actions[idx] = logits.argmax(-1).numpy()
                 else:
                     actions[idx] = _lookahead(cache, sub, gamma, binary_reward)

@@ -393,13 +393,12 @@ def widen_tokens(encoder: RadEncoder, n_tokens: int, seed: int) -> RadEncoder:
     tok = w[:, nf : nf + k][:, src]
     tok[:, k:] += 0.01 * tok[:, k:].std() * torch.randn(tok[:, k:].shape, generator=g)
     state["linear_e.weight"] = torch.cat([w[:, :nf], tok, w[:, nf + k :]], dim=1)
-    head_w, head_b = state["policy_head.weight"][src], state["policy_head.bias"][src]
-    head_w[k:] += 0.01 * head_w[k:].std() * torch.randn(head_w[k:].shape, generator=g)
-    state["policy_head.weight"], state["policy_head.bias"] = head_w, head_b
-    if SYMMETRIC_HEAD_WEIGHT in state:
-        sym = state[SYMMETRIC_HEAD_WEIGHT][src]
-        sym[k:] += 0.01 * sym[k:].std() * torch.randn(sym[k:].shape, generator=g)
-        state[SYMMETRIC_HEAD_WEIGHT] = sym
+    for name in ("policy_head.weight", SYMMETRIC_HEAD_WEIGHT):  # a row per token
+        if name in state:
+            rows = state[name][src]
+            rows[k:] += 0.01 * rows[k:].std() * torch.randn(rows[k:].shape, generator=g)
+            state[name] = rows
+    state["policy_head.bias"] = state["policy_head.bias"][src]
     out.load_state_dict(state)
     return out
 
