@@ -662,19 +662,25 @@ class RadEncoder(nn.Module):
           --policy masked``, 10,000 pairs per class): RAD 94.93%, Reach 95.50%, ReachAvoid
           97.95%, Parity 84.10%, ReachAvoidRedemption 86.60%, RAD 11-20 86.70% (97.9%, 100.0%,
           98.1%, 84.3%, 86.6%, 86.8% of the best possible).
-        - ``rad-12-and`` (12 tokens, sha256 ``d803b607c0231fbd``): ``rad-12`` with an AND node,
+        - ``rad-12-and`` (12 tokens, sha256 ``6bb164425f620ce1``): ``rad-12`` with an AND node,
           for conjunction tasks (:class:`~rad_envs.CDFA`; the default encoder has no AND node),
           trained 245,760 steps on conjunction games of at most 2 conjuncts of ``rad-12``'s
           mixture by
 
           ``rad-envs pretrain --steps 245760 --seed 13 --n-tokens 12 --init rad_envs/data/rad_12.safetensors --and-node --max-conjuncts 2 --sampler rad*2,rad_uniform:3-20,reach:2-10,reach:11-20*0.5,reach_avoid:3-10,parity:3-9,parity:11-19*0.5,reach_avoid_redemption:3-9,reach_avoid_redemption:11-19*0.5 --max-episode-steps 40 --lr 5e-4 --output enc/rad_and_246k --no-progress``
 
-          Greedy solve rate over 10 tokens with the no-op mask, as a share of the best
-          possible: on single DFAs (2,000 pairs per class) RAD 97.4%, Reach 95.2%, ReachAvoid
-          95.8%, Parity 82.4%, ReachAvoidRedemption 85.3%, RAD 11-20 84.3%, behind ``rad-12``
-          on every class, which is why it is not the default; on conjunctions (1,000 pairs per
-          compositional class) cRAD 94.9%, cReach 98.1%, cReachAvoid 89.6%, cParity 68.2%,
-          cReachAvoidRedemption 73.7%.
+          Its game head then gained a symmetric term ``U = 0.25 W`` (``symmetric_head``;
+          the embeddings are the trained file's, sha256 ``d803b607c0231fbd``, bit for bit),
+          the scalar chosen on validation pairs by
+
+          ``python benchmarks/calibrate_head.py --encoder rad-12-and --seed 7 --pairs 1000 --alpha 0 0.05 0.1 0.15 0.2 0.25 0.3 0.35 --output rad_envs/data/rad_12_and.safetensors``
+
+          Greedy solve rate over 10 tokens with the acyclic player (``--policy acyclic``), as
+          a share of the best possible: on single DFAs (2,000 pairs per class) RAD 96.3%,
+          Reach 93.0%, ReachAvoid 99.2%, Parity 97.5%, ReachAvoidRedemption 97.0%, RAD 11-20
+          92.7%, behind ``rad-12`` on four classes, which is why it is not the default; on
+          conjunctions (1,000 pairs per compositional class) cRAD 96.9%, cReach 96.4%,
+          cReachAvoid 93.0%, cParity 97.6%, cReachAvoidRedemption 97.8%.
         - ``rad-paper`` (10 tokens, sha256 ``81ac5e33b1361f38``): the paper's recipe, kept for
           comparisons with the authors' results: the bisimulation game over ``RADSampler()``
           pairs (up to 10 states, ternary reward, the JAX anchor's PPO hyperparameters),
