@@ -1,7 +1,7 @@
 """The game head's symmetric term, calibrated on validation pairs: ``U = a W``, one scalar ``a``.
 
     python benchmarks/calibrate_head.py --encoder rad-12-and --seed 7 --pairs 1000 \\
-        --alpha 0 0.05 0.1 0.15 0.2 0.25 0.3 0.35 --output rad_12_and.safetensors
+        --alpha 0 0.05 0.1 0.15 0.2 0.25 0.3 0.35 --output OUT.safetensors
 
 The authors' head, ``W(l − r) + b``, cannot rank a tie token low in both orders of a pair
 (``docs/encoder.md#ties-what-the-authors-head-cannot-rank-low``); a term ``U(l + r)`` can. PPO
@@ -27,13 +27,11 @@ import argparse
 import shlex
 import sys
 import time
-from dataclasses import asdict, replace
 
 import torch
 from game_bound import bound, conjunction_bound
 
 from rad_envs import CDFABatch
-from rad_envs.embedding.encoder import SYMMETRIC_HEAD_WEIGHT
 from rad_envs.torchrl.encoder import SHIPPED, RadEncoder, shipped_path
 from rad_envs.train import evaluate as ev
 
@@ -55,16 +53,6 @@ def with_alpha(encoder: RadEncoder, a: float) -> RadEncoder:
     with torch.no_grad():
         out.policy_head_sym.weight.copy_(a * out.policy_head.weight)
     return out.requires_grad_(False).eval()
-
-
-def without_symmetric_head(encoder: RadEncoder) -> RadEncoder:
-    """A copy of ``encoder`` with the authors' head only (its symmetric term dropped)."""
-    out = RadEncoder(**asdict(replace(encoder.config, symmetric_head=False)))
-    state = encoder.state_dict()
-    state.pop(SYMMETRIC_HEAD_WEIGHT)
-    out.load_state_dict(state)
-    out.metadata = encoder.metadata
-    return out
 
 
 def shares_of(
@@ -114,7 +102,7 @@ def main() -> None:
     full = RadEncoder.load(path)
     if full.policy_head_sym is not None:
         print("--encoder: its symmetric term is dropped and fitted again", file=sys.stderr)
-        full = without_symmetric_head(full)
+        full = full.without_symmetric_head()
     enc = full.restricted(args.n_tokens).requires_grad_(False).eval()
     every = ev.all_task_classes(args.n_tokens)
     classes = {name: every[name] for name in args.classes or every}

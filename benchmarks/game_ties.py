@@ -1,6 +1,7 @@
 """First moves of the greedy game head, by outcome: a win, a loss, a tie, or a move that goes on.
 
     python benchmarks/game_ties.py --encoder rad-12-and --classes cReachAvoid --pairs 1000
+    python benchmarks/game_ties.py --classes cReachAvoid --authors-head
     python benchmarks/game_ties.py --classes cReachAvoid --seed 7 --alpha 0 0.1 0.25 0.5
 
 For each pair of ``rad-envs evaluate-encoder``'s draw (same seed, same pairs), the head's argmax
@@ -8,9 +9,11 @@ token is played once and classed by the rewards of both tasks after it: *win* (t
 with a positive reward), *lose*, *tie* (it ends at 0: both tasks rejecting, or both accepting)
 or *go* (it does not end). Ties are counted again by whether a winning token was there.
 
-``--alpha a ...`` is a probe, not a player: the head's symmetric term set by hand to ``a`` times
-the authors' kernel (``U = a W``, so the logits are ``W(l − r) + a W(l + r) + b``), then the whole
-game played by the ``acyclic`` player. Run it on pairs other than the reported ones (``--seed``).
+``--authors-head`` drops the encoder's symmetric term first (the shipped ``rad-12-and`` has
+one). ``--alpha a ...`` is a probe, not a player: the head's symmetric term set by hand to ``a``
+times the authors' kernel (``U = a W``, so the logits are ``W(l − r) + a W(l + r) + b``), then
+the whole game played by the ``acyclic`` player. Run it on pairs other than the reported ones
+(``--seed``).
 """
 
 from __future__ import annotations
@@ -56,6 +59,11 @@ def main() -> None:
     p.add_argument("--pairs", type=int, default=1000)
     p.add_argument("--seed", type=int, default=1_000_003, help="evaluate-encoder's by default")
     p.add_argument("--alpha", type=float, nargs="*", default=None)
+    p.add_argument(
+        "--authors-head",
+        action="store_true",
+        help="play the first moves with the authors' head alone (drop a symmetric term)",
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     if args.encoder in SHIPPED:
@@ -63,11 +71,15 @@ def main() -> None:
     else:
         enc = RadEncoder.load(args.encoder).restricted(args.n_tokens)
     enc = enc.requires_grad_(False).eval()
+    if args.authors_head and enc.policy_head_sym is not None:
+        enc = enc.without_symmetric_head()
+    # The probes start from the authors' head alone, whatever head the encoder has.
+    base = enc if enc.policy_head_sym is None else enc.without_symmetric_head()
     for name in args.classes:
         counts = first_moves(enc, name, args.pairs, args.seed)
         print(f"{name}: first moves of {args.pairs} pairs (seed {args.seed}): {dict(counts)}")
         for a in args.alpha or []:
-            probe = enc if enc.policy_head_sym is not None else enc.with_symmetric_head()
+            probe = base.with_symmetric_head()
             with torch.no_grad():
                 probe.policy_head_sym.weight.copy_(a * probe.policy_head.weight)
             sampler = ev.all_task_classes(enc.n_tokens)[name]

@@ -36,7 +36,7 @@ def test_the_term_changes_the_head_only():
         w, bias = enc.policy_head.weight, enc.policy_head.bias
         want = (1.25 * left - 0.75 * right) @ w.T + bias
         torch.testing.assert_close(probe.logits(left, right), want)
-    back = cal.without_symmetric_head(probe)
+    back = probe.without_symmetric_head()
     assert back.policy_head_sym is None
     assert all(torch.equal(v, enc.state_dict()[k]) for k, v in back.state_dict().items())
 

@@ -66,6 +66,12 @@ def test_an_added_symmetric_term_starts_at_zero_and_changes_no_embedding(pair, t
         np.testing.assert_allclose(
             Encoder.load(path).embed(pair[0]), back(pair[0]).numpy(), rtol=1e-5, atol=1e-6
         )
+    # dropping the term gives the authors' head back, weights and all
+    plain = back.without_symmetric_head()
+    assert not plain.config.symmetric_head and plain.policy_head_sym is None
+    assert all(torch.equal(v, sym.state_dict()[k]) for k, v in plain.state_dict().items())
+    with pytest.raises(ValueError, match="symmetric_head"):
+        plain.without_symmetric_head()
 
 
 def test_restriction_and_widening_keep_a_row_of_the_symmetric_term_per_token():

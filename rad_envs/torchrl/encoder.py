@@ -245,6 +245,22 @@ class RadEncoder(nn.Module):
         out = RadEncoder(**asdict(replace(self.config, symmetric_head=True)))
         return self._into(out, (SYMMETRIC_HEAD_WEIGHT,))
 
+    def without_symmetric_head(self) -> RadEncoder:
+        """A copy of this encoder with the authors' game head alone (its symmetric term
+        dropped), as it played before :meth:`with_symmetric_head`; the embeddings are the same.
+
+        The copy keeps this encoder's mode and ``requires_grad``.
+        """  # noqa: D205
+        if self.policy_head_sym is None:
+            raise ValueError("symmetric_head: the encoder's head has no symmetric term")
+        out = RadEncoder(**asdict(replace(self.config, symmetric_head=False)))
+        state = {k: v.detach().clone() for k, v in self.state_dict().items()}
+        del state[SYMMETRIC_HEAD_WEIGHT]
+        out.load_state_dict(state)
+        out.metadata = dict(getattr(self, "metadata", {}))
+        trainable = any(p.requires_grad for p in self.parameters())
+        return out.requires_grad_(trainable).train(self.training)
+
     def _into(self, out: RadEncoder, new: tuple[str, ...]) -> RadEncoder:
         # out: this encoder's architecture plus the weights named in new (initialised there)
         state = {k: v.detach().clone() for k, v in self.state_dict().items()}
@@ -673,7 +689,7 @@ class RadEncoder(nn.Module):
           the embeddings are the trained file's, sha256 ``d803b607c0231fbd``, bit for bit),
           the scalar chosen on validation pairs by
 
-          ``python benchmarks/calibrate_head.py --encoder rad-12-and --seed 7 --pairs 1000 --alpha 0 0.05 0.1 0.15 0.2 0.25 0.3 0.35 --output rad_envs/data/rad_12_and.safetensors``
+          ``python benchmarks/calibrate_head.py --encoder rad-12-and --seed 7 --pairs 1000 --alpha 0 0.05 0.1 0.15 0.2 0.25 0.3 0.35 --output rad_12_and.safetensors``
 
           Greedy solve rate over 10 tokens with the acyclic player (``--policy acyclic``), as
           a share of the best possible: on single DFAs (2,000 pairs per class) RAD 96.3%,
