@@ -104,12 +104,28 @@ fuzz-tools: ## Install cargo-fuzz if missing (kept in ~/.cargo/bin between runs)
 	@cargo fuzz --version 2>/dev/null | grep -q $(CARGO_FUZZ_VERSION) || \
 		cargo install -q cargo-fuzz --version $(CARGO_FUZZ_VERSION) --locked
 
+# A run toward FUZZ_RUNS may span machines: `make fuzz-pack` stores each working corpus,
+# minimised (libFuzzer's -merge=1), as corpora/<target>.tar.gz, a reproducible archive that is
+# committed, and `make fuzz` starts from it when corpus/<target> is empty.
 .PHONY: fuzz
 fuzz: fuzz-tools ## Fuzz each target for FUZZ_RUNS executions, one after another (see benchmarks/README.md)
 	cd $(FUZZ_DIR) && set -o pipefail && for t in $(FUZZ_TARGETS); do \
 		mkdir -p corpus/$$t && \
+		if [ -f corpora/$$t.tar.gz ] && [ -z "$$(ls -A corpus/$$t)" ]; then \
+			tar -xzf corpora/$$t.tar.gz -C corpus/$$t; fi && \
 		$(FUZZ_CARGO) fuzz run --sanitizer none $$t corpus/$$t seeds/$$t -- \
 			-runs=$(FUZZ_RUNS) -print_final_stats=1 || exit 1; \
+	done
+
+.PHONY: fuzz-pack
+fuzz-pack: fuzz-tools ## Minimise each target's working corpus into corpora/<target>.tar.gz (to commit)
+	cd $(FUZZ_DIR) && set -o pipefail && mkdir -p corpora && for t in $(FUZZ_TARGETS); do \
+		[ -n "$$(ls -A corpus/$$t 2>/dev/null)" ] || continue; \
+		rm -rf target/min/$$t && mkdir -p target/min/$$t && \
+		$(FUZZ_CARGO) fuzz run --sanitizer none $$t target/min/$$t corpus/$$t -- \
+			-merge=1 2>&1 | tail -2 && \
+		tar --sort=name --mtime=@0 --owner=0 --group=0 --numeric-owner -C target/min/$$t \
+			-cf - . | gzip -n -9 > corpora/$$t.tar.gz || exit 1; \
 	done
 
 .PHONY: fuzz-smoke

@@ -19,8 +19,10 @@ The cDFA LetterWorld benchmark (conjunctions of RAD DFAs over 12 letters, the AN
 encoder at hand, also needs ``--encoder`` (the base config the arms replace is validated too):
 ``--encoder no_task --conditions no_task``.
 
-Each run checkpoints every ``--checkpoint-every`` frames under ``<output>/checkpoints/`` (not
-committed); the same command, run again, resumes every unfinished run and skips finished ones.
+Each run checkpoints every ``--checkpoint-every`` frames under ``<output>/checkpoints/`` (ignored
+by git but for the latest of a run left unfinished, which is committed so that another machine
+continues it); the same command, run again, resumes every unfinished run and skips finished
+ones.
 
 Runs go to a process pool (``--jobs``, one torch thread each: on 2 cores two independent runs
 beat one run on two threads or with two collector processes; see benchmarks/README.md).
