@@ -29,22 +29,15 @@ import sys
 import time
 
 import torch
-from game_bound import bound, conjunction_bound
+from game_bound import solvable
 
-from rad_envs import CDFABatch
 from rad_envs.torchrl.encoder import SHIPPED, RadEncoder, shipped_path
 from rad_envs.train import evaluate as ev
 
 
 def best_possible(sampler, n: int, seed: int) -> float:
     """The share of the class's pairs that some word wins (``game_bound.py``'s search)."""
-    left, right = ev.draw_pairs(sampler, n, seed)
-    steps = ev.default_steps(sampler)
-    if isinstance(left, CDFABatch):
-        return conjunction_bound(left, right, steps, max_product_states=sampler.max_product_states)[
-            "solvable"
-        ]
-    return bound(left, right, steps)["solvable"]
+    return solvable(sampler, n, seed)["solvable"]
 
 
 def with_alpha(encoder: RadEncoder, a: float) -> RadEncoder:

@@ -79,6 +79,17 @@ def conjunction_bound(
     return {"solvable": float(win.mean()), "only_negative": float(only_negative.mean())}
 
 
+def solvable(sampler, n: int, seed: int, max_steps: int | None = None) -> dict[str, float]:
+    """:func:`bound` or :func:`conjunction_bound` of ``n`` pairs of ``sampler`` (drawn with
+    ``seed``, as ``rad-envs evaluate-encoder`` draws them), ``max_steps`` by default the class's.
+    """  # noqa: D205
+    left, right = draw_pairs(sampler, n, seed)
+    steps = max_steps or default_steps(sampler)
+    if isinstance(left, CDFABatch):
+        return conjunction_bound(left, right, steps, max_product_states=sampler.max_product_states)
+    return bound(left, right, steps)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=10_000)
@@ -94,13 +105,9 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for name in args.classes or list(task_classes(args.n_tokens)):
         s = classes[name]
-        left, right = draw_pairs(s, args.pairs, args.seed)
         steps = args.max_steps or default_steps(s)
         t0 = time.perf_counter()
-        if isinstance(left, CDFABatch):
-            r = conjunction_bound(left, right, steps, max_product_states=s.max_product_states)
-        else:
-            r = bound(left, right, steps)
+        r = solvable(s, args.pairs, args.seed, steps)
         took = time.perf_counter() - t0
         print(
             f"| {name} | {args.pairs} | {steps} | {r['solvable']:.2%} | {r['only_negative']:.2%} |"

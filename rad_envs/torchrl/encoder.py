@@ -253,17 +253,13 @@ class RadEncoder(nn.Module):
         """  # noqa: D205
         if self.policy_head_sym is None:
             raise ValueError("symmetric_head: the encoder's head has no symmetric term")
-        out = RadEncoder(**asdict(replace(self.config, symmetric_head=False)))
-        state = {k: v.detach().clone() for k, v in self.state_dict().items()}
-        del state[SYMMETRIC_HEAD_WEIGHT]
-        out.load_state_dict(state)
-        out.metadata = dict(getattr(self, "metadata", {}))
-        trainable = any(p.requires_grad for p in self.parameters())
-        return out.requires_grad_(trainable).train(self.training)
+        return self._into(RadEncoder(**asdict(replace(self.config, symmetric_head=False))), ())
 
     def _into(self, out: RadEncoder, new: tuple[str, ...]) -> RadEncoder:
-        # out: this encoder's architecture plus the weights named in new (initialised there)
-        state = {k: v.detach().clone() for k, v in self.state_dict().items()}
+        # out: this encoder's architecture plus the weights named in new (initialised there),
+        # less any of this encoder's weights that out lacks
+        keep = out.state_dict().keys()
+        state = {k: v.detach().clone() for k, v in self.state_dict().items() if k in keep}
         state.update({k: v for k, v in out.state_dict().items() if k in new})
         out.load_state_dict(state)
         out.metadata = dict(getattr(self, "metadata", {}))
