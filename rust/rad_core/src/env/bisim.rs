@@ -111,18 +111,19 @@ impl PairSource {
     pub fn conjunctions(sampler: CdfaSampler) -> Result<Self> {
         sampler.validate()?;
         let mut scratch = SampleScratch::default();
-        let draws = (0..PROBE_SAMPLES)
-            .filter_map(|j| {
-                sampler
-                    .sample(&mut rng::stream(0x5EED, j), &mut scratch)
-                    .ok()
+        // Lazily: a draw can cost many emptiness searches, and the first two usually differ.
+        let mut draws = (0..PROBE_SAMPLES).filter_map(|j| {
+            sampler
+                .sample(&mut rng::stream(0x5EED, j), &mut scratch)
+                .ok()
+        });
+        let differs = draws.next().is_some_and(|first| {
+            draws.any(|c| {
+                matches!(
+                    first.shortest_distinguishing_word(&c, sampler.max_product_states),
+                    Ok(Some(_))
+                )
             })
-            .collect::<Vec<_>>();
-        let differs = draws.iter().skip(1).any(|c| {
-            matches!(
-                draws[0].shortest_distinguishing_word(c, sampler.max_product_states),
-                Ok(Some(_))
-            )
         });
         if !differs {
             return Err(Error::invalid(
@@ -1284,6 +1285,15 @@ mod tests {
             PairSource::sampler(Sampler::List(Vec::new())),
             Err(Error::Invalid { arg: "dfas", .. })
         ));
+        // Conjunctions of one DFA and its bisimilar copies all accept one language.
+        let copy = Dfa::new(2, vec![1, 0, 2, 2, 2, 2], vec![false, true, true], 0).unwrap();
+        let same = Sampler::list(&[d.clone(), copy]).unwrap();
+        assert!(matches!(
+            PairSource::conjunctions(CdfaSampler::new(same)),
+            Err(Error::Invalid { arg: "sampler", .. })
+        ));
+        let two = Sampler::list(&[d, Dfa::trivial(2, true)]).unwrap();
+        assert!(PairSource::conjunctions(CdfaSampler::new(two)).is_ok());
     }
 
     #[test]
