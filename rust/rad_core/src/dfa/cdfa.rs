@@ -408,8 +408,8 @@ fn canonical_order_in_place(pool: &mut [Dfa]) -> usize {
     kept
 }
 
-/// Whether the conjunction of the canonical `conjuncts` (in canonical form) accepts nothing
-/// ([`Cdfa::is_empty_with`]), searching in `scratch`'s buffers.
+/// Whether the conjunction of `conjuncts` accepts nothing ([`Cdfa::is_empty_with`]), searching
+/// in `scratch`'s buffers. Two or more conjuncts may be any DFAs; a single one must be canonical.
 fn is_empty_in(
     conjuncts: &[Dfa],
     max_states: usize,
@@ -1634,11 +1634,35 @@ impl CdfaSampler {
             conjuncts,
             search,
         } = scratch;
+        let chains = match &self.conjunct {
+            Sampler::Generated(g) if g.draws_before_minimizing() => Some(g),
+            _ => None,
+        };
         for _ in 0..MAX_REDRAWS {
             let n = truncated_geometric(rng, self.min_conjuncts, self.max_conjuncts, self.p);
             let pool = pool_of(conjuncts, n, k);
-            for d in pool.iter_mut() {
-                d.clone_from(self.conjunct.sample_into(rng, sample));
+            if let Some(g) = chains {
+                // Most draws of a sampler that rejects often are empty: decide that on the
+                // unminimised conjuncts and minimise only the others. Emptiness is a property
+                // of the languages, and the live tuples of the unminimised product map onto
+                // the minimised product's, so a search that proves emptiness within the
+                // bound here proves it within the bound there too; the rest take the usual path.
+                for d in pool.iter_mut() {
+                    d.clone_from(g.sample_chain_into(rng, sample));
+                }
+                let bound = self.max_product_states;
+                // (A search past the bound, or an error, takes the usual path.)
+                let never = &mut minimize::never();
+                if n > 1 && is_empty_in(pool, bound, never, search).unwrap_or(false) {
+                    continue;
+                }
+                for d in pool.iter_mut() {
+                    sample.minimize(d);
+                }
+            } else {
+                for d in pool.iter_mut() {
+                    d.clone_from(self.conjunct.sample_into(rng, sample));
+                }
             }
             let m = canonical_order_in_place(pool);
             match is_empty_in(
@@ -2056,6 +2080,68 @@ mod tests {
                 let a = sampler.sample_into(&mut r1, &mut shared).unwrap().to_vec();
                 let b = sampler.sample(&mut r2, &mut SampleScratch::default()).unwrap();
                 prop_assert_eq!(Cdfa::from_canonical(6, a).unwrap(), b);
+            }
+        }
+    }
+
+    /// [`CdfaSampler::sample_into`] without its shortcut: every conjunct minimised as it is
+    /// drawn, emptiness decided on the canonical conjuncts; `Err` names the argument.
+    fn sample_minimising_each(
+        s: &CdfaSampler,
+        rng: &mut rng::Rng,
+    ) -> std::result::Result<Vec<Dfa>, &'static str> {
+        let (mut scratch, mut search) = (SampleScratch::default(), SearchScratch::default());
+        for _ in 0..MAX_REDRAWS {
+            let n = truncated_geometric(rng, s.min_conjuncts, s.max_conjuncts, s.p);
+            let mut pool: Vec<Dfa> = (0..n)
+                .map(|_| s.conjunct.sample(rng, &mut scratch))
+                .collect();
+            let m = canonical_order_in_place(&mut pool);
+            let never = &mut minimize::never();
+            match is_empty_in(&pool[..m], s.max_product_states, never, &mut search) {
+                Ok(false) => return Ok(pool[..m].to_vec()),
+                Ok(true) => {}
+                Err(_) => return Err("max_product_states"),
+            }
+        }
+        Err("sampler")
+    }
+
+    proptest! {
+        #[test]
+        fn prop_sampler_draws_as_if_it_minimised_each_conjunct(
+            kind in 0..4usize,
+            n_tokens in 2..5usize,
+            max_size in 3..9usize,
+            stutter in 0..4usize,
+            conjuncts in (1..4usize, 0..3usize),
+            uniform in any::<bool>(),
+            bound in 0..3usize,
+            seed in any::<u64>(),
+        ) {
+            let kinds = [Kind::Reach, Kind::ReachAvoid, Kind::Parity, Kind::ReachAvoidRedemption];
+            let kind = kinds[kind];
+            let mut g = Generator::new(kind, n_tokens);
+            g.max_size = max_size;
+            g.prob_stutter = [0.0, 0.5, 0.9, 1.0][stutter];
+            prop_assume!(g.validate().is_ok());
+            let sampler = CdfaSampler {
+                conjunct: Sampler::Generated(g),
+                min_conjuncts: conjuncts.0,
+                max_conjuncts: conjuncts.0 + conjuncts.1,
+                p: if uniform { None } else { Some(0.5) },
+                max_product_states: [8, 64, 1 << 12][bound],
+            };
+            sampler.validate().unwrap();
+            let (mut r1, mut r2) = (rng::stream(seed, 0), rng::stream(seed, 0));
+            let mut scratch = CdfaSampleScratch::default();
+            for _ in 0..4 {
+                let got = sampler.sample_into(&mut r1, &mut scratch).map(<[Dfa]>::to_vec);
+                let got = got.map_err(|e| match e {
+                    Error::Invalid { arg, .. } => arg,
+                    _ => "other",
+                });
+                prop_assert_eq!(got, sample_minimising_each(&sampler, &mut r2));
             }
         }
     }

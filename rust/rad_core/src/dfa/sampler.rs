@@ -238,6 +238,48 @@ impl Generator {
     pub fn sample_into<'s>(&self, rng: &mut Rng, scratch: &'s mut SampleScratch) -> &'s Dfa {
         let k = self.n_tokens;
         let s = scratch;
+        self.draw_chain(rng, s);
+        s.mutant.minimize_into(0, &mut s.min, &mut s.candidate);
+        if self.kind == Kind::Rad {
+            let n_mut = rng.random_range(0..=self.max_mutations);
+            for _ in 0..n_mut {
+                let m = s.candidate.n_states();
+                s.mutant.clone_from(&s.candidate);
+                let (q, a, t) = (
+                    rng.random_range(0..m),
+                    rng.random_range(0..k),
+                    rng.random_range(0..m),
+                );
+                s.mutant.set_transition(q, a, t);
+                s.mutant.make_accepting_sinks();
+                s.mutant.minimize_into(0, &mut s.min, &mut s.out);
+                if s.out.n_states() > 1 {
+                    std::mem::swap(&mut s.candidate, &mut s.out);
+                }
+            }
+        }
+        &s.candidate
+    }
+
+    /// Whether [`Generator::sample_into`] draws all its randomness before it minimises, so
+    /// that [`Generator::sample_chain_into`] can stand for it (every kind but RAD, whose
+    /// mutations are drawn on the minimised DFA).
+    pub(crate) fn draws_before_minimizing(&self) -> bool {
+        self.kind != Kind::Rad
+    }
+
+    /// [`Generator::sample_into`]'s DFA before it is minimised (the same language), from the
+    /// same draws; [`SampleScratch::minimize`] then gives the sample itself. Only for the kinds
+    /// of [`Generator::draws_before_minimizing`].
+    pub(crate) fn sample_chain_into<'s>(&self, rng: &mut Rng, s: &'s mut SampleScratch) -> &'s Dfa {
+        debug_assert!(self.draws_before_minimizing());
+        self.draw_chain(rng, s);
+        &s.mutant
+    }
+
+    /// Builds the unminimised chain of a draw in `s.mutant`.
+    fn draw_chain(&self, rng: &mut Rng, s: &mut SampleScratch) {
+        let k = self.n_tokens;
         let n = match self.kind {
             Kind::Parity | Kind::ReachAvoidRedemption => {
                 let (lo, hi) = self.levels();
@@ -314,26 +356,6 @@ impl Generator {
                 accepting[done] = true;
             }
         }
-        s.mutant.minimize_into(0, &mut s.min, &mut s.candidate);
-        if self.kind == Kind::Rad {
-            let n_mut = rng.random_range(0..=self.max_mutations);
-            for _ in 0..n_mut {
-                let m = s.candidate.n_states();
-                s.mutant.clone_from(&s.candidate);
-                let (q, a, t) = (
-                    rng.random_range(0..m),
-                    rng.random_range(0..k),
-                    rng.random_range(0..m),
-                );
-                s.mutant.set_transition(q, a, t);
-                s.mutant.make_accepting_sinks();
-                s.mutant.minimize_into(0, &mut s.min, &mut s.out);
-                if s.out.n_states() > 1 {
-                    std::mem::swap(&mut s.candidate, &mut s.out);
-                }
-            }
-        }
-        &s.candidate
     }
 }
 
@@ -373,6 +395,14 @@ pub struct SampleScratch {
     candidate: Dfa,
     mutant: Dfa,
     out: Dfa,
+}
+
+impl SampleScratch {
+    /// Replaces `d` by its canonical form, in these buffers.
+    pub(crate) fn minimize(&mut self, d: &mut Dfa) {
+        d.minimize_into(d.start(), &mut self.min, &mut self.candidate);
+        std::mem::swap(d, &mut self.candidate);
+    }
 }
 
 impl Default for SampleScratch {
