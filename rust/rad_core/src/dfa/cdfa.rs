@@ -1638,30 +1638,33 @@ impl CdfaSampler {
             Sampler::Generated(g) if g.draws_before_minimizing() => Some(g),
             _ => None,
         };
+        // Once a draw was empty, expect more (a sampler that rejects often): decide emptiness
+        // on the unminimised conjuncts and minimise only the draws kept. Either way the draws
+        // and the answer are the same: emptiness is a property of the languages, and the live
+        // tuples of the unminimised product map onto the minimised product's, so a search that
+        // proves emptiness within the bound there proves it within the bound here too.
+        let mut rejected = false;
         for _ in 0..MAX_REDRAWS {
             let n = truncated_geometric(rng, self.min_conjuncts, self.max_conjuncts, self.p);
             let pool = pool_of(conjuncts, n, k);
-            if let Some(g) = chains {
-                // Most draws of a sampler that rejects often are empty: decide that on the
-                // unminimised conjuncts and minimise only the others. Emptiness is a property
-                // of the languages, and the live tuples of the unminimised product map onto
-                // the minimised product's, so a search that proves emptiness within the
-                // bound here proves it within the bound there too; the rest take the usual path.
-                for d in pool.iter_mut() {
-                    d.clone_from(g.sample_chain_into(rng, sample));
+            match chains {
+                Some(g) if rejected => {
+                    for d in pool.iter_mut() {
+                        d.clone_from(g.sample_chain_into(rng, sample));
+                    }
+                    // (A search past the bound, or an error, takes the usual path.)
+                    let (bound, never) = (self.max_product_states, &mut minimize::never());
+                    if n > 1 && is_empty_in(pool, bound, never, search).unwrap_or(false) {
+                        continue;
+                    }
+                    for d in pool.iter_mut() {
+                        sample.minimize(d);
+                    }
                 }
-                let bound = self.max_product_states;
-                // (A search past the bound, or an error, takes the usual path.)
-                let never = &mut minimize::never();
-                if n > 1 && is_empty_in(pool, bound, never, search).unwrap_or(false) {
-                    continue;
-                }
-                for d in pool.iter_mut() {
-                    sample.minimize(d);
-                }
-            } else {
-                for d in pool.iter_mut() {
-                    d.clone_from(self.conjunct.sample_into(rng, sample));
+                _ => {
+                    for d in pool.iter_mut() {
+                        d.clone_from(self.conjunct.sample_into(rng, sample));
+                    }
                 }
             }
             let m = canonical_order_in_place(pool);
@@ -1672,7 +1675,7 @@ impl CdfaSampler {
                 search,
             ) {
                 Ok(false) => return Ok(&conjuncts[..m]),
-                Ok(true) => {}
+                Ok(true) => rejected = true,
                 Err(Error::TooLarge { bound }) => {
                     return Err(Error::invalid(
                         "max_product_states",
