@@ -1638,11 +1638,9 @@ impl CdfaSampler {
             Sampler::Generated(g) if g.draws_before_minimizing() => Some(g),
             _ => None,
         };
-        // Once a draw was empty, expect more (a sampler that rejects often): decide emptiness
-        // on the unminimised conjuncts and minimise only the draws kept. Either way the draws
-        // and the answer are the same: emptiness is a property of the languages, and the live
-        // tuples of the unminimised product map onto the minimised product's, so a search that
-        // proves emptiness within the bound there proves it within the bound here too.
+        // Once a draw was empty, expect more: decide emptiness on the unminimised conjuncts
+        // and minimise only the draw kept; the same draws and errors either way
+        // (`docs/compositional.md#samplers`).
         let mut rejected = false;
         for _ in 0..MAX_REDRAWS {
             let n = truncated_geometric(rng, self.min_conjuncts, self.max_conjuncts, self.p);

@@ -289,7 +289,7 @@ impl Generator {
         };
         s.perm.clear();
         s.perm.extend(0..k as u32);
-        // The chain is built in `mutant`'s buffers, then minimised into `candidate`.
+        // The chain is built in `mutant`'s buffers (`sample_into` minimises it into `candidate`).
         let (table, accepting) = s.mutant.reset(k, n);
         let mut set = |q: usize, a: u32, t: usize| table[q * k + a as usize] = t as u32;
         match self.kind {
