@@ -27,7 +27,8 @@ ones.
 Runs go to a process pool (``--jobs``, one torch thread each: on 2 cores two independent runs
 beat one run on two threads or with two collector processes; see benchmarks/README.md).
 Outputs in ``--output``: ``<condition>_seed<k>.csv`` (learning curve) and ``.json`` (summary),
-``learning_curves.png`` (mean ± 95% CI over seeds) and ``results.md`` (the table).
+``learning_curves.png`` (mean ± 95% CI over seeds) and ``results.md`` (the table);
+``--report-only`` redraws those two from the runs finished so far and trains nothing.
 """
 
 from __future__ import annotations
@@ -106,31 +107,38 @@ def _frames(xs: list[float]) -> str:
 
 
 def summarize(output: Path, conditions: list[str], seeds: list[int]) -> str:
-    """``results.md`` and ``learning_curves.png`` from the runs' files in ``output``."""
+    """``results.md`` and ``learning_curves.png`` from the runs' files in ``output``: each
+    condition over those of ``seeds`` it has finished (a grid still running is drawn so far).
+    """  # noqa: D205
+    runs = {c: [s for s in seeds if (output / f"{c}_seed{s}.json").is_file()] for c in conditions}
+    conditions = [c for c in conditions if runs[c]]
+    if not conditions:
+        raise FileNotFoundError(f"no finished run in {output}")
     metas = {
-        c: [json.loads((output / f"{c}_seed{s}.json").read_text()) for s in seeds]
+        c: [json.loads((output / f"{c}_seed{s}.json").read_text()) for s in runs[c]]
         for c in conditions
     }
     curves = {
-        LABELS[c]: [_read_curve(output / f"{c}_seed{s}.csv") for s in seeds] for c in conditions
+        LABELS[c]: [_read_curve(output / f"{c}_seed{s}.csv") for s in runs[c]] for c in conditions
     }
     frames = metas[conditions[0]][0]["frames"]
     letter.plot_curves(
         curves,
         output / "learning_curves.png",
         title=f"PPO on RadLetter-v0 ({metas[conditions[0]][0]['config']['sampler']} tasks), "
-        f"{len(seeds)} seeds, {frames / 1e6:.2f}M frames",
+        f"{frames / 1e6:.2f}M frames",
     )
     families = list(metas[conditions[0]][0]["ood"])
     lines = [
-        "| task representation | success at budget | discounted return | frames to 50% | "
+        "| task representation | seeds | success at budget | discounted return | frames to 50% | "
         "frames to 90% | wall time per run | frames/s (training loop) |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for c in conditions:
         m = metas[c]
         lines.append(
-            f"| {LABELS[c]} | {_mean_sd([x['final']['success_rate'] for x in m])} | "
+            f"| {LABELS[c]} | {', '.join(map(str, runs[c]))} | "
+            f"{_mean_sd([x['final']['success_rate'] for x in m])} | "
             f"{_mean_sd([x['final']['discounted_return'] for x in m])} | "
             f"{_frames([x['frames_to_50'] for x in m])} | "
             f"{_frames([x['frames_to_90'] for x in m])} | "
@@ -148,7 +156,7 @@ def summarize(output: Path, conditions: list[str], seeds: list[int]) -> str:
     for c in conditions:
         cells = [_mean_sd([x["ood"][f]["success_rate"] for x in metas[c]]) for f in families]
         lines.append(f"| {LABELS[c]} | " + " | ".join(cells) + " |")
-    at0 = [_read_curve(output / f"{conditions[0]}_seed{s}.csv")[0] for s in seeds]
+    at0 = [_read_curve(output / f"{conditions[0]}_seed{s}.csv")[0] for s in runs[conditions[0]]]
     lines += [
         "",
         f"Untrained policy (frame 0): success {_mean_sd([float(r['success_rate']) for r in at0])}"
@@ -185,6 +193,8 @@ class Options:
     """Where runs and the table go."""
     checkpoint_every: int = 200_000
     """Frames between a run's checkpoints (0: none, and no resuming)."""
+    report_only: bool = False
+    """Train nothing: redraw the table and the plot from the runs finished in ``output``."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -202,6 +212,9 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as e:
         sys.exit(f"ppo_letter.py: error: {e}")
     out = Path(args.output)
+    if args.report_only:
+        print(summarize(out, list(args.conditions), list(args.seeds)))
+        return 0
     out.mkdir(parents=True, exist_ok=True)
     configs = [replace(base, encoder=c, seed=s) for c in args.conditions for s in args.seeds]
     for c in configs:

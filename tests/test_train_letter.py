@@ -119,8 +119,9 @@ def test_multiprocess_collectors_train():
 
 def test_benchmark_script_writes_its_outputs(tmp_path):
     bench = load_script("ppo_letter")
-    args = ["--frames", "2048", "--eval-every", "2048", "--eval-episodes", "16"]
-    args += ["--ood-episodes", "16", "--seeds", "0", "--conditions", "frozen", "--jobs", "1"]
+    common = ["--frames", "2048", "--eval-every", "2048", "--eval-episodes", "16"]
+    common += ["--ood-episodes", "16", "--jobs", "1"]
+    args = [*common, "--seeds", "0", "--conditions", "frozen"]
     assert bench.main([*args, "--output", str(tmp_path)]) == 0
     for name in ("frozen_seed0.csv", "frozen_seed0.json", "learning_curves.png", "results.md"):
         assert (tmp_path / name).stat().st_size > 0, name
@@ -133,6 +134,15 @@ def test_benchmark_script_writes_its_outputs(tmp_path):
     before = (tmp_path / "frozen_seed0.csv").stat().st_mtime_ns
     assert bench.main([*args, "--output", str(tmp_path)]) == 0
     assert (tmp_path / "frozen_seed0.csv").stat().st_mtime_ns == before
+    # --report-only trains nothing and reports each condition over the seeds it has finished
+    (tmp_path / "results.md").unlink()
+    grid = ["--conditions", "frozen", "scratch", "--seeds", "0", "1", "--report-only"]
+    assert bench.main([*common, *grid, "--output", str(tmp_path)]) == 0
+    table = (tmp_path / "results.md").read_text()
+    assert "| frozen RAD encoder | 0 |" in table and "encoder end to end" not in table
+    assert not (tmp_path / "scratch_seed0.csv").exists()
+    with pytest.raises(FileNotFoundError, match="no finished run"):
+        bench.main([*common, *grid, "--output", str(tmp_path / "empty")])
 
 
 def test_no_task_mode_ignores_the_task():

@@ -980,7 +980,7 @@ def plot_curves(
     """Success rate and discounted return against frames, one line per label.
 
     ``runs`` maps a label to the curves of its seeds; the band is the 95% t-interval of the mean
-    over seeds (``scipy.stats``; none for one seed).
+    over seeds (``scipy.stats``; none for one seed), clipped to the metric's range.
     """
     plt = pyplot("torchrl", "plot_curves")
     stats = require("scipy.stats", "torchrl", "plot_curves")
@@ -996,7 +996,11 @@ def plot_curves(
             seeds = f"{len(curves)} seed" + ("s" if len(curves) > 1 else "")
             (line,) = ax.plot(x, mean, label=f"{label} ({seeds})")
             if len(curves) > 1:
-                lo, hi = stats.t.interval(0.95, len(curves) - 1, mean, stats.sem(y, axis=0))
+                # t · sem rather than stats.t.interval, which is NaN where the seeds agree;
+                # clipped to the metric's range (a few seeds give wide intervals).
+                half = stats.t.ppf(0.975, len(curves) - 1) * stats.sem(y, axis=0)
+                lo = np.maximum(mean - half, 0.0 if key == "success_rate" else -1.0)
+                hi = np.minimum(mean + half, 1.0)
                 ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
     for ax, name in zip(axes, ("success rate", "discounted return"), strict=True):
         ax.set_xlabel("frames")
