@@ -98,6 +98,10 @@ def test_bad_input_is_a_clear_error():
         CDFA([], n_tokens=2).accepts([-1])
     with pytest.raises(TypeError, match="other"):
         CDFA([d]) & 3
+    wider = DFA([[1, 0, 0], [1, 1, 1]], [False, True])
+    for other in (wider, CDFA([wider])):
+        with pytest.raises(ValueError, match=r"other: n_tokens differ \(2 vs 3\)"):
+            CDFA([d]) & other
     with pytest.raises(TypeError, match="n_tokens"):
         CDFA([d], n_tokens=True)
     with pytest.raises(ValueError, match="max_states"):

@@ -4,6 +4,8 @@ conformance."""
 
 from __future__ import annotations
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -13,8 +15,19 @@ from hypothesis import given
 from hypothesis import strategies as st
 from reference_letter import ReferenceLetter, is_valid_map
 
-from rad_envs import DFA, ReachSampler
+from rad_envs import DFA, ListSampler, MixtureSampler, ReachSampler
 from rad_envs.envs import LetterEnv, LetterVectorEnv
+
+# The task that accepts everything, over LetterWorld's 12 letters.
+TOP = DFA(np.zeros((1, 12), int), np.array([True]))
+
+
+def never_letter_0() -> DFA:
+    """ "Never letter 0": its accepting start state leaves on letter 0. ``DFA()`` refuses such a
+    table, but a product can make one, and no env can end an episode on it."""
+    eventually_0 = DFA(np.array([[1] + [0] * 11, [1] * 12]), [False, True])
+    return TOP.product(eventually_0, "minus")
+
 
 CONFIGS = [
     {},
@@ -494,6 +507,12 @@ def test_single_env_rejects_bad_actions(action):
         ({"sampler": 3}, TypeError, "sampler"),
         ({"sampler": []}, ValueError, "empty"),
         ({"sampler": DFA(np.zeros((1, 12), int), np.array([True]))}, ValueError, "already"),
+        # Inside a mixture, a list is checked all the same.
+        (
+            {"sampler": MixtureSampler([ReachSampler(n_tokens=12), ListSampler([TOP])])},
+            ValueError,
+            "listed DFA 0 is already accepting",
+        ),
         ({"fixed_map": "yes"}, TypeError, "fixed_map"),
         ({"render_mode": "human"}, ValueError, "render_mode"),
     ],
@@ -594,12 +613,30 @@ def test_rendering():
     assert LetterVectorEnv(2).render() is None
 
 
+def test_tasks_whose_accepting_states_are_not_sinks_are_refused():
+    never_0 = never_letter_0()
+    assert never_0.n_states == 2 and not never_0.accepting_are_sinks
+    env = LetterEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="task: an accepting state is not a sink"):
+        env.engine.set_task(0, never_0)
+    # Nor may a saved state bring one in.
+    engine = env.engine
+    saved = engine.__getstate__()
+    state = {**saved, "state": {k: v.copy() for k, v in saved["state"].items()}}
+    st_ = state["state"]
+    st_["transitions"][0, :2] = never_0.transitions
+    st_["accepting"][0] = False
+    st_["accepting"][0, :2] = never_0.accepting
+    st_["n_states"][0] = 2
+    with pytest.raises(ValueError, match="state: task 0: an accepting state is not a sink"):
+        pickle.loads(pickle.dumps(engine)).__setstate__(state)
+
+
 @pytest.mark.parametrize("engine_name", ["letter", "bisim", "buttons_rooms"])
 def test_saved_state_with_impossible_elapsed_time_is_refused(engine_name):
     # A running episode is below the time limit (it would have been truncated), so a saved
     # state past it is refused whole, the engine unchanged; the largest possible count loads.
-    import pickle
-
     from rad_envs.engines import BisimEngine, ButtonsRoomsEngine, LetterEngine
 
     make = {"letter": LetterEngine, "bisim": BisimEngine, "buttons_rooms": ButtonsRoomsEngine}

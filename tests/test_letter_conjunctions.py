@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference_letter import MOVES
-from test_letter import same, step_in_lockstep
+from test_letter import never_letter_0, same, step_in_lockstep
 
 from rad_envs import (
     CDFA,
@@ -317,6 +317,77 @@ def test_bad_options_are_refused(kwargs, error, match):
         LetterEnv(**kwargs)
     with pytest.raises(error, match=match):
         LetterVectorEnv(2, **kwargs)
+
+
+def reach_avoid(goal: int, avoid: int) -> DFA:
+    """Letter ``goal`` before letter ``avoid``: 3 states."""
+    t = [[1 if a == goal else 2 if a == avoid else 0 for a in range(12)], [1] * 12, [2] * 12]
+    return DFA(np.array(t), [False, True, False])
+
+
+# Conjunctions of two 3-state conjuncts need at most 9 product states; these envs hold up to
+# five conjuncts, whose products can need 3⁵ = 243.
+SMALL_PRODUCTS = CompositionalReachSampler(
+    n_tokens=12, max_size=3, max_conjuncts=2, max_product_states=100
+)
+
+
+@pytest.mark.parametrize("engine_name", ["letter", "bisim"])
+def test_tasks_past_the_product_bound_are_refused(engine_name):
+    # A task that fits the observation but whose emptiness the env could not decide within the
+    # sampler's bound is refused by set_task and by a saved state, instead of failing a later
+    # step; 3⁴ = 81 states fit the bound and run.
+    from rad_envs.engines import BisimEngine, LetterEngine
+
+    make = {"letter": LetterEngine, "bisim": BisimEngine}[engine_name]
+    engine = make(1, sampler=SMALL_PRODUCTS, max_states=10, max_conjuncts=5)
+    engine.reset(seed=0)
+    five = CDFA([reach_avoid(2 * i, 2 * i + 1) for i in range(5)])
+    saved = engine.__getstate__()
+    state = {**saved, "state": {k: v.copy() for k, v in saved["state"].items()}}
+    padded = CDFABatch.from_cdfas([five], max_conjuncts=5, max_states=10)
+    prefix = "" if engine_name == "letter" else "left_"
+    for field in ("transitions", "accepting", "n_states", "n_conjuncts"):
+        key = prefix + field
+        state["state"][key][...] = getattr(padded, field).reshape(state["state"][key].shape)
+    too_many = "243, more than the sampler's max_product_states = 100"
+    with pytest.raises(ValueError, match=f"state: task 0: .*{too_many}"):
+        pickle.loads(pickle.dumps(engine)).__setstate__(state)
+    if engine_name == "bisim":
+        return
+    with pytest.raises(ValueError, match=f"task: .*{too_many}"):
+        engine.set_task(0, five)
+    four = CDFA(five.conjuncts[:4])
+    engine.set_task(0, four)
+    assert engine.task(0) == four
+    rng, progressed = np.random.default_rng(0), 0
+    for _ in range(300):
+        out = engine.step(rng.integers(0, 4, 1))
+        progressed += int(out["task_changed"][0])
+        if out["terminated"][0] or out["truncated"][0]:
+            break
+    assert progressed > 0
+
+
+def test_conjuncts_whose_accepting_states_are_not_sinks_are_refused():
+    never_0 = never_letter_0()
+    env = LetterEnv(sampler=CompositionalReachSampler(n_tokens=12, max_conjuncts=2))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="task: conjunct 0: an accepting state is not a sink"):
+        env.engine.set_task(0, CDFA([never_0]))
+    engine = env.engine
+    saved = engine.__getstate__()
+    state = {**saved, "state": {k: v.copy() for k, v in saved["state"].items()}}
+    padded = CDFABatch.from_cdfas([CDFA([reach_avoid(2, 3)])], 2, engine.max_states)
+    st_ = state["state"]
+    for field in ("transitions", "accepting", "n_states", "n_conjuncts"):
+        st_[field][...] = getattr(padded, field).reshape(st_[field].shape)
+    st_["transitions"][0, 0, :2] = never_0.transitions  # conjunct 0 becomes "never letter 0"
+    st_["accepting"][0, 0] = False
+    st_["accepting"][0, 0, 0] = True
+    st_["n_states"][0, 0] = 2
+    with pytest.raises(ValueError, match="task 0, conjunct 0: an accepting state is not a sink"):
+        pickle.loads(pickle.dumps(engine)).__setstate__(state)
 
 
 def test_set_task_checks_the_kind_and_the_capacity():

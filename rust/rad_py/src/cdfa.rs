@@ -76,21 +76,23 @@ impl PyCdfa {
     fn and_with(&self, other: &Bound<'_, PyAny>) -> PyResult<Self> {
         let py = other.py();
         let mut conjuncts = self.cdfa.conjuncts().to_vec();
-        if let Ok(d) = other.cast::<PyDfa>() {
-            conjuncts.push(d.get().canon_py(py)?.clone());
+        let k = if let Ok(d) = other.cast::<PyDfa>() {
+            let d = d.get().canon_py(py)?;
+            conjuncts.push(d.clone());
+            d.n_tokens()
         } else if let Ok(c) = other.cast::<PyCdfa>() {
             conjuncts.extend_from_slice(c.get().cdfa.conjuncts());
-            if c.get().cdfa.n_tokens() != self.cdfa.n_tokens() {
-                return Err(PyValueError::new_err(format!(
-                    "other: n_tokens differ ({} vs {}); both need the same alphabet",
-                    self.cdfa.n_tokens(),
-                    c.get().cdfa.n_tokens()
-                )));
-            }
+            c.get().cdfa.n_tokens()
         } else {
             return Err(PyTypeError::new_err(format!(
                 "other: expected a DFA or a CDFA, got {}",
                 convert::type_name(other)
+            )));
+        };
+        if k != self.cdfa.n_tokens() {
+            return Err(PyValueError::new_err(format!(
+                "other: n_tokens differ ({} vs {k}); both need the same alphabet",
+                self.cdfa.n_tokens()
             )));
         }
         Ok(Self {

@@ -570,6 +570,17 @@ impl Sampler {
         }
     }
 
+    /// The DFAs of every list this sampler draws from, mixtures' components included, in
+    /// order.
+    #[must_use]
+    pub fn listed(&self) -> Vec<&Dfa> {
+        match self {
+            Sampler::Generated(_) => Vec::new(),
+            Sampler::List(l) => l.iter().collect(),
+            Sampler::Mixture(m) => m.components.iter().flat_map(Sampler::listed).collect(),
+        }
+    }
+
     /// Size of the alphabet of every sample.
     #[must_use]
     pub fn n_tokens(&self) -> usize {

@@ -881,6 +881,7 @@ fn check_state<T: GameTasks>(
     st: &mut StateMut<'_>,
     d: &Dims,
     cfg: &BisimConfig,
+    src: &T::Source,
 ) -> Result<Vec<Saved<T::Task>>> {
     let (n, td) = (st.status.len(), d.task());
     let mut games = Vec::with_capacity(n);
@@ -897,8 +898,8 @@ fn check_state<T: GameTasks>(
             )
         })?;
         let [l, r] = st.sides(i, &td);
-        let l = T::parse(l, &td, i)?;
-        let r = T::parse(r, &td, i)?;
+        let l = T::parse(l, &td, src, i)?;
+        let r = T::parse(r, &td, src, i)?;
         games.push((status, elapsed, ret, l, r));
     }
     Ok(games)
@@ -954,11 +955,11 @@ impl VecEnv for BisimVec {
         // Check everything first, so that a bad state changes nothing.
         match &mut self.games {
             Games::Dfa(chunks, tasks) => {
-                let games = check_state::<DfaTasks>(&mut st, &d, &self.cfg)?;
+                let games = check_state::<DfaTasks>(&mut st, &d, &self.cfg, tasks)?;
                 restore(chunks, &st, games, tasks);
             }
             Games::Cdfa(chunks, tasks) => {
-                let games = check_state::<CdfaTasks>(&mut st, &d, &self.cfg)?;
+                let games = check_state::<CdfaTasks>(&mut st, &d, &self.cfg, tasks)?;
                 restore(chunks, &st, games, tasks);
             }
         }

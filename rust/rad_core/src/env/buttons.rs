@@ -1375,7 +1375,11 @@ type Saved<T> = (Status, u32, Vec<Cell>, Vec<Cell>, Vec<T>);
 
 impl ButtonsVec {
     /// Every copy of a saved state, checked (so that a bad state changes nothing).
-    fn check_state<T: TaskLayer>(&self, st: &mut StateMut<'_>) -> Result<Vec<Saved<T::Task>>> {
+    fn check_state<T: TaskLayer>(
+        &self,
+        st: &mut StateMut<'_>,
+        src: &T::Source,
+    ) -> Result<Vec<Saved<T::Task>>> {
         let (n, d) = (self.num_envs(), self.dims());
         let (a, t) = (d.n_agents, d.token_slots);
         let td = d.task();
@@ -1424,7 +1428,7 @@ impl ButtonsVec {
                 }
             }
             let tasks = (0..a)
-                .map(|j| T::parse(st.task_row(i * a + j, &td), &td, i * a + j))
+                .map(|j| T::parse(st.task_row(i * a + j, &td), &td, src, i * a + j))
                 .collect::<Result<Vec<_>>>()?;
             copies.push((status, time, pos, tokens, tasks));
         }
@@ -1563,15 +1567,15 @@ impl VecEnv for ButtonsVec {
         let (n, d) = (self.num_envs(), self.dims());
         st.check(n, &d)?;
         match &self.envs {
-            Envs::Dfa(..) => {
-                let copies = self.check_state::<DfaTasks>(&mut st)?;
+            Envs::Dfa(_, src) => {
+                let copies = self.check_state::<DfaTasks>(&mut st, src)?;
                 let Envs::Dfa(c, src) = &mut self.envs else {
                     unreachable!()
                 };
                 load_chunks(c, src, &self.world, copies, &st);
             }
-            Envs::Cdfa(..) => {
-                let copies = self.check_state::<CdfaTasks>(&mut st)?;
+            Envs::Cdfa(_, src) => {
+                let copies = self.check_state::<CdfaTasks>(&mut st, src)?;
                 let Envs::Cdfa(c, src) = &mut self.envs else {
                     unreachable!()
                 };

@@ -186,31 +186,27 @@ impl LetterConfig {
                 ),
             ));
         }
-        match &self.sampler {
-            Sampler::Generated(_) | Sampler::Mixture(_) => {}
-            Sampler::List(list) => {
-                for (i, d) in list.iter().enumerate() {
-                    if d.n_states() < 2 {
-                        return Err(Error::invalid(
-                            "sampler",
-                            format!(
-                                "DFA {i} is already {} at reset (one state); a task must be \
-                                 undecided at the start of an episode",
-                                if d.is_accepting() {
-                                    "accepting"
-                                } else {
-                                    "rejecting"
-                                }
-                            ),
-                        ));
-                    }
-                    if !d.accepting_are_sinks() {
-                        return Err(Error::invalid(
-                            "sampler",
-                            format!("DFA {i} has an accepting state that is not a sink"),
-                        ));
-                    }
-                }
+        // Lists inside mixtures too: every DFA a reset can draw must be undecided.
+        for (i, d) in self.sampler.listed().into_iter().enumerate() {
+            if d.n_states() < 2 {
+                return Err(Error::invalid(
+                    "sampler",
+                    format!(
+                        "listed DFA {i} is already {} at reset (one state); a task must be \
+                         undecided at the start of an episode",
+                        if d.is_accepting() {
+                            "accepting"
+                        } else {
+                            "rejecting"
+                        }
+                    ),
+                ));
+            }
+            if !d.accepting_are_sinks() {
+                return Err(Error::invalid(
+                    "sampler",
+                    format!("listed DFA {i} has an accepting state that is not a sink"),
+                ));
             }
         }
         if !(1..=256).contains(&self.max_states) || self.max_states < self.sampler.max_states() {
@@ -1081,16 +1077,16 @@ impl VecEnv for LetterVec {
     fn load(&mut self, mut st: StateMut<'_>) -> Result<()> {
         let (n, d) = (self.num_envs(), self.dims());
         st.check(n, &d)?;
-        match &mut self.envs {
+        match &self.envs {
             Envs::Dfa(_) => {
-                let envs = self.check_state::<DfaTasks>(&mut st, &d)?;
+                let envs = self.check_state::<DfaTasks>(&mut st, &d, &self.cfg.sampler)?;
                 let Envs::Dfa(c) = &mut self.envs else {
                     unreachable!()
                 };
                 load_chunks(c, envs, &st);
             }
-            Envs::Cdfa(..) => {
-                let envs = self.check_state::<CdfaTasks>(&mut st, &d)?;
+            Envs::Cdfa(_, src) => {
+                let envs = self.check_state::<CdfaTasks>(&mut st, &d, src)?;
                 let Envs::Cdfa(c, _) = &mut self.envs else {
                     unreachable!()
                 };
@@ -1107,6 +1103,7 @@ impl LetterVec {
         &self,
         st: &mut StateMut<'_>,
         d: &Dims,
+        src: &T::Source,
     ) -> Result<Vec<Saved<T::Task>>> {
         let n = self.num_envs();
         let (g, gg) = (self.geo.g, self.geo.gg);
@@ -1125,7 +1122,7 @@ impl LetterVec {
             let map = self
                 .map_of(&st.cells[i * gg..(i + 1) * gg], status)
                 .map_err(|msg| Error::invalid("state", format!("env {i}: {msg}")))?;
-            let task = T::parse(st.task_row(i, &d.task()), &d.task(), i)?;
+            let task = T::parse(st.task_row(i, &d.task()), &d.task(), src, i)?;
             envs.push((status, pos as u16, elapsed, map, task));
         }
         Ok(envs)
@@ -1261,7 +1258,7 @@ impl LetterVec {
         let d = self.dims().task();
         match &mut self.envs {
             Envs::Dfa(c) => {
-                let dfa = DfaTasks::check(dfa, &d)?;
+                let dfa = DfaTasks::check(dfa, &d, &self.cfg.sampler)?;
                 let (chunk, j) = c.locate_mut(i);
                 chunk.tasks.set(j, &dfa);
                 Ok(())
@@ -1286,8 +1283,8 @@ impl LetterVec {
                 "task",
                 "the env's tasks are single DFAs; give it a conjunction sampler for conjunctions",
             )),
-            Envs::Cdfa(c, _) => {
-                let cdfa = CdfaTasks::check(cdfa, &d)?;
+            Envs::Cdfa(c, src) => {
+                let cdfa = CdfaTasks::check(cdfa, &d, src)?;
                 let (chunk, j) = c.locate_mut(i);
                 chunk.tasks.set(j, &cdfa);
                 Ok(())
@@ -1447,6 +1444,22 @@ mod tests {
             cfg.validate(),
             Err(Error::Invalid { arg: "dfas", .. })
         ));
+    }
+
+    #[test]
+    fn decided_tasks_are_refused_inside_mixtures_too() {
+        let top = Dfa::new(12, vec![0; 12], vec![true], 0).unwrap();
+        let rad = Sampler::Generated(Generator::new(Kind::Rad, 12));
+        let mixture = Sampler::mixture(vec![rad, Sampler::List(vec![top])], &[1.0, 1.0]);
+        let cfg = LetterConfig {
+            sampler: mixture.unwrap(),
+            ..LetterConfig::default()
+        };
+        let e = cfg.validate().unwrap_err();
+        assert!(
+            e.to_string().contains("listed DFA 0 is already accepting"),
+            "{e}"
+        );
     }
 
     #[test]

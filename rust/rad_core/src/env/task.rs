@@ -155,17 +155,24 @@ pub trait TaskLayer: Clone + std::fmt::Debug + Send + Sized {
     /// Env `j`'s task becomes `task` (which [`TaskLayer::check`] accepted).
     fn set(&mut self, j: usize, task: &Self::Task);
 
-    /// `task` in canonical form, if it fits the dims.
+    /// `task` in canonical form, if it is a task the env can run: it fits the dims, its
+    /// accepting states are sinks, and every search on it stays within `src`'s bounds.
     ///
     /// # Errors
-    /// [`Error::Invalid`] naming the capacity it exceeds.
-    fn check(task: &Self::Task, dims: &TaskDims) -> Result<Self::Task>;
+    /// [`Error::Invalid`] naming the capacity or bound it exceeds, or `task`.
+    fn check(task: &Self::Task, dims: &TaskDims, src: &Self::Source) -> Result<Self::Task>;
 
-    /// The task saved in `row` (env `b` of a state), which must be canonical and fit.
+    /// The task saved in `row` (env `b` of a state), which must be canonical and pass
+    /// [`TaskLayer::check`].
     ///
     /// # Errors
     /// [`Error::Invalid`] naming `state`.
-    fn parse(row: TaskRowMut<'_>, dims: &TaskDims, b: usize) -> Result<Self::Task>;
+    fn parse(
+        row: TaskRowMut<'_>,
+        dims: &TaskDims,
+        src: &Self::Source,
+        b: usize,
+    ) -> Result<Self::Task>;
 }
 
 /// One canonical DFA per env.
@@ -246,12 +253,13 @@ impl TaskLayer for DfaTasks {
         self.tasks.set_canonical(j, task);
     }
 
-    fn check(task: &Dfa, dims: &TaskDims) -> Result<Dfa> {
+    fn check(task: &Dfa, dims: &TaskDims, _: &Sampler) -> Result<Dfa> {
         check_fits(task, dims.max_states, dims.n_tokens)?;
+        check_sinks(task).map_err(|msg| Error::invalid("task", msg))?;
         Ok(task.minimize())
     }
 
-    fn parse(row: TaskRowMut<'_>, dims: &TaskDims, b: usize) -> Result<Dfa> {
+    fn parse(row: TaskRowMut<'_>, dims: &TaskDims, _: &Sampler, b: usize) -> Result<Dfa> {
         let shape = Shape {
             batch: 1,
             max_states: dims.max_states,
@@ -261,9 +269,41 @@ impl TaskLayer for DfaTasks {
     }
 }
 
-/// Row `r` of a task row as a canonical DFA (`what` names it in errors).
+/// Row `r` of a task row as a canonical DFA whose accepting states are sinks (`what` names it
+/// in errors).
 fn parse_dfa(shape: Shape, row: &TaskRowMut<'_>, r: usize, what: &str) -> Result<Dfa> {
-    super::load_row(shape, row.transitions, row.accepting, row.n_states, r, what)
+    let d = super::load_row(shape, row.transitions, row.accepting, row.n_states, r, what)?;
+    check_sinks(&d).map_err(|msg| Error::invalid("state", format!("{what}: {msg}")))?;
+    Ok(d)
+}
+
+/// Refuses a DFA with an accepting state that is not a sink: an env's task is accepted once
+/// and for all on reaching one.
+fn check_sinks(d: &Dfa) -> std::result::Result<(), &'static str> {
+    if d.accepting_are_sinks() {
+        return Ok(());
+    }
+    Err("an accepting state is not a sink; a task's accepting states must be sinks")
+}
+
+/// Refuses a conjunction on which an emptiness search could pass `src.max_product_states`:
+/// the product of its conjuncts' sizes bounds the search on it and on every progression of it
+/// (a progressed conjunct is minimal and no larger), as [`check_conjunctions`] bounds a
+/// sampler's draws.
+fn check_product_bound(task: &Cdfa, src: &CdfaSampler) -> std::result::Result<(), String> {
+    let product = task
+        .conjuncts()
+        .iter()
+        .try_fold(1u128, |acc, d| acc.checked_mul(d.n_states() as u128));
+    if product.is_some_and(|p| p <= src.max_product_states as u128) {
+        return Ok(());
+    }
+    Err(format!(
+        "its conjuncts' sizes multiply to {}, more than the sampler's max_product_states = {}, \
+         so the env could not decide whether a progression of it is empty",
+        product.map_or_else(|| "more than 2^128".to_string(), |p| p.to_string()),
+        src.max_product_states
+    ))
 }
 
 /// Conjunction tasks of an env: the law of [`CdfaSampler`] without its conjunct sampler (the
@@ -491,7 +531,7 @@ impl TaskLayer for CdfaTasks {
             .expect("checked by TaskLayer::check");
     }
 
-    fn check(task: &Cdfa, dims: &TaskDims) -> Result<Cdfa> {
+    fn check(task: &Cdfa, dims: &TaskDims, src: &CdfaSampler) -> Result<Cdfa> {
         let probe = CdfaBatch::new(CdfaShape {
             batch: 0,
             max_conjuncts: dims.rows(),
@@ -499,10 +539,14 @@ impl TaskLayer for CdfaTasks {
             n_tokens: dims.n_tokens,
         })?;
         probe.check_fits(task)?;
+        for (r, d) in task.conjuncts().iter().enumerate() {
+            check_sinks(d).map_err(|msg| Error::invalid("task", format!("conjunct {r}: {msg}")))?;
+        }
+        check_product_bound(task, src).map_err(|msg| Error::invalid("task", msg))?;
         Ok(task.clone())
     }
 
-    fn parse(row: TaskRowMut<'_>, dims: &TaskDims, b: usize) -> Result<Cdfa> {
+    fn parse(row: TaskRowMut<'_>, dims: &TaskDims, src: &CdfaSampler, b: usize) -> Result<Cdfa> {
         let c = dims.rows();
         let m = row.n_conjuncts[0];
         let m = usize::try_from(m).ok().filter(|&m| m <= c).ok_or_else(|| {
@@ -526,6 +570,8 @@ impl TaskLayer for CdfaTasks {
                 format!("task {b}: the conjunction is not in canonical form"),
             ));
         }
+        check_product_bound(&cdfa, src)
+            .map_err(|msg| Error::invalid("state", format!("task {b}: {msg}")))?;
         Ok(cdfa)
     }
 }
@@ -593,5 +639,54 @@ mod tests {
         src.max_product_states = 1 << 20;
         let e = check_conjunctions(&src, &small).unwrap_err();
         assert!(e.to_string().contains("max_conjuncts"), "{e}");
+    }
+
+    /// Token `goal` before token `avoid`, over 12 tokens: 3 states.
+    fn reach_avoid(goal: u32, avoid: u32) -> Dfa {
+        let row = (0..12).map(|a| match a {
+            _ if a == goal => 1,
+            _ if a == avoid => 2,
+            _ => 0,
+        });
+        let t = row.chain([1; 12]).chain([2; 12]).collect();
+        Dfa::new(12, t, vec![false, true, false], 0).unwrap()
+    }
+
+    #[test]
+    fn tasks_the_env_cannot_run_are_refused() {
+        let mut src = CdfaSampler::new(Sampler::Generated(Generator::new(Kind::Reach, 12)));
+        src.max_product_states = 100;
+        let dims = TaskDims {
+            max_conjuncts: Some(5),
+            max_states: 10,
+            n_tokens: 12,
+        };
+        let conj = |n: u32| Cdfa::new(12, (0..n).map(|i| reach_avoid(2 * i, 2 * i + 1)).collect());
+        // 3⁴ = 81 product states fit the bound; 3⁵ = 243 do not, though 5 conjuncts fit the
+        // observation.
+        assert!(CdfaTasks::check(&conj(4).unwrap(), &dims, &src).is_ok());
+        let e = CdfaTasks::check(&conj(5).unwrap(), &dims, &src).unwrap_err();
+        assert!(e.to_string().contains("243, more than"), "{e}");
+        // "Never token 0": an accepting start state that leaves on token 0.
+        let never_0 = Dfa::new(
+            12,
+            [1].into_iter().chain([0; 11]).chain([1; 12]).collect(),
+            vec![true, false],
+            0,
+        )
+        .unwrap();
+        let e = CdfaTasks::check(&Cdfa::new(12, vec![never_0.clone()]).unwrap(), &dims, &src)
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("conjunct 0: an accepting state is not a sink"),
+            "{e}"
+        );
+        let single = TaskDims {
+            max_conjuncts: None,
+            ..dims
+        };
+        let e = DfaTasks::check(&never_0, &single, &src.conjunct).unwrap_err();
+        assert!(e.to_string().contains("not a sink"), "{e}");
     }
 }
