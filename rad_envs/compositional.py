@@ -72,6 +72,14 @@ def _count(name: str, value: object) -> int:
     return int(value)
 
 
+def _ratio(name: str, value: object) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.number):
+        raise TypeError(f"{name}: expected a float or None, got {type(value).__name__}")
+    return float(value)
+
+
 class CompositionalSampler:
     """Conjunctions of ``k`` DFAs drawn from ``conjunct``, ``P(k) ∝ p_conjunctsᵏ``.
 
@@ -106,7 +114,7 @@ class CompositionalSampler:
         self.conjunct = conjunct
         self.min_conjuncts = _count("min_conjuncts", min_conjuncts)
         self.max_conjuncts = _count("max_conjuncts", max_conjuncts)
-        self.p_conjuncts = None if p_conjuncts is None else float(p_conjuncts)
+        self.p_conjuncts = _ratio("p_conjuncts", p_conjuncts)
         self.max_product_states = _count("max_product_states", max_product_states)
         self._core = _core.CDFASampler(
             conjunct.native,

@@ -99,6 +99,9 @@ def test_bad_parameters_name_the_argument():
         CompositionalRADSampler(max_conjuncts=65)
     with pytest.raises(ValueError, match="p_conjuncts"):
         CompositionalRADSampler(p_conjuncts=0.0)
+    for bad in (True, "0.5"):
+        with pytest.raises(TypeError, match="p_conjuncts: expected a float or None"):
+            CompositionalRADSampler(p_conjuncts=bad)
     with pytest.raises(ValueError, match="max_product_states"):
         CompositionalRADSampler(max_product_states=0)
     with pytest.raises(TypeError, match="min_conjuncts"):

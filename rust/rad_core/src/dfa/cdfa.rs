@@ -1327,7 +1327,8 @@ impl CdfaBatch {
                 ),
             ));
         }
-        // Slot b draws from its own stream, so the split across threads changes nothing.
+        // Slot b draws from its own stream, so the split across threads changes nothing; the
+        // error is the first failing slot's, in slot order, for the same reason.
         let draw = |scratch: &mut SampleScratch, b: usize| {
             sampler.sample(&mut rng::stream(seed, offset + b as u64), scratch)
         };
@@ -1336,6 +1337,8 @@ impl CdfaBatch {
                 .into_par_iter()
                 .with_min_len(PAR_SLOTS)
                 .map_init(SampleScratch::default, draw)
+                .collect::<Vec<_>>()
+                .into_iter()
                 .collect::<Result<_>>()?
         } else {
             let mut scratch = SampleScratch::default();
