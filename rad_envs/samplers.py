@@ -214,7 +214,11 @@ class ReachAvoidRedemptionSampler(_Generated):
 
 
 class ListSampler(Sampler):
-    """Uniform draws from a fixed list of DFAs (stored in canonical form)."""
+    """Uniform draws from a fixed list of DFAs (stored in canonical form).
+
+    Every DFA must have accepting states that are sinks, as every task here does (``ValueError``
+    naming ``dfas`` otherwise).
+    """
 
     def __init__(self, dfas: Sequence[DFA]) -> None:
         self._dfas = list(dfas)

@@ -123,6 +123,12 @@ def test_list_sampler_draws_from_the_list():
         ListSampler([])
     with pytest.raises(TypeError, match="item 1"):
         ListSampler([dfas[0], "x"])
+    # "Never token 0" (made by a product; DFA() refuses the table): no env or batch layout can
+    # hold a DFA whose accepting states are not sinks, so no sampler draws one.
+    never_0 = DFA([[0, 0]], [True]).product(dfas[0], "minus")
+    assert not never_0.accepting_are_sinks
+    with pytest.raises(ValueError, match="dfas: DFA 1: state 0 is accepting but token 0 leads"):
+        ListSampler([dfas[0], never_0])
 
 
 @pytest.mark.parametrize(

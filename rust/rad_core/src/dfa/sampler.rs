@@ -429,6 +429,37 @@ pub enum Sampler {
     Mixture(Mixture),
 }
 
+/// The checks of [`Sampler::list`]: non-empty, one alphabet, accepting states that are sinks.
+fn check_list(dfas: &[Dfa]) -> Result<()> {
+    let k = dfas
+        .first()
+        .ok_or_else(|| Error::invalid("dfas", "the list is empty"))?
+        .n_tokens();
+    for (i, d) in dfas.iter().enumerate() {
+        if d.n_tokens() != k {
+            return Err(Error::invalid(
+                "dfas",
+                format!("DFA {i} has {} tokens, DFA 0 has {k}", d.n_tokens()),
+            ));
+        }
+        if let Err(Error::AcceptingNotSink {
+            state,
+            token,
+            target,
+        }) = d.check_sinks()
+        {
+            return Err(Error::invalid(
+                "dfas",
+                format!(
+                    "DFA {i}: state {state} is accepting but token {token} leads to state \
+                     {target}; accepting states must be sinks"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The components of a [`Sampler::Mixture`] and their cumulative weights.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mixture {
@@ -471,21 +502,10 @@ impl Sampler {
     /// A sampler drawing uniformly from `dfas`, canonicalised.
     ///
     /// # Errors
-    /// [`Error::Invalid`] if the list is empty or mixes alphabets.
+    /// [`Error::Invalid`] if the list is empty, mixes alphabets, or holds a DFA with an
+    /// accepting state that is not a sink (no task layout or env can hold one).
     pub fn list(dfas: &[Dfa]) -> Result<Self> {
-        let first = dfas
-            .first()
-            .ok_or_else(|| Error::invalid("dfas", "the list is empty"))?;
-        if let Some(i) = dfas.iter().position(|d| d.n_tokens() != first.n_tokens()) {
-            return Err(Error::invalid(
-                "dfas",
-                format!(
-                    "DFA {i} has {} tokens, DFA 0 has {}",
-                    dfas[i].n_tokens(),
-                    first.n_tokens()
-                ),
-            ));
-        }
+        check_list(dfas)?;
         Ok(Sampler::List(dfas.iter().map(Dfa::minimize).collect()))
     }
 
@@ -553,19 +573,7 @@ impl Sampler {
     pub fn validate(&self) -> Result<()> {
         match self {
             Sampler::Generated(g) => g.validate(),
-            Sampler::List(l) => {
-                let k = l
-                    .first()
-                    .ok_or_else(|| Error::invalid("dfas", "the list is empty"))?
-                    .n_tokens();
-                match l.iter().position(|d| d.n_tokens() != k) {
-                    None => Ok(()),
-                    Some(i) => Err(Error::invalid(
-                        "dfas",
-                        format!("DFA {i} has {} tokens, DFA 0 has {k}", l[i].n_tokens()),
-                    )),
-                }
-            }
+            Sampler::List(l) => check_list(l),
             Sampler::Mixture(m) => m.components.iter().try_for_each(Sampler::validate),
         }
     }

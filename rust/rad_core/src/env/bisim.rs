@@ -141,7 +141,7 @@ impl PairSource {
     ///
     /// # Errors
     /// [`Error::Invalid`] (`pairs`) if the list is empty, mixes alphabets, or holds a pair of
-    /// bisimilar DFAs.
+    /// bisimilar DFAs or a DFA with an accepting state that is not a sink.
     pub fn pairs(pairs: &[(Dfa, Dfa)]) -> Result<Self> {
         let k = pairs
             .first()
@@ -157,6 +157,15 @@ impl PairSource {
                         "pair {i} has DFAs over {} and {} tokens, pair 0 over {k}",
                         l.n_tokens(),
                         r.n_tokens()
+                    ),
+                ));
+            }
+            if let Some(side) = [l, r].iter().position(|d| !d.accepting_are_sinks()) {
+                return Err(Error::invalid(
+                    "pairs",
+                    format!(
+                        "pair {i}, DFA {side}: an accepting state is not a sink; accepting \
+                         states must be sinks"
                     ),
                 ));
             }
@@ -1287,7 +1296,7 @@ mod tests {
             Err(Error::Invalid { arg: "dfas", .. })
         ));
         // Conjunctions of one DFA and its bisimilar copies all accept one language.
-        let copy = Dfa::new(2, vec![1, 0, 2, 2, 2, 2], vec![false, true, true], 0).unwrap();
+        let copy = Dfa::new(2, vec![1, 0, 1, 1, 2, 2], vec![false, true, true], 0).unwrap();
         let same = Sampler::list(&[d.clone(), copy]).unwrap();
         assert!(matches!(
             PairSource::conjunctions(CdfaSampler::new(same)),

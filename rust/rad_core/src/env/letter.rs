@@ -186,7 +186,8 @@ impl LetterConfig {
                 ),
             ));
         }
-        // Lists inside mixtures too: every DFA a reset can draw must be undecided.
+        // Lists inside mixtures too: every DFA a reset can draw must be undecided (`validate`
+        // checked that their accepting states are sinks).
         for (i, d) in self.sampler.listed().into_iter().enumerate() {
             if d.n_states() < 2 {
                 return Err(Error::invalid(
@@ -200,12 +201,6 @@ impl LetterConfig {
                             "rejecting"
                         }
                     ),
-                ));
-            }
-            if !d.accepting_are_sinks() {
-                return Err(Error::invalid(
-                    "sampler",
-                    format!("listed DFA {i} has an accepting state that is not a sink"),
                 ));
             }
         }
