@@ -573,7 +573,7 @@ def test_bad_constructor_arguments_raise_clear_errors():
     with pytest.raises(ValueError, match="pair 1 is bisimilar"):
         BisimEnv(pairs=[(a, b), (a, relabelled_copy(a))])
     never_0 = DFA([[0, 0, 0]], [True]).product(chain([0], 3), "minus")
-    with pytest.raises(ValueError, match="pair 0, DFA 1: an accepting state is not a sink"):
+    with pytest.raises(ValueError, match="pair 0, DFA 1: state 0 is accepting but token 0 leads"):
         BisimEnv(pairs=[(a, never_0)])
     with pytest.raises(ValueError, match="tokens"):
         BisimEnv(pairs=[(a, chain([1], 4))])

@@ -618,7 +618,7 @@ def test_tasks_whose_accepting_states_are_not_sinks_are_refused():
     assert never_0.n_states == 2 and not never_0.accepting_are_sinks
     env = LetterEnv()
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="task: an accepting state is not a sink"):
+    with pytest.raises(ValueError, match="task: state 0 is accepting but token 0 leads to state 1"):
         env.engine.set_task(0, never_0)
     # Nor may a saved state bring one in.
     engine = env.engine
@@ -629,7 +629,7 @@ def test_tasks_whose_accepting_states_are_not_sinks_are_refused():
     st_["accepting"][0] = False
     st_["accepting"][0, :2] = never_0.accepting
     st_["n_states"][0] = 2
-    with pytest.raises(ValueError, match="state: task 0: an accepting state is not a sink"):
+    with pytest.raises(ValueError, match="state: task 0: state 0 is accepting but token 0 leads"):
         pickle.loads(pickle.dumps(engine)).__setstate__(state)
 
 

@@ -373,7 +373,9 @@ def test_conjuncts_whose_accepting_states_are_not_sinks_are_refused():
     never_0 = never_letter_0()
     env = LetterEnv(sampler=CompositionalReachSampler(n_tokens=12, max_conjuncts=2))
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="task: conjunct 0: an accepting state is not a sink"):
+    with pytest.raises(
+        ValueError, match="task: conjunct 0: state 0 is accepting but token 0 leads"
+    ):
         env.engine.set_task(0, CDFA([never_0]))
     engine = env.engine
     saved = engine.__getstate__()
@@ -386,7 +388,9 @@ def test_conjuncts_whose_accepting_states_are_not_sinks_are_refused():
     st_["accepting"][0, 0] = False
     st_["accepting"][0, 0, 0] = True
     st_["n_states"][0, 0] = 2
-    with pytest.raises(ValueError, match="task 0, conjunct 0: an accepting state is not a sink"):
+    with pytest.raises(
+        ValueError, match="task 0, conjunct 0: state 0 is accepting but token 0 leads"
+    ):
         pickle.loads(pickle.dumps(engine)).__setstate__(state)
 
 

@@ -285,6 +285,22 @@ impl Dfa {
         self.check_sinks().is_ok()
     }
 
+    /// Why not every accepting state is a sink ("state 0 is accepting but token 1 leads to
+    /// state 2", the first such transition), or `None` if every one is.
+    #[must_use]
+    pub fn sink_violation(&self) -> Option<String> {
+        match self.check_sinks() {
+            Err(Error::AcceptingNotSink {
+                state,
+                token,
+                target,
+            }) => Some(format!(
+                "state {state} is accepting but token {token} leads to state {target}"
+            )),
+            _ => None,
+        }
+    }
+
     /// Checks that every accepting state is a sink.
     ///
     /// # Errors

@@ -442,18 +442,10 @@ fn check_list(dfas: &[Dfa]) -> Result<()> {
                 format!("DFA {i} has {} tokens, DFA 0 has {k}", d.n_tokens()),
             ));
         }
-        if let Err(Error::AcceptingNotSink {
-            state,
-            token,
-            target,
-        }) = d.check_sinks()
-        {
+        if let Some(why) = d.sink_violation() {
             return Err(Error::invalid(
                 "dfas",
-                format!(
-                    "DFA {i}: state {state} is accepting but token {token} leads to state \
-                     {target}; accepting states must be sinks"
-                ),
+                format!("DFA {i}: {why}; accepting states must be sinks"),
             ));
         }
     }

@@ -160,14 +160,13 @@ impl PairSource {
                     ),
                 ));
             }
-            if let Some(side) = [l, r].iter().position(|d| !d.accepting_are_sinks()) {
-                return Err(Error::invalid(
-                    "pairs",
-                    format!(
-                        "pair {i}, DFA {side}: an accepting state is not a sink; accepting \
-                         states must be sinks"
-                    ),
-                ));
+            for (side, d) in [l, r].into_iter().enumerate() {
+                if let Some(why) = d.sink_violation() {
+                    return Err(Error::invalid(
+                        "pairs",
+                        format!("pair {i}, DFA {side}: {why}; accepting states must be sinks"),
+                    ));
+                }
             }
             let (l, r) = (l.minimize(), r.minimize());
             if l == r {

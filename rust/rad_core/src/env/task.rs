@@ -279,11 +279,10 @@ fn parse_dfa(shape: Shape, row: &TaskRowMut<'_>, r: usize, what: &str) -> Result
 
 /// Refuses a DFA with an accepting state that is not a sink: an env's task is accepted once
 /// and for all on reaching one.
-fn check_sinks(d: &Dfa) -> std::result::Result<(), &'static str> {
-    if d.accepting_are_sinks() {
-        return Ok(());
-    }
-    Err("an accepting state is not a sink; a task's accepting states must be sinks")
+fn check_sinks(d: &Dfa) -> std::result::Result<(), String> {
+    d.sink_violation().map_or(Ok(()), |why| {
+        Err(format!("{why}; a task's accepting states must be sinks"))
+    })
 }
 
 /// Refuses a conjunction on which an emptiness search could pass `src.max_product_states`:
@@ -291,19 +290,26 @@ fn check_sinks(d: &Dfa) -> std::result::Result<(), &'static str> {
 /// (a progressed conjunct is minimal and no larger), as [`check_conjunctions`] bounds a
 /// sampler's draws.
 fn check_product_bound(task: &Cdfa, src: &CdfaSampler) -> std::result::Result<(), String> {
-    let product = task
-        .conjuncts()
-        .iter()
-        .try_fold(1u128, |acc, d| acc.checked_mul(d.n_states() as u128));
+    let product = product_states(task.conjuncts().iter().map(Dfa::n_states));
     if product.is_some_and(|p| p <= src.max_product_states as u128) {
         return Ok(());
     }
     Err(format!(
         "its conjuncts' sizes multiply to {}, more than the sampler's max_product_states = {}, \
          so the env could not decide whether a progression of it is empty",
-        product.map_or_else(|| "more than 2^128".to_string(), |p| p.to_string()),
+        shown(product),
         src.max_product_states
     ))
+}
+
+/// The number of joint states of conjuncts of these sizes (`None` past `u128`).
+fn product_states(mut sizes: impl Iterator<Item = usize>) -> Option<u128> {
+    sizes.try_fold(1u128, |acc, n| acc.checked_mul(n as u128))
+}
+
+/// A [`product_states`] count for a message.
+fn shown(count: Option<u128>) -> String {
+    count.map_or_else(|| "more than 2^128".to_string(), |c| c.to_string())
 }
 
 /// Conjunction tasks of an env: the law of [`CdfaSampler`] without its conjunct sampler (the
@@ -369,8 +375,7 @@ pub fn check_conjunctions(src: &CdfaSampler, dims: &TaskDims) -> Result<()> {
             ),
         ));
     }
-    let s = src.max_states() as u128;
-    let worst = (0..src.max_conjuncts).try_fold(1u128, |acc, _| acc.checked_mul(s));
+    let worst = product_states((0..src.max_conjuncts).map(|_| src.max_states()));
     if worst.is_none_or(|w| w > src.max_product_states as u128) {
         return Err(Error::invalid(
             "max_product_states",
@@ -380,7 +385,7 @@ pub fn check_conjunctions(src: &CdfaSampler, dims: &TaskDims) -> Result<()> {
                  max_product_states = {}; raise it or draw fewer or smaller conjuncts",
                 src.max_conjuncts,
                 src.max_states(),
-                worst.map_or_else(|| "more than 2^128".to_string(), |w| w.to_string()),
+                shown(worst),
                 src.max_product_states
             ),
         ));
@@ -677,16 +682,13 @@ mod tests {
         .unwrap();
         let e = CdfaTasks::check(&Cdfa::new(12, vec![never_0.clone()]).unwrap(), &dims, &src)
             .unwrap_err();
-        assert!(
-            e.to_string()
-                .contains("conjunct 0: an accepting state is not a sink"),
-            "{e}"
-        );
+        let want = "conjunct 0: state 0 is accepting but token 0 leads to state 1";
+        assert!(e.to_string().contains(want), "{e}");
         let single = TaskDims {
             max_conjuncts: None,
             ..dims
         };
         let e = DfaTasks::check(&never_0, &single, &src.conjunct).unwrap_err();
-        assert!(e.to_string().contains("not a sink"), "{e}");
+        assert!(e.to_string().contains("must be sinks"), "{e}");
     }
 }
