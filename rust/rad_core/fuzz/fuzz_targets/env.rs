@@ -51,14 +51,17 @@ fn generator(b: &mut Bytes<'_>, n_tokens: usize) -> Generator {
     g
 }
 
-/// A small DFA over `k` tokens (any table; accepting states need not be sinks).
+/// A small DFA over `k` tokens (any table, its accepting states made sinks: the game refuses
+/// other DFAs, as `PairSource::pairs`'s own tests check).
 fn dfa(b: &mut Bytes<'_>, k: usize) -> Dfa {
     let n = b.range(1, 4);
     let t = (0..n * k)
         .map(|_| (usize::from(b.next()) % n) as u32)
         .collect();
     let acc = (0..n).map(|_| b.bit()).collect();
-    Dfa::new(k, t, acc, 0).expect("a valid table")
+    let mut d = Dfa::new(k, t, acc, 0).expect("a valid table");
+    d.make_accepting_sinks();
+    d
 }
 
 /// The family-specific part: how to build an env of the decoded options, and its actions.

@@ -1269,6 +1269,12 @@ mod tests {
         let d = Dfa::new(2, vec![1, 0, 1, 1], vec![false, true], 0).unwrap();
         assert!(PairSource::pairs(&[(d.clone(), d.clone())]).is_err());
         assert!(PairSource::pairs(&[]).is_err());
+        // "Never token 0": an accepting state that leaves.
+        let never_0 = Dfa::new(2, vec![1, 0, 1, 1], vec![true, false], 0).unwrap();
+        assert!(matches!(
+            PairSource::pairs(&[(d.clone(), never_0)]),
+            Err(Error::Invalid { arg: "pairs", .. })
+        ));
         let src = PairSource::pairs(&[(d.clone(), Dfa::trivial(2, false))]).unwrap();
         let mut cfg = BisimConfig {
             max_states: Some(1),
