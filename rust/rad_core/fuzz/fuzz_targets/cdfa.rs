@@ -16,7 +16,9 @@ const BOUND: usize = 1 << 12;
 /// A DFA over `k` tokens of at most 6 states, with accepting sinks when `sinks`.
 fn dfa(b: &mut Bytes<'_>, k: usize, sinks: bool) -> Dfa {
     let n = b.range(1, 6);
-    let t = (0..n * k).map(|_| (usize::from(b.next()) % n) as u32).collect();
+    let t = (0..n * k)
+        .map(|_| (usize::from(b.next()) % n) as u32)
+        .collect();
     let acc = (0..n).map(|_| b.next() % 3 == 0).collect();
     let start = usize::from(b.next()) % n;
     let mut d = Dfa::new(k, t, acc, start).expect("a valid table");
