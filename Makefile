@@ -38,12 +38,14 @@ build-inplace: venv ## Build the extension into rad_envs/ without installing (fo
 .PHONY: format
 format: venv ## Format Rust and Python code
 	cargo fmt --all
+	cd $(FUZZ_DIR) && cargo fmt
 	ruff format rad_envs tests benchmarks docs
 	ruff check --fix rad_envs tests benchmarks docs
 
 .PHONY: lint
-lint: build ## cargo fmt --check, clippy -D warnings, ruff, the _core stubs against the extension
+lint: build ## cargo fmt --check (the fuzz crate too), clippy -D warnings, ruff, the _core stubs against the extension
 	cargo fmt --all -- --check
+	cd $(FUZZ_DIR) && cargo fmt --check
 	PYO3_PYTHON=$(PY) cargo clippy -q --workspace --all-targets -- -D warnings
 	ruff check rad_envs tests benchmarks docs
 	ruff format --check rad_envs tests benchmarks docs
