@@ -273,6 +273,37 @@ def test_vector_recorder_follows_one_env_in_every_autoreset_mode(tmp_path, mode)
     check_letter(rrd, episodes)
 
 
+def test_vector_recorder_of_token_env_same_step(tmp_path):
+    """SAME_STEP: the final frame of an episode, recorded after the env already reset, shows
+    where the agent ended (as a twin without autoreset has it), not the next start."""
+    from rad_envs.envs.token import TokenVectorEnv
+
+    n, seed, n_steps, limit = 2, 5, 40, 5
+    actions = np.random.default_rng(1).integers(0, 5, (n_steps, n))
+    path = tmp_path / "token.rrd"
+    env = RerunVectorRecorder(
+        TokenVectorEnv(n, autoreset_mode="SameStep", max_episode_steps=limit), path, index=0
+    )
+    twin = TokenVectorEnv(n, autoreset_mode="Disabled", max_episode_steps=limit)
+    env.reset(seed=seed)
+    twin.reset(seed=seed)
+    cells = [[twin.engine.state(0)["positions"][0].tolist()]]  # per episode, per frame
+    for a in actions:
+        env.step(a)
+        _, _, term, trunc, _ = twin.step(a)
+        cells[-1].append(twin.engine.state(0)["positions"][0].tolist())
+        ended = term | trunc
+        if ended.any():
+            twin.reset(options={"reset_mask": ended})
+        if ended[0]:
+            cells.append([twin.engine.state(0)["positions"][0].tolist()])
+    env.close()
+    recorded = Rrd(path).per_episode("/grid/agents", "Points2D:positions")
+    assert len(recorded) == len(cells) >= 8
+    for k in recorded:
+        assert recorded[k] == [[[c + 0.5, r + 0.5]] for r, c in cells[k]], k
+
+
 def test_vector_recorder_over_sync_vector_env(tmp_path):
     n_steps, seed = 120, 4
     actions = np.random.default_rng(3).integers(0, 4, (n_steps, 2))
@@ -907,6 +938,41 @@ def test_conjunction_events_check_and_empty_conjunction(tmp_path):
     check_conjunction(states[1], b, [2])
     ids = rrd.per_episode("/task/conjunct_0", "GraphNodes:node_ids")
     assert [len(v[0]) for v in (ids[0], ids[2])] == [2 + 1, 0]  # empty slots: no nodes
+
+
+def test_a_decided_conjunction_stays_put_while_its_agent_walks_on(tmp_path):
+    """Buttons-and-rooms freezes a finished agent's task while the agent keeps acting: the
+    recording shows the conjunction as the env holds it, with no events after its end."""
+    from rad_envs import CDFA, DFA, CDFABatch
+
+    def obs(c):
+        b = CDFABatch.from_cdfas([c], max_conjuncts=2, max_states=4)
+        keys = ("transitions", "accepting", "n_states", "n_conjuncts")
+        return Task({k: getattr(b, k)[0] for k in keys})
+
+    class Toy(Adapter):
+        env_name = "toy"
+        token_names = ("x", "y", "z")
+        max_conjuncts = 2
+
+    # z, then x before any y | y before any x: z makes the product empty, no conjunct alone.
+    z_then_x = DFA([[0, 0, 1], [2, 3, 1], [2, 2, 2], [3, 3, 3]], [False, False, True, False])
+    y_first = DFA([[2, 1, 0], [1, 1, 1], [2, 2, 2]], [False, True, False])
+    task = CDFA([z_then_x, y_first])
+    frozen = task.advance(2)
+    zero = np.array([0.0])
+    with Recording(tmp_path / "toy.rrd", Toy()) as rec:
+        rec.begin(Frame(tasks=[obs(task)]))
+        for token in (2, 0, 1, 0):  # rejected on z; x, y, x would move both conjuncts
+            rec.step(Frame(tasks=[obs(frozen)], tokens=[token], rewards=zero))
+    rrd = Rrd(tmp_path / "toy.rrd")
+    texts = [v[0] for _, _, v in rrd.rows("/events", "TextLog:text")]
+    i = texts.index("task: rejected")
+    assert texts[i - 1] == "task conjunct 1: progressed 0 -> 1 (3 states left)"
+    assert not [x for x in texts[i + 1 :] if x.startswith("task")], texts[i + 1 :]
+    states = conjunction_states(rrd, "task", 2)[0]
+    assert states[1:] == [states[1]] * 4  # as the env holds it from the rejection on
+    assert rec.summaries[0].outcomes["task"] == "rejected"
 
 
 def test_record_pettingzoo_conjunctions(tmp_path):

@@ -381,6 +381,17 @@ class ButtonsAdapter(Adapter):
             labels = tuple(int(info[a]["label"]) if a in info else -1 for a in self.agents)
             rewards = tuple(float(reward.get(a, 0.0)) for a in self.agents)
             values = {f"{a}_action": x for a, x in zip(self.agents, actions, strict=True)}
+        if final:
+            # The env already holds the next episode. A move is judged by the cells that blocked
+            # before the step (docs/semantics.md); RadToken-v0, the only one of these worlds
+            # whose vector env autoresets, has one agent, so no collision.
+            acts = np.array(actions)
+            target = (self._pos + self._deltas[acts]) % self._hw
+            blocked = self._blocking[target[:, 0], target[:, 1]]
+            self._pos = np.where(blocked[:, None], self._pos, target)
+            return Frame(
+                self._tasks(obs), labels, rewards, positions=self._pos, labels=labels, values=values
+            )
         st = self._world.state(self._i)  # fresh arrays: kept without copies
         pos = st["positions"]
         blocking = st["blocking"]

@@ -429,7 +429,8 @@ class _Conjunction:
 
     def advance(self, t: int, token: int, seen: Task | None, events: list) -> None:
         moved = []
-        if token >= 0:
+        # A decided conjunction is no longer progressed (an agent that finished keeps walking).
+        if token >= 0 and self.result == 0:
             for j, sl in enumerate(self.slots):
                 g = sl.graph
                 if g is not None:
