@@ -542,6 +542,22 @@ def test_bad_constructor_options():
         ButtonsRoomsEngine(2).reset(reset_mask=np.array([True]))
     with pytest.raises(ValueError, match="first reset must include every env"):
         ButtonsRoomsEngine(2).reset(reset_mask=np.array([True, False]))
+    # Integers reach the binding whole, or are refused by name (not a bare OverflowError).
+    for name, bad, error, match in [
+        ("max_states", -1, ValueError, "max_states: must be >= 0"),
+        ("max_states", 2.5, TypeError, "max_states: expected an int"),
+        ("max_episode_steps", 2**70, ValueError, "max_episode_steps: .* does not fit in 64 bits"),
+        ("first_index", 2**63, ValueError, "first_index: .* does not fit in 64 bits"),
+        ("gamma", "x", TypeError, "gamma: expected a float"),
+    ]:
+        with pytest.raises(error, match=match):
+            ButtonsRoomsEngine(1, **{name: bad})
+    engine = ButtonsRoomsEngine(1)
+    reset(engine, seed=0)
+    with pytest.raises(ValueError, match="agent: must be >= 0"):
+        engine.task(0, -1)
+    with pytest.raises(ValueError, match="i: .* does not fit in 64 bits"):
+        engine.task(2**70, 0)
 
 
 def test_render_ansi_and_rgb():

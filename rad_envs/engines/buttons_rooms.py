@@ -17,7 +17,7 @@ from gymnasium import spaces
 from rad_envs import _core
 from rad_envs._core import CDFA, DFA
 from rad_envs.compositional import CompositionalSampler
-from rad_envs.engines._engine import Engine, arguments
+from rad_envs.engines._engine import Engine, arguments, integer
 from rad_envs.samplers import Sampler
 from rad_envs.spaces import conjunction_space, task_space
 
@@ -60,6 +60,12 @@ def parse_layout(layout: str) -> dict[str, Any]:
     if not isinstance(layout, str):
         raise TypeError(f"layout: expected a str, got {type(layout).__name__}")
     return _core.parse_layout(layout)
+
+
+def _real(name: str, value: Any) -> float:
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.number):
+        raise TypeError(f"{name}: expected a float, got {type(value).__name__}")
+    return float(value)
 
 
 class ButtonsRoomsEngine(Engine):
@@ -218,18 +224,22 @@ class ButtonsRoomsEngine(Engine):
                 n_tokens=int(n_tokens),
                 n_token_repeat=int(n_token_repeat),
                 fixed_map_seed=None if fixed_map_seed is None else int(fixed_map_seed),
-                max_episode_steps=max_episode_steps,
+                max_episode_steps=None
+                if max_episode_steps is None
+                else integer("max_episode_steps", max_episode_steps),
                 sampler=None if sampler is None else sampler.native,
                 tasks=None if tasks is None else list(tasks),
                 trivial_tasks=bool(trivial_tasks),
-                max_states=max_states,
+                max_states=None if max_states is None else integer("max_states", max_states, 0),
                 binary_reward=bool(binary_reward),
-                gamma=None if gamma is None else float(gamma),
+                gamma=None if gamma is None else _real("gamma", gamma),
                 finished=finished,
                 phantom_padding=bool(phantom_padding),
                 wall_channels=wall_channels,
-                max_conjuncts=max_conjuncts,
-                first_index=first_index,
+                max_conjuncts=None
+                if max_conjuncts is None
+                else integer("max_conjuncts", max_conjuncts),
+                first_index=integer("first_index", first_index),
             ),
         )
         self.layout_name: str | None = layout
@@ -341,7 +351,7 @@ class ButtonsRoomsEngine(Engine):
 
     def task(self, i: int, agent: int) -> DFA | CDFA:
         """The current task of ``agent`` in copy ``i`` (a CDFA for conjunction tasks)."""
-        return self._core.task(i, agent)
+        return self._core.task(integer("i", i, 0), integer("agent", agent, 0))
 
     def static_layout(self) -> dict[str, Any]:
         """The static map as :func:`parse_layout` returns it (random maps: no walls, no tokens)."""

@@ -8,7 +8,6 @@ and the rerun recorder are adapters over it. The semantics are documented on
 
 from __future__ import annotations
 
-import operator
 from collections.abc import Sequence
 from typing import Any
 
@@ -18,7 +17,7 @@ from gymnasium import spaces
 from rad_envs import _core
 from rad_envs._core import CDFA, DFA
 from rad_envs.compositional import CompositionalSampler
-from rad_envs.engines._engine import Engine, arguments
+from rad_envs.engines._engine import Engine, arguments, integer
 from rad_envs.samplers import (
     ListSampler,
     ParitySampler,
@@ -83,15 +82,6 @@ def resolve_sampler(sampler: Any, n_letters: int) -> Sampler | CompositionalSamp
     )
 
 
-def _int(name: str, value: Any) -> int:
-    if isinstance(value, bool | np.bool_):
-        raise TypeError(f"{name}: expected an int, got a bool")
-    try:
-        return operator.index(value)
-    except TypeError:
-        raise TypeError(f"{name}: expected an int, got {type(value).__name__}") from None
-
-
 class LetterEngine(Engine):
     """``num_envs`` LetterWorld envs in one Rust batch (see :class:`rad_envs.envs.LetterEnv`).
 
@@ -137,27 +127,27 @@ class LetterEngine(Engine):
         init = arguments(locals())
         if not isinstance(fixed_map, bool | np.bool_):
             raise TypeError(f"fixed_map: expected a bool, got {type(fixed_map).__name__}")
-        n_letters = _int("n_letters", n_letters)
+        n_letters = integer("n_letters", n_letters)
         if not 1 <= n_letters <= len(LETTERS):
             raise ValueError(f"n_letters: must be in 1..={len(LETTERS)}, got {n_letters}")
         task_sampler = resolve_sampler(sampler, n_letters)
         super().__init__(
             init=init,
             core=_core.LetterVec(
-                _int("num_envs", num_envs),
+                integer("num_envs", num_envs),
                 task_sampler.native,
-                grid_size=_int("grid_size", grid_size),
+                grid_size=integer("grid_size", grid_size),
                 n_letters=n_letters,
-                repeats=_int("repeats", repeats),
+                repeats=integer("repeats", repeats),
                 fixed_map=bool(fixed_map),
                 max_episode_steps=None
                 if max_episode_steps is None
-                else _int("max_episode_steps", max_episode_steps),
-                max_states=None if max_states is None else _int("max_states", max_states),
+                else integer("max_episode_steps", max_episode_steps),
+                max_states=None if max_states is None else integer("max_states", max_states),
                 max_conjuncts=None
                 if max_conjuncts is None
-                else _int("max_conjuncts", max_conjuncts),
-                first_index=_int("first_index", first_index),
+                else integer("max_conjuncts", max_conjuncts),
+                first_index=integer("first_index", first_index),
             ),
         )
         self.sampler = task_sampler
@@ -249,13 +239,13 @@ class LetterEngine(Engine):
 
     def task(self, i: int) -> DFA | CDFA:
         """Env ``i``'s current task (a :class:`~rad_envs.CDFA` for conjunction tasks)."""
-        return self._core.task(i)
+        return self._core.task(integer("i", i))
 
     def set_task(self, i: int, task: DFA | CDFA) -> None:
         """Replaces env ``i``'s current task (scripted tests and demos); with conjunction
         tasks a DFA becomes the conjunction of one.
         """  # noqa: D205
-        self._core.set_task(i, task)
+        self._core.set_task(integer("i", i), task)
 
     def render_rgb(self, i: int, tile: int = 24) -> np.ndarray:
         """Env ``i``'s map as an image (see :func:`render_rgb`)."""
