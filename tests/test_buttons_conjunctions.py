@@ -177,7 +177,7 @@ def test_task_and_state_indices_are_checked(sampler):
     for i, j in [(2, 0), (0, 2), (5, 9)]:
         with pytest.raises(ValueError, match=rf"i, j: \({i}, {j}\) is outside 2 copies x 2 agents"):
             env.task(i, j)
-    for args, name in [((-1, 0), "i"), ((0, -1), "j"), ((-3,), "i")]:
+    for args, name in [((-1, 0), "i"), ((0, -1), "agent"), ((-3,), "i")]:
         call = env.task if len(args) == 2 else env.state
         with pytest.raises(ValueError, match=rf"{name}: must be >= 0, got -"):
             call(*args)
@@ -207,6 +207,11 @@ def test_pickled_engine_continues_identically_and_bad_states_are_refused():
         state["state"]["n_conjuncts"] = np.full((5, 2), value, np.int64)
         with pytest.raises(ValueError, match=f"n_conjuncts {value}"):
             pickle.loads(pickle.dumps(env)).__setstate__(state)
+    # Nothing stands on a wall (cell 4 of the top row; doors are walls an agent may be under).
+    state = {**saved, "state": {k: v.copy() for k, v in saved["state"].items()}}
+    state["state"]["position"][0, 0] = 4
+    with pytest.raises(ValueError, match="copy 0: one of the agents is on the wall at cell 4"):
+        pickle.loads(pickle.dumps(env)).__setstate__(state)
 
 
 @pytest.mark.parametrize(

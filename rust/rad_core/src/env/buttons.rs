@@ -679,6 +679,11 @@ impl World {
         self.geometry.cells()
     }
 
+    /// Whether `cell` is a wall that is not a door (nothing can ever stand on it).
+    fn is_solid(&self, cell: Cell) -> bool {
+        self.layout.walls()[usize::from(cell)] && self.layout.button_at(cell).is_none()
+    }
+
     fn blocked(&self, pressed: u64, cell: Cell) -> bool {
         self.layout.walls()[usize::from(cell)]
             && self
@@ -1417,6 +1422,13 @@ impl ButtonsVec {
             for (what, v) in [("agents", &pos), ("tokens", &tokens)] {
                 if what == "tokens" && !placed {
                     continue;
+                }
+                // Doors may be closed on an agent; walls hold nothing.
+                if let Some(&c) = v.iter().find(|&&c| self.world.is_solid(c)) {
+                    return Err(Error::invalid(
+                        "state",
+                        format!("copy {i}: one of the {what} is on the wall at cell {c}"),
+                    ));
                 }
                 let mut sorted = v.clone();
                 sorted.sort_unstable();
