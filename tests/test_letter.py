@@ -629,7 +629,14 @@ def test_tasks_whose_accepting_states_are_not_sinks_are_refused():
     st_["accepting"][0] = False
     st_["accepting"][0, :2] = never_0.accepting
     st_["n_states"][0] = 2
-    with pytest.raises(ValueError, match="state: task 0: state 0 is accepting but token 0 leads"):
+    with pytest.raises(
+        ValueError, match="state: task 0: .*accepting state 0 goes to 1 on token 0; it must loop"
+    ):
+        pickle.loads(pickle.dumps(engine)).__setstate__(state)
+    # Padding states are rejecting self-loops, as in the observation.
+    state = {**saved, "state": {k: v.copy() for k, v in saved["state"].items()}}
+    state["state"]["accepting"][0, -1] = True
+    with pytest.raises(ValueError, match="state: task 0: .*padding"):
         pickle.loads(pickle.dumps(engine)).__setstate__(state)
 
 

@@ -234,6 +234,13 @@ def test_pickled_env_continues_identically_and_bad_states_are_refused():
         state["state"][key] = np.full(5, value, np.int64)
         with pytest.raises(ValueError, match=match):
             pickle.loads(pickle.dumps(engine)).__setstate__(state)
+    # Unused slots hold the padding the layout specifies, not leftovers.
+    state = {**saved, "state": {k: v.copy() for k, v in saved["state"].items()}}
+    b = int(np.argmin(state["state"]["n_conjuncts"]))  # an env with an unused slot
+    slot = int(state["state"]["n_conjuncts"][b])
+    state["state"]["n_states"][b, slot] = 3
+    with pytest.raises(ValueError, match=f"task {b}: .*slot {slot}: an unused slot"):
+        pickle.loads(pickle.dumps(engine)).__setstate__(state)
     # Two copies of one conjunct are not a canonical conjunction.
     state = {**saved, "state": {k: v.copy() for k, v in saved["state"].items()}}
     st_ = state["state"]
@@ -389,7 +396,8 @@ def test_conjuncts_whose_accepting_states_are_not_sinks_are_refused():
     st_["accepting"][0, 0, 0] = True
     st_["n_states"][0, 0] = 2
     with pytest.raises(
-        ValueError, match="task 0, conjunct 0: state 0 is accepting but token 0 leads"
+        ValueError,
+        match="task 0, conjunct 0: .*accepting state 0 goes to 1 on token 0; it must loop",
     ):
         pickle.loads(pickle.dumps(engine)).__setstate__(state)
 

@@ -269,12 +269,19 @@ impl TaskLayer for DfaTasks {
     }
 }
 
-/// Row `r` of a task row as a canonical DFA whose accepting states are sinks (`what` names it
-/// in errors).
+/// Row `r` of a task row as a canonical DFA, its padding and sinks as the layout has them
+/// (`what` names it in errors).
 fn parse_dfa(shape: Shape, row: &TaskRowMut<'_>, r: usize, what: &str) -> Result<Dfa> {
-    let d = super::load_row(shape, row.transitions, row.accepting, row.n_states, r, what)?;
-    check_sinks(&d).map_err(|msg| Error::invalid("state", format!("{what}: {msg}")))?;
-    Ok(d)
+    // The row as the observation layout has it, padding states included.
+    let (s, k) = (shape.max_states, shape.n_tokens);
+    let one = Shape { batch: 1, ..shape };
+    let (t, a) = (
+        &row.transitions[r * s * k..(r + 1) * s * k],
+        &row.accepting[r * s..(r + 1) * s],
+    );
+    crate::dfa::batch::validate_layout(one, t, a, &row.n_states[r..=r])
+        .map_err(|e| Error::invalid("state", format!("{what}: {e}")))?;
+    super::load_row(shape, row.transitions, row.accepting, row.n_states, r, what)
 }
 
 /// Refuses a DFA with an accepting state that is not a sink: an env's task is accepted once
@@ -568,6 +575,21 @@ impl TaskLayer for CdfaTasks {
         let conjuncts = (0..m)
             .map(|r| parse_dfa(shape, &row, r, &format!("task {b}, conjunct {r}")))
             .collect::<Result<Vec<_>>>()?;
+        // The whole slot as the observation layout has it, unused rows included.
+        let one = CdfaShape {
+            batch: 1,
+            max_conjuncts: c,
+            max_states: dims.max_states,
+            n_tokens: dims.n_tokens,
+        };
+        CdfaBatch::from_arrays(
+            one,
+            row.transitions,
+            row.accepting,
+            row.n_states,
+            row.n_conjuncts,
+        )
+        .map_err(|e| Error::invalid("state", format!("task {b}: {e}")))?;
         let cdfa = Cdfa::from_canonical(dims.n_tokens, conjuncts.clone())?;
         if cdfa.conjuncts() != conjuncts.as_slice() {
             return Err(Error::invalid(
