@@ -38,9 +38,8 @@ Examples:
 
 from __future__ import annotations
 
-import numpy as np
-
 from rad_envs import _core
+from rad_envs._checks import integer, real
 from rad_envs._core import CDFA, CDFABatch
 from rad_envs.samplers import (
     ParitySampler,
@@ -64,20 +63,6 @@ __all__ = [
 #: The default bound on the product states explored to reject a conjunction with an empty
 #: language (far above what five conjuncts of ten states need in practice).
 DEFAULT_SAMPLER_PRODUCT_STATES = 1 << 20
-
-
-def _count(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise TypeError(f"{name}: expected an int, got {type(value).__name__}")
-    return int(value)
-
-
-def _ratio(name: str, value: object) -> float | None:
-    if value is None:
-        return None
-    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.number):
-        raise TypeError(f"{name}: expected a float or None, got {type(value).__name__}")
-    return float(value)
 
 
 class CompositionalSampler:
@@ -112,10 +97,10 @@ class CompositionalSampler:
         if not isinstance(conjunct, Sampler):
             raise TypeError(f"conjunct: expected a rad_envs Sampler, got {type(conjunct).__name__}")
         self.conjunct = conjunct
-        self.min_conjuncts = _count("min_conjuncts", min_conjuncts)
-        self.max_conjuncts = _count("max_conjuncts", max_conjuncts)
-        self.p_conjuncts = _ratio("p_conjuncts", p_conjuncts)
-        self.max_product_states = _count("max_product_states", max_product_states)
+        self.min_conjuncts = integer("min_conjuncts", min_conjuncts)
+        self.max_conjuncts = integer("max_conjuncts", max_conjuncts)
+        self.p_conjuncts = None if p_conjuncts is None else real("p_conjuncts", p_conjuncts)
+        self.max_product_states = integer("max_product_states", max_product_states)
         self._core = _core.CDFASampler(
             conjunct.native,
             self.min_conjuncts,

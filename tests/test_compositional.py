@@ -100,7 +100,7 @@ def test_bad_parameters_name_the_argument():
     with pytest.raises(ValueError, match="p_conjuncts"):
         CompositionalRADSampler(p_conjuncts=0.0)
     for bad in (True, "0.5"):
-        with pytest.raises(TypeError, match="p_conjuncts: expected a float or None"):
+        with pytest.raises(TypeError, match="p_conjuncts: expected a float"):
             CompositionalRADSampler(p_conjuncts=bad)
     with pytest.raises(ValueError, match="max_product_states"):
         CompositionalRADSampler(max_product_states=0)

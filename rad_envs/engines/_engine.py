@@ -12,7 +12,7 @@ the same contract (the Rust ``rad_core::env`` docs):
 - An env must be reset before its first step, and without autoreset after its episode ended;
   stepping it otherwise raises :class:`gymnasium.error.ResetNeeded` with nothing changed.
 - Arguments are validated once, in the Rust binding, with errors naming the argument; the
-  facades only make sure an integer reaches it whole (:func:`integer`).
+  facades only make sure a value reaches it whole (``rad_envs._checks``).
 
 Engines pickle and deep-copy: the copy continues bit-identically (the constructor arguments
 and every env's state, random generators included, are saved; a tampered state is refused with a
@@ -21,31 +21,12 @@ and every env's state, random generators included, are saved; a tampered state i
 
 from __future__ import annotations
 
-import operator
 from typing import Any
 
 import numpy as np
 from gymnasium.error import ResetNeeded
 
 from rad_envs import _core
-
-
-def integer(name: str, value: Any, lo: int | None = None) -> int:
-    """``value`` as an int (``operator.index``; not a bool) that fits 64 bits and is at least
-    ``lo``, else a ``TypeError``/``ValueError`` naming ``name`` (the binding's typed arguments
-    would raise a bare ``OverflowError``); the binding checks each argument's own bounds.
-    """  # noqa: D205
-    if isinstance(value, bool | np.bool_):
-        raise TypeError(f"{name}: expected an int, got a bool")
-    try:
-        v = operator.index(value)
-    except TypeError:
-        raise TypeError(f"{name}: expected an int, got {type(value).__name__}") from None
-    if lo is not None and v < lo:
-        raise ValueError(f"{name}: must be >= {lo}, got {v}")
-    if not -(2**63) <= v < 2**63:
-        raise ValueError(f"{name}: {v} does not fit in 64 bits")
-    return v
 
 
 def arguments(frame_locals: dict[str, Any]) -> dict[str, Any]:

@@ -15,9 +15,10 @@ import numpy as np
 from gymnasium import spaces
 
 from rad_envs import _core
+from rad_envs._checks import integer, real
 from rad_envs._core import CDFA, DFA
 from rad_envs.compositional import CompositionalSampler
-from rad_envs.engines._engine import Engine, arguments, integer
+from rad_envs.engines._engine import Engine, arguments
 from rad_envs.samplers import Sampler
 from rad_envs.spaces import conjunction_space, task_space
 
@@ -60,12 +61,6 @@ def parse_layout(layout: str) -> dict[str, Any]:
     if not isinstance(layout, str):
         raise TypeError(f"layout: expected a str, got {type(layout).__name__}")
     return _core.parse_layout(layout)
-
-
-def _real(name: str, value: Any) -> float:
-    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.number):
-        raise TypeError(f"{name}: expected a float, got {type(value).__name__}")
-    return float(value)
 
 
 class ButtonsRoomsEngine(Engine):
@@ -232,7 +227,7 @@ class ButtonsRoomsEngine(Engine):
                 trivial_tasks=bool(trivial_tasks),
                 max_states=None if max_states is None else integer("max_states", max_states, 0),
                 binary_reward=bool(binary_reward),
-                gamma=None if gamma is None else _real("gamma", gamma),
+                gamma=None if gamma is None else real("gamma", gamma),
                 finished=finished,
                 phantom_padding=bool(phantom_padding),
                 wall_channels=wall_channels,

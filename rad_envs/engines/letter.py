@@ -15,9 +15,10 @@ import numpy as np
 from gymnasium import spaces
 
 from rad_envs import _core
+from rad_envs._checks import integer
 from rad_envs._core import CDFA, DFA
 from rad_envs.compositional import CompositionalSampler
-from rad_envs.engines._engine import Engine, arguments, integer
+from rad_envs.engines._engine import Engine, arguments
 from rad_envs.samplers import (
     ListSampler,
     ParitySampler,
