@@ -876,19 +876,31 @@ def test_record_conjunctions_match_a_replay(tmp_path, env_id):
         assert [int(np.argmax(r[:n])) for r in radii[k]] == [qs[0] for qs in states[k]]
 
 
+class ToyAdapter(Adapter):
+    """A world of three tokens and no map, for scripted conjunction frames."""
+
+    env_name = "toy"
+    token_names = ("x", "y", "z")
+
+    def __init__(self, max_conjuncts: int) -> None:
+        self.max_conjuncts = max_conjuncts
+
+
+def toy_task(c, max_conjuncts: int) -> Task:
+    """Conjunction ``c`` as a task observation of ``max_conjuncts`` slots of 4 states."""
+    from rad_envs import CDFABatch
+
+    b = CDFABatch.from_cdfas([c], max_conjuncts=max_conjuncts, max_states=4)
+    keys = ("transitions", "accepting", "n_states", "n_conjuncts")
+    return Task({k: getattr(b, k)[0] for k in keys})
+
+
 def test_conjunction_events_check_and_empty_conjunction(tmp_path):
     """A scripted conjunction: merged conjuncts, an empty product, the empty conjunction."""
-    from rad_envs import CDFA, DFA, CDFABatch
+    from rad_envs import CDFA, DFA
 
     def obs(c):
-        b = CDFABatch.from_cdfas([c], max_conjuncts=3, max_states=4)
-        keys = ("transitions", "accepting", "n_states", "n_conjuncts")
-        return Task({k: getattr(b, k)[0] for k in keys})
-
-    class Toy(Adapter):
-        env_name = "toy"
-        token_names = ("x", "y", "z")
-        max_conjuncts = 3
+        return toy_task(c, 3)
 
     reach_x = DFA([[1, 0, 0], [1, 1, 1]], [False, True])
     y_then_x = DFA([[0, 1, 0], [2, 1, 1], [2, 2, 2]], [False, False, True])
@@ -897,7 +909,7 @@ def test_conjunction_events_check_and_empty_conjunction(tmp_path):
     y_first = DFA([[2, 1, 0], [1, 1, 1], [2, 2, 2]], [False, True, False])
     a, b = CDFA([reach_x, y_then_x]), CDFA([z_then_x, y_first])
     zero = np.array([0.0])
-    with Recording(tmp_path / "toy.rrd", Toy()) as rec:
+    with Recording(tmp_path / "toy.rrd", ToyAdapter(3)) as rec:
         rec.begin(Frame(tasks=[obs(a)]))
         rec.step(Frame(tasks=[obs(a.advance(1))], tokens=[1], rewards=zero))  # y: 2 alike
         rec.step(Frame(tasks=[obs(a.advance([1, 0]))], tokens=[0], rewards=zero), True)
@@ -943,17 +955,10 @@ def test_conjunction_events_check_and_empty_conjunction(tmp_path):
 def test_a_decided_conjunction_stays_put_while_its_agent_walks_on(tmp_path):
     """Buttons-and-rooms freezes a finished agent's task while the agent keeps acting: the
     recording shows the conjunction as the env holds it, with no events after its end."""
-    from rad_envs import CDFA, DFA, CDFABatch
+    from rad_envs import CDFA, DFA
 
     def obs(c):
-        b = CDFABatch.from_cdfas([c], max_conjuncts=2, max_states=4)
-        keys = ("transitions", "accepting", "n_states", "n_conjuncts")
-        return Task({k: getattr(b, k)[0] for k in keys})
-
-    class Toy(Adapter):
-        env_name = "toy"
-        token_names = ("x", "y", "z")
-        max_conjuncts = 2
+        return toy_task(c, 2)
 
     # z, then x before any y | y before any x: z makes the product empty, no conjunct alone.
     z_then_x = DFA([[0, 0, 1], [2, 3, 1], [2, 2, 2], [3, 3, 3]], [False, False, True, False])
@@ -961,7 +966,7 @@ def test_a_decided_conjunction_stays_put_while_its_agent_walks_on(tmp_path):
     task = CDFA([z_then_x, y_first])
     frozen = task.advance(2)
     zero = np.array([0.0])
-    with Recording(tmp_path / "toy.rrd", Toy()) as rec:
+    with Recording(tmp_path / "toy.rrd", ToyAdapter(2)) as rec:
         rec.begin(Frame(tasks=[obs(task)]))
         for token in (2, 0, 1, 0):  # rejected on z; x, y, x would move both conjuncts
             rec.step(Frame(tasks=[obs(frozen)], tokens=[token], rewards=zero))
